@@ -1,0 +1,164 @@
+//! Solver configuration: the water material, the active terms by stable id, and settings.
+
+use loam_base::{ParamError, Real, Term, Vec3};
+use sph_core::{AkinciBoundaryParams, Water, WaterParams, WcsphParams};
+
+/// A physics term and its parameters, by stable id (`kind = "sph.wcsph"` in scene files).
+///
+/// The closed enum is the one place where ids are wired to term crates: adding a term makes
+/// the compiler point at every `match` that has to learn about it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(tag = "kind")]
+pub enum TermConfig {
+    /// `"sph.wcsph"`: pressure and artificial viscosity between water particles.
+    #[serde(rename = "sph.wcsph")]
+    Wcsph(WcsphParams),
+    /// `"sph.akinci_boundary"`: pressure and friction of boundary particles on water.
+    #[serde(rename = "sph.akinci_boundary")]
+    AkinciBoundary(AkinciBoundaryParams),
+}
+
+impl TermConfig {
+    /// Every term id this build knows, in documentation order.
+    pub const IDS: &'static [&'static str] = &[sph_core::Wcsph::ID, sph_core::AkinciBoundary::ID];
+
+    /// The stable id of this term.
+    pub fn id(&self) -> &'static str {
+        match self {
+            TermConfig::Wcsph(_) => sph_core::Wcsph::ID,
+            TermConfig::AkinciBoundary(_) => sph_core::AkinciBoundary::ID,
+        }
+    }
+
+    /// Validates the parameters and builds the CPU term.
+    pub fn build(&self, water: Option<&Water>) -> Result<Box<dyn Term>, ParamError> {
+        let need_water = || {
+            water.ok_or_else(|| {
+                ParamError::Inconsistent(format!("term `{}` acts on water, but the scene defines no water material", self.id()))
+            })
+        };
+        Ok(match self {
+            TermConfig::Wcsph(p) => Box::new(p.validate(need_water()?)?),
+            TermConfig::AkinciBoundary(p) => Box::new(p.validate(need_water()?)?),
+        })
+    }
+}
+
+/// What to do when a fixed time step exceeds the smallest stability bound.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BoundViolation {
+    /// Stop with [`crate::SolverError::StepAboveBound`] before the step is taken (default).
+    #[default]
+    Error,
+    /// Take the step and count the violation in the run statistics.
+    Record,
+}
+
+/// Solver settings.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SolverSettings {
+    /// Gravitational acceleration, m/s².
+    pub gravity: [Real; 3],
+    /// Largest step the adaptive choice may take, s.
+    pub max_dt: Real,
+    /// A step below this is an error (the simulation has become too stiff), s.
+    pub min_dt: Real,
+    /// Force this step instead of the adaptive one, s.
+    pub fixed_dt: Option<Real>,
+    /// What to do when `fixed_dt` exceeds a stability bound.
+    pub bound_violation: BoundViolation,
+    /// Steps between reorderings of the particles along a Morton curve (0: never).
+    pub reorder_interval: u32,
+}
+
+impl Default for SolverSettings {
+    fn default() -> Self {
+        SolverSettings {
+            gravity: [0.0, 0.0, -9.81],
+            max_dt: 5e-3,
+            min_dt: 1e-9,
+            fixed_dt: None,
+            bound_violation: BoundViolation::Error,
+            reorder_interval: 25,
+        }
+    }
+}
+
+impl SolverSettings {
+    /// Gravity as a vector.
+    pub fn gravity(&self) -> Vec3 {
+        Vec3::from(self.gravity)
+    }
+
+    /// Checks the settings.
+    pub fn validate(&self) -> Result<(), ParamError> {
+        if !self.gravity.iter().all(|g| g.is_finite()) {
+            return Err(ParamError::Inconsistent(format!("`gravity` must be finite, got {:?}", self.gravity)));
+        }
+        ParamError::positive("max_dt", self.max_dt)?;
+        ParamError::positive("min_dt", self.min_dt)?;
+        if self.min_dt > self.max_dt {
+            return Err(ParamError::Inconsistent(format!(
+                "`min_dt` ({}) must not exceed `max_dt` ({})",
+                self.min_dt, self.max_dt
+            )));
+        }
+        if let Some(dt) = self.fixed_dt {
+            ParamError::positive("fixed_dt", dt)?;
+        }
+        Ok(())
+    }
+}
+
+/// Everything the solver needs besides the initial state.
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SolverConfig {
+    /// The water material, if the scene has water.
+    #[serde(default)]
+    pub water: Option<WaterParams>,
+    /// Active terms, applied in this order.
+    #[serde(default)]
+    pub terms: Vec<TermConfig>,
+    /// Solver settings.
+    #[serde(default)]
+    pub settings: SolverSettings,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unknown_term_ids_list_the_valid_ones() {
+        let e = serde_json::from_str::<TermConfig>(r#"{"kind":"sph.wcsp"}"#).unwrap_err().to_string();
+        assert!(e.contains("sph.wcsph") && e.contains("sph.akinci_boundary"), "{e}");
+    }
+
+    #[test]
+    fn misspelt_term_parameters_are_rejected() {
+        let e = serde_json::from_str::<TermConfig>(r#"{"kind":"sph.wcsph","viscosty":0.1}"#).unwrap_err().to_string();
+        assert!(e.contains("viscosty"), "{e}");
+        let e = serde_json::from_str::<TermConfig>(r#"{"kind":"sph.akinci_boundary","fricton":0.1}"#).unwrap_err().to_string();
+        assert!(e.contains("fricton"), "{e}");
+    }
+
+    #[test]
+    fn ids_round_trip() {
+        let all = [TermConfig::Wcsph(WcsphParams::default()), TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 })];
+        assert_eq!(all.iter().map(|t| t.id()).collect::<Vec<_>>(), TermConfig::IDS);
+        for t in all {
+            let s = serde_json::to_string(&t).unwrap();
+            assert!(s.contains(t.id()));
+            assert_eq!(serde_json::from_str::<TermConfig>(&s).unwrap(), t);
+        }
+    }
+
+    #[test]
+    fn water_terms_without_water_are_an_error() {
+        let e = TermConfig::Wcsph(WcsphParams::default()).build(None).err().unwrap().to_string();
+        assert!(e.contains("no water material"), "{e}");
+    }
+}

@@ -1,0 +1,74 @@
+//! Errors of the solver.
+
+use loam_base::{Group, ParamError, Real, TermError};
+
+/// Why the solver could not be built or could not take a step. Whenever a step fails, the state
+/// is left as it was before that step (the last good state).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
+pub enum SolverError {
+    /// A parameter is invalid.
+    #[error("invalid parameter: {0}")]
+    Param(#[from] ParamError),
+    /// A term failed.
+    #[error("term `{id}` failed: {source}")]
+    Term {
+        /// The term's id.
+        id: &'static str,
+        /// What went wrong.
+        source: TermError,
+    },
+    /// A non-finite value appeared.
+    #[error(
+        "step {step} (t = {time:.6} s): the {quantity} of {group} particle {particle_id} is not finite ({value}) \
+         after `{term}`; the state before this step is kept"
+    )]
+    NonFinite {
+        /// Step index that failed.
+        step: u64,
+        /// Simulated time at the start of the failed step, s.
+        time: Real,
+        /// The particle's group.
+        group: Group,
+        /// The particle's stable id.
+        particle_id: u32,
+        /// The quantity (force, density, position, velocity).
+        quantity: &'static str,
+        /// The value found.
+        value: String,
+        /// The term or stage that produced it.
+        term: &'static str,
+    },
+    /// A fixed time step exceeds a stability bound.
+    #[error(
+        "step {step} (t = {time:.6} s): the fixed time step {dt:e} s exceeds the `{bound}` bound {max_dt:e} s; \
+         lower `fixed_dt` or remove it to use the adaptive step"
+    )]
+    StepAboveBound {
+        /// Step index.
+        step: u64,
+        /// Simulated time, s.
+        time: Real,
+        /// The forced step, s.
+        dt: Real,
+        /// The violated bound.
+        bound: &'static str,
+        /// Its value, s.
+        max_dt: Real,
+    },
+    /// The adaptive step fell below `min_dt`.
+    #[error("step {step} (t = {time:.6} s): the time step collapsed to {dt:e} s (< min_dt), limited by `{bound}`")]
+    TimeStepCollapsed {
+        /// Step index.
+        step: u64,
+        /// Simulated time, s.
+        time: Real,
+        /// The step, s.
+        dt: Real,
+        /// The active bound.
+        bound: &'static str,
+    },
+    /// The initial state is unusable.
+    #[error("invalid initial state: {0}")]
+    State(String),
+}

@@ -1,0 +1,370 @@
+//! The solver and its step.
+
+use crate::config::{BoundViolation, SolverConfig, SolverSettings};
+use crate::error::SolverError;
+use crate::stats::RunStats;
+use loam_base::term::FluidFields;
+use loam_base::{Forces, Group, NeighborGrid, ParticleSet, Real, State, StepContext, Term, TimeStepBound, Vec3, term::Needs};
+use rayon::prelude::*;
+use sph_core::Water;
+use std::time::Instant;
+
+/// What one step did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepReport {
+    /// The step taken, s.
+    pub dt: Real,
+    /// The bound that limited it (`"max_dt"`, `"fixed_dt"`, `"end_of_interval"` or a term bound).
+    pub active_bound: &'static str,
+    /// The smallest stability bound of this step, s.
+    pub stability_limit: Real,
+}
+
+/// Composes the active terms and advances a [`State`].
+pub struct Solver {
+    settings: SolverSettings,
+    water: Option<Water>,
+    terms: Vec<Box<dyn Term>>,
+    needs: Needs,
+    water_grid: NeighborGrid,
+    boundary_grid: Option<NeighborGrid>,
+    fields: FluidFields,
+    forces: Forces,
+    bounds: Vec<TimeStepBound>,
+    stats: RunStats,
+}
+
+impl std::fmt::Debug for Solver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Solver").field("terms", &self.term_ids()).field("needs", &self.needs).finish_non_exhaustive()
+    }
+}
+
+impl Solver {
+    /// Validates the configuration and the initial state, builds the terms, and prepares the
+    /// static boundary (its grid and Akinci volumes, written into `state.boundary.volume`) if a
+    /// term needs it.
+    pub fn new(config: &SolverConfig, state: &mut State) -> Result<Self, SolverError> {
+        config.settings.validate()?;
+        let water = config.water.as_ref().map(|w| w.validate()).transpose()?;
+        let mut terms = Vec::with_capacity(config.terms.len());
+        let mut needs = Needs::NONE;
+        for (k, t) in config.terms.iter().enumerate() {
+            if config.terms[..k].iter().any(|u| u.id() == t.id()) {
+                return Err(SolverError::State(format!("term `{}` is listed twice", t.id())));
+            }
+            let term = t.build(water.as_ref())?;
+            needs = needs.union(term.needs());
+            terms.push(term);
+        }
+        let needs = needs.closure();
+        validate_state(state)?;
+        let support = water.map_or(1.0, |w| w.kernel.support_radius());
+        let boundary_grid = if needs.boundary_neighbors && !state.boundary.is_empty() {
+            let mut grid = NeighborGrid::new(support);
+            grid.rebuild(&state.boundary.position);
+            let kernel = water.expect("boundary terms are water terms").kernel;
+            state.boundary.volume = sph_core::akinci::boundary_volumes(&kernel, &state.boundary.position, &grid);
+            Some(grid)
+        } else {
+            None
+        };
+        Ok(Solver {
+            settings: config.settings.clone(),
+            water,
+            terms,
+            needs,
+            water_grid: NeighborGrid::new(support),
+            boundary_grid,
+            fields: FluidFields::default(),
+            forces: Forces::default(),
+            bounds: Vec::new(),
+            stats: RunStats::default(),
+        })
+    }
+
+    /// Adds a custom term after the configured ones.
+    pub fn push_term(&mut self, term: Box<dyn Term>) {
+        self.needs = self.needs.union(term.needs()).closure();
+        self.terms.push(term);
+    }
+
+    /// Ids of the active terms, in application order.
+    pub fn term_ids(&self) -> Vec<&'static str> {
+        self.terms.iter().map(|t| t.id()).collect()
+    }
+
+    /// What the active terms need prepared.
+    pub fn needs(&self) -> Needs {
+        self.needs
+    }
+
+    /// Statistics so far.
+    pub fn stats(&self) -> &RunStats {
+        &self.stats
+    }
+
+    /// Density and pressure of the water at the start of the last step (empty if no term needs them).
+    pub fn fluid_fields(&self) -> &FluidFields {
+        &self.fields
+    }
+
+    /// The water material, if any.
+    pub fn water(&self) -> Option<&Water> {
+        self.water.as_ref()
+    }
+
+    /// The settings.
+    pub fn settings(&self) -> &SolverSettings {
+        &self.settings
+    }
+
+    /// Bytes held by the solver's per-particle buffers (for memory reports).
+    pub fn heap_bytes(&self) -> usize {
+        let v = std::mem::size_of::<Vec3>();
+        self.water_grid.heap_bytes()
+            + self.boundary_grid.as_ref().map_or(0, NeighborGrid::heap_bytes)
+            + (self.fields.density.capacity() + self.fields.pressure.capacity()) * 8
+            + (self.forces.water.capacity() + self.forces.soil.capacity()) * v
+    }
+
+    /// Advances until `state.time` reaches `t_end` (the last step is shortened to land on it).
+    pub fn advance_to(&mut self, state: &mut State, t_end: Real) -> Result<(), SolverError> {
+        while t_end - state.time > 1e-12 * t_end.abs().max(1.0) {
+            self.step_limited(state, Some(t_end - state.time))?;
+        }
+        Ok(())
+    }
+
+    /// Takes one step.
+    pub fn step(&mut self, state: &mut State) -> Result<StepReport, SolverError> {
+        self.step_limited(state, None)
+    }
+
+    fn step_limited(&mut self, state: &mut State, remaining: Option<Real>) -> Result<StepReport, SolverError> {
+        let needs = self.needs;
+
+        // Stage 0 — locality: every few steps, reorder the water along a Morton curve so that
+        // neighbours are close in memory (Green 2010 §4). Terms with history are told.
+        let interval = self.settings.reorder_interval as u64;
+        if needs.water_neighbors && interval > 0 && state.step % interval == 0 && state.water.len() > 1 {
+            let t = Instant::now();
+            self.water_grid.rebuild(&state.water.position);
+            let permutation = self.water_grid.morton_permutation(&state.water.position);
+            state.water.permute(&permutation);
+            for term in &mut self.terms {
+                term.on_reorder(Group::Water, &permutation);
+            }
+            self.stats.add_stage("reorder", t.elapsed());
+        }
+
+        // Stage 1 — neighbour search (uniform grid, counting sort; Green 2010).
+        if needs.water_neighbors {
+            let t = Instant::now();
+            self.water_grid.rebuild(&state.water.position);
+            self.stats.add_stage("neighbour_search", t.elapsed());
+        }
+
+        // Stage 2 — density summation with Akinci boundaries (Akinci 2012 eq. 5) and Tait
+        // pressure (Becker & Teschner 2007 eq. 7).
+        if needs.fluid_density {
+            let t = Instant::now();
+            let water = self.water.as_ref().expect("density is only needed by water terms");
+            let boundary = self.boundary_grid.as_ref().map(|g| (&state.boundary, g));
+            sph_core::density::update_fluid_fields(water, &state.water, &self.water_grid, boundary, &mut self.fields);
+            self.stats.add_stage("density", t.elapsed());
+            if let Some(i) = self.fields.density.par_iter().position_first(|d| !d.is_finite()) {
+                return Err(non_finite(state, Group::Water, i, "density", self.fields.density[i], "sph.density"));
+            }
+        }
+
+        // Stage 3 — forces: every active term adds its force, in scene order.
+        let t_forces = Instant::now();
+        let ctx = make_context(state, self.needs, self.settings.gravity(), &self.water_grid, self.boundary_grid.as_ref(), &self.fields);
+        self.forces.reset(state);
+        for term in &self.terms {
+            let t = Instant::now();
+            term.accumulate(&ctx, &mut self.forces).map_err(|source| SolverError::Term { id: term.id(), source })?;
+            self.stats.add_term(term.id(), t.elapsed());
+        }
+        self.stats.add_stage("forces", t_forces.elapsed());
+        check_forces(&self.terms, &self.forces, &ctx)?;
+
+        // Stage 4 — time step: the minimum of every active bound (paper eq. 18–19, CFL,
+        // viscous), the configured maximum, and the end of the requested interval.
+        let t = Instant::now();
+        self.bounds.clear();
+        for term in &self.terms {
+            term.time_step_bounds(&ctx, &self.forces, &mut self.bounds);
+        }
+        let (mut stability_limit, mut limiting) = (Real::INFINITY, "max_dt");
+        for b in &self.bounds {
+            if b.max_dt < stability_limit {
+                (stability_limit, limiting) = (b.max_dt, b.name);
+            }
+        }
+        let (mut dt, mut active) = match self.settings.fixed_dt {
+            Some(fixed) => {
+                if fixed > stability_limit * (1.0 + 1e-9) {
+                    match self.settings.bound_violation {
+                        BoundViolation::Error => {
+                            return Err(SolverError::StepAboveBound {
+                                step: state.step,
+                                time: state.time,
+                                dt: fixed,
+                                bound: limiting,
+                                max_dt: stability_limit,
+                            });
+                        }
+                        BoundViolation::Record => self.stats.bound_violations += 1,
+                    }
+                }
+                (fixed, "fixed_dt")
+            }
+            None if stability_limit < self.settings.max_dt => (stability_limit, limiting),
+            None => (self.settings.max_dt, "max_dt"),
+        };
+        if let Some(rem) = remaining
+            && rem < dt
+        {
+            (dt, active) = (rem, "end_of_interval");
+        }
+        if self.settings.fixed_dt.is_none() && dt < self.settings.min_dt && active != "end_of_interval" {
+            return Err(SolverError::TimeStepCollapsed { step: state.step, time: state.time, dt, bound: active });
+        }
+        self.stats.add_stage("time_step", t.elapsed());
+
+        // Stage 5 — symplectic Euler: v ← v + Δt (F/m + g), x ← x + Δt v. Checked before
+        // anything is written, so a failed step leaves the previous state intact.
+        let t = Instant::now();
+        let g = self.settings.gravity();
+        check_integration(state, &state.water, &self.forces.water, Group::Water, g, dt)?;
+        check_integration(state, &state.soil, &self.forces.soil, Group::Soil, g, dt)?;
+        integrate(&mut state.water, &self.forces.water, g, dt);
+        integrate(&mut state.soil, &self.forces.soil, g, dt);
+        state.time += dt;
+        state.step += 1;
+        self.stats.add_stage("integrate", t.elapsed());
+        self.stats.record_dt(dt, active);
+        Ok(StepReport { dt, active_bound: active, stability_limit })
+    }
+
+}
+
+/// What the terms may read this step: only the inputs that were prepared.
+fn make_context<'a>(
+    state: &'a State,
+    needs: Needs,
+    gravity: Vec3,
+    water_grid: &'a NeighborGrid,
+    boundary_grid: Option<&'a NeighborGrid>,
+    fields: &'a FluidFields,
+) -> StepContext<'a> {
+    let mut ctx = StepContext::new(state, gravity);
+    if needs.water_neighbors {
+        ctx = ctx.with_water_grid(water_grid);
+    }
+    if let Some(g) = boundary_grid {
+        ctx = ctx.with_boundary_grid(g);
+    }
+    if needs.fluid_density {
+        ctx = ctx.with_fluid_fields(fields);
+    }
+    ctx
+}
+
+/// Finds a non-finite force and names the term that produced it (recomputing each term
+/// alone, only on this failure path).
+fn check_forces(terms: &[Box<dyn Term>], all: &Forces, ctx: &StepContext<'_>) -> Result<(), SolverError> {
+        let bad = |f: &[Vec3]| f.par_iter().position_first(|v| !v.iter().all(|c| c.is_finite()));
+        for (group, forces) in [(Group::Water, &all.water), (Group::Soil, &all.soil)] {
+            let Some(i) = bad(forces) else { continue };
+            let mut culprit = "sum of the terms";
+            let mut scratch = Forces::default();
+            for term in terms {
+                scratch.reset(ctx.state);
+                if term.accumulate(ctx, &mut scratch).is_ok() {
+                    let f = if group == Group::Water { &scratch.water } else { &scratch.soil };
+                    if !f[i].iter().all(|c| c.is_finite()) {
+                        culprit = term.id();
+                        break;
+                    }
+                }
+            }
+            return Err(non_finite(ctx.state, group, i, "force", format!("{:?}", forces[i].as_slice()), culprit));
+        }
+        Ok(())
+}
+
+fn non_finite(
+    state: &State,
+    group: Group,
+    index: usize,
+    quantity: &'static str,
+    value: impl std::fmt::Display,
+    term: &'static str,
+) -> SolverError {
+    let set = if group == Group::Water { &state.water } else { &state.soil };
+    SolverError::NonFinite {
+        step: state.step,
+        time: state.time,
+        group,
+        particle_id: set.id.get(index).copied().unwrap_or(index as u32),
+        quantity,
+        value: value.to_string(),
+        term,
+    }
+}
+
+fn finite(v: &Vec3) -> bool {
+    v.iter().all(|c| c.is_finite())
+}
+
+#[inline]
+fn new_velocity(p: &ParticleSet, f: &[Vec3], i: usize, g: Vec3, dt: Real) -> Vec3 {
+    p.velocity[i] + (f[i] / p.mass[i] + g) * dt
+}
+
+fn check_integration(state: &State, p: &ParticleSet, f: &[Vec3], group: Group, g: Vec3, dt: Real) -> Result<(), SolverError> {
+    let bad = (0..p.len()).into_par_iter().find_first(|&i| {
+        let v = new_velocity(p, f, i, g, dt);
+        !(finite(&v) && finite(&(p.position[i] + v * dt)))
+    });
+    match bad {
+        None => Ok(()),
+        Some(i) => {
+            let v = new_velocity(p, f, i, g, dt);
+            let (quantity, value) = if finite(&v) { ("position", p.position[i] + v * dt) } else { ("velocity", v) };
+            Err(non_finite(state, group, i, quantity, format!("{:?}", value.as_slice()), "integrate"))
+        }
+    }
+}
+
+fn integrate(p: &mut ParticleSet, f: &[Vec3], g: Vec3, dt: Real) {
+    let masses = &p.mass;
+    p.velocity.par_iter_mut().zip(p.position.par_iter_mut()).enumerate().for_each(|(i, (v, x))| {
+        *v += (f[i] / masses[i] + g) * dt;
+        *x += *v * dt;
+    });
+}
+
+fn validate_state(state: &State) -> Result<(), SolverError> {
+    for (name, set) in [("water", &state.water), ("soil", &state.soil)] {
+        if !set.is_consistent() {
+            return Err(SolverError::State(format!("the {name} arrays have different lengths")));
+        }
+        for i in 0..set.len() {
+            let id = set.id[i];
+            if !finite(&set.position[i]) || !finite(&set.velocity[i]) {
+                return Err(SolverError::State(format!("{name} particle {id} has a non-finite position or velocity")));
+            }
+            if !(set.mass[i].is_finite() && set.mass[i] > 0.0) {
+                return Err(SolverError::State(format!("{name} particle {id} has mass {} (must be > 0)", set.mass[i])));
+            }
+        }
+    }
+    if let Some(b) = state.boundary.position.iter().position(|x| !finite(x)) {
+        return Err(SolverError::State(format!("boundary particle {b} has a non-finite position")));
+    }
+    Ok(())
+}

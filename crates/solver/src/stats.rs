@@ -1,0 +1,58 @@
+//! Run statistics: what a run reports in `run.json` and benchmark output.
+
+use std::collections::BTreeMap;
+use std::time::Duration;
+
+/// Accumulated statistics of a run.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunStats {
+    /// Steps taken.
+    pub steps: u64,
+    /// Smallest step taken, s.
+    pub dt_min: f64,
+    /// Largest step taken, s.
+    pub dt_max: f64,
+    /// Sum of the steps, s.
+    pub dt_sum: f64,
+    /// How many steps each bound limited (by bound name; `"max_dt"`, `"fixed_dt"` and `"end_of_interval"` included).
+    pub active_bound_counts: BTreeMap<String, u64>,
+    /// Steps where a fixed step exceeded a bound (with `bound_violation = "record"`).
+    pub bound_violations: u64,
+    /// Wall time of each solver stage, s.
+    pub stage_seconds: BTreeMap<String, f64>,
+    /// Wall time of each term's `accumulate`, s.
+    pub term_seconds: BTreeMap<String, f64>,
+}
+
+impl RunStats {
+    /// Mean step, s.
+    pub fn dt_mean(&self) -> f64 {
+        if self.steps == 0 { 0.0 } else { self.dt_sum / self.steps as f64 }
+    }
+
+    pub(crate) fn record_dt(&mut self, dt: f64, bound: &str) {
+        if self.steps == 0 {
+            self.dt_min = dt;
+            self.dt_max = dt;
+        } else {
+            self.dt_min = self.dt_min.min(dt);
+            self.dt_max = self.dt_max.max(dt);
+        }
+        self.steps += 1;
+        self.dt_sum += dt;
+        *self.active_bound_counts.entry(bound.to_owned()).or_default() += 1;
+    }
+
+    pub(crate) fn add_stage(&mut self, stage: &str, d: Duration) {
+        *self.stage_seconds.entry(stage.to_owned()).or_default() += d.as_secs_f64();
+    }
+
+    pub(crate) fn add_term(&mut self, id: &str, d: Duration) {
+        *self.term_seconds.entry(id.to_owned()).or_default() += d.as_secs_f64();
+    }
+
+    /// Total wall time of the physics loop, s (sum of the stages).
+    pub fn physics_seconds(&self) -> f64 {
+        self.stage_seconds.values().sum()
+    }
+}

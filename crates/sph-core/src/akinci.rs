@@ -1,0 +1,105 @@
+//! Akinci et al. 2012 ("Versatile rigid-fluid coupling for incompressible SPH", ACM TOG 31(4))
+//! boundary particles: volume from boundary neighbours, pressure and friction on water.
+//!
+//! * boundary volume (eq. 4): `V_b = 1 / Σ_b' W_bb'` (m³), over boundary neighbours including
+//!   `b`, so that sparsely and densely sampled walls push equally;
+//! * pressure (eq. 10): `F_i = −m_i Σ_b Ψ_b (p_i / ρ_i²) ∇W_ib`, `Ψ_b = ρ0 V_b` (N);
+//! * friction (eq. 11–13): `F_i = −m_i Σ_b Ψ_b Π_ib ∇W_ib` with the static boundary's
+//!   `Π_ib = −ν (v_i · x_ib) / (|x_ib|² + ε ℓ²)` for `v_i · x_ib < 0`, `ν = σ ℓ c / (2 ρ_i)`.
+
+use crate::params::Water;
+use crate::{kernel::CubicSpline, viscosity};
+use loam_base::{
+    Forces, NeighborGrid, ParamError, Real, StepContext, Term, TermError, TermId, TimeStepBound, Vec3,
+    term::Needs,
+};
+use rayon::prelude::*;
+
+/// Akinci boundary volumes `V_b = 1 / Σ_b' W_bb'` (eq. 4), m³. `grid` must be built on `positions`.
+pub fn boundary_volumes(kernel: &CubicSpline, positions: &[Vec3], grid: &NeighborGrid) -> Vec<Real> {
+    positions
+        .par_iter()
+        .map(|x| {
+            let mut sum = 0.0;
+            grid.for_each_neighbor(x, kernel.support_radius(), |_, _, r2| sum += kernel.value(r2.sqrt()));
+            // `sum` includes the particle itself, so it is at least W(0) > 0.
+            1.0 / sum
+        })
+        .collect()
+}
+
+/// User parameters of the boundary term (`"sph.akinci_boundary"`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AkinciBoundaryParams {
+    /// Friction (viscosity) coefficient `σ` of the walls, dimensionless, ≥ 0 (0: free slip).
+    #[serde(default)]
+    pub friction: Real,
+}
+
+impl AkinciBoundaryParams {
+    /// Checks the parameters and binds them to the water material.
+    pub fn validate(&self, water: &Water) -> Result<AkinciBoundary, ParamError> {
+        Ok(AkinciBoundary { water: *water, friction: ParamError::non_negative("friction", self.friction)? })
+    }
+}
+
+/// The boundary term: pressure and friction of static boundary particles on water.
+#[derive(Debug, Clone)]
+pub struct AkinciBoundary {
+    water: Water,
+    friction: Real,
+}
+
+impl AkinciBoundary {
+    /// Stable id in scene files.
+    pub const ID: TermId = "sph.akinci_boundary";
+}
+
+impl Term for AkinciBoundary {
+    fn id(&self) -> TermId {
+        Self::ID
+    }
+
+    fn needs(&self) -> Needs {
+        Needs { boundary_neighbors: true, fluid_density: true, ..Needs::NONE }
+    }
+
+    fn accumulate(&self, ctx: &StepContext<'_>, forces: &mut Forces) -> Result<(), TermError> {
+        let fields = ctx.fluid_fields()?;
+        let grid = ctx.boundary_grid()?;
+        let water = &ctx.state.water;
+        let boundary = &ctx.state.boundary;
+        if boundary.is_empty() {
+            return Ok(());
+        }
+        let kernel = self.water.kernel;
+        let support = kernel.support_radius();
+        let ell = kernel.smoothing_length();
+        let (rho0, c, sigma) = (self.water.rest_density, self.water.speed_of_sound, self.friction);
+        forces.water.par_iter_mut().enumerate().for_each(|(i, f)| {
+            let (xi, vi) = (&water.position[i], &water.velocity[i]);
+            let (rho_i, p_i) = (fields.density[i], fields.pressure[i]);
+            let pressure_term = p_i / (rho_i * rho_i);
+            let mut acc = Vec3::zeros();
+            grid.for_each_neighbor(xi, support, |b, d, r2| {
+                let psi = rho0 * boundary.volume[b as usize];
+                let grad = kernel.gradient(&d, r2);
+                let mut coefficient = pressure_term;
+                if sigma > 0.0 {
+                    coefficient += viscosity::monaghan_pi(vi.dot(&d), r2, ell, c, rho_i, rho_i, 0.5 * sigma);
+                }
+                acc -= grad * (psi * coefficient);
+            });
+            *f += acc * water.mass[i];
+        });
+        Ok(())
+    }
+
+    fn time_step_bounds(&self, _ctx: &StepContext<'_>, _forces: &Forces, out: &mut Vec<TimeStepBound>) {
+        let ell = self.water.kernel.smoothing_length();
+        // The wall friction acts like the artificial viscosity with α = σ/2 (ν = σ ℓ c / (2ρ) above).
+        let nu = viscosity::effective_kinematic_viscosity(0.5 * self.friction, ell, self.water.speed_of_sound);
+        out.push(TimeStepBound { name: "sph.boundary_viscous", max_dt: crate::time_step::viscous_bound(ell, nu) });
+    }
+}

@@ -1,0 +1,27 @@
+//! SPH water (paper §4.1 and §4.4): weakly compressible SPH after Becker & Teschner 2007 with
+//! Akinci et al. 2012 boundary particles.
+//!
+//! Layers, as in every loam term crate:
+//! * pure formulas: [`kernel`] (cubic spline, support radius 4 × particle radius),
+//!   [`eos`] (Tait equation), [`viscosity`] (Monaghan artificial viscosity),
+//!   [`time_step`] (paper eq. 19, CFL, viscous bound);
+//! * validated parameters: [`WaterParams`] → [`Water`], [`WcsphParams`], [`AkinciBoundaryParams`];
+//! * the loops: [`density`] (the density/pressure pre-pass), the term [`Wcsph`] (`"sph.wcsph"`,
+//!   pressure and viscosity between water particles) and the term [`AkinciBoundary`]
+//!   (`"sph.akinci_boundary"`, pressure and friction from boundary particles).
+//!
+//! Units: SI (m, s, kg, N, Pa).
+
+pub mod akinci;
+pub mod density;
+pub mod eos;
+pub mod kernel;
+pub mod params;
+pub mod time_step;
+pub mod viscosity;
+pub mod wcsph;
+
+pub use akinci::{AkinciBoundary, AkinciBoundaryParams};
+pub use kernel::CubicSpline;
+pub use params::{Water, WaterParams};
+pub use wcsph::{Wcsph, WcsphParams};

@@ -1,0 +1,46 @@
+//! Time-step bounds for WCSPH (paper eq. 19 after Goswami & Batty 2014, plus the viscous bound).
+//!
+//! * sound/CFL: `Δt ≤ λ_o r / (c_s + |v|_max)`, eq. 19's first term with the largest flow speed
+//!   added to the speed of sound (a CFL condition, so that fast jets are resolved too);
+//! * force: `Δt ≤ λ_f √(r m / F_max) = λ_f √(r / |a|_max)`, eq. 19's second term;
+//! * viscous: `Δt ≤ 0.125 ℓ² / ν` (Morris et al. 1997), `ν` the effective kinematic viscosity.
+//!
+//! `r` is the particle radius (m), `ℓ` the smoothing length (m).
+
+use loam_base::Real;
+
+/// Eq. 19 first term with the flow speed: `λ_o r / (c + v_max)`, s.
+pub fn sound_bound(cfl_number: Real, particle_radius: Real, speed_of_sound: Real, max_speed: Real) -> Real {
+    cfl_number * particle_radius / (speed_of_sound + max_speed)
+}
+
+/// Eq. 19 second term: `λ_f √(r / |a|_max)`, s (infinite when no particle accelerates).
+pub fn force_bound(force_number: Real, particle_radius: Real, max_acceleration: Real) -> Real {
+    if max_acceleration > 0.0 { force_number * (particle_radius / max_acceleration).sqrt() } else { Real::INFINITY }
+}
+
+/// Viscous diffusion bound `0.125 ℓ² / ν`, s (infinite for `ν = 0`).
+pub fn viscous_bound(smoothing_length: Real, kinematic_viscosity: Real) -> Real {
+    if kinematic_viscosity > 0.0 { 0.125 * smoothing_length * smoothing_length / kinematic_viscosity } else { Real::INFINITY }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    proptest! {
+        #[test]
+        fn bounds_shrink_with_speed_and_force(r in 1e-4..1.0f64, c in 1.0..100.0f64, v in 0.0..100.0f64, a in 0.0..1e4f64) {
+            prop_assert!(sound_bound(0.4, r, c, v + 1.0) < sound_bound(0.4, r, c, v));
+            prop_assert!(force_bound(0.25, r, a + 1.0) < force_bound(0.25, r, a));
+            prop_assert!(sound_bound(0.4, 2.0 * r, c, v) > sound_bound(0.4, r, c, v));
+        }
+    }
+
+    #[test]
+    fn zero_acceleration_and_viscosity_do_not_bound() {
+        assert_eq!(force_bound(0.25, 0.01, 0.0), Real::INFINITY);
+        assert_eq!(viscous_bound(0.01, 0.0), Real::INFINITY);
+    }
+}
