@@ -4,10 +4,12 @@
 //! * [`config`]: the closed [`TermConfig`] enum that wires the stable term ids to the term crates,
 //!   and the solver settings;
 //! * [`solver`]: the [`Solver`] and its step, written as labelled stages;
+//! * [`geometry`]: particle sampling of boxes and tank walls;
 //! * [`stats`]: what a run reports (time per stage and per term, dt statistics, active bounds).
 
 pub mod config;
 pub mod error;
+pub mod geometry;
 pub mod solver;
 pub mod stats;
 

@@ -1,0 +1,460 @@
+//! The validation cases (see the design docs' validation references §1–2).
+
+use crate::setups::{self, GRAVITY, WaterInTank};
+use crate::{CaseResult, Curve, Level, Mode, interpolate, reference};
+use anyhow::{Context, Result};
+use loam_base::{Real, State, Vec3};
+use solver::Solver;
+use solver::geometry::WallSampling;
+use sph_core::CubicSpline;
+
+/// Names of all cases, in report order.
+pub const CASES: &[&str] = &[
+    "kernel_moments",
+    "hydrostatic_tank",
+    "hydrostatic_tank_irregular_walls",
+    "dam_break_2d_martin_moyce",
+    "dam_break_2d_koshizuka_oka",
+    "dam_break_3d_lobovsky",
+];
+
+/// Runs one case by name.
+pub fn run(name: &str, mode: Mode) -> Result<CaseResult> {
+    match name {
+        "kernel_moments" => Ok(kernel_moments(mode)),
+        "hydrostatic_tank" => hydrostatic(mode, false),
+        "hydrostatic_tank_irregular_walls" => hydrostatic(mode, true),
+        "dam_break_2d_martin_moyce" => dam_break_front(mode, FrontCase::MartinMoyce),
+        "dam_break_2d_koshizuka_oka" => dam_break_front(mode, FrontCase::KoshizukaOka),
+        "dam_break_3d_lobovsky" => lobovsky(mode),
+        other => anyhow::bail!("unknown validation case `{other}`; cases: {}", CASES.join(", ")),
+    }
+}
+
+fn levels(mode: Mode, quick: &[f64], full: &[f64]) -> Vec<f64> {
+    let mut v = quick.to_vec();
+    if mode.full {
+        v.extend_from_slice(full);
+    }
+    v
+}
+
+/// Runs `solver` to `t_end`, calling `sample` every `sample_dt` (not timed). Returns the steps
+/// and the wall time of the physics loop.
+fn simulate(
+    solver: &mut Solver,
+    state: &mut State,
+    t_end: Real,
+    sample_dt: Real,
+    mut sample: impl FnMut(&State, &Solver),
+) -> Result<(u64, f64)> {
+    let mut next = 0.0;
+    while state.time < t_end - 1e-12 {
+        next = (next + sample_dt).min(t_end);
+        solver.advance_to(state, next)?;
+        sample(state, solver);
+    }
+    Ok((solver.stats().steps, solver.stats().physics_seconds()))
+}
+
+fn details(pairs: &[(&str, f64)]) -> serde_json::Map<String, serde_json::Value> {
+    pairs.iter().map(|(k, v)| ((*k).to_owned(), serde_json::json!(v))).collect()
+}
+
+// ---------------------------------------------------------------------------------------------
+// Kernel properties
+
+/// Lattice quadrature of the kernel's zeroth and second moments against their exact values.
+fn kernel_moments(mode: Mode) -> CaseResult {
+    let (m0_exact, m2_exact) = reference::cubic_kernel_moments();
+    let support = 1.0;
+    let kernel = CubicSpline::new(support);
+    let mut out = Vec::new();
+    for n in levels(mode, &[4.0, 8.0, 16.0], &[32.0, 64.0]) {
+        let t = std::time::Instant::now();
+        let n = n as i64;
+        let dx = support / n as f64;
+        let (mut m0, mut m2) = (0.0, 0.0);
+        for i in -n..n {
+            for j in -n..n {
+                for k in -n..n {
+                    let x = Vec3::new(i as f64 + 0.5, j as f64 + 0.5, k as f64 + 0.5) * dx;
+                    let w = kernel.value(x.norm());
+                    m0 += w;
+                    m2 += w * x.x * x.x;
+                }
+            }
+        }
+        let v = dx.powi(3);
+        let (m0, m2) = (m0 * v, m2 * v / (support * support));
+        let e0 = (m0 - m0_exact).abs() / m0_exact;
+        let e2 = (m2 - m2_exact).abs() / m2_exact;
+        out.push(Level {
+            label: format!("R/dx = {n}"),
+            spacing: dx,
+            particles: (2 * n as usize).pow(3),
+            steps: 0,
+            wall_seconds: t.elapsed().as_secs_f64(),
+            error: e0.max(e2),
+            details: details(&[("integral_W", m0), ("integral_x2_W_over_R2", m2), ("rel_error_W", e0), ("rel_error_x2W", e2)]),
+        });
+    }
+    CaseResult {
+        case: "kernel_moments".into(),
+        title: "Cubic spline kernel: normalisation and second moment".into(),
+        reference: "exact moments ∫W dV = 1, ∫x²W dV/R² = 3/40 (analytic; tests/data/sph_kernel_moments.csv)".into(),
+        metric: "max relative error of the two moments by midpoint lattice quadrature".into(),
+        threshold: 1e-3,
+        threshold_reason: "the kernel is C² with compact support, so midpoint quadrature converges at second order; \
+                           at 16 points per support radius an error of order (1/16)²/10 ≈ 4e-4 is expected, \
+                           a kernel with a wrong constant (e.g. the 1/(πh³) cubic of the authors' code, ∫W = 1/8) fails by 0.9"
+            .into(),
+        levels: out,
+        observed_order: None,
+        passed: false,
+        threads: 1,
+        curves: None,
+    }
+    .finish(3)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Hydrostatic tank
+
+fn hydrostatic(mode: Mode, irregular: bool) -> Result<CaseResult> {
+    let depth = 0.4;
+    let mut out = Vec::new();
+    for n in levels(mode, &[8.0, 12.0, 16.0], &[24.0, 32.0]) {
+        let spacing = depth / n;
+        let walls = if irregular {
+            WallSampling { spacing: 0.63 * spacing, jitter: 0.3, seed: 7, ..WallSampling::open_tank(spacing) }
+        } else {
+            WallSampling::open_tank(spacing)
+        };
+        let setup = WaterInTank {
+            tank: Vec3::new(depth, depth, 1.5 * depth),
+            water_lo: Vec3::zeros(),
+            water_hi: Vec3::new(depth, depth, depth),
+            spacing,
+            speed_of_sound: 10.0 * (2.0 * GRAVITY * depth).sqrt(),
+            viscosity: 0.1,
+            wall_friction: 0.0,
+            walls,
+        };
+        let (config, mut state) = setup.build();
+        let mut solver = Solver::new(&config, &mut state).context("hydrostatic set-up")?;
+        let support = 2.0 * spacing;
+        let rho_g = 1000.0 * GRAVITY;
+        let (t_end, t_window) = (1.5, 1.0);
+        let kernel = solver.water().expect("water").kernel;
+        // Probes on a lattice more than one support radius from the walls and the surface; the
+        // pressure at a probe is the Shepard (kernel-weighted) average of the particle pressures,
+        // as a pressure sensor would read it, averaged over t ∈ [1, 1.5] s. This filters the
+        // 2Δx particle-scale mode and the acoustic noise of WCSPH, which the per-particle error
+        // (reported too) keeps.
+        let m = ((depth - 2.0 * support) / spacing).floor() as usize;
+        let probes: Vec<Vec3> = (0..m * m * m)
+            .map(|k| Vec3::new((k % m) as f64, ((k / m) % m) as f64, (k / (m * m)) as f64) * spacing + Vec3::repeat(support + 0.5 * spacing))
+            .collect();
+        let n_water = state.water.len();
+        let mut probe_sum = vec![0.0; probes.len()];
+        let (mut p_sum, mut z_sum, mut samples, mut escaped) = (vec![0.0; n_water], vec![0.0; n_water], 0usize, 0usize);
+        let mut grid = loam_base::NeighborGrid::new(kernel.support_radius());
+        let (steps, wall) = simulate(&mut solver, &mut state, t_end, 0.0025, |s, solver| {
+            if s.time < t_window - 1e-9 {
+                return;
+            }
+            let p = &solver.fluid_fields().pressure;
+            for (i, x) in s.water.position.iter().enumerate() {
+                let id = s.water.id[i] as usize;
+                p_sum[id] += p[i];
+                z_sum[id] += x.z;
+            }
+            grid.rebuild(&s.water.position);
+            for (sum, x) in probe_sum.iter_mut().zip(&probes) {
+                *sum += shepard(&grid, p, &kernel, x);
+            }
+            samples += 1;
+            escaped = escaped.max(s.water.position.iter().filter(|x| x.x < 0.0 || x.y < 0.0 || x.z < 0.0 || x.x > depth || x.y > depth).count());
+        })?;
+        let samples_f = samples.max(1) as f64;
+        let error = (probes.iter().zip(&probe_sum).map(|(x, sum)| (sum / samples_f - rho_g * (depth - x.z)).powi(2)).sum::<f64>()
+            / probes.len().max(1) as f64)
+            .sqrt()
+            / (rho_g * depth);
+        let (mut sq, mut count) = (0.0, 0usize);
+        for (i, x) in state.water.position.iter().enumerate() {
+            let id = state.water.id[i] as usize;
+            let inside = x.x > support && x.x < depth - support && x.y > support && x.y < depth - support;
+            let z = z_sum[id] / samples_f;
+            if inside && z > support && z < depth - support {
+                sq += (p_sum[id] / samples_f - rho_g * (depth - z)).powi(2);
+                count += 1;
+            }
+        }
+        let particle_error = (sq / count.max(1) as f64).sqrt() / (rho_g * depth);
+        let particles = state.water.len() + state.boundary.len();
+        out.push(Level {
+            label: format!("H/dx = {n}"),
+            spacing,
+            particles,
+            steps,
+            wall_seconds: wall,
+            error,
+            details: details(&[
+                ("particle_l2_error", particle_error),
+                ("probes", probes.len() as f64),
+                ("water_particles", state.water.len() as f64),
+                ("boundary_particles", state.boundary.len() as f64),
+                ("interior_particles", count as f64),
+                ("particles_outside_tank", escaped as f64),
+            ]),
+        });
+    }
+    let (case, title) = if irregular {
+        ("hydrostatic_tank_irregular_walls", "Hydrostatic tank, walls sampled irregularly (0.63 dx, 30 % jitter)")
+    } else {
+        ("hydrostatic_tank", "Hydrostatic tank, regular walls")
+    };
+    Ok(CaseResult {
+        case: case.into(),
+        title: title.into(),
+        reference: "hydrostatic pressure p = ρ g (H − z) (analytic), H the fill depth".into(),
+        metric: "L2 error over ρgH of the time-averaged (t ∈ [1, 1.5] s) Shepard-interpolated pressure at probes more than one support radius from walls and surface; particle_l2_error is the same for each particle's own averaged pressure".into(),
+        threshold: 0.05,
+        threshold_reason: "Adami et al. 2012 recover hydrostatics to about 1 % in the bulk; Akinci-type walls under-predict \
+                           near-wall pressure by a few percent (validation references §2.2); 5 % at 16 particles per depth"
+            .into(),
+        levels: out,
+        observed_order: None,
+        passed: false,
+        threads: 1,
+        curves: None,
+    }
+    .finish(3))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Dam break fronts (quasi-2D slab)
+
+#[derive(Debug, Clone, Copy)]
+enum FrontCase {
+    MartinMoyce,
+    KoshizukaOka,
+}
+
+fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
+    // Column width a, height ratio, tank length (in a), end time T, reference data.
+    let (width, height_ratio, tank_len, t_end_dimless, data, case, title, reference_text) = match which {
+        FrontCase::MartinMoyce => (
+            0.05715,
+            2f64.sqrt(),
+            10.0,
+            5.0,
+            reference::MARTIN_MOYCE_A225,
+            "dam_break_2d_martin_moyce",
+            "Dam break (quasi-2D), surge front vs Martin & Moyce 1952 (n² = 2, a = 2.25 in)",
+            "Martin & Moyce 1952 experiment, Fig. 3, n² = 2, a = 2.25 in (tests/data)",
+        ),
+        FrontCase::KoshizukaOka => (
+            0.146,
+            2.0,
+            4.0,
+            3.0,
+            reference::KOSHIZUKA_OKA_EXP,
+            "dam_break_2d_koshizuka_oka",
+            "Dam break (quasi-2D), surge front vs Koshizuka & Oka 1996 (L = 0.146 m, 2L high, tank 4L)",
+            "Koshizuka & Oka 1996 experiment (tests/data)",
+        ),
+    };
+    let cols = reference::columns(data);
+    let (t_ref, z_ref) = (&cols[0], &cols[1]);
+    let time_scale = (2.0 * GRAVITY / width).sqrt(); // T = t √(2g/a)
+    let t_end = t_end_dimless / time_scale;
+    let mut out = Vec::new();
+    let mut curves = vec![Curve { label: "experiment".into(), x: t_ref.clone(), y: z_ref.clone(), reference: true }];
+    for n in levels(mode, &[10.0, 15.0, 20.0], &[30.0, 40.0]) {
+        let spacing = width / n;
+        let height = height_ratio * width;
+        let thickness = 4.0 * spacing;
+        let setup = WaterInTank {
+            tank: Vec3::new(tank_len * width, thickness, 1.5 * height),
+            water_lo: Vec3::zeros(),
+            water_hi: Vec3::new(width, thickness, height),
+            spacing,
+            speed_of_sound: 20.0 * (GRAVITY * height).sqrt(),
+            viscosity: 0.02,
+            wall_friction: 0.0,
+            walls: WallSampling::open_tank(spacing),
+        };
+        let (config, mut state) = setup.build();
+        let mut solver = Solver::new(&config, &mut state).context("dam-break set-up")?;
+        let (mut ts, mut zs) = (vec![0.0], vec![1.0]);
+        let (steps, wall) = simulate(&mut solver, &mut state, t_end, t_end / 100.0, |s, _| {
+            // Front: the largest x reached by water, centre plus half a spacing.
+            let front = s.water.position.iter().map(|x| x.x).fold(f64::MIN, f64::max) + 0.5 * spacing;
+            ts.push(s.time * time_scale);
+            zs.push(front / width);
+        })?;
+        let errors: Vec<f64> = t_ref
+            .iter()
+            .zip(z_ref)
+            .filter(|(t, _)| **t > 0.0 && **t <= t_end_dimless)
+            .filter_map(|(t, z)| interpolate(&ts, &zs, *t).map(|zs| (zs - z).abs() / z))
+            .collect();
+        let error = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
+        curves.push(Curve { label: format!("loam a/dx = {n}"), x: ts, y: zs, reference: false });
+        out.push(Level {
+            label: format!("a/dx = {n}"),
+            spacing,
+            particles: state.water.len() + state.boundary.len(),
+            steps,
+            wall_seconds: wall,
+            error,
+            details: details(&[("water_particles", state.water.len() as f64), ("reference_points", errors.len() as f64)]),
+        });
+    }
+    Ok(CaseResult {
+        case: case.into(),
+        title: title.into(),
+        reference: reference_text.into(),
+        metric: format!("mean relative error of the front x/a at the experiment's times 0 < T ≤ {t_end_dimless}"),
+        threshold: 0.10,
+        threshold_reason: "SPH fronts agree with Martin & Moyce within about 5 % for T ≳ 1 and run ahead early \
+                           (gate removal, bed friction; validation references §2.5); 10 % over the whole record at 20 particles per column width"
+            .into(),
+        levels: out,
+        observed_order: None,
+        passed: false,
+        threads: 1,
+        curves: Some(("T = t √(2g/a)".into(), "Z = x_front / a".into(), curves)),
+    }
+    .finish(3))
+}
+
+// ---------------------------------------------------------------------------------------------
+// 3D dam break, Lobovsky et al. 2014
+
+/// Shepard-interpolated pressure of the water at `x` (0 where no water is near).
+fn probe_pressure(state: &State, pressure: &[f64], kernel: &CubicSpline, x: &Vec3) -> f64 {
+    let (mut pw, mut w) = (0.0, 0.0);
+    for (i, xj) in state.water.position.iter().enumerate() {
+        let r = (x - xj).norm();
+        if r < kernel.support_radius() {
+            let wk = kernel.value(r);
+            pw += pressure[i] * wk;
+            w += wk;
+        }
+    }
+    if w > 0.0 { pw / w } else { 0.0 }
+}
+
+/// Shepard-interpolated pressure at `x` from the particles binned in `grid` (0 where no water is near).
+fn shepard(grid: &loam_base::NeighborGrid, pressure: &[f64], kernel: &CubicSpline, x: &Vec3) -> f64 {
+    let (mut pw, mut w) = (0.0, 0.0);
+    grid.for_each_neighbor(x, kernel.support_radius(), |j, _, r2| {
+        let wk = kernel.value(r2.sqrt());
+        pw += pressure[j as usize] * wk;
+        w += wk;
+    });
+    if w > 0.0 { pw / w } else { 0.0 }
+}
+
+/// First time the series reaches `level` (linear interpolation).
+fn arrival(t: &[f64], p: &[f64], level: f64) -> Option<f64> {
+    (1..t.len()).find(|&k| p[k] >= level).map(|k| {
+        let (t0, t1, p0, p1) = (t[k - 1], t[k], p[k - 1], p[k]);
+        if p1 > p0 { t0 + (t1 - t0) * (level - p0) / (p1 - p0) } else { t1 }
+    })
+}
+
+fn window_mean(t: &[f64], p: &[f64], lo: f64, hi: f64) -> f64 {
+    let v: Vec<f64> = t.iter().zip(p).filter(|(t, _)| **t >= lo && **t <= hi).map(|(_, p)| *p).collect();
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+fn lobovsky(mode: Mode) -> Result<CaseResult> {
+    let height = 0.3;
+    let time_scale = (GRAVITY / height).sqrt();
+    let (t_end_dimless, arrival_level, window) = (5.5, 0.2, (3.3, 5.5));
+    let sensors = [(0.03, reference::LOBOVSKY_Z30), (0.08, reference::LOBOVSKY_Z80)];
+    let refs: Vec<(f64, f64)> = sensors
+        .iter()
+        .map(|(_, csv)| {
+            let c = reference::columns(csv);
+            (arrival(&c[0], &c[1], arrival_level).expect("reference reaches the level"), window_mean(&c[0], &c[1], window.0, window.1))
+        })
+        .collect();
+    let mut curves: Vec<Curve> = sensors
+        .iter()
+        .map(|(z, csv)| {
+            let c = reference::columns(csv);
+            Curve { label: format!("experiment z = {} mm", z * 1000.0), x: c[0].clone(), y: c[1].clone(), reference: true }
+        })
+        .collect();
+    let mut out = Vec::new();
+    for n in levels(mode, &[8.0, 12.0, 16.0], &[24.0, 32.0]) {
+        let spacing = height / n;
+        let setup = setups::lobovsky_dam_break(spacing);
+        let (config, mut state) = setup.build();
+        let mut solver = Solver::new(&config, &mut state).context("Lobovsky set-up")?;
+        let kernel = solver.water().expect("water").kernel;
+        let mut series = vec![(Vec::new(), Vec::new()); sensors.len()];
+        let (steps, wall) = simulate(&mut solver, &mut state, t_end_dimless / time_scale, 0.004, |s, solver| {
+            for (k, (z, _)) in sensors.iter().enumerate() {
+                let x = Vec3::new(setup.tank.x, 0.5 * setup.tank.y, *z);
+                let p = probe_pressure(s, &solver.fluid_fields().pressure, &kernel, &x);
+                series[k].0.push(s.time * time_scale);
+                series[k].1.push(p / (1000.0 * GRAVITY * height));
+            }
+        })?;
+        let mut errs = Vec::new();
+        let mut det = Vec::new();
+        for (k, (z, _)) in sensors.iter().enumerate() {
+            let (t, p) = &series[k];
+            let ta = arrival(t, p, arrival_level).unwrap_or(f64::INFINITY);
+            let mean = window_mean(t, p, window.0, window.1);
+            let (ea, em) = ((ta - refs[k].0).abs() / refs[k].0, (mean - refs[k].1).abs() / refs[k].1);
+            errs.push(ea.max(em));
+            det.push((format!("z{}mm_arrival", z * 1000.0), ta));
+            det.push((format!("z{}mm_plateau", z * 1000.0), mean));
+            curves.push(Curve { label: format!("loam H/dx = {n}, z = {} mm", z * 1000.0), x: t.clone(), y: p.clone(), reference: false });
+        }
+        let mut d = serde_json::Map::new();
+        for (k, v) in det {
+            d.insert(k, serde_json::json!(v));
+        }
+        d.insert("water_particles".into(), serde_json::json!(state.water.len()));
+        out.push(Level {
+            label: format!("H/dx = {n}"),
+            spacing,
+            particles: state.water.len() + state.boundary.len(),
+            steps,
+            wall_seconds: wall,
+            error: errs.iter().sum::<f64>() / errs.len() as f64,
+            details: d,
+        });
+    }
+    Ok(CaseResult {
+        case: "dam_break_3d_lobovsky".into(),
+        title: "3D dam break, far-wall pressure vs Lobovsky et al. 2014 (H = 300 mm)".into(),
+        reference: format!(
+            "Lobovsky et al. 2014 experiment, sensors z = 30 and 80 mm (tests/data); reference arrival t√(g/H) = {:.3}, {:.3}; plateau p/ρgH = {:.3}, {:.3}",
+            refs[0].0, refs[1].0, refs[0].1, refs[1].1
+        ),
+        metric: format!(
+            "mean over the two sensors of max(relative error of the arrival time at p/ρgH = {arrival_level}, relative error of the mean p/ρgH over t√(g/H) ∈ [{}, {}])",
+            window.0, window.1
+        ),
+        threshold: 0.25,
+        threshold_reason: "impact peaks scatter strongly between repeats (Lobovsky ran ~100); VOF and SPH codes gate arrival and \
+                           impact pressure at 20 % on the SPHERIC/Kleefsman case (validation references §2.6); 25 % at 16 particles per column height"
+            .into(),
+        levels: out,
+        observed_order: None,
+        passed: false,
+        threads: 1,
+        curves: Some(("t √(g/H)".into(), "p / (ρ g H)".into(), curves)),
+    }
+    .finish(3))
+}

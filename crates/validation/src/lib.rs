@@ -1,0 +1,145 @@
+//! loam's validation harness: each case runs at three or more resolutions, records the wall
+//! time of the physics loop and the error against a reference that loam did not produce
+//! (experiments, analytic solutions), and the report shows error against run time.
+//!
+//! * [`setups`]: water-in-tank fixtures shared with the tests and benchmarks;
+//! * [`cases`]: the validation cases;
+//! * [`reference`]: the embedded reference data (copied into `tests/data/` with their sources);
+//! * [`report`]: `report.md`, `report.json` and one PNG plot per case.
+
+pub mod cases;
+pub mod reference;
+pub mod report;
+pub mod setups;
+
+/// How much to run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Mode {
+    /// Add the finer (slow) levels.
+    pub full: bool,
+}
+
+/// One resolution level of a case.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Level {
+    /// Human-readable resolution, e.g. `"H/dx = 16"`.
+    pub label: String,
+    /// Characteristic spacing of this level (m, or a dimensionless spacing), for the observed order.
+    pub spacing: f64,
+    /// Number of particles (water + boundary), or quadrature points.
+    pub particles: usize,
+    /// Time steps taken.
+    pub steps: u64,
+    /// Wall time of the physics loop, s (no set-up, sampling or output).
+    pub wall_seconds: f64,
+    /// Error against the reference (the case's metric).
+    pub error: f64,
+    /// Extra figures of this level (case-specific, named).
+    pub details: serde_json::Map<String, serde_json::Value>,
+}
+
+/// A curve for a case's second plot (e.g. front position against time).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Curve {
+    /// Legend label.
+    pub label: String,
+    /// Abscissae.
+    pub x: Vec<f64>,
+    /// Ordinates.
+    pub y: Vec<f64>,
+    /// Reference data (drawn as points) rather than a loam result (drawn as a line).
+    pub reference: bool,
+}
+
+/// The outcome of one case.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct CaseResult {
+    /// Stable case name (file names, filters).
+    pub case: String,
+    /// Title.
+    pub title: String,
+    /// The reference compared with, and where it comes from.
+    pub reference: String,
+    /// What the error measures.
+    pub metric: String,
+    /// Threshold on the error at the finest level of the quick run.
+    pub threshold: f64,
+    /// Why that threshold (literature).
+    pub threshold_reason: String,
+    /// Levels, coarse to fine.
+    pub levels: Vec<Level>,
+    /// Least-squares slope of log(error) against log(spacing).
+    pub observed_order: Option<f64>,
+    /// Error at the finest quick level ≤ threshold (and every error finite).
+    pub passed: bool,
+    /// Threads used by the physics loop.
+    pub threads: usize,
+    /// Axis labels and curves of the case's second plot, if it has one.
+    pub curves: Option<(String, String, Vec<Curve>)>,
+}
+
+impl CaseResult {
+    /// Fills `observed_order` and `passed` from the levels; `quick_levels` is the number of
+    /// levels that a quick run has (the threshold applies to the last of them).
+    pub fn finish(mut self, quick_levels: usize) -> Self {
+        self.observed_order = observed_order(&self.levels);
+        let gate = self.levels.get(quick_levels.min(self.levels.len()).saturating_sub(1));
+        self.passed = self.levels.iter().all(|l| l.error.is_finite())
+            && gate.is_some_and(|l| l.error <= self.threshold);
+        self.threads = rayon::current_num_threads();
+        self
+    }
+}
+
+/// Least-squares slope of `ln error` against `ln spacing` over the levels with positive error.
+pub fn observed_order(levels: &[Level]) -> Option<f64> {
+    let pts: Vec<(f64, f64)> = levels
+        .iter()
+        .filter(|l| l.error > 0.0 && l.error.is_finite() && l.spacing > 0.0)
+        .map(|l| (l.spacing.ln(), l.error.ln()))
+        .collect();
+    if pts.len() < 2 {
+        return None;
+    }
+    let n = pts.len() as f64;
+    let (mx, my) = (pts.iter().map(|p| p.0).sum::<f64>() / n, pts.iter().map(|p| p.1).sum::<f64>() / n);
+    let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
+    let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
+    (sxx > 0.0).then(|| sxy / sxx)
+}
+
+/// Linear interpolation of `(x, y)` samples (x increasing) at `at`; `None` outside the range.
+pub fn interpolate(x: &[f64], y: &[f64], at: f64) -> Option<f64> {
+    if x.is_empty() || at < x[0] || at > x[x.len() - 1] {
+        return None;
+    }
+    let k = x.partition_point(|&v| v < at);
+    if k == 0 {
+        return Some(y[0]);
+    }
+    let (x0, x1, y0, y1) = (x[k - 1], x[k], y[k - 1], y[k]);
+    Some(if x1 > x0 { y0 + (y1 - y0) * (at - x0) / (x1 - x0) } else { y1 })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn level(spacing: f64, error: f64) -> Level {
+        Level { label: String::new(), spacing, particles: 0, steps: 0, wall_seconds: 0.0, error, details: Default::default() }
+    }
+
+    #[test]
+    fn order_of_a_second_order_sequence_is_two() {
+        let levels: Vec<Level> = [0.1, 0.05, 0.025].iter().map(|&h| level(h, 3.0 * h * h)).collect();
+        assert!((observed_order(&levels).unwrap() - 2.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn interpolation_inside_and_outside() {
+        let (x, y) = ([0.0, 1.0, 2.0], [0.0, 10.0, 30.0]);
+        assert_eq!(interpolate(&x, &y, 1.5), Some(20.0));
+        assert_eq!(interpolate(&x, &y, 2.5), None);
+        assert_eq!(interpolate(&x, &y, 0.0), Some(0.0));
+    }
+}
