@@ -25,7 +25,11 @@ impl ParamError {
         if value.is_finite() && value > 0.0 {
             Ok(value)
         } else {
-            Err(ParamError::OutOfRange { name, value, expected: "finite and > 0" })
+            Err(ParamError::OutOfRange {
+                name,
+                value,
+                expected: "finite and > 0",
+            })
         }
     }
 
@@ -34,7 +38,11 @@ impl ParamError {
         if value.is_finite() && value >= 0.0 {
             Ok(value)
         } else {
-            Err(ParamError::OutOfRange { name, value, expected: "finite and >= 0" })
+            Err(ParamError::OutOfRange {
+                name,
+                value,
+                expected: "finite and >= 0",
+            })
         }
     }
 
@@ -49,7 +57,11 @@ impl ParamError {
         if value.is_finite() && (lo..=hi).contains(&value) {
             Ok(value)
         } else {
-            Err(ParamError::OutOfRange { name, value, expected })
+            Err(ParamError::OutOfRange {
+                name,
+                value,
+                expected,
+            })
         }
     }
 }

@@ -44,7 +44,10 @@ impl NeighborGrid {
     /// If `cell_size` is not finite and positive (a programming error: callers pass a
     /// validated support radius).
     pub fn new(cell_size: Real) -> Self {
-        assert!(cell_size.is_finite() && cell_size > 0.0, "cell size must be > 0");
+        assert!(
+            cell_size.is_finite() && cell_size > 0.0,
+            "cell size must be > 0"
+        );
         NeighborGrid {
             cell_size,
             binning_cell: cell_size,
@@ -95,10 +98,13 @@ impl NeighborGrid {
         // Cell of every particle (parallel).
         self.cell_of.resize(n, 0);
         let (origin, inv, dims) = (self.origin, 1.0 / self.binning_cell, self.dims);
-        self.cell_of.par_iter_mut().zip(positions.par_iter()).for_each(|(c, x)| {
-            let [ix, iy, iz] = cell_coords(x, &origin, inv, &dims);
-            *c = (ix + nx * (iy + ny * iz)) as u32;
-        });
+        self.cell_of
+            .par_iter_mut()
+            .zip(positions.par_iter())
+            .for_each(|(c, x)| {
+                let [ix, iy, iz] = cell_coords(x, &origin, inv, &dims);
+                *c = (ix + nx * (iy + ny * iz)) as u32;
+            });
 
         // Counting sort: histogram, exclusive prefix sum, stable scatter.
         self.cell_start.clear();
@@ -154,7 +160,12 @@ impl NeighborGrid {
     /// `|x - x_j| < radius`. `radius` must not exceed [`NeighborGrid::cell_size`].
     /// The point `x` may lie anywhere, inside the grid or not.
     #[inline]
-    pub fn for_each_neighbor<F: FnMut(u32, Vec3, Real)>(&self, x: &Vec3, radius: Real, mut visit: F) {
+    pub fn for_each_neighbor<F: FnMut(u32, Vec3, Real)>(
+        &self,
+        x: &Vec3,
+        radius: Real,
+        mut visit: F,
+    ) {
         debug_assert!(radius <= self.cell_size * (1.0 + 1e-12));
         if self.sorted_index.is_empty() {
             return;
@@ -216,7 +227,9 @@ fn cell_coords(x: &Vec3, origin: &Vec3, inv_cell: Real, dims: &[usize; 3]) -> [u
 }
 
 fn count_cells(lo: &Vec3, hi: &Vec3, cell: Real) -> f64 {
-    (0..3).map(|a| ((hi[a] - lo[a]) / cell).floor().max(0.0) + 1.0).product()
+    (0..3)
+        .map(|a| ((hi[a] - lo[a]) / cell).floor().max(0.0) + 1.0)
+        .product()
 }
 
 fn bounding_box(positions: &[Vec3]) -> (Vec3, Vec3) {
@@ -233,7 +246,11 @@ fn bounding_box(positions: &[Vec3]) -> (Vec3, Vec3) {
             |(a, b), (c, d)| (a.inf(&c), b.sup(&d)),
         );
     // No finite particle at all: an empty box at the origin.
-    if lo.iter().all(|c| c.is_finite()) { (lo, hi) } else { (Vec3::zeros(), Vec3::zeros()) }
+    if lo.iter().all(|c| c.is_finite()) {
+        (lo, hi)
+    } else {
+        (Vec3::zeros(), Vec3::zeros())
+    }
 }
 
 /// Per-axis `[q, 1-q]` quantiles of the finite positions.
@@ -241,7 +258,11 @@ fn quantile_box(positions: &[Vec3], q: f64) -> (Vec3, Vec3) {
     let mut lo = Vec3::zeros();
     let mut hi = Vec3::zeros();
     for a in 0..3 {
-        let mut c: Vec<Real> = positions.iter().map(|x| x[a]).filter(|c| c.is_finite()).collect();
+        let mut c: Vec<Real> = positions
+            .iter()
+            .map(|x| x[a])
+            .filter(|c| c.is_finite())
+            .collect();
         if c.is_empty() {
             continue;
         }
@@ -274,13 +295,17 @@ mod tests {
     use proptest::prelude::*;
 
     fn brute(points: &[Vec3], x: &Vec3, r: Real) -> Vec<u32> {
-        (0..points.len() as u32).filter(|&j| (x - points[j as usize]).norm_squared() < r * r).collect()
+        (0..points.len() as u32)
+            .filter(|&j| (x - points[j as usize]).norm_squared() < r * r)
+            .collect()
     }
 
     fn arb_points() -> impl Strategy<Value = Vec<Vec3>> {
-        let near = (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64).prop_map(|(a, b, c)| Vec3::new(a, b, c));
+        let near =
+            (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64).prop_map(|(a, b, c)| Vec3::new(a, b, c));
         // A few far-away particles force the quantile domain and clamping.
-        let far = (-1e4..1e4f64, -1e4..1e4f64, -1e4..1e4f64).prop_map(|(a, b, c)| Vec3::new(a, b, c));
+        let far =
+            (-1e4..1e4f64, -1e4..1e4f64, -1e4..1e4f64).prop_map(|(a, b, c)| Vec3::new(a, b, c));
         proptest::collection::vec(prop_oneof![9 => near, 1 => far], 0..300)
     }
 
@@ -310,7 +335,13 @@ mod tests {
     fn far_cluster_is_found_after_clamping() {
         // 2000 particles in a unit box, plus a pair 1 km away: the pair must still see each other.
         let mut points: Vec<Vec3> = (0..2000)
-            .map(|i| Vec3::new((i % 13) as f64 * 0.07, (i % 17) as f64 * 0.05, (i % 19) as f64 * 0.04))
+            .map(|i| {
+                Vec3::new(
+                    (i % 13) as f64 * 0.07,
+                    (i % 17) as f64 * 0.05,
+                    (i % 19) as f64 * 0.04,
+                )
+            })
             .collect();
         points.push(Vec3::new(1000.0, 0.0, 0.0));
         points.push(Vec3::new(1000.05, 0.0, 0.0));
@@ -330,7 +361,11 @@ mod tests {
 
     #[test]
     fn non_finite_positions_do_not_panic() {
-        let points = vec![Vec3::new(f64::NAN, 0.0, 0.0), Vec3::new(0.0, 0.0, 0.0), Vec3::new(f64::INFINITY, 1.0, 0.0)];
+        let points = vec![
+            Vec3::new(f64::NAN, 0.0, 0.0),
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(f64::INFINITY, 1.0, 0.0),
+        ];
         let mut grid = NeighborGrid::new(0.1);
         grid.rebuild(&points);
         assert_eq!(grid.neighbors_within(&Vec3::zeros(), 0.1), vec![1]);

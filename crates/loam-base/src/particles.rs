@@ -115,7 +115,10 @@ impl BoundarySet {
     /// Boundary particles at the given positions; volumes are computed by the solver.
     pub fn new(position: Vec<Vec3>) -> Self {
         let n = position.len();
-        BoundarySet { position, volume: vec![0.0; n] }
+        BoundarySet {
+            position,
+            volume: vec![0.0; n],
+        }
     }
 
     /// Number of boundary particles.

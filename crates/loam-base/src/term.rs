@@ -26,7 +26,11 @@ pub struct Needs {
 
 impl Needs {
     /// Nothing to prepare.
-    pub const NONE: Needs = Needs { water_neighbors: false, boundary_neighbors: false, fluid_density: false };
+    pub const NONE: Needs = Needs {
+        water_neighbors: false,
+        boundary_neighbors: false,
+        fluid_density: false,
+    };
 
     /// What either `self` or `other` needs.
     pub fn union(self, other: Needs) -> Needs {
@@ -81,7 +85,13 @@ pub struct StepContext<'a> {
 impl<'a> StepContext<'a> {
     /// A context with no prepared input.
     pub fn new(state: &'a State, gravity: Vec3) -> Self {
-        StepContext { state, gravity, water_grid: None, boundary_grid: None, fluid: None }
+        StepContext {
+            state,
+            gravity,
+            water_grid: None,
+            boundary_grid: None,
+            fluid: None,
+        }
     }
 
     /// Adds the water neighbour grid.
@@ -104,17 +114,20 @@ impl<'a> StepContext<'a> {
 
     /// The water neighbour grid, or an error if no active term declared it.
     pub fn water_grid(&self) -> Result<&'a NeighborGrid, TermError> {
-        self.water_grid.ok_or(TermError::MissingInput("water neighbour grid"))
+        self.water_grid
+            .ok_or(TermError::MissingInput("water neighbour grid"))
     }
 
     /// The boundary neighbour grid, or an error if no active term declared it.
     pub fn boundary_grid(&self) -> Result<&'a NeighborGrid, TermError> {
-        self.boundary_grid.ok_or(TermError::MissingInput("boundary neighbour grid"))
+        self.boundary_grid
+            .ok_or(TermError::MissingInput("boundary neighbour grid"))
     }
 
     /// Density and pressure of the water, or an error if no active term declared it.
     pub fn fluid_fields(&self) -> Result<&'a FluidFields, TermError> {
-        self.fluid.ok_or(TermError::MissingInput("fluid density and pressure"))
+        self.fluid
+            .ok_or(TermError::MissingInput("fluid density and pressure"))
     }
 }
 
@@ -140,7 +153,13 @@ pub trait Term: Send + Sync {
 
     /// Pushes the time-step bounds this term imposes now. `forces` are the total forces of
     /// this step (all terms), for force-based criteria.
-    fn time_step_bounds(&self, _ctx: &StepContext<'_>, _forces: &Forces, _out: &mut Vec<TimeStepBound>) {}
+    fn time_step_bounds(
+        &self,
+        _ctx: &StepContext<'_>,
+        _forces: &Forces,
+        _out: &mut Vec<TimeStepBound>,
+    ) {
+    }
 
     /// The particles of `group` were reordered: `new[i] = old[permutation[i]]`. Terms that keep
     /// per-particle history override this.

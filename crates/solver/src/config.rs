@@ -34,7 +34,10 @@ impl TermConfig {
     pub fn build(&self, water: Option<&Water>) -> Result<Box<dyn Term>, ParamError> {
         let need_water = || {
             water.ok_or_else(|| {
-                ParamError::Inconsistent(format!("term `{}` acts on water, but the scene defines no water material", self.id()))
+                ParamError::Inconsistent(format!(
+                    "term `{}` acts on water, but the scene defines no water material",
+                    self.id()
+                ))
             })
         };
         Ok(match self {
@@ -95,7 +98,10 @@ impl SolverSettings {
     /// Checks the settings.
     pub fn validate(&self) -> Result<(), ParamError> {
         if !self.gravity.iter().all(|g| g.is_finite()) {
-            return Err(ParamError::Inconsistent(format!("`gravity` must be finite, got {:?}", self.gravity)));
+            return Err(ParamError::Inconsistent(format!(
+                "`gravity` must be finite, got {:?}",
+                self.gravity
+            )));
         }
         ParamError::positive("max_dt", self.max_dt)?;
         ParamError::positive("min_dt", self.min_dt)?;
@@ -133,22 +139,38 @@ mod tests {
 
     #[test]
     fn unknown_term_ids_list_the_valid_ones() {
-        let e = serde_json::from_str::<TermConfig>(r#"{"kind":"sph.wcsp"}"#).unwrap_err().to_string();
-        assert!(e.contains("sph.wcsph") && e.contains("sph.akinci_boundary"), "{e}");
+        let e = serde_json::from_str::<TermConfig>(r#"{"kind":"sph.wcsp"}"#)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("sph.wcsph") && e.contains("sph.akinci_boundary"),
+            "{e}"
+        );
     }
 
     #[test]
     fn misspelt_term_parameters_are_rejected() {
-        let e = serde_json::from_str::<TermConfig>(r#"{"kind":"sph.wcsph","viscosty":0.1}"#).unwrap_err().to_string();
+        let e = serde_json::from_str::<TermConfig>(r#"{"kind":"sph.wcsph","viscosty":0.1}"#)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("viscosty"), "{e}");
-        let e = serde_json::from_str::<TermConfig>(r#"{"kind":"sph.akinci_boundary","fricton":0.1}"#).unwrap_err().to_string();
+        let e =
+            serde_json::from_str::<TermConfig>(r#"{"kind":"sph.akinci_boundary","fricton":0.1}"#)
+                .unwrap_err()
+                .to_string();
         assert!(e.contains("fricton"), "{e}");
     }
 
     #[test]
     fn ids_round_trip() {
-        let all = [TermConfig::Wcsph(WcsphParams::default()), TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 })];
-        assert_eq!(all.iter().map(|t| t.id()).collect::<Vec<_>>(), TermConfig::IDS);
+        let all = [
+            TermConfig::Wcsph(WcsphParams::default()),
+            TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 }),
+        ];
+        assert_eq!(
+            all.iter().map(|t| t.id()).collect::<Vec<_>>(),
+            TermConfig::IDS
+        );
         for t in all {
             let s = serde_json::to_string(&t).unwrap();
             assert!(s.contains(t.id()));
@@ -158,7 +180,11 @@ mod tests {
 
     #[test]
     fn water_terms_without_water_are_an_error() {
-        let e = TermConfig::Wcsph(WcsphParams::default()).build(None).err().unwrap().to_string();
+        let e = TermConfig::Wcsph(WcsphParams::default())
+            .build(None)
+            .err()
+            .unwrap()
+            .to_string();
         assert!(e.contains("no water material"), "{e}");
     }
 }

@@ -11,7 +11,9 @@ pub fn fill_box(lo: Vec3, hi: Vec3, spacing: Real) -> Vec<Vec3> {
     for k in 0..n[2] {
         for j in 0..n[1] {
             for i in 0..n[0] {
-                out.push(lo + Vec3::new(i as Real + 0.5, j as Real + 0.5, k as Real + 0.5) * spacing);
+                out.push(
+                    lo + Vec3::new(i as Real + 0.5, j as Real + 0.5, k as Real + 0.5) * spacing,
+                );
             }
         }
     }
@@ -44,7 +46,14 @@ pub struct WallSampling {
 impl WallSampling {
     /// One regular layer at the fluid `spacing`, half a spacing behind the walls, open top.
     pub fn open_tank(spacing: Real) -> Self {
-        WallSampling { spacing, layers: 1, open_top: true, jitter: 0.0, seed: 1, offset: 0.5 * spacing }
+        WallSampling {
+            spacing,
+            layers: 1,
+            open_top: true,
+            jitter: 0.0,
+            seed: 1,
+            offset: 0.5 * spacing,
+        }
     }
 }
 
@@ -53,7 +62,16 @@ impl WallSampling {
 /// end below `hi.z`.
 pub fn box_walls(lo: Vec3, hi: Vec3, sampling: WallSampling) -> Vec<Vec3> {
     let lo = lo - Vec3::repeat(sampling.offset);
-    let hi = hi + Vec3::new(sampling.offset, sampling.offset, if sampling.open_top { 0.0 } else { sampling.offset });
+    let hi = hi
+        + Vec3::new(
+            sampling.offset,
+            sampling.offset,
+            if sampling.open_top {
+                0.0
+            } else {
+                sampling.offset
+            },
+        );
     let n = [0, 1, 2].map(|a| (((hi[a] - lo[a]) / sampling.spacing).round() as i64).max(1));
     let step = [0, 1, 2].map(|a| (hi[a] - lo[a]) / n[a] as Real);
     let extra = sampling.layers.max(1) as i64 - 1;
@@ -120,11 +138,22 @@ mod tests {
 
     #[test]
     fn walls_cover_the_faces_without_duplicates() {
-        let s = WallSampling { open_top: false, offset: 0.0, ..WallSampling::open_tank(0.1) };
+        let s = WallSampling {
+            open_top: false,
+            offset: 0.0,
+            ..WallSampling::open_tank(0.1)
+        };
         let w = box_walls(Vec3::zeros(), Vec3::repeat(1.0), s);
         // 11³ lattice minus 9³ interior points
         assert_eq!(w.len(), 11 * 11 * 11 - 9 * 9 * 9);
-        let open = box_walls(Vec3::zeros(), Vec3::repeat(1.0), WallSampling { offset: 0.0, ..WallSampling::open_tank(0.1) });
+        let open = box_walls(
+            Vec3::zeros(),
+            Vec3::repeat(1.0),
+            WallSampling {
+                offset: 0.0,
+                ..WallSampling::open_tank(0.1)
+            },
+        );
         assert_eq!(open.len(), 11 * 11 * 11 - 9 * 9 * 9 - 11 * 11);
         assert!(open.iter().all(|x| x.z < 1.0 - 1e-9));
     }

@@ -4,7 +4,10 @@ use crate::config::{BoundViolation, SolverConfig, SolverSettings};
 use crate::error::SolverError;
 use crate::stats::RunStats;
 use loam_base::term::FluidFields;
-use loam_base::{Forces, Group, NeighborGrid, ParticleSet, Real, State, StepContext, Term, TimeStepBound, Vec3, term::Needs};
+use loam_base::{
+    Forces, Group, NeighborGrid, ParticleSet, Real, State, StepContext, Term, TimeStepBound, Vec3,
+    term::Needs,
+};
 use rayon::prelude::*;
 use sph_core::Water;
 use std::time::Instant;
@@ -36,7 +39,10 @@ pub struct Solver {
 
 impl std::fmt::Debug for Solver {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Solver").field("terms", &self.term_ids()).field("needs", &self.needs).finish_non_exhaustive()
+        f.debug_struct("Solver")
+            .field("terms", &self.term_ids())
+            .field("needs", &self.needs)
+            .finish_non_exhaustive()
     }
 }
 
@@ -51,7 +57,10 @@ impl Solver {
         let mut needs = Needs::NONE;
         for (k, t) in config.terms.iter().enumerate() {
             if config.terms[..k].iter().any(|u| u.id() == t.id()) {
-                return Err(SolverError::State(format!("term `{}` is listed twice", t.id())));
+                return Err(SolverError::State(format!(
+                    "term `{}` is listed twice",
+                    t.id()
+                )));
             }
             let term = t.build(water.as_ref())?;
             needs = needs.union(term.needs());
@@ -64,7 +73,8 @@ impl Solver {
             let mut grid = NeighborGrid::new(support);
             grid.rebuild(&state.boundary.position);
             let kernel = water.expect("boundary terms are water terms").kernel;
-            state.boundary.volume = sph_core::akinci::boundary_volumes(&kernel, &state.boundary.position, &grid);
+            state.boundary.volume =
+                sph_core::akinci::boundary_volumes(&kernel, &state.boundary.position, &grid);
             Some(grid)
         } else {
             None
@@ -123,9 +133,32 @@ impl Solver {
     pub fn heap_bytes(&self) -> usize {
         let v = std::mem::size_of::<Vec3>();
         self.water_grid.heap_bytes()
-            + self.boundary_grid.as_ref().map_or(0, NeighborGrid::heap_bytes)
+            + self
+                .boundary_grid
+                .as_ref()
+                .map_or(0, NeighborGrid::heap_bytes)
             + (self.fields.density.capacity() + self.fields.pressure.capacity()) * 8
             + (self.forces.water.capacity() + self.forces.soil.capacity()) * v
+    }
+
+    /// Recomputes the neighbour grid and the water density and pressure for the current state
+    /// (when a term needs them), e.g. to write the initial frame. Stepping does this itself.
+    pub fn refresh_fluid_fields(&mut self, state: &State) {
+        if self.needs.fluid_density {
+            self.water_grid.rebuild(&state.water.position);
+            let water = self
+                .water
+                .as_ref()
+                .expect("density is only needed by water terms");
+            let boundary = self.boundary_grid.as_ref().map(|g| (&state.boundary, g));
+            sph_core::density::update_fluid_fields(
+                water,
+                &state.water,
+                &self.water_grid,
+                boundary,
+                &mut self.fields,
+            );
+        }
     }
 
     /// Advances until `state.time` reaches `t_end` (the last step is shortened to land on it).
@@ -141,13 +174,21 @@ impl Solver {
         self.step_limited(state, None)
     }
 
-    fn step_limited(&mut self, state: &mut State, remaining: Option<Real>) -> Result<StepReport, SolverError> {
+    fn step_limited(
+        &mut self,
+        state: &mut State,
+        remaining: Option<Real>,
+    ) -> Result<StepReport, SolverError> {
         let needs = self.needs;
 
         // Stage 0 — locality: every few steps, reorder the water along a Morton curve so that
         // neighbours are close in memory (Green 2010 §4). Terms with history are told.
         let interval = self.settings.reorder_interval as u64;
-        if needs.water_neighbors && interval > 0 && state.step % interval == 0 && state.water.len() > 1 {
+        if needs.water_neighbors
+            && interval > 0
+            && state.step % interval == 0
+            && state.water.len() > 1
+        {
             let t = Instant::now();
             self.water_grid.rebuild(&state.water.position);
             let permutation = self.water_grid.morton_permutation(&state.water.position);
@@ -169,22 +210,54 @@ impl Solver {
         // pressure (Becker & Teschner 2007 eq. 7).
         if needs.fluid_density {
             let t = Instant::now();
-            let water = self.water.as_ref().expect("density is only needed by water terms");
+            let water = self
+                .water
+                .as_ref()
+                .expect("density is only needed by water terms");
             let boundary = self.boundary_grid.as_ref().map(|g| (&state.boundary, g));
-            sph_core::density::update_fluid_fields(water, &state.water, &self.water_grid, boundary, &mut self.fields);
+            sph_core::density::update_fluid_fields(
+                water,
+                &state.water,
+                &self.water_grid,
+                boundary,
+                &mut self.fields,
+            );
             self.stats.add_stage("density", t.elapsed());
-            if let Some(i) = self.fields.density.par_iter().position_first(|d| !d.is_finite()) {
-                return Err(non_finite(state, Group::Water, i, "density", self.fields.density[i], "sph.density"));
+            if let Some(i) = self
+                .fields
+                .density
+                .par_iter()
+                .position_first(|d| !d.is_finite())
+            {
+                return Err(non_finite(
+                    state,
+                    Group::Water,
+                    i,
+                    "density",
+                    self.fields.density[i],
+                    "sph.density",
+                ));
             }
         }
 
         // Stage 3 — forces: every active term adds its force, in scene order.
         let t_forces = Instant::now();
-        let ctx = make_context(state, self.needs, self.settings.gravity(), &self.water_grid, self.boundary_grid.as_ref(), &self.fields);
+        let ctx = make_context(
+            state,
+            self.needs,
+            self.settings.gravity(),
+            &self.water_grid,
+            self.boundary_grid.as_ref(),
+            &self.fields,
+        );
         self.forces.reset(state);
         for term in &self.terms {
             let t = Instant::now();
-            term.accumulate(&ctx, &mut self.forces).map_err(|source| SolverError::Term { id: term.id(), source })?;
+            term.accumulate(&ctx, &mut self.forces)
+                .map_err(|source| SolverError::Term {
+                    id: term.id(),
+                    source,
+                })?;
             self.stats.add_term(term.id(), t.elapsed());
         }
         self.stats.add_stage("forces", t_forces.elapsed());
@@ -229,8 +302,16 @@ impl Solver {
         {
             (dt, active) = (rem, "end_of_interval");
         }
-        if self.settings.fixed_dt.is_none() && dt < self.settings.min_dt && active != "end_of_interval" {
-            return Err(SolverError::TimeStepCollapsed { step: state.step, time: state.time, dt, bound: active });
+        if self.settings.fixed_dt.is_none()
+            && dt < self.settings.min_dt
+            && active != "end_of_interval"
+        {
+            return Err(SolverError::TimeStepCollapsed {
+                step: state.step,
+                time: state.time,
+                dt,
+                bound: active,
+            });
         }
         self.stats.add_stage("time_step", t.elapsed());
 
@@ -246,9 +327,12 @@ impl Solver {
         state.step += 1;
         self.stats.add_stage("integrate", t.elapsed());
         self.stats.record_dt(dt, active);
-        Ok(StepReport { dt, active_bound: active, stability_limit })
+        Ok(StepReport {
+            dt,
+            active_bound: active,
+            stability_limit,
+        })
     }
-
 }
 
 /// What the terms may read this step: only the inputs that were prepared.
@@ -275,25 +359,43 @@ fn make_context<'a>(
 
 /// Finds a non-finite force and names the term that produced it (recomputing each term
 /// alone, only on this failure path).
-fn check_forces(terms: &[Box<dyn Term>], all: &Forces, ctx: &StepContext<'_>) -> Result<(), SolverError> {
-        let bad = |f: &[Vec3]| f.par_iter().position_first(|v| !v.iter().all(|c| c.is_finite()));
-        for (group, forces) in [(Group::Water, &all.water), (Group::Soil, &all.soil)] {
-            let Some(i) = bad(forces) else { continue };
-            let mut culprit = "sum of the terms";
-            let mut scratch = Forces::default();
-            for term in terms {
-                scratch.reset(ctx.state);
-                if term.accumulate(ctx, &mut scratch).is_ok() {
-                    let f = if group == Group::Water { &scratch.water } else { &scratch.soil };
-                    if !f[i].iter().all(|c| c.is_finite()) {
-                        culprit = term.id();
-                        break;
-                    }
+fn check_forces(
+    terms: &[Box<dyn Term>],
+    all: &Forces,
+    ctx: &StepContext<'_>,
+) -> Result<(), SolverError> {
+    let bad = |f: &[Vec3]| {
+        f.par_iter()
+            .position_first(|v| !v.iter().all(|c| c.is_finite()))
+    };
+    for (group, forces) in [(Group::Water, &all.water), (Group::Soil, &all.soil)] {
+        let Some(i) = bad(forces) else { continue };
+        let mut culprit = "sum of the terms";
+        let mut scratch = Forces::default();
+        for term in terms {
+            scratch.reset(ctx.state);
+            if term.accumulate(ctx, &mut scratch).is_ok() {
+                let f = if group == Group::Water {
+                    &scratch.water
+                } else {
+                    &scratch.soil
+                };
+                if !f[i].iter().all(|c| c.is_finite()) {
+                    culprit = term.id();
+                    break;
                 }
             }
-            return Err(non_finite(ctx.state, group, i, "force", format!("{:?}", forces[i].as_slice()), culprit));
         }
-        Ok(())
+        return Err(non_finite(
+            ctx.state,
+            group,
+            i,
+            "force",
+            format!("{:?}", forces[i].as_slice()),
+            culprit,
+        ));
+    }
+    Ok(())
 }
 
 fn non_finite(
@@ -304,7 +406,11 @@ fn non_finite(
     value: impl std::fmt::Display,
     term: &'static str,
 ) -> SolverError {
-    let set = if group == Group::Water { &state.water } else { &state.soil };
+    let set = if group == Group::Water {
+        &state.water
+    } else {
+        &state.soil
+    };
     SolverError::NonFinite {
         step: state.step,
         time: state.time,
@@ -325,7 +431,14 @@ fn new_velocity(p: &ParticleSet, f: &[Vec3], i: usize, g: Vec3, dt: Real) -> Vec
     p.velocity[i] + (f[i] / p.mass[i] + g) * dt
 }
 
-fn check_integration(state: &State, p: &ParticleSet, f: &[Vec3], group: Group, g: Vec3, dt: Real) -> Result<(), SolverError> {
+fn check_integration(
+    state: &State,
+    p: &ParticleSet,
+    f: &[Vec3],
+    group: Group,
+    g: Vec3,
+    dt: Real,
+) -> Result<(), SolverError> {
     let bad = (0..p.len()).into_par_iter().find_first(|&i| {
         let v = new_velocity(p, f, i, g, dt);
         !(finite(&v) && finite(&(p.position[i] + v * dt)))
@@ -334,37 +447,61 @@ fn check_integration(state: &State, p: &ParticleSet, f: &[Vec3], group: Group, g
         None => Ok(()),
         Some(i) => {
             let v = new_velocity(p, f, i, g, dt);
-            let (quantity, value) = if finite(&v) { ("position", p.position[i] + v * dt) } else { ("velocity", v) };
-            Err(non_finite(state, group, i, quantity, format!("{:?}", value.as_slice()), "integrate"))
+            let (quantity, value) = if finite(&v) {
+                ("position", p.position[i] + v * dt)
+            } else {
+                ("velocity", v)
+            };
+            Err(non_finite(
+                state,
+                group,
+                i,
+                quantity,
+                format!("{:?}", value.as_slice()),
+                "integrate",
+            ))
         }
     }
 }
 
 fn integrate(p: &mut ParticleSet, f: &[Vec3], g: Vec3, dt: Real) {
     let masses = &p.mass;
-    p.velocity.par_iter_mut().zip(p.position.par_iter_mut()).enumerate().for_each(|(i, (v, x))| {
-        *v += (f[i] / masses[i] + g) * dt;
-        *x += *v * dt;
-    });
+    p.velocity
+        .par_iter_mut()
+        .zip(p.position.par_iter_mut())
+        .enumerate()
+        .for_each(|(i, (v, x))| {
+            *v += (f[i] / masses[i] + g) * dt;
+            *x += *v * dt;
+        });
 }
 
 fn validate_state(state: &State) -> Result<(), SolverError> {
     for (name, set) in [("water", &state.water), ("soil", &state.soil)] {
         if !set.is_consistent() {
-            return Err(SolverError::State(format!("the {name} arrays have different lengths")));
+            return Err(SolverError::State(format!(
+                "the {name} arrays have different lengths"
+            )));
         }
         for i in 0..set.len() {
             let id = set.id[i];
             if !finite(&set.position[i]) || !finite(&set.velocity[i]) {
-                return Err(SolverError::State(format!("{name} particle {id} has a non-finite position or velocity")));
+                return Err(SolverError::State(format!(
+                    "{name} particle {id} has a non-finite position or velocity"
+                )));
             }
             if !(set.mass[i].is_finite() && set.mass[i] > 0.0) {
-                return Err(SolverError::State(format!("{name} particle {id} has mass {} (must be > 0)", set.mass[i])));
+                return Err(SolverError::State(format!(
+                    "{name} particle {id} has mass {} (must be > 0)",
+                    set.mass[i]
+                )));
             }
         }
     }
     if let Some(b) = state.boundary.position.iter().position(|x| !finite(x)) {
-        return Err(SolverError::State(format!("boundary particle {b} has a non-finite position")));
+        return Err(SolverError::State(format!(
+            "boundary particle {b} has a non-finite position"
+        )));
     }
     Ok(())
 }

@@ -27,7 +27,11 @@ pub struct RunStats {
 impl RunStats {
     /// Mean step, s.
     pub fn dt_mean(&self) -> f64 {
-        if self.steps == 0 { 0.0 } else { self.dt_sum / self.steps as f64 }
+        if self.steps == 0 {
+            0.0
+        } else {
+            self.dt_sum / self.steps as f64
+        }
     }
 
     pub(crate) fn record_dt(&mut self, dt: f64, bound: &str) {
@@ -40,7 +44,10 @@ impl RunStats {
         }
         self.steps += 1;
         self.dt_sum += dt;
-        *self.active_bound_counts.entry(bound.to_owned()).or_default() += 1;
+        *self
+            .active_bound_counts
+            .entry(bound.to_owned())
+            .or_default() += 1;
     }
 
     pub(crate) fn add_stage(&mut self, stage: &str, d: Duration) {

@@ -23,7 +23,11 @@ impl CubicSpline {
     /// Kernel with support radius `support_radius` (m, > 0).
     pub fn new(support_radius: Real) -> Self {
         let normalisation = 8.0 / (std::f64::consts::PI * support_radius.powi(3));
-        CubicSpline { support_radius, normalisation, value_at_zero: normalisation }
+        CubicSpline {
+            support_radius,
+            normalisation,
+            value_at_zero: normalisation,
+        }
     }
 
     /// Kernel for particles of radius `particle_radius` (m): support radius `4 r_p` (paper §4.4).
@@ -112,10 +116,18 @@ mod tests {
         // W(0) R³ = 8/π.
         for &support in &[0.01, 0.1, 4.0] {
             let k = CubicSpline::new(support);
-            assert_relative_eq!(radial_integral(&k, |r| k.value(r)), 1.0, max_relative = 1e-9);
+            assert_relative_eq!(
+                radial_integral(&k, |r| k.value(r)),
+                1.0,
+                max_relative = 1e-9
+            );
             let m2 = radial_integral(&k, |r| r * r * k.value(r)) / (3.0 * support * support);
             assert_relative_eq!(m2, 3.0 / 40.0, max_relative = 1e-9);
-            assert_relative_eq!(k.value_at_zero() * support.powi(3), 8.0 / std::f64::consts::PI, max_relative = 1e-12);
+            assert_relative_eq!(
+                k.value_at_zero() * support.powi(3),
+                8.0 / std::f64::consts::PI,
+                max_relative = 1e-12
+            );
         }
     }
 
@@ -152,8 +164,16 @@ mod tests {
     #[test]
     fn continuous_at_the_half_support() {
         let k = CubicSpline::new(1.0);
-        assert_relative_eq!(k.value(0.5 - 1e-12), k.value(0.5 + 1e-12), max_relative = 1e-9);
-        assert_relative_eq!(k.derivative(0.5 - 1e-12), k.derivative(0.5 + 1e-12), max_relative = 1e-9);
+        assert_relative_eq!(
+            k.value(0.5 - 1e-12),
+            k.value(0.5 + 1e-12),
+            max_relative = 1e-9
+        );
+        assert_relative_eq!(
+            k.derivative(0.5 - 1e-12),
+            k.derivative(0.5 + 1e-12),
+            max_relative = 1e-9
+        );
         assert_eq!(k.gradient(&Vec3::zeros(), 0.0), Vec3::zeros());
     }
 }

@@ -10,18 +10,31 @@
 use loam_base::Real;
 
 /// Eq. 19 first term with the flow speed: `λ_o r / (c + v_max)`, s.
-pub fn sound_bound(cfl_number: Real, particle_radius: Real, speed_of_sound: Real, max_speed: Real) -> Real {
+pub fn sound_bound(
+    cfl_number: Real,
+    particle_radius: Real,
+    speed_of_sound: Real,
+    max_speed: Real,
+) -> Real {
     cfl_number * particle_radius / (speed_of_sound + max_speed)
 }
 
 /// Eq. 19 second term: `λ_f √(r / |a|_max)`, s (infinite when no particle accelerates).
 pub fn force_bound(force_number: Real, particle_radius: Real, max_acceleration: Real) -> Real {
-    if max_acceleration > 0.0 { force_number * (particle_radius / max_acceleration).sqrt() } else { Real::INFINITY }
+    if max_acceleration > 0.0 {
+        force_number * (particle_radius / max_acceleration).sqrt()
+    } else {
+        Real::INFINITY
+    }
 }
 
 /// Viscous diffusion bound `0.125 ℓ² / ν`, s (infinite for `ν = 0`).
 pub fn viscous_bound(smoothing_length: Real, kinematic_viscosity: Real) -> Real {
-    if kinematic_viscosity > 0.0 { 0.125 * smoothing_length * smoothing_length / kinematic_viscosity } else { Real::INFINITY }
+    if kinematic_viscosity > 0.0 {
+        0.125 * smoothing_length * smoothing_length / kinematic_viscosity
+    } else {
+        Real::INFINITY
+    }
 }
 
 #[cfg(test)]

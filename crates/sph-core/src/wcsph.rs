@@ -10,7 +10,8 @@
 use crate::params::Water;
 use crate::{time_step, viscosity};
 use loam_base::{
-    Forces, ParamError, Real, StepContext, Term, TermError, TermId, TimeStepBound, Vec3, term::Needs,
+    Forces, ParamError, Real, StepContext, Term, TermError, TermId, TimeStepBound, Vec3,
+    term::Needs,
 };
 use rayon::prelude::*;
 
@@ -41,7 +42,11 @@ fn default_force_number() -> Real {
 
 impl Default for WcsphParams {
     fn default() -> Self {
-        WcsphParams { viscosity: default_alpha(), cfl_number: default_cfl(), force_number: default_force_number() }
+        WcsphParams {
+            viscosity: default_alpha(),
+            cfl_number: default_cfl(),
+            force_number: default_force_number(),
+        }
     }
 }
 
@@ -51,8 +56,20 @@ impl WcsphParams {
         Ok(Wcsph {
             water: *water,
             alpha: ParamError::non_negative("viscosity", self.viscosity)?,
-            cfl_number: ParamError::in_range("cfl_number", self.cfl_number, 1e-6, 1.0, "in (0, 1]")?,
-            force_number: ParamError::in_range("force_number", self.force_number, 1e-6, 1.0, "in (0, 1]")?,
+            cfl_number: ParamError::in_range(
+                "cfl_number",
+                self.cfl_number,
+                1e-6,
+                1.0,
+                "in (0, 1]",
+            )?,
+            force_number: ParamError::in_range(
+                "force_number",
+                self.force_number,
+                1e-6,
+                1.0,
+                "in (0, 1]",
+            )?,
         })
     }
 }
@@ -82,7 +99,11 @@ impl Term for Wcsph {
     }
 
     fn needs(&self) -> Needs {
-        Needs { water_neighbors: true, fluid_density: true, ..Needs::NONE }
+        Needs {
+            water_neighbors: true,
+            fluid_density: true,
+            ..Needs::NONE
+        }
     }
 
     fn accumulate(&self, ctx: &StepContext<'_>, forces: &mut Forces) -> Result<(), TermError> {
@@ -116,7 +137,12 @@ impl Term for Wcsph {
         Ok(())
     }
 
-    fn time_step_bounds(&self, ctx: &StepContext<'_>, forces: &Forces, out: &mut Vec<TimeStepBound>) {
+    fn time_step_bounds(
+        &self,
+        ctx: &StepContext<'_>,
+        forces: &Forces,
+        out: &mut Vec<TimeStepBound>,
+    ) {
         let water = &ctx.state.water;
         let (max_speed2, max_accel2) = water
             .velocity
@@ -136,6 +162,9 @@ impl Term for Wcsph {
         });
         let ell = self.water.kernel.smoothing_length();
         let nu = viscosity::effective_kinematic_viscosity(self.alpha, ell, c);
-        out.push(TimeStepBound { name: "sph.viscous", max_dt: time_step::viscous_bound(ell, nu) });
+        out.push(TimeStepBound {
+            name: "sph.viscous",
+            max_dt: time_step::viscous_bound(ell, nu),
+        });
     }
 }

@@ -27,7 +27,10 @@ pub fn run(name: &str, mode: Mode) -> Result<CaseResult> {
         "dam_break_2d_martin_moyce" => dam_break_front(mode, FrontCase::MartinMoyce),
         "dam_break_2d_koshizuka_oka" => dam_break_front(mode, FrontCase::KoshizukaOka),
         "dam_break_3d_lobovsky" => lobovsky(mode),
-        other => anyhow::bail!("unknown validation case `{other}`; cases: {}", CASES.join(", ")),
+        other => anyhow::bail!(
+            "unknown validation case `{other}`; cases: {}",
+            CASES.join(", ")
+        ),
     }
 }
 
@@ -58,7 +61,10 @@ fn simulate(
 }
 
 fn details(pairs: &[(&str, f64)]) -> serde_json::Map<String, serde_json::Value> {
-    pairs.iter().map(|(k, v)| ((*k).to_owned(), serde_json::json!(v))).collect()
+    pairs
+        .iter()
+        .map(|(k, v)| ((*k).to_owned(), serde_json::json!(v)))
+        .collect()
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -96,7 +102,12 @@ fn kernel_moments(mode: Mode) -> CaseResult {
             steps: 0,
             wall_seconds: t.elapsed().as_secs_f64(),
             error: e0.max(e2),
-            details: details(&[("integral_W", m0), ("integral_x2_W_over_R2", m2), ("rel_error_W", e0), ("rel_error_x2W", e2)]),
+            details: details(&[
+                ("integral_W", m0),
+                ("integral_x2_W_over_R2", m2),
+                ("rel_error_W", e0),
+                ("rel_error_x2W", e2),
+            ]),
         });
     }
     CaseResult {
@@ -127,7 +138,12 @@ fn hydrostatic(mode: Mode, irregular: bool) -> Result<CaseResult> {
     for n in levels(mode, &[8.0, 12.0, 16.0], &[24.0, 32.0]) {
         let spacing = depth / n;
         let walls = if irregular {
-            WallSampling { spacing: 0.63 * spacing, jitter: 0.3, seed: 7, ..WallSampling::open_tank(spacing) }
+            WallSampling {
+                spacing: 0.63 * spacing,
+                jitter: 0.3,
+                seed: 7,
+                ..WallSampling::open_tank(spacing)
+            }
         } else {
             WallSampling::open_tank(spacing)
         };
@@ -154,11 +170,15 @@ fn hydrostatic(mode: Mode, irregular: bool) -> Result<CaseResult> {
         // (reported too) keeps.
         let m = ((depth - 2.0 * support) / spacing).floor() as usize;
         let probes: Vec<Vec3> = (0..m * m * m)
-            .map(|k| Vec3::new((k % m) as f64, ((k / m) % m) as f64, (k / (m * m)) as f64) * spacing + Vec3::repeat(support + 0.5 * spacing))
+            .map(|k| {
+                Vec3::new((k % m) as f64, ((k / m) % m) as f64, (k / (m * m)) as f64) * spacing
+                    + Vec3::repeat(support + 0.5 * spacing)
+            })
             .collect();
         let n_water = state.water.len();
         let mut probe_sum = vec![0.0; probes.len()];
-        let (mut p_sum, mut z_sum, mut samples, mut escaped) = (vec![0.0; n_water], vec![0.0; n_water], 0usize, 0usize);
+        let (mut p_sum, mut z_sum, mut samples, mut escaped) =
+            (vec![0.0; n_water], vec![0.0; n_water], 0usize, 0usize);
         let mut grid = loam_base::NeighborGrid::new(kernel.support_radius());
         let (steps, wall) = simulate(&mut solver, &mut state, t_end, 0.0025, |s, solver| {
             if s.time < t_window - 1e-9 {
@@ -175,17 +195,28 @@ fn hydrostatic(mode: Mode, irregular: bool) -> Result<CaseResult> {
                 *sum += shepard(&grid, p, &kernel, x);
             }
             samples += 1;
-            escaped = escaped.max(s.water.position.iter().filter(|x| x.x < 0.0 || x.y < 0.0 || x.z < 0.0 || x.x > depth || x.y > depth).count());
+            escaped = escaped.max(
+                s.water
+                    .position
+                    .iter()
+                    .filter(|x| x.x < 0.0 || x.y < 0.0 || x.z < 0.0 || x.x > depth || x.y > depth)
+                    .count(),
+            );
         })?;
         let samples_f = samples.max(1) as f64;
-        let error = (probes.iter().zip(&probe_sum).map(|(x, sum)| (sum / samples_f - rho_g * (depth - x.z)).powi(2)).sum::<f64>()
+        let error = (probes
+            .iter()
+            .zip(&probe_sum)
+            .map(|(x, sum)| (sum / samples_f - rho_g * (depth - x.z)).powi(2))
+            .sum::<f64>()
             / probes.len().max(1) as f64)
             .sqrt()
             / (rho_g * depth);
         let (mut sq, mut count) = (0.0, 0usize);
         for (i, x) in state.water.position.iter().enumerate() {
             let id = state.water.id[i] as usize;
-            let inside = x.x > support && x.x < depth - support && x.y > support && x.y < depth - support;
+            let inside =
+                x.x > support && x.x < depth - support && x.y > support && x.y < depth - support;
             let z = z_sum[id] / samples_f;
             if inside && z > support && z < depth - support {
                 sq += (p_sum[id] / samples_f - rho_g * (depth - z)).powi(2);
@@ -212,7 +243,10 @@ fn hydrostatic(mode: Mode, irregular: bool) -> Result<CaseResult> {
         });
     }
     let (case, title) = if irregular {
-        ("hydrostatic_tank_irregular_walls", "Hydrostatic tank, walls sampled irregularly (0.63 dx, 30 % jitter)")
+        (
+            "hydrostatic_tank_irregular_walls",
+            "Hydrostatic tank, walls sampled irregularly (0.63 dx, 30 % jitter)",
+        )
     } else {
         ("hydrostatic_tank", "Hydrostatic tank, regular walls")
     };
@@ -245,34 +279,40 @@ enum FrontCase {
 
 fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
     // Column width a, height ratio, tank length (in a), end time T, reference data.
-    let (width, height_ratio, tank_len, t_end_dimless, data, case, title, reference_text) = match which {
-        FrontCase::MartinMoyce => (
-            0.05715,
-            2f64.sqrt(),
-            10.0,
-            5.0,
-            reference::MARTIN_MOYCE_A225,
-            "dam_break_2d_martin_moyce",
-            "Dam break (quasi-2D), surge front vs Martin & Moyce 1952 (n² = 2, a = 2.25 in)",
-            "Martin & Moyce 1952 experiment, Fig. 3, n² = 2, a = 2.25 in (tests/data)",
-        ),
-        FrontCase::KoshizukaOka => (
-            0.146,
-            2.0,
-            4.0,
-            3.0,
-            reference::KOSHIZUKA_OKA_EXP,
-            "dam_break_2d_koshizuka_oka",
-            "Dam break (quasi-2D), surge front vs Koshizuka & Oka 1996 (L = 0.146 m, 2L high, tank 4L)",
-            "Koshizuka & Oka 1996 experiment (tests/data)",
-        ),
-    };
+    let (width, height_ratio, tank_len, t_end_dimless, data, case, title, reference_text) =
+        match which {
+            FrontCase::MartinMoyce => (
+                0.05715,
+                2f64.sqrt(),
+                10.0,
+                5.0,
+                reference::MARTIN_MOYCE_A225,
+                "dam_break_2d_martin_moyce",
+                "Dam break (quasi-2D), surge front vs Martin & Moyce 1952 (n² = 2, a = 2.25 in)",
+                "Martin & Moyce 1952 experiment, Fig. 3, n² = 2, a = 2.25 in (tests/data)",
+            ),
+            FrontCase::KoshizukaOka => (
+                0.146,
+                2.0,
+                4.0,
+                3.0,
+                reference::KOSHIZUKA_OKA_EXP,
+                "dam_break_2d_koshizuka_oka",
+                "Dam break (quasi-2D), surge front vs Koshizuka & Oka 1996 (L = 0.146 m, 2L high, tank 4L)",
+                "Koshizuka & Oka 1996 experiment (tests/data)",
+            ),
+        };
     let cols = reference::columns(data);
     let (t_ref, z_ref) = (&cols[0], &cols[1]);
     let time_scale = (2.0 * GRAVITY / width).sqrt(); // T = t √(2g/a)
     let t_end = t_end_dimless / time_scale;
     let mut out = Vec::new();
-    let mut curves = vec![Curve { label: "experiment".into(), x: t_ref.clone(), y: z_ref.clone(), reference: true }];
+    let mut curves = vec![Curve {
+        label: "experiment".into(),
+        x: t_ref.clone(),
+        y: z_ref.clone(),
+        reference: true,
+    }];
     for n in levels(mode, &[10.0, 15.0, 20.0], &[30.0, 40.0]) {
         let spacing = width / n;
         let height = height_ratio * width;
@@ -292,7 +332,13 @@ fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
         let (mut ts, mut zs) = (vec![0.0], vec![1.0]);
         let (steps, wall) = simulate(&mut solver, &mut state, t_end, t_end / 100.0, |s, _| {
             // Front: the largest x reached by water, centre plus half a spacing.
-            let front = s.water.position.iter().map(|x| x.x).fold(f64::MIN, f64::max) + 0.5 * spacing;
+            let front = s
+                .water
+                .position
+                .iter()
+                .map(|x| x.x)
+                .fold(f64::MIN, f64::max)
+                + 0.5 * spacing;
             ts.push(s.time * time_scale);
             zs.push(front / width);
         })?;
@@ -303,7 +349,12 @@ fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
             .filter_map(|(t, z)| interpolate(&ts, &zs, *t).map(|zs| (zs - z).abs() / z))
             .collect();
         let error = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
-        curves.push(Curve { label: format!("loam a/dx = {n}"), x: ts, y: zs, reference: false });
+        curves.push(Curve {
+            label: format!("loam a/dx = {n}"),
+            x: ts,
+            y: zs,
+            reference: false,
+        });
         out.push(Level {
             label: format!("a/dx = {n}"),
             spacing,
@@ -311,7 +362,10 @@ fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
             steps,
             wall_seconds: wall,
             error,
-            details: details(&[("water_particles", state.water.len() as f64), ("reference_points", errors.len() as f64)]),
+            details: details(&[
+                ("water_particles", state.water.len() as f64),
+                ("reference_points", errors.len() as f64),
+            ]),
         });
     }
     Ok(CaseResult {
@@ -350,7 +404,12 @@ fn probe_pressure(state: &State, pressure: &[f64], kernel: &CubicSpline, x: &Vec
 }
 
 /// Shepard-interpolated pressure at `x` from the particles binned in `grid` (0 where no water is near).
-fn shepard(grid: &loam_base::NeighborGrid, pressure: &[f64], kernel: &CubicSpline, x: &Vec3) -> f64 {
+fn shepard(
+    grid: &loam_base::NeighborGrid,
+    pressure: &[f64],
+    kernel: &CubicSpline,
+    x: &Vec3,
+) -> f64 {
     let (mut pw, mut w) = (0.0, 0.0);
     grid.for_each_neighbor(x, kernel.support_radius(), |j, _, r2| {
         let wk = kernel.value(r2.sqrt());
@@ -364,12 +423,21 @@ fn shepard(grid: &loam_base::NeighborGrid, pressure: &[f64], kernel: &CubicSplin
 fn arrival(t: &[f64], p: &[f64], level: f64) -> Option<f64> {
     (1..t.len()).find(|&k| p[k] >= level).map(|k| {
         let (t0, t1, p0, p1) = (t[k - 1], t[k], p[k - 1], p[k]);
-        if p1 > p0 { t0 + (t1 - t0) * (level - p0) / (p1 - p0) } else { t1 }
+        if p1 > p0 {
+            t0 + (t1 - t0) * (level - p0) / (p1 - p0)
+        } else {
+            t1
+        }
     })
 }
 
 fn window_mean(t: &[f64], p: &[f64], lo: f64, hi: f64) -> f64 {
-    let v: Vec<f64> = t.iter().zip(p).filter(|(t, _)| **t >= lo && **t <= hi).map(|(_, p)| *p).collect();
+    let v: Vec<f64> = t
+        .iter()
+        .zip(p)
+        .filter(|(t, _)| **t >= lo && **t <= hi)
+        .map(|(_, p)| *p)
+        .collect();
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
@@ -377,19 +445,30 @@ fn lobovsky(mode: Mode) -> Result<CaseResult> {
     let height = 0.3;
     let time_scale = (GRAVITY / height).sqrt();
     let (t_end_dimless, arrival_level, window) = (5.5, 0.2, (3.3, 5.5));
-    let sensors = [(0.03, reference::LOBOVSKY_Z30), (0.08, reference::LOBOVSKY_Z80)];
+    let sensors = [
+        (0.03, reference::LOBOVSKY_Z30),
+        (0.08, reference::LOBOVSKY_Z80),
+    ];
     let refs: Vec<(f64, f64)> = sensors
         .iter()
         .map(|(_, csv)| {
             let c = reference::columns(csv);
-            (arrival(&c[0], &c[1], arrival_level).expect("reference reaches the level"), window_mean(&c[0], &c[1], window.0, window.1))
+            (
+                arrival(&c[0], &c[1], arrival_level).expect("reference reaches the level"),
+                window_mean(&c[0], &c[1], window.0, window.1),
+            )
         })
         .collect();
     let mut curves: Vec<Curve> = sensors
         .iter()
         .map(|(z, csv)| {
             let c = reference::columns(csv);
-            Curve { label: format!("experiment z = {} mm", z * 1000.0), x: c[0].clone(), y: c[1].clone(), reference: true }
+            Curve {
+                label: format!("experiment z = {} mm", z * 1000.0),
+                x: c[0].clone(),
+                y: c[1].clone(),
+                reference: true,
+            }
         })
         .collect();
     let mut out = Vec::new();
@@ -400,31 +479,48 @@ fn lobovsky(mode: Mode) -> Result<CaseResult> {
         let mut solver = Solver::new(&config, &mut state).context("Lobovsky set-up")?;
         let kernel = solver.water().expect("water").kernel;
         let mut series = vec![(Vec::new(), Vec::new()); sensors.len()];
-        let (steps, wall) = simulate(&mut solver, &mut state, t_end_dimless / time_scale, 0.004, |s, solver| {
-            for (k, (z, _)) in sensors.iter().enumerate() {
-                let x = Vec3::new(setup.tank.x, 0.5 * setup.tank.y, *z);
-                let p = probe_pressure(s, &solver.fluid_fields().pressure, &kernel, &x);
-                series[k].0.push(s.time * time_scale);
-                series[k].1.push(p / (1000.0 * GRAVITY * height));
-            }
-        })?;
+        let (steps, wall) = simulate(
+            &mut solver,
+            &mut state,
+            t_end_dimless / time_scale,
+            0.004,
+            |s, solver| {
+                for (k, (z, _)) in sensors.iter().enumerate() {
+                    let x = Vec3::new(setup.tank.x, 0.5 * setup.tank.y, *z);
+                    let p = probe_pressure(s, &solver.fluid_fields().pressure, &kernel, &x);
+                    series[k].0.push(s.time * time_scale);
+                    series[k].1.push(p / (1000.0 * GRAVITY * height));
+                }
+            },
+        )?;
         let mut errs = Vec::new();
         let mut det = Vec::new();
         for (k, (z, _)) in sensors.iter().enumerate() {
             let (t, p) = &series[k];
             let ta = arrival(t, p, arrival_level).unwrap_or(f64::INFINITY);
             let mean = window_mean(t, p, window.0, window.1);
-            let (ea, em) = ((ta - refs[k].0).abs() / refs[k].0, (mean - refs[k].1).abs() / refs[k].1);
+            let (ea, em) = (
+                (ta - refs[k].0).abs() / refs[k].0,
+                (mean - refs[k].1).abs() / refs[k].1,
+            );
             errs.push(ea.max(em));
             det.push((format!("z{}mm_arrival", z * 1000.0), ta));
             det.push((format!("z{}mm_plateau", z * 1000.0), mean));
-            curves.push(Curve { label: format!("loam H/dx = {n}, z = {} mm", z * 1000.0), x: t.clone(), y: p.clone(), reference: false });
+            curves.push(Curve {
+                label: format!("loam H/dx = {n}, z = {} mm", z * 1000.0),
+                x: t.clone(),
+                y: p.clone(),
+                reference: false,
+            });
         }
         let mut d = serde_json::Map::new();
         for (k, v) in det {
             d.insert(k, serde_json::json!(v));
         }
-        d.insert("water_particles".into(), serde_json::json!(state.water.len()));
+        d.insert(
+            "water_particles".into(),
+            serde_json::json!(state.water.len()),
+        );
         out.push(Level {
             label: format!("H/dx = {n}"),
             spacing,

@@ -83,7 +83,9 @@ impl CaseResult {
     /// levels that a quick run has (the threshold applies to the last of them).
     pub fn finish(mut self, quick_levels: usize) -> Self {
         self.observed_order = observed_order(&self.levels);
-        let gate = self.levels.get(quick_levels.min(self.levels.len()).saturating_sub(1));
+        let gate = self
+            .levels
+            .get(quick_levels.min(self.levels.len()).saturating_sub(1));
         self.passed = self.levels.iter().all(|l| l.error.is_finite())
             && gate.is_some_and(|l| l.error <= self.threshold);
         self.threads = rayon::current_num_threads();
@@ -102,7 +104,10 @@ pub fn observed_order(levels: &[Level]) -> Option<f64> {
         return None;
     }
     let n = pts.len() as f64;
-    let (mx, my) = (pts.iter().map(|p| p.0).sum::<f64>() / n, pts.iter().map(|p| p.1).sum::<f64>() / n);
+    let (mx, my) = (
+        pts.iter().map(|p| p.0).sum::<f64>() / n,
+        pts.iter().map(|p| p.1).sum::<f64>() / n,
+    );
     let sxx: f64 = pts.iter().map(|p| (p.0 - mx).powi(2)).sum();
     let sxy: f64 = pts.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
     (sxx > 0.0).then(|| sxy / sxx)
@@ -118,7 +123,11 @@ pub fn interpolate(x: &[f64], y: &[f64], at: f64) -> Option<f64> {
         return Some(y[0]);
     }
     let (x0, x1, y0, y1) = (x[k - 1], x[k], y[k - 1], y[k]);
-    Some(if x1 > x0 { y0 + (y1 - y0) * (at - x0) / (x1 - x0) } else { y1 })
+    Some(if x1 > x0 {
+        y0 + (y1 - y0) * (at - x0) / (x1 - x0)
+    } else {
+        y1
+    })
 }
 
 #[cfg(test)]
@@ -126,12 +135,23 @@ mod tests {
     use super::*;
 
     fn level(spacing: f64, error: f64) -> Level {
-        Level { label: String::new(), spacing, particles: 0, steps: 0, wall_seconds: 0.0, error, details: Default::default() }
+        Level {
+            label: String::new(),
+            spacing,
+            particles: 0,
+            steps: 0,
+            wall_seconds: 0.0,
+            error,
+            details: Default::default(),
+        }
     }
 
     #[test]
     fn order_of_a_second_order_sequence_is_two() {
-        let levels: Vec<Level> = [0.1, 0.05, 0.025].iter().map(|&h| level(h, 3.0 * h * h)).collect();
+        let levels: Vec<Level> = [0.1, 0.05, 0.025]
+            .iter()
+            .map(|&h| level(h, 3.0 * h * h))
+            .collect();
         assert!((observed_order(&levels).unwrap() - 2.0).abs() < 1e-12);
     }
 

@@ -4,7 +4,10 @@
 pub fn columns(csv: &str) -> Vec<Vec<f64>> {
     let mut cols: Vec<Vec<f64>> = Vec::new();
     for line in csv.lines().skip(1).filter(|l| !l.trim().is_empty()) {
-        let vals: Vec<f64> = line.split(',').filter_map(|v| v.trim().parse().ok()).collect();
+        let vals: Vec<f64> = line
+            .split(',')
+            .filter_map(|v| v.trim().parse().ok())
+            .collect();
         if cols.is_empty() {
             cols = vec![Vec::new(); vals.len()];
         }
@@ -16,15 +19,20 @@ pub fn columns(csv: &str) -> Vec<Vec<f64>> {
 }
 
 /// Martin & Moyce 1952, n² = 2, a = 2.25 in: T = t√(2g/a), Z = x/a.
-pub const MARTIN_MOYCE_A225: &str = include_str!("../../../tests/data/dambreak2d_martin_moyce_1952_n2_a2.25in_front.csv");
+pub const MARTIN_MOYCE_A225: &str =
+    include_str!("../../../tests/data/dambreak2d_martin_moyce_1952_n2_a2.25in_front.csv");
 /// Martin & Moyce 1952, n² = 2, a = 1.125 in.
-pub const MARTIN_MOYCE_A1125: &str = include_str!("../../../tests/data/dambreak2d_martin_moyce_1952_n2_a1.125in_front.csv");
+pub const MARTIN_MOYCE_A1125: &str =
+    include_str!("../../../tests/data/dambreak2d_martin_moyce_1952_n2_a1.125in_front.csv");
 /// Koshizuka & Oka 1996 experiment: T = t√(2g/L), Z = x/L.
-pub const KOSHIZUKA_OKA_EXP: &str = include_str!("../../../tests/data/dambreak2d_koshizuka_oka_1996_exp_front.csv");
+pub const KOSHIZUKA_OKA_EXP: &str =
+    include_str!("../../../tests/data/dambreak2d_koshizuka_oka_1996_exp_front.csv");
 /// Lobovsky et al. 2014, H = 300 mm, far-wall sensor at z = 30 mm: t√(g/H), p/(ρgH).
-pub const LOBOVSKY_Z30: &str = include_str!("../../../tests/data/dambreak3d_lobovsky_2014_H300_exp_pressure_z30mm.csv");
+pub const LOBOVSKY_Z30: &str =
+    include_str!("../../../tests/data/dambreak3d_lobovsky_2014_H300_exp_pressure_z30mm.csv");
 /// Lobovsky et al. 2014, sensor at z = 80 mm.
-pub const LOBOVSKY_Z80: &str = include_str!("../../../tests/data/dambreak3d_lobovsky_2014_H300_exp_pressure_z80mm.csv");
+pub const LOBOVSKY_Z80: &str =
+    include_str!("../../../tests/data/dambreak3d_lobovsky_2014_H300_exp_pressure_z80mm.csv");
 /// Exact kernel moments (analytic).
 pub const KERNEL_MOMENTS: &str = include_str!("../../../tests/data/sph_kernel_moments.csv");
 
@@ -34,7 +42,10 @@ pub fn cubic_kernel_moments() -> (f64, f64) {
         if line.starts_with("cubic_3d_support_h_coef8") {
             let f: Vec<&str> = line.rsplitn(4, ',').collect();
             // last three fields: W0·h^d, ∫x²W/h², ∫W  (reversed by rsplitn)
-            return (f[2].parse().expect("moments table"), f[1].parse().expect("moments table"));
+            return (
+                f[2].parse().expect("moments table"),
+                f[1].parse().expect("moments table"),
+            );
         }
     }
     panic!("cubic kernel row missing from the embedded moments table")

@@ -24,10 +24,21 @@ impl Machine {
     pub fn detect(full: bool) -> Self {
         let cpu = std::fs::read_to_string("/proc/cpuinfo")
             .ok()
-            .and_then(|s| s.lines().find(|l| l.starts_with("model name")).map(|l| l.split(':').nth(1).unwrap_or("").trim().to_owned()))
+            .and_then(|s| {
+                s.lines()
+                    .find(|l| l.starts_with("model name"))
+                    .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_owned())
+            })
             .unwrap_or_else(|| "unknown".into());
-        let host = std::fs::read_to_string("/etc/hostname").map(|s| s.trim().to_owned()).unwrap_or_else(|_| "unknown".into());
-        Machine { host, cpu, threads: rayon::current_num_threads(), full }
+        let host = std::fs::read_to_string("/etc/hostname")
+            .map(|s| s.trim().to_owned())
+            .unwrap_or_else(|_| "unknown".into());
+        Machine {
+            host,
+            cpu,
+            threads: rayon::current_num_threads(),
+            full,
+        }
     }
 }
 
@@ -38,20 +49,36 @@ pub fn write(dir: &Path, machine: &Machine, results: &[CaseResult]) -> Result<()
     for r in results {
         plot_error_vs_time(&dir.join(format!("{}.png", r.case)), r)?;
         if let Some((xl, yl, curves)) = &r.curves {
-            plot_curves(&dir.join(format!("{}_curves.png", r.case)), &r.title, xl, yl, curves)?;
+            plot_curves(
+                &dir.join(format!("{}_curves.png", r.case)),
+                &r.title,
+                xl,
+                yl,
+                curves,
+            )?;
         }
     }
     let json = serde_json::json!({ "machine": machine, "cases": results });
-    write_atomic(&dir.join("report.json"), serde_json::to_string_pretty(&json)?.as_bytes())?;
-    write_atomic(&dir.join("report.md"), markdown(machine, results).as_bytes())?;
+    write_atomic(
+        &dir.join("report.json"),
+        serde_json::to_string_pretty(&json)?.as_bytes(),
+    )?;
+    write_atomic(
+        &dir.join("report.md"),
+        markdown(machine, results).as_bytes(),
+    )?;
     Ok(())
 }
 
 /// Writes via a temporary file and a rename, so a reader never sees half a file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!("{}.tmp", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
+    let tmp = path.with_extension(format!(
+        "{}.tmp",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
     std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
     Ok(())
 }
 
@@ -68,10 +95,19 @@ fn markdown(machine: &Machine, results: &[CaseResult]) -> String {
         if machine.full { "full" } else { "quick" },
         results.len()
     );
-    let _ = writeln!(s, "Wall time is the physics loop only (neighbour search, density, forces, time step, integration), not set-up or sampling.\n");
-    let _ = writeln!(s, "| case | finest quick error | threshold | observed order | result |\n|---|---|---|---|---|");
+    let _ = writeln!(
+        s,
+        "Wall time is the physics loop only (neighbour search, density, forces, time step, integration), not set-up or sampling.\n"
+    );
+    let _ = writeln!(
+        s,
+        "| case | finest quick error | threshold | observed order | result |\n|---|---|---|---|---|"
+    );
     for r in results {
-        let gate = r.levels.get(2.min(r.levels.len().saturating_sub(1))).map_or(f64::NAN, |l| l.error);
+        let gate = r
+            .levels
+            .get(2.min(r.levels.len().saturating_sub(1)))
+            .map_or(f64::NAN, |l| l.error);
         let _ = writeln!(
             s,
             "| [{}](#{}) | {:.3e} | {:.1e} | {} | {} |",
@@ -84,16 +120,27 @@ fn markdown(machine: &Machine, results: &[CaseResult]) -> String {
         );
     }
     for r in results {
-        let _ = writeln!(s, "\n## {}\n\n<a id=\"{}\"></a>{}\n", r.case, r.case, r.title);
+        let _ = writeln!(
+            s,
+            "\n## {}\n\n<a id=\"{}\"></a>{}\n",
+            r.case, r.case, r.title
+        );
         let _ = writeln!(s, "- Reference: {}", r.reference);
         let _ = writeln!(s, "- Error: {}", r.metric);
-        let _ = writeln!(s, "- Threshold {:.2e} on the finest quick level: {}", r.threshold, r.threshold_reason);
+        let _ = writeln!(
+            s,
+            "- Threshold {:.2e} on the finest quick level: {}",
+            r.threshold, r.threshold_reason
+        );
         let _ = writeln!(
             s,
             "- Observed order (slope of log error vs log spacing): {}\n",
             r.observed_order.map_or("–".into(), |o| format!("{o:.2}"))
         );
-        let _ = writeln!(s, "| level | spacing | particles | steps | wall s | error | details |\n|---|---|---|---|---|---|---|");
+        let _ = writeln!(
+            s,
+            "| level | spacing | particles | steps | wall s | error | details |\n|---|---|---|---|---|---|---|"
+        );
         for l in &r.levels {
             let det: Vec<String> = l
                 .details
@@ -126,7 +173,8 @@ fn markdown(machine: &Machine, results: &[CaseResult]) -> String {
 
 fn register_font() {
     // Embedded DejaVu Sans: no system fonts or fontconfig needed.
-    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+    let _ =
+        plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
 }
 
 fn plot_error_vs_time(path: &Path, r: &CaseResult) -> Result<()> {
@@ -155,24 +203,48 @@ fn plot_error_vs_time(path: &Path, r: &CaseResult) -> Result<()> {
         .x_label_formatter(&|v| format!("{v:.1e}"))
         .draw()
         .map_err(plot_err)?;
-    chart.draw_series(LineSeries::new(pts.clone(), BLUE.stroke_width(2))).map_err(plot_err)?.label("loam").legend(|(x, y)| {
-        PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2))
-    });
-    chart.draw_series(pts.iter().map(|p| Circle::new(*p, 5, BLUE.filled()))).map_err(plot_err)?;
     chart
-        .draw_series(LineSeries::new(vec![(xmin, r.threshold), (xmax, r.threshold)], RED.stroke_width(1)))
+        .draw_series(LineSeries::new(pts.clone(), BLUE.stroke_width(2)))
+        .map_err(plot_err)?
+        .label("loam")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
+    chart
+        .draw_series(pts.iter().map(|p| Circle::new(*p, 5, BLUE.filled())))
+        .map_err(plot_err)?;
+    chart
+        .draw_series(LineSeries::new(
+            vec![(xmin, r.threshold), (xmax, r.threshold)],
+            RED.stroke_width(1),
+        ))
         .map_err(plot_err)?
         .label("threshold")
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
     for (l, p) in r.levels.iter().zip(&pts) {
-        chart.draw_series(std::iter::once(Text::new(l.label.clone(), (p.0, p.1), ("sans-serif", 14)))).map_err(plot_err)?;
+        chart
+            .draw_series(std::iter::once(Text::new(
+                l.label.clone(),
+                (p.0, p.1),
+                ("sans-serif", 14),
+            )))
+            .map_err(plot_err)?;
     }
-    chart.configure_series_labels().background_style(WHITE.mix(0.8)).border_style(BLACK).draw().map_err(plot_err)?;
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .draw()
+        .map_err(plot_err)?;
     root.present().map_err(plot_err)?;
     Ok(())
 }
 
-fn plot_curves(path: &Path, title: &str, xl: &str, yl: &str, curves: &[crate::Curve]) -> Result<()> {
+fn plot_curves(
+    path: &Path,
+    title: &str,
+    xl: &str,
+    yl: &str,
+    curves: &[crate::Curve],
+) -> Result<()> {
     let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(plot_err)?;
     let xs = curves.iter().flat_map(|c| c.x.iter().copied());
@@ -186,7 +258,12 @@ fn plot_curves(path: &Path, title: &str, xl: &str, yl: &str, curves: &[crate::Cu
         .y_label_area_size(60)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(plot_err)?;
-    chart.configure_mesh().x_desc(xl).y_desc(yl).draw().map_err(plot_err)?;
+    chart
+        .configure_mesh()
+        .x_desc(xl)
+        .y_desc(yl)
+        .draw()
+        .map_err(plot_err)?;
     for (k, c) in curves.iter().enumerate() {
         let color = Palette99::pick(k).to_rgba();
         let pts: Vec<(f64, f64)> = c.x.iter().copied().zip(c.y.iter().copied()).collect();
@@ -201,7 +278,9 @@ fn plot_curves(path: &Path, title: &str, xl: &str, yl: &str, curves: &[crate::Cu
                 .draw_series(LineSeries::new(pts, color.stroke_width(2)))
                 .map_err(plot_err)?
                 .label(c.label.clone())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
+                });
         }
     }
     chart
@@ -221,10 +300,21 @@ fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
 
 fn span(v: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = v.fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
-    if lo > hi { (1e-3, 1.0) } else { (lo / 2.0, hi * 2.0) }
+    if lo > hi {
+        (1e-3, 1.0)
+    } else {
+        (lo / 2.0, hi * 2.0)
+    }
 }
 
 fn lin_span(v: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = v.filter(|x| x.is_finite()).fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
-    if lo > hi { (0.0, 1.0) } else { let pad = 0.05 * (hi - lo).max(1e-9); (lo - pad, hi + pad) }
+    let (lo, hi) = v
+        .filter(|x| x.is_finite())
+        .fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
+    if lo > hi {
+        (0.0, 1.0)
+    } else {
+        let pad = 0.05 * (hi - lo).max(1e-9);
+        (lo - pad, hi + pad)
+    }
 }

@@ -20,13 +20,24 @@ fn run() -> Result<()> {
     while let Some(a) = args.next() {
         match a.as_str() {
             "--full" => full = true,
-            "--out" => out = args.next().map(PathBuf::from).ok_or_else(|| anyhow::anyhow!("--out needs a directory"))?,
+            "--out" => {
+                out = args
+                    .next()
+                    .map(PathBuf::from)
+                    .ok_or_else(|| anyhow::anyhow!("--out needs a directory"))?
+            }
             "-h" | "--help" => {
-                println!("loam-validate [--full] [--out DIR] [CASE ...]\ncases: {}", cases::CASES.join(", "));
+                println!(
+                    "loam-validate [--full] [--out DIR] [CASE ...]\ncases: {}",
+                    cases::CASES.join(", ")
+                );
                 return Ok(());
             }
             c if cases::CASES.contains(&c) => only.push(c.to_owned()),
-            other => bail!("unknown argument `{other}`; cases: {}", cases::CASES.join(", ")),
+            other => bail!(
+                "unknown argument `{other}`; cases: {}",
+                cases::CASES.join(", ")
+            ),
         }
     }
     let mode = Mode { full };
@@ -37,7 +48,10 @@ fn run() -> Result<()> {
         }
         let t = std::time::Instant::now();
         let r = cases::run(case, mode)?;
-        let gate = r.levels.get(2.min(r.levels.len().saturating_sub(1))).map_or(f64::NAN, |l| l.error);
+        let gate = r
+            .levels
+            .get(2.min(r.levels.len().saturating_sub(1)))
+            .map_or(f64::NAN, |l| l.error);
         println!(
             "{:<36} {}  error {:.3e} (threshold {:.1e}), order {}, {:.1} s",
             case,
@@ -50,10 +64,18 @@ fn run() -> Result<()> {
         results.push(r);
     }
     report::write(&out, &report::Machine::detect(full), &results)?;
-    let failed: Vec<&str> = results.iter().filter(|r| !r.passed).map(|r| r.case.as_str()).collect();
+    let failed: Vec<&str> = results
+        .iter()
+        .filter(|r| !r.passed)
+        .map(|r| r.case.as_str())
+        .collect();
     println!("report: {}", out.join("report.md").display());
     if !failed.is_empty() {
-        bail!("{} case(s) missed their threshold: {}", failed.len(), failed.join(", "));
+        bail!(
+            "{} case(s) missed their threshold: {}",
+            failed.len(),
+            failed.join(", ")
+        );
     }
     Ok(())
 }

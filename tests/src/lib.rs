@@ -1,0 +1,38 @@
+//! Shared helpers of loam's integration tests (the fixtures themselves live in
+//! `validation::setups`, shared with the benchmarks).
+
+use loam_base::{ParticleSet, State, Vec3};
+use solver::{SolverConfig, SolverSettings, TermConfig};
+use sph_core::{AkinciBoundaryParams, WaterParams, WcsphParams};
+
+/// A water-only configuration (WCSPH + Akinci boundary) with particle radius `r` and speed of sound `c`.
+pub fn water_config(r: f64, c: f64) -> SolverConfig {
+    SolverConfig {
+        water: Some(WaterParams::new(r, c)),
+        terms: vec![
+            TermConfig::Wcsph(WcsphParams::default()),
+            TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 }),
+        ],
+        settings: SolverSettings::default(),
+    }
+}
+
+/// A state with the given water positions at rest (mass of a `2r` lattice cell of water).
+pub fn water_state(positions: Vec<Vec3>, r: f64) -> State {
+    let mass = 1000.0 * (2.0 * r).powi(3);
+    State {
+        water: ParticleSet::at_rest(positions, mass),
+        ..State::default()
+    }
+}
+
+/// Total linear momentum of the water, kg m/s.
+pub fn water_momentum(state: &State) -> Vec3 {
+    state
+        .water
+        .velocity
+        .iter()
+        .zip(&state.water.mass)
+        .map(|(v, m)| v * *m)
+        .sum()
+}
