@@ -20,6 +20,10 @@ pub fn fill_box(lo: Vec3, hi: Vec3, spacing: Real) -> Vec<Vec3> {
     out
 }
 
+/// Default distance of the boundary layer behind a wall surface, in fluid spacings (see
+/// [`WallSampling::offset`]).
+pub const WALL_OFFSET: Real = 0.6;
+
 /// How the walls of a tank are sampled.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WallSampling {
@@ -36,15 +40,19 @@ pub struct WallSampling {
     pub jitter: Real,
     /// Seed of the jitter.
     pub seed: u64,
-    /// Distance (m) of the first particle layer behind the geometric wall surface. With Akinci
-    /// boundaries a fluid at rest keeps its first layer about one spacing from the boundary
-    /// layer, so half a fluid spacing puts the water's surface-to-wall gap where a lattice fill
-    /// (first layer half a spacing from the wall) already sits: the initial state is then at rest.
+    /// Distance (m) of the first particle layer behind the geometric wall surface.
+    ///
+    /// With Akinci boundaries and the cubic spline (support 2Δx), a lattice of water reaches its
+    /// rest density ρ0 when its first layer is 1.1 Δx from a regular wall layer: the water
+    /// half-space sums to Σ V W = 0.850 and the wall (with `V_b = 1/Σ W_bb'`) adds 0.149 at
+    /// 1.1 Δx, but 0.214 (6.4 % over-dense, p ≈ 0.55 B) at 1.0 Δx. A lattice fill puts the first
+    /// layer Δx/2 from the wall, so the wall layer sits 0.6 Δx behind the surface; the initial
+    /// state is then at rest instead of blasting off the walls.
     pub offset: Real,
 }
 
 impl WallSampling {
-    /// One regular layer at the fluid `spacing`, half a spacing behind the walls, open top.
+    /// One regular layer at the fluid `spacing`, [`WALL_OFFSET`] spacings behind the walls, open top.
     pub fn open_tank(spacing: Real) -> Self {
         WallSampling {
             spacing,
@@ -52,7 +60,7 @@ impl WallSampling {
             open_top: true,
             jitter: 0.0,
             seed: 1,
-            offset: 0.5 * spacing,
+            offset: WALL_OFFSET * spacing,
         }
     }
 }
