@@ -94,7 +94,10 @@ fn fast_jet_does_not_tunnel_through_a_wall() {
     }
     // The wall's boundary layer sits at x = 0.3 + 0.6 Δx; no particle centre may cross it.
     let wall = 0.3 + geometry::WALL_OFFSET * spacing;
-    assert!(max_x < wall, "a particle reached x = {max_x} (wall layer at {wall})");
+    assert!(
+        max_x < wall,
+        "a particle reached x = {max_x} (wall layer at {wall})"
+    );
     // The jet has hit and turned: the mean x-velocity is no longer +30 m/s.
     let mean_vx = state.water.velocity.iter().map(|v| v.x).sum::<f64>() / state.water.len() as f64;
     assert!(mean_vx < 10.0, "mean vx = {mean_vx}");

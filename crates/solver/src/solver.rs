@@ -186,7 +186,7 @@ impl Solver {
         let interval = self.settings.reorder_interval as u64;
         if needs.water_neighbors
             && interval > 0
-            && state.step % interval == 0
+            && state.step.is_multiple_of(interval)
             && state.water.len() > 1
         {
             let t = Instant::now();
@@ -464,7 +464,8 @@ fn check_integration(
     }
 }
 
-fn integrate(p: &mut ParticleSet, f: &[Vec3], g: Vec3, dt: Real) {
+/// Symplectic Euler for one group: `v ← v + Δt (F/m + g)`, then `x ← x + Δt v`.
+pub fn integrate(p: &mut ParticleSet, f: &[Vec3], g: Vec3, dt: Real) {
     let masses = &p.mass;
     p.velocity
         .par_iter_mut()

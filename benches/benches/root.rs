@@ -1,0 +1,114 @@
+//! Criterion benchmarks of one WCSPH step of a 3D dam break (about 30k, 120k, 500k water
+//! particles; `BENCH_QUICK=1`: 5k, 20k), and of its stages apart: neighbour search, density,
+//! forces, integration. Throughput is in water particles, so criterion's "elem/s" is
+//! particle-steps per second.
+
+use criterion::{BatchSize, BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use loam_base::{Forces, NeighborGrid, StepContext, Term, Vec3};
+use sph_core::{AkinciBoundaryParams, WaterParams, WcsphParams};
+use std::hint::black_box;
+
+fn label(n: usize) -> String {
+    if n >= 1000 {
+        format!("{}k", n / 1000)
+    } else {
+        n.to_string()
+    }
+}
+
+fn wcsph_step(c: &mut Criterion) {
+    let mut group = c.benchmark_group("sph.wcsph_step");
+    group.sample_size(10);
+    for n in benches::sizes() {
+        let (mut solver, mut state) = benches::dam_break(n, 10);
+        group.throughput(Throughput::Elements(state.water.len() as u64));
+        group.bench_function(BenchmarkId::from_parameter(label(n)), |b| {
+            b.iter(|| solver.step(&mut state).expect("stable"))
+        });
+        // Per-stage time per step over the steps criterion ran, from the solver's own timers.
+        let s = solver.stats();
+        let stages: Vec<String> = s
+            .stage_seconds
+            .iter()
+            .map(|(k, v)| format!("{k} {:.2} ms", v / s.steps as f64 * 1e3))
+            .collect();
+        println!(
+            "sph.wcsph_step/{}: {} water particles, per step: {}",
+            label(n),
+            state.water.len(),
+            stages.join(", ")
+        );
+    }
+    group.finish();
+}
+
+fn stages(c: &mut Criterion) {
+    let mut group = c.benchmark_group("sph.stages");
+    group.sample_size(10);
+    for n in benches::sizes() {
+        let (solver, state) = benches::dam_break(n, 10);
+        let water = WaterParams::new(
+            benches::PARTICLE_RADIUS,
+            solver.water().unwrap().speed_of_sound,
+        )
+        .validate()
+        .unwrap();
+        let support = water.kernel.support_radius();
+        let mut grid = NeighborGrid::new(support);
+        let mut boundary_grid = NeighborGrid::new(support);
+        boundary_grid.rebuild(&state.boundary.position);
+        let elems = Throughput::Elements(state.water.len() as u64);
+        group.throughput(elems);
+        let id = label(n);
+        group.bench_function(BenchmarkId::new("neighbour_search", &id), |b| {
+            b.iter(|| grid.rebuild(black_box(&state.water.position)))
+        });
+        grid.rebuild(&state.water.position);
+        let mut fields = loam_base::term::FluidFields::default();
+        group.bench_function(BenchmarkId::new("density", &id), |b| {
+            b.iter(|| {
+                sph_core::density::update_fluid_fields(
+                    &water,
+                    &state.water,
+                    &grid,
+                    Some((&state.boundary, &boundary_grid)),
+                    &mut fields,
+                )
+            })
+        });
+        let wcsph = WcsphParams::default().validate(&water).unwrap();
+        let akinci = AkinciBoundaryParams { friction: 0.0 }
+            .validate(&water)
+            .unwrap();
+        let ctx = StepContext::new(&state, Vec3::new(0.0, 0.0, -9.81))
+            .with_water_grid(&grid)
+            .with_boundary_grid(&boundary_grid)
+            .with_fluid_fields(&fields);
+        let mut forces = Forces::default();
+        group.bench_function(BenchmarkId::new("forces", &id), |b| {
+            b.iter(|| {
+                forces.reset(&state);
+                wcsph.accumulate(&ctx, &mut forces).unwrap();
+                akinci.accumulate(&ctx, &mut forces).unwrap();
+            })
+        });
+        group.bench_function(BenchmarkId::new("integrate", &id), |b| {
+            b.iter_batched_ref(
+                || state.water.clone(),
+                |w| {
+                    solver::solver::integrate(
+                        w,
+                        &forces.water,
+                        Vec3::new(0.0, 0.0, -9.81),
+                        benches::FIXED_DT,
+                    )
+                },
+                BatchSize::LargeInput,
+            )
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(all, wcsph_step, stages);
+criterion_main!(all);

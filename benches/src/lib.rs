@@ -1,0 +1,42 @@
+//! Shared set-up of loam's benchmarks: the WCSPH dam break at a given size, advanced past its
+//! first steps so that the benchmark measures a moving flow, not a lattice at rest.
+
+use loam_base::State;
+use solver::{BoundViolation, Solver};
+
+/// Benchmark sizes (water particles): about 30k, 120k and 500k, or 5k and 20k with `BENCH_QUICK=1`.
+pub fn sizes() -> Vec<usize> {
+    if std::env::var_os("BENCH_QUICK").is_some() {
+        vec![5_000, 20_000]
+    } else {
+        vec![30_000, 120_000, 500_000]
+    }
+}
+
+/// Particle radius of the comparison with SPlisHSPlasH, m.
+pub const PARTICLE_RADIUS: f64 = 0.025;
+/// Fixed step of the comparison with SPlisHSPlasH, s.
+pub const FIXED_DT: f64 = 5e-4;
+
+/// A dam break with about `particles` water particles of radius [`PARTICLE_RADIUS`], a fixed
+/// step [`FIXED_DT`] (violations of the adaptive bound are counted, not refused), advanced
+/// `warm_steps` steps.
+pub fn dam_break(particles: usize, warm_steps: usize) -> (Solver, State) {
+    let (mut config, mut state) =
+        validation::setups::benchmark_dam_break(particles, PARTICLE_RADIUS).build();
+    config.settings.fixed_dt = Some(FIXED_DT);
+    config.settings.bound_violation = BoundViolation::Record;
+    let mut solver = Solver::new(&config, &mut state).expect("benchmark set-up is valid");
+    for _ in 0..warm_steps {
+        solver.step(&mut state).expect("benchmark steps are stable");
+    }
+    (solver, state)
+}
+
+/// Peak resident memory of this process (VmHWM), bytes, where /proc is available.
+pub fn peak_rss_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
