@@ -27,6 +27,9 @@ pub const MARTIN_MOYCE_A1125: &str =
 /// Koshizuka & Oka 1996 experiment: T = t√(2g/L), Z = x/L.
 pub const KOSHIZUKA_OKA_EXP: &str =
     include_str!("../../../tests/data/dambreak2d_koshizuka_oka_1996_exp_front.csv");
+/// Koshizuka & Oka 1996 MPS computation (same paper; numerical).
+pub const KOSHIZUKA_OKA_MPS: &str =
+    include_str!("../../../tests/data/dambreak2d_koshizuka_oka_1996_mps_front.csv");
 /// Lobovsky et al. 2014, H = 300 mm, far-wall sensor at z = 30 mm: t√(g/H), p/(ρgH).
 pub const LOBOVSKY_Z30: &str =
     include_str!("../../../tests/data/dambreak3d_lobovsky_2014_H300_exp_pressure_z30mm.csv");
