@@ -1,10 +1,10 @@
 //! Uniform-grid neighbour search (Green 2010, "Particle simulation using CUDA").
 //!
-//! Each rebuild bins the particles into cubic cells of half the largest query radius, sorts them
-//! by cell with a counting sort (`cell_start` is the CSR offset of each cell) and keeps a copy of
-//! the positions in sorted order so that a query streams through contiguous memory. Cells are
-//! numbered with x fastest, so the cells of one row `(x_lo..=x_hi, y, z)` are one contiguous
-//! range; a query scans only the rows and the x-chords that the query sphere reaches.
+//! Each rebuild bins the particles into cubic cells as wide as the largest query radius, sorts
+//! them by cell with a counting sort (`cell_start` is the CSR offset of each cell) and keeps a
+//! copy of the positions in sorted order so that a query streams through contiguous memory.
+//! Cells are numbered with x fastest, so the three cells of a row `(x-1..=x+1, y, z)` are one
+//! contiguous range: a query scans 9 ranges, not 27 cells.
 //!
 //! The grid covers the bounding box of the particles at each rebuild, so particles may go
 //! anywhere. If a few particles fly far away and the box would need too many cells, the grid
@@ -32,11 +32,8 @@ pub struct NeighborGrid {
     cell_of: Vec<u32>,
 }
 
-/// Cells per query radius: cells of half the radius make the scanned block (2.5 radii wide
-/// instead of 3) and the chord clipping tighter, so fewer candidates are tested.
-const SUBDIVISION: Real = 1.0;
 /// Most cells per particle the dense grid may use before it falls back to the quantile box.
-const MAX_CELLS_PER_PARTICLE: usize = 16;
+const MAX_CELLS_PER_PARTICLE: usize = 8;
 /// Cells always allowed, whatever the particle count.
 const MIN_CELL_BUDGET: usize = 1 << 16;
 
@@ -53,7 +50,7 @@ impl NeighborGrid {
         );
         NeighborGrid {
             cell_size,
-            binning_cell: cell_size / SUBDIVISION,
+            binning_cell: cell_size,
             origin: Vec3::zeros(),
             dims: [1, 1, 1],
             cell_start: vec![0, 0],
@@ -137,12 +134,12 @@ impl NeighborGrid {
         if n == 0 {
             self.origin = Vec3::zeros();
             self.dims = [1, 1, 1];
-            self.binning_cell = self.cell_size / SUBDIVISION;
+            self.binning_cell = self.cell_size;
             return;
         }
         let budget = (MAX_CELLS_PER_PARTICLE * n).max(MIN_CELL_BUDGET);
         let (lo, hi) = bounding_box(positions);
-        let mut cell = self.cell_size / SUBDIVISION;
+        let mut cell = self.cell_size;
         let (mut lo, mut hi) = (lo, hi);
         if count_cells(&lo, &hi, cell) > budget as f64 {
             // A few particles far away: cover the bulk, clamp the rest into border cells.
@@ -163,9 +160,9 @@ impl NeighborGrid {
     /// `|x - x_j| < radius`. `radius` must not exceed [`NeighborGrid::cell_size`].
     /// The point `x` may lie anywhere, inside the grid or not.
     ///
-    /// Only cells that can hold a neighbour are scanned: the rows `(y, z)` whose slab lies within
-    /// `radius`, and in each row only the x-cells within the chord `√(radius² − d_yz²)`. Border
-    /// cells count as reaching to infinity, since particles outside the grid are clamped into them.
+    /// Scans the 3 × 3 rows around the point's (clamped) cell, each row one contiguous range of
+    /// three cells. (Cells of half the radius with 5 × 5 rows, and clipping each row to the
+    /// sphere's chord, test fewer candidates but were 1.4–1.9× slower here: see the benchmarks.)
     #[inline]
     pub fn for_each_neighbor<F: FnMut(u32, Vec3, Real)>(
         &self,
@@ -178,36 +175,14 @@ impl NeighborGrid {
             return;
         }
         let [nx, ny, nz] = self.dims;
-        let cell = self.binning_cell;
-        let inv = 1.0 / cell;
-        let o = &self.origin;
-        let index = |v: Real, axis: usize, n: usize| {
-            (((v - o[axis]) * inv).floor().max(0.0) as usize).min(n - 1)
-        };
-        // Distance along one axis from `v` to the slab of cell `i` (border cells unbounded outwards).
-        let gap = |v: Real, axis: usize, i: usize, n: usize| {
-            let lo = o[axis] + i as Real * cell;
-            let below = if i == 0 { 0.0 } else { lo - v };
-            let above = if i + 1 == n { 0.0 } else { v - (lo + cell) };
-            below.max(above).max(0.0)
-        };
+        let [cx, cy, cz] = cell_coords(x, &self.origin, 1.0 / self.binning_cell, &self.dims);
         let radius2 = radius * radius;
-        for iz in index(x.z - radius, 2, nz)..=index(x.z + radius, 2, nz) {
-            let gz = gap(x.z, 2, iz, nz);
-            let rem_z = radius2 - gz * gz;
-            if rem_z <= 0.0 {
-                continue;
-            }
-            for iy in index(x.y - radius, 1, ny)..=index(x.y + radius, 1, ny) {
-                let gy = gap(x.y, 1, iy, ny);
-                let rem = rem_z - gy * gy;
-                if rem <= 0.0 {
-                    continue;
-                }
-                let chord = rem.sqrt();
+        let (x_lo, x_hi) = (cx.saturating_sub(1), (cx + 1).min(nx - 1));
+        for iz in cz.saturating_sub(1)..=(cz + 1).min(nz - 1) {
+            for iy in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
                 let row = nx * (iy + ny * iz);
-                let start = self.cell_start[row + index(x.x - chord, 0, nx)] as usize;
-                let end = self.cell_start[row + index(x.x + chord, 0, nx) + 1] as usize;
+                let start = self.cell_start[row + x_lo] as usize;
+                let end = self.cell_start[row + x_hi + 1] as usize;
                 for k in start..end {
                     let d = x - self.sorted_position[k];
                     let r2 = d.norm_squared();
