@@ -62,15 +62,6 @@ impl ParticleSet {
         self.position.is_empty()
     }
 
-    /// Appends one particle; its id is the next free one.
-    pub fn push(&mut self, position: Vec3, velocity: Vec3, mass: Real) {
-        let id = self.id.iter().copied().max().map_or(0, |m| m + 1);
-        self.position.push(position);
-        self.velocity.push(velocity);
-        self.mass.push(mass);
-        self.id.push(id);
-    }
-
     /// Builds a group of equal-mass particles at rest, with ids 0..n.
     pub fn at_rest(positions: Vec<Vec3>, mass: Real) -> Self {
         let n = positions.len();
@@ -163,15 +154,5 @@ impl Forces {
         self.water.resize(state.water.len(), Vec3::zeros());
         self.soil.clear();
         self.soil.resize(state.soil.len(), Vec3::zeros());
-    }
-
-    /// Adds `other` element-wise.
-    pub fn add(&mut self, other: &Forces) {
-        for (a, b) in self.water.iter_mut().zip(&other.water) {
-            *a += b;
-        }
-        for (a, b) in self.soil.iter_mut().zip(&other.soil) {
-            *a += b;
-        }
     }
 }
