@@ -1,12 +1,14 @@
 //! loam's developer tasks (the xtask pattern: plain Rust, no extra tools).
 //!
 //! * `cargo xtask verify`: rustfmt check, clippy with warnings denied, all tests, the quick
-//!   validation; one summary line at the end. This is the project's test command.
+//!   validation; a summary line and a closing `verify: N passed, M failed` line at the end.
+//!   This is the project's test command.
 //! * `cargo xtask validate [--full]`: the validation cases; writes `target/validation/`.
 //! * `cargo xtask bench [--quick]`: the criterion benchmarks (`BENCH_QUICK=1` with `--quick`).
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, ExitCode};
+use std::io::{BufRead, BufReader};
+use std::path::Path;
+use std::process::{Command, ExitCode, Stdio};
 use std::time::Instant;
 
 fn main() -> ExitCode {
@@ -15,21 +17,32 @@ fn main() -> ExitCode {
         .parent()
         .expect("xtask lives in the workspace")
         .to_path_buf();
-    let result = match args.first().map(String::as_str) {
+    let ok = match args.first().map(String::as_str) {
         Some("verify") => verify(&root),
-        Some("validate") => validate(&root, args.iter().any(|a| a == "--full")).map(|_| ()),
-        Some("bench") => bench(&root, args.iter().any(|a| a == "--quick")),
+        Some("validate") => {
+            run(
+                "validation",
+                validate_command(&root, args.iter().any(|a| a == "--full")),
+            )
+            .ok
+        }
+        Some("bench") => {
+            let mut c = cargo(&root);
+            c.args(["bench", "-p", "benches"]);
+            if args.iter().any(|a| a == "--quick") {
+                c.env("BENCH_QUICK", "1");
+            }
+            run("bench", c).ok
+        }
         _ => {
             eprintln!("usage: cargo xtask <verify | validate [--full] | bench [--quick]>");
             return ExitCode::from(2);
         }
     };
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("xtask: {e}");
-            ExitCode::FAILURE
-        }
+    if ok {
+        ExitCode::SUCCESS
+    } else {
+        ExitCode::FAILURE
     }
 }
 
@@ -39,85 +52,63 @@ fn cargo(root: &Path) -> Command {
     c
 }
 
-fn run(step: &str, mut cmd: Command) -> Result<(), String> {
-    eprintln!("xtask: {step}: {cmd:?}");
-    let status = cmd
-        .status()
-        .map_err(|e| format!("{step}: could not start: {e}"))?;
-    if status.success() {
-        Ok(())
-    } else {
-        Err(format!("{step} failed ({status})"))
-    }
+/// What a step printed and how it ended.
+struct Outcome {
+    ok: bool,
+    passed: u64,
+    failed: u64,
 }
 
-fn verify(root: &Path) -> Result<(), String> {
-    let start = Instant::now();
-    let mut done: Vec<String> = Vec::new();
-    let summary = |done: &[String], failed: Option<&str>| {
-        let mins = start.elapsed().as_secs_f64() / 60.0;
-        match failed {
-            None => println!("verify: ok — {} ({mins:.1} min)", done.join(", ")),
-            Some(f) => println!(
-                "verify: FAILED at {f} — passed: {} ({mins:.1} min)",
-                if done.is_empty() {
-                    "nothing".into()
-                } else {
-                    done.join(", ")
-                }
-            ),
+/// Runs `cmd`, echoing its standard output, and adds up cargo's `test result: … N passed;
+/// M failed` lines and the validation's `CASE pass|FAIL` lines.
+fn run(step: &str, mut cmd: Command) -> Outcome {
+    eprintln!("xtask: {step}: {cmd:?}");
+    cmd.stdout(Stdio::piped());
+    let mut child = match cmd.spawn() {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("xtask: {step}: could not start: {e}");
+            return Outcome {
+                ok: false,
+                passed: 0,
+                failed: 1,
+            };
         }
     };
-    let steps: Vec<(&str, Command)> = vec![
-        ("fmt", {
-            let mut c = cargo(root);
-            c.args(["fmt", "--all", "--check"]);
-            c
-        }),
-        ("clippy", {
-            let mut c = cargo(root);
-            c.args([
-                "clippy",
-                "--workspace",
-                "--all-targets",
-                "--release",
-                "--",
-                "-D",
-                "warnings",
-            ]);
-            c
-        }),
-        ("tests", {
-            let mut c = cargo(root);
-            c.args(["test", "--workspace", "--release"]);
-            c
-        }),
-    ];
-    for (name, cmd) in steps {
-        if let Err(e) = run(name, cmd) {
-            summary(&done, Some(name));
-            return Err(e);
-        }
-        done.push(name.to_owned());
-    }
-    match validate(root, false) {
-        Ok(dir) => {
-            done.push(format!(
-                "quick validation (report: {})",
-                dir.join("report.md").display()
-            ));
-            summary(&done, None);
-            Ok(())
-        }
-        Err(e) => {
-            summary(&done, Some("validation"));
-            Err(e)
+    let (mut passed, mut failed) = (0, 0);
+    if let Some(out) = child.stdout.take() {
+        for line in BufReader::new(out).lines().map_while(Result::ok) {
+            println!("{line}");
+            if let Some(rest) = line.strip_prefix("test result: ") {
+                for part in rest.split(';') {
+                    let words: Vec<&str> = part.split_whitespace().collect();
+                    let n = |w: &str| {
+                        words
+                            .iter()
+                            .position(|x| *x == w)
+                            .and_then(|k| k.checked_sub(1))
+                            .and_then(|k| words[k].parse::<u64>().ok())
+                    };
+                    passed += n("passed").unwrap_or(0);
+                    failed += n("failed").unwrap_or(0);
+                }
+            } else {
+                match line.split_whitespace().nth(1) {
+                    Some("pass") => passed += 1,
+                    Some("FAIL") => failed += 1,
+                    _ => {}
+                }
+            }
         }
     }
+    let ok = child.wait().map(|s| s.success()).unwrap_or(false);
+    if !ok {
+        eprintln!("xtask: {step} failed");
+    }
+    Outcome { ok, passed, failed }
 }
 
-fn validate(root: &Path, full: bool) -> Result<PathBuf, String> {
-    let out = root.join("target").join("validation");
+fn validate_command(root: &Path, full: bool) -> Command {
     let mut c = cargo(root);
     c.args([
         "run",
@@ -130,26 +121,68 @@ fn validate(root: &Path, full: bool) -> Result<PathBuf, String> {
         "--",
         "--out",
     ]);
-    c.arg(&out);
+    c.arg(root.join("target").join("validation"));
     if full {
         c.arg("--full");
     }
-    run(
-        if full {
-            "validation (full)"
-        } else {
-            "validation (quick)"
-        },
-        c,
-    )?;
-    Ok(out)
+    c
 }
 
-fn bench(root: &Path, quick: bool) -> Result<(), String> {
-    let mut c = cargo(root);
-    c.args(["bench", "-p", "benches"]);
-    if quick {
-        c.env("BENCH_QUICK", "1");
+fn verify(root: &Path) -> bool {
+    let start = Instant::now();
+    let mut steps: Vec<(&str, Command)> = Vec::new();
+    let mut fmt = cargo(root);
+    fmt.args(["fmt", "--all", "--check"]);
+    steps.push(("fmt", fmt));
+    let mut clippy = cargo(root);
+    clippy.args([
+        "clippy",
+        "--workspace",
+        "--all-targets",
+        "--release",
+        "--",
+        "-D",
+        "warnings",
+    ]);
+    steps.push(("clippy", clippy));
+    let mut test = cargo(root);
+    test.args(["test", "--workspace", "--release"]);
+    steps.push(("tests", test));
+    steps.push(("quick validation", validate_command(root, false)));
+
+    let (mut passed, mut failed) = (0, 0);
+    let mut done = Vec::new();
+    let mut failed_step = None;
+    for (name, cmd) in steps {
+        let o = run(name, cmd);
+        passed += o.passed;
+        failed += o.failed;
+        if !o.ok {
+            failed_step = Some(name);
+            failed = failed.max(1);
+            break;
+        }
+        done.push(match name {
+            "tests" => format!("tests ({} passed)", o.passed),
+            "quick validation" => format!(
+                "quick validation ({} cases, target/validation/report.md)",
+                o.passed
+            ),
+            other => other.to_owned(),
+        });
     }
-    run("bench", c)
+    let minutes = start.elapsed().as_secs_f64() / 60.0;
+    match failed_step {
+        None => println!("verify: ok — {} in {minutes:.1} min", done.join(", ")),
+        Some(step) => println!(
+            "verify: FAILED at {step} after {minutes:.1} min (ok: {})",
+            if done.is_empty() {
+                "nothing".into()
+            } else {
+                done.join(", ")
+            }
+        ),
+    }
+    println!("verify: {passed} passed, {failed} failed");
+    failed_step.is_none()
 }

@@ -3,6 +3,7 @@
 //! stage and per term, peak RSS per water particle. Used by `benches/compare_splishsplash.py`
 //! to put loam next to SPlisHSPlasH in one run.
 
+use std::collections::BTreeMap;
 use std::time::Instant;
 
 fn main() {
@@ -20,33 +21,19 @@ fn main() {
     }
     let wall = t.elapsed().as_secs_f64();
     let s = solver.stats();
-    let per_step = |a: f64, b: f64| (a - b) / steps as f64 * 1e3;
-    let stages: serde_json::Map<String, serde_json::Value> = s
-        .stage_seconds
-        .iter()
-        .map(|(k, v)| {
-            (
-                k.clone(),
-                serde_json::json!(per_step(
-                    *v,
-                    base.stage_seconds.get(k).copied().unwrap_or(0.0)
-                )),
-            )
-        })
-        .collect();
-    let terms: serde_json::Map<String, serde_json::Value> = s
-        .term_seconds
-        .iter()
-        .map(|(k, v)| {
-            (
-                k.clone(),
-                serde_json::json!(per_step(
-                    *v,
-                    base.term_seconds.get(k).copied().unwrap_or(0.0)
-                )),
-            )
-        })
-        .collect();
+    // Milliseconds per timed step of each timer (the warm-up steps subtracted).
+    let per_step = |now: &BTreeMap<String, f64>,
+                    before: &BTreeMap<String, f64>|
+     -> serde_json::Map<String, serde_json::Value> {
+        now.iter()
+            .map(|(k, v)| {
+                let ms = (v - before.get(k).copied().unwrap_or(0.0)) / steps as f64 * 1e3;
+                (k.clone(), serde_json::json!(ms))
+            })
+            .collect()
+    };
+    let stages = per_step(&s.stage_seconds, &base.stage_seconds);
+    let terms = per_step(&s.term_seconds, &base.term_seconds);
     let rss = benches::peak_rss_bytes();
     println!(
         "{}",

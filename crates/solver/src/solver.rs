@@ -146,19 +146,24 @@ impl Solver {
     pub fn refresh_fluid_fields(&mut self, state: &State) {
         if self.needs.fluid_density {
             self.water_grid.rebuild(&state.water.position);
-            let water = self
-                .water
-                .as_ref()
-                .expect("density is only needed by water terms");
-            let boundary = self.boundary_grid.as_ref().map(|g| (&state.boundary, g));
-            sph_core::density::update_fluid_fields(
-                water,
-                &state.water,
-                &self.water_grid,
-                boundary,
-                &mut self.fields,
-            );
+            self.update_density(state);
         }
+    }
+
+    /// Density summation and EOS on the current water grid.
+    fn update_density(&mut self, state: &State) {
+        let water = self
+            .water
+            .as_ref()
+            .expect("density is only needed by water terms");
+        let boundary = self.boundary_grid.as_ref().map(|g| (&state.boundary, g));
+        sph_core::density::update_fluid_fields(
+            water,
+            &state.water,
+            &self.water_grid,
+            boundary,
+            &mut self.fields,
+        );
     }
 
     /// Advances until `state.time` reaches `t_end` (the last step is shortened to land on it).
@@ -210,18 +215,7 @@ impl Solver {
         // pressure (Becker & Teschner 2007 eq. 7).
         if needs.fluid_density {
             let t = Instant::now();
-            let water = self
-                .water
-                .as_ref()
-                .expect("density is only needed by water terms");
-            let boundary = self.boundary_grid.as_ref().map(|g| (&state.boundary, g));
-            sph_core::density::update_fluid_fields(
-                water,
-                &state.water,
-                &self.water_grid,
-                boundary,
-                &mut self.fields,
-            );
+            self.update_density(state);
             self.stats.add_stage("density", t.elapsed());
             if let Some(i) = self
                 .fields

@@ -110,6 +110,29 @@ fn kernel_moments(mode: Mode) -> CaseResult {
             ]),
         });
     }
+    // Discrete consistency on the simulation's own lattice (R = 2Δx): partition of unity
+    // Σ_j V W_ij and gradient completeness −Σ_j V (x_j − x_i)_z ∂W/∂z_i (both 1 in the continuum).
+    let lattice = CubicSpline::new(2.0);
+    let (mut unity, mut completeness) = (0.0, 0.0);
+    for i in -3i32..=3 {
+        for j in -3i32..=3 {
+            for k in -3i32..=3 {
+                let d = -Vec3::new(i as f64, j as f64, k as f64);
+                unity += lattice.value(d.norm());
+                completeness += -d.z * lattice.gradient(&d, d.norm_squared()).z;
+            }
+        }
+    }
+    if let Some(last) = out.last_mut() {
+        last.details.insert(
+            "lattice_R_2dx_partition_of_unity".into(),
+            serde_json::json!(unity),
+        );
+        last.details.insert(
+            "lattice_R_2dx_gradient_completeness".into(),
+            serde_json::json!(completeness),
+        );
+    }
     CaseResult {
         case: "kernel_moments".into(),
         title: "Cubic spline kernel: normalisation and second moment".into(),
@@ -125,6 +148,7 @@ fn kernel_moments(mode: Mode) -> CaseResult {
         passed: false,
         threads: 1,
         curves: None,
+        secondary_error: None,
     }
     .finish(3)
 }
@@ -264,6 +288,7 @@ fn hydrostatic(mode: Mode, irregular: bool) -> Result<CaseResult> {
         passed: false,
         threads: 1,
         curves: None,
+        secondary_error: None,
     }
     .finish(3))
 }
@@ -393,6 +418,7 @@ fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
         passed: false,
         threads: 1,
         curves: Some(("T = t √(2g/a)".into(), "Z = x_front / a".into(), curves)),
+        secondary_error: matches!(which, FrontCase::KoshizukaOka).then(|| "mean_rel_error_vs_koshizuka_oka_mps".to_owned()),
     }
     .finish(3))
 }
@@ -566,6 +592,7 @@ fn lobovsky(mode: Mode) -> Result<CaseResult> {
         passed: false,
         threads: 1,
         curves: Some(("t √(g/H)".into(), "p / (ρ g H)".into(), curves)),
+        secondary_error: None,
     }
     .finish(3))
 }

@@ -76,6 +76,9 @@ pub struct CaseResult {
     pub threads: usize,
     /// Axis labels and curves of the case's second plot, if it has one.
     pub curves: Option<(String, String, Vec<Curve>)>,
+    /// A detail key holding a second error of every level (e.g. against a numerical reference),
+    /// drawn next to the gated error in the error-vs-time plot.
+    pub secondary_error: Option<String>,
 }
 
 impl CaseResult {

@@ -147,6 +147,7 @@ fn markdown(machine: &Machine, results: &[CaseResult]) -> String {
                 .iter()
                 .map(|(k, v)| match v.as_f64() {
                     Some(x) if x.fract() == 0.0 && x.abs() < 1e9 => format!("{k} = {x}"),
+                    Some(x) if x != 0.0 && x.abs() < 1e-3 => format!("{k} = {x:.3e}"),
                     Some(x) => format!("{k} = {x:.4}"),
                     None => format!("{k} = {v}"),
                 })
@@ -184,10 +185,31 @@ fn plot_error_vs_time(path: &Path, r: &CaseResult) -> Result<()> {
         .filter(|l| l.error > 0.0 && l.error.is_finite())
         .map(|l| (l.wall_seconds.max(1e-6), l.error))
         .collect();
+    let secondary: Vec<(f64, f64)> = r
+        .secondary_error
+        .as_ref()
+        .map(|key| {
+            r.levels
+                .iter()
+                .filter_map(|l| {
+                    l.details
+                        .get(key)
+                        .and_then(|v| v.as_f64())
+                        .map(|e| (l.wall_seconds.max(1e-6), e))
+                })
+                .filter(|p| p.1 > 0.0 && p.1.is_finite())
+                .collect()
+        })
+        .unwrap_or_default();
     let root = BitMapBackend::new(path, (800, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(plot_err)?;
     let (xmin, xmax) = span(pts.iter().map(|p| p.0));
-    let (ymin, ymax) = span(pts.iter().map(|p| p.1).chain(std::iter::once(r.threshold)));
+    let (ymin, ymax) = span(
+        pts.iter()
+            .chain(&secondary)
+            .map(|p| p.1)
+            .chain(std::iter::once(r.threshold)),
+    );
     let mut chart = ChartBuilder::on(&root)
         .caption(&r.case, ("sans-serif", 24))
         .margin(16)
