@@ -375,14 +375,16 @@ fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
             .collect();
         let error = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
         // The MPS computation of Koshizuka & Oka (same paper) as a numerical cross-check.
-        let mps = reference::columns(reference::KOSHIZUKA_OKA_MPS);
-        let mps_errors: Vec<f64> = mps[0]
-            .iter()
-            .zip(&mps[1])
-            .filter(|(t, _)| **t > 0.0 && **t <= t_end_dimless)
-            .filter_map(|(t, z)| interpolate(&ts, &zs, *t).map(|zs| (zs - z).abs() / z))
-            .collect();
-        let mps_error = mps_errors.iter().sum::<f64>() / mps_errors.len().max(1) as f64;
+        let mps_error = matches!(which, FrontCase::KoshizukaOka).then(|| {
+            let mps = reference::columns(reference::KOSHIZUKA_OKA_MPS);
+            let e: Vec<f64> = mps[0]
+                .iter()
+                .zip(&mps[1])
+                .filter(|(t, _)| **t > 0.0 && **t <= t_end_dimless)
+                .filter_map(|(t, z)| interpolate(&ts, &zs, *t).map(|zs| (zs - z).abs() / z))
+                .collect();
+            e.iter().sum::<f64>() / e.len().max(1) as f64
+        });
         curves.push(Curve {
             label: format!("loam a/dx = {n}"),
             x: ts,
@@ -396,11 +398,19 @@ fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
             steps,
             wall_seconds: wall,
             error,
-            details: details(&[
-                ("water_particles", state.water.len() as f64),
-                ("reference_points", errors.len() as f64),
-                ("mean_rel_error_vs_koshizuka_oka_mps", mps_error),
-            ]),
+            details: {
+                let mut d = details(&[
+                    ("water_particles", state.water.len() as f64),
+                    ("reference_points", errors.len() as f64),
+                ]);
+                if let Some(e) = mps_error {
+                    d.insert(
+                        "mean_rel_error_vs_koshizuka_oka_mps".into(),
+                        serde_json::json!(e),
+                    );
+                }
+                d
+            },
         });
     }
     Ok(CaseResult {
