@@ -1,173 +1,184 @@
-//! `loam`: runs a simulation and writes frames.
-//!
-//! `loam run` without a scene runs the built-in default scene, a small 3D dam break
-//! (about 8 000 water particles in an open tank). Scene files come with the scene issue; until
-//! then `run` takes the default scene only.
+//! `loam`: run soil-and-water scenes and write frames (see `loam --help`).
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use loam_base::State;
-use solver::Solver;
-use std::io::Write as _;
-use std::path::{Path, PathBuf};
-use std::time::Instant;
+use indicatif::{ProgressBar, ProgressStyle};
+use loam::output::Format;
+use loam::{Progress, RunOptions, RunSummary, SceneSource};
+use scene::Overrides;
+use std::io::IsTerminal as _;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(Parser, Debug)]
-#[command(
-    name = "loam",
-    version,
-    about = "Soil and water simulation (SPH water, DEM soil)"
-)]
+#[command(name = "loam", version, about = "Soil and water simulation: SPH water, DEM soil (Wang, Fujisawa & Mikawa 2021, corrected)")]
 struct Cli {
+    /// Print only the summary (no progress bar).
+    #[arg(long, global = true)]
+    quiet: bool,
+    /// Worker threads (default: all cores).
+    #[arg(long, global = true)]
+    threads: Option<usize>,
     #[command(subcommand)]
     command: Cmd,
 }
 
 #[derive(Subcommand, Debug)]
 enum Cmd {
-    /// Run the default dam-break scene and write CSV frames and run.json.
+    /// Run a scene file or a bundled scene (default: the dam break) and write frames.
     Run {
-        /// Output directory (must not already hold frames).
-        #[arg(long, default_value = "out/dam-break")]
-        out: PathBuf,
-        /// Simulated end time, s.
-        #[arg(long, default_value_t = 1.0)]
-        until: f64,
-        /// Frames per simulated second.
-        #[arg(long, default_value_t = 25.0)]
-        fps: f64,
-        /// Worker threads (default: all cores).
+        /// Scene file, or the name of a bundled scene (`loam scenes`).
+        scene: Option<String>,
+        /// Output directory (default: out/SCENE-NAME). It must not hold frames already.
         #[arg(long)]
-        threads: Option<usize>,
-        /// Print only the summary.
+        out: Option<PathBuf>,
+        /// Simulated end time, s (default: the scene's).
         #[arg(long)]
-        quiet: bool,
+        until: Option<f64>,
+        /// Frames per simulated second (default: the scene's).
+        #[arg(long)]
+        fps: Option<f64>,
+        /// Output formats, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "vtk")]
+        format: Vec<Format>,
+        /// Particle radius, m (overrides the scene).
+        #[arg(long)]
+        particle_radius: Option<f64>,
+        /// Multiply the particle count by about this factor (preview ↔ paper size).
+        #[arg(long)]
+        scale: Option<f64>,
+        /// Write a checkpoint every T simulated seconds (at the next frame), for `loam resume`.
+        #[arg(long, value_name = "T")]
+        checkpoint_every: Option<f64>,
+        /// Write a preview PNG per frame.
+        #[arg(long)]
+        preview: bool,
+    },
+    /// Check a scene: particle counts, terms, first time step and its bound, memory estimate.
+    Check {
+        /// Scene file or bundled scene name.
+        scene: String,
+        /// Particle radius, m (overrides the scene).
+        #[arg(long)]
+        particle_radius: Option<f64>,
+        /// Particle-count factor.
+        #[arg(long)]
+        scale: Option<f64>,
+    },
+    /// List the bundled scenes.
+    Scenes,
+    /// Continue a run from its latest checkpoint.
+    Resume {
+        /// The run's output directory.
+        dir: PathBuf,
+        /// New end time, s.
+        #[arg(long)]
+        until: Option<f64>,
     },
 }
 
 fn main() {
     let cli = Cli::parse();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(std::io::stderr().is_terminal()).init();
     if let Err(e) = run(cli) {
         eprintln!("error: {e:#}");
         std::process::exit(1);
     }
 }
 
-fn run(cli: Cli) -> Result<()> {
-    match cli.command {
-        Cmd::Run {
-            out,
-            until,
-            fps,
-            threads,
-            quiet,
-        } => {
-            if !(until.is_finite() && until > 0.0) {
-                bail!("--until must be a positive time in seconds, got {until}");
-            }
-            if !(fps.is_finite() && fps > 0.0) {
-                bail!("--fps must be positive, got {fps}");
-            }
-            if let Some(n) = threads {
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(n)
-                    .build_global()
-                    .context("setting the thread count")?;
-            }
-            run_default(&out, until, fps, quiet)
-        }
+fn progress_bar(quiet: bool) -> ProgressBar {
+    if quiet || !std::io::stderr().is_terminal() {
+        return ProgressBar::hidden();
+    }
+    let bar = ProgressBar::new(1000);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {msg} (ETA {eta})").expect("valid template"),
+    );
+    bar
+}
+
+fn report(p: &Progress, bar: &ProgressBar, quiet: bool) {
+    let rate = p.steps as f64 / p.wall.max(1e-9);
+    bar.set_position((1000.0 * p.time / p.end_time) as u64);
+    bar.set_message(format!("t = {:.3}/{:.3} s, frame {}/{}, {:.0} steps/s", p.time, p.end_time, p.frame, p.frames, rate));
+    if bar.is_hidden() && !quiet && p.frame % 10 == 0 {
+        eprintln!("frame {}/{} t = {:.3} s, {} steps, {:.0} steps/s", p.frame, p.frames, p.time, p.steps, rate);
     }
 }
 
-fn run_default(out: &Path, until: f64, fps: f64, quiet: bool) -> Result<()> {
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    if std::fs::read_dir(out)?
-        .flatten()
-        .any(|e| e.file_name().to_string_lossy().starts_with("frame_"))
-    {
-        bail!(
-            "{} already holds frames; choose another --out or remove them (loam never overwrites a finished frame)",
-            out.display()
-        );
-    }
-    let (config, mut state) = validation::setups::benchmark_dam_break(8_000, 0.01).build();
-    let mut solver = Solver::new(&config, &mut state)?;
-    let frames = (until * fps).ceil() as usize;
-    let wall = Instant::now();
-    solver.refresh_fluid_fields(&state);
-    write_frame(out, 0, &state, &solver)?;
-    for k in 1..=frames {
-        let t = (k as f64 / fps).min(until);
-        solver
-            .advance_to(&mut state, t)
-            .with_context(|| format!("simulating frame {k}"))?;
-        write_frame(out, k, &state, &solver)?;
-        if !quiet {
-            let el = wall.elapsed().as_secs_f64();
-            eprintln!(
-                "frame {k:4}/{frames}  t = {t:.3} s  steps {}  {:.0} steps/s  ETA {:.0} s",
-                solver.stats().steps,
-                solver.stats().steps as f64 / el,
-                el / k as f64 * (frames - k) as f64
-            );
-        }
-    }
-    let stats = solver.stats();
-    let summary = serde_json::json!({
-        "scene": "built-in dam break",
-        "terms": solver.term_ids(),
-        "sim_time_s": state.time,
-        "wall_time_s": wall.elapsed().as_secs_f64(),
-        "water_particles": state.water.len(),
-        "boundary_particles": state.boundary.len(),
-        "frames": frames + 1,
-        "threads": rayon::current_num_threads(),
-        "stats": stats,
-        "dt_mean_s": stats.dt_mean(),
-    });
-    write_atomic(
-        &out.join("run.json"),
-        serde_json::to_string_pretty(&summary)?.as_bytes(),
-    )?;
+fn print_summary(s: &RunSummary, out: &std::path::Path) {
+    let particle_steps = s.stats.steps as f64 * s.water_particles as f64;
     println!(
-        "loam: {} steps to t = {:.3} s in {:.1} s wall ({} water + {} boundary particles, {:.2} M particle-steps/s); frames and run.json in {}",
-        stats.steps,
-        state.time,
-        wall.elapsed().as_secs_f64(),
-        state.water.len(),
-        state.boundary.len(),
-        stats.steps as f64 * state.water.len() as f64 / stats.physics_seconds().max(1e-9) / 1e6,
+        "loam: {}: {} steps to t = {:.3} s{} in {:.1} s wall ({} water, {} boundary particles, {:.2} M particle-steps/s, dt {:.2e}–{:.2e} s); {} frames in {}",
+        s.scene,
+        s.stats.steps,
+        s.sim_time_s,
+        if s.interrupted { " (interrupted)" } else { "" },
+        s.wall_time_s,
+        s.water_particles,
+        s.boundary_particles,
+        particle_steps / s.stats.physics_seconds().max(1e-9) / 1e6,
+        s.stats.dt_min,
+        s.stats.dt_max,
+        s.last_frame + 1,
         out.display()
     );
-    Ok(())
 }
 
-/// One CSV frame: id, position (m), velocity (m/s), density (kg/m³), pressure (Pa).
-fn write_frame(out: &Path, k: usize, state: &State, solver: &Solver) -> Result<()> {
-    let f = solver.fluid_fields();
-    let mut s = String::with_capacity(state.water.len() * 96);
-    s.push_str("id,x,y,z,vx,vy,vz,density,pressure\n");
-    for i in 0..state.water.len() {
-        let (x, v) = (state.water.position[i], state.water.velocity[i]);
-        let (rho, p) = (
-            f.density.get(i).copied().unwrap_or(f64::NAN),
-            f.pressure.get(i).copied().unwrap_or(f64::NAN),
-        );
-        s.push_str(&format!(
-            "{},{},{},{},{},{},{},{},{}\n",
-            state.water.id[i], x.x, x.y, x.z, v.x, v.y, v.z, rho, p
-        ));
+fn run(cli: Cli) -> Result<()> {
+    if let Some(n) = cli.threads {
+        rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("setting the thread count")?;
     }
-    write_atomic(&out.join(format!("frame_{k:05}.csv")), s.as_bytes())
-}
-
-/// Writes through a temporary file and a rename: a frame is either complete or absent.
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("tmp");
-    let mut f =
-        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    f.write_all(bytes)?;
-    f.sync_all()?;
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
+    let stop = Arc::new(AtomicBool::new(false));
+    {
+        let stop = stop.clone();
+        // Ctrl-C: finish the current frame, write run.json, exit cleanly.
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
+    }
+    let quiet = cli.quiet;
+    match cli.command {
+        Cmd::Run { scene, out, until, fps, format, particle_radius, scale, checkpoint_every, preview } => {
+            let source = SceneSource::resolve(scene.as_deref())?;
+            let name = source.path.file_stem().map_or("scene".into(), |s| s.to_string_lossy().into_owned());
+            let out = out.unwrap_or_else(|| PathBuf::from("out").join(name));
+            let opts = RunOptions { scene: source, out: out.clone(), until, fps, formats: format, particle_radius, scale, checkpoint_every, preview };
+            let bar = progress_bar(quiet);
+            let summary = loam::run_scene(&opts, None, stop, |p| report(p, &bar, quiet));
+            bar.finish_and_clear();
+            print_summary(&summary?, &out);
+        }
+        Cmd::Resume { dir, until } => {
+            let bar = progress_bar(quiet);
+            let summary = loam::resume(&dir, until, stop, |p| report(p, &bar, quiet));
+            bar.finish_and_clear();
+            print_summary(&summary?, &dir);
+        }
+        Cmd::Check { scene, particle_radius, scale } => {
+            let source = SceneSource::resolve(Some(&scene))?;
+            let r = loam::check_scene(&source, Overrides { particle_radius, scale })?;
+            println!("scene {} (particle radius {} m, end time {} s)", r.scene, r.particle_radius, r.end_time);
+            for b in &r.bodies {
+                println!("  body {:<20} {:<9} {:>9} particles", b.name, format!("{:?}", b.material).to_lowercase(), b.particles);
+            }
+            for (name, rate) in &r.emitters {
+                println!("  emitter {name:<17} {rate:>9.0} particles/s");
+            }
+            println!("  terms: {}", r.terms.join(", "));
+            println!("  initial time step: {:.3e} s, limited by {}", r.initial_dt, r.initial_bound);
+            println!(
+                "  memory estimate: {:.1} MiB{}",
+                r.memory_bytes / 2f64.powi(20),
+                r.available_bytes.map_or(String::new(), |a| format!(" of {:.1} GiB available", a / 2f64.powi(30)))
+            );
+        }
+        Cmd::Scenes => {
+            for (name, text) in loam::BUNDLED {
+                let desc = scene::parse(text, std::path::Path::new(name)).ok().and_then(|s| s.description).unwrap_or_default();
+                println!("{name:<20} {desc}");
+            }
+        }
+    }
     Ok(())
 }

@@ -1,0 +1,136 @@
+//! Checkpoints: the full dynamic state in a small binary file (little endian, f64 bits as
+//! they are), so that a resumed run continues bit for bit.
+
+use anyhow::{Context, Result, bail};
+use loam_base::{ParticleSet, Vec3};
+use std::path::Path;
+
+const MAGIC: &[u8; 8] = b"LOAMCKP1";
+
+/// What a checkpoint holds.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Checkpoint {
+    /// Simulated time, s.
+    pub time: f64,
+    /// Steps taken.
+    pub step: u64,
+    /// Last frame written.
+    pub frame: u64,
+    /// Next free water id.
+    pub next_id: u32,
+    /// Next emission time of each emitter, s.
+    pub next_emission: Vec<f64>,
+    /// Water particles.
+    pub water: ParticleSet,
+    /// Soil grains.
+    pub soil: ParticleSet,
+}
+
+fn put_set(out: &mut Vec<u8>, s: &ParticleSet) {
+    out.extend_from_slice(&(s.len() as u64).to_le_bytes());
+    for v in s.position.iter().chain(&s.velocity) {
+        for c in v.iter() {
+            out.extend_from_slice(&c.to_bits().to_le_bytes());
+        }
+    }
+    for m in &s.mass {
+        out.extend_from_slice(&m.to_bits().to_le_bytes());
+    }
+    for id in &s.id {
+        out.extend_from_slice(&id.to_le_bytes());
+    }
+}
+
+struct Reader<'a> {
+    bytes: &'a [u8],
+    at: usize,
+}
+
+impl Reader<'_> {
+    fn take(&mut self, n: usize) -> Result<&[u8]> {
+        if self.at + n > self.bytes.len() {
+            bail!("checkpoint is truncated");
+        }
+        let s = &self.bytes[self.at..self.at + n];
+        self.at += n;
+        Ok(s)
+    }
+    fn u64(&mut self) -> Result<u64> {
+        Ok(u64::from_le_bytes(self.take(8)?.try_into()?))
+    }
+    fn u32(&mut self) -> Result<u32> {
+        Ok(u32::from_le_bytes(self.take(4)?.try_into()?))
+    }
+    fn f64(&mut self) -> Result<f64> {
+        Ok(f64::from_bits(self.u64()?))
+    }
+    fn set(&mut self) -> Result<ParticleSet> {
+        let n = self.u64()? as usize;
+        if n > self.bytes.len() / 8 {
+            bail!("checkpoint is corrupt (particle count {n})");
+        }
+        let mut vec = |k: usize| -> Result<Vec<Vec3>> { (0..k).map(|_| Ok(Vec3::new(self.f64()?, self.f64()?, self.f64()?))).collect() };
+        let position = vec(n)?;
+        let velocity = vec(n)?;
+        let mass = (0..n).map(|_| self.f64()).collect::<Result<_>>()?;
+        let id = (0..n).map(|_| self.u32()).collect::<Result<_>>()?;
+        Ok(ParticleSet { position, velocity, mass, id })
+    }
+}
+
+impl Checkpoint {
+    /// Serialises the checkpoint.
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let mut out = MAGIC.to_vec();
+        out.extend_from_slice(&self.time.to_bits().to_le_bytes());
+        out.extend_from_slice(&self.step.to_le_bytes());
+        out.extend_from_slice(&self.frame.to_le_bytes());
+        out.extend_from_slice(&self.next_id.to_le_bytes());
+        out.extend_from_slice(&(self.next_emission.len() as u32).to_le_bytes());
+        for t in &self.next_emission {
+            out.extend_from_slice(&t.to_bits().to_le_bytes());
+        }
+        put_set(&mut out, &self.water);
+        put_set(&mut out, &self.soil);
+        out
+    }
+
+    /// Reads a checkpoint file.
+    pub fn read(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        if bytes.len() < 8 || &bytes[..8] != MAGIC {
+            bail!("{} is not a loam checkpoint", path.display());
+        }
+        let mut r = Reader { bytes: &bytes, at: 8 };
+        let time = r.f64()?;
+        let step = r.u64()?;
+        let frame = r.u64()?;
+        let next_id = r.u32()?;
+        let n = r.u32()? as usize;
+        let next_emission = (0..n).map(|_| r.f64()).collect::<Result<_>>()?;
+        let water = r.set()?;
+        let soil = r.set()?;
+        Ok(Checkpoint { time, step, frame, next_id, next_emission, water, soil })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_is_exact() {
+        let mut water = ParticleSet::at_rest(vec![Vec3::new(0.1, 1.0 / 3.0, -2.5), Vec3::new(f64::MIN_POSITIVE, 0.0, 1e300)], 0.7);
+        water.velocity[1] = Vec3::new(-0.0, 1e-310, 3.0);
+        let c = Checkpoint { time: 0.123456789, step: 77, frame: 3, next_id: 9, next_emission: vec![0.5, 1.0 / 7.0], water, soil: ParticleSet::default() };
+        let dir = std::env::temp_dir().join(format!("loam-ckpt-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("c.bin");
+        std::fs::write(&p, c.to_bytes()).unwrap();
+        let back = Checkpoint::read(&p).unwrap();
+        assert_eq!(back.to_bytes(), c.to_bytes());
+        std::fs::write(&p, &c.to_bytes()[..20]).unwrap();
+        assert!(Checkpoint::read(&p).is_err());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}

@@ -1,0 +1,378 @@
+//! The `loam` application: run a scene, check it, resume it. The binary (`src/main.rs`) is a
+//! thin command-line layer over [`run_scene`], [`check_scene`] and [`resume`].
+
+pub mod checkpoint;
+pub mod output;
+pub mod preview;
+
+use anyhow::{Context, Result, bail};
+use checkpoint::Checkpoint;
+use loam_base::{Real, Vec3};
+use output::{FrameData, FrameEntry, Format};
+use scene::{Overrides, SceneRunner};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Instant;
+
+/// Scenes shipped with loam (`scenes/*.toml`), by name.
+pub const BUNDLED: &[(&str, &str)] = &[
+    ("dam-break", include_str!("../../../scenes/dam-break.toml")),
+    ("hydrostatic-tank", include_str!("../../../scenes/hydrostatic-tank.toml")),
+];
+
+/// The default scene of `loam run`.
+pub const DEFAULT_SCENE: &str = "dam-break";
+
+/// Where a scene comes from.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SceneSource {
+    /// Path of the scene file (for bundled scenes, `scenes/NAME.toml`); mesh paths are relative to its directory.
+    pub path: PathBuf,
+    /// The scene text.
+    pub text: String,
+}
+
+impl SceneSource {
+    /// A scene file path, or the name of a bundled scene.
+    pub fn resolve(arg: Option<&str>) -> Result<Self> {
+        let arg = arg.unwrap_or(DEFAULT_SCENE);
+        let path = Path::new(arg);
+        if path.exists() {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            return Ok(SceneSource { path: path.canonicalize().unwrap_or_else(|_| path.to_path_buf()), text });
+        }
+        let name = arg.trim_end_matches(".toml").rsplit('/').next().unwrap_or(arg);
+        match BUNDLED.iter().find(|(n, _)| *n == name) {
+            Some((n, text)) => Ok(SceneSource { path: PathBuf::from(format!("scenes/{n}.toml")), text: (*text).to_owned() }),
+            None => bail!(
+                "no scene file `{arg}` and no bundled scene of that name; bundled scenes: {}",
+                BUNDLED.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+            ),
+        }
+    }
+
+    /// Parses and builds the scene.
+    pub fn build(&self, overrides: Overrides) -> Result<(scene::SceneFile, scene::BuiltScene)> {
+        let file = scene::parse(&self.text, &self.path)?;
+        let built = scene::build(&file, &self.path, overrides)?;
+        Ok((file, built))
+    }
+}
+
+/// Everything a run is configured with (saved as `run-config.json` for `loam resume`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct RunOptions {
+    /// The scene.
+    pub scene: SceneSource,
+    /// Output directory.
+    pub out: PathBuf,
+    /// End time override, s.
+    pub until: Option<Real>,
+    /// Frames per second override.
+    pub fps: Option<Real>,
+    /// Output formats.
+    pub formats: Vec<Format>,
+    /// Particle radius override, m.
+    pub particle_radius: Option<Real>,
+    /// Particle-count factor.
+    pub scale: Option<Real>,
+    /// Simulated time between checkpoints, s.
+    pub checkpoint_every: Option<Real>,
+    /// Write a preview PNG per frame.
+    pub preview: bool,
+}
+
+impl RunOptions {
+    fn overrides(&self) -> Overrides {
+        Overrides { particle_radius: self.particle_radius, scale: self.scale }
+    }
+}
+
+/// Progress reported after each frame.
+#[derive(Debug, Clone, Copy)]
+pub struct Progress {
+    /// Frame just written.
+    pub frame: usize,
+    /// Last frame.
+    pub frames: usize,
+    /// Simulated time, s.
+    pub time: Real,
+    /// End time, s.
+    pub end_time: Real,
+    /// Steps so far.
+    pub steps: u64,
+    /// Wall seconds so far.
+    pub wall: f64,
+}
+
+/// What a run did (written as `run.json`).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RunSummary {
+    /// Scene name.
+    pub scene: String,
+    /// Active terms.
+    pub terms: Vec<&'static str>,
+    /// Simulated time reached, s.
+    pub sim_time_s: Real,
+    /// End time asked for, s.
+    pub end_time_s: Real,
+    /// Wall time of this process's run, s.
+    pub wall_time_s: f64,
+    /// Particles per body at the start.
+    pub bodies: Vec<scene::build::BodyCount>,
+    /// Water particles at the end (emitters add some).
+    pub water_particles: usize,
+    /// Boundary particles.
+    pub boundary_particles: usize,
+    /// Frames written (this process).
+    pub frames_written: usize,
+    /// Last frame index.
+    pub last_frame: usize,
+    /// Worker threads.
+    pub threads: usize,
+    /// Stopped by Ctrl-C after a frame.
+    pub interrupted: bool,
+    /// Resumed from a checkpoint at this time, s.
+    pub resumed_from: Option<Real>,
+    /// Mean step, s.
+    pub dt_mean_s: f64,
+    /// Solver statistics: steps, dt min/max, active bound counts, time per stage and per term.
+    pub stats: solver::RunStats,
+    /// The error that stopped the run, if any.
+    pub error: Option<String>,
+}
+
+fn checkpoint_name(frame: usize) -> String {
+    format!("checkpoint_{frame:05}.bin")
+}
+
+/// Runs a scene (or continues it from `resume`), writing frames, previews, checkpoints and
+/// `run.json` into `opts.out`. `stop` is polled after each frame (Ctrl-C).
+pub fn run_scene(
+    opts: &RunOptions,
+    resume: Option<Checkpoint>,
+    stop: Arc<AtomicBool>,
+    mut on_frame: impl FnMut(&Progress),
+) -> Result<RunSummary> {
+    let wall = Instant::now();
+    let (_, built) = opts.scene.build(opts.overrides())?;
+    let out = &opts.out;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    if resume.is_none() {
+        let existing = output::existing_frames(out);
+        if !existing.is_empty() {
+            bail!(
+                "{} already holds {} frame file(s); loam never overwrites a finished frame: choose another --out, remove them, or `loam resume {}`",
+                out.display(),
+                existing.len(),
+                out.display()
+            );
+        }
+        output::write_atomic(&out.join("run-config.json"), serde_json::to_string_pretty(opts)?.as_bytes())?;
+    }
+    let end_time = opts.until.unwrap_or(built.end_time);
+    let fps = opts.fps.unwrap_or(built.fps);
+    if !(end_time.is_finite() && end_time > 0.0) {
+        bail!("the end time must be positive, got {end_time}");
+    }
+    if !(fps.is_finite() && fps > 0.0) {
+        bail!("fps must be positive, got {fps}");
+    }
+    let frames = (end_time * fps - 1e-9).ceil().max(1.0) as usize;
+    let (dlo, dhi) = built.domain;
+    let radius = built.particle_radius;
+    let name = built.name.clone();
+    let bodies = built.bodies.clone();
+    let mut runner = SceneRunner::new(built)?;
+    let camera = preview::Camera::front(dlo, dhi, 800);
+    let boundary_positions: Vec<Vec3> = runner.state.boundary.position.clone();
+    let mut index: Vec<FrameEntry> = std::fs::read_to_string(out.join("frames.json"))
+        .ok()
+        .and_then(|s| serde_json::from_str(&s).ok())
+        .unwrap_or_default();
+
+    let (first_frame, resumed_from) = match resume {
+        Some(c) => {
+            let t = c.time;
+            let state = loam_base::State { time: c.time, step: c.step, water: c.water, soil: c.soil, boundary: runner.state.boundary.clone() };
+            runner.restore(state, c.next_emission, c.next_id);
+            index.retain(|e| e.frame <= c.frame as usize);
+            (c.frame as usize + 1, Some(t))
+        }
+        None => {
+            runner.solver.refresh_fluid_fields(&runner.state);
+            index.clear();
+            let entry = write_all(out, 0, &runner, &opts.formats, opts.preview.then_some((&camera, &boundary_positions, radius)))?;
+            index.push(entry);
+            output::write_index(out, &index)?;
+            (1, None)
+        }
+    };
+
+    let mut summary = RunSummary {
+        scene: name,
+        terms: runner.solver.term_ids(),
+        sim_time_s: runner.state.time,
+        end_time_s: end_time,
+        wall_time_s: 0.0,
+        bodies,
+        water_particles: 0,
+        boundary_particles: runner.state.boundary.len(),
+        frames_written: 0,
+        last_frame: first_frame.saturating_sub(1),
+        threads: rayon::current_num_threads(),
+        interrupted: false,
+        resumed_from,
+        dt_mean_s: 0.0,
+        stats: Default::default(),
+        error: None,
+    };
+    let mut next_checkpoint = opts.checkpoint_every.map(|dt| (runner.state.time / dt).floor() * dt + dt);
+    for k in first_frame..=frames {
+        let t = (k as Real / fps).min(end_time);
+        if let Err(e) = runner.advance_to(t) {
+            summary.error = Some(e.to_string());
+            finish(out, &mut summary, &runner, wall)?;
+            return Err(anyhow::Error::new(e).context(format!("simulating frame {k} (the frames before it are complete)")));
+        }
+        index.push(write_all(out, k, &runner, &opts.formats, opts.preview.then_some((&camera, &boundary_positions, radius)))?);
+        output::write_index(out, &index)?;
+        summary.frames_written += 1;
+        summary.last_frame = k;
+        if let Some(tc) = next_checkpoint
+            && runner.state.time >= tc - 1e-9
+        {
+            let c = Checkpoint {
+                time: runner.state.time,
+                step: runner.state.step,
+                frame: k as u64,
+                next_id: runner.next_id,
+                next_emission: runner.next_emission.clone(),
+                water: runner.state.water.clone(),
+                soil: runner.state.soil.clone(),
+            };
+            output::write_atomic(&out.join(checkpoint_name(k)), &c.to_bytes())?;
+            let every = opts.checkpoint_every.unwrap_or(Real::INFINITY);
+            next_checkpoint = Some(tc + every * ((runner.state.time - tc) / every).floor().max(0.0) + every);
+        }
+        on_frame(&Progress { frame: k, frames, time: runner.state.time, end_time, steps: runner.solver.stats().steps, wall: wall.elapsed().as_secs_f64() });
+        if stop.load(Ordering::SeqCst) && k < frames {
+            summary.interrupted = true;
+            break;
+        }
+    }
+    finish(out, &mut summary, &runner, wall)?;
+    Ok(summary)
+}
+
+fn finish(out: &Path, s: &mut RunSummary, runner: &SceneRunner, wall: Instant) -> Result<()> {
+    s.sim_time_s = runner.state.time;
+    s.wall_time_s = wall.elapsed().as_secs_f64();
+    s.water_particles = runner.state.water.len();
+    s.stats = runner.solver.stats().clone();
+    s.dt_mean_s = s.stats.dt_mean();
+    output::write_atomic(&out.join("run.json"), serde_json::to_string_pretty(s)?.as_bytes())
+}
+
+fn write_all(
+    out: &Path,
+    k: usize,
+    runner: &SceneRunner,
+    formats: &[Format],
+    preview: Option<(&preview::Camera, &Vec<Vec3>, Real)>,
+) -> Result<FrameEntry> {
+    let data = FrameData::water(&runner.state, runner.solver.fluid_fields());
+    let mut files = output::write_frame(out, k, &data, formats)?;
+    if let Some((cam, boundary, radius)) = preview {
+        let rgb = preview::render(cam, &runner.state.water.position, boundary, radius);
+        let name = format!("preview_{k:05}.png");
+        output::write_atomic(&out.join(&name), &preview::png_bytes(cam.size, &rgb))?;
+        files.push(name);
+    }
+    Ok(FrameEntry { frame: k, time: runner.state.time, files })
+}
+
+/// Continues the run in `dir` from its latest checkpoint, optionally to a later end time.
+pub fn resume(dir: &Path, until: Option<Real>, stop: Arc<AtomicBool>, on_frame: impl FnMut(&Progress)) -> Result<RunSummary> {
+    let cfg = dir.join("run-config.json");
+    let text = std::fs::read_to_string(&cfg).with_context(|| format!("{} has no run-config.json: is it a loam output directory?", dir.display()))?;
+    let mut opts: RunOptions = serde_json::from_str(&text).with_context(|| format!("reading {}", cfg.display()))?;
+    opts.out = dir.to_path_buf();
+    if until.is_some() {
+        opts.until = until;
+    }
+    let latest = std::fs::read_dir(dir)?
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("checkpoint_") && n.ends_with(".bin"))
+        .max()
+        .with_context(|| format!("{} holds no checkpoint (run with --checkpoint-every)", dir.display()))?;
+    let c = Checkpoint::read(&dir.join(&latest))?;
+    // Frames after the checkpoint (from an interrupted run) are superseded by the resumed run.
+    let frame = c.frame as usize;
+    for f in output::existing_frames(dir) {
+        let later = f
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .and_then(|s| s.strip_prefix("frame_"))
+            .and_then(|s| s.parse::<usize>().ok())
+            .is_some_and(|k| k > frame);
+        if later {
+            std::fs::remove_file(&f).with_context(|| format!("removing {}", f.display()))?;
+        }
+    }
+    run_scene(&opts, Some(c), stop, on_frame)
+}
+
+/// What `loam check` reports.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct CheckReport {
+    /// Scene name.
+    pub scene: String,
+    /// Particle radius, m.
+    pub particle_radius: Real,
+    /// Particles per body.
+    pub bodies: Vec<scene::build::BodyCount>,
+    /// Emitters and their rates (particles/s).
+    pub emitters: Vec<(String, f64)>,
+    /// Active terms.
+    pub terms: Vec<&'static str>,
+    /// The first adaptive time step, s.
+    pub initial_dt: Real,
+    /// The bound that sets it.
+    pub initial_bound: &'static str,
+    /// Estimated peak memory, bytes.
+    pub memory_bytes: f64,
+    /// Memory available now, bytes.
+    pub available_bytes: Option<f64>,
+    /// End time, s.
+    pub end_time: Real,
+}
+
+/// Builds a scene and takes one trial step on a copy of its state.
+pub fn check_scene(source: &SceneSource, overrides: Overrides) -> Result<CheckReport> {
+    let (_, built) = source.build(overrides)?;
+    let memory_bytes = built.memory_estimate();
+    let available_bytes = scene::build::available_memory();
+    if let Some(avail) = available_bytes
+        && memory_bytes > avail
+    {
+        bail!("the run would need about {:.1} GiB but {:.1} GiB are available; raise the particle radius or lower --scale", memory_bytes / 2f64.powi(30), avail / 2f64.powi(30));
+    }
+    let report = CheckReport {
+        scene: built.name.clone(),
+        particle_radius: built.particle_radius,
+        bodies: built.bodies.clone(),
+        emitters: built.emitters.iter().map(|e| (e.name.clone(), e.rate(2.0 * built.particle_radius))).collect(),
+        terms: Vec::new(),
+        initial_dt: 0.0,
+        initial_bound: "",
+        memory_bytes,
+        available_bytes,
+        end_time: built.end_time,
+    };
+    let mut runner = SceneRunner::new(built)?;
+    let step = runner.solver.step(&mut runner.state)?;
+    Ok(CheckReport { terms: runner.solver.term_ids(), initial_dt: step.dt, initial_bound: step.active_bound, ..report })
+}

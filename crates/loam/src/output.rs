@@ -1,0 +1,229 @@
+//! Frame files: VTK XML unstructured grid (`.vtu`, ParaView), binary PLY (Houdini, Blender),
+//! CSV; a ParaView collection (`frames.pvd`) and a JSON index (`frames.json`). Every file is
+//! written to a temporary name and renamed, so a frame is complete or absent.
+
+use anyhow::{Context, Result};
+use loam_base::{State, term::FluidFields};
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+
+/// Output formats.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Format {
+    /// VTK XML unstructured grid (`.vtu`), binary appended data.
+    Vtk,
+    /// Binary little-endian PLY.
+    Ply,
+    /// Comma-separated values.
+    Csv,
+}
+
+impl Format {
+    fn extension(self) -> &'static str {
+        match self {
+            Format::Vtk => "vtu",
+            Format::Ply => "ply",
+            Format::Csv => "csv",
+        }
+    }
+}
+
+/// Material ids written per particle.
+pub const MATERIAL_WATER: u8 = 0;
+/// Material id of boundary particles.
+pub const MATERIAL_BOUNDARY: u8 = 2;
+
+/// The per-particle columns of a frame.
+pub struct FrameData<'a> {
+    /// Positions, m.
+    pub position: Vec<[f32; 3]>,
+    /// Velocities, m/s.
+    pub velocity: Vec<[f32; 3]>,
+    /// Densities, kg/m³.
+    pub density: Vec<f32>,
+    /// Pressures, Pa.
+    pub pressure: Vec<f32>,
+    /// Material ids.
+    pub material: Vec<u8>,
+    /// Particle ids.
+    pub id: &'a [u32],
+}
+
+impl<'a> FrameData<'a> {
+    /// The water particles of `state`.
+    pub fn water(state: &'a State, fields: &FluidFields) -> Self {
+        let w = &state.water;
+        let f32v = |v: &loam_base::Vec3| [v.x as f32, v.y as f32, v.z as f32];
+        let n = w.len();
+        FrameData {
+            position: w.position.iter().map(f32v).collect(),
+            velocity: w.velocity.iter().map(f32v).collect(),
+            density: (0..n).map(|i| fields.density.get(i).copied().unwrap_or(0.0) as f32).collect(),
+            pressure: (0..n).map(|i| fields.pressure.get(i).copied().unwrap_or(0.0) as f32).collect(),
+            material: vec![MATERIAL_WATER; n],
+            id: &w.id,
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.position.len()
+    }
+}
+
+/// Writes `bytes` to `path` through a temporary file and a rename.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let tmp = path.with_extension(format!("{}.partial", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
+    let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    f.write_all(bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    f.sync_all().ok();
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    Ok(())
+}
+
+/// Writes frame `k` in every format; returns the file names.
+pub fn write_frame(dir: &Path, k: usize, data: &FrameData<'_>, formats: &[Format]) -> Result<Vec<String>> {
+    let mut names = Vec::new();
+    for &f in formats {
+        let name = format!("frame_{k:05}.{}", f.extension());
+        let bytes = match f {
+            Format::Vtk => vtu(data),
+            Format::Ply => ply(data),
+            Format::Csv => csv(data),
+        };
+        write_atomic(&dir.join(&name), &bytes)?;
+        names.push(name);
+    }
+    Ok(names)
+}
+
+/// VTK XML unstructured grid with one vertex cell per particle, appended raw binary data.
+pub fn vtu(d: &FrameData<'_>) -> Vec<u8> {
+    let n = d.len();
+    let mut blocks: Vec<(String, Vec<u8>)> = Vec::new();
+    let bytes_f32 = |v: &mut Vec<u8>, x: f32| v.extend_from_slice(&x.to_le_bytes());
+    let mut vel = Vec::with_capacity(n * 12);
+    d.velocity.iter().flatten().for_each(|x| bytes_f32(&mut vel, *x));
+    let mut rho = Vec::with_capacity(n * 4);
+    d.density.iter().for_each(|x| bytes_f32(&mut rho, *x));
+    let mut p = Vec::with_capacity(n * 4);
+    d.pressure.iter().for_each(|x| bytes_f32(&mut p, *x));
+    let mut ids = Vec::with_capacity(n * 4);
+    d.id.iter().for_each(|x| ids.extend_from_slice(&(*x as i32).to_le_bytes()));
+    let mut pos = Vec::with_capacity(n * 12);
+    d.position.iter().flatten().for_each(|x| bytes_f32(&mut pos, *x));
+    let mut conn = Vec::with_capacity(n * 8);
+    let mut offs = Vec::with_capacity(n * 8);
+    for i in 0..n as i64 {
+        conn.extend_from_slice(&i.to_le_bytes());
+        offs.extend_from_slice(&(i + 1).to_le_bytes());
+    }
+    let types = vec![1u8; n]; // VTK_VERTEX
+    blocks.push(("<DataArray type=\"Float32\" Name=\"velocity\" NumberOfComponents=\"3\"".into(), vel));
+    blocks.push(("<DataArray type=\"Float32\" Name=\"density\"".into(), rho));
+    blocks.push(("<DataArray type=\"Float32\" Name=\"pressure\"".into(), p));
+    blocks.push(("<DataArray type=\"UInt8\" Name=\"material\"".into(), d.material.clone()));
+    blocks.push(("<DataArray type=\"Int32\" Name=\"id\"".into(), ids));
+    blocks.push(("<DataArray type=\"Float32\" Name=\"Points\" NumberOfComponents=\"3\"".into(), pos));
+    blocks.push(("<DataArray type=\"Int64\" Name=\"connectivity\"".into(), conn));
+    blocks.push(("<DataArray type=\"Int64\" Name=\"offsets\"".into(), offs));
+    blocks.push(("<DataArray type=\"UInt8\" Name=\"types\"".into(), types));
+    let mut offset = 0usize;
+    let tags: Vec<String> = blocks
+        .iter()
+        .map(|(tag, data)| {
+            let t = format!("{tag} format=\"appended\" offset=\"{offset}\"/>");
+            offset += 8 + data.len();
+            t
+        })
+        .collect();
+    let mut xml = String::new();
+    xml.push_str("<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n");
+    xml.push_str(&format!("<UnstructuredGrid>\n<Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{n}\">\n"));
+    xml.push_str("<PointData Scalars=\"pressure\" Vectors=\"velocity\">\n");
+    for t in &tags[..5] {
+        xml.push_str(t);
+        xml.push('\n');
+    }
+    xml.push_str("</PointData>\n<Points>\n");
+    xml.push_str(&tags[5]);
+    xml.push_str("\n</Points>\n<Cells>\n");
+    for t in &tags[6..] {
+        xml.push_str(t);
+        xml.push('\n');
+    }
+    xml.push_str("</Cells>\n</Piece>\n</UnstructuredGrid>\n<AppendedData encoding=\"raw\">\n_");
+    let mut out = xml.into_bytes();
+    for (_, data) in &blocks {
+        out.extend_from_slice(&(data.len() as u64).to_le_bytes());
+        out.extend_from_slice(data);
+    }
+    out.extend_from_slice(b"\n</AppendedData>\n</VTKFile>\n");
+    out
+}
+
+/// Binary little-endian PLY: x y z vx vy vz density pressure (float), id (int), material (uchar).
+pub fn ply(d: &FrameData<'_>) -> Vec<u8> {
+    let n = d.len();
+    let header = format!(
+        "ply\nformat binary_little_endian 1.0\ncomment loam frame\nelement vertex {n}\n\
+         property float x\nproperty float y\nproperty float z\nproperty float vx\nproperty float vy\nproperty float vz\n\
+         property float density\nproperty float pressure\nproperty int id\nproperty uchar material\nend_header\n"
+    );
+    let mut out = header.into_bytes();
+    out.reserve(n * 41);
+    for i in 0..n {
+        for x in d.position[i].iter().chain(&d.velocity[i]).chain([&d.density[i], &d.pressure[i]]) {
+            out.extend_from_slice(&x.to_le_bytes());
+        }
+        out.extend_from_slice(&(d.id[i] as i32).to_le_bytes());
+        out.push(d.material[i]);
+    }
+    out
+}
+
+/// CSV with a header line.
+pub fn csv(d: &FrameData<'_>) -> Vec<u8> {
+    use std::fmt::Write as _;
+    let mut s = String::with_capacity(d.len() * 96);
+    s.push_str("id,x,y,z,vx,vy,vz,density,pressure,material\n");
+    for i in 0..d.len() {
+        let (x, v) = (d.position[i], d.velocity[i]);
+        let _ = writeln!(s, "{},{},{},{},{},{},{},{},{},{}", d.id[i], x[0], x[1], x[2], v[0], v[1], v[2], d.density[i], d.pressure[i], d.material[i]);
+    }
+    s.into_bytes()
+}
+
+/// One entry of the frame index.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct FrameEntry {
+    /// Frame number.
+    pub frame: usize,
+    /// Simulated time, s.
+    pub time: f64,
+    /// Files of this frame.
+    pub files: Vec<String>,
+}
+
+/// Rewrites `frames.json` and, when VTK frames exist, the ParaView collection `frames.pvd`.
+pub fn write_index(dir: &Path, frames: &[FrameEntry]) -> Result<()> {
+    write_atomic(&dir.join("frames.json"), serde_json::to_string_pretty(frames)?.as_bytes())?;
+    let vtus: Vec<(f64, &String)> =
+        frames.iter().filter_map(|f| f.files.iter().find(|n| n.ends_with(".vtu")).map(|n| (f.time, n))).collect();
+    if !vtus.is_empty() {
+        let mut s = String::from("<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"1.0\">\n<Collection>\n");
+        for (t, name) in vtus {
+            s.push_str(&format!("<DataSet timestep=\"{t}\" part=\"0\" file=\"{name}\"/>\n"));
+        }
+        s.push_str("</Collection>\n</VTKFile>\n");
+        write_atomic(&dir.join("frames.pvd"), s.as_bytes())?;
+    }
+    Ok(())
+}
+
+/// Frames already in `dir` (the output directory must not hold any for a new run).
+pub fn existing_frames(dir: &Path) -> Vec<PathBuf> {
+    std::fs::read_dir(dir)
+        .map(|rd| rd.flatten().map(|e| e.path()).filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("frame_"))).collect())
+        .unwrap_or_default()
+}

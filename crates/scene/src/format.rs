@@ -1,0 +1,150 @@
+//! The scene file format (TOML, SI units). See `README.md` for a full example.
+
+use crate::shape::ShapeSpec;
+use loam_base::Real;
+use solver::{SolverSettings, TermConfig};
+
+/// A whole scene file.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SceneFile {
+    /// Short name (defaults to the file name).
+    #[serde(default)]
+    pub name: Option<String>,
+    /// What the scene shows.
+    #[serde(default)]
+    pub description: Option<String>,
+    /// Resolution, duration and domain.
+    pub simulation: Simulation,
+    /// Solver settings (time-step limits, gravity, …).
+    #[serde(default)]
+    pub solver: SolverSettings,
+    /// The water material (required when a body is water).
+    #[serde(default)]
+    pub water: Option<WaterMaterial>,
+    /// Active terms, applied in this order.
+    #[serde(default)]
+    pub terms: Vec<TermConfig>,
+    /// Bodies: water volumes and rigid boundaries.
+    #[serde(default)]
+    pub bodies: Vec<Body>,
+    /// Emitters that add water over time.
+    #[serde(default)]
+    pub emitters: Vec<Emitter>,
+}
+
+/// `[simulation]`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Simulation {
+    /// Particle radius `r`, m (spacing `2r`, kernel support `4r`). `--particle-radius` and
+    /// `--scale` override it.
+    pub particle_radius: Real,
+    /// Simulated end time, s.
+    pub end_time: Real,
+    /// Output frames per simulated second.
+    #[serde(default = "default_fps")]
+    pub fps: Real,
+    /// The domain every body must lie in, m.
+    pub domain: Domain,
+}
+
+fn default_fps() -> Real {
+    30.0
+}
+
+/// An axis-aligned box, m.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Domain {
+    /// Lower corner, m.
+    pub min: [Real; 3],
+    /// Upper corner, m.
+    pub max: [Real; 3],
+}
+
+/// `[water]`: the water material (the particle radius comes from `[simulation]`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WaterMaterial {
+    /// Rest density, kg/m³.
+    #[serde(default = "default_rest_density")]
+    pub rest_density: Real,
+    /// Speed of sound, m/s (≥ 10× the largest flow speed).
+    pub speed_of_sound: Real,
+    /// Tait exponent.
+    #[serde(default = "default_exponent")]
+    pub tait_exponent: i32,
+    /// Factor on negative pressure in [0, 1].
+    #[serde(default)]
+    pub negative_pressure_scale: Real,
+}
+
+fn default_rest_density() -> Real {
+    1000.0
+}
+fn default_exponent() -> i32 {
+    7
+}
+
+/// What a body is made of.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Material {
+    /// SPH water filling the shape.
+    Water,
+    /// A static rigid boundary sampled on the shape's surface.
+    Boundary,
+}
+
+/// On which side of a boundary surface the water is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum WaterSide {
+    /// Inside the shape (tanks, cups, funnels) — boundary particles go just outside.
+    #[default]
+    Inside,
+    /// Outside the shape (obstacles, floors) — boundary particles go just inside.
+    Outside,
+}
+
+/// `[[bodies]]`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Body {
+    /// Name used in messages and counts.
+    pub name: String,
+    /// Material.
+    pub material: Material,
+    /// Shape.
+    pub shape: ShapeSpec,
+    /// Initial velocity (water), m/s.
+    #[serde(default)]
+    pub velocity: [Real; 3],
+    /// For boundaries: where the water is.
+    #[serde(default)]
+    pub water_side: WaterSide,
+}
+
+/// `[[emitters]]`: a nozzle that pours water: a disc of radius `radius` at `center` emitting
+/// along `direction` at `speed`, between `start` and `end`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Emitter {
+    /// Name used in messages.
+    pub name: String,
+    /// Centre of the nozzle, m.
+    pub center: [Real; 3],
+    /// Direction of the jet (normalised internally).
+    pub direction: [Real; 3],
+    /// Nozzle radius, m.
+    pub radius: Real,
+    /// Jet speed, m/s.
+    pub speed: Real,
+    /// First emission time, s.
+    #[serde(default)]
+    pub start: Real,
+    /// Last emission time, s (default: the end of the run).
+    #[serde(default)]
+    pub end: Option<Real>,
+}
