@@ -1,12 +1,13 @@
 //! A preview image per frame: an orthographic point-splat render looking along +y (x to the
 //! right, z up), each particle a disc of its radius, nearest particle wins (depth buffer),
-//! coloured by material and shaded by depth. Enough to see what happened without ParaView.
+//! coloured by material and shaded by depth. Walls are drawn first, faintly, and the water over
+//! them (a see-through tank). Enough to see what happened without ParaView.
 
 use loam_base::Vec3;
 
 /// RGB colours.
 const WATER: [f32; 3] = [0.15, 0.45, 0.95];
-const BOUNDARY: [f32; 3] = [0.6, 0.6, 0.6];
+const BOUNDARY: [f32; 3] = [0.86, 0.86, 0.86];
 const BACKGROUND: [u8; 3] = [250, 250, 250];
 
 /// An orthographic camera over a domain box.
@@ -44,7 +45,9 @@ pub fn render(camera: &Camera, water: &[Vec3], boundary: &[Vec3], radius: f64) -
     let mut depth = vec![f64::INFINITY; (w * h) as usize];
     let r_px = (radius * camera.scale).max(0.7);
     let depth_span = (camera.hi.y - camera.lo.y).max(1e-12);
-    for (points, colour) in [(water, WATER), (boundary, BOUNDARY)] {
+    for (points, colour) in [(boundary, BOUNDARY), (water, WATER)] {
+        // Each material has its own depth test; the water pass draws over the walls.
+        depth.fill(f64::INFINITY);
         for x in points {
             let (cx, cy) = camera.project(x);
             let shade = (1.0 - 0.5 * ((x.y - camera.lo.y) / depth_span).clamp(0.0, 1.0)) as f32;

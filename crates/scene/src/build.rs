@@ -440,10 +440,16 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
                 return Err(ctx.err(key, format!("the nozzle radius {r} m holds no particle at spacing {spacing} m")));
             }
             let center = v3(e.center);
-            if let Some(b) = boundary.iter().find(|b| disc.iter().any(|o| (center + o - *b).norm() < spacing)) {
+            // Water settles 1.1 spacings from a wall layer (see `WallSampling::offset`); closer
+            // than that, the emitted water would be blasted off the wall.
+            let clearance = (WALL_OFFSET + 0.5) * spacing;
+            if let Some(b) = boundary.iter().find(|b| disc.iter().any(|o| (center + o - *b).norm() < clearance)) {
                 return Err(ctx.err(
                     key,
-                    format!("the nozzle overlaps a wall (boundary particle at {:?}); move `center` at least one spacing ({spacing} m) away from walls", b.as_slice()),
+                    format!(
+                        "the nozzle overlaps a wall (boundary particle at {:?}); move `center` so that the nozzle disc is at least {clearance:.3e} m from the wall's particles, i.e. one spacing off the wall surface",
+                        b.as_slice()
+                    ),
                 ));
             }
             Ok(EmitterPlan { name: e.name.clone(), center, direction, disc, speed, start: e.start, end })

@@ -247,8 +247,9 @@ impl Shape {
                 let ext = Vec3::from_fn(|a, _| rmax * (1.0 - axis[a] * axis[a]).max(0.0).sqrt());
                 (p0.inf(&p1) - ext, p0.sup(&p1) + ext)
             }
-            Shape::Plane { point, size, .. } => {
-                let e = Vec3::repeat(0.5 * size * std::f64::consts::SQRT_2);
+            Shape::Plane { point, normal, size } => {
+                // The square's extent along each axis: ½ size (|t1_a| + |t2_a|) = ½ size √(2 (1 − n_a²)) at most.
+                let e = Vec3::from_fn(|a, _| 0.5 * size * (2.0 * (1.0 - normal[a] * normal[a])).max(0.0).sqrt());
                 (point - e, point + e)
             }
             Shape::Heightfield { origin, size, heights, base_z } => {
