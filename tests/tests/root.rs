@@ -1,4 +1,6 @@
 //! loam's integration tests: one binary, one module per topic.
 
+mod cli;
+mod scenes;
 mod solver_core;
 mod stability;

@@ -69,12 +69,21 @@ impl Reader<'_> {
         if n > self.bytes.len() / 8 {
             bail!("checkpoint is corrupt (particle count {n})");
         }
-        let mut vec = |k: usize| -> Result<Vec<Vec3>> { (0..k).map(|_| Ok(Vec3::new(self.f64()?, self.f64()?, self.f64()?))).collect() };
+        let mut vec = |k: usize| -> Result<Vec<Vec3>> {
+            (0..k)
+                .map(|_| Ok(Vec3::new(self.f64()?, self.f64()?, self.f64()?)))
+                .collect()
+        };
         let position = vec(n)?;
         let velocity = vec(n)?;
         let mass = (0..n).map(|_| self.f64()).collect::<Result<_>>()?;
         let id = (0..n).map(|_| self.u32()).collect::<Result<_>>()?;
-        Ok(ParticleSet { position, velocity, mass, id })
+        Ok(ParticleSet {
+            position,
+            velocity,
+            mass,
+            id,
+        })
     }
 }
 
@@ -101,7 +110,10 @@ impl Checkpoint {
         if bytes.len() < 8 || &bytes[..8] != MAGIC {
             bail!("{} is not a loam checkpoint", path.display());
         }
-        let mut r = Reader { bytes: &bytes, at: 8 };
+        let mut r = Reader {
+            bytes: &bytes,
+            at: 8,
+        };
         let time = r.f64()?;
         let step = r.u64()?;
         let frame = r.u64()?;
@@ -110,7 +122,15 @@ impl Checkpoint {
         let next_emission = (0..n).map(|_| r.f64()).collect::<Result<_>>()?;
         let water = r.set()?;
         let soil = r.set()?;
-        Ok(Checkpoint { time, step, frame, next_id, next_emission, water, soil })
+        Ok(Checkpoint {
+            time,
+            step,
+            frame,
+            next_id,
+            next_emission,
+            water,
+            soil,
+        })
     }
 }
 
@@ -120,9 +140,23 @@ mod tests {
 
     #[test]
     fn round_trip_is_exact() {
-        let mut water = ParticleSet::at_rest(vec![Vec3::new(0.1, 1.0 / 3.0, -2.5), Vec3::new(f64::MIN_POSITIVE, 0.0, 1e300)], 0.7);
+        let mut water = ParticleSet::at_rest(
+            vec![
+                Vec3::new(0.1, 1.0 / 3.0, -2.5),
+                Vec3::new(f64::MIN_POSITIVE, 0.0, 1e300),
+            ],
+            0.7,
+        );
         water.velocity[1] = Vec3::new(-0.0, 1e-310, 3.0);
-        let c = Checkpoint { time: 0.123456789, step: 77, frame: 3, next_id: 9, next_emission: vec![0.5, 1.0 / 7.0], water, soil: ParticleSet::default() };
+        let c = Checkpoint {
+            time: 0.123456789,
+            step: 77,
+            frame: 3,
+            next_id: 9,
+            next_emission: vec![0.5, 1.0 / 7.0],
+            water,
+            soil: ParticleSet::default(),
+        };
         let dir = std::env::temp_dir().join(format!("loam-ckpt-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("c.bin");

@@ -8,7 +8,7 @@ pub mod preview;
 use anyhow::{Context, Result, bail};
 use checkpoint::Checkpoint;
 use loam_base::{Real, Vec3};
-use output::{FrameData, FrameEntry, Format};
+use output::{Format, FrameData, FrameEntry};
 use scene::{Overrides, SceneRunner};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -18,7 +18,10 @@ use std::time::Instant;
 /// Scenes shipped with loam (`scenes/*.toml`), by name.
 pub const BUNDLED: &[(&str, &str)] = &[
     ("dam-break", include_str!("../../../scenes/dam-break.toml")),
-    ("hydrostatic-tank", include_str!("../../../scenes/hydrostatic-tank.toml")),
+    (
+        "hydrostatic-tank",
+        include_str!("../../../scenes/hydrostatic-tank.toml"),
+    ),
 ];
 
 /// The default scene of `loam run`.
@@ -39,15 +42,30 @@ impl SceneSource {
         let arg = arg.unwrap_or(DEFAULT_SCENE);
         let path = Path::new(arg);
         if path.exists() {
-            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-            return Ok(SceneSource { path: path.canonicalize().unwrap_or_else(|_| path.to_path_buf()), text });
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("reading {}", path.display()))?;
+            return Ok(SceneSource {
+                path: path.canonicalize().unwrap_or_else(|_| path.to_path_buf()),
+                text,
+            });
         }
-        let name = arg.trim_end_matches(".toml").rsplit('/').next().unwrap_or(arg);
+        let name = arg
+            .trim_end_matches(".toml")
+            .rsplit('/')
+            .next()
+            .unwrap_or(arg);
         match BUNDLED.iter().find(|(n, _)| *n == name) {
-            Some((n, text)) => Ok(SceneSource { path: PathBuf::from(format!("scenes/{n}.toml")), text: (*text).to_owned() }),
+            Some((n, text)) => Ok(SceneSource {
+                path: PathBuf::from(format!("scenes/{n}.toml")),
+                text: (*text).to_owned(),
+            }),
             None => bail!(
                 "no scene file `{arg}` and no bundled scene of that name; bundled scenes: {}",
-                BUNDLED.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
+                BUNDLED
+                    .iter()
+                    .map(|(n, _)| *n)
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ),
         }
     }
@@ -85,7 +103,10 @@ pub struct RunOptions {
 
 impl RunOptions {
     fn overrides(&self) -> Overrides {
-        Overrides { particle_radius: self.particle_radius, scale: self.scale }
+        Overrides {
+            particle_radius: self.particle_radius,
+            scale: self.scale,
+        }
     }
 }
 
@@ -169,7 +190,10 @@ pub fn run_scene(
                 out.display()
             );
         }
-        output::write_atomic(&out.join("run-config.json"), serde_json::to_string_pretty(opts)?.as_bytes())?;
+        output::write_atomic(
+            &out.join("run-config.json"),
+            serde_json::to_string_pretty(opts)?.as_bytes(),
+        )?;
     }
     let end_time = opts.until.unwrap_or(built.end_time);
     let fps = opts.fps.unwrap_or(built.fps);
@@ -195,7 +219,13 @@ pub fn run_scene(
     let (first_frame, resumed_from) = match resume {
         Some(c) => {
             let t = c.time;
-            let state = loam_base::State { time: c.time, step: c.step, water: c.water, soil: c.soil, boundary: runner.state.boundary.clone() };
+            let state = loam_base::State {
+                time: c.time,
+                step: c.step,
+                water: c.water,
+                soil: c.soil,
+                boundary: runner.state.boundary.clone(),
+            };
             runner.restore(state, c.next_emission, c.next_id);
             index.retain(|e| e.frame <= c.frame as usize);
             (c.frame as usize + 1, Some(t))
@@ -203,7 +233,14 @@ pub fn run_scene(
         None => {
             runner.solver.refresh_fluid_fields(&runner.state);
             index.clear();
-            let entry = write_all(out, 0, &runner, &opts.formats, opts.preview.then_some((&camera, &boundary_positions, radius)))?;
+            let entry = write_all(
+                out,
+                0,
+                &runner,
+                &opts.formats,
+                opts.preview
+                    .then_some((&camera, &boundary_positions, radius)),
+            )?;
             index.push(entry);
             output::write_index(out, &index)?;
             (1, None)
@@ -228,15 +265,26 @@ pub fn run_scene(
         stats: Default::default(),
         error: None,
     };
-    let mut next_checkpoint = opts.checkpoint_every.map(|dt| (runner.state.time / dt).floor() * dt + dt);
+    let mut next_checkpoint = opts
+        .checkpoint_every
+        .map(|dt| (runner.state.time / dt).floor() * dt + dt);
     for k in first_frame..=frames {
         let t = (k as Real / fps).min(end_time);
         if let Err(e) = runner.advance_to(t) {
             summary.error = Some(e.to_string());
             finish(out, &mut summary, &runner, wall)?;
-            return Err(anyhow::Error::new(e).context(format!("simulating frame {k} (the frames before it are complete)")));
+            return Err(anyhow::Error::new(e).context(format!(
+                "simulating frame {k} (the frames before it are complete)"
+            )));
         }
-        index.push(write_all(out, k, &runner, &opts.formats, opts.preview.then_some((&camera, &boundary_positions, radius)))?);
+        index.push(write_all(
+            out,
+            k,
+            &runner,
+            &opts.formats,
+            opts.preview
+                .then_some((&camera, &boundary_positions, radius)),
+        )?);
         output::write_index(out, &index)?;
         summary.frames_written += 1;
         summary.last_frame = k;
@@ -254,9 +302,17 @@ pub fn run_scene(
             };
             output::write_atomic(&out.join(checkpoint_name(k)), &c.to_bytes())?;
             let every = opts.checkpoint_every.unwrap_or(Real::INFINITY);
-            next_checkpoint = Some(tc + every * ((runner.state.time - tc) / every).floor().max(0.0) + every);
+            next_checkpoint =
+                Some(tc + every * ((runner.state.time - tc) / every).floor().max(0.0) + every);
         }
-        on_frame(&Progress { frame: k, frames, time: runner.state.time, end_time, steps: runner.solver.stats().steps, wall: wall.elapsed().as_secs_f64() });
+        on_frame(&Progress {
+            frame: k,
+            frames,
+            time: runner.state.time,
+            end_time,
+            steps: runner.solver.stats().steps,
+            wall: wall.elapsed().as_secs_f64(),
+        });
         if stop.load(Ordering::SeqCst) && k < frames {
             summary.interrupted = true;
             break;
@@ -272,7 +328,10 @@ fn finish(out: &Path, s: &mut RunSummary, runner: &SceneRunner, wall: Instant) -
     s.water_particles = runner.state.water.len();
     s.stats = runner.solver.stats().clone();
     s.dt_mean_s = s.stats.dt_mean();
-    output::write_atomic(&out.join("run.json"), serde_json::to_string_pretty(s)?.as_bytes())
+    output::write_atomic(
+        &out.join("run.json"),
+        serde_json::to_string_pretty(s)?.as_bytes(),
+    )
 }
 
 fn write_all(
@@ -290,14 +349,29 @@ fn write_all(
         output::write_atomic(&out.join(&name), &preview::png_bytes(cam.size, &rgb))?;
         files.push(name);
     }
-    Ok(FrameEntry { frame: k, time: runner.state.time, files })
+    Ok(FrameEntry {
+        frame: k,
+        time: runner.state.time,
+        files,
+    })
 }
 
 /// Continues the run in `dir` from its latest checkpoint, optionally to a later end time.
-pub fn resume(dir: &Path, until: Option<Real>, stop: Arc<AtomicBool>, on_frame: impl FnMut(&Progress)) -> Result<RunSummary> {
+pub fn resume(
+    dir: &Path,
+    until: Option<Real>,
+    stop: Arc<AtomicBool>,
+    on_frame: impl FnMut(&Progress),
+) -> Result<RunSummary> {
     let cfg = dir.join("run-config.json");
-    let text = std::fs::read_to_string(&cfg).with_context(|| format!("{} has no run-config.json: is it a loam output directory?", dir.display()))?;
-    let mut opts: RunOptions = serde_json::from_str(&text).with_context(|| format!("reading {}", cfg.display()))?;
+    let text = std::fs::read_to_string(&cfg).with_context(|| {
+        format!(
+            "{} has no run-config.json: is it a loam output directory?",
+            dir.display()
+        )
+    })?;
+    let mut opts: RunOptions =
+        serde_json::from_str(&text).with_context(|| format!("reading {}", cfg.display()))?;
     opts.out = dir.to_path_buf();
     if until.is_some() {
         opts.until = until;
@@ -307,7 +381,12 @@ pub fn resume(dir: &Path, until: Option<Real>, stop: Arc<AtomicBool>, on_frame: 
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .filter(|n| n.starts_with("checkpoint_") && n.ends_with(".bin"))
         .max()
-        .with_context(|| format!("{} holds no checkpoint (run with --checkpoint-every)", dir.display()))?;
+        .with_context(|| {
+            format!(
+                "{} holds no checkpoint (run with --checkpoint-every)",
+                dir.display()
+            )
+        })?;
     let c = Checkpoint::read(&dir.join(&latest))?;
     // Frames after the checkpoint (from an interrupted run) are superseded by the resumed run.
     let frame = c.frame as usize;
@@ -358,13 +437,21 @@ pub fn check_scene(source: &SceneSource, overrides: Overrides) -> Result<CheckRe
     if let Some(avail) = available_bytes
         && memory_bytes > avail
     {
-        bail!("the run would need about {:.1} GiB but {:.1} GiB are available; raise the particle radius or lower --scale", memory_bytes / 2f64.powi(30), avail / 2f64.powi(30));
+        bail!(
+            "the run would need about {:.1} GiB but {:.1} GiB are available; raise the particle radius or lower --scale",
+            memory_bytes / 2f64.powi(30),
+            avail / 2f64.powi(30)
+        );
     }
     let report = CheckReport {
         scene: built.name.clone(),
         particle_radius: built.particle_radius,
         bodies: built.bodies.clone(),
-        emitters: built.emitters.iter().map(|e| (e.name.clone(), e.rate(2.0 * built.particle_radius))).collect(),
+        emitters: built
+            .emitters
+            .iter()
+            .map(|e| (e.name.clone(), e.rate(2.0 * built.particle_radius)))
+            .collect(),
         terms: Vec::new(),
         initial_dt: 0.0,
         initial_bound: "",
@@ -374,5 +461,10 @@ pub fn check_scene(source: &SceneSource, overrides: Overrides) -> Result<CheckRe
     };
     let mut runner = SceneRunner::new(built)?;
     let step = runner.solver.step(&mut runner.state)?;
-    Ok(CheckReport { terms: runner.solver.term_ids(), initial_dt: step.dt, initial_bound: step.active_bound, ..report })
+    Ok(CheckReport {
+        terms: runner.solver.term_ids(),
+        initial_dt: step.dt,
+        initial_bound: step.active_bound,
+        ..report
+    })
 }

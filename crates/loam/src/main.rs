@@ -12,7 +12,11 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 
 #[derive(Parser, Debug)]
-#[command(name = "loam", version, about = "Soil and water simulation: SPH water, DEM soil (Wang, Fujisawa & Mikawa 2021, corrected)")]
+#[command(
+    name = "loam",
+    version,
+    about = "Soil and water simulation: SPH water, DEM soil (Wang, Fujisawa & Mikawa 2021, corrected)"
+)]
 struct Cli {
     /// Print only the summary (no progress bar).
     #[arg(long, global = true)]
@@ -80,8 +84,13 @@ enum Cmd {
 
 fn main() {
     let cli = Cli::parse();
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
-    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(std::io::stderr().is_terminal()).init();
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
+        .init();
     if let Err(e) = run(cli) {
         eprintln!("error: {e:#}");
         std::process::exit(1);
@@ -94,7 +103,8 @@ fn progress_bar(quiet: bool) -> ProgressBar {
     }
     let bar = ProgressBar::new(1000);
     bar.set_style(
-        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {msg} (ETA {eta})").expect("valid template"),
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {msg} (ETA {eta})")
+            .expect("valid template"),
     );
     bar
 }
@@ -102,9 +112,15 @@ fn progress_bar(quiet: bool) -> ProgressBar {
 fn report(p: &Progress, bar: &ProgressBar, quiet: bool) {
     let rate = p.steps as f64 / p.wall.max(1e-9);
     bar.set_position((1000.0 * p.time / p.end_time) as u64);
-    bar.set_message(format!("t = {:.3}/{:.3} s, frame {}/{}, {:.0} steps/s", p.time, p.end_time, p.frame, p.frames, rate));
-    if bar.is_hidden() && !quiet && p.frame % 10 == 0 {
-        eprintln!("frame {}/{} t = {:.3} s, {} steps, {:.0} steps/s", p.frame, p.frames, p.time, p.steps, rate);
+    bar.set_message(format!(
+        "t = {:.3}/{:.3} s, frame {}/{}, {:.0} steps/s",
+        p.time, p.end_time, p.frame, p.frames, rate
+    ));
+    if bar.is_hidden() && !quiet && p.frame.is_multiple_of(10) {
+        eprintln!(
+            "frame {}/{} t = {:.3} s, {} steps, {:.0} steps/s",
+            p.frame, p.frames, p.time, p.steps, rate
+        );
     }
 }
 
@@ -129,21 +145,48 @@ fn print_summary(s: &RunSummary, out: &std::path::Path) {
 
 fn run(cli: Cli) -> Result<()> {
     if let Some(n) = cli.threads {
-        rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("setting the thread count")?;
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(n)
+            .build_global()
+            .context("setting the thread count")?;
     }
     let stop = Arc::new(AtomicBool::new(false));
     {
         let stop = stop.clone();
         // Ctrl-C: finish the current frame, write run.json, exit cleanly.
-        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
+            .context("installing the Ctrl-C handler")?;
     }
     let quiet = cli.quiet;
     match cli.command {
-        Cmd::Run { scene, out, until, fps, format, particle_radius, scale, checkpoint_every, preview } => {
+        Cmd::Run {
+            scene,
+            out,
+            until,
+            fps,
+            format,
+            particle_radius,
+            scale,
+            checkpoint_every,
+            preview,
+        } => {
             let source = SceneSource::resolve(scene.as_deref())?;
-            let name = source.path.file_stem().map_or("scene".into(), |s| s.to_string_lossy().into_owned());
+            let name = source
+                .path
+                .file_stem()
+                .map_or("scene".into(), |s| s.to_string_lossy().into_owned());
             let out = out.unwrap_or_else(|| PathBuf::from("out").join(name));
-            let opts = RunOptions { scene: source, out: out.clone(), until, fps, formats: format, particle_radius, scale, checkpoint_every, preview };
+            let opts = RunOptions {
+                scene: source,
+                out: out.clone(),
+                until,
+                fps,
+                formats: format,
+                particle_radius,
+                scale,
+                checkpoint_every,
+                preview,
+            };
             let bar = progress_bar(quiet);
             let summary = loam::run_scene(&opts, None, stop, |p| report(p, &bar, quiet));
             bar.finish_and_clear();
@@ -155,27 +198,54 @@ fn run(cli: Cli) -> Result<()> {
             bar.finish_and_clear();
             print_summary(&summary?, &dir);
         }
-        Cmd::Check { scene, particle_radius, scale } => {
+        Cmd::Check {
+            scene,
+            particle_radius,
+            scale,
+        } => {
             let source = SceneSource::resolve(Some(&scene))?;
-            let r = loam::check_scene(&source, Overrides { particle_radius, scale })?;
-            println!("scene {} (particle radius {} m, end time {} s)", r.scene, r.particle_radius, r.end_time);
+            let r = loam::check_scene(
+                &source,
+                Overrides {
+                    particle_radius,
+                    scale,
+                },
+            )?;
+            println!(
+                "scene {} (particle radius {} m, end time {} s)",
+                r.scene, r.particle_radius, r.end_time
+            );
             for b in &r.bodies {
-                println!("  body {:<20} {:<9} {:>9} particles", b.name, format!("{:?}", b.material).to_lowercase(), b.particles);
+                println!(
+                    "  body {:<20} {:<9} {:>9} particles",
+                    b.name,
+                    format!("{:?}", b.material).to_lowercase(),
+                    b.particles
+                );
             }
             for (name, rate) in &r.emitters {
                 println!("  emitter {name:<17} {rate:>9.0} particles/s");
             }
             println!("  terms: {}", r.terms.join(", "));
-            println!("  initial time step: {:.3e} s, limited by {}", r.initial_dt, r.initial_bound);
+            println!(
+                "  initial time step: {:.3e} s, limited by {}",
+                r.initial_dt, r.initial_bound
+            );
             println!(
                 "  memory estimate: {:.1} MiB{}",
                 r.memory_bytes / 2f64.powi(20),
-                r.available_bytes.map_or(String::new(), |a| format!(" of {:.1} GiB available", a / 2f64.powi(30)))
+                r.available_bytes.map_or(String::new(), |a| format!(
+                    " of {:.1} GiB available",
+                    a / 2f64.powi(30)
+                ))
             );
         }
         Cmd::Scenes => {
             for (name, text) in loam::BUNDLED {
-                let desc = scene::parse(text, std::path::Path::new(name)).ok().and_then(|s| s.description).unwrap_or_default();
+                let desc = scene::parse(text, std::path::Path::new(name))
+                    .ok()
+                    .and_then(|s| s.description)
+                    .unwrap_or_default();
                 println!("{name:<20} {desc}");
             }
         }

@@ -8,7 +8,9 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 /// Output formats.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
+)]
 #[serde(rename_all = "snake_case")]
 pub enum Format {
     /// VTK XML unstructured grid (`.vtu`), binary appended data.
@@ -59,8 +61,12 @@ impl<'a> FrameData<'a> {
         FrameData {
             position: w.position.iter().map(f32v).collect(),
             velocity: w.velocity.iter().map(f32v).collect(),
-            density: (0..n).map(|i| fields.density.get(i).copied().unwrap_or(0.0) as f32).collect(),
-            pressure: (0..n).map(|i| fields.pressure.get(i).copied().unwrap_or(0.0) as f32).collect(),
+            density: (0..n)
+                .map(|i| fields.density.get(i).copied().unwrap_or(0.0) as f32)
+                .collect(),
+            pressure: (0..n)
+                .map(|i| fields.pressure.get(i).copied().unwrap_or(0.0) as f32)
+                .collect(),
             material: vec![MATERIAL_WATER; n],
             id: &w.id,
         }
@@ -73,16 +79,27 @@ impl<'a> FrameData<'a> {
 
 /// Writes `bytes` to `path` through a temporary file and a rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension(format!("{}.partial", path.extension().and_then(|e| e.to_str()).unwrap_or("")));
-    let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-    f.write_all(bytes).with_context(|| format!("writing {}", tmp.display()))?;
+    let tmp = path.with_extension(format!(
+        "{}.partial",
+        path.extension().and_then(|e| e.to_str()).unwrap_or("")
+    ));
+    let mut f =
+        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    f.write_all(bytes)
+        .with_context(|| format!("writing {}", tmp.display()))?;
     f.sync_all().ok();
-    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    std::fs::rename(&tmp, path)
+        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
     Ok(())
 }
 
 /// Writes frame `k` in every format; returns the file names.
-pub fn write_frame(dir: &Path, k: usize, data: &FrameData<'_>, formats: &[Format]) -> Result<Vec<String>> {
+pub fn write_frame(
+    dir: &Path,
+    k: usize,
+    data: &FrameData<'_>,
+    formats: &[Format],
+) -> Result<Vec<String>> {
     let mut names = Vec::new();
     for &f in formats {
         let name = format!("frame_{k:05}.{}", f.extension());
@@ -103,15 +120,22 @@ pub fn vtu(d: &FrameData<'_>) -> Vec<u8> {
     let mut blocks: Vec<(String, Vec<u8>)> = Vec::new();
     let bytes_f32 = |v: &mut Vec<u8>, x: f32| v.extend_from_slice(&x.to_le_bytes());
     let mut vel = Vec::with_capacity(n * 12);
-    d.velocity.iter().flatten().for_each(|x| bytes_f32(&mut vel, *x));
+    d.velocity
+        .iter()
+        .flatten()
+        .for_each(|x| bytes_f32(&mut vel, *x));
     let mut rho = Vec::with_capacity(n * 4);
     d.density.iter().for_each(|x| bytes_f32(&mut rho, *x));
     let mut p = Vec::with_capacity(n * 4);
     d.pressure.iter().for_each(|x| bytes_f32(&mut p, *x));
     let mut ids = Vec::with_capacity(n * 4);
-    d.id.iter().for_each(|x| ids.extend_from_slice(&(*x as i32).to_le_bytes()));
+    d.id.iter()
+        .for_each(|x| ids.extend_from_slice(&(*x as i32).to_le_bytes()));
     let mut pos = Vec::with_capacity(n * 12);
-    d.position.iter().flatten().for_each(|x| bytes_f32(&mut pos, *x));
+    d.position
+        .iter()
+        .flatten()
+        .for_each(|x| bytes_f32(&mut pos, *x));
     let mut conn = Vec::with_capacity(n * 8);
     let mut offs = Vec::with_capacity(n * 8);
     for i in 0..n as i64 {
@@ -119,13 +143,25 @@ pub fn vtu(d: &FrameData<'_>) -> Vec<u8> {
         offs.extend_from_slice(&(i + 1).to_le_bytes());
     }
     let types = vec![1u8; n]; // VTK_VERTEX
-    blocks.push(("<DataArray type=\"Float32\" Name=\"velocity\" NumberOfComponents=\"3\"".into(), vel));
+    blocks.push((
+        "<DataArray type=\"Float32\" Name=\"velocity\" NumberOfComponents=\"3\"".into(),
+        vel,
+    ));
     blocks.push(("<DataArray type=\"Float32\" Name=\"density\"".into(), rho));
     blocks.push(("<DataArray type=\"Float32\" Name=\"pressure\"".into(), p));
-    blocks.push(("<DataArray type=\"UInt8\" Name=\"material\"".into(), d.material.clone()));
+    blocks.push((
+        "<DataArray type=\"UInt8\" Name=\"material\"".into(),
+        d.material.clone(),
+    ));
     blocks.push(("<DataArray type=\"Int32\" Name=\"id\"".into(), ids));
-    blocks.push(("<DataArray type=\"Float32\" Name=\"Points\" NumberOfComponents=\"3\"".into(), pos));
-    blocks.push(("<DataArray type=\"Int64\" Name=\"connectivity\"".into(), conn));
+    blocks.push((
+        "<DataArray type=\"Float32\" Name=\"Points\" NumberOfComponents=\"3\"".into(),
+        pos,
+    ));
+    blocks.push((
+        "<DataArray type=\"Int64\" Name=\"connectivity\"".into(),
+        conn,
+    ));
     blocks.push(("<DataArray type=\"Int64\" Name=\"offsets\"".into(), offs));
     blocks.push(("<DataArray type=\"UInt8\" Name=\"types\"".into(), types));
     let mut offset = 0usize;
@@ -139,7 +175,9 @@ pub fn vtu(d: &FrameData<'_>) -> Vec<u8> {
         .collect();
     let mut xml = String::new();
     xml.push_str("<?xml version=\"1.0\"?>\n<VTKFile type=\"UnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n");
-    xml.push_str(&format!("<UnstructuredGrid>\n<Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{n}\">\n"));
+    xml.push_str(&format!(
+        "<UnstructuredGrid>\n<Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{n}\">\n"
+    ));
     xml.push_str("<PointData Scalars=\"pressure\" Vectors=\"velocity\">\n");
     for t in &tags[..5] {
         xml.push_str(t);
@@ -173,7 +211,11 @@ pub fn ply(d: &FrameData<'_>) -> Vec<u8> {
     let mut out = header.into_bytes();
     out.reserve(n * 41);
     for i in 0..n {
-        for x in d.position[i].iter().chain(&d.velocity[i]).chain([&d.density[i], &d.pressure[i]]) {
+        for x in d.position[i]
+            .iter()
+            .chain(&d.velocity[i])
+            .chain([&d.density[i], &d.pressure[i]])
+        {
             out.extend_from_slice(&x.to_le_bytes());
         }
         out.extend_from_slice(&(d.id[i] as i32).to_le_bytes());
@@ -189,7 +231,11 @@ pub fn csv(d: &FrameData<'_>) -> Vec<u8> {
     s.push_str("id,x,y,z,vx,vy,vz,density,pressure,material\n");
     for i in 0..d.len() {
         let (x, v) = (d.position[i], d.velocity[i]);
-        let _ = writeln!(s, "{},{},{},{},{},{},{},{},{},{}", d.id[i], x[0], x[1], x[2], v[0], v[1], v[2], d.density[i], d.pressure[i], d.material[i]);
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{},{}",
+            d.id[i], x[0], x[1], x[2], v[0], v[1], v[2], d.density[i], d.pressure[i], d.material[i]
+        );
     }
     s.into_bytes()
 }
@@ -207,13 +253,27 @@ pub struct FrameEntry {
 
 /// Rewrites `frames.json` and, when VTK frames exist, the ParaView collection `frames.pvd`.
 pub fn write_index(dir: &Path, frames: &[FrameEntry]) -> Result<()> {
-    write_atomic(&dir.join("frames.json"), serde_json::to_string_pretty(frames)?.as_bytes())?;
-    let vtus: Vec<(f64, &String)> =
-        frames.iter().filter_map(|f| f.files.iter().find(|n| n.ends_with(".vtu")).map(|n| (f.time, n))).collect();
+    write_atomic(
+        &dir.join("frames.json"),
+        serde_json::to_string_pretty(frames)?.as_bytes(),
+    )?;
+    let vtus: Vec<(f64, &String)> = frames
+        .iter()
+        .filter_map(|f| {
+            f.files
+                .iter()
+                .find(|n| n.ends_with(".vtu"))
+                .map(|n| (f.time, n))
+        })
+        .collect();
     if !vtus.is_empty() {
-        let mut s = String::from("<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"1.0\">\n<Collection>\n");
+        let mut s = String::from(
+            "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"1.0\">\n<Collection>\n",
+        );
         for (t, name) in vtus {
-            s.push_str(&format!("<DataSet timestep=\"{t}\" part=\"0\" file=\"{name}\"/>\n"));
+            s.push_str(&format!(
+                "<DataSet timestep=\"{t}\" part=\"0\" file=\"{name}\"/>\n"
+            ));
         }
         s.push_str("</Collection>\n</VTKFile>\n");
         write_atomic(&dir.join("frames.pvd"), s.as_bytes())?;
@@ -224,6 +284,14 @@ pub fn write_index(dir: &Path, frames: &[FrameEntry]) -> Result<()> {
 /// Frames already in `dir` (the output directory must not hold any for a new run).
 pub fn existing_frames(dir: &Path) -> Vec<PathBuf> {
     std::fs::read_dir(dir)
-        .map(|rd| rd.flatten().map(|e| e.path()).filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("frame_"))).collect())
+        .map(|rd| {
+            rd.flatten()
+                .map(|e| e.path())
+                .filter(|p| {
+                    p.file_name()
+                        .is_some_and(|n| n.to_string_lossy().starts_with("frame_"))
+                })
+                .collect()
+        })
         .unwrap_or_default()
 }

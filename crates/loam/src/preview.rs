@@ -26,12 +26,20 @@ impl Camera {
     pub fn front(lo: Vec3, hi: Vec3, width: u32) -> Self {
         let scale = width as f64 / (hi.x - lo.x);
         let height = (((hi.z - lo.z) * scale).ceil() as u32).max(1);
-        Camera { lo, hi, scale, size: (width, height) }
+        Camera {
+            lo,
+            hi,
+            scale,
+            size: (width, height),
+        }
     }
 
     /// Pixel coordinates of `x` (column, row from the top).
     pub fn project(&self, x: &Vec3) -> (f64, f64) {
-        ((x.x - self.lo.x) * self.scale, (self.hi.z - x.z) * self.scale)
+        (
+            (x.x - self.lo.x) * self.scale,
+            (self.hi.z - x.z) * self.scale,
+        )
     }
 }
 
@@ -51,8 +59,14 @@ pub fn render(camera: &Camera, water: &[Vec3], boundary: &[Vec3], radius: f64) -
         for x in points {
             let (cx, cy) = camera.project(x);
             let shade = (1.0 - 0.5 * ((x.y - camera.lo.y) / depth_span).clamp(0.0, 1.0)) as f32;
-            let (x0, x1) = ((cx - r_px).floor().max(0.0) as i64, (cx + r_px).ceil().min(w as f64 - 1.0) as i64);
-            let (y0, y1) = ((cy - r_px).floor().max(0.0) as i64, (cy + r_px).ceil().min(h as f64 - 1.0) as i64);
+            let (x0, x1) = (
+                (cx - r_px).floor().max(0.0) as i64,
+                (cx + r_px).ceil().min(w as f64 - 1.0) as i64,
+            );
+            let (y0, y1) = (
+                (cy - r_px).floor().max(0.0) as i64,
+                (cy + r_px).ceil().min(h as f64 - 1.0) as i64,
+            );
             for py in y0..=y1 {
                 for pxl in x0..=x1 {
                     let (dx, dy) = (pxl as f64 + 0.5 - cx, py as f64 + 0.5 - cy);
@@ -117,14 +131,28 @@ mod tests {
         let expected_r = (radius + 0.5 * spacing) * cam.scale;
         let area = covered.len() as f64;
         let expected_area = std::f64::consts::PI * expected_r * expected_r;
-        assert!((area / expected_area - 1.0).abs() < 0.05, "area {area} px, expected {expected_area}");
+        assert!(
+            (area / expected_area - 1.0).abs() < 0.05,
+            "area {area} px, expected {expected_area}"
+        );
         // centred on the projection of the ball's centre
-        let (cx, cy) = covered.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
+        let (cx, cy) = covered
+            .iter()
+            .fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
         let (cx, cy) = (cx / area, cy / area);
         let (ex, ey) = cam.project(&Vec3::repeat(0.5));
-        assert!((cx - ex).abs() < 1.0 && (cy - ey).abs() < 1.0, "centre ({cx}, {cy}) vs ({ex}, {ey})");
+        assert!(
+            (cx - ex).abs() < 1.0 && (cy - ey).abs() < 1.0,
+            "centre ({cx}, {cy}) vs ({ex}, {ey})"
+        );
         // farthest covered pixel from the centre ≈ the disc radius
-        let rmax = covered.iter().map(|p| ((p.0 - ex).powi(2) + (p.1 - ey).powi(2)).sqrt()).fold(0.0, f64::max);
-        assert!((rmax - expected_r).abs() < 2.0, "radius {rmax} px vs {expected_r}");
+        let rmax = covered
+            .iter()
+            .map(|p| ((p.0 - ex).powi(2) + (p.1 - ey).powi(2)).sqrt())
+            .fold(0.0, f64::max);
+        assert!(
+            (rmax - expected_r).abs() < 2.0,
+            "radius {rmax} px vs {expected_r}"
+        );
     }
 }

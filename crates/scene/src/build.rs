@@ -91,7 +91,10 @@ impl BuiltScene {
     /// Particles emitted up to the end time (upper bound).
     pub fn emitted_particles(&self) -> usize {
         let spacing = 2.0 * self.particle_radius;
-        self.emitters.iter().map(|e| (e.rate(spacing) * (e.end - e.start).max(0.0)).ceil() as usize).sum()
+        self.emitters
+            .iter()
+            .map(|e| (e.rate(spacing) * (e.end - e.start).max(0.0)).ceil() as usize)
+            .sum()
     }
 
     /// Memory estimate of the run at its largest, bytes.
@@ -105,7 +108,11 @@ impl BuiltScene {
 pub fn available_memory() -> Option<f64> {
     let s = std::fs::read_to_string("/proc/meminfo").ok()?;
     let line = s.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    line.split_whitespace().nth(1)?.parse::<f64>().ok().map(|kb| kb * 1024.0)
+    line.split_whitespace()
+        .nth(1)?
+        .parse::<f64>()
+        .ok()
+        .map(|kb| kb * 1024.0)
 }
 
 struct Ctx<'a> {
@@ -114,8 +121,17 @@ struct Ctx<'a> {
 
 impl Ctx<'_> {
     fn err(&self, key: impl Into<String>, message: impl Into<String>) -> SceneError {
-        SceneError::Invalid { file: self.file.to_path_buf(), key: key.into(), message: message.into() }
+        SceneError::Invalid {
+            file: self.file.to_path_buf(),
+            key: key.into(),
+            message: message.into(),
+        }
     }
+}
+
+/// `lo < hi`, both finite (false for NaN).
+fn ordered(lo: Real, hi: Real) -> bool {
+    lo.is_finite() && hi.is_finite() && lo < hi
 }
 
 fn v3(a: [Real; 3]) -> Vec3 {
@@ -133,70 +149,171 @@ fn positive(ctx: &Ctx<'_>, key: &str, name: &str, v: Real) -> Result<Real, Scene
 fn unit(ctx: &Ctx<'_>, key: &str, name: &str, v: [Real; 3]) -> Result<Vec3, SceneError> {
     let v = v3(v);
     let n = v.norm();
-    if n.is_finite() && n > 0.0 { Ok(v / n) } else { Err(ctx.err(key, format!("`{name}` must be a non-zero vector, got {v:?}"))) }
+    if n.is_finite() && n > 0.0 {
+        Ok(v / n)
+    } else {
+        Err(ctx.err(
+            key,
+            format!("`{name}` must be a non-zero vector, got {v:?}"),
+        ))
+    }
 }
 
 /// Builds a shape, checking its parameters. Mesh paths are relative to `dir`.
-fn build_shape(ctx: &Ctx<'_>, key: &str, spec: &ShapeSpec, dir: &Path) -> Result<Shape, SceneError> {
+fn build_shape(
+    ctx: &Ctx<'_>,
+    key: &str,
+    spec: &ShapeSpec,
+    dir: &Path,
+) -> Result<Shape, SceneError> {
     Ok(match spec {
         ShapeSpec::Box { min, max, open_top } => {
-            if (0..3).any(|a| !(min[a] < max[a])) {
-                return Err(ctx.err(format!("{key}.box"), format!("`min` {min:?} must be below `max` {max:?} on every axis")));
+            if (0..3).any(|a| !ordered(min[a], max[a])) {
+                return Err(ctx.err(
+                    format!("{key}.box"),
+                    format!("`min` {min:?} must be below `max` {max:?} on every axis"),
+                ));
             }
-            Shape::Box { min: v3(*min), max: v3(*max), open_top: *open_top }
+            Shape::Box {
+                min: v3(*min),
+                max: v3(*max),
+                open_top: *open_top,
+            }
         }
-        ShapeSpec::Sphere { center, radius } => {
-            Shape::Sphere { center: v3(*center), radius: positive(ctx, &format!("{key}.sphere"), "radius", *radius)? }
-        }
+        ShapeSpec::Sphere { center, radius } => Shape::Sphere {
+            center: v3(*center),
+            radius: positive(ctx, &format!("{key}.sphere"), "radius", *radius)?,
+        },
         ShapeSpec::Cylinder { base, axis, radius } => {
             let k = format!("{key}.cylinder");
             let r = positive(ctx, &k, "radius", *radius)?;
-            revolution(ctx, &k, *base, *axis, &[[r, 0.0], [r, 1.0]], [false, false], true)?
+            revolution(
+                ctx,
+                &k,
+                *base,
+                *axis,
+                &[[r, 0.0], [r, 1.0]],
+                [false, false],
+                true,
+            )?
         }
         ShapeSpec::Cup { base, axis, radius } => {
             let k = format!("{key}.cup");
             let r = positive(ctx, &k, "radius", *radius)?;
-            revolution(ctx, &k, *base, *axis, &[[r, 0.0], [r, 1.0]], [false, true], true)?
+            revolution(
+                ctx,
+                &k,
+                *base,
+                *axis,
+                &[[r, 0.0], [r, 1.0]],
+                [false, true],
+                true,
+            )?
         }
-        ShapeSpec::ConeFrustum { base, axis, bottom_radius, top_radius, open_ends } => {
+        ShapeSpec::ConeFrustum {
+            base,
+            axis,
+            bottom_radius,
+            top_radius,
+            open_ends,
+        } => {
             let k = format!("{key}.cone_frustum");
             let (r0, r1) = (*bottom_radius, *top_radius);
             if !(r0 >= 0.0 && r1 >= 0.0 && r0 + r1 > 0.0 && r0.is_finite() && r1.is_finite()) {
-                return Err(ctx.err(k, format!("radii must be ≥ 0 and not both 0, got {r0} and {r1}")));
+                return Err(ctx.err(
+                    k,
+                    format!("radii must be ≥ 0 and not both 0, got {r0} and {r1}"),
+                ));
             }
-            revolution(ctx, &k, *base, *axis, &[[r0, 0.0], [r1, 1.0]], *open_ends, true)?
+            revolution(
+                ctx,
+                &k,
+                *base,
+                *axis,
+                &[[r0, 0.0], [r1, 1.0]],
+                *open_ends,
+                true,
+            )?
         }
-        ShapeSpec::Revolution { base, axis, profile } => {
+        ShapeSpec::Revolution {
+            base,
+            axis,
+            profile,
+        } => {
             let k = format!("{key}.revolution");
-            if profile.len() < 2 || profile.iter().any(|p| !(p[0] >= 0.0) || !p[1].is_finite() || !p[0].is_finite()) {
-                return Err(ctx.err(k, "`profile` needs at least 2 points [radius, height] with radius ≥ 0"));
+            if profile.len() < 2
+                || profile
+                    .iter()
+                    .any(|p| !(p[0].is_finite() && p[0] >= 0.0 && p[1].is_finite()))
+            {
+                return Err(ctx.err(
+                    k,
+                    "`profile` needs at least 2 points [radius, height] with radius ≥ 0",
+                ));
             }
             revolution(ctx, &k, *base, *axis, profile, [false, false], false)?
         }
-        ShapeSpec::Plane { point, normal, size } => {
+        ShapeSpec::Plane {
+            point,
+            normal,
+            size,
+        } => {
             let k = format!("{key}.plane");
-            Shape::Plane { point: v3(*point), normal: unit(ctx, &k, "normal", *normal)?, size: positive(ctx, &k, "size", *size)? }
+            Shape::Plane {
+                point: v3(*point),
+                normal: unit(ctx, &k, "normal", *normal)?,
+                size: positive(ctx, &k, "size", *size)?,
+            }
         }
-        ShapeSpec::Heightfield { origin, size, heights, base_z } => {
+        ShapeSpec::Heightfield {
+            origin,
+            size,
+            heights,
+            base_z,
+        } => {
             let k = format!("{key}.heightfield");
             positive(ctx, &k, "size[0]", size[0])?;
             positive(ctx, &k, "size[1]", size[1])?;
             let nx = heights.first().map_or(0, Vec::len);
             if heights.len() < 2 || nx < 2 || heights.iter().any(|r| r.len() != nx) {
-                return Err(ctx.err(k, "`heights` must be a rectangular table of at least 2 × 2 values (rows along y)"));
+                return Err(ctx.err(
+                    k,
+                    "`heights` must be a rectangular table of at least 2 × 2 values (rows along y)",
+                ));
             }
-            if heights.iter().flatten().any(|h| !h.is_finite() || h < base_z) {
-                return Err(ctx.err(k, format!("every height must be finite and above `base_z` = {base_z}")));
+            if heights
+                .iter()
+                .flatten()
+                .any(|h| !h.is_finite() || h < base_z)
+            {
+                return Err(ctx.err(
+                    k,
+                    format!("every height must be finite and above `base_z` = {base_z}"),
+                ));
             }
-            Shape::Heightfield { origin: *origin, size: *size, heights: heights.clone(), base_z: *base_z }
+            Shape::Heightfield {
+                origin: *origin,
+                size: *size,
+                heights: heights.clone(),
+                base_z: *base_z,
+            }
         }
-        ShapeSpec::Mesh { path, scale, translate } => {
+        ShapeSpec::Mesh {
+            path,
+            scale,
+            translate,
+        } => {
             let k = format!("{key}.mesh");
             let full = dir.join(path);
-            let text = std::fs::read_to_string(&full)
-                .map_err(|e| ctx.err(&k, format!("cannot read the mesh `{}`: {e}", full.display())))?;
-            let mesh = TriangleMesh::from_obj(&text, positive(ctx, &k, "scale", *scale)?, v3(*translate))
-                .map_err(|e| ctx.err(&k, format!("{}: {e}", full.display())))?;
+            let text = std::fs::read_to_string(&full).map_err(|e| {
+                ctx.err(
+                    &k,
+                    format!("cannot read the mesh `{}`: {e}", full.display()),
+                )
+            })?;
+            let mesh =
+                TriangleMesh::from_obj(&text, positive(ctx, &k, "scale", *scale)?, v3(*translate))
+                    .map_err(|e| ctx.err(&k, format!("{}: {e}", full.display())))?;
             Shape::Mesh(Box::new(mesh))
         }
         ShapeSpec::Union { shapes } => {
@@ -212,7 +329,12 @@ fn build_shape(ctx: &Ctx<'_>, key: &str, spec: &ShapeSpec, dir: &Path) -> Result
             )
         }
         ShapeSpec::Difference { base, subtract } => Shape::Difference(
-            Box::new(build_shape(ctx, &format!("{key}.difference.base"), base, dir)?),
+            Box::new(build_shape(
+                ctx,
+                &format!("{key}.difference.base"),
+                base,
+                dir,
+            )?),
             subtract
                 .iter()
                 .enumerate()
@@ -237,7 +359,13 @@ fn revolution(
     let scale = if scale_to_axis { length } else { 1.0 };
     let profile: Vec<[Real; 2]> = profile.iter().map(|p| [p[0], p[1] * scale]).collect();
     let height = profile.iter().map(|p| p[1]).fold(Real::MIN, Real::max);
-    Ok(Shape::Revolution { base: v3(base), axis: dir, polygon: close_profile(&profile), open_ends, height })
+    Ok(Shape::Revolution {
+        base: v3(base),
+        axis: dir,
+        polygon: close_profile(&profile),
+        open_ends,
+        height,
+    })
 }
 
 /// Lattice points `lo + (i + ½) spacing` covering `[lo, hi]`, visited in order.
@@ -252,7 +380,9 @@ fn lattice(lo: Vec3, hi: Vec3, spacing: Real) -> impl IndexedParallelIterator<It
 /// Water particles filling `shape`: lattice points at least half a spacing inside.
 fn fill(shape: &Shape, spacing: Real) -> Vec<Vec3> {
     let (lo, hi) = shape.bounds();
-    lattice(lo, hi, spacing).filter(|x| shape.distance(x) <= -0.5 * spacing * (1.0 - 1e-9)).collect()
+    lattice(lo, hi, spacing)
+        .filter(|x| shape.distance(x) <= -0.5 * spacing * (1.0 - 1e-9))
+        .collect()
 }
 
 /// Boundary particles on the surface of `shape`, [`WALL_OFFSET`] spacings away from the water.
@@ -260,11 +390,29 @@ fn sample_surface(shape: &Shape, spacing: Real, side: WaterSide) -> Vec<Vec3> {
     let offset = WALL_OFFSET * spacing;
     match (shape, side) {
         // Tanks: the validated regular wall sampling.
-        (Shape::Box { min, max, open_top }, WaterSide::Inside) => {
-            geometry::box_walls(*min, *max, WallSampling { open_top: *open_top, ..WallSampling::open_tank(spacing) })
-        }
-        (Shape::Plane { point, normal, size }, _) => {
-            let t1 = if normal.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() }.cross(normal).normalize();
+        (Shape::Box { min, max, open_top }, WaterSide::Inside) => geometry::box_walls(
+            *min,
+            *max,
+            WallSampling {
+                open_top: *open_top,
+                ..WallSampling::open_tank(spacing)
+            },
+        ),
+        (
+            Shape::Plane {
+                point,
+                normal,
+                size,
+            },
+            _,
+        ) => {
+            let t1 = if normal.x.abs() < 0.9 {
+                Vec3::x()
+            } else {
+                Vec3::y()
+            }
+            .cross(normal)
+            .normalize();
             let t2 = normal.cross(&t1);
             let n = (size / spacing).round().max(1.0) as i64;
             let step = size / n as Real;
@@ -303,28 +451,53 @@ fn body_key(i: usize, b: &Body) -> String {
 }
 
 /// Builds `scene` (read from `file`, whose directory anchors relative mesh paths).
-pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<BuiltScene, SceneError> {
+pub fn build(
+    scene: &SceneFile,
+    file: &Path,
+    overrides: Overrides,
+) -> Result<BuiltScene, SceneError> {
     let ctx = Ctx { file };
-    let dir = file.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
+    let dir = file
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."));
     let sim = &scene.simulation;
     let mut radius = overrides.particle_radius.unwrap_or(sim.particle_radius);
     if let Some(s) = overrides.scale {
         if !(s.is_finite() && s > 0.0) {
-            return Err(ctx.err("--scale", format!("must be a positive factor on the particle count, got {s}")));
+            return Err(ctx.err(
+                "--scale",
+                format!("must be a positive factor on the particle count, got {s}"),
+            ));
         }
         radius /= s.cbrt();
     }
-    let radius = positive(&ctx, "simulation.particle_radius", "particle_radius", radius)?;
+    let radius = positive(
+        &ctx,
+        "simulation.particle_radius",
+        "particle_radius",
+        radius,
+    )?;
     let spacing = 2.0 * radius;
     positive(&ctx, "simulation.end_time", "end_time", sim.end_time)?;
     positive(&ctx, "simulation.fps", "fps", sim.fps)?;
     let (dlo, dhi) = (v3(sim.domain.min), v3(sim.domain.max));
-    if (0..3).any(|a| !(dlo[a] < dhi[a])) {
-        return Err(ctx.err("simulation.domain", format!("`min` {:?} must be below `max` {:?} on every axis", sim.domain.min, sim.domain.max)));
+    if (0..3).any(|a| !ordered(dlo[a], dhi[a])) {
+        return Err(ctx.err(
+            "simulation.domain",
+            format!(
+                "`min` {:?} must be below `max` {:?} on every axis",
+                sim.domain.min, sim.domain.max
+            ),
+        ));
     }
-    scene.solver.validate().map_err(|e| ctx.err("solver", e.to_string()))?;
+    scene
+        .solver
+        .validate()
+        .map_err(|e| ctx.err("solver", e.to_string()))?;
 
-    let needs_water = scene.bodies.iter().any(|b| b.material == Material::Water) || !scene.emitters.is_empty();
+    let needs_water =
+        scene.bodies.iter().any(|b| b.material == Material::Water) || !scene.emitters.is_empty();
     let water = match (&scene.water, needs_water) {
         (Some(w), _) => Some(WaterParams {
             particle_radius: radius,
@@ -336,9 +509,13 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
         (None, true) => return Err(ctx.err("water", "the scene has water bodies or emitters but no [water] table; add one with `speed_of_sound`")),
         (None, false) => None,
     };
-    let water_material = water.as_ref().map(|w| w.validate().map_err(|e| ctx.err("water", e.to_string()))).transpose()?;
+    let water_material = water
+        .as_ref()
+        .map(|w| w.validate().map_err(|e| ctx.err("water", e.to_string())))
+        .transpose()?;
     for (i, t) in scene.terms.iter().enumerate() {
-        t.build(water_material.as_ref()).map_err(|e| ctx.err(format!("terms[{i}] (\"{}\")", t.id()), e.to_string()))?;
+        t.build(water_material.as_ref())
+            .map_err(|e| ctx.err(format!("terms[{i}] (\"{}\")", t.id()), e.to_string()))?;
     }
 
     // Shapes and domain checks first, then a memory check on an upper bound of the particle
@@ -365,7 +542,9 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
         let ext = hi - lo + Vec3::repeat(2.0 * spacing);
         upper_bound += match b.material {
             Material::Water => ext.x * ext.y * ext.z / spacing.powi(3),
-            Material::Boundary => 2.0 * (ext.x * ext.y + ext.y * ext.z + ext.x * ext.z) / spacing.powi(2) * 2.0,
+            Material::Boundary => {
+                2.0 * (ext.x * ext.y + ext.y * ext.z + ext.x * ext.z) / spacing.powi(2) * 2.0
+            }
         };
         if !b.velocity.iter().all(|v| v.is_finite()) {
             return Err(ctx.err(format!("{}.velocity", body_key(i, b)), "must be finite"));
@@ -401,7 +580,11 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
                 format!("the body produced no particles: it is thinner than the particle spacing 2r = {spacing} m; lower `particle_radius` or enlarge it"),
             ));
         }
-        counts.push(BodyCount { name: b.name.clone(), material: b.material, particles: pts.len() });
+        counts.push(BodyCount {
+            name: b.name.clone(),
+            material: b.material,
+            particles: pts.len(),
+        });
         match b.material {
             Material::Water => {
                 water_velocities.extend(std::iter::repeat_n(v3(b.velocity), pts.len()));
@@ -459,11 +642,22 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
     let mass = water_material.map_or(0.0, |w| w.particle_mass());
     let mut water_set = ParticleSet::at_rest(water_positions, mass);
     water_set.velocity = water_velocities;
-    let state = State { water: water_set, boundary: BoundarySet::new(boundary), ..State::default() };
-    let name = scene.name.clone().unwrap_or_else(|| file.file_stem().map_or("scene".into(), |s| s.to_string_lossy().into_owned()));
+    let state = State {
+        water: water_set,
+        boundary: BoundarySet::new(boundary),
+        ..State::default()
+    };
+    let name = scene.name.clone().unwrap_or_else(|| {
+        file.file_stem()
+            .map_or("scene".into(), |s| s.to_string_lossy().into_owned())
+    });
     Ok(BuiltScene {
         name,
-        config: SolverConfig { water, terms: scene.terms.clone(), settings: scene.solver.clone() },
+        config: SolverConfig {
+            water,
+            terms: scene.terms.clone(),
+            settings: scene.solver.clone(),
+        },
         state,
         bodies: counts,
         emitters,

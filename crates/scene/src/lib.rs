@@ -26,17 +26,32 @@ use std::path::Path;
 
 /// Parses scene text; errors carry the dotted key path and the TOML line and column.
 pub fn parse(text: &str, file: &Path) -> Result<SceneFile, SceneError> {
-    let parse_error = |key: String, message: String| SceneError::Parse { file: file.to_path_buf(), key, message };
-    let de = toml::Deserializer::parse(text).map_err(|e| parse_error("(syntax)".into(), e.to_string()))?;
+    let parse_error = |key: String, message: String| SceneError::Parse {
+        file: file.to_path_buf(),
+        key,
+        message,
+    };
+    let de = toml::Deserializer::parse(text)
+        .map_err(|e| parse_error("(syntax)".into(), e.to_string()))?;
     serde_path_to_error::deserialize(de).map_err(|e| {
         let key = e.path().to_string();
-        parse_error(if key.is_empty() || key == "." { "(top level)".into() } else { key }, e.into_inner().to_string())
+        parse_error(
+            if key.is_empty() || key == "." {
+                "(top level)".into()
+            } else {
+                key
+            },
+            e.into_inner().to_string(),
+        )
     })
 }
 
 /// Reads, parses and builds a scene file.
 pub fn load(file: &Path, overrides: Overrides) -> Result<(SceneFile, BuiltScene), SceneError> {
-    let text = std::fs::read_to_string(file).map_err(|source| SceneError::Io { path: file.to_path_buf(), source })?;
+    let text = std::fs::read_to_string(file).map_err(|source| SceneError::Io {
+        path: file.to_path_buf(),
+        source,
+    })?;
     let scene = parse(&text, file)?;
     let built = build(&scene, file, overrides)?;
     Ok((scene, built))

@@ -70,7 +70,10 @@ impl TriangleMesh {
                 Some("v") => {
                     let c: Vec<Real> = it.take(3).filter_map(|v| v.parse().ok()).collect();
                     if c.len() != 3 || !c.iter().all(|v| v.is_finite()) {
-                        return Err(MeshError::Syntax { line: k + 1, text: line.to_owned() });
+                        return Err(MeshError::Syntax {
+                            line: k + 1,
+                            text: line.to_owned(),
+                        });
                     }
                     vertices.push(Vec3::new(c[0], c[1], c[2]) * scale + translate);
                 }
@@ -78,10 +81,21 @@ impl TriangleMesh {
                     let mut idx = Vec::new();
                     for tok in it {
                         let first = tok.split('/').next().unwrap_or("");
-                        let i: i64 = first.parse().map_err(|_| MeshError::Syntax { line: k + 1, text: line.to_owned() })?;
-                        let resolved = if i < 0 { vertices.len() as i64 + i } else { i - 1 };
+                        let i: i64 = first.parse().map_err(|_| MeshError::Syntax {
+                            line: k + 1,
+                            text: line.to_owned(),
+                        })?;
+                        let resolved = if i < 0 {
+                            vertices.len() as i64 + i
+                        } else {
+                            i - 1
+                        };
                         if resolved < 0 || resolved as usize >= vertices.len() {
-                            return Err(MeshError::BadIndex { line: k + 1, index: i, vertices: vertices.len() });
+                            return Err(MeshError::BadIndex {
+                                line: k + 1,
+                                index: i,
+                                vertices: vertices.len(),
+                            });
                         }
                         idx.push(resolved as u32);
                     }
@@ -100,24 +114,44 @@ impl TriangleMesh {
         if triangles.is_empty() {
             return Err(MeshError::Empty);
         }
-        let (lo, hi) = vertices
-            .iter()
-            .fold((Vec3::repeat(Real::MAX), Vec3::repeat(Real::MIN)), |(a, b), v| (a.inf(v), b.sup(v)));
-        let mut edges: std::collections::HashMap<(u32, u32), u32> = std::collections::HashMap::new();
+        let (lo, hi) = vertices.iter().fold(
+            (Vec3::repeat(Real::MAX), Vec3::repeat(Real::MIN)),
+            |(a, b), v| (a.inf(v), b.sup(v)),
+        );
+        let mut edges: std::collections::HashMap<(u32, u32), u32> =
+            std::collections::HashMap::new();
         for t in &triangles {
             for k in 0..3 {
                 let (a, b) = (t[k], t[(k + 1) % 3]);
                 *edges.entry((a.min(b), a.max(b))).or_default() += 1;
             }
         }
-        let open: Vec<(u32, u32)> = edges.iter().filter(|(_, n)| **n == 1).map(|(e, _)| *e).collect();
-        let length: Real = open.iter().map(|(a, b)| (vertices[*a as usize] - vertices[*b as usize]).norm()).sum();
+        let open: Vec<(u32, u32)> = edges
+            .iter()
+            .filter(|(_, n)| **n == 1)
+            .map(|(e, _)| *e)
+            .collect();
+        let length: Real = open
+            .iter()
+            .map(|(a, b)| (vertices[*a as usize] - vertices[*b as usize]).norm())
+            .sum();
         let diagonal = (hi - lo).norm();
-        let mesh = TriangleMesh { vertices, triangles, lo, hi, boundary_edges: open.len(), boundary_length: length };
+        let mesh = TriangleMesh {
+            vertices,
+            triangles,
+            lo,
+            hi,
+            boundary_edges: open.len(),
+            boundary_length: length,
+        };
         // Small holes (open edges adding up to less than 5 % of the size) are bridged by the
         // winding number; larger openings make "inside" meaningless.
         if length > 0.05 * diagonal {
-            return Err(MeshError::NotClosed { edges: open.len(), length, percent: 100.0 * length / diagonal });
+            return Err(MeshError::NotClosed {
+                edges: open.len(),
+                length,
+                percent: 100.0 * length / diagonal,
+            });
         }
         Ok(mesh)
     }
@@ -156,7 +190,11 @@ impl TriangleMesh {
 
     /// Distance to the nearest triangle, negative where the winding number exceeds ½, m.
     pub fn signed_distance(&self, x: &Vec3) -> Real {
-        let d = self.triangles.iter().map(|t| point_triangle_distance(x, &self.corners(t))).fold(Real::INFINITY, Real::min);
+        let d = self
+            .triangles
+            .iter()
+            .map(|t| point_triangle_distance(x, &self.corners(t)))
+            .fold(Real::INFINITY, Real::min);
         if self.winding_number(x) > 0.5 { -d } else { d }
     }
 }
@@ -219,9 +257,22 @@ mod tests {
     fn small_hole_is_bridged_large_hole_is_an_error() {
         // Drop one triangle of a finely split face? The cube's triangles are large: removing one
         // opens 3 edges of total length 2 + √2 ≈ 3.4 m against a 1.7 m diagonal: an error.
-        let open: String = CUBE.lines().filter(|l| *l != "f 5 6 7").map(|l| format!("{l}\n")).collect();
-        assert!(matches!(TriangleMesh::from_obj(&open, 1.0, Vec3::zeros()), Err(MeshError::NotClosed { .. })));
-        assert_eq!(TriangleMesh::from_obj("v 0 0 0\n", 1.0, Vec3::zeros()).unwrap_err(), MeshError::Empty);
-        assert!(matches!(TriangleMesh::from_obj("v 0 0 0\nf 1 2 3\n", 1.0, Vec3::zeros()), Err(MeshError::BadIndex { .. })));
+        let open: String = CUBE
+            .lines()
+            .filter(|l| *l != "f 5 6 7")
+            .map(|l| format!("{l}\n"))
+            .collect();
+        assert!(matches!(
+            TriangleMesh::from_obj(&open, 1.0, Vec3::zeros()),
+            Err(MeshError::NotClosed { .. })
+        ));
+        assert_eq!(
+            TriangleMesh::from_obj("v 0 0 0\n", 1.0, Vec3::zeros()).unwrap_err(),
+            MeshError::Empty
+        );
+        assert!(matches!(
+            TriangleMesh::from_obj("v 0 0 0\nf 1 2 3\n", 1.0, Vec3::zeros()),
+            Err(MeshError::BadIndex { .. })
+        ));
     }
 }

@@ -21,7 +21,10 @@ pub struct SceneRunner {
 
 impl std::fmt::Debug for SceneRunner {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SceneRunner").field("time", &self.state.time).field("water", &self.state.water.len()).finish_non_exhaustive()
+        f.debug_struct("SceneRunner")
+            .field("time", &self.state.time)
+            .field("water", &self.state.water.len())
+            .finish_non_exhaustive()
     }
 }
 

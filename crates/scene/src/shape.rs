@@ -193,13 +193,22 @@ impl Shape {
                 outside + q.max().min(0.0)
             }
             Shape::Sphere { center, radius } => (x - center).norm() - radius,
-            Shape::Revolution { base, axis, polygon, .. } => {
+            Shape::Revolution {
+                base,
+                axis,
+                polygon,
+                ..
+            } => {
                 let d = x - base;
                 let h = d.dot(axis);
                 let r = (d - axis * h).norm();
                 polygon_distance(polygon, [r, h])
             }
-            Shape::Plane { point, normal, size } => {
+            Shape::Plane {
+                point,
+                normal,
+                size,
+            } => {
                 // A thin square slab: distance to the square.
                 let d = x - point;
                 let n = d.dot(normal);
@@ -207,7 +216,12 @@ impl Shape {
                 let excess = (t.norm() - 0.5 * size * std::f64::consts::SQRT_2).max(0.0);
                 (n * n + excess * excess).sqrt()
             }
-            Shape::Heightfield { origin, size, heights, base_z } => {
+            Shape::Heightfield {
+                origin,
+                size,
+                heights,
+                base_z,
+            } => {
                 let top = heightfield_height(origin, size, heights, x.x, x.y);
                 let vertical = (x.z - top).max(base_z - x.z);
                 let dx = (origin[0] - x.x).max(x.x - origin[0] - size[0]);
@@ -217,8 +231,14 @@ impl Shape {
                 outside + q.iter().copied().fold(Real::MIN, Real::max).min(0.0)
             }
             Shape::Mesh(m) => m.signed_distance(x),
-            Shape::Union(s) => s.iter().map(|s| s.distance(x)).fold(Real::INFINITY, Real::min),
-            Shape::Difference(a, b) => b.iter().map(|s| -s.distance(x)).fold(a.distance(x), Real::max),
+            Shape::Union(s) => s
+                .iter()
+                .map(|s| s.distance(x))
+                .fold(Real::INFINITY, Real::min),
+            Shape::Difference(a, b) => b
+                .iter()
+                .map(|s| -s.distance(x))
+                .fold(a.distance(x), Real::max),
         }
     }
 
@@ -238,29 +258,53 @@ impl Shape {
     pub fn bounds(&self) -> (Vec3, Vec3) {
         match self {
             Shape::Box { min, max, .. } => (*min, *max),
-            Shape::Sphere { center, radius } => (center - Vec3::repeat(*radius), center + Vec3::repeat(*radius)),
-            Shape::Revolution { base, axis, polygon, .. } => {
+            Shape::Sphere { center, radius } => (
+                center - Vec3::repeat(*radius),
+                center + Vec3::repeat(*radius),
+            ),
+            Shape::Revolution {
+                base,
+                axis,
+                polygon,
+                ..
+            } => {
                 let rmax = polygon.iter().map(|p| p[0]).fold(0.0, Real::max);
-                let (hmin, hmax) = polygon.iter().fold((Real::MAX, Real::MIN), |(a, b), p| (a.min(p[1]), b.max(p[1])));
+                let (hmin, hmax) = polygon.iter().fold((Real::MAX, Real::MIN), |(a, b), p| {
+                    (a.min(p[1]), b.max(p[1]))
+                });
                 let (p0, p1) = (base + axis * hmin, base + axis * hmax);
                 // the disc of radius rmax around each end bounds the solid
                 let ext = Vec3::from_fn(|a, _| rmax * (1.0 - axis[a] * axis[a]).max(0.0).sqrt());
                 (p0.inf(&p1) - ext, p0.sup(&p1) + ext)
             }
-            Shape::Plane { point, normal, size } => {
+            Shape::Plane {
+                point,
+                normal,
+                size,
+            } => {
                 // The square's extent along each axis: ½ size (|t1_a| + |t2_a|) = ½ size √(2 (1 − n_a²)) at most.
-                let e = Vec3::from_fn(|a, _| 0.5 * size * (2.0 * (1.0 - normal[a] * normal[a])).max(0.0).sqrt());
+                let e = Vec3::from_fn(|a, _| {
+                    0.5 * size * (2.0 * (1.0 - normal[a] * normal[a])).max(0.0).sqrt()
+                });
                 (point - e, point + e)
             }
-            Shape::Heightfield { origin, size, heights, base_z } => {
+            Shape::Heightfield {
+                origin,
+                size,
+                heights,
+                base_z,
+            } => {
                 let top = heights.iter().flatten().copied().fold(*base_z, Real::max);
-                (Vec3::new(origin[0], origin[1], *base_z), Vec3::new(origin[0] + size[0], origin[1] + size[1], top))
+                (
+                    Vec3::new(origin[0], origin[1], *base_z),
+                    Vec3::new(origin[0] + size[0], origin[1] + size[1], top),
+                )
             }
             Shape::Mesh(m) => m.bounds(),
-            Shape::Union(s) => s
-                .iter()
-                .map(Shape::bounds)
-                .fold((Vec3::repeat(Real::MAX), Vec3::repeat(Real::MIN)), |(a, b), (c, d)| (a.inf(&c), b.sup(&d))),
+            Shape::Union(s) => s.iter().map(Shape::bounds).fold(
+                (Vec3::repeat(Real::MAX), Vec3::repeat(Real::MIN)),
+                |(a, b), (c, d)| (a.inf(&c), b.sup(&d)),
+            ),
             Shape::Difference(a, _) => a.bounds(),
         }
     }
@@ -270,7 +314,13 @@ impl Shape {
     pub fn on_open_face(&self, x: &Vec3) -> bool {
         match self {
             Shape::Box { max, open_top, .. } => *open_top && x.z > max.z,
-            Shape::Revolution { base, axis, open_ends, height, .. } => {
+            Shape::Revolution {
+                base,
+                axis,
+                open_ends,
+                height,
+                ..
+            } => {
                 let h = (x - base).dot(axis);
                 (open_ends[0] && h < 0.0) || (open_ends[1] && h > *height)
             }
@@ -293,7 +343,11 @@ fn polygon_distance(polygon: &[[Real; 2]], p: [Real; 2]) -> Real {
             let (ex, ey) = (b[0] - a[0], b[1] - a[1]);
             let (wx, wy) = (p[0] - a[0], p[1] - a[1]);
             let len2 = ex * ex + ey * ey;
-            let t = if len2 > 0.0 { ((wx * ex + wy * ey) / len2).clamp(0.0, 1.0) } else { 0.0 };
+            let t = if len2 > 0.0 {
+                ((wx * ex + wy * ey) / len2).clamp(0.0, 1.0)
+            } else {
+                0.0
+            };
             let (dx, dy) = (wx - ex * t, wy - ey * t);
             best = best.min(dx * dx + dy * dy);
         }
@@ -309,11 +363,20 @@ fn polygon_distance(polygon: &[[Real; 2]], p: [Real; 2]) -> Real {
 }
 
 /// Bilinear height at (x, y), clamped to the grid.
-fn heightfield_height(origin: &[Real; 2], size: &[Real; 2], h: &[Vec<Real>], x: Real, y: Real) -> Real {
+fn heightfield_height(
+    origin: &[Real; 2],
+    size: &[Real; 2],
+    h: &[Vec<Real>],
+    x: Real,
+    y: Real,
+) -> Real {
     let (ny, nx) = (h.len(), h[0].len());
     let fx = ((x - origin[0]) / size[0] * (nx - 1) as Real).clamp(0.0, (nx - 1) as Real);
     let fy = ((y - origin[1]) / size[1] * (ny - 1) as Real).clamp(0.0, (ny - 1) as Real);
-    let (i, j) = ((fx.floor() as usize).min(nx - 2), (fy.floor() as usize).min(ny - 2));
+    let (i, j) = (
+        (fx.floor() as usize).min(nx - 2),
+        (fy.floor() as usize).min(ny - 2),
+    );
     let (tx, ty) = (fx - i as Real, fy - j as Real);
     let a = h[j][i] * (1.0 - tx) + h[j][i + 1] * tx;
     let b = h[j + 1][i] * (1.0 - tx) + h[j + 1][i + 1] * tx;
@@ -354,23 +417,39 @@ mod tests {
 
     #[test]
     fn distances_are_signed_and_exact_where_they_should_be() {
-        let b = Shape::Box { min: Vec3::zeros(), max: Vec3::repeat(1.0), open_top: false };
+        let b = Shape::Box {
+            min: Vec3::zeros(),
+            max: Vec3::repeat(1.0),
+            open_top: false,
+        };
         assert!((b.distance(&Vec3::repeat(0.5)) + 0.5).abs() < 1e-12);
         assert!((b.distance(&Vec3::new(2.0, 0.5, 0.5)) - 1.0).abs() < 1e-12);
-        let s = Shape::Sphere { center: Vec3::zeros(), radius: 2.0 };
+        let s = Shape::Sphere {
+            center: Vec3::zeros(),
+            radius: 2.0,
+        };
         assert!((s.distance(&Vec3::new(3.0, 0.0, 0.0)) - 1.0).abs() < 1e-12);
         let c = cylinder();
         assert!((c.distance(&Vec3::new(0.0, 0.0, 1.0)) + 1.0).abs() < 1e-12);
         assert!((c.distance(&Vec3::new(3.0, 0.0, 1.0)) - 2.0).abs() < 1e-12);
         assert!((c.distance(&Vec3::new(0.5, 0.0, 3.0)) - 1.0).abs() < 1e-12);
-        let d = Shape::Difference(Box::new(b.clone()), vec![Shape::Sphere { center: Vec3::repeat(0.5), radius: 0.25 }]);
+        let d = Shape::Difference(
+            Box::new(b.clone()),
+            vec![Shape::Sphere {
+                center: Vec3::repeat(0.5),
+                radius: 0.25,
+            }],
+        );
         assert!(d.distance(&Vec3::repeat(0.5)) > 0.0);
         assert!(d.distance(&Vec3::new(0.1, 0.1, 0.1)) < 0.0);
     }
 
     #[test]
     fn normals_point_outwards() {
-        let s = Shape::Sphere { center: Vec3::zeros(), radius: 1.0 };
+        let s = Shape::Sphere {
+            center: Vec3::zeros(),
+            radius: 1.0,
+        };
         let n = s.normal(&Vec3::new(0.0, 1.2, 0.0), 1e-4);
         assert!((n - Vec3::y()).norm() < 1e-6);
     }
