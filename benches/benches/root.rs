@@ -47,12 +47,9 @@ fn stages(c: &mut Criterion) {
     group.sample_size(10);
     for n in benches::sizes() {
         let (solver, state) = benches::dam_break(n, 10);
-        let water = WaterParams::new(
-            benches::PARTICLE_RADIUS,
-            solver.water().unwrap().speed_of_sound,
-        )
-        .validate()
-        .unwrap();
+        let water = WaterParams::new(benches::PARTICLE_RADIUS, solver.water().unwrap().speed_of_sound)
+            .validate()
+            .unwrap();
         let support = water.kernel.support_radius();
         let mut grid = NeighborGrid::new(support);
         let mut boundary_grid = NeighborGrid::new(support);
@@ -77,9 +74,7 @@ fn stages(c: &mut Criterion) {
             })
         });
         let wcsph = WcsphParams::default().validate(&water).unwrap();
-        let akinci = AkinciBoundaryParams { friction: 0.0 }
-            .validate(&water)
-            .unwrap();
+        let akinci = AkinciBoundaryParams { friction: 0.0 }.validate(&water).unwrap();
         let ctx = StepContext::new(&state, Vec3::new(0.0, 0.0, -9.81))
             .with_water_grid(&grid)
             .with_boundary_grid(&boundary_grid)
@@ -95,14 +90,7 @@ fn stages(c: &mut Criterion) {
         group.bench_function(BenchmarkId::new("integrate", &id), |b| {
             b.iter_batched_ref(
                 || state.water.clone(),
-                |w| {
-                    solver::solver::integrate(
-                        w,
-                        &forces.water,
-                        Vec3::new(0.0, 0.0, -9.81),
-                        benches::FIXED_DT,
-                    )
-                },
+                |w| solver::solver::integrate(w, &forces.water, Vec3::new(0.0, 0.0, -9.81), benches::FIXED_DT),
                 BatchSize::LargeInput,
             )
         });

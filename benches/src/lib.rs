@@ -22,8 +22,7 @@ pub const FIXED_DT: f64 = 5e-4;
 /// step [`FIXED_DT`] (violations of the adaptive bound are counted, not refused), advanced
 /// `warm_steps` steps.
 pub fn dam_break(particles: usize, warm_steps: usize) -> (Solver, State) {
-    let (mut config, mut state) =
-        validation::setups::benchmark_dam_break(particles, PARTICLE_RADIUS).build();
+    let (mut config, mut state) = validation::setups::benchmark_dam_break(particles, PARTICLE_RADIUS).build();
     config.settings.fixed_dt = Some(FIXED_DT);
     config.settings.bound_violation = BoundViolation::Record;
     let mut solver = Solver::new(&config, &mut state).expect("benchmark set-up is valid");

@@ -24,6 +24,7 @@ fn options(out: &Path, until: f64) -> RunOptions {
         scale: None,
         checkpoint_every: Some(0.05),
         preview: true,
+        surface: true,
     }
 }
 
@@ -50,10 +51,7 @@ fn resume_reproduces_the_uninterrupted_run_bit_for_bit() {
                 std::fs::read(a.join(&name)).unwrap(),
                 std::fs::read(b.join(&name)).unwrap(),
             );
-            assert!(
-                x == y,
-                "{name} differs between the uninterrupted and the resumed run"
-            );
+            assert!(x == y, "{name} differs between the uninterrupted and the resumed run");
         }
     }
     let ca = std::fs::read(a.join("checkpoint_00003.bin")).unwrap();
@@ -89,8 +87,7 @@ fn outputs_are_complete_indexed_and_never_overwritten() {
         assert!(names.iter().any(|n| n == f), "{f} missing: {names:?}");
     }
     // run.json has the figures users look for.
-    let run: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("run.json")).unwrap()).unwrap();
+    let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("run.json")).unwrap()).unwrap();
     for key in [
         "sim_time_s",
         "wall_time_s",
@@ -103,12 +100,7 @@ fn outputs_are_complete_indexed_and_never_overwritten() {
     ] {
         assert!(run.get(key).is_some(), "run.json lacks {key}");
     }
-    assert!(
-        run["stats"]["active_bound_counts"]["sph.cfl"]
-            .as_u64()
-            .unwrap()
-            > 0
-    );
+    assert!(run["stats"]["active_bound_counts"]["sph.cfl"].as_u64().unwrap() > 0);
     assert!(run["stats"]["term_seconds"]["sph.wcsph"].as_f64().unwrap() > 0.0);
     // The VTU header declares the particle count and its appended data has the right length.
     let vtu = std::fs::read(d.join("frame_00002.vtu")).unwrap();
@@ -168,8 +160,7 @@ fn ctrl_c_stops_after_the_current_frame_with_valid_output() {
     .unwrap();
     assert!(s.interrupted);
     assert_eq!(s.last_frame, 1);
-    let run: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(d.join("run.json")).unwrap()).unwrap();
+    let run: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(d.join("run.json")).unwrap()).unwrap();
     assert_eq!(run["interrupted"], serde_json::json!(true));
     assert!(d.join("frame_00001.vtu").exists() && !d.join("frame_00002.vtu").exists());
     std::fs::remove_dir_all(&d).ok();

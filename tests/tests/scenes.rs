@@ -7,9 +7,7 @@ use scene::Overrides;
 use std::path::PathBuf;
 
 fn test_scene(name: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("scenes")
-        .join(name)
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenes").join(name)
 }
 
 fn error_of(name: &str) -> String {
@@ -58,12 +56,7 @@ fn broken_scenes_name_the_key_and_what_to_change() {
     let cases: &[(&str, &[&str])] = &[
         (
             "bad-misspelt-key.toml",
-            &[
-                "bodies[0].velocty",
-                "line 13",
-                "unknown field `velocty`",
-                "`velocity`",
-            ],
+            &["bodies[0].velocty", "line 13", "unknown field `velocty`", "`velocity`"],
         ),
         (
             "bad-wrong-type.toml",
@@ -82,10 +75,7 @@ fn broken_scenes_name_the_key_and_what_to_change() {
         ),
         (
             "bad-zero-radius.toml",
-            &[
-                "simulation.particle_radius",
-                "must be a positive length, got 0",
-            ],
+            &["simulation.particle_radius", "must be a positive length, got 0"],
         ),
         (
             "bad-outside-domain.toml",
@@ -95,10 +85,7 @@ fn broken_scenes_name_the_key_and_what_to_change() {
                 "enlarge [simulation.domain] or move the body",
             ],
         ),
-        (
-            "bad-empty-mesh.toml",
-            &["shape.mesh", "empty.obj", "no triangles"],
-        ),
+        ("bad-empty-mesh.toml", &["shape.mesh", "empty.obj", "no triangles"]),
         (
             "bad-open-mesh.toml",
             &["shape.mesh", "not closed", "3 edges", "close the holes"],
@@ -109,19 +96,11 @@ fn broken_scenes_name_the_key_and_what_to_change() {
         ),
         (
             "bad-too-thin.toml",
-            &[
-                "bodies[0] (\"w\")",
-                "no particles",
-                "thinner than the particle spacing",
-            ],
+            &["bodies[0] (\"w\")", "no particles", "thinner than the particle spacing"],
         ),
         (
             "bad-too-big.toml",
-            &[
-                "particle_radius",
-                "GiB are available",
-                "raise `particle_radius`",
-            ],
+            &["particle_radius", "GiB are available", "raise `particle_radius`"],
         ),
     ];
     for (file, needles) in cases {
@@ -135,18 +114,10 @@ fn broken_scenes_name_the_key_and_what_to_change() {
 
 #[test]
 fn every_shape_kind_samples_about_its_volume() {
-    let source =
-        SceneSource::resolve(Some(test_scene("ok-funnel.toml").to_str().unwrap())).unwrap();
+    let source = SceneSource::resolve(Some(test_scene("ok-funnel.toml").to_str().unwrap())).unwrap();
     let (_, built) = source.build(Overrides::default()).unwrap();
     let spacing = 2.0 * built.particle_radius;
-    let count = |name: &str| {
-        built
-            .bodies
-            .iter()
-            .find(|b| b.name == name)
-            .unwrap()
-            .particles as f64
-    };
+    let count = |name: &str| built.bodies.iter().find(|b| b.name == name).unwrap().particles as f64;
     // Water bodies: each particle stands for a spacing³ of water; with particle centres at
     // least half a spacing inside, the lattice loses up to one layer per side, so the count
     // × spacing³ is the volume to within 3 spacings / size (25 % here).
@@ -169,10 +140,7 @@ fn every_shape_kind_samples_about_its_volume() {
     let r_out = 0.3 + 0.6 * spacing; // the layer sits 0.6 spacing outside
     let cup_layer = std::f64::consts::PI * r_out * r_out + 2.0 * std::f64::consts::PI * r_out * 0.4;
     let ratio = count("cup") * spacing * spacing / cup_area;
-    assert!(
-        ratio > 0.8 && ratio < 1.3 * cup_layer / cup_area,
-        "cup ratio {ratio}"
-    );
+    assert!(ratio > 0.8 && ratio < 1.3 * cup_layer / cup_area, "cup ratio {ratio}");
     for b in &built.bodies {
         assert!(b.particles > 0, "{}", b.name);
     }
@@ -181,8 +149,7 @@ fn every_shape_kind_samples_about_its_volume() {
 
 #[test]
 fn emitters_add_water_at_their_rate() {
-    let source =
-        SceneSource::resolve(Some(test_scene("ok-funnel.toml").to_str().unwrap())).unwrap();
+    let source = SceneSource::resolve(Some(test_scene("ok-funnel.toml").to_str().unwrap())).unwrap();
     let (_, built) = source.build(Overrides::default()).unwrap();
     let spacing = 2.0 * built.particle_radius;
     let rate = built.emitters[0].rate(spacing);
@@ -191,10 +158,7 @@ fn emitters_add_water_at_their_rate() {
     runner.advance_to(0.1).unwrap();
     let added = (runner.state.water.len() - before) as f64;
     // Layers leave every spacing/speed = 0.04 s: at t = 0, 0.04, 0.08.
-    assert!(
-        (added - rate * 0.12).abs() < 1e-9,
-        "added {added}, rate {rate}"
-    );
+    assert!((added - rate * 0.12).abs() < 1e-9, "added {added}, rate {rate}");
     let mut ids = runner.state.water.id.clone();
     ids.sort_unstable();
     ids.dedup();
@@ -204,10 +168,7 @@ fn emitters_add_water_at_their_rate() {
 /// Random edits of the default scene's text.
 fn mutate(text: &str, kind: u8, at: usize, len: usize, junk: &str) -> String {
     let at = at % (text.len() + 1);
-    let at = (0..=at)
-        .rev()
-        .find(|i| text.is_char_boundary(*i))
-        .unwrap_or(0);
+    let at = (0..=at).rev().find(|i| text.is_char_boundary(*i)).unwrap_or(0);
     let end = (at + len).min(text.len());
     let end = (end..=text.len())
         .find(|i| text.is_char_boundary(*i))

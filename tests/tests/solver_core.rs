@@ -51,10 +51,7 @@ fn nan_names_the_particle_the_term_and_the_step_and_keeps_the_state() {
             quantity,
             ..
         } => {
-            assert_eq!(
-                (*step, *particle_id, *term, *quantity),
-                (3, 17, "test.poison", "force")
-            );
+            assert_eq!((*step, *particle_id, *term, *quantity), (3, 17, "test.poison", "force"));
         }
         other => panic!("unexpected error: {other}"),
     }
@@ -115,10 +112,7 @@ fn invalid_initial_states_and_configs_are_rejected_clearly() {
     let err = Solver::new(&water_config(0.01, 20.0), &mut state)
         .unwrap_err()
         .to_string();
-    assert!(
-        err.contains("water particle 1") && err.contains("non-finite"),
-        "{err}"
-    );
+    assert!(err.contains("water particle 1") && err.contains("non-finite"), "{err}");
 
     let mut state = water_state(vec![Vec3::zeros()], 0.01);
     let mut config = water_config(0.01, 20.0);
@@ -144,11 +138,7 @@ fn invalid_initial_states_and_configs_are_rejected_clearly() {
 fn only_what_the_terms_need_is_prepared() {
     let (mut config, mut state) = setups::lobovsky_dam_break(0.05).build();
     let solver = Solver::new(&config, &mut state).unwrap();
-    assert!(
-        solver.needs().water_neighbors
-            && solver.needs().fluid_density
-            && solver.needs().boundary_neighbors
-    );
+    assert!(solver.needs().water_neighbors && solver.needs().fluid_density && solver.needs().boundary_neighbors);
     config.terms.clear();
     let mut solver = Solver::new(&config, &mut state).unwrap();
     assert_eq!(solver.needs(), Needs::NONE);
@@ -157,12 +147,7 @@ fn only_what_the_terms_need_is_prepared() {
         solver.fluid_fields().density.is_empty(),
         "no density without a term that needs it"
     );
-    assert!(
-        !solver
-            .stats()
-            .stage_seconds
-            .contains_key("neighbour_search")
-    );
+    assert!(!solver.stats().stage_seconds.contains_key("neighbour_search"));
 }
 
 #[test]
@@ -170,24 +155,13 @@ fn wcsph_conserves_momentum_to_round_off() {
     // A jittered blob with random velocities, no gravity, no walls: pair forces cancel.
     let r = 0.01;
     let mut rng = solver::geometry::SplitMix64(3);
-    let positions: Vec<Vec3> =
-        solver::geometry::fill_box(Vec3::zeros(), Vec3::repeat(0.16), 2.0 * r)
-            .into_iter()
-            .map(|x| {
-                x + Vec3::new(
-                    rng.next_f64() - 0.5,
-                    rng.next_f64() - 0.5,
-                    rng.next_f64() - 0.5,
-                ) * r
-            })
-            .collect();
+    let positions: Vec<Vec3> = solver::geometry::fill_box(Vec3::zeros(), Vec3::repeat(0.16), 2.0 * r)
+        .into_iter()
+        .map(|x| x + Vec3::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5, rng.next_f64() - 0.5) * r)
+        .collect();
     let mut state = water_state(positions, r);
     for v in &mut state.water.velocity {
-        *v = Vec3::new(
-            rng.next_f64() - 0.5,
-            rng.next_f64() - 0.5,
-            rng.next_f64() - 0.5,
-        );
+        *v = Vec3::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5, rng.next_f64() - 0.5);
     }
     let mut config = water_config(r, 20.0);
     config.settings.gravity = [0.0; 3];
@@ -213,10 +187,7 @@ fn wcsph_conserves_momentum_to_round_off() {
 }
 
 fn run_positions(threads: usize, reorder_interval: u32) -> Vec<(u32, [u64; 3])> {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
-        .build()
-        .unwrap();
+    let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
     pool.install(|| {
         let (mut config, mut state) = setups::lobovsky_dam_break(0.04).build();
         config.settings.reorder_interval = reorder_interval;

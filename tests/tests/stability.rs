@@ -28,10 +28,7 @@ fn isolated_particle_falls_ballistically() {
     assert!((state.water.velocity[0].z + g * t).abs() < 1e-9);
     // With no neighbour the density is the self term m W(0).
     let w = solver.water().unwrap();
-    assert!(
-        (solver.fluid_fields().density[0] - w.particle_mass() * w.kernel.value_at_zero()).abs()
-            < 1e-9
-    );
+    assert!((solver.fluid_fields().density[0] - w.particle_mass() * w.kernel.value_at_zero()).abs() < 1e-9);
 }
 
 #[test]
@@ -61,11 +58,7 @@ fn fast_jet_does_not_tunnel_through_a_wall() {
     let r = 0.005;
     let spacing = 2.0 * r;
     // A 6×6×10-particle slug moving at +30 m/s towards the wall x = 0.3 of a closed box.
-    let jet = geometry::fill_box(
-        Vec3::new(0.05, 0.05, 0.05),
-        Vec3::new(0.15, 0.11, 0.11),
-        spacing,
-    );
+    let jet = geometry::fill_box(Vec3::new(0.05, 0.05, 0.05), Vec3::new(0.15, 0.11, 0.11), spacing);
     let mut state = water_state(jet, r);
     for v in &mut state.water.velocity {
         *v = Vec3::new(30.0, 0.0, 0.0);
@@ -85,32 +78,16 @@ fn fast_jet_does_not_tunnel_through_a_wall() {
     let mut max_x: f64 = 0.0;
     while state.time < 0.03 {
         solver.step(&mut state).unwrap();
-        max_x = state
-            .water
-            .position
-            .iter()
-            .map(|x| x.x)
-            .fold(max_x, f64::max);
+        max_x = state.water.position.iter().map(|x| x.x).fold(max_x, f64::max);
     }
     // The wall's boundary layer sits at x = 0.3 + 0.6 Δx; no particle centre may cross it.
     let wall = 0.3 + geometry::WALL_OFFSET * spacing;
-    assert!(
-        max_x < wall,
-        "a particle reached x = {max_x} (wall layer at {wall})"
-    );
+    assert!(max_x < wall, "a particle reached x = {max_x} (wall layer at {wall})");
     // The jet has hit and turned: the mean x-velocity is no longer +30 m/s.
     let mean_vx = state.water.velocity.iter().map(|v| v.x).sum::<f64>() / state.water.len() as f64;
     assert!(mean_vx < 10.0, "mean vx = {mean_vx}");
     // The CFL bound on c + |v| was the active one at least once.
-    assert!(
-        solver
-            .stats()
-            .active_bound_counts
-            .get("sph.cfl")
-            .copied()
-            .unwrap_or(0)
-            > 0
-    );
+    assert!(solver.stats().active_bound_counts.get("sph.cfl").copied().unwrap_or(0) > 0);
 }
 
 #[test]
@@ -177,18 +154,7 @@ fn soil_only_state_without_terms_falls_freely() {
     let config = solver::SolverConfig::default();
     let mut solver = Solver::new(&config, &mut state).unwrap();
     solver.advance_to(&mut state, 0.1).unwrap();
-    assert!(
-        state
-            .soil
-            .velocity
-            .iter()
-            .all(|v| (v.z + 0.981).abs() < 1e-9)
-    );
-    assert!(
-        !solver
-            .stats()
-            .stage_seconds
-            .contains_key("neighbour_search")
-    );
+    assert!(state.soil.velocity.iter().all(|v| (v.z + 0.981).abs() < 1e-9));
+    assert!(!solver.stats().stage_seconds.contains_key("neighbour_search"));
     assert!(!solver.stats().stage_seconds.contains_key("density"));
 }

@@ -39,11 +39,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    if ok {
-        ExitCode::SUCCESS
-    } else {
-        ExitCode::FAILURE
-    }
+    if ok { ExitCode::SUCCESS } else { ExitCode::FAILURE }
 }
 
 fn cargo(root: &Path) -> Command {
@@ -164,10 +160,7 @@ fn verify(root: &Path) -> bool {
         }
         done.push(match name {
             "tests" => format!("tests ({} passed)", o.passed),
-            "quick validation" => format!(
-                "quick validation ({} cases, target/validation/report.md)",
-                o.passed
-            ),
+            "quick validation" => format!("quick validation ({} cases, target/validation/report.md)", o.passed),
             other => other.to_owned(),
         });
     }

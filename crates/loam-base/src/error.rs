@@ -57,11 +57,7 @@ impl ParamError {
         if value.is_finite() && (lo..=hi).contains(&value) {
             Ok(value)
         } else {
-            Err(ParamError::OutOfRange {
-                name,
-                value,
-                expected,
-            })
+            Err(ParamError::OutOfRange { name, value, expected })
         }
     }
 }

@@ -44,10 +44,7 @@ impl NeighborGrid {
     /// If `cell_size` is not finite and positive (a programming error: callers pass a
     /// validated support radius).
     pub fn new(cell_size: Real) -> Self {
-        assert!(
-            cell_size.is_finite() && cell_size > 0.0,
-            "cell size must be > 0"
-        );
+        assert!(cell_size.is_finite() && cell_size > 0.0, "cell size must be > 0");
         NeighborGrid {
             cell_size,
             binning_cell: cell_size,
@@ -164,12 +161,7 @@ impl NeighborGrid {
     /// three cells. (Cells of half the radius with 5 × 5 rows, and clipping each row to the
     /// sphere's chord, test fewer candidates but were 1.4–1.9× slower here: see the benchmarks.)
     #[inline]
-    pub fn for_each_neighbor<F: FnMut(u32, Vec3, Real)>(
-        &self,
-        x: &Vec3,
-        radius: Real,
-        mut visit: F,
-    ) {
+    pub fn for_each_neighbor<F: FnMut(u32, Vec3, Real)>(&self, x: &Vec3, radius: Real, mut visit: F) {
         debug_assert!(radius <= self.cell_size * (1.0 + 1e-12));
         if self.sorted_index.is_empty() {
             return;
@@ -262,11 +254,7 @@ fn quantile_box(positions: &[Vec3], q: f64) -> (Vec3, Vec3) {
     let mut lo = Vec3::zeros();
     let mut hi = Vec3::zeros();
     for a in 0..3 {
-        let mut c: Vec<Real> = positions
-            .iter()
-            .map(|x| x[a])
-            .filter(|c| c.is_finite())
-            .collect();
+        let mut c: Vec<Real> = positions.iter().map(|x| x[a]).filter(|c| c.is_finite()).collect();
         if c.is_empty() {
             continue;
         }
@@ -305,11 +293,9 @@ mod tests {
     }
 
     fn arb_points() -> impl Strategy<Value = Vec<Vec3>> {
-        let near =
-            (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64).prop_map(|(a, b, c)| Vec3::new(a, b, c));
+        let near = (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64).prop_map(|(a, b, c)| Vec3::new(a, b, c));
         // A few far-away particles force the quantile domain and clamping.
-        let far =
-            (-1e4..1e4f64, -1e4..1e4f64, -1e4..1e4f64).prop_map(|(a, b, c)| Vec3::new(a, b, c));
+        let far = (-1e4..1e4f64, -1e4..1e4f64, -1e4..1e4f64).prop_map(|(a, b, c)| Vec3::new(a, b, c));
         proptest::collection::vec(prop_oneof![9 => near, 1 => far], 0..300)
     }
 
@@ -339,13 +325,7 @@ mod tests {
     fn far_cluster_is_found_after_clamping() {
         // 2000 particles in a unit box, plus a pair 1 km away: the pair must still see each other.
         let mut points: Vec<Vec3> = (0..2000)
-            .map(|i| {
-                Vec3::new(
-                    (i % 13) as f64 * 0.07,
-                    (i % 17) as f64 * 0.05,
-                    (i % 19) as f64 * 0.04,
-                )
-            })
+            .map(|i| Vec3::new((i % 13) as f64 * 0.07, (i % 17) as f64 * 0.05, (i % 19) as f64 * 0.04))
             .collect();
         points.push(Vec3::new(1000.0, 0.0, 0.0));
         points.push(Vec3::new(1000.05, 0.0, 0.0));

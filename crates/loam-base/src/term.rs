@@ -114,8 +114,7 @@ impl<'a> StepContext<'a> {
 
     /// The water neighbour grid, or an error if no active term declared it.
     pub fn water_grid(&self) -> Result<&'a NeighborGrid, TermError> {
-        self.water_grid
-            .ok_or(TermError::MissingInput("water neighbour grid"))
+        self.water_grid.ok_or(TermError::MissingInput("water neighbour grid"))
     }
 
     /// The boundary neighbour grid, or an error if no active term declared it.
@@ -126,8 +125,7 @@ impl<'a> StepContext<'a> {
 
     /// Density and pressure of the water, or an error if no active term declared it.
     pub fn fluid_fields(&self) -> Result<&'a FluidFields, TermError> {
-        self.fluid
-            .ok_or(TermError::MissingInput("fluid density and pressure"))
+        self.fluid.ok_or(TermError::MissingInput("fluid density and pressure"))
     }
 }
 
@@ -153,13 +151,7 @@ pub trait Term: Send + Sync {
 
     /// Pushes the time-step bounds this term imposes now. `forces` are the total forces of
     /// this step (all terms), for force-based criteria.
-    fn time_step_bounds(
-        &self,
-        _ctx: &StepContext<'_>,
-        _forces: &Forces,
-        _out: &mut Vec<TimeStepBound>,
-    ) {
-    }
+    fn time_step_bounds(&self, _ctx: &StepContext<'_>, _forces: &Forces, _out: &mut Vec<TimeStepBound>) {}
 
     /// The particles of `group` were reordered: `new[i] = old[permutation[i]]`. Terms that keep
     /// per-particle history override this.

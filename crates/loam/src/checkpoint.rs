@@ -110,10 +110,7 @@ impl Checkpoint {
         if bytes.len() < 8 || &bytes[..8] != MAGIC {
             bail!("{} is not a loam checkpoint", path.display());
         }
-        let mut r = Reader {
-            bytes: &bytes,
-            at: 8,
-        };
+        let mut r = Reader { bytes: &bytes, at: 8 };
         let time = r.f64()?;
         let step = r.u64()?;
         let frame = r.u64()?;

@@ -4,6 +4,7 @@
 pub mod checkpoint;
 pub mod output;
 pub mod preview;
+pub mod surface;
 
 use anyhow::{Context, Result, bail};
 use checkpoint::Checkpoint;
@@ -42,18 +43,13 @@ impl SceneSource {
         let arg = arg.unwrap_or(DEFAULT_SCENE);
         let path = Path::new(arg);
         if path.exists() {
-            let text = std::fs::read_to_string(path)
-                .with_context(|| format!("reading {}", path.display()))?;
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
             return Ok(SceneSource {
                 path: path.canonicalize().unwrap_or_else(|_| path.to_path_buf()),
                 text,
             });
         }
-        let name = arg
-            .trim_end_matches(".toml")
-            .rsplit('/')
-            .next()
-            .unwrap_or(arg);
+        let name = arg.trim_end_matches(".toml").rsplit('/').next().unwrap_or(arg);
         match BUNDLED.iter().find(|(n, _)| *n == name) {
             Some((n, text)) => Ok(SceneSource {
                 path: PathBuf::from(format!("scenes/{n}.toml")),
@@ -61,11 +57,7 @@ impl SceneSource {
             }),
             None => bail!(
                 "no scene file `{arg}` and no bundled scene of that name; bundled scenes: {}",
-                BUNDLED
-                    .iter()
-                    .map(|(n, _)| *n)
-                    .collect::<Vec<_>>()
-                    .join(", ")
+                BUNDLED.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")
             ),
         }
     }
@@ -99,6 +91,9 @@ pub struct RunOptions {
     pub checkpoint_every: Option<Real>,
     /// Write a preview PNG per frame.
     pub preview: bool,
+    /// Write the water surface mesh (OBJ) per frame.
+    #[serde(default)]
+    pub surface: bool,
 }
 
 impl RunOptions {
@@ -237,9 +232,9 @@ pub fn run_scene(
                 out,
                 0,
                 &runner,
-                &opts.formats,
-                opts.preview
-                    .then_some((&camera, &boundary_positions, radius)),
+                opts,
+                opts.preview.then_some((&camera, &boundary_positions, radius)),
+                radius,
             )?;
             index.push(entry);
             output::write_index(out, &index)?;
@@ -273,17 +268,17 @@ pub fn run_scene(
         if let Err(e) = runner.advance_to(t) {
             summary.error = Some(e.to_string());
             finish(out, &mut summary, &runner, wall)?;
-            return Err(anyhow::Error::new(e).context(format!(
-                "simulating frame {k} (the frames before it are complete)"
-            )));
+            return Err(
+                anyhow::Error::new(e).context(format!("simulating frame {k} (the frames before it are complete)"))
+            );
         }
         index.push(write_all(
             out,
             k,
             &runner,
-            &opts.formats,
-            opts.preview
-                .then_some((&camera, &boundary_positions, radius)),
+            opts,
+            opts.preview.then_some((&camera, &boundary_positions, radius)),
+            radius,
         )?);
         output::write_index(out, &index)?;
         summary.frames_written += 1;
@@ -302,8 +297,7 @@ pub fn run_scene(
             };
             output::write_atomic(&out.join(checkpoint_name(k)), &c.to_bytes())?;
             let every = opts.checkpoint_every.unwrap_or(Real::INFINITY);
-            next_checkpoint =
-                Some(tc + every * ((runner.state.time - tc) / every).floor().max(0.0) + every);
+            next_checkpoint = Some(tc + every * ((runner.state.time - tc) / every).floor().max(0.0) + every);
         }
         on_frame(&Progress {
             frame: k,
@@ -328,21 +322,25 @@ fn finish(out: &Path, s: &mut RunSummary, runner: &SceneRunner, wall: Instant) -
     s.water_particles = runner.state.water.len();
     s.stats = runner.solver.stats().clone();
     s.dt_mean_s = s.stats.dt_mean();
-    output::write_atomic(
-        &out.join("run.json"),
-        serde_json::to_string_pretty(s)?.as_bytes(),
-    )
+    output::write_atomic(&out.join("run.json"), serde_json::to_string_pretty(s)?.as_bytes())
 }
 
 fn write_all(
     out: &Path,
     k: usize,
     runner: &SceneRunner,
-    formats: &[Format],
+    opts: &RunOptions,
     preview: Option<(&preview::Camera, &Vec<Vec3>, Real)>,
+    radius: Real,
 ) -> Result<FrameEntry> {
     let data = FrameData::water(&runner.state, runner.solver.fluid_fields());
-    let mut files = output::write_frame(out, k, &data, formats)?;
+    let mut files = output::write_frame(out, k, &data, &opts.formats)?;
+    if opts.surface {
+        let mesh = surface::reconstruct(&runner.state.water.position, radius)?;
+        let name = format!("surface_{k:05}.obj");
+        output::write_atomic(&out.join(&name), &mesh.to_obj())?;
+        files.push(name);
+    }
     if let Some((cam, boundary, radius)) = preview {
         let rgb = preview::render(cam, &runner.state.water.position, boundary, radius);
         let name = format!("preview_{k:05}.png");
@@ -370,8 +368,7 @@ pub fn resume(
             dir.display()
         )
     })?;
-    let mut opts: RunOptions =
-        serde_json::from_str(&text).with_context(|| format!("reading {}", cfg.display()))?;
+    let mut opts: RunOptions = serde_json::from_str(&text).with_context(|| format!("reading {}", cfg.display()))?;
     opts.out = dir.to_path_buf();
     if until.is_some() {
         opts.until = until;
@@ -381,12 +378,7 @@ pub fn resume(
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .filter(|n| n.starts_with("checkpoint_") && n.ends_with(".bin"))
         .max()
-        .with_context(|| {
-            format!(
-                "{} holds no checkpoint (run with --checkpoint-every)",
-                dir.display()
-            )
-        })?;
+        .with_context(|| format!("{} holds no checkpoint (run with --checkpoint-every)", dir.display()))?;
     let c = Checkpoint::read(&dir.join(&latest))?;
     // Frames after the checkpoint (from an interrupted run) are superseded by the resumed run.
     let frame = c.frame as usize;

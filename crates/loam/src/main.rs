@@ -58,6 +58,9 @@ enum Cmd {
         /// Write a preview PNG per frame.
         #[arg(long)]
         preview: bool,
+        /// Write the water surface mesh per frame (OBJ, splashsurf).
+        #[arg(long)]
+        surface: bool,
     },
     /// Check a scene: particle counts, terms, first time step and its bound, memory estimate.
     Check {
@@ -154,8 +157,7 @@ fn run(cli: Cli) -> Result<()> {
     {
         let stop = stop.clone();
         // Ctrl-C: finish the current frame, write run.json, exit cleanly.
-        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
-            .context("installing the Ctrl-C handler")?;
+        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
     }
     let quiet = cli.quiet;
     match cli.command {
@@ -169,6 +171,7 @@ fn run(cli: Cli) -> Result<()> {
             scale,
             checkpoint_every,
             preview,
+            surface,
         } => {
             let source = SceneSource::resolve(scene.as_deref())?;
             let name = source
@@ -186,6 +189,7 @@ fn run(cli: Cli) -> Result<()> {
                 scale,
                 checkpoint_every,
                 preview,
+                surface,
             };
             let bar = progress_bar(quiet);
             let summary = loam::run_scene(&opts, None, stop, |p| report(p, &bar, quiet));
@@ -204,13 +208,7 @@ fn run(cli: Cli) -> Result<()> {
             scale,
         } => {
             let source = SceneSource::resolve(Some(&scene))?;
-            let r = loam::check_scene(
-                &source,
-                Overrides {
-                    particle_radius,
-                    scale,
-                },
-            )?;
+            let r = loam::check_scene(&source, Overrides { particle_radius, scale })?;
             println!(
                 "scene {} (particle radius {} m, end time {} s)",
                 r.scene, r.particle_radius, r.end_time
@@ -234,10 +232,8 @@ fn run(cli: Cli) -> Result<()> {
             println!(
                 "  memory estimate: {:.1} MiB{}",
                 r.memory_bytes / 2f64.powi(20),
-                r.available_bytes.map_or(String::new(), |a| format!(
-                    " of {:.1} GiB available",
-                    a / 2f64.powi(30)
-                ))
+                r.available_bytes
+                    .map_or(String::new(), |a| format!(" of {:.1} GiB available", a / 2f64.powi(30)))
             );
         }
         Cmd::Scenes => {

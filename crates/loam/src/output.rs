@@ -8,9 +8,7 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 /// Output formats.
-#[derive(
-    Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize,
-)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Format {
     /// VTK XML unstructured grid (`.vtu`), binary appended data.
@@ -83,23 +81,16 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         "{}.partial",
         path.extension().and_then(|e| e.to_str()).unwrap_or("")
     ));
-    let mut f =
-        std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
+    let mut f = std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     f.write_all(bytes)
         .with_context(|| format!("writing {}", tmp.display()))?;
     f.sync_all().ok();
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
     Ok(())
 }
 
 /// Writes frame `k` in every format; returns the file names.
-pub fn write_frame(
-    dir: &Path,
-    k: usize,
-    data: &FrameData<'_>,
-    formats: &[Format],
-) -> Result<Vec<String>> {
+pub fn write_frame(dir: &Path, k: usize, data: &FrameData<'_>, formats: &[Format]) -> Result<Vec<String>> {
     let mut names = Vec::new();
     for &f in formats {
         let name = format!("frame_{k:05}.{}", f.extension());
@@ -120,10 +111,7 @@ pub fn vtu(d: &FrameData<'_>) -> Vec<u8> {
     let mut blocks: Vec<(String, Vec<u8>)> = Vec::new();
     let bytes_f32 = |v: &mut Vec<u8>, x: f32| v.extend_from_slice(&x.to_le_bytes());
     let mut vel = Vec::with_capacity(n * 12);
-    d.velocity
-        .iter()
-        .flatten()
-        .for_each(|x| bytes_f32(&mut vel, *x));
+    d.velocity.iter().flatten().for_each(|x| bytes_f32(&mut vel, *x));
     let mut rho = Vec::with_capacity(n * 4);
     d.density.iter().for_each(|x| bytes_f32(&mut rho, *x));
     let mut p = Vec::with_capacity(n * 4);
@@ -132,10 +120,7 @@ pub fn vtu(d: &FrameData<'_>) -> Vec<u8> {
     d.id.iter()
         .for_each(|x| ids.extend_from_slice(&(*x as i32).to_le_bytes()));
     let mut pos = Vec::with_capacity(n * 12);
-    d.position
-        .iter()
-        .flatten()
-        .for_each(|x| bytes_f32(&mut pos, *x));
+    d.position.iter().flatten().for_each(|x| bytes_f32(&mut pos, *x));
     let mut conn = Vec::with_capacity(n * 8);
     let mut offs = Vec::with_capacity(n * 8);
     for i in 0..n as i64 {
@@ -149,19 +134,13 @@ pub fn vtu(d: &FrameData<'_>) -> Vec<u8> {
     ));
     blocks.push(("<DataArray type=\"Float32\" Name=\"density\"".into(), rho));
     blocks.push(("<DataArray type=\"Float32\" Name=\"pressure\"".into(), p));
-    blocks.push((
-        "<DataArray type=\"UInt8\" Name=\"material\"".into(),
-        d.material.clone(),
-    ));
+    blocks.push(("<DataArray type=\"UInt8\" Name=\"material\"".into(), d.material.clone()));
     blocks.push(("<DataArray type=\"Int32\" Name=\"id\"".into(), ids));
     blocks.push((
         "<DataArray type=\"Float32\" Name=\"Points\" NumberOfComponents=\"3\"".into(),
         pos,
     ));
-    blocks.push((
-        "<DataArray type=\"Int64\" Name=\"connectivity\"".into(),
-        conn,
-    ));
+    blocks.push(("<DataArray type=\"Int64\" Name=\"connectivity\"".into(), conn));
     blocks.push(("<DataArray type=\"Int64\" Name=\"offsets\"".into(), offs));
     blocks.push(("<DataArray type=\"UInt8\" Name=\"types\"".into(), types));
     let mut offset = 0usize;
@@ -259,21 +238,13 @@ pub fn write_index(dir: &Path, frames: &[FrameEntry]) -> Result<()> {
     )?;
     let vtus: Vec<(f64, &String)> = frames
         .iter()
-        .filter_map(|f| {
-            f.files
-                .iter()
-                .find(|n| n.ends_with(".vtu"))
-                .map(|n| (f.time, n))
-        })
+        .filter_map(|f| f.files.iter().find(|n| n.ends_with(".vtu")).map(|n| (f.time, n)))
         .collect();
     if !vtus.is_empty() {
-        let mut s = String::from(
-            "<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"1.0\">\n<Collection>\n",
-        );
+        let mut s =
+            String::from("<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"1.0\">\n<Collection>\n");
         for (t, name) in vtus {
-            s.push_str(&format!(
-                "<DataSet timestep=\"{t}\" part=\"0\" file=\"{name}\"/>\n"
-            ));
+            s.push_str(&format!("<DataSet timestep=\"{t}\" part=\"0\" file=\"{name}\"/>\n"));
         }
         s.push_str("</Collection>\n</VTKFile>\n");
         write_atomic(&dir.join("frames.pvd"), s.as_bytes())?;
@@ -287,10 +258,7 @@ pub fn existing_frames(dir: &Path) -> Vec<PathBuf> {
         .map(|rd| {
             rd.flatten()
                 .map(|e| e.path())
-                .filter(|p| {
-                    p.file_name()
-                        .is_some_and(|n| n.to_string_lossy().starts_with("frame_"))
-                })
+                .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("frame_")))
                 .collect()
         })
         .unwrap_or_default()

@@ -36,10 +36,7 @@ impl Camera {
 
     /// Pixel coordinates of `x` (column, row from the top).
     pub fn project(&self, x: &Vec3) -> (f64, f64) {
-        (
-            (x.x - self.lo.x) * self.scale,
-            (self.hi.z - x.z) * self.scale,
-        )
+        ((x.x - self.lo.x) * self.scale, (self.hi.z - x.z) * self.scale)
     }
 }
 
@@ -104,7 +101,9 @@ pub fn png_bytes(size: (u32, u32), rgb: &[u8]) -> Vec<u8> {
 mod tests {
     use super::*;
 
-    /// A ball of particles renders as a disc of the ball's radius (plus one particle radius).
+    /// A ball of particles renders as a disc of the ball's radius (plus one particle radius),
+    /// centred on the ball's projection. Particles on a lattice of spacing 2r drawn as discs of
+    /// radius r cover π/4 of the area they span (touching circles on a square grid).
     #[test]
     fn a_sphere_renders_as_a_disc_of_the_right_size() {
         let (radius, spacing) = (0.3, 0.02);
@@ -131,14 +130,13 @@ mod tests {
         let expected_r = (radius + 0.5 * spacing) * cam.scale;
         let area = covered.len() as f64;
         let expected_area = std::f64::consts::PI * expected_r * expected_r;
+        let covered_fraction = area / expected_area;
         assert!(
-            (area / expected_area - 1.0).abs() < 0.05,
-            "area {area} px, expected {expected_area}"
+            (covered_fraction / (std::f64::consts::PI / 4.0) - 1.0).abs() < 0.05,
+            "covered {covered_fraction}"
         );
         // centred on the projection of the ball's centre
-        let (cx, cy) = covered
-            .iter()
-            .fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
+        let (cx, cy) = covered.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
         let (cx, cy) = (cx / area, cy / area);
         let (ex, ey) = cam.project(&Vec3::repeat(0.5));
         assert!(
@@ -150,9 +148,6 @@ mod tests {
             .iter()
             .map(|p| ((p.0 - ex).powi(2) + (p.1 - ey).powi(2)).sqrt())
             .fold(0.0, f64::max);
-        assert!(
-            (rmax - expected_r).abs() < 2.0,
-            "radius {rmax} px vs {expected_r}"
-        );
+        assert!((rmax - expected_r).abs() < 2.0, "radius {rmax} px vs {expected_r}");
     }
 }

@@ -152,20 +152,12 @@ fn unit(ctx: &Ctx<'_>, key: &str, name: &str, v: [Real; 3]) -> Result<Vec3, Scen
     if n.is_finite() && n > 0.0 {
         Ok(v / n)
     } else {
-        Err(ctx.err(
-            key,
-            format!("`{name}` must be a non-zero vector, got {v:?}"),
-        ))
+        Err(ctx.err(key, format!("`{name}` must be a non-zero vector, got {v:?}")))
     }
 }
 
 /// Builds a shape, checking its parameters. Mesh paths are relative to `dir`.
-fn build_shape(
-    ctx: &Ctx<'_>,
-    key: &str,
-    spec: &ShapeSpec,
-    dir: &Path,
-) -> Result<Shape, SceneError> {
+fn build_shape(ctx: &Ctx<'_>, key: &str, spec: &ShapeSpec, dir: &Path) -> Result<Shape, SceneError> {
     Ok(match spec {
         ShapeSpec::Box { min, max, open_top } => {
             if (0..3).any(|a| !ordered(min[a], max[a])) {
@@ -187,28 +179,12 @@ fn build_shape(
         ShapeSpec::Cylinder { base, axis, radius } => {
             let k = format!("{key}.cylinder");
             let r = positive(ctx, &k, "radius", *radius)?;
-            revolution(
-                ctx,
-                &k,
-                *base,
-                *axis,
-                &[[r, 0.0], [r, 1.0]],
-                [false, false],
-                true,
-            )?
+            revolution(ctx, &k, *base, *axis, &[[r, 0.0], [r, 1.0]], [false, false], true)?
         }
         ShapeSpec::Cup { base, axis, radius } => {
             let k = format!("{key}.cup");
             let r = positive(ctx, &k, "radius", *radius)?;
-            revolution(
-                ctx,
-                &k,
-                *base,
-                *axis,
-                &[[r, 0.0], [r, 1.0]],
-                [false, true],
-                true,
-            )?
+            revolution(ctx, &k, *base, *axis, &[[r, 0.0], [r, 1.0]], [false, true], true)?
         }
         ShapeSpec::ConeFrustum {
             base,
@@ -220,44 +196,22 @@ fn build_shape(
             let k = format!("{key}.cone_frustum");
             let (r0, r1) = (*bottom_radius, *top_radius);
             if !(r0 >= 0.0 && r1 >= 0.0 && r0 + r1 > 0.0 && r0.is_finite() && r1.is_finite()) {
-                return Err(ctx.err(
-                    k,
-                    format!("radii must be ≥ 0 and not both 0, got {r0} and {r1}"),
-                ));
+                return Err(ctx.err(k, format!("radii must be ≥ 0 and not both 0, got {r0} and {r1}")));
             }
-            revolution(
-                ctx,
-                &k,
-                *base,
-                *axis,
-                &[[r0, 0.0], [r1, 1.0]],
-                *open_ends,
-                true,
-            )?
+            revolution(ctx, &k, *base, *axis, &[[r0, 0.0], [r1, 1.0]], *open_ends, true)?
         }
-        ShapeSpec::Revolution {
-            base,
-            axis,
-            profile,
-        } => {
+        ShapeSpec::Revolution { base, axis, profile } => {
             let k = format!("{key}.revolution");
             if profile.len() < 2
                 || profile
                     .iter()
                     .any(|p| !(p[0].is_finite() && p[0] >= 0.0 && p[1].is_finite()))
             {
-                return Err(ctx.err(
-                    k,
-                    "`profile` needs at least 2 points [radius, height] with radius ≥ 0",
-                ));
+                return Err(ctx.err(k, "`profile` needs at least 2 points [radius, height] with radius ≥ 0"));
             }
             revolution(ctx, &k, *base, *axis, profile, [false, false], false)?
         }
-        ShapeSpec::Plane {
-            point,
-            normal,
-            size,
-        } => {
+        ShapeSpec::Plane { point, normal, size } => {
             let k = format!("{key}.plane");
             Shape::Plane {
                 point: v3(*point),
@@ -281,15 +235,8 @@ fn build_shape(
                     "`heights` must be a rectangular table of at least 2 × 2 values (rows along y)",
                 ));
             }
-            if heights
-                .iter()
-                .flatten()
-                .any(|h| !h.is_finite() || h < base_z)
-            {
-                return Err(ctx.err(
-                    k,
-                    format!("every height must be finite and above `base_z` = {base_z}"),
-                ));
+            if heights.iter().flatten().any(|h| !h.is_finite() || h < base_z) {
+                return Err(ctx.err(k, format!("every height must be finite and above `base_z` = {base_z}")));
             }
             Shape::Heightfield {
                 origin: *origin,
@@ -298,22 +245,13 @@ fn build_shape(
                 base_z: *base_z,
             }
         }
-        ShapeSpec::Mesh {
-            path,
-            scale,
-            translate,
-        } => {
+        ShapeSpec::Mesh { path, scale, translate } => {
             let k = format!("{key}.mesh");
             let full = dir.join(path);
-            let text = std::fs::read_to_string(&full).map_err(|e| {
-                ctx.err(
-                    &k,
-                    format!("cannot read the mesh `{}`: {e}", full.display()),
-                )
-            })?;
-            let mesh =
-                TriangleMesh::from_obj(&text, positive(ctx, &k, "scale", *scale)?, v3(*translate))
-                    .map_err(|e| ctx.err(&k, format!("{}: {e}", full.display())))?;
+            let text = std::fs::read_to_string(&full)
+                .map_err(|e| ctx.err(&k, format!("cannot read the mesh `{}`: {e}", full.display())))?;
+            let mesh = TriangleMesh::from_obj(&text, positive(ctx, &k, "scale", *scale)?, v3(*translate))
+                .map_err(|e| ctx.err(&k, format!("{}: {e}", full.display())))?;
             Shape::Mesh(Box::new(mesh))
         }
         ShapeSpec::Union { shapes } => {
@@ -329,12 +267,7 @@ fn build_shape(
             )
         }
         ShapeSpec::Difference { base, subtract } => Shape::Difference(
-            Box::new(build_shape(
-                ctx,
-                &format!("{key}.difference.base"),
-                base,
-                dir,
-            )?),
+            Box::new(build_shape(ctx, &format!("{key}.difference.base"), base, dir)?),
             subtract
                 .iter()
                 .enumerate()
@@ -398,21 +331,10 @@ fn sample_surface(shape: &Shape, spacing: Real, side: WaterSide) -> Vec<Vec3> {
                 ..WallSampling::open_tank(spacing)
             },
         ),
-        (
-            Shape::Plane {
-                point,
-                normal,
-                size,
-            },
-            _,
-        ) => {
-            let t1 = if normal.x.abs() < 0.9 {
-                Vec3::x()
-            } else {
-                Vec3::y()
-            }
-            .cross(normal)
-            .normalize();
+        (Shape::Plane { point, normal, size }, _) => {
+            let t1 = if normal.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() }
+                .cross(normal)
+                .normalize();
             let t2 = normal.cross(&t1);
             let n = (size / spacing).round().max(1.0) as i64;
             let step = size / n as Real;
@@ -451,11 +373,7 @@ fn body_key(i: usize, b: &Body) -> String {
 }
 
 /// Builds `scene` (read from `file`, whose directory anchors relative mesh paths).
-pub fn build(
-    scene: &SceneFile,
-    file: &Path,
-    overrides: Overrides,
-) -> Result<BuiltScene, SceneError> {
+pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<BuiltScene, SceneError> {
     let ctx = Ctx { file };
     let dir = file
         .parent()
@@ -472,12 +390,7 @@ pub fn build(
         }
         radius /= s.cbrt();
     }
-    let radius = positive(
-        &ctx,
-        "simulation.particle_radius",
-        "particle_radius",
-        radius,
-    )?;
+    let radius = positive(&ctx, "simulation.particle_radius", "particle_radius", radius)?;
     let spacing = 2.0 * radius;
     positive(&ctx, "simulation.end_time", "end_time", sim.end_time)?;
     positive(&ctx, "simulation.fps", "fps", sim.fps)?;
@@ -491,13 +404,9 @@ pub fn build(
             ),
         ));
     }
-    scene
-        .solver
-        .validate()
-        .map_err(|e| ctx.err("solver", e.to_string()))?;
+    scene.solver.validate().map_err(|e| ctx.err("solver", e.to_string()))?;
 
-    let needs_water =
-        scene.bodies.iter().any(|b| b.material == Material::Water) || !scene.emitters.is_empty();
+    let needs_water = scene.bodies.iter().any(|b| b.material == Material::Water) || !scene.emitters.is_empty();
     let water = match (&scene.water, needs_water) {
         (Some(w), _) => Some(WaterParams {
             particle_radius: radius,
@@ -506,7 +415,12 @@ pub fn build(
             tait_exponent: w.tait_exponent,
             negative_pressure_scale: w.negative_pressure_scale,
         }),
-        (None, true) => return Err(ctx.err("water", "the scene has water bodies or emitters but no [water] table; add one with `speed_of_sound`")),
+        (None, true) => {
+            return Err(ctx.err(
+                "water",
+                "the scene has water bodies or emitters but no [water] table; add one with `speed_of_sound`",
+            ));
+        }
         (None, false) => None,
     };
     let water_material = water
@@ -542,9 +456,7 @@ pub fn build(
         let ext = hi - lo + Vec3::repeat(2.0 * spacing);
         upper_bound += match b.material {
             Material::Water => ext.x * ext.y * ext.z / spacing.powi(3),
-            Material::Boundary => {
-                2.0 * (ext.x * ext.y + ext.y * ext.z + ext.x * ext.z) / spacing.powi(2) * 2.0
-            }
+            Material::Boundary => 2.0 * (ext.x * ext.y + ext.y * ext.z + ext.x * ext.z) / spacing.powi(2) * 2.0,
         };
         if !b.velocity.iter().all(|v| v.is_finite()) {
             return Err(ctx.err(format!("{}.velocity", body_key(i, b)), "must be finite"));

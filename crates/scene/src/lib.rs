@@ -31,8 +31,7 @@ pub fn parse(text: &str, file: &Path) -> Result<SceneFile, SceneError> {
         key,
         message,
     };
-    let de = toml::Deserializer::parse(text)
-        .map_err(|e| parse_error("(syntax)".into(), e.to_string()))?;
+    let de = toml::Deserializer::parse(text).map_err(|e| parse_error("(syntax)".into(), e.to_string()))?;
     serde_path_to_error::deserialize(de).map_err(|e| {
         let key = e.path().to_string();
         parse_error(

@@ -85,11 +85,7 @@ impl TriangleMesh {
                             line: k + 1,
                             text: line.to_owned(),
                         })?;
-                        let resolved = if i < 0 {
-                            vertices.len() as i64 + i
-                        } else {
-                            i - 1
-                        };
+                        let resolved = if i < 0 { vertices.len() as i64 + i } else { i - 1 };
                         if resolved < 0 || resolved as usize >= vertices.len() {
                             return Err(MeshError::BadIndex {
                                 line: k + 1,
@@ -114,23 +110,19 @@ impl TriangleMesh {
         if triangles.is_empty() {
             return Err(MeshError::Empty);
         }
-        let (lo, hi) = vertices.iter().fold(
-            (Vec3::repeat(Real::MAX), Vec3::repeat(Real::MIN)),
-            |(a, b), v| (a.inf(v), b.sup(v)),
-        );
-        let mut edges: std::collections::HashMap<(u32, u32), u32> =
-            std::collections::HashMap::new();
+        let (lo, hi) = vertices
+            .iter()
+            .fold((Vec3::repeat(Real::MAX), Vec3::repeat(Real::MIN)), |(a, b), v| {
+                (a.inf(v), b.sup(v))
+            });
+        let mut edges: std::collections::HashMap<(u32, u32), u32> = std::collections::HashMap::new();
         for t in &triangles {
             for k in 0..3 {
                 let (a, b) = (t[k], t[(k + 1) % 3]);
                 *edges.entry((a.min(b), a.max(b))).or_default() += 1;
             }
         }
-        let open: Vec<(u32, u32)> = edges
-            .iter()
-            .filter(|(_, n)| **n == 1)
-            .map(|(e, _)| *e)
-            .collect();
+        let open: Vec<(u32, u32)> = edges.iter().filter(|(_, n)| **n == 1).map(|(e, _)| *e).collect();
         let length: Real = open
             .iter()
             .map(|(a, b)| (vertices[*a as usize] - vertices[*b as usize]).norm())

@@ -194,21 +194,14 @@ impl Shape {
             }
             Shape::Sphere { center, radius } => (x - center).norm() - radius,
             Shape::Revolution {
-                base,
-                axis,
-                polygon,
-                ..
+                base, axis, polygon, ..
             } => {
                 let d = x - base;
                 let h = d.dot(axis);
                 let r = (d - axis * h).norm();
                 polygon_distance(polygon, [r, h])
             }
-            Shape::Plane {
-                point,
-                normal,
-                size,
-            } => {
+            Shape::Plane { point, normal, size } => {
                 // A thin square slab: distance to the square.
                 let d = x - point;
                 let n = d.dot(normal);
@@ -231,14 +224,8 @@ impl Shape {
                 outside + q.iter().copied().fold(Real::MIN, Real::max).min(0.0)
             }
             Shape::Mesh(m) => m.signed_distance(x),
-            Shape::Union(s) => s
-                .iter()
-                .map(|s| s.distance(x))
-                .fold(Real::INFINITY, Real::min),
-            Shape::Difference(a, b) => b
-                .iter()
-                .map(|s| -s.distance(x))
-                .fold(a.distance(x), Real::max),
+            Shape::Union(s) => s.iter().map(|s| s.distance(x)).fold(Real::INFINITY, Real::min),
+            Shape::Difference(a, b) => b.iter().map(|s| -s.distance(x)).fold(a.distance(x), Real::max),
         }
     }
 
@@ -258,34 +245,22 @@ impl Shape {
     pub fn bounds(&self) -> (Vec3, Vec3) {
         match self {
             Shape::Box { min, max, .. } => (*min, *max),
-            Shape::Sphere { center, radius } => (
-                center - Vec3::repeat(*radius),
-                center + Vec3::repeat(*radius),
-            ),
+            Shape::Sphere { center, radius } => (center - Vec3::repeat(*radius), center + Vec3::repeat(*radius)),
             Shape::Revolution {
-                base,
-                axis,
-                polygon,
-                ..
+                base, axis, polygon, ..
             } => {
                 let rmax = polygon.iter().map(|p| p[0]).fold(0.0, Real::max);
-                let (hmin, hmax) = polygon.iter().fold((Real::MAX, Real::MIN), |(a, b), p| {
-                    (a.min(p[1]), b.max(p[1]))
-                });
+                let (hmin, hmax) = polygon
+                    .iter()
+                    .fold((Real::MAX, Real::MIN), |(a, b), p| (a.min(p[1]), b.max(p[1])));
                 let (p0, p1) = (base + axis * hmin, base + axis * hmax);
                 // the disc of radius rmax around each end bounds the solid
                 let ext = Vec3::from_fn(|a, _| rmax * (1.0 - axis[a] * axis[a]).max(0.0).sqrt());
                 (p0.inf(&p1) - ext, p0.sup(&p1) + ext)
             }
-            Shape::Plane {
-                point,
-                normal,
-                size,
-            } => {
+            Shape::Plane { point, normal, size } => {
                 // The square's extent along each axis: ½ size (|t1_a| + |t2_a|) = ½ size √(2 (1 − n_a²)) at most.
-                let e = Vec3::from_fn(|a, _| {
-                    0.5 * size * (2.0 * (1.0 - normal[a] * normal[a])).max(0.0).sqrt()
-                });
+                let e = Vec3::from_fn(|a, _| 0.5 * size * (2.0 * (1.0 - normal[a] * normal[a])).max(0.0).sqrt());
                 (point - e, point + e)
             }
             Shape::Heightfield {
@@ -301,10 +276,12 @@ impl Shape {
                 )
             }
             Shape::Mesh(m) => m.bounds(),
-            Shape::Union(s) => s.iter().map(Shape::bounds).fold(
-                (Vec3::repeat(Real::MAX), Vec3::repeat(Real::MIN)),
-                |(a, b), (c, d)| (a.inf(&c), b.sup(&d)),
-            ),
+            Shape::Union(s) => s
+                .iter()
+                .map(Shape::bounds)
+                .fold((Vec3::repeat(Real::MAX), Vec3::repeat(Real::MIN)), |(a, b), (c, d)| {
+                    (a.inf(&c), b.sup(&d))
+                }),
             Shape::Difference(a, _) => a.bounds(),
         }
     }
@@ -363,20 +340,11 @@ fn polygon_distance(polygon: &[[Real; 2]], p: [Real; 2]) -> Real {
 }
 
 /// Bilinear height at (x, y), clamped to the grid.
-fn heightfield_height(
-    origin: &[Real; 2],
-    size: &[Real; 2],
-    h: &[Vec<Real>],
-    x: Real,
-    y: Real,
-) -> Real {
+fn heightfield_height(origin: &[Real; 2], size: &[Real; 2], h: &[Vec<Real>], x: Real, y: Real) -> Real {
     let (ny, nx) = (h.len(), h[0].len());
     let fx = ((x - origin[0]) / size[0] * (nx - 1) as Real).clamp(0.0, (nx - 1) as Real);
     let fy = ((y - origin[1]) / size[1] * (ny - 1) as Real).clamp(0.0, (ny - 1) as Real);
-    let (i, j) = (
-        (fx.floor() as usize).min(nx - 2),
-        (fy.floor() as usize).min(ny - 2),
-    );
+    let (i, j) = ((fx.floor() as usize).min(nx - 2), (fy.floor() as usize).min(ny - 2));
     let (tx, ty) = (fx - i as Real, fy - j as Real);
     let a = h[j][i] * (1.0 - tx) + h[j][i + 1] * tx;
     let b = h[j + 1][i] * (1.0 - tx) + h[j + 1][i + 1] * tx;

@@ -142,10 +142,7 @@ mod tests {
         let e = serde_json::from_str::<TermConfig>(r#"{"kind":"sph.wcsp"}"#)
             .unwrap_err()
             .to_string();
-        assert!(
-            e.contains("sph.wcsph") && e.contains("sph.akinci_boundary"),
-            "{e}"
-        );
+        assert!(e.contains("sph.wcsph") && e.contains("sph.akinci_boundary"), "{e}");
     }
 
     #[test]
@@ -154,10 +151,9 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("viscosty"), "{e}");
-        let e =
-            serde_json::from_str::<TermConfig>(r#"{"kind":"sph.akinci_boundary","fricton":0.1}"#)
-                .unwrap_err()
-                .to_string();
+        let e = serde_json::from_str::<TermConfig>(r#"{"kind":"sph.akinci_boundary","fricton":0.1}"#)
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("fricton"), "{e}");
     }
 
@@ -167,10 +163,7 @@ mod tests {
             TermConfig::Wcsph(WcsphParams::default()),
             TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 }),
         ];
-        assert_eq!(
-            all.iter().map(|t| t.id()).collect::<Vec<_>>(),
-            TermConfig::IDS
-        );
+        assert_eq!(all.iter().map(|t| t.id()).collect::<Vec<_>>(), TermConfig::IDS);
         for t in all {
             let s = serde_json::to_string(&t).unwrap();
             assert!(s.contains(t.id()));

@@ -57,9 +57,7 @@ pub enum SolverError {
         max_dt: Real,
     },
     /// The adaptive step fell below `min_dt`.
-    #[error(
-        "step {step} (t = {time:.6} s): the time step collapsed to {dt:e} s (< min_dt), limited by `{bound}`"
-    )]
+    #[error("step {step} (t = {time:.6} s): the time step collapsed to {dt:e} s (< min_dt), limited by `{bound}`")]
     TimeStepCollapsed {
         /// Step index.
         step: u64,

@@ -11,9 +11,7 @@ pub fn fill_box(lo: Vec3, hi: Vec3, spacing: Real) -> Vec<Vec3> {
     for k in 0..n[2] {
         for j in 0..n[1] {
             for i in 0..n[0] {
-                out.push(
-                    lo + Vec3::new(i as Real + 0.5, j as Real + 0.5, k as Real + 0.5) * spacing,
-                );
+                out.push(lo + Vec3::new(i as Real + 0.5, j as Real + 0.5, k as Real + 0.5) * spacing);
             }
         }
     }
@@ -74,11 +72,7 @@ pub fn box_walls(lo: Vec3, hi: Vec3, sampling: WallSampling) -> Vec<Vec3> {
         + Vec3::new(
             sampling.offset,
             sampling.offset,
-            if sampling.open_top {
-                0.0
-            } else {
-                sampling.offset
-            },
+            if sampling.open_top { 0.0 } else { sampling.offset },
         );
     let n = [0, 1, 2].map(|a| (((hi[a] - lo[a]) / sampling.spacing).round() as i64).max(1));
     let step = [0, 1, 2].map(|a| (hi[a] - lo[a]) / n[a] as Real);

@@ -5,8 +5,7 @@ use crate::error::SolverError;
 use crate::stats::RunStats;
 use loam_base::term::FluidFields;
 use loam_base::{
-    Forces, Group, NeighborGrid, ParticleSet, Real, State, StepContext, Term, TimeStepBound, Vec3,
-    term::Needs,
+    Forces, Group, NeighborGrid, ParticleSet, Real, State, StepContext, Term, TimeStepBound, Vec3, term::Needs,
 };
 use rayon::prelude::*;
 use sph_core::Water;
@@ -57,10 +56,7 @@ impl Solver {
         let mut needs = Needs::NONE;
         for (k, t) in config.terms.iter().enumerate() {
             if config.terms[..k].iter().any(|u| u.id() == t.id()) {
-                return Err(SolverError::State(format!(
-                    "term `{}` is listed twice",
-                    t.id()
-                )));
+                return Err(SolverError::State(format!("term `{}` is listed twice", t.id())));
             }
             let term = t.build(water.as_ref())?;
             needs = needs.union(term.needs());
@@ -73,8 +69,7 @@ impl Solver {
             let mut grid = NeighborGrid::new(support);
             grid.rebuild(&state.boundary.position);
             let kernel = water.expect("boundary terms are water terms").kernel;
-            state.boundary.volume =
-                sph_core::akinci::boundary_volumes(&kernel, &state.boundary.position, &grid);
+            state.boundary.volume = sph_core::akinci::boundary_volumes(&kernel, &state.boundary.position, &grid);
             Some(grid)
         } else {
             None
@@ -133,10 +128,7 @@ impl Solver {
     pub fn heap_bytes(&self) -> usize {
         let v = std::mem::size_of::<Vec3>();
         self.water_grid.heap_bytes()
-            + self
-                .boundary_grid
-                .as_ref()
-                .map_or(0, NeighborGrid::heap_bytes)
+            + self.boundary_grid.as_ref().map_or(0, NeighborGrid::heap_bytes)
             + (self.fields.density.capacity() + self.fields.pressure.capacity()) * 8
             + (self.forces.water.capacity() + self.forces.soil.capacity()) * v
     }
@@ -152,18 +144,9 @@ impl Solver {
 
     /// Density summation and EOS on the current water grid.
     fn update_density(&mut self, state: &State) {
-        let water = self
-            .water
-            .as_ref()
-            .expect("density is only needed by water terms");
+        let water = self.water.as_ref().expect("density is only needed by water terms");
         let boundary = self.boundary_grid.as_ref().map(|g| (&state.boundary, g));
-        sph_core::density::update_fluid_fields(
-            water,
-            &state.water,
-            &self.water_grid,
-            boundary,
-            &mut self.fields,
-        );
+        sph_core::density::update_fluid_fields(water, &state.water, &self.water_grid, boundary, &mut self.fields);
     }
 
     /// Advances until `state.time` reaches `t_end` (the last step is shortened to land on it).
@@ -179,21 +162,13 @@ impl Solver {
         self.step_limited(state, None)
     }
 
-    fn step_limited(
-        &mut self,
-        state: &mut State,
-        remaining: Option<Real>,
-    ) -> Result<StepReport, SolverError> {
+    fn step_limited(&mut self, state: &mut State, remaining: Option<Real>) -> Result<StepReport, SolverError> {
         let needs = self.needs;
 
         // Stage 0 — locality: every few steps, reorder the water along a Morton curve so that
         // neighbours are close in memory (Green 2010 §4). Terms with history are told.
         let interval = self.settings.reorder_interval as u64;
-        if needs.water_neighbors
-            && interval > 0
-            && state.step.is_multiple_of(interval)
-            && state.water.len() > 1
-        {
+        if needs.water_neighbors && interval > 0 && state.step.is_multiple_of(interval) && state.water.len() > 1 {
             let t = Instant::now();
             self.water_grid.rebuild(&state.water.position);
             let permutation = self.water_grid.morton_permutation(&state.water.position);
@@ -217,12 +192,7 @@ impl Solver {
             let t = Instant::now();
             self.update_density(state);
             self.stats.add_stage("density", t.elapsed());
-            if let Some(i) = self
-                .fields
-                .density
-                .par_iter()
-                .position_first(|d| !d.is_finite())
-            {
+            if let Some(i) = self.fields.density.par_iter().position_first(|d| !d.is_finite()) {
                 return Err(non_finite(
                     state,
                     Group::Water,
@@ -248,10 +218,7 @@ impl Solver {
         for term in &self.terms {
             let t = Instant::now();
             term.accumulate(&ctx, &mut self.forces)
-                .map_err(|source| SolverError::Term {
-                    id: term.id(),
-                    source,
-                })?;
+                .map_err(|source| SolverError::Term { id: term.id(), source })?;
             self.stats.add_term(term.id(), t.elapsed());
         }
         self.stats.add_stage("forces", t_forces.elapsed());
@@ -296,10 +263,7 @@ impl Solver {
         {
             (dt, active) = (rem, "end_of_interval");
         }
-        if self.settings.fixed_dt.is_none()
-            && dt < self.settings.min_dt
-            && active != "end_of_interval"
-        {
+        if self.settings.fixed_dt.is_none() && dt < self.settings.min_dt && active != "end_of_interval" {
             return Err(SolverError::TimeStepCollapsed {
                 step: state.step,
                 time: state.time,
@@ -353,15 +317,8 @@ fn make_context<'a>(
 
 /// Finds a non-finite force and names the term that produced it (recomputing each term
 /// alone, only on this failure path).
-fn check_forces(
-    terms: &[Box<dyn Term>],
-    all: &Forces,
-    ctx: &StepContext<'_>,
-) -> Result<(), SolverError> {
-    let bad = |f: &[Vec3]| {
-        f.par_iter()
-            .position_first(|v| !v.iter().all(|c| c.is_finite()))
-    };
+fn check_forces(terms: &[Box<dyn Term>], all: &Forces, ctx: &StepContext<'_>) -> Result<(), SolverError> {
+    let bad = |f: &[Vec3]| f.par_iter().position_first(|v| !v.iter().all(|c| c.is_finite()));
     for (group, forces) in [(Group::Water, &all.water), (Group::Soil, &all.soil)] {
         let Some(i) = bad(forces) else { continue };
         let mut culprit = "sum of the terms";
@@ -474,9 +431,7 @@ pub fn integrate(p: &mut ParticleSet, f: &[Vec3], g: Vec3, dt: Real) {
 fn validate_state(state: &State) -> Result<(), SolverError> {
     for (name, set) in [("water", &state.water), ("soil", &state.soil)] {
         if !set.is_consistent() {
-            return Err(SolverError::State(format!(
-                "the {name} arrays have different lengths"
-            )));
+            return Err(SolverError::State(format!("the {name} arrays have different lengths")));
         }
         for i in 0..set.len() {
             let id = set.id[i];

@@ -44,10 +44,7 @@ impl RunStats {
         }
         self.steps += 1;
         self.dt_sum += dt;
-        *self
-            .active_bound_counts
-            .entry(bound.to_owned())
-            .or_default() += 1;
+        *self.active_bound_counts.entry(bound.to_owned()).or_default() += 1;
     }
 
     pub(crate) fn add_stage(&mut self, stage: &str, d: Duration) {

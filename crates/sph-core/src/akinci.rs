@@ -10,24 +10,17 @@
 use crate::params::Water;
 use crate::{kernel::CubicSpline, viscosity};
 use loam_base::{
-    Forces, NeighborGrid, ParamError, Real, StepContext, Term, TermError, TermId, TimeStepBound,
-    Vec3, term::Needs,
+    Forces, NeighborGrid, ParamError, Real, StepContext, Term, TermError, TermId, TimeStepBound, Vec3, term::Needs,
 };
 use rayon::prelude::*;
 
 /// Akinci boundary volumes `V_b = 1 / Σ_b' W_bb'` (eq. 4), m³. `grid` must be built on `positions`.
-pub fn boundary_volumes(
-    kernel: &CubicSpline,
-    positions: &[Vec3],
-    grid: &NeighborGrid,
-) -> Vec<Real> {
+pub fn boundary_volumes(kernel: &CubicSpline, positions: &[Vec3], grid: &NeighborGrid) -> Vec<Real> {
     positions
         .par_iter()
         .map(|x| {
             let mut sum = 0.0;
-            grid.for_each_neighbor(x, kernel.support_radius(), |_, _, r2| {
-                sum += kernel.value(r2.sqrt())
-            });
+            grid.for_each_neighbor(x, kernel.support_radius(), |_, _, r2| sum += kernel.value(r2.sqrt()));
             // `sum` includes the particle itself, so it is at least W(0) > 0.
             1.0 / sum
         })
@@ -89,11 +82,7 @@ impl Term for AkinciBoundary {
         let kernel = self.water.kernel;
         let support = kernel.support_radius();
         let ell = kernel.smoothing_length();
-        let (rho0, c, sigma) = (
-            self.water.rest_density,
-            self.water.speed_of_sound,
-            self.friction,
-        );
+        let (rho0, c, sigma) = (self.water.rest_density, self.water.speed_of_sound, self.friction);
         forces.water.par_iter_mut().enumerate().for_each(|(i, f)| {
             let (xi, vi) = (&water.position[i], &water.velocity[i]);
             let (rho_i, p_i) = (fields.density[i], fields.pressure[i]);
@@ -104,8 +93,7 @@ impl Term for AkinciBoundary {
                 let grad = kernel.gradient(&d, r2);
                 let mut coefficient = pressure_term;
                 if sigma > 0.0 {
-                    coefficient +=
-                        viscosity::monaghan_pi(vi.dot(&d), r2, ell, c, rho_i, rho_i, 0.5 * sigma);
+                    coefficient += viscosity::monaghan_pi(vi.dot(&d), r2, ell, c, rho_i, rho_i, 0.5 * sigma);
                 }
                 acc -= grad * (psi * coefficient);
             });
@@ -114,19 +102,10 @@ impl Term for AkinciBoundary {
         Ok(())
     }
 
-    fn time_step_bounds(
-        &self,
-        _ctx: &StepContext<'_>,
-        _forces: &Forces,
-        out: &mut Vec<TimeStepBound>,
-    ) {
+    fn time_step_bounds(&self, _ctx: &StepContext<'_>, _forces: &Forces, out: &mut Vec<TimeStepBound>) {
         let ell = self.water.kernel.smoothing_length();
         // The wall friction acts like the artificial viscosity with α = σ/2 (ν = σ ℓ c / (2ρ) above).
-        let nu = viscosity::effective_kinematic_viscosity(
-            0.5 * self.friction,
-            ell,
-            self.water.speed_of_sound,
-        );
+        let nu = viscosity::effective_kinematic_viscosity(0.5 * self.friction, ell, self.water.speed_of_sound);
         out.push(TimeStepBound {
             name: "sph.boundary_viscous",
             max_dt: crate::time_step::viscous_bound(ell, nu),

@@ -13,13 +13,7 @@ pub fn tait_stiffness(rest_density: Real, speed_of_sound: Real, exponent: i32) -
 /// free surface) are multiplied by `negative_scale` in `[0, 1]`; loam's default 0 clamps them, which
 /// avoids the tensile instability at free surfaces (as SPlisHSPlasH's WCSPH does).
 #[inline]
-pub fn tait_pressure(
-    density: Real,
-    rest_density: Real,
-    stiffness: Real,
-    exponent: i32,
-    negative_scale: Real,
-) -> Real {
+pub fn tait_pressure(density: Real, rest_density: Real, stiffness: Real, exponent: i32, negative_scale: Real) -> Real {
     let p = stiffness * ((density / rest_density).powi(exponent) - 1.0);
     if p < 0.0 { p * negative_scale } else { p }
 }

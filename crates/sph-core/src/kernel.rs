@@ -116,11 +116,7 @@ mod tests {
         // W(0) R³ = 8/π.
         for &support in &[0.01, 0.1, 4.0] {
             let k = CubicSpline::new(support);
-            assert_relative_eq!(
-                radial_integral(&k, |r| k.value(r)),
-                1.0,
-                max_relative = 1e-9
-            );
+            assert_relative_eq!(radial_integral(&k, |r| k.value(r)), 1.0, max_relative = 1e-9);
             let m2 = radial_integral(&k, |r| r * r * k.value(r)) / (3.0 * support * support);
             assert_relative_eq!(m2, 3.0 / 40.0, max_relative = 1e-9);
             assert_relative_eq!(
@@ -164,11 +160,7 @@ mod tests {
     #[test]
     fn continuous_at_the_half_support() {
         let k = CubicSpline::new(1.0);
-        assert_relative_eq!(
-            k.value(0.5 - 1e-12),
-            k.value(0.5 + 1e-12),
-            max_relative = 1e-9
-        );
+        assert_relative_eq!(k.value(0.5 - 1e-12), k.value(0.5 + 1e-12), max_relative = 1e-9);
         assert_relative_eq!(
             k.derivative(0.5 - 1e-12),
             k.derivative(0.5 + 1e-12),

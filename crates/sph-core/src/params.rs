@@ -125,35 +125,19 @@ mod tests {
         let mut p = WaterParams::new(0.01, 20.0);
         assert!(p.validate().is_ok());
         p.particle_radius = -1.0;
-        assert!(
-            p.validate()
-                .unwrap_err()
-                .to_string()
-                .contains("particle_radius")
-        );
+        assert!(p.validate().unwrap_err().to_string().contains("particle_radius"));
         p.particle_radius = 0.01;
         p.speed_of_sound = f64::NAN;
-        assert!(
-            p.validate()
-                .unwrap_err()
-                .to_string()
-                .contains("speed_of_sound")
-        );
+        assert!(p.validate().unwrap_err().to_string().contains("speed_of_sound"));
         p.speed_of_sound = 20.0;
         p.tait_exponent = 0;
-        assert!(
-            p.validate()
-                .unwrap_err()
-                .to_string()
-                .contains("tait_exponent")
-        );
+        assert!(p.validate().unwrap_err().to_string().contains("tait_exponent"));
     }
 
     #[test]
     fn misspelt_keys_are_rejected() {
-        let r: Result<WaterParams, _> = serde_json::from_str(
-            r#"{"particle_radius":0.01,"speed_of_sound":20,"rest_densty":1000}"#,
-        );
+        let r: Result<WaterParams, _> =
+            serde_json::from_str(r#"{"particle_radius":0.01,"speed_of_sound":20,"rest_densty":1000}"#);
         assert!(r.unwrap_err().to_string().contains("rest_densty"));
     }
 }

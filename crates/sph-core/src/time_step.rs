@@ -10,12 +10,7 @@
 use loam_base::Real;
 
 /// Eq. 19 first term with the flow speed: `λ_o r / (c + v_max)`, s.
-pub fn sound_bound(
-    cfl_number: Real,
-    particle_radius: Real,
-    speed_of_sound: Real,
-    max_speed: Real,
-) -> Real {
+pub fn sound_bound(cfl_number: Real, particle_radius: Real, speed_of_sound: Real, max_speed: Real) -> Real {
     cfl_number * particle_radius / (speed_of_sound + max_speed)
 }
 

@@ -30,11 +30,7 @@ pub fn monaghan_pi(
 }
 
 /// Effective kinematic viscosity `α ℓ c / 10` of the artificial viscosity in 3D, m²/s.
-pub fn effective_kinematic_viscosity(
-    alpha: Real,
-    smoothing_length: Real,
-    speed_of_sound: Real,
-) -> Real {
+pub fn effective_kinematic_viscosity(alpha: Real, smoothing_length: Real, speed_of_sound: Real) -> Real {
     alpha * smoothing_length * speed_of_sound / 10.0
 }
 

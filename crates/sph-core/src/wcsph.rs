@@ -9,10 +9,7 @@
 
 use crate::params::Water;
 use crate::{time_step, viscosity};
-use loam_base::{
-    Forces, ParamError, Real, StepContext, Term, TermError, TermId, TimeStepBound, Vec3,
-    term::Needs,
-};
+use loam_base::{Forces, ParamError, Real, StepContext, Term, TermError, TermId, TimeStepBound, Vec3, term::Needs};
 use rayon::prelude::*;
 
 /// User parameters of `"sph.wcsph"`.
@@ -56,20 +53,8 @@ impl WcsphParams {
         Ok(Wcsph {
             water: *water,
             alpha: ParamError::non_negative("viscosity", self.viscosity)?,
-            cfl_number: ParamError::in_range(
-                "cfl_number",
-                self.cfl_number,
-                1e-6,
-                1.0,
-                "in (0, 1]",
-            )?,
-            force_number: ParamError::in_range(
-                "force_number",
-                self.force_number,
-                1e-6,
-                1.0,
-                "in (0, 1]",
-            )?,
+            cfl_number: ParamError::in_range("cfl_number", self.cfl_number, 1e-6, 1.0, "in (0, 1]")?,
+            force_number: ParamError::in_range("force_number", self.force_number, 1e-6, 1.0, "in (0, 1]")?,
         })
     }
 }
@@ -137,12 +122,7 @@ impl Term for Wcsph {
         Ok(())
     }
 
-    fn time_step_bounds(
-        &self,
-        ctx: &StepContext<'_>,
-        forces: &Forces,
-        out: &mut Vec<TimeStepBound>,
-    ) {
+    fn time_step_bounds(&self, ctx: &StepContext<'_>, forces: &Forces, out: &mut Vec<TimeStepBound>) {
         let water = &ctx.state.water;
         let (max_speed2, max_accel2) = water
             .velocity

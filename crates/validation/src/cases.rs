@@ -27,10 +27,7 @@ pub fn run(name: &str, mode: Mode) -> Result<CaseResult> {
         "dam_break_2d_martin_moyce" => dam_break_front(mode, FrontCase::MartinMoyce),
         "dam_break_2d_koshizuka_oka" => dam_break_front(mode, FrontCase::KoshizukaOka),
         "dam_break_3d_lobovsky" => lobovsky(mode),
-        other => anyhow::bail!(
-            "unknown validation case `{other}`; cases: {}",
-            CASES.join(", ")
-        ),
+        other => anyhow::bail!("unknown validation case `{other}`; cases: {}", CASES.join(", ")),
     }
 }
 
@@ -124,10 +121,8 @@ fn kernel_moments(mode: Mode) -> CaseResult {
         }
     }
     if let Some(last) = out.last_mut() {
-        last.details.insert(
-            "lattice_R_2dx_partition_of_unity".into(),
-            serde_json::json!(unity),
-        );
+        last.details
+            .insert("lattice_R_2dx_partition_of_unity".into(), serde_json::json!(unity));
         last.details.insert(
             "lattice_R_2dx_gradient_completeness".into(),
             serde_json::json!(completeness),
@@ -201,8 +196,7 @@ fn hydrostatic(mode: Mode, irregular: bool) -> Result<CaseResult> {
             .collect();
         let n_water = state.water.len();
         let mut probe_sum = vec![0.0; probes.len()];
-        let (mut p_sum, mut z_sum, mut samples, mut escaped) =
-            (vec![0.0; n_water], vec![0.0; n_water], 0usize, 0usize);
+        let (mut p_sum, mut z_sum, mut samples, mut escaped) = (vec![0.0; n_water], vec![0.0; n_water], 0usize, 0usize);
         let mut grid = loam_base::NeighborGrid::new(kernel.support_radius());
         let (steps, wall) = simulate(&mut solver, &mut state, t_end, 0.0025, |s, solver| {
             if s.time < t_window - 1e-9 {
@@ -239,8 +233,7 @@ fn hydrostatic(mode: Mode, irregular: bool) -> Result<CaseResult> {
         let (mut sq, mut count) = (0.0, 0usize);
         for (i, x) in state.water.position.iter().enumerate() {
             let id = state.water.id[i] as usize;
-            let inside =
-                x.x > support && x.x < depth - support && x.y > support && x.y < depth - support;
+            let inside = x.x > support && x.x < depth - support && x.y > support && x.y < depth - support;
             let z = z_sum[id] / samples_f;
             if inside && z > support && z < depth - support {
                 sq += (p_sum[id] / samples_f - rho_g * (depth - z)).powi(2);
@@ -304,29 +297,28 @@ enum FrontCase {
 
 fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
     // Column width a, height ratio, tank length (in a), end time T, reference data.
-    let (width, height_ratio, tank_len, t_end_dimless, data, case, title, reference_text) =
-        match which {
-            FrontCase::MartinMoyce => (
-                0.05715,
-                2f64.sqrt(),
-                10.0,
-                5.0,
-                reference::MARTIN_MOYCE_A225,
-                "dam_break_2d_martin_moyce",
-                "Dam break (quasi-2D), surge front vs Martin & Moyce 1952 (n² = 2, a = 2.25 in)",
-                "Martin & Moyce 1952 experiment, Fig. 3, n² = 2, a = 2.25 in (tests/data)",
-            ),
-            FrontCase::KoshizukaOka => (
-                0.146,
-                2.0,
-                4.0,
-                3.0,
-                reference::KOSHIZUKA_OKA_EXP,
-                "dam_break_2d_koshizuka_oka",
-                "Dam break (quasi-2D), surge front vs Koshizuka & Oka 1996 (L = 0.146 m, 2L high, tank 4L)",
-                "Koshizuka & Oka 1996 experiment (tests/data)",
-            ),
-        };
+    let (width, height_ratio, tank_len, t_end_dimless, data, case, title, reference_text) = match which {
+        FrontCase::MartinMoyce => (
+            0.05715,
+            2f64.sqrt(),
+            10.0,
+            5.0,
+            reference::MARTIN_MOYCE_A225,
+            "dam_break_2d_martin_moyce",
+            "Dam break (quasi-2D), surge front vs Martin & Moyce 1952 (n² = 2, a = 2.25 in)",
+            "Martin & Moyce 1952 experiment, Fig. 3, n² = 2, a = 2.25 in (tests/data)",
+        ),
+        FrontCase::KoshizukaOka => (
+            0.146,
+            2.0,
+            4.0,
+            3.0,
+            reference::KOSHIZUKA_OKA_EXP,
+            "dam_break_2d_koshizuka_oka",
+            "Dam break (quasi-2D), surge front vs Koshizuka & Oka 1996 (L = 0.146 m, 2L high, tank 4L)",
+            "Koshizuka & Oka 1996 experiment (tests/data)",
+        ),
+    };
     let cols = reference::columns(data);
     let (t_ref, z_ref) = (&cols[0], &cols[1]);
     let time_scale = (2.0 * GRAVITY / width).sqrt(); // T = t √(2g/a)
@@ -357,13 +349,7 @@ fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
         let (mut ts, mut zs) = (vec![0.0], vec![1.0]);
         let (steps, wall) = simulate(&mut solver, &mut state, t_end, t_end / 100.0, |s, _| {
             // Front: the largest x reached by water, centre plus half a spacing.
-            let front = s
-                .water
-                .position
-                .iter()
-                .map(|x| x.x)
-                .fold(f64::MIN, f64::max)
-                + 0.5 * spacing;
+            let front = s.water.position.iter().map(|x| x.x).fold(f64::MIN, f64::max) + 0.5 * spacing;
             ts.push(s.time * time_scale);
             zs.push(front / width);
         })?;
@@ -404,10 +390,7 @@ fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
                     ("reference_points", errors.len() as f64),
                 ]);
                 if let Some(e) = mps_error {
-                    d.insert(
-                        "mean_rel_error_vs_koshizuka_oka_mps".into(),
-                        serde_json::json!(e),
-                    );
+                    d.insert("mean_rel_error_vs_koshizuka_oka_mps".into(), serde_json::json!(e));
                 }
                 d
             },
@@ -451,12 +434,7 @@ fn probe_field(state: &State, field: &[f64], kernel: &CubicSpline, x: &Vec3) -> 
 }
 
 /// Shepard-interpolated pressure at `x` from the particles binned in `grid` (0 where no water is near).
-fn shepard(
-    grid: &loam_base::NeighborGrid,
-    pressure: &[f64],
-    kernel: &CubicSpline,
-    x: &Vec3,
-) -> f64 {
+fn shepard(grid: &loam_base::NeighborGrid, pressure: &[f64], kernel: &CubicSpline, x: &Vec3) -> f64 {
     let (mut pw, mut w) = (0.0, 0.0);
     grid.for_each_neighbor(x, kernel.support_radius(), |j, _, r2| {
         let wk = kernel.value(r2.sqrt());
@@ -492,10 +470,7 @@ fn lobovsky(mode: Mode) -> Result<CaseResult> {
     let height = 0.3;
     let time_scale = (GRAVITY / height).sqrt();
     let (t_end_dimless, arrival_level, window) = (5.5, 0.2, (3.3, 5.5));
-    let sensors = [
-        (0.03, reference::LOBOVSKY_Z30),
-        (0.08, reference::LOBOVSKY_Z80),
-    ];
+    let sensors = [(0.03, reference::LOBOVSKY_Z30), (0.08, reference::LOBOVSKY_Z80)];
     let refs: Vec<(f64, f64)> = sensors
         .iter()
         .map(|(_, csv)| {
@@ -546,10 +521,7 @@ fn lobovsky(mode: Mode) -> Result<CaseResult> {
             let (t, p) = &series[k];
             let ta = arrival(t, p, arrival_level).unwrap_or(f64::INFINITY);
             let mean = window_mean(t, p, window.0, window.1);
-            let (ea, em) = (
-                (ta - refs[k].0).abs() / refs[k].0,
-                (mean - refs[k].1).abs() / refs[k].1,
-            );
+            let (ea, em) = ((ta - refs[k].0).abs() / refs[k].0, (mean - refs[k].1).abs() / refs[k].1);
             errs.push(ea.max(em));
             det.push((format!("z{}mm_arrival", z * 1000.0), ta));
             det.push((format!("z{}mm_plateau", z * 1000.0), mean));
@@ -564,10 +536,7 @@ fn lobovsky(mode: Mode) -> Result<CaseResult> {
         for (k, v) in det {
             d.insert(k, serde_json::json!(v));
         }
-        d.insert(
-            "water_particles".into(),
-            serde_json::json!(state.water.len()),
-        );
+        d.insert("water_particles".into(), serde_json::json!(state.water.len()));
         out.push(Level {
             label: format!("H/dx = {n}"),
             spacing,

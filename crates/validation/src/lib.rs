@@ -86,11 +86,9 @@ impl CaseResult {
     /// levels that a quick run has (the threshold applies to the last of them).
     pub fn finish(mut self, quick_levels: usize) -> Self {
         self.observed_order = observed_order(&self.levels);
-        let gate = self
-            .levels
-            .get(quick_levels.min(self.levels.len()).saturating_sub(1));
-        self.passed = self.levels.iter().all(|l| l.error.is_finite())
-            && gate.is_some_and(|l| l.error <= self.threshold);
+        let gate = self.levels.get(quick_levels.min(self.levels.len()).saturating_sub(1));
+        self.passed =
+            self.levels.iter().all(|l| l.error.is_finite()) && gate.is_some_and(|l| l.error <= self.threshold);
         self.threads = rayon::current_num_threads();
         self
     }
@@ -151,10 +149,7 @@ mod tests {
 
     #[test]
     fn order_of_a_second_order_sequence_is_two() {
-        let levels: Vec<Level> = [0.1, 0.05, 0.025]
-            .iter()
-            .map(|&h| level(h, 3.0 * h * h))
-            .collect();
+        let levels: Vec<Level> = [0.1, 0.05, 0.025].iter().map(|&h| level(h, 3.0 * h * h)).collect();
         assert!((observed_order(&levels).unwrap() - 2.0).abs() < 1e-12);
     }
 

@@ -4,10 +4,7 @@
 pub fn columns(csv: &str) -> Vec<Vec<f64>> {
     let mut cols: Vec<Vec<f64>> = Vec::new();
     for line in csv.lines().skip(1).filter(|l| !l.trim().is_empty()) {
-        let vals: Vec<f64> = line
-            .split(',')
-            .filter_map(|v| v.trim().parse().ok())
-            .collect();
+        let vals: Vec<f64> = line.split(',').filter_map(|v| v.trim().parse().ok()).collect();
         if cols.is_empty() {
             cols = vec![Vec::new(); vals.len()];
         }
@@ -25,17 +22,13 @@ pub const MARTIN_MOYCE_A225: &str =
 pub const MARTIN_MOYCE_A1125: &str =
     include_str!("../../../tests/data/dambreak2d_martin_moyce_1952_n2_a1.125in_front.csv");
 /// Koshizuka & Oka 1996 experiment: T = t√(2g/L), Z = x/L.
-pub const KOSHIZUKA_OKA_EXP: &str =
-    include_str!("../../../tests/data/dambreak2d_koshizuka_oka_1996_exp_front.csv");
+pub const KOSHIZUKA_OKA_EXP: &str = include_str!("../../../tests/data/dambreak2d_koshizuka_oka_1996_exp_front.csv");
 /// Koshizuka & Oka 1996 MPS computation (same paper; numerical).
-pub const KOSHIZUKA_OKA_MPS: &str =
-    include_str!("../../../tests/data/dambreak2d_koshizuka_oka_1996_mps_front.csv");
+pub const KOSHIZUKA_OKA_MPS: &str = include_str!("../../../tests/data/dambreak2d_koshizuka_oka_1996_mps_front.csv");
 /// Lobovsky et al. 2014, H = 300 mm, far-wall sensor at z = 30 mm: t√(g/H), p/(ρgH).
-pub const LOBOVSKY_Z30: &str =
-    include_str!("../../../tests/data/dambreak3d_lobovsky_2014_H300_exp_pressure_z30mm.csv");
+pub const LOBOVSKY_Z30: &str = include_str!("../../../tests/data/dambreak3d_lobovsky_2014_H300_exp_pressure_z30mm.csv");
 /// Lobovsky et al. 2014, sensor at z = 80 mm.
-pub const LOBOVSKY_Z80: &str =
-    include_str!("../../../tests/data/dambreak3d_lobovsky_2014_H300_exp_pressure_z80mm.csv");
+pub const LOBOVSKY_Z80: &str = include_str!("../../../tests/data/dambreak3d_lobovsky_2014_H300_exp_pressure_z80mm.csv");
 /// Exact kernel moments (analytic).
 pub const KERNEL_MOMENTS: &str = include_str!("../../../tests/data/sph_kernel_moments.csv");
 

@@ -49,13 +49,7 @@ pub fn write(dir: &Path, machine: &Machine, results: &[CaseResult]) -> Result<()
     for r in results {
         plot_error_vs_time(&dir.join(format!("{}.png", r.case)), r)?;
         if let Some((xl, yl, curves)) = &r.curves {
-            plot_curves(
-                &dir.join(format!("{}_curves.png", r.case)),
-                &r.title,
-                xl,
-                yl,
-                curves,
-            )?;
+            plot_curves(&dir.join(format!("{}_curves.png", r.case)), &r.title, xl, yl, curves)?;
         }
     }
     let json = serde_json::json!({ "machine": machine, "cases": results });
@@ -63,10 +57,7 @@ pub fn write(dir: &Path, machine: &Machine, results: &[CaseResult]) -> Result<()
         &dir.join("report.json"),
         serde_json::to_string_pretty(&json)?.as_bytes(),
     )?;
-    write_atomic(
-        &dir.join("report.md"),
-        markdown(machine, results).as_bytes(),
-    )?;
+    write_atomic(&dir.join("report.md"), markdown(machine, results).as_bytes())?;
     Ok(())
 }
 
@@ -77,8 +68,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         path.extension().and_then(|e| e.to_str()).unwrap_or("")
     ));
     std::fs::write(&tmp, bytes).with_context(|| format!("writing {}", tmp.display()))?;
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
     Ok(())
 }
 
@@ -120,11 +110,7 @@ fn markdown(machine: &Machine, results: &[CaseResult]) -> String {
         );
     }
     for r in results {
-        let _ = writeln!(
-            s,
-            "\n## {}\n\n<a id=\"{}\"></a>{}\n",
-            r.case, r.case, r.title
-        );
+        let _ = writeln!(s, "\n## {}\n\n<a id=\"{}\"></a>{}\n", r.case, r.case, r.title);
         let _ = writeln!(s, "- Reference: {}", r.reference);
         let _ = writeln!(s, "- Error: {}", r.metric);
         let _ = writeln!(
@@ -174,8 +160,7 @@ fn markdown(machine: &Machine, results: &[CaseResult]) -> String {
 
 fn register_font() {
     // Embedded DejaVu Sans: no system fonts or fontconfig needed.
-    let _ =
-        plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
+    let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
 }
 
 fn plot_error_vs_time(path: &Path, r: &CaseResult) -> Result<()> {
@@ -260,13 +245,7 @@ fn plot_error_vs_time(path: &Path, r: &CaseResult) -> Result<()> {
     Ok(())
 }
 
-fn plot_curves(
-    path: &Path,
-    title: &str,
-    xl: &str,
-    yl: &str,
-    curves: &[crate::Curve],
-) -> Result<()> {
+fn plot_curves(path: &Path, title: &str, xl: &str, yl: &str, curves: &[crate::Curve]) -> Result<()> {
     let root = BitMapBackend::new(path, (900, 600)).into_drawing_area();
     root.fill(&WHITE).map_err(plot_err)?;
     let xs = curves.iter().flat_map(|c| c.x.iter().copied());
@@ -280,12 +259,7 @@ fn plot_curves(
         .y_label_area_size(60)
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(plot_err)?;
-    chart
-        .configure_mesh()
-        .x_desc(xl)
-        .y_desc(yl)
-        .draw()
-        .map_err(plot_err)?;
+    chart.configure_mesh().x_desc(xl).y_desc(yl).draw().map_err(plot_err)?;
     for (k, c) in curves.iter().enumerate() {
         let color = Palette99::pick(k).to_rgba();
         let pts: Vec<(f64, f64)> = c.x.iter().copied().zip(c.y.iter().copied()).collect();
@@ -300,9 +274,7 @@ fn plot_curves(
                 .draw_series(LineSeries::new(pts, color.stroke_width(2)))
                 .map_err(plot_err)?
                 .label(c.label.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2))
-                });
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
         }
     }
     chart
@@ -322,11 +294,7 @@ fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
 
 fn span(v: impl Iterator<Item = f64>) -> (f64, f64) {
     let (lo, hi) = v.fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
-    if lo > hi {
-        (1e-3, 1.0)
-    } else {
-        (lo / 2.0, hi * 2.0)
-    }
+    if lo > hi { (1e-3, 1.0) } else { (lo / 2.0, hi * 2.0) }
 }
 
 fn lin_span(v: impl Iterator<Item = f64>) -> (f64, f64) {

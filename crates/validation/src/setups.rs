@@ -34,10 +34,7 @@ impl WaterInTank {
     /// The solver configuration and initial state.
     pub fn build(&self) -> (SolverConfig, State) {
         let water = WaterParams::new(0.5 * self.spacing, self.speed_of_sound);
-        let mass = water
-            .validate()
-            .expect("set-up parameters are valid")
-            .particle_mass();
+        let mass = water.validate().expect("set-up parameters are valid").particle_mass();
         let positions = geometry::fill_box(self.water_lo, self.water_hi, self.spacing);
         let walls = geometry::box_walls(Vec3::zeros(), self.tank, self.walls);
         let state = State {

@@ -34,10 +34,7 @@ fn run() -> Result<()> {
                 return Ok(());
             }
             c if cases::CASES.contains(&c) => only.push(c.to_owned()),
-            other => bail!(
-                "unknown argument `{other}`; cases: {}",
-                cases::CASES.join(", ")
-            ),
+            other => bail!("unknown argument `{other}`; cases: {}", cases::CASES.join(", ")),
         }
     }
     let mode = Mode { full };
@@ -64,18 +61,10 @@ fn run() -> Result<()> {
         results.push(r);
     }
     report::write(&out, &report::Machine::detect(full), &results)?;
-    let failed: Vec<&str> = results
-        .iter()
-        .filter(|r| !r.passed)
-        .map(|r| r.case.as_str())
-        .collect();
+    let failed: Vec<&str> = results.iter().filter(|r| !r.passed).map(|r| r.case.as_str()).collect();
     println!("report: {}", out.join("report.md").display());
     if !failed.is_empty() {
-        bail!(
-            "{} case(s) missed their threshold: {}",
-            failed.len(),
-            failed.join(", ")
-        );
+        bail!("{} case(s) missed their threshold: {}", failed.len(), failed.join(", "));
     }
     Ok(())
 }
