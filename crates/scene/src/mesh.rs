@@ -245,6 +245,72 @@ mod tests {
         assert!((m.signed_distance(&Vec3::new(1.5, 0.5, 0.5)) - 0.5).abs() < 1e-12);
     }
 
+    /// A UV sphere of radius 1 with `n` segments around and `n/2` rings, as OBJ text.
+    fn uv_sphere(n: usize, skip_triangle: Option<usize>) -> String {
+        let rings = n / 2;
+        let mut s = String::from("v 0 0 1\nv 0 0 -1\n");
+        for i in 1..rings {
+            let th = std::f64::consts::PI * i as f64 / rings as f64;
+            for j in 0..n {
+                let ph = 2.0 * std::f64::consts::PI * j as f64 / n as f64;
+                s.push_str(&format!(
+                    "v {} {} {}\n",
+                    th.sin() * ph.cos(),
+                    th.sin() * ph.sin(),
+                    th.cos()
+                ));
+            }
+        }
+        let v = |i: usize, j: usize| 3 + (i - 1) * n + (j % n); // 1-based, ring i ≥ 1
+        let mut faces = Vec::new();
+        for j in 0..n {
+            faces.push(format!("f 1 {} {}", v(1, j), v(1, j + 1)));
+            faces.push(format!("f 2 {} {}", v(rings - 1, j + 1), v(rings - 1, j)));
+        }
+        for i in 1..rings - 1 {
+            for j in 0..n {
+                faces.push(format!("f {} {} {}", v(i, j), v(i + 1, j), v(i + 1, j + 1)));
+                faces.push(format!("f {} {} {}", v(i, j), v(i + 1, j + 1), v(i, j + 1)));
+            }
+        }
+        for (k, f) in faces.iter().enumerate() {
+            if Some(k) != skip_triangle {
+                s.push_str(f);
+                s.push('\n');
+            }
+        }
+        s
+    }
+
+    #[test]
+    fn small_hole_is_tolerated_by_the_winding_number() {
+        let closed = TriangleMesh::from_obj(&uv_sphere(160, None), 1.0, Vec3::zeros()).unwrap();
+        assert_eq!(closed.boundary_edges, 0);
+        // One triangle near the equator removed: a hole 0.12 m around against a 3.5 m diagonal.
+        let holed = TriangleMesh::from_obj(&uv_sphere(160, Some(160 * 40)), 1.0, Vec3::zeros()).unwrap();
+        assert_eq!(holed.boundary_edges, 3);
+        for x in [
+            Vec3::zeros(),
+            Vec3::new(0.9, 0.0, 0.0),
+            Vec3::new(0.0, 0.0, 0.95),
+            Vec3::new(0.6, 0.6, 0.1),
+        ] {
+            assert!(
+                holed.winding_number(&x) > 0.99,
+                "inside at {x:?}: {}",
+                holed.winding_number(&x)
+            );
+            assert!(holed.signed_distance(&x) < 0.0);
+        }
+        for x in [
+            Vec3::new(1.1, 0.0, 0.0),
+            Vec3::new(0.0, 0.0, -1.2),
+            Vec3::new(2.0, 2.0, 2.0),
+        ] {
+            assert!(holed.winding_number(&x) < 0.01, "outside at {x:?}");
+        }
+    }
+
     #[test]
     fn small_hole_is_bridged_large_hole_is_an_error() {
         // Drop one triangle of a finely split face? The cube's triangles are large: removing one
