@@ -1,11 +1,16 @@
-//! Capillary bridge between soil grains (paper §3.2). **Not implemented yet** (issue 4); this
-//! crate holds no API.
+//! Capillary liquid bridges between soil grains (paper §3.2), as pure, documented functions a
+//! downstream crate can use on its own. Units: SI (m, N, N/m, m³, rad).
 //!
-//! It will hold pure, documented functions usable on their own:
-//! * the Rabinovich et al. 2005 meniscus and surface terms with the half-filling angle
-//!   (paper eq. 1–5, corrected per ERRATA 1–3: `H` is the surface gap, the factor 2 in eq. 2,
-//!   the `H → 0` limit);
-//! * the Willett et al. 2000 rupture distance (eq. 6, ERRATA 4);
-//! * the composite quadratic Bézier coefficient `Γ(S)` (eq. 7, ERRATA 7);
+//! * [`rabinovich`]: the Rabinovich et al. 2005 surface and meniscus forces with the
+//!   half-filling angle (paper eq. 1–5, corrected per ERRATA 1–3: `H` is the surface gap,
+//!   `R` the Derjaguin radius, the factor 2 in eq. 2, the `H → 0` limit);
+//! * [`rupture`]: the Willett et al. 2000 rupture distance (eq. 6, ERRATA 4);
+//! * [`bezier`]: the composite quadratic Bézier coefficient `Γ(S)` (eq. 7, ERRATA 7), which
+//!   the adhesion term reuses with its β values.
 //!
-//! and the term that applies the attractive bridge force to grain pairs (ERRATA 5).
+//! **Not implemented yet** (the soil issue): the term that applies the attractive bridge force
+//! (ERRATA 5) to grain pairs from the contact list; this crate has no `Term` yet.
+
+pub mod bezier;
+pub mod rabinovich;
+pub mod rupture;

@@ -1,9 +1,16 @@
-//! DEM soil grains (paper §3.1, §4.4). **Not implemented yet** (issue 4); this crate holds no API.
+//! DEM soil grains (paper §3.1, §4.4): pure contact formulas a downstream crate can use alone.
+//! Units: SI (m, kg, N, Pa, s).
 //!
-//! It will hold, in three layers (pure formulas, validated parameters, the term loop):
-//! * normal contact: the paper's linear spring (Hentz 2004, `K_N` from Young's modulus) and Hertz
-//!   (`F ∝ δ^{3/2}`, effective modulus and radius), selectable per material;
-//! * normal damping from a coefficient of restitution (ERRATA 10);
-//! * tangential force `v_t = v_rel - (v_rel·n̂) n̂` with the Coulomb cap `|F_t| ≤ |F_n| tan φ` (ERRATA 9);
-//! * grain–boundary contact treating boundary particles as grains (paper §4.4);
-//! * the Rayleigh time step (paper eq. 18, with the shear modulus, ERRATA 12) as a solver bound.
+//! * [`contact`]: effective radius, mass and modulus; the Hertz normal force
+//!   (`F = 4/3 E* √R* δ^{3/2}`) and the paper's linear spring (Hentz et al. 2004, `K_N = E·2r1r2/(r1+r2)`);
+//!   normal damping from a coefficient of restitution (ERRATA 10: exact for the linear spring,
+//!   Tsuji et al. 1992 for Hertz); the tangential velocity `v_t = v − (v·n̂)n̂` (ERRATA 9) and
+//!   the Coulomb cap `|F_t| ≤ |F_n| tan φ`; the analytic Hertz impact (δ_max, F_max, t_c);
+//! * [`time_step`]: the Rayleigh step (paper eq. 18 with the shear modulus, ERRATA 12).
+//!
+//! **Not implemented yet** (the soil issue): the contact term over grain pairs (with the
+//! tangential spring history), grain–boundary contact and the solver bound; this crate has no
+//! `Term` yet.
+
+pub mod contact;
+pub mod time_step;

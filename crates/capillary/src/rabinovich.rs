@@ -1,0 +1,108 @@
+//! Rabinovich et al. 2005 (Langmuir 21:10992) capillary force between two spheres, the form
+//! of the paper's eq. 1–5 with the corrections of ERRATA 1–3:
+//!
+//! * `H` (m) is the surface gap `|x_k1k2| − (r1 + r2)`, `R = 2 r1 r2 / (r1 + r2)` the Derjaguin
+//!   radius (m), `V` the bridge volume (m³), `γ` the surface tension (N/m), `θ` the contact
+//!   angle (rad);
+//! * half-filling angle (eq. 5, written without cancellation): `R φ² = −H + √(H² + 2V/(πR))
+//!   = a / (H + √(H² + a))` with `a = 2V/(πR)`; at `H = 0`, `φ0 = (2V/(πR³))^¼`;
+//! * surface term (eq. 2 with the factor 2 of eq. 22): `f_sf = −2πγR cosθ / (1 + H/(Rφ²))`,
+//!   which is `−dE/dH` of the surface energy `E = −2πγR²φ² cosθ` (eq. 4);
+//! * meniscus term (eq. 3): `f_men = −2πγR sin φ sin(φ + θ)`;
+//! * total (eq. 1): `F = f_sf + f_men` (N, negative = attractive).
+//!
+//! In overlap (`H < 0`) the functions return the `H = 0` values (the constant-force choice of
+//! MercuryDPM and LIGGGHTS, ERRATA 3): the force stays continuous through contact.
+
+use std::f64::consts::PI;
+
+/// Derjaguin radius `2 r1 r2 / (r1 + r2)`, m (equal radii: `r`).
+pub fn derjaguin_radius(r1: f64, r2: f64) -> f64 {
+    2.0 * r1 * r2 / (r1 + r2)
+}
+
+/// `R φ²` (m) for gap `H` (m), radius `R` (m), volume `V` (m³); `H < 0` is treated as 0.
+pub fn filling_depth(gap: f64, radius: f64, volume: f64) -> f64 {
+    let h = gap.max(0.0);
+    let a = 2.0 * volume / (PI * radius);
+    a / (h + (h * h + a).sqrt())
+}
+
+/// Half-filling angle `φ` (rad), eq. 5 (`H < 0` as 0).
+pub fn half_filling_angle(gap: f64, radius: f64, volume: f64) -> f64 {
+    (filling_depth(gap, radius, volume) / radius).sqrt()
+}
+
+/// Surface energy `E = −2πγR²φ² cosθ` (J), eq. 4.
+pub fn surface_energy(gap: f64, radius: f64, volume: f64, surface_tension: f64, contact_angle: f64) -> f64 {
+    -2.0 * PI * surface_tension * radius * filling_depth(gap, radius, volume) * contact_angle.cos()
+}
+
+/// Surface term `f_sf` (N, ≤ 0 for θ < π/2), eq. 2 corrected.
+pub fn surface_force(gap: f64, radius: f64, volume: f64, surface_tension: f64, contact_angle: f64) -> f64 {
+    let h = gap.max(0.0);
+    let depth = filling_depth(h, radius, volume);
+    -2.0 * PI * surface_tension * radius * contact_angle.cos() / (1.0 + h / depth)
+}
+
+/// Meniscus term `f_men` (N), eq. 3.
+pub fn meniscus_force(gap: f64, radius: f64, volume: f64, surface_tension: f64, contact_angle: f64) -> f64 {
+    let phi = half_filling_angle(gap, radius, volume);
+    -2.0 * PI * surface_tension * radius * phi.sin() * (phi + contact_angle).sin()
+}
+
+/// Total bridge force `f_sf + f_men` (N, negative = attractive), eq. 1.
+pub fn bridge_force(gap: f64, radius: f64, volume: f64, surface_tension: f64, contact_angle: f64) -> f64 {
+    surface_force(gap, radius, volume, surface_tension, contact_angle)
+        + meniscus_force(gap, radius, volume, surface_tension, contact_angle)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Yade's `checkCapillaryModels.py` verified value for its Rabinovich law (R1 = 19 µm,
+    /// R2 = 27.5 µm, γ = 0.028 N/m, θ = 10°, V = 3.6e-18 m³, gap 2.48535e-7 m): 1.58617796928e-6 N
+    /// (tests/data/capillary_yade_regression_values.csv).
+    #[test]
+    fn yade_rabinovich_regression_value() {
+        let r = derjaguin_radius(1.9e-5, 2.75e-5);
+        let f = bridge_force(2.48535e-7, r, 3.6e-18, 0.028, 10f64.to_radians());
+        assert!((f.abs() / 1.58617796928e-6 - 1.0).abs() <= 1e-6, "{f:e}");
+    }
+
+    #[test]
+    fn contact_limit_matches_errata_3() {
+        let (r, v, g, th): (f64, f64, f64, f64) = (1e-3, 1e-12, 0.072, 0.3);
+        let phi0 = (2.0 * v / (PI * r.powi(3))).powf(0.25);
+        assert!((half_filling_angle(0.0, r, v) / phi0 - 1.0).abs() < 1e-12);
+        assert!((surface_force(0.0, r, v, g, th) / (-2.0 * PI * g * r * th.cos()) - 1.0).abs() < 1e-12);
+        // overlap: the contact value, no jump
+        assert_eq!(bridge_force(-1e-5, r, v, g, th), bridge_force(0.0, r, v, g, th));
+    }
+
+    proptest! {
+        /// f_sf = −dE/dH (central differences), ERRATA 2.
+        #[test]
+        fn surface_force_is_minus_the_energy_gradient(h in 1e-7..1e-3f64, r in 1e-4..1e-2f64, vrel in 1e-6..1e-2f64, th in 0.0..1.2f64) {
+            let v = vrel * r.powi(3);
+            let g = 0.072;
+            let e = 1e-6 * h;
+            let de = (surface_energy(h + e, r, v, g, th) - surface_energy(h - e, r, v, g, th)) / (2.0 * e);
+            let f = surface_force(h, r, v, g, th);
+            prop_assert!((f + de).abs() <= 1e-5 * f.abs().max(1e-300), "f {} vs -dE/dH {}", f, -de);
+        }
+
+        /// Attractive for wetting liquids and weakening with the gap.
+        #[test]
+        fn attractive_and_decreasing(h in 0.0..1e-3f64, dh in 1e-9..1e-4f64, r in 1e-4..1e-2f64, vrel in 1e-6..1e-2f64, th in 0.0..1.2f64) {
+            let v = vrel * r.powi(3);
+            let f1 = bridge_force(h, r, v, 0.072, th);
+            let f2 = bridge_force(h + dh, r, v, 0.072, th);
+            prop_assert!(f1 < 0.0);
+            prop_assert!(f2.abs() <= f1.abs() * (1.0 + 1e-12));
+            prop_assert!(f1.is_finite());
+        }
+    }
+}

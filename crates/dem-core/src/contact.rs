@@ -1,0 +1,254 @@
+//! Normal and tangential contact laws between two grains.
+
+use nalgebra::Vector3;
+use std::f64::consts::PI;
+
+/// `R* = r1 r2 / (r1 + r2)`, m (a wall: `r2 → ∞`, pass `f64::INFINITY`).
+pub fn effective_radius(r1: f64, r2: f64) -> f64 {
+    if r2.is_infinite() { r1 } else { r1 * r2 / (r1 + r2) }
+}
+
+/// `m* = m1 m2 / (m1 + m2)`, kg (a fixed wall: `m2 = ∞`).
+pub fn effective_mass(m1: f64, m2: f64) -> f64 {
+    if m2.is_infinite() { m1 } else { m1 * m2 / (m1 + m2) }
+}
+
+/// `E* = 1 / ((1 − ν1²)/E1 + (1 − ν2²)/E2)`, Pa.
+pub fn effective_modulus(e1: f64, nu1: f64, e2: f64, nu2: f64) -> f64 {
+    1.0 / ((1.0 - nu1 * nu1) / e1 + (1.0 - nu2 * nu2) / e2)
+}
+
+/// Hertz normal force `4/3 E* √R* δ^{3/2}` (N, repulsive, 0 without overlap `δ` (m)).
+pub fn hertz_normal_force(overlap: f64, effective_radius: f64, effective_modulus: f64) -> f64 {
+    if overlap <= 0.0 {
+        0.0
+    } else {
+        4.0 / 3.0 * effective_modulus * effective_radius.sqrt() * overlap.powf(1.5)
+    }
+}
+
+/// Hertz tangent stiffness `dF/dδ = 2 E* √(R* δ)`, N/m.
+pub fn hertz_stiffness(overlap: f64, effective_radius: f64, effective_modulus: f64) -> f64 {
+    2.0 * effective_modulus * (effective_radius * overlap.max(0.0)).sqrt()
+}
+
+/// The paper's linear normal stiffness (Hentz et al. 2004) `K_N = E · 2 r1 r2 / (r1 + r2)`
+/// (`E·r` for equal radii, as the authors' code), N/m.
+pub fn linear_stiffness(youngs_modulus: f64, r1: f64, r2: f64) -> f64 {
+    youngs_modulus * 2.0 * effective_radius(r1, r2)
+}
+
+/// Linear normal force `K_N δ` (N, 0 without overlap).
+pub fn linear_normal_force(overlap: f64, stiffness: f64) -> f64 {
+    if overlap <= 0.0 { 0.0 } else { stiffness * overlap }
+}
+
+/// Damping ratio of a linear spring–dashpot with restitution `e ∈ (0, 1]`:
+/// `ζ = −ln e / √(π² + ln² e)` (exact for the linear law).
+pub fn damping_ratio(restitution: f64) -> f64 {
+    let l = restitution.ln();
+    -l / (PI * PI + l * l).sqrt()
+}
+
+/// Linear dashpot coefficient `c_n = 2 ζ √(m* K_N)`, N s/m.
+pub fn linear_damping(restitution: f64, effective_mass: f64, stiffness: f64) -> f64 {
+    2.0 * damping_ratio(restitution) * (effective_mass * stiffness).sqrt()
+}
+
+/// Hertz dashpot coefficient (Tsuji et al. 1992 as in LIGGGHTS):
+/// `c_n = 2 √(5/6) ζ √(m* k_n(δ))` with `k_n(δ) = 2E*√(R*δ)`, N s/m.
+pub fn hertz_damping(restitution: f64, effective_mass: f64, stiffness_at_overlap: f64) -> f64 {
+    2.0 * (5.0f64 / 6.0).sqrt() * damping_ratio(restitution) * (effective_mass * stiffness_at_overlap).sqrt()
+}
+
+/// Tangential part of a relative velocity, `v − (v·n̂) n̂` (ERRATA 9), for a unit normal `n̂`.
+pub fn tangential_velocity(v_rel: &Vector3<f64>, normal: &Vector3<f64>) -> Vector3<f64> {
+    v_rel - normal * v_rel.dot(normal)
+}
+
+/// The Coulomb cap: `f_t` scaled down to `|F_n| tan φ` when it exceeds it (N).
+pub fn coulomb_cap(tangential: &Vector3<f64>, normal_force: f64, tan_friction: f64) -> Vector3<f64> {
+    let limit = normal_force.abs() * tan_friction;
+    let n = tangential.norm();
+    if n > limit && n > 0.0 {
+        tangential * (limit / n)
+    } else {
+        *tangential
+    }
+}
+
+/// Analytic elastic Hertz impact at relative speed `v` (m/s): `(δ_max, F_max, t_c)`,
+/// `δ_max = (15 m* v² / (16 E* √R*))^{2/5}`, `F_max = 4/3 E* √R* δ_max^{3/2}`,
+/// `t_c = 2.9432 δ_max / v` (Johnson 1985).
+pub fn hertz_impact(speed: f64, effective_mass: f64, effective_radius: f64, effective_modulus: f64) -> (f64, f64, f64) {
+    let d = (15.0 * effective_mass * speed * speed / (16.0 * effective_modulus * effective_radius.sqrt())).powf(0.4);
+    (
+        d,
+        hertz_normal_force(d, effective_radius, effective_modulus),
+        2.9432 * d / speed,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    /// Chung & Ooi 2011 tests 1–2 (tests/data/dem_hertz_chung_ooi_analytic.csv; F_max of the
+    /// limestone and magnesium cases matches Kratos' 7108 N and 7233 N).
+    #[test]
+    fn chung_ooi_analytic_values() {
+        // (E, ν, ρ, R, v, wall?) → (δ_max, F_max, t_c)
+        let cases = [
+            (
+                48e9,
+                0.2,
+                2800.0,
+                0.01,
+                20.0,
+                false,
+                2.741127e-04,
+                1.069689e+04,
+                4.033843e-05,
+            ),
+            (
+                20e9,
+                0.25,
+                2500.0,
+                0.01,
+                20.0,
+                false,
+                3.683040e-04,
+                7.108241e+03,
+                5.419962e-05,
+            ),
+            (
+                70e9,
+                0.3,
+                2699.0,
+                0.1,
+                0.2,
+                true,
+                4.971718e-05,
+                1.136986e+04,
+                7.316380e-04,
+            ),
+            (
+                40e9,
+                0.35,
+                1800.0,
+                0.1,
+                0.2,
+                true,
+                5.212329e-05,
+                7.232681e+03,
+                7.670463e-04,
+            ),
+        ];
+        for (e, nu, rho, r, v, wall, d0, f0, t0) in cases {
+            let m = rho * 4.0 / 3.0 * PI * r * r * r;
+            let (rs, ms, es) = if wall {
+                (r, m, 1.0 / ((1.0 - nu * nu) / e)) // rigid wall
+            } else {
+                (
+                    effective_radius(r, r),
+                    effective_mass(m, m),
+                    effective_modulus(e, nu, e, nu),
+                )
+            };
+            let (d, f, t) = hertz_impact(v, ms, rs, es);
+            for (a, b) in [(d, d0), (f, f0), (t, t0)] {
+                assert!((a / b - 1.0).abs() < 1e-5, "{a:e} vs {b:e}");
+            }
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn normal_forces_vanish_without_overlap_and_grow_with_it(a in -1e-3..1e-3f64, b in -1e-3..1e-3f64, r in 1e-4..1e-2f64, e in 1e5..1e11f64) {
+            let (lo, hi) = if a < b { (a, b) } else { (b, a) };
+            prop_assert!(hertz_normal_force(lo, r, e) <= hertz_normal_force(hi, r, e));
+            prop_assert!(linear_normal_force(lo, e * r) <= linear_normal_force(hi, e * r));
+            if hi <= 0.0 {
+                prop_assert_eq!(hertz_normal_force(hi, r, e), 0.0);
+                prop_assert_eq!(linear_normal_force(hi, e * r), 0.0);
+            }
+        }
+
+        /// 3/2-power scaling and the stiffness is the derivative.
+        #[test]
+        fn hertz_scaling_and_stiffness(d in 1e-7..1e-3f64, r in 1e-4..1e-2f64, e in 1e5..1e11f64) {
+            let f = hertz_normal_force(d, r, e);
+            prop_assert!((hertz_normal_force(4.0 * d, r, e) / f - 8.0).abs() < 1e-9);
+            let h = 1e-6 * d;
+            let k = (hertz_normal_force(d + h, r, e) - hertz_normal_force(d - h, r, e)) / (2.0 * h);
+            prop_assert!((k / hertz_stiffness(d, r, e) - 1.0).abs() < 1e-6);
+        }
+
+        /// Equal and opposite: the pair force on k1 along n̂ = x̂_k1k2 is minus that on k2.
+        #[test]
+        fn pair_forces_are_equal_and_opposite(x1 in proptest::array::uniform3(-1.0..1.0f64), x2 in proptest::array::uniform3(-1.0..1.0f64), r in 0.1..1.0f64) {
+            let (a, b) = (Vector3::from(x1), Vector3::from(x2));
+            let d = (a - b).norm();
+            prop_assume!(d > 1e-9);
+            let overlap = 2.0 * r - d;
+            let f_on_1 = (a - b) / d * hertz_normal_force(overlap, r / 2.0, 1e7);
+            let f_on_2 = (b - a) / d * hertz_normal_force(overlap, r / 2.0, 1e7);
+            prop_assert_eq!(f_on_1, -f_on_2);
+        }
+
+        #[test]
+        fn coulomb_cap_holds(t in proptest::array::uniform3(-10.0..10.0f64), fnorm in -10.0..10.0f64, phi in 0.0..1.4f64) {
+            let capped = coulomb_cap(&Vector3::from(t), fnorm, phi.tan());
+            prop_assert!(capped.norm() <= fnorm.abs() * phi.tan() * (1.0 + 1e-12) + 1e-12);
+            // direction kept
+            if capped.norm() > 0.0 { prop_assert!(capped.dot(&Vector3::from(t)) > 0.0); }
+        }
+
+        #[test]
+        fn tangential_velocity_is_orthogonal(v in proptest::array::uniform3(-10.0..10.0f64), n in proptest::array::uniform3(-1.0..1.0f64)) {
+            let n = Vector3::from(n);
+            prop_assume!(n.norm() > 1e-3);
+            let n = n.normalize();
+            let vt = tangential_velocity(&Vector3::from(v), &n);
+            prop_assert!(vt.dot(&n).abs() < 1e-12 * (1.0 + Vector3::from(v).norm()));
+        }
+
+        /// The damping ratio lies in [0, 1) (under-damped) for every restitution in (0, 1].
+        #[test]
+        fn damping_ratio_in_range(e in 0.01..1.0f64) {
+            let z = damping_ratio(e);
+            prop_assert!((0.0..1.0).contains(&z));
+        }
+    }
+
+    #[test]
+    fn damping_ratio_table() {
+        // e_n = 0.1, 0.2, 0.3 → ζ = 0.591155, 0.455950, 0.357857 (tests/data/dem_linear_spring_dashpot_relations.csv)
+        for (e, z) in [(0.1, 0.591155), (0.2, 0.455950), (0.3, 0.357857)] {
+            assert!((damping_ratio(e) - z).abs() < 1e-6);
+        }
+        assert_eq!(damping_ratio(1.0), 0.0);
+    }
+
+    /// Integrating a linear spring–dashpot impact with the damping from `e` gives back `e`.
+    #[test]
+    fn linear_restitution_is_recovered_by_integration() {
+        for e in [0.3, 0.6, 0.9] {
+            let (m, k) = (1e-3, 1e4);
+            let c = linear_damping(e, m, k);
+            let (mut x, mut v) = (0.0f64, -1.0f64); // x = gap (negative = overlap)
+            let dt = 1e-4 * (m / k).sqrt();
+            loop {
+                let overlap = -x;
+                let f = if overlap > 0.0 { k * overlap - c * v } else { 0.0 };
+                v += f / m * dt;
+                x += v * dt;
+                if x > 0.0 && v > 0.0 {
+                    break;
+                }
+            }
+            assert!((v - e).abs() < 2e-3, "e = {e}: measured {v}");
+        }
+    }
+}
