@@ -8,7 +8,8 @@ use std::time::Duration;
 pub struct RunStats {
     /// Steps taken.
     pub steps: u64,
-    /// Smallest step taken, s.
+    /// Smallest step taken, s, not counting steps shortened to land on a requested time
+    /// (`end_of_interval`, e.g. frame times).
     pub dt_min: f64,
     /// Largest step taken, s.
     pub dt_max: f64,
@@ -35,12 +36,15 @@ impl RunStats {
     }
 
     pub(crate) fn record_dt(&mut self, dt: f64, bound: &str) {
-        if self.steps == 0 {
-            self.dt_min = dt;
-            self.dt_max = dt;
-        } else {
-            self.dt_min = self.dt_min.min(dt);
-            self.dt_max = self.dt_max.max(dt);
+        if bound != "end_of_interval" {
+            let first = self.steps == self.active_bound_counts.get("end_of_interval").copied().unwrap_or(0);
+            if first {
+                self.dt_min = dt;
+                self.dt_max = dt;
+            } else {
+                self.dt_min = self.dt_min.min(dt);
+                self.dt_max = self.dt_max.max(dt);
+            }
         }
         self.steps += 1;
         self.dt_sum += dt;
@@ -58,5 +62,22 @@ impl RunStats {
     /// Total wall time of the physics loop, s (sum of the stages).
     pub fn physics_seconds(&self) -> f64 {
         self.stage_seconds.values().sum()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shortened_steps_are_counted_but_not_in_the_range() {
+        let mut s = RunStats::default();
+        s.record_dt(1e-7, "end_of_interval");
+        s.record_dt(2e-4, "sph.cfl");
+        s.record_dt(1e-4, "sph.force");
+        s.record_dt(3e-9, "end_of_interval");
+        assert_eq!((s.dt_min, s.dt_max, s.steps), (1e-4, 2e-4, 4));
+        assert_eq!(s.active_bound_counts["end_of_interval"], 2);
+        assert!((s.dt_sum - (1e-7 + 3e-4 + 3e-9)).abs() < 1e-18);
     }
 }
