@@ -112,3 +112,56 @@ impl Term for AkinciBoundary {
         });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn volumes(kernel: &CubicSpline, pts: &[Vec3]) -> Vec<Real> {
+        let mut grid = NeighborGrid::new(kernel.support_radius());
+        grid.rebuild(pts);
+        boundary_volumes(kernel, pts, &grid)
+    }
+
+    proptest! {
+        /// Eq. 4: positive, at most 1/W(0) (the particle alone), smaller where sampling is denser.
+        #[test]
+        fn volumes_are_positive_bounded_and_shrink_with_density(pts in proptest::collection::vec(proptest::array::uniform3(0.0..0.1f64), 1..80)) {
+            let k = CubicSpline::new(0.04);
+            let p: Vec<Vec3> = pts.iter().map(|x| Vec3::from(*x)).collect();
+            let v = volumes(&k, &p);
+            for vb in &v {
+                prop_assert!(*vb > 0.0 && *vb <= 1.0 / k.value_at_zero() * (1.0 + 1e-12));
+            }
+            // Doubling every particle (coincident copies) halves every volume.
+            let doubled: Vec<Vec3> = p.iter().chain(p.iter()).copied().collect();
+            let v2 = volumes(&k, &doubled);
+            for (a, b) in v.iter().zip(&v2) {
+                prop_assert!((b / a - 0.5).abs() < 1e-9);
+            }
+        }
+    }
+
+    /// A regular plane of spacing s: Σ V_b W over the plane is what a wall contributes, and it
+    /// is the same for two samplings (the point of Akinci's volumes): the wall density at a
+    /// point one support radius / 2 above the plane differs by < 2 % between s = Δx and s = Δx/2.
+    #[test]
+    fn wall_contribution_is_insensitive_to_sampling() {
+        let k = CubicSpline::new(0.04);
+        let contribution = |s: Real| {
+            let n = (0.4 / s) as i64;
+            let pts: Vec<Vec3> = (-n..=n)
+                .flat_map(|i| (-n..=n).map(move |j| Vec3::new(i as Real * s, j as Real * s, 0.0)))
+                .collect();
+            let v = volumes(&k, &pts);
+            let probe = Vec3::new(0.0031, 0.0017, 0.5 * k.support_radius());
+            pts.iter()
+                .zip(&v)
+                .map(|(x, vb)| vb * k.value((probe - x).norm()))
+                .sum::<Real>()
+        };
+        let (a, b) = (contribution(0.02), contribution(0.01));
+        assert!((a / b - 1.0).abs() < 0.02, "{a} vs {b}");
+    }
+}

@@ -47,3 +47,61 @@ pub fn update_fluid_fields(
             *p = water.pressure(sum);
         });
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::WaterParams;
+    use loam_base::Vec3;
+    use proptest::prelude::*;
+
+    fn fields(water: &Water, positions: Vec<Vec3>) -> FluidFields {
+        let set = ParticleSet::at_rest(positions, water.particle_mass());
+        let mut grid = NeighborGrid::new(water.kernel.support_radius());
+        grid.rebuild(&set.position);
+        let mut f = FluidFields::default();
+        update_fluid_fields(water, &set, &grid, None, &mut f);
+        f
+    }
+
+    proptest! {
+        /// The density includes the self term, does not depend on the particle order, and the
+        /// pressure is the equation of state of the density.
+        #[test]
+        fn self_term_order_and_eos(pts in proptest::collection::vec(proptest::array::uniform3(0.0..0.1f64), 1..60)) {
+            let water = WaterParams::new(0.01, 20.0).validate().unwrap();
+            let positions: Vec<Vec3> = pts.iter().map(|p| Vec3::from(*p)).collect();
+            let a = fields(&water, positions.clone());
+            let mut reversed = positions.clone();
+            reversed.reverse();
+            let b = fields(&water, reversed);
+            let self_term = water.particle_mass() * water.kernel.value_at_zero();
+            for i in 0..positions.len() {
+                prop_assert!(a.density[i] >= self_term * (1.0 - 1e-12));
+                let j = positions.len() - 1 - i;
+                prop_assert!((a.density[i] - b.density[j]).abs() <= 1e-12 * a.density[i]);
+                prop_assert_eq!(a.pressure[i], water.pressure(a.density[i]));
+            }
+        }
+    }
+
+    /// Inside a lattice block the summed density is the rest density to the lattice's
+    /// partition of unity (Σ V W = 0.99997 at support 2Δx, see the kernel validation case).
+    #[test]
+    fn lattice_interior_is_at_rest_density() {
+        let water = WaterParams::new(0.01, 20.0).validate().unwrap();
+        let s = water.spacing();
+        let mut pts = Vec::new();
+        for i in 0..9 {
+            for j in 0..9 {
+                for k in 0..9 {
+                    pts.push(Vec3::new(i as f64, j as f64, k as f64) * s);
+                }
+            }
+        }
+        let centre = 4 + 9 * (4 + 9 * 4);
+        let f = fields(&water, pts);
+        assert!((f.density[centre] / 1000.0 - 1.0).abs() < 1e-4, "{}", f.density[centre]);
+        assert!(f.pressure[centre].abs() < 1e-3 * water.stiffness);
+    }
+}

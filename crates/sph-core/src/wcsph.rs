@@ -148,3 +148,36 @@ impl Term for Wcsph {
         });
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::WaterParams;
+    use loam_base::term::FluidFields;
+    use loam_base::{NeighborGrid, ParticleSet, State};
+    use proptest::prelude::*;
+
+    proptest! {
+        /// Two particles: the pair force (pressure + viscosity) is equal and opposite to the bit.
+        #[test]
+        fn pair_force_is_antisymmetric(d in proptest::array::uniform3(-0.03..0.03f64), v in proptest::array::uniform3(-2.0..2.0f64), rho in proptest::array::uniform3(990.0..1100.0f64)) {
+            let water = WaterParams::new(0.01, 20.0).validate().unwrap();
+            let term = WcsphParams { viscosity: 0.1, ..WcsphParams::default() }.validate(&water).unwrap();
+            let mut set = ParticleSet::at_rest(vec![Vec3::zeros(), Vec3::from(d)], water.particle_mass());
+            set.velocity[1] = Vec3::from(v);
+            let state = State { water: set, ..State::default() };
+            let mut grid = NeighborGrid::new(water.kernel.support_radius());
+            grid.rebuild(&state.water.position);
+            let fields = FluidFields { density: vec![rho[0], rho[1]], pressure: vec![water.pressure(rho[0]), water.pressure(rho[2])] };
+            let ctx = StepContext::new(&state, Vec3::zeros()).with_water_grid(&grid).with_fluid_fields(&fields);
+            let mut f = Forces::default();
+            f.reset(&state);
+            term.accumulate(&ctx, &mut f).unwrap();
+            prop_assert_eq!(f.water[0], -f.water[1]);
+            // compressed pairs repel
+            if fields.pressure[0] > 0.0 && Vec3::from(d).norm() > 1e-9 && Vec3::from(v).norm() == 0.0 {
+                prop_assert!(f.water[1].dot(&Vec3::from(d)) >= 0.0);
+            }
+        }
+    }
+}
