@@ -410,10 +410,7 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
     let water = match (&scene.water, needs_water) {
         (Some(w), _) => Some(WaterParams {
             particle_radius: radius,
-            rest_density: w.rest_density,
-            speed_of_sound: w.speed_of_sound,
-            tait_exponent: w.tait_exponent,
-            negative_pressure_scale: w.negative_pressure_scale,
+            material: w.clone(),
         }),
         (None, true) => {
             return Err(ctx.err(

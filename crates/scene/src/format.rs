@@ -19,9 +19,10 @@ pub struct SceneFile {
     /// Solver settings (time-step limits, gravity, …).
     #[serde(default)]
     pub solver: SolverSettings,
-    /// The water material (required when a body is water).
+    /// The water material (required when a body is water); the particle radius comes from
+    /// `[simulation]`.
     #[serde(default)]
-    pub water: Option<WaterMaterial>,
+    pub water: Option<sph_core::WaterMaterial>,
     /// Active terms, applied in this order.
     #[serde(default)]
     pub terms: Vec<TermConfig>,
@@ -61,30 +62,6 @@ pub struct Domain {
     pub min: [Real; 3],
     /// Upper corner, m.
     pub max: [Real; 3],
-}
-
-/// `[water]`: the water material (the particle radius comes from `[simulation]`).
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct WaterMaterial {
-    /// Rest density, kg/m³.
-    #[serde(default = "default_rest_density")]
-    pub rest_density: Real,
-    /// Speed of sound, m/s (≥ 10× the largest flow speed).
-    pub speed_of_sound: Real,
-    /// Tait exponent.
-    #[serde(default = "default_exponent")]
-    pub tait_exponent: i32,
-    /// Factor on negative pressure in [0, 1].
-    #[serde(default)]
-    pub negative_pressure_scale: Real,
-}
-
-fn default_rest_density() -> Real {
-    1000.0
-}
-fn default_exponent() -> i32 {
-    7
 }
 
 /// What a body is made of.

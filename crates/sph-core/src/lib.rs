@@ -5,7 +5,7 @@
 //! * pure formulas: [`kernel`] (cubic spline, support radius 4 × particle radius),
 //!   [`eos`] (Tait equation), [`viscosity`] (Monaghan artificial viscosity),
 //!   [`time_step`] (paper eq. 19, CFL, viscous bound);
-//! * validated parameters: [`WaterParams`] → [`Water`], [`WcsphParams`], [`AkinciBoundaryParams`];
+//! * validated parameters: [`WaterMaterial`] and [`WaterParams`] → [`Water`], [`WcsphParams`], [`AkinciBoundaryParams`];
 //! * the loops: [`density`] (the density/pressure pre-pass), the term [`Wcsph`] (`"sph.wcsph"`,
 //!   pressure and viscosity between water particles) and the term [`AkinciBoundary`]
 //!   (`"sph.akinci_boundary"`, pressure and friction from boundary particles).
@@ -23,5 +23,5 @@ pub mod wcsph;
 
 pub use akinci::{AkinciBoundary, AkinciBoundaryParams};
 pub use kernel::CubicSpline;
-pub use params::{Water, WaterParams};
+pub use params::{Water, WaterMaterial, WaterParams};
 pub use wcsph::{Wcsph, WcsphParams};

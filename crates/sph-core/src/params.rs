@@ -3,12 +3,10 @@
 use crate::{eos, kernel::CubicSpline};
 use loam_base::{ParamError, Real};
 
-/// User parameters of the water (scene files: `[water]`).
+/// The water material, independent of the resolution (scene files: `[water]`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct WaterParams {
-    /// Particle radius `r`, m. Particles are spaced `2r`; the kernel support is `4r`.
-    pub particle_radius: Real,
+pub struct WaterMaterial {
     /// Rest density `ρ0`, kg/m³ (paper: 1000).
     #[serde(default = "default_rest_density")]
     pub rest_density: Real,
@@ -23,6 +21,28 @@ pub struct WaterParams {
     pub negative_pressure_scale: Real,
 }
 
+impl WaterMaterial {
+    /// Water of the paper (ρ0 = 1000 kg/m³, γ = 7) with the given speed of sound.
+    pub fn new(speed_of_sound: Real) -> Self {
+        WaterMaterial {
+            rest_density: default_rest_density(),
+            speed_of_sound,
+            tait_exponent: default_exponent(),
+            negative_pressure_scale: 0.0,
+        }
+    }
+}
+
+/// The water material at a resolution: what the solver is configured with.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WaterParams {
+    /// Particle radius `r`, m. Particles are spaced `2r`; the kernel support is `4r`.
+    pub particle_radius: Real,
+    /// The material.
+    pub material: WaterMaterial,
+}
+
 fn default_rest_density() -> Real {
     1000.0
 }
@@ -35,28 +55,26 @@ impl WaterParams {
     pub fn new(particle_radius: Real, speed_of_sound: Real) -> Self {
         WaterParams {
             particle_radius,
-            rest_density: default_rest_density(),
-            speed_of_sound,
-            tait_exponent: default_exponent(),
-            negative_pressure_scale: 0.0,
+            material: WaterMaterial::new(speed_of_sound),
         }
     }
 
     /// Checks the parameters and derives the constants.
     pub fn validate(&self) -> Result<Water, ParamError> {
         let particle_radius = ParamError::positive("particle_radius", self.particle_radius)?;
-        let rest_density = ParamError::positive("rest_density", self.rest_density)?;
-        let speed_of_sound = ParamError::positive("speed_of_sound", self.speed_of_sound)?;
-        if !(1..=15).contains(&self.tait_exponent) {
+        let m = &self.material;
+        let rest_density = ParamError::positive("rest_density", m.rest_density)?;
+        let speed_of_sound = ParamError::positive("speed_of_sound", m.speed_of_sound)?;
+        if !(1..=15).contains(&m.tait_exponent) {
             return Err(ParamError::OutOfRange {
                 name: "tait_exponent",
-                value: self.tait_exponent as f64,
+                value: m.tait_exponent as f64,
                 expected: "an integer in 1..=15 (usually 7)",
             });
         }
         let negative_pressure_scale = ParamError::in_range(
             "negative_pressure_scale",
-            self.negative_pressure_scale,
+            m.negative_pressure_scale,
             0.0,
             1.0,
             "in [0, 1]",
@@ -65,9 +83,9 @@ impl WaterParams {
             particle_radius,
             rest_density,
             speed_of_sound,
-            exponent: self.tait_exponent,
+            exponent: m.tait_exponent,
             negative_pressure_scale,
-            stiffness: eos::tait_stiffness(rest_density, speed_of_sound, self.tait_exponent),
+            stiffness: eos::tait_stiffness(rest_density, speed_of_sound, m.tait_exponent),
             kernel: CubicSpline::for_particle_radius(particle_radius),
         })
     }
@@ -127,17 +145,17 @@ mod tests {
         p.particle_radius = -1.0;
         assert!(p.validate().unwrap_err().to_string().contains("particle_radius"));
         p.particle_radius = 0.01;
-        p.speed_of_sound = f64::NAN;
+        p.material.speed_of_sound = f64::NAN;
         assert!(p.validate().unwrap_err().to_string().contains("speed_of_sound"));
-        p.speed_of_sound = 20.0;
-        p.tait_exponent = 0;
+        p.material.speed_of_sound = 20.0;
+        p.material.tait_exponent = 0;
         assert!(p.validate().unwrap_err().to_string().contains("tait_exponent"));
     }
 
     #[test]
     fn misspelt_keys_are_rejected() {
         let r: Result<WaterParams, _> =
-            serde_json::from_str(r#"{"particle_radius":0.01,"speed_of_sound":20,"rest_densty":1000}"#);
+            serde_json::from_str(r#"{"particle_radius":0.01,"material":{"speed_of_sound":20,"rest_densty":1000}}"#);
         assert!(r.unwrap_err().to_string().contains("rest_densty"));
     }
 }
