@@ -21,7 +21,7 @@ pub fn water_config(r: f64, c: f64) -> SolverConfig {
 pub fn water_state(positions: Vec<Vec3>, r: f64) -> State {
     let mass = 1000.0 * (2.0 * r).powi(3);
     State {
-        water: ParticleSet::at_rest(positions, mass),
+        water: ParticleSet::at_rest(positions, mass, r),
         ..State::default()
     }
 }

@@ -148,7 +148,7 @@ fn forced_step_above_the_bound_is_reported_and_the_state_kept() {
 fn soil_only_state_without_terms_falls_freely() {
     // No term: nothing is prepared, grains fall under gravity.
     let mut state = State {
-        soil: ParticleSet::at_rest(vec![Vec3::zeros(); 3], 1e-3),
+        soil: ParticleSet::at_rest(vec![Vec3::zeros(); 3], 1e-3, 0.005),
         ..State::default()
     };
     let config = solver::SolverConfig::default();

@@ -35,7 +35,8 @@ impl std::fmt::Display for Group {
     }
 }
 
-/// Moving particles (water or soil): position (m), velocity (m/s), mass (kg) and a stable id.
+/// Moving particles (water or soil): position (m), velocity (m/s), mass (kg), radius (m) and a
+/// stable id.
 ///
 /// The arrays are reordered for memory locality from time to time; `id` follows the particle
 /// so that messages and output frames can name it.
@@ -47,6 +48,8 @@ pub struct ParticleSet {
     pub velocity: Vec<Vec3>,
     /// Masses, kg.
     pub mass: Vec<Real>,
+    /// Radii, m (water: the particle radius; soil: the grain radius).
+    pub radius: Vec<Real>,
     /// Stable particle ids (unique within the group).
     pub id: Vec<u32>,
 }
@@ -62,12 +65,13 @@ impl ParticleSet {
         self.position.is_empty()
     }
 
-    /// Builds a group of equal-mass particles at rest, with ids 0..n.
-    pub fn at_rest(positions: Vec<Vec3>, mass: Real) -> Self {
+    /// Builds a group of equal particles (mass kg, radius m) at rest, with ids 0..n.
+    pub fn at_rest(positions: Vec<Vec3>, mass: Real, radius: Real) -> Self {
         let n = positions.len();
         ParticleSet {
             velocity: vec![Vec3::zeros(); n],
             mass: vec![mass; n],
+            radius: vec![radius; n],
             id: (0..n as u32).collect(),
             position: positions,
         }
@@ -82,13 +86,14 @@ impl ParticleSet {
         apply(&mut self.position, permutation);
         apply(&mut self.velocity, permutation);
         apply(&mut self.mass, permutation);
+        apply(&mut self.radius, permutation);
         apply(&mut self.id, permutation);
     }
 
     /// Checks that all arrays have the same length.
     pub fn is_consistent(&self) -> bool {
         let n = self.position.len();
-        self.velocity.len() == n && self.mass.len() == n && self.id.len() == n
+        self.velocity.len() == n && self.mass.len() == n && self.radius.len() == n && self.id.len() == n
     }
 }
 

@@ -5,7 +5,7 @@ use anyhow::{Context, Result, bail};
 use loam_base::{ParticleSet, Vec3};
 use std::path::Path;
 
-const MAGIC: &[u8; 8] = b"LOAMCKP1";
+const MAGIC: &[u8; 8] = b"LOAMCKP2";
 
 /// What a checkpoint holds.
 #[derive(Debug, Clone, PartialEq)]
@@ -33,7 +33,7 @@ fn put_set(out: &mut Vec<u8>, s: &ParticleSet) {
             out.extend_from_slice(&c.to_bits().to_le_bytes());
         }
     }
-    for m in &s.mass {
+    for m in s.mass.iter().chain(&s.radius) {
         out.extend_from_slice(&m.to_bits().to_le_bytes());
     }
     for id in &s.id {
@@ -77,11 +77,13 @@ impl Reader<'_> {
         let position = vec(n)?;
         let velocity = vec(n)?;
         let mass = (0..n).map(|_| self.f64()).collect::<Result<_>>()?;
+        let radius = (0..n).map(|_| self.f64()).collect::<Result<_>>()?;
         let id = (0..n).map(|_| self.u32()).collect::<Result<_>>()?;
         Ok(ParticleSet {
             position,
             velocity,
             mass,
+            radius,
             id,
         })
     }
@@ -143,6 +145,7 @@ mod tests {
                 Vec3::new(f64::MIN_POSITIVE, 0.0, 1e300),
             ],
             0.7,
+            0.01,
         );
         water.velocity[1] = Vec3::new(-0.0, 1e-310, 3.0);
         let c = Checkpoint {

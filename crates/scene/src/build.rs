@@ -549,7 +549,7 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
         .collect::<Result<Vec<_>, _>>()?;
 
     let mass = water_material.map_or(0.0, |w| w.particle_mass());
-    let mut water_set = ParticleSet::at_rest(water_positions, mass);
+    let mut water_set = ParticleSet::at_rest(water_positions, mass, radius);
     water_set.velocity = water_velocities;
     let state = State {
         water: water_set,

@@ -67,6 +67,7 @@ impl SceneRunner {
                     w.position.push(e.center + off + e.direction * travelled);
                     w.velocity.push(v);
                     w.mass.push(self.mass);
+                    w.radius.push(0.5 * self.spacing);
                     w.id.push(self.next_id);
                     self.next_id += 1;
                 }

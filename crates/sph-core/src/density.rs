@@ -56,7 +56,7 @@ mod tests {
     use proptest::prelude::*;
 
     fn fields(water: &Water, positions: Vec<Vec3>) -> FluidFields {
-        let set = ParticleSet::at_rest(positions, water.particle_mass());
+        let set = ParticleSet::at_rest(positions, water.particle_mass(), water.particle_radius);
         let mut grid = NeighborGrid::new(water.kernel.support_radius());
         grid.rebuild(&set.position);
         let mut f = FluidFields::default();

@@ -163,7 +163,7 @@ mod tests {
         fn pair_force_is_antisymmetric(d in proptest::array::uniform3(-0.03..0.03f64), v in proptest::array::uniform3(-2.0..2.0f64), rho in proptest::array::uniform3(990.0..1100.0f64)) {
             let water = WaterParams::new(0.01, 20.0).validate().unwrap();
             let term = WcsphParams { viscosity: 0.1, ..WcsphParams::default() }.validate(&water).unwrap();
-            let mut set = ParticleSet::at_rest(vec![Vec3::zeros(), Vec3::from(d)], water.particle_mass());
+            let mut set = ParticleSet::at_rest(vec![Vec3::zeros(), Vec3::from(d)], water.particle_mass(), water.particle_radius);
             set.velocity[1] = Vec3::from(v);
             let state = State { water: set, ..State::default() };
             let mut grid = NeighborGrid::new(water.kernel.support_radius());

@@ -38,7 +38,7 @@ impl WaterInTank {
         let positions = geometry::fill_box(self.water_lo, self.water_hi, self.spacing);
         let walls = geometry::box_walls(Vec3::zeros(), self.tank, self.walls);
         let state = State {
-            water: ParticleSet::at_rest(positions, mass),
+            water: ParticleSet::at_rest(positions, mass, 0.5 * self.spacing),
             boundary: BoundarySet::new(walls),
             ..State::default()
         };
