@@ -9,6 +9,7 @@ use sph_core::{AkinciBoundaryParams, WaterParams, WcsphParams};
 pub fn water_config(r: f64, c: f64) -> SolverConfig {
     SolverConfig {
         water: Some(WaterParams::new(r, c)),
+        soil: None,
         terms: vec![
             TermConfig::Wcsph(WcsphParams::default()),
             TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 }),

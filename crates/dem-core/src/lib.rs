@@ -8,9 +8,14 @@
 //!   the Coulomb cap `|F_t| ≤ |F_n| tan φ`; the analytic Hertz impact (δ_max, F_max, t_c);
 //! * [`time_step`]: the Rayleigh step (paper eq. 18 with the shear modulus, ERRATA 12).
 //!
-//! **Not implemented yet** (the soil issue): the contact term over grain pairs (with the
-//! tangential spring history), grain–boundary contact and the solver bound; this crate has no
-//! `Term` yet.
+//! * [`params`]: the soil material (`[soil]` in scenes) and the term's parameters;
+//! * [`term`]: the contact term `"dem.contact"` over grain pairs and grain–boundary pairs, with
+//!   the tangential spring history and the Rayleigh / contact-time bounds.
 
 pub mod contact;
+pub mod params;
+pub mod term;
 pub mod time_step;
+
+pub use params::{ContactLaw, ContactParams, Soil, SoilMaterial};
+pub use term::DemContact;

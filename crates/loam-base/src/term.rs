@@ -22,6 +22,8 @@ pub struct Needs {
     /// SPH density and pressure of every water particle (the WCSPH pre-pass). Implies
     /// `water_neighbors` and, when there are boundary particles, `boundary_neighbors`.
     pub fluid_density: bool,
+    /// The soil–soil neighbour grid, rebuilt every step (cell size from [`Term::soil_range`]).
+    pub soil_neighbors: bool,
 }
 
 impl Needs {
@@ -30,6 +32,7 @@ impl Needs {
         water_neighbors: false,
         boundary_neighbors: false,
         fluid_density: false,
+        soil_neighbors: false,
     };
 
     /// What either `self` or `other` needs.
@@ -38,6 +41,7 @@ impl Needs {
             water_neighbors: self.water_neighbors || other.water_neighbors,
             boundary_neighbors: self.boundary_neighbors || other.boundary_neighbors,
             fluid_density: self.fluid_density || other.fluid_density,
+            soil_neighbors: self.soil_neighbors || other.soil_neighbors,
         }
     }
 
@@ -79,6 +83,7 @@ pub struct StepContext<'a> {
     pub gravity: Vec3,
     water_grid: Option<&'a NeighborGrid>,
     boundary_grid: Option<&'a NeighborGrid>,
+    soil_grid: Option<&'a NeighborGrid>,
     fluid: Option<&'a FluidFields>,
 }
 
@@ -90,6 +95,7 @@ impl<'a> StepContext<'a> {
             gravity,
             water_grid: None,
             boundary_grid: None,
+            soil_grid: None,
             fluid: None,
         }
     }
@@ -104,6 +110,17 @@ impl<'a> StepContext<'a> {
     pub fn with_boundary_grid(mut self, grid: &'a NeighborGrid) -> Self {
         self.boundary_grid = Some(grid);
         self
+    }
+
+    /// Adds the soil neighbour grid.
+    pub fn with_soil_grid(mut self, grid: &'a NeighborGrid) -> Self {
+        self.soil_grid = Some(grid);
+        self
+    }
+
+    /// The soil neighbour grid, or an error if no active term declared it.
+    pub fn soil_grid(&self) -> Result<&'a NeighborGrid, TermError> {
+        self.soil_grid.ok_or(TermError::MissingInput("soil neighbour grid"))
     }
 
     /// Adds the SPH density and pressure fields.
@@ -156,4 +173,14 @@ pub trait Term: Send + Sync {
     /// The particles of `group` were reordered: `new[i] = old[permutation[i]]`. Terms that keep
     /// per-particle history override this.
     fn on_reorder(&mut self, _group: Group, _permutation: &[u32]) {}
+
+    /// Largest centre distance (m) at which this term couples two soil grains, or a soil grain
+    /// and a boundary particle; the solver sizes the soil and boundary grids from it.
+    fn soil_range(&self, _state: &State) -> Real {
+        0.0
+    }
+
+    /// Called once the step `dt` (s) is chosen, before integration, with the state the forces
+    /// were computed from: terms with history (tangential springs) advance it here.
+    fn prepare_integration(&mut self, _ctx: &StepContext<'_>, _dt: Real) {}
 }

@@ -333,7 +333,7 @@ fn write_all(
     preview: Option<(&preview::Camera, &Vec<Vec3>, Real)>,
     radius: Real,
 ) -> Result<FrameEntry> {
-    let data = FrameData::water(&runner.state, runner.solver.fluid_fields());
+    let data = FrameData::new(&runner.state, runner.solver.fluid_fields());
     let mut files = output::write_frame(out, k, &data, &opts.formats)?;
     if opts.surface {
         let mesh = surface::reconstruct(&runner.state.water.position, radius)?;
@@ -342,7 +342,13 @@ fn write_all(
         files.push(name);
     }
     if let Some((cam, boundary, radius)) = preview {
-        let rgb = preview::render(cam, &runner.state.water.position, boundary, radius);
+        let rgb = preview::render(
+            cam,
+            &runner.state.water.position,
+            &runner.state.soil.position,
+            boundary,
+            radius,
+        );
         let name = format!("preview_{k:05}.png");
         output::write_atomic(&out.join(&name), &preview::png_bytes(cam.size, &rgb))?;
         files.push(name);

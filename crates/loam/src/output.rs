@@ -31,11 +31,13 @@ impl Format {
 
 /// Material ids written per particle.
 pub const MATERIAL_WATER: u8 = 0;
+/// Material id of soil grains.
+pub const MATERIAL_SOIL: u8 = 1;
 /// Material id of boundary particles.
 pub const MATERIAL_BOUNDARY: u8 = 2;
 
-/// The per-particle columns of a frame.
-pub struct FrameData<'a> {
+/// The per-particle columns of a frame (water first, then soil).
+pub struct FrameData {
     /// Positions, m.
     pub position: Vec<[f32; 3]>,
     /// Velocities, m/s.
@@ -46,19 +48,19 @@ pub struct FrameData<'a> {
     pub pressure: Vec<f32>,
     /// Material ids.
     pub material: Vec<u8>,
-    /// Particle ids.
-    pub id: &'a [u32],
+    /// Particle ids (unique within a material).
+    pub id: Vec<u32>,
 }
 
-impl<'a> FrameData<'a> {
-    /// The water particles of `state`.
-    pub fn water(state: &'a State, fields: &FluidFields) -> Self {
-        let w = &state.water;
+impl FrameData {
+    /// The water particles of `state`, then its soil grains (density and pressure 0).
+    pub fn new(state: &State, fields: &FluidFields) -> Self {
         let f32v = |v: &loam_base::Vec3| [v.x as f32, v.y as f32, v.z as f32];
+        let (w, s) = (&state.water, &state.soil);
         let n = w.len();
-        FrameData {
-            position: w.position.iter().map(f32v).collect(),
-            velocity: w.velocity.iter().map(f32v).collect(),
+        let mut d = FrameData {
+            position: w.position.iter().chain(&s.position).map(f32v).collect(),
+            velocity: w.velocity.iter().chain(&s.velocity).map(f32v).collect(),
             density: (0..n)
                 .map(|i| fields.density.get(i).copied().unwrap_or(0.0) as f32)
                 .collect(),
@@ -66,8 +68,12 @@ impl<'a> FrameData<'a> {
                 .map(|i| fields.pressure.get(i).copied().unwrap_or(0.0) as f32)
                 .collect(),
             material: vec![MATERIAL_WATER; n],
-            id: &w.id,
-        }
+            id: w.id.iter().chain(&s.id).copied().collect(),
+        };
+        d.density.resize(n + s.len(), 0.0);
+        d.pressure.resize(n + s.len(), 0.0);
+        d.material.resize(n + s.len(), MATERIAL_SOIL);
+        d
     }
 
     fn len(&self) -> usize {
@@ -90,7 +96,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
 }
 
 /// Writes frame `k` in every format; returns the file names.
-pub fn write_frame(dir: &Path, k: usize, data: &FrameData<'_>, formats: &[Format]) -> Result<Vec<String>> {
+pub fn write_frame(dir: &Path, k: usize, data: &FrameData, formats: &[Format]) -> Result<Vec<String>> {
     let mut names = Vec::new();
     for &f in formats {
         let name = format!("frame_{k:05}.{}", f.extension());
@@ -106,7 +112,7 @@ pub fn write_frame(dir: &Path, k: usize, data: &FrameData<'_>, formats: &[Format
 }
 
 /// VTK XML unstructured grid with one vertex cell per particle, appended raw binary data.
-pub fn vtu(d: &FrameData<'_>) -> Vec<u8> {
+pub fn vtu(d: &FrameData) -> Vec<u8> {
     let n = d.len();
     let mut blocks: Vec<(String, Vec<u8>)> = Vec::new();
     let bytes_f32 = |v: &mut Vec<u8>, x: f32| v.extend_from_slice(&x.to_le_bytes());
@@ -180,7 +186,7 @@ pub fn vtu(d: &FrameData<'_>) -> Vec<u8> {
 }
 
 /// Binary little-endian PLY: x y z vx vy vz density pressure (float), id (int), material (uchar).
-pub fn ply(d: &FrameData<'_>) -> Vec<u8> {
+pub fn ply(d: &FrameData) -> Vec<u8> {
     let n = d.len();
     let header = format!(
         "ply\nformat binary_little_endian 1.0\ncomment loam frame\nelement vertex {n}\n\
@@ -204,7 +210,7 @@ pub fn ply(d: &FrameData<'_>) -> Vec<u8> {
 }
 
 /// CSV with a header line.
-pub fn csv(d: &FrameData<'_>) -> Vec<u8> {
+pub fn csv(d: &FrameData) -> Vec<u8> {
     use std::fmt::Write as _;
     let mut s = String::with_capacity(d.len() * 96);
     s.push_str("id,x,y,z,vx,vy,vz,density,pressure,material\n");

@@ -8,6 +8,7 @@ use loam_base::Vec3;
 /// RGB colours.
 const WATER: [f32; 3] = [0.15, 0.45, 0.95];
 const BOUNDARY: [f32; 3] = [0.86, 0.86, 0.86];
+const SOIL: [f32; 3] = [0.62, 0.45, 0.25];
 const BACKGROUND: [u8; 3] = [250, 250, 250];
 
 /// An orthographic camera over a domain box.
@@ -40,8 +41,9 @@ impl Camera {
     }
 }
 
-/// Renders particles (water, then boundary) of radius `radius` (m) into an RGB buffer.
-pub fn render(camera: &Camera, water: &[Vec3], boundary: &[Vec3], radius: f64) -> Vec<u8> {
+/// Renders particles of radius `radius` (m) into an RGB buffer: walls first, then soil and
+/// water together with one depth test.
+pub fn render(camera: &Camera, water: &[Vec3], soil: &[Vec3], boundary: &[Vec3], radius: f64) -> Vec<u8> {
     let (w, h) = camera.size;
     let mut rgb = vec![0u8; (w * h * 3) as usize];
     for px in rgb.chunks_mut(3) {
@@ -50,9 +52,14 @@ pub fn render(camera: &Camera, water: &[Vec3], boundary: &[Vec3], radius: f64) -
     let mut depth = vec![f64::INFINITY; (w * h) as usize];
     let r_px = (radius * camera.scale).max(0.7);
     let depth_span = (camera.hi.y - camera.lo.y).max(1e-12);
-    for (points, colour) in [(boundary, BOUNDARY), (water, WATER)] {
-        // Each material has its own depth test; the water pass draws over the walls.
-        depth.fill(f64::INFINITY);
+    for (k, (points, colour)) in [(boundary, BOUNDARY), (soil, SOIL), (water, WATER)]
+        .into_iter()
+        .enumerate()
+    {
+        // The walls have their own depth test; soil and water, drawn over them, share one.
+        if k < 2 {
+            depth.fill(f64::INFINITY);
+        }
         for x in points {
             let (cx, cy) = camera.project(x);
             let shade = (1.0 - 0.5 * ((x.y - camera.lo.y) / depth_span).clamp(0.0, 1.0)) as f32;
@@ -120,7 +127,7 @@ mod tests {
             }
         }
         let cam = Camera::front(Vec3::zeros(), Vec3::repeat(1.0), 400);
-        let rgb = render(&cam, &pts, &[], 0.5 * spacing);
+        let rgb = render(&cam, &pts, &[], &[], 0.5 * spacing);
         let covered: Vec<(f64, f64)> = rgb
             .chunks(3)
             .enumerate()

@@ -424,8 +424,20 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
         .as_ref()
         .map(|w| w.validate().map_err(|e| ctx.err("water", e.to_string())))
         .transpose()?;
+    let needs_soil = scene.bodies.iter().any(|b| b.material == Material::Soil);
+    if needs_soil && scene.soil.is_none() {
+        return Err(ctx.err(
+            "soil",
+            "the scene has soil bodies but no [soil] table; add one (all keys have defaults: `[soil]`)",
+        ));
+    }
+    let soil_material = scene
+        .soil
+        .as_ref()
+        .map(|s| s.validate().map_err(|e| ctx.err("soil", e.to_string())))
+        .transpose()?;
     for (i, t) in scene.terms.iter().enumerate() {
-        t.build(water_material.as_ref())
+        t.build(water_material.as_ref(), soil_material.as_ref())
             .map_err(|e| ctx.err(format!("terms[{i}] (\"{}\")", t.id()), e.to_string()))?;
     }
 
@@ -452,7 +464,7 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
         }
         let ext = hi - lo + Vec3::repeat(2.0 * spacing);
         upper_bound += match b.material {
-            Material::Water => ext.x * ext.y * ext.z / spacing.powi(3),
+            Material::Water | Material::Soil => ext.x * ext.y * ext.z / spacing.powi(3),
             Material::Boundary => 2.0 * (ext.x * ext.y + ext.y * ext.z + ext.x * ext.z) / spacing.powi(2) * 2.0,
         };
         if !b.velocity.iter().all(|v| v.is_finite()) {
@@ -474,13 +486,15 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
         ));
     }
 
+    let mut soil_positions = Vec::new();
+    let mut soil_velocities = Vec::new();
     let mut water_positions = Vec::new();
     let mut water_velocities = Vec::new();
     let mut boundary = Vec::new();
     let mut counts = Vec::new();
     for (i, (b, shape)) in scene.bodies.iter().zip(&shapes).enumerate() {
         let pts = match b.material {
-            Material::Water => fill(shape, spacing),
+            Material::Water | Material::Soil => fill(shape, spacing),
             Material::Boundary => sample_surface(shape, spacing, b.water_side),
         };
         if pts.is_empty() {
@@ -498,6 +512,10 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
             Material::Water => {
                 water_velocities.extend(std::iter::repeat_n(v3(b.velocity), pts.len()));
                 water_positions.extend(pts);
+            }
+            Material::Soil => {
+                soil_velocities.extend(std::iter::repeat_n(v3(b.velocity), pts.len()));
+                soil_positions.extend(pts);
             }
             Material::Boundary => boundary.extend(pts),
         }
@@ -564,6 +582,7 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
         name,
         config: SolverConfig {
             water,
+            soil: scene.soil.clone(),
             terms: scene.terms.clone(),
             settings: scene.solver.clone(),
         },

@@ -23,6 +23,9 @@ pub struct SceneFile {
     /// `[simulation]`.
     #[serde(default)]
     pub water: Option<sph_core::WaterMaterial>,
+    /// The soil material (required when a body is soil); the grain radius is the particle radius.
+    #[serde(default)]
+    pub soil: Option<dem_core::SoilMaterial>,
     /// Active terms, applied in this order.
     #[serde(default)]
     pub terms: Vec<TermConfig>,
@@ -70,6 +73,8 @@ pub struct Domain {
 pub enum Material {
     /// SPH water filling the shape.
     Water,
+    /// DEM soil grains filling the shape (radius = the particle radius).
+    Soil,
     /// A static rigid boundary sampled on the shape's surface.
     Boundary,
 }

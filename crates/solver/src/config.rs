@@ -16,22 +16,30 @@ pub enum TermConfig {
     /// `"sph.akinci_boundary"`: pressure and friction of boundary particles on water.
     #[serde(rename = "sph.akinci_boundary")]
     AkinciBoundary(AkinciBoundaryParams),
+    /// `"dem.contact"`: normal and tangential contact between grains and with boundaries.
+    #[serde(rename = "dem.contact")]
+    DemContact(dem_core::ContactParams),
 }
 
 impl TermConfig {
     /// Every term id this build knows, in documentation order.
-    pub const IDS: &'static [&'static str] = &[sph_core::Wcsph::ID, sph_core::AkinciBoundary::ID];
+    pub const IDS: &'static [&'static str] = &[
+        sph_core::Wcsph::ID,
+        sph_core::AkinciBoundary::ID,
+        dem_core::DemContact::ID,
+    ];
 
     /// The stable id of this term.
     pub fn id(&self) -> &'static str {
         match self {
             TermConfig::Wcsph(_) => sph_core::Wcsph::ID,
             TermConfig::AkinciBoundary(_) => sph_core::AkinciBoundary::ID,
+            TermConfig::DemContact(_) => dem_core::DemContact::ID,
         }
     }
 
     /// Validates the parameters and builds the CPU term.
-    pub fn build(&self, water: Option<&Water>) -> Result<Box<dyn Term>, ParamError> {
+    pub fn build(&self, water: Option<&Water>, soil: Option<&dem_core::Soil>) -> Result<Box<dyn Term>, ParamError> {
         let need_water = || {
             water.ok_or_else(|| {
                 ParamError::Inconsistent(format!(
@@ -43,6 +51,12 @@ impl TermConfig {
         Ok(match self {
             TermConfig::Wcsph(p) => Box::new(p.validate(need_water()?)?),
             TermConfig::AkinciBoundary(p) => Box::new(p.validate(need_water()?)?),
+            TermConfig::DemContact(p) => Box::new(p.validate(soil.ok_or_else(|| {
+                ParamError::Inconsistent(format!(
+                    "term `{}` acts on soil, but the scene defines no soil material",
+                    self.id()
+                ))
+            })?)?),
         })
     }
 }
@@ -125,6 +139,9 @@ pub struct SolverConfig {
     /// The water material, if the scene has water.
     #[serde(default)]
     pub water: Option<WaterParams>,
+    /// The soil material, if the scene has soil.
+    #[serde(default)]
+    pub soil: Option<dem_core::SoilMaterial>,
     /// Active terms, applied in this order.
     #[serde(default)]
     pub terms: Vec<TermConfig>,
@@ -162,6 +179,7 @@ mod tests {
         let all = [
             TermConfig::Wcsph(WcsphParams::default()),
             TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 }),
+            TermConfig::DemContact(dem_core::ContactParams::default()),
         ];
         assert_eq!(all.iter().map(|t| t.id()).collect::<Vec<_>>(), TermConfig::IDS);
         for t in all {
@@ -174,7 +192,7 @@ mod tests {
     #[test]
     fn water_terms_without_water_are_an_error() {
         let e = TermConfig::Wcsph(WcsphParams::default())
-            .build(None)
+            .build(None, None)
             .err()
             .unwrap()
             .to_string();

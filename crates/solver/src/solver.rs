@@ -29,6 +29,7 @@ pub struct Solver {
     terms: Vec<Box<dyn Term>>,
     needs: Needs,
     water_grid: NeighborGrid,
+    soil_grid: NeighborGrid,
     boundary_grid: Option<NeighborGrid>,
     fields: FluidFields,
     forces: Forces,
@@ -52,24 +53,30 @@ impl Solver {
     pub fn new(config: &SolverConfig, state: &mut State) -> Result<Self, SolverError> {
         config.settings.validate()?;
         let water = config.water.as_ref().map(|w| w.validate()).transpose()?;
+        let soil = config.soil.as_ref().map(|s| s.validate()).transpose()?;
         let mut terms = Vec::with_capacity(config.terms.len());
         let mut needs = Needs::NONE;
         for (k, t) in config.terms.iter().enumerate() {
             if config.terms[..k].iter().any(|u| u.id() == t.id()) {
                 return Err(SolverError::State(format!("term `{}` is listed twice", t.id())));
             }
-            let term = t.build(water.as_ref())?;
+            let term = t.build(water.as_ref(), soil.as_ref())?;
             needs = needs.union(term.needs());
             terms.push(term);
         }
         let needs = needs.closure();
         validate_state(state)?;
-        let support = water.map_or(1.0, |w| w.kernel.support_radius());
+        let support = water.map_or(0.0, |w| w.kernel.support_radius());
+        // Grains interact up to `soil_range` (contact, liquid bridges); the boundary grid
+        // serves both the SPH support and the grain–wall contacts.
+        let soil_range = terms.iter().map(|t| t.soil_range(state)).fold(0.0, Real::max);
+        let cell = |r: Real| if r > 0.0 { r } else { 1.0 };
         let boundary_grid = if needs.boundary_neighbors && !state.boundary.is_empty() {
-            let mut grid = NeighborGrid::new(support);
+            let mut grid = NeighborGrid::new(cell(support.max(soil_range)));
             grid.rebuild(&state.boundary.position);
-            let kernel = water.expect("boundary terms are water terms").kernel;
-            state.boundary.volume = sph_core::akinci::boundary_volumes(&kernel, &state.boundary.position, &grid);
+            if let Some(w) = &water {
+                state.boundary.volume = sph_core::akinci::boundary_volumes(&w.kernel, &state.boundary.position, &grid);
+            }
             Some(grid)
         } else {
             None
@@ -79,7 +86,8 @@ impl Solver {
             water,
             terms,
             needs,
-            water_grid: NeighborGrid::new(support),
+            water_grid: NeighborGrid::new(cell(support)),
+            soil_grid: NeighborGrid::new(cell(soil_range)),
             boundary_grid,
             fields: FluidFields::default(),
             forces: Forces::default(),
@@ -179,10 +187,16 @@ impl Solver {
             self.stats.add_stage("reorder", t.elapsed());
         }
 
-        // Stage 1 — neighbour search (uniform grid, counting sort; Green 2010).
-        if needs.water_neighbors {
+        // Stage 1 — neighbour search (uniform grid, counting sort; Green 2010), one grid per
+        // group (paper §4.4).
+        if needs.water_neighbors || needs.soil_neighbors {
             let t = Instant::now();
-            self.water_grid.rebuild(&state.water.position);
+            if needs.water_neighbors {
+                self.water_grid.rebuild(&state.water.position);
+            }
+            if needs.soil_neighbors {
+                self.soil_grid.rebuild(&state.soil.position);
+            }
             self.stats.add_stage("neighbour_search", t.elapsed());
         }
 
@@ -211,6 +225,7 @@ impl Solver {
             self.needs,
             self.settings.gravity(),
             &self.water_grid,
+            &self.soil_grid,
             self.boundary_grid.as_ref(),
             &self.fields,
         );
@@ -273,6 +288,11 @@ impl Solver {
         }
         self.stats.add_stage("time_step", t.elapsed());
 
+        // Terms with history (tangential springs) advance it with the chosen step.
+        for term in &mut self.terms {
+            term.prepare_integration(&ctx, dt);
+        }
+
         // Stage 5 — symplectic Euler: v ← v + Δt (F/m + g), x ← x + Δt v. Checked before
         // anything is written, so a failed step leaves the previous state intact.
         let t = Instant::now();
@@ -299,12 +319,16 @@ fn make_context<'a>(
     needs: Needs,
     gravity: Vec3,
     water_grid: &'a NeighborGrid,
+    soil_grid: &'a NeighborGrid,
     boundary_grid: Option<&'a NeighborGrid>,
     fields: &'a FluidFields,
 ) -> StepContext<'a> {
     let mut ctx = StepContext::new(state, gravity);
     if needs.water_neighbors {
         ctx = ctx.with_water_grid(water_grid);
+    }
+    if needs.soil_neighbors {
+        ctx = ctx.with_soil_grid(soil_grid);
     }
     if let Some(g) = boundary_grid {
         ctx = ctx.with_boundary_grid(g);

@@ -44,6 +44,7 @@ impl WaterInTank {
         };
         let config = SolverConfig {
             water: Some(water),
+            soil: None,
             terms: vec![
                 TermConfig::Wcsph(WcsphParams {
                     viscosity: self.viscosity,

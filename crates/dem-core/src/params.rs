@@ -1,0 +1,139 @@
+//! The soil material and the contact term's parameters.
+
+use loam_base::{ParamError, Real};
+
+/// Normal contact law.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ContactLaw {
+    /// The paper's linear spring (Hentz et al. 2004), `K_N = E · 2 r1 r2/(r1 + r2)`.
+    #[default]
+    Linear,
+    /// Hertz, `F = 4/3 E* √R* δ^{3/2}`.
+    Hertz,
+}
+
+/// The soil material (scene files: `[soil]`); the grain radius comes from the scene.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SoilMaterial {
+    /// Grain density, kg/m³ (paper: 2700).
+    #[serde(default = "default_density")]
+    pub density: Real,
+    /// Young's modulus `E`, Pa (paper: 1e5).
+    #[serde(default = "default_modulus")]
+    pub youngs_modulus: Real,
+    /// Poisson's ratio `ν` (paper: 0.3).
+    #[serde(default = "default_poisson")]
+    pub poisson_ratio: Real,
+    /// Normal coefficient of restitution in (0, 1].
+    #[serde(default = "default_restitution")]
+    pub restitution: Real,
+    /// Friction angle `φ`, rad (paper: 0.5): `|F_t| ≤ |F_n| tan φ`.
+    #[serde(default = "default_friction")]
+    pub friction_angle: Real,
+    /// Normal contact law.
+    #[serde(default)]
+    pub contact_law: ContactLaw,
+}
+
+fn default_density() -> Real {
+    2700.0
+}
+fn default_modulus() -> Real {
+    1e5
+}
+fn default_poisson() -> Real {
+    0.3
+}
+fn default_restitution() -> Real {
+    0.5
+}
+fn default_friction() -> Real {
+    0.5
+}
+
+impl Default for SoilMaterial {
+    fn default() -> Self {
+        SoilMaterial {
+            density: default_density(),
+            youngs_modulus: default_modulus(),
+            poisson_ratio: default_poisson(),
+            restitution: default_restitution(),
+            friction_angle: default_friction(),
+            contact_law: ContactLaw::Linear,
+        }
+    }
+}
+
+/// Validated soil material.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Soil {
+    /// Density, kg/m³.
+    pub density: Real,
+    /// Young's modulus, Pa.
+    pub youngs_modulus: Real,
+    /// Poisson's ratio.
+    pub poisson_ratio: Real,
+    /// Restitution.
+    pub restitution: Real,
+    /// `tan φ`.
+    pub tan_friction: Real,
+    /// Law.
+    pub contact_law: ContactLaw,
+    /// `E* = E / (2(1 − ν²))` for two grains of this material, Pa.
+    pub pair_modulus: Real,
+    /// `E* = E / (1 − ν²)` against a rigid boundary, Pa.
+    pub wall_modulus: Real,
+    /// Tangential to normal stiffness ratio `2(1 − ν)/(2 − ν)` (Mindlin).
+    pub tangential_ratio: Real,
+}
+
+impl SoilMaterial {
+    /// Checks the parameters.
+    pub fn validate(&self) -> Result<Soil, ParamError> {
+        let e = ParamError::positive("youngs_modulus", self.youngs_modulus)?;
+        let nu = ParamError::in_range("poisson_ratio", self.poisson_ratio, 0.0, 0.499, "in [0, 0.5)")?;
+        let phi = ParamError::in_range("friction_angle", self.friction_angle, 0.0, 1.5, "in [0, 1.5] rad")?;
+        let restitution = ParamError::in_range("restitution", self.restitution, 1e-3, 1.0, "in (0, 1]")?;
+        Ok(Soil {
+            density: ParamError::positive("density", self.density)?,
+            youngs_modulus: e,
+            poisson_ratio: nu,
+            restitution,
+            tan_friction: phi.tan(),
+            contact_law: self.contact_law,
+            pair_modulus: crate::contact::effective_modulus(e, nu, e, nu),
+            wall_modulus: e / (1.0 - nu * nu),
+            tangential_ratio: 2.0 * (1.0 - nu) / (2.0 - nu),
+        })
+    }
+}
+
+impl Soil {
+    /// Mass of a grain of radius `r` (m), kg.
+    pub fn grain_mass(&self, radius: Real) -> Real {
+        self.density * 4.0 / 3.0 * std::f64::consts::PI * radius.powi(3)
+    }
+}
+
+/// Parameters of the contact term `"dem.contact"`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ContactParams {
+    /// Fraction of the Rayleigh step used as the time-step bound (paper eq. 18).
+    #[serde(default = "default_fraction")]
+    pub rayleigh_fraction: Real,
+}
+
+fn default_fraction() -> Real {
+    0.2
+}
+
+impl Default for ContactParams {
+    fn default() -> Self {
+        ContactParams {
+            rayleigh_fraction: default_fraction(),
+        }
+    }
+}

@@ -1,0 +1,289 @@
+//! The contact term `"dem.contact"`: normal force (linear or Hertz) with restitution damping,
+//! and a tangential spring with history capped by Coulomb friction (Cundall & Strack 1979),
+//! between grains and between grains and boundary particles (which act as grains of the same
+//! radius and infinite mass, paper §4.4).
+//!
+//! For a pair with `n̂ = x̂_ij`, overlap `δ = r_i + r_j − |x_ij|`, `v = v_i − v_j`:
+//! * `F_n = max(0, F_elastic(δ) − c_n (v·n̂))` along `n̂` (no attraction from the dashpot);
+//! * `v_t = v − (v·n̂) n̂` (ERRATA 9); the spring `ξ` (m) is kept per contact, projected on the
+//!   current tangent plane, advanced by `v_t Δt` once the step is chosen, and shortened so that
+//!   `k_t |ξ| ≤ |F_n| tan φ`; `F_t = cap(−k_t ξ)`, `k_t = 2(1−ν)/(2−ν) k_n`.
+//!
+//! Each grain sums its own contacts (gather form); a pair's two forces are equal and opposite
+//! to the bit, since every quantity flips sign exactly with `i ↔ j`.
+
+use crate::contact;
+use crate::params::ContactLaw;
+use crate::params::{ContactParams, Soil};
+use crate::time_step::rayleigh_time_step;
+use loam_base::{
+    Forces, ParamError, Real, State, StepContext, Term, TermError, TermId, TimeStepBound, Vec3, term::Needs,
+};
+use rayon::prelude::*;
+use std::collections::HashMap;
+
+/// Marks a boundary particle in a contact key.
+const WALL: u32 = 1 << 31;
+
+/// The contact term.
+#[derive(Debug, Clone)]
+pub struct DemContact {
+    soil: Soil,
+    rayleigh_fraction: Real,
+    /// Tangential springs, m, keyed `(lower id, other id)` (grain pairs) or `(grain id, WALL | b)`,
+    /// oriented as seen from the first key entry.
+    springs: HashMap<(u32, u32), Vec3>,
+}
+
+/// One evaluated contact.
+struct Contact {
+    force: Vec3,
+    normal_force: Real,
+    normal: Vec3,
+    tangential_velocity: Vec3,
+    tangential_stiffness: Real,
+}
+
+impl ContactParams {
+    /// Checks the parameters and binds them to the soil material.
+    pub fn validate(&self, soil: &Soil) -> Result<DemContact, ParamError> {
+        Ok(DemContact {
+            soil: *soil,
+            rayleigh_fraction: ParamError::in_range(
+                "rayleigh_fraction",
+                self.rayleigh_fraction,
+                1e-4,
+                1.0,
+                "in (0, 1]",
+            )?,
+            springs: HashMap::new(),
+        })
+    }
+}
+
+impl DemContact {
+    /// Stable id in scene files.
+    pub const ID: TermId = "dem.contact";
+
+    /// Number of contacts with a tangential spring.
+    pub fn springs(&self) -> usize {
+        self.springs.len()
+    }
+
+    /// The contact between grain `i` and a partner (`mass_j = ∞` for a wall), with the spring
+    /// `xi` as seen from `i`. `None` without overlap or for coincident centres.
+    #[allow(clippy::too_many_arguments)]
+    fn contact(
+        &self,
+        d: &Vec3,
+        r2: Real,
+        v_rel: &Vec3,
+        ri: Real,
+        rj: Real,
+        mi: Real,
+        mj: Real,
+        xi: Option<&Vec3>,
+    ) -> Option<Contact> {
+        let dist = r2.sqrt();
+        let overlap = ri + rj - dist;
+        if overlap <= 0.0 || dist <= 0.0 {
+            return None;
+        }
+        let n = d / dist;
+        let r_eff = contact::effective_radius(ri, rj);
+        let m_eff = contact::effective_mass(mi, mj);
+        let s = &self.soil;
+        let (elastic, k_n, c_n) = match s.contact_law {
+            ContactLaw::Linear => {
+                let k = contact::linear_stiffness(s.youngs_modulus, ri, rj);
+                (
+                    contact::linear_normal_force(overlap, k),
+                    k,
+                    contact::linear_damping(s.restitution, m_eff, k),
+                )
+            }
+            ContactLaw::Hertz => {
+                let k = contact::hertz_stiffness(overlap, r_eff, s.pair_modulus);
+                (
+                    contact::hertz_normal_force(overlap, r_eff, s.pair_modulus),
+                    k,
+                    contact::hertz_damping(s.restitution, m_eff, k),
+                )
+            }
+        };
+        let v_n = v_rel.dot(&n);
+        let normal_force = (elastic - c_n * v_n).max(0.0);
+        let v_t = contact::tangential_velocity(v_rel, &n);
+        let k_t = s.tangential_ratio * k_n;
+        let tangential = match xi {
+            Some(x) => contact::coulomb_cap(&(-(x - n * x.dot(&n)) * k_t), normal_force, s.tan_friction),
+            None => Vec3::zeros(),
+        };
+        Some(Contact {
+            force: n * normal_force + tangential,
+            normal_force,
+            normal: n,
+            tangential_velocity: v_t,
+            tangential_stiffness: k_t,
+        })
+    }
+
+    /// The spring after a step `dt`: projected, advanced by `v_t dt`, shortened to the slip limit.
+    fn advance_spring(&self, c: &Contact, xi: Option<&Vec3>, dt: Real) -> Vec3 {
+        let x = xi.copied().unwrap_or_else(Vec3::zeros);
+        let next = x - c.normal * x.dot(&c.normal) + c.tangential_velocity * dt;
+        let limit = c.normal_force * self.soil.tan_friction;
+        let f = c.tangential_stiffness * next.norm();
+        if f > limit && f > 0.0 { next * (limit / f) } else { next }
+    }
+
+    fn spring(&self, key: (u32, u32), sign: Real) -> Option<Vec3> {
+        self.springs.get(&key).map(|x| x * sign)
+    }
+}
+
+fn pair_key(a: u32, b: u32) -> ((u32, u32), Real) {
+    if a < b { ((a, b), 1.0) } else { ((b, a), -1.0) }
+}
+
+impl Term for DemContact {
+    fn id(&self) -> TermId {
+        Self::ID
+    }
+
+    fn needs(&self) -> Needs {
+        Needs {
+            soil_neighbors: true,
+            boundary_neighbors: true,
+            ..Needs::NONE
+        }
+    }
+
+    fn soil_range(&self, state: &State) -> Real {
+        2.0 * state.soil.radius.iter().copied().fold(0.0, Real::max)
+    }
+
+    fn accumulate(&self, ctx: &StepContext<'_>, forces: &mut Forces) -> Result<(), TermError> {
+        let soil = &ctx.state.soil;
+        if soil.is_empty() {
+            return Ok(());
+        }
+        let grid = ctx.soil_grid()?;
+        let walls = if ctx.state.boundary.is_empty() {
+            None
+        } else {
+            Some(ctx.boundary_grid()?)
+        };
+        let r_max = soil.radius.iter().copied().fold(0.0, Real::max);
+        forces.soil.par_iter_mut().enumerate().for_each(|(i, f)| {
+            let (xi, vi, ri, mi, id) = (
+                soil.position[i],
+                soil.velocity[i],
+                soil.radius[i],
+                soil.mass[i],
+                soil.id[i],
+            );
+            let mut acc = Vec3::zeros();
+            grid.for_each_neighbor(&xi, ri + r_max, |j, d, r2| {
+                let j = j as usize;
+                if j == i {
+                    return;
+                }
+                let (key, sign) = pair_key(id, soil.id[j]);
+                let v = vi - soil.velocity[j];
+                if let Some(c) = self.contact(
+                    &d,
+                    r2,
+                    &v,
+                    ri,
+                    soil.radius[j],
+                    mi,
+                    soil.mass[j],
+                    self.spring(key, sign).as_ref(),
+                ) {
+                    acc += c.force;
+                }
+            });
+            if let Some(walls) = walls {
+                walls.for_each_neighbor(&xi, 2.0 * ri, |b, d, r2| {
+                    let spring = self.springs.get(&(id, WALL | b));
+                    if let Some(c) = self.contact(&d, r2, &vi, ri, ri, mi, Real::INFINITY, spring) {
+                        acc += c.force;
+                    }
+                });
+            }
+            *f += acc;
+        });
+        Ok(())
+    }
+
+    fn prepare_integration(&mut self, ctx: &StepContext<'_>, dt: Real) {
+        let soil = &ctx.state.soil;
+        let (Ok(grid), true) = (ctx.soil_grid(), !soil.is_empty()) else {
+            self.springs.clear();
+            return;
+        };
+        let walls = ctx.boundary_grid().ok().filter(|_| !ctx.state.boundary.is_empty());
+        let r_max = soil.radius.iter().copied().fold(0.0, Real::max);
+        let this = &*self;
+        let next: Vec<((u32, u32), Vec3)> = (0..soil.len())
+            .into_par_iter()
+            .flat_map_iter(|i| {
+                let (xi, vi, ri, mi, id) = (
+                    soil.position[i],
+                    soil.velocity[i],
+                    soil.radius[i],
+                    soil.mass[i],
+                    soil.id[i],
+                );
+                let mut out = Vec::new();
+                grid.for_each_neighbor(&xi, ri + r_max, |j, d, r2| {
+                    let j = j as usize;
+                    // Each pair once, from its lower id.
+                    if j == i || soil.id[j] < id {
+                        return;
+                    }
+                    let key = (id, soil.id[j]);
+                    let spring = this.springs.get(&key);
+                    let v = vi - soil.velocity[j];
+                    if let Some(c) = this.contact(&d, r2, &v, ri, soil.radius[j], mi, soil.mass[j], spring) {
+                        out.push((key, this.advance_spring(&c, spring, dt)));
+                    }
+                });
+                if let Some(walls) = walls {
+                    walls.for_each_neighbor(&xi, 2.0 * ri, |b, d, r2| {
+                        let key = (id, WALL | b);
+                        let spring = this.springs.get(&key);
+                        if let Some(c) = this.contact(&d, r2, &vi, ri, ri, mi, Real::INFINITY, spring) {
+                            out.push((key, this.advance_spring(&c, spring, dt)));
+                        }
+                    });
+                }
+                out
+            })
+            .collect();
+        self.springs = next.into_iter().collect();
+    }
+
+    fn time_step_bounds(&self, ctx: &StepContext<'_>, _forces: &Forces, out: &mut Vec<TimeStepBound>) {
+        let soil = &ctx.state.soil;
+        let Some(r_min) = soil.radius.iter().copied().reduce(Real::min) else {
+            return;
+        };
+        let s = &self.soil;
+        out.push(TimeStepBound {
+            name: "dem.rayleigh",
+            max_dt: self.rayleigh_fraction * rayleigh_time_step(r_min, s.density, s.youngs_modulus, s.poisson_ratio),
+        });
+        if s.contact_law == ContactLaw::Linear {
+            // A linear contact lasts t_c = π √(m*/K_N) (undamped); resolve it with 20 steps.
+            let m = s.grain_mass(r_min);
+            let k = contact::linear_stiffness(s.youngs_modulus, r_min, r_min);
+            let t_c = std::f64::consts::PI * (contact::effective_mass(m, m) / k).sqrt();
+            out.push(TimeStepBound {
+                name: "dem.contact_time",
+                max_dt: t_c / 20.0,
+            });
+        }
+    }
+}
