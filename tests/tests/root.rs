@@ -2,5 +2,6 @@
 
 mod cli;
 mod scenes;
+mod soil;
 mod solver_core;
 mod stability;

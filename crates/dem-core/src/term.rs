@@ -4,10 +4,15 @@
 //! radius and infinite mass, paper §4.4).
 //!
 //! For a pair with `n̂ = x̂_ij`, overlap `δ = r_i + r_j − |x_ij|`, `v = v_i − v_j`:
-//! * `F_n = max(0, F_elastic(δ) − c_n (v·n̂))` along `n̂` (no attraction from the dashpot);
+//! * `F_n = F_elastic(δ) − c_n (v·n̂)` along `n̂`. The dashpot may pull slightly at the end of
+//!   a contact, as in the standard linear spring–dashpot (Yade `ViscElPhys`, LIGGGHTS without
+//!   `limitForce`); that is what makes the measured restitution equal the set one (clamping
+//!   `F_n ≥ 0` raises e = 0.2 to 0.32, see `tests/tests/soil.rs`);
 //! * `v_t = v − (v·n̂) n̂` (ERRATA 9); the spring `ξ` (m) is kept per contact, projected on the
 //!   current tangent plane, advanced by `v_t Δt` once the step is chosen, and shortened so that
-//!   `k_t |ξ| ≤ |F_n| tan φ`; `F_t = cap(−k_t ξ)`, `k_t = 2(1−ν)/(2−ν) k_n`.
+//!   `k_t |ξ| ≤ |F_n| tan φ`; `F_t = cap(−k_t ξ − c_t v_t)` with `k_t = 2(1−ν)/(2−ν) k_n` and
+//!   `c_t = c_n √(k_t/k_n)` (the same damping ratio as the normal direction, so a stuck grain's
+//!   tangential vibration dies out instead of ringing forever).
 //!
 //! Each grain sums its own contacts (gather form); a pair's two forces are equal and opposite
 //! to the bit, since every quantity flips sign exactly with `i ↔ j`.
@@ -112,13 +117,12 @@ impl DemContact {
             }
         };
         let v_n = v_rel.dot(&n);
-        let normal_force = (elastic - c_n * v_n).max(0.0);
+        let normal_force = elastic - c_n * v_n;
         let v_t = contact::tangential_velocity(v_rel, &n);
         let k_t = s.tangential_ratio * k_n;
-        let tangential = match xi {
-            Some(x) => contact::coulomb_cap(&(-(x - n * x.dot(&n)) * k_t), normal_force, s.tan_friction),
-            None => Vec3::zeros(),
-        };
+        let c_t = c_n * s.tangential_ratio.sqrt();
+        let spring = xi.map_or_else(Vec3::zeros, |x| x - n * x.dot(&n));
+        let tangential = contact::coulomb_cap(&(-spring * k_t - v_t * c_t), normal_force, s.tan_friction);
         Some(Contact {
             force: n * normal_force + tangential,
             normal_force,
@@ -132,7 +136,7 @@ impl DemContact {
     fn advance_spring(&self, c: &Contact, xi: Option<&Vec3>, dt: Real) -> Vec3 {
         let x = xi.copied().unwrap_or_else(Vec3::zeros);
         let next = x - c.normal * x.dot(&c.normal) + c.tangential_velocity * dt;
-        let limit = c.normal_force * self.soil.tan_friction;
+        let limit = c.normal_force.abs() * self.soil.tan_friction;
         let f = c.tangential_stiffness * next.norm();
         if f > limit && f > 0.0 { next * (limit / f) } else { next }
     }

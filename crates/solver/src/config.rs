@@ -19,6 +19,9 @@ pub enum TermConfig {
     /// `"dem.contact"`: normal and tangential contact between grains and with boundaries.
     #[serde(rename = "dem.contact")]
     DemContact(dem_core::ContactParams),
+    /// `"capillary.bridge"`: the attractive liquid-bridge force between grains (paper eq. 7).
+    #[serde(rename = "capillary.bridge")]
+    CapillaryBridge(capillary::BridgeParams),
 }
 
 impl TermConfig {
@@ -27,6 +30,7 @@ impl TermConfig {
         sph_core::Wcsph::ID,
         sph_core::AkinciBoundary::ID,
         dem_core::DemContact::ID,
+        capillary::CapillaryBridge::ID,
     ];
 
     /// The stable id of this term.
@@ -35,6 +39,7 @@ impl TermConfig {
             TermConfig::Wcsph(_) => sph_core::Wcsph::ID,
             TermConfig::AkinciBoundary(_) => sph_core::AkinciBoundary::ID,
             TermConfig::DemContact(_) => dem_core::DemContact::ID,
+            TermConfig::CapillaryBridge(_) => capillary::CapillaryBridge::ID,
         }
     }
 
@@ -48,15 +53,22 @@ impl TermConfig {
                 ))
             })
         };
-        Ok(match self {
-            TermConfig::Wcsph(p) => Box::new(p.validate(need_water()?)?),
-            TermConfig::AkinciBoundary(p) => Box::new(p.validate(need_water()?)?),
-            TermConfig::DemContact(p) => Box::new(p.validate(soil.ok_or_else(|| {
+        let need_soil = || {
+            soil.ok_or_else(|| {
                 ParamError::Inconsistent(format!(
                     "term `{}` acts on soil, but the scene defines no soil material",
                     self.id()
                 ))
-            })?)?),
+            })
+        };
+        Ok(match self {
+            TermConfig::Wcsph(p) => Box::new(p.validate(need_water()?)?),
+            TermConfig::AkinciBoundary(p) => Box::new(p.validate(need_water()?)?),
+            TermConfig::DemContact(p) => Box::new(p.validate(need_soil()?)?),
+            TermConfig::CapillaryBridge(p) => {
+                need_soil()?;
+                Box::new(p.validate()?)
+            }
         })
     }
 }
@@ -180,6 +192,7 @@ mod tests {
             TermConfig::Wcsph(WcsphParams::default()),
             TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 }),
             TermConfig::DemContact(dem_core::ContactParams::default()),
+            TermConfig::CapillaryBridge(capillary::BridgeParams::dry(0.1)),
         ];
         assert_eq!(all.iter().map(|t| t.id()).collect::<Vec<_>>(), TermConfig::IDS);
         for t in all {
