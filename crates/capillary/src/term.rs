@@ -158,7 +158,10 @@ impl CapillaryBridge {
 
     /// Signed force magnitude along `n̂ = x̂_k1k2` on `k1` (N, ≤ 0: attractive) at centre
     /// distance `dist` (m), for radii `r1`, `r2` and pair saturation `S`.
+    /// Symmetric in `r1 ↔ r2` to the bit (the radii are ordered first), so the forces of a
+    /// pair are exactly equal and opposite.
     pub fn pair_force(&self, dist: Real, r1: Real, r2: Real, saturation: Real) -> Real {
+        let (r1, r2) = if r1 <= r2 { (r1, r2) } else { (r2, r1) };
         let gamma = self.coefficient(saturation);
         if gamma == 0.0 {
             return 0.0;
