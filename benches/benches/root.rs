@@ -1,4 +1,5 @@
-//! Criterion benchmarks of one WCSPH step of a 3D dam break (about 30k, 120k, 500k water
+//! Criterion benchmarks of one DEM step of a settling soil block (`dem.step`, 20k/80k/300k
+//! grains) and of one WCSPH step of a 3D dam break (about 30k, 120k, 500k water
 //! particles; `BENCH_QUICK=1`: 5k, 20k), and of its stages apart: neighbour search, density,
 //! forces, integration. Throughput is in water particles, so criterion's "elem/s" is
 //! particle-steps per second.
@@ -98,5 +99,35 @@ fn stages(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(all, wcsph_step, stages);
+/// One solver step of the settling soil block (dem.contact + capillary.bridge, neighbour search,
+/// bounds, integration) at about 20k, 80k, 300k grains; throughput in grains, so `elem/s` is
+/// grain-steps per second. Prints the solver's own time per term and stage.
+fn dem_step(c: &mut Criterion) {
+    let mut group = c.benchmark_group("dem.step");
+    group.sample_size(10);
+    for n in benches::dem_sizes() {
+        let (mut solver, mut state) = benches::soil_box(n, true, 20);
+        group.throughput(Throughput::Elements(state.soil.len() as u64));
+        group.bench_function(BenchmarkId::from_parameter(label(n)), |b| {
+            b.iter(|| solver.step(&mut state).expect("stable"))
+        });
+        let s = solver.stats();
+        let per = |m: &std::collections::BTreeMap<String, f64>| {
+            m.iter()
+                .map(|(k, v)| format!("{k} {:.2} ms", v / s.steps as f64 * 1e3))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        println!(
+            "dem.step/{}: {} grains, per step: terms {}; stages {}",
+            label(n),
+            state.soil.len(),
+            per(&s.term_seconds),
+            per(&s.stage_seconds)
+        );
+    }
+    group.finish();
+}
+
+criterion_group!(all, wcsph_step, stages, dem_step);
 criterion_main!(all);

@@ -39,3 +39,30 @@ pub fn peak_rss_bytes() -> Option<u64> {
     let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb * 1024)
 }
+
+/// DEM benchmark sizes (grains): about 20k, 80k and 300k, or 5k and 20k with `BENCH_QUICK=1`.
+pub fn dem_sizes() -> Vec<usize> {
+    if std::env::var_os("BENCH_QUICK").is_some() {
+        vec![5_000, 20_000]
+    } else {
+        vec![20_000, 80_000, 300_000]
+    }
+}
+
+/// Grain radius of the DEM benchmark, m.
+pub const GRAIN_RADIUS: f64 = 0.005;
+
+/// A settling block of about `grains` soil grains (radius [`GRAIN_RADIUS`], the paper's soil)
+/// in a closed box, with `dem.contact` and, if `capillary`, `capillary.bridge` (γ_0 = 0.15 N/m),
+/// advanced `warm_steps` steps so that the contacts are formed.
+pub fn soil_box(grains: usize, capillary: bool, warm_steps: usize) -> (Solver, State) {
+    let (mut config, mut state) = validation::setups::benchmark_soil_box(grains, GRAIN_RADIUS);
+    if !capillary {
+        config.terms.retain(|t| t.id() != "capillary.bridge");
+    }
+    let mut solver = Solver::new(&config, &mut state).expect("benchmark set-up is valid");
+    for _ in 0..warm_steps {
+        solver.step(&mut state).expect("benchmark steps are stable");
+    }
+    (solver, state)
+}

@@ -38,30 +38,7 @@ pub fn water_momentum(state: &State) -> Vec3 {
         .sum()
 }
 
-/// A soil-only configuration: the material, `dem.contact` with `rayleigh_fraction`, and the
-/// extra terms (e.g. `capillary.bridge`); no gravity unless set.
-pub fn soil_config(material: dem_core::SoilMaterial, rayleigh_fraction: f64, extra: Vec<TermConfig>) -> SolverConfig {
-    let mut terms = vec![TermConfig::DemContact(dem_core::ContactParams { rayleigh_fraction })];
-    terms.extend(extra);
-    SolverConfig {
-        water: None,
-        soil: Some(material),
-        terms,
-        settings: SolverSettings {
-            gravity: [0.0; 3],
-            ..SolverSettings::default()
-        },
-    }
-}
-
-/// Soil grains of radius `r` at rest at `positions`, with the material's grain mass.
-pub fn soil_state(positions: Vec<Vec3>, r: f64, material: &dem_core::SoilMaterial) -> State {
-    let mass = material.validate().expect("valid soil").grain_mass(r);
-    State {
-        soil: ParticleSet::at_rest(positions, mass, r),
-        ..State::default()
-    }
-}
+pub use validation::setups::{soil_config, soil_state};
 
 /// Kinetic energy of the soil, J.
 pub fn soil_kinetic_energy(state: &State) -> f64 {

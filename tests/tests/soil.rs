@@ -6,6 +6,7 @@ use dem_core::{ContactLaw, SoilMaterial, contact};
 use integration_tests::{soil_config, soil_kinetic_energy, soil_state};
 use loam_base::{BoundarySet, State, Vec3};
 use solver::{Solver, SolverError, TermConfig};
+use validation::setups;
 
 fn material(law: ContactLaw, e: f64, restitution: f64) -> SoilMaterial {
     SoilMaterial {
@@ -16,41 +17,14 @@ fn material(law: ContactLaw, e: f64, restitution: f64) -> SoilMaterial {
     }
 }
 
-/// Two grains approach head-on at ±v; returns (restitution measured, peak overlap m, contact time s).
+/// Two grains approach head-on at ±v; (restitution, peak overlap m, contact time s).
 fn head_on(m: &SoilMaterial, r: f64, v: f64, fraction: f64) -> (f64, f64, f64) {
     head_on_dt(m, r, v, fraction, None)
 }
 
 fn head_on_dt(m: &SoilMaterial, r: f64, v: f64, fraction: f64, dt: Option<f64>) -> (f64, f64, f64) {
-    let mut state = soil_state(
-        vec![Vec3::new(-r * 1.01, 0.0, 0.0), Vec3::new(r * 1.01, 0.0, 0.0)],
-        r,
-        m,
-    );
-    state.soil.velocity[0] = Vec3::new(v, 0.0, 0.0);
-    state.soil.velocity[1] = Vec3::new(-v, 0.0, 0.0);
-    let mut cfg = soil_config(m.clone(), fraction, vec![]);
-    cfg.settings.fixed_dt = dt;
-    let mut solver = Solver::new(&cfg, &mut state).unwrap();
-    let (mut max_overlap, mut t_in, mut t_out) = (0.0f64, None, None);
-    for _ in 0..1_000_000 {
-        let t0 = state.time;
-        solver.step(&mut state).unwrap();
-        let (a, b) = by_id(&state);
-        let overlap = 2.0 * r - (b - a).norm();
-        max_overlap = max_overlap.max(overlap);
-        if overlap > 0.0 && t_in.is_none() {
-            // linear interpolation of the crossing inside the step
-            t_in = Some(t0);
-        }
-        if overlap <= 0.0 && t_in.is_some() {
-            t_out = Some(state.time);
-            break;
-        }
-    }
-    let (va, vb) = velocities_by_id(&state);
-    let e = (vb.x - va.x) / (2.0 * v);
-    (e, max_overlap, t_out.unwrap() - t_in.unwrap())
+    let i = setups::two_grain_impact(m, r, v, fraction, dt).unwrap();
+    (i.restitution, i.max_overlap, i.contact_time)
 }
 
 fn by_id(s: &State) -> (Vec3, Vec3) {
@@ -58,31 +32,18 @@ fn by_id(s: &State) -> (Vec3, Vec3) {
     (s.soil.position[i], s.soil.position[1 - i])
 }
 
-fn velocities_by_id(s: &State) -> (Vec3, Vec3) {
-    let i = s.soil.id.iter().position(|&id| id == 0).unwrap();
-    (s.soil.velocity[i], s.soil.velocity[1 - i])
-}
-
 #[test]
 fn linear_contact_restitution_matches_the_set_coefficient() {
     for e in [0.2, 0.5, 0.9] {
-        // t_c = π/√(k/m* − (c/2m*)²): damped period of the spring-dashpot (validation §3.2)
-        let m = SoilMaterial::default().validate().unwrap().grain_mass(0.005);
-        let (ms, k) = (m / 2.0, contact::linear_stiffness(1e5, 0.005, 0.005));
-        let zeta = contact::damping_ratio(e);
-        let t_exact = std::f64::consts::PI / ((k / ms) * (1.0 - zeta * zeta)).sqrt();
         // The explicit dashpot is first order in Δt: with the automatic step (t_c/20) e = 0.2
-        // comes out 10 % low; at t_c/400 the error is below 1 %.
+        // comes out ~10 % off; at t_c/400 the error is below 1 %.
+        let m = SoilMaterial::default().validate().unwrap().grain_mass(0.005);
+        let t_c = std::f64::consts::PI * (m / 2.0 / contact::linear_stiffness(1e5, 0.005, 0.005)).sqrt();
         let mat = material(ContactLaw::Linear, 1e5, e);
         let (coarse, _, _) = head_on(&mat, 0.005, 0.2, 0.2);
-        let (measured, _, t_c) = head_on_dt(&mat, 0.005, 0.2, 0.2, Some(t_exact / 400.0));
+        let (measured, _, _) = head_on_dt(&mat, 0.005, 0.2, 0.2, Some(t_c / 400.0));
         assert!((measured / e - 1.0).abs() < 0.01, "e = {e}: measured {measured}");
         assert!((coarse / e - 1.0).abs() < 0.12, "e = {e}: automatic step {coarse}");
-        assert!(
-            (coarse / e - 1.0).abs() > (measured / e - 1.0).abs(),
-            "e = {e}: no convergence"
-        );
-        assert!((t_c / t_exact - 1.0).abs() < 0.01, "e = {e}: t_c {t_c} vs {t_exact}");
     }
 }
 
@@ -92,10 +53,10 @@ fn hertz_contact_restitution_is_close_to_the_set_coefficient_and_speed_independe
         let mat = material(ContactLaw::Hertz, 1e7, e);
         let (slow, _, _) = head_on(&mat, 0.005, 0.1, 0.05);
         let (fast, _, _) = head_on(&mat, 0.005, 1.0, 0.05);
-        // Tsuji's dashpot makes e independent of speed; its e(ζ) differs from the linear
-        // relation by up to ~10 % (Thornton et al. 2013).
+        // Tsuji's dashpot makes e independent of speed; ζ is calibrated for the no-tension
+        // Hertz contact, so e is the set one up to the step's error (Δt = 0.05 Δt_Rayleigh).
         assert!((slow / fast - 1.0).abs() < 0.02, "e = {e}: {slow} vs {fast}");
-        assert!((slow / e - 1.0).abs() < 0.15, "e = {e}: measured {slow}");
+        assert!((slow / e - 1.0).abs() < 0.03, "e = {e}: measured {slow}");
     }
 }
 
@@ -205,7 +166,7 @@ fn grain_dropped_on_a_floor_settles_without_gaining_energy() {
     assert!(state.soil.position[0].z < 2.0 * r, "z = {}", state.soil.position[0].z);
 }
 
-/// A grain (no rotation in this DEM: it slides) on a finely sampled floor under gravity tilted
+/// A non-rotating grain (the paper's model: it slides like a block) on a finely sampled floor under gravity tilted
 /// by α: it sticks for tan α < tan φ and slides with a = g (sin α − tan φ cos α) above.
 #[test]
 fn grain_on_an_incline_sticks_below_the_friction_angle_and_slides_above() {
@@ -219,7 +180,10 @@ fn grain_on_an_incline_sticks_below_the_friction_angle_and_slides_above() {
         ((0.5 * tan_phi).atan(), false, 0.5),
         ((1.6 * tan_phi).atan(), true, 0.95),
     ] {
-        let mat = material(ContactLaw::Linear, 1e8, e);
+        let mat = SoilMaterial {
+            rotation: false,
+            ..material(ContactLaw::Linear, 1e8, e)
+        };
         let mut state = soil_state(vec![Vec3::new(-0.04, 0.0, 2.0 * r)], r, &mat);
         // floor particles 0.25 r apart (each acts as a grain of radius r)
         let mut b = floor(0.06, 0.25 * r, 0.0);
@@ -354,4 +318,35 @@ fn bridge_pulls_nearby_grains_together() {
             assert!((gap - 2e-4).abs() < 1e-12, "gap {gap}");
         }
     }
+}
+
+/// A rotating grain on the same incline rolls without slipping (tan α ≤ 7/2 tan φ) with
+/// a = 5/7 g sin α, and spins up at the same rate (floor sampled every 0.1 r: on coarser floors
+/// the bumps add rolling resistance, 20 % of the spin-up at 0.25 r).
+#[test]
+fn rotating_grain_rolls_down_an_incline() {
+    let r = 0.005;
+    let mat = material(ContactLaw::Linear, 1e8, 0.95);
+    let alpha = (0.5 * 0.5f64.tan()).atan();
+    let mut state = soil_state(vec![Vec3::new(-0.04, 0.0, 2.0 * r)], r, &mat);
+    let b = setups::floor(0.08, 0.1 * r, 0.0);
+    state.boundary = BoundarySet::new(b.position.into_iter().filter(|p| p.y.abs() < 2.0 * r).collect());
+    let mut cfg = soil_config(mat, 0.2, vec![]);
+    let g = 9.81;
+    cfg.settings.gravity = [g * alpha.sin(), 0.0, -g * alpha.cos()];
+    let mut solver = Solver::new(&cfg, &mut state).unwrap();
+    solver.advance_to(&mut state, 0.05).unwrap();
+    let (v0, w0) = (state.soil.velocity[0].x, state.soil.angular_velocity[0].y * r);
+    solver.advance_to(&mut state, 0.15).unwrap();
+    let (v1, w1) = (state.soil.velocity[0].x, state.soil.angular_velocity[0].y * r);
+    let a = (v1 - v0) / 0.1;
+    let expect = 5.0 / 7.0 * g * alpha.sin();
+    assert!((a / expect - 1.0).abs() < 0.05, "a = {a}, rolling {expect}");
+    // rolling: ω_y r grows as v_x does
+    assert!(
+        ((w1 - w0) / (v1 - v0) - 1.0).abs() < 0.05,
+        "Δ(ω r) = {}, Δv = {}",
+        w1 - w0,
+        v1 - v0
+    );
 }

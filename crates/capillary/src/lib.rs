@@ -8,6 +8,7 @@
 //! * [`rupture`]: the Willett et al. 2000 rupture distance (eq. 6, ERRATA 4);
 //! * [`bezier`]: the composite quadratic Bézier coefficient `Γ(S)` (eq. 7, ERRATA 7), which
 //!   the adhesion term reuses with its β values;
+//! * [`willett`]: the Willett 2000 closed-form force, a cross-check model;
 //! * [`term`]: `"capillary.bridge"`, the attractive bridge force (eq. 7, ERRATA 5) on grain
 //!   pairs and grain–boundary pairs within the rupture gap.
 
@@ -15,5 +16,6 @@ pub mod bezier;
 pub mod rabinovich;
 pub mod rupture;
 pub mod term;
+pub mod willett;
 
 pub use term::{BridgeParams, CapillaryBridge};

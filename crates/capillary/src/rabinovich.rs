@@ -52,9 +52,17 @@ pub fn meniscus_force(gap: f64, radius: f64, volume: f64, surface_tension: f64, 
 }
 
 /// Total bridge force `f_sf + f_men` (N, negative = attractive), eq. 1.
+///
+/// Evaluates `R φ²` once for both terms (the same expressions as [`surface_force`] and
+/// [`meniscus_force`], which the tests compare it with).
 pub fn bridge_force(gap: f64, radius: f64, volume: f64, surface_tension: f64, contact_angle: f64) -> f64 {
-    surface_force(gap, radius, volume, surface_tension, contact_angle)
-        + meniscus_force(gap, radius, volume, surface_tension, contact_angle)
+    let h = gap.max(0.0);
+    let depth = filling_depth(h, radius, volume);
+    let phi = (depth / radius).sqrt();
+    -2.0 * PI
+        * surface_tension
+        * radius
+        * (contact_angle.cos() / (1.0 + h / depth) + phi.sin() * (phi + contact_angle).sin())
 }
 
 #[cfg(test)]
@@ -92,6 +100,14 @@ mod tests {
             let de = (surface_energy(h + e, r, v, g, th) - surface_energy(h - e, r, v, g, th)) / (2.0 * e);
             let f = surface_force(h, r, v, g, th);
             prop_assert!((f + de).abs() <= 1e-5 * f.abs().max(1e-300), "f {} vs -dE/dH {}", f, -de);
+        }
+
+        /// The fused total equals the sum of the two terms.
+        #[test]
+        fn total_is_the_sum_of_the_terms(h in -1e-4..1e-3f64, r in 1e-4..1e-2f64, vrel in 1e-6..1e-2f64, th in 0.0..1.2f64) {
+            let v = vrel * r.powi(3);
+            let sum = surface_force(h, r, v, 0.072, th) + meniscus_force(h, r, v, 0.072, th);
+            prop_assert!((bridge_force(h, r, v, 0.072, th) - sum).abs() <= 1e-12 * sum.abs());
         }
 
         /// Attractive for wetting liquids and weakening with the gap.

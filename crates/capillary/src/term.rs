@@ -162,16 +162,30 @@ impl CapillaryBridge {
     /// pair are exactly equal and opposite.
     pub fn pair_force(&self, dist: Real, r1: Real, r2: Real, saturation: Real) -> Real {
         let (r1, r2) = if r1 <= r2 { (r1, r2) } else { (r2, r1) };
-        let gamma = self.coefficient(saturation);
-        if gamma == 0.0 {
-            return 0.0;
-        }
-        let b = self.bridge(r1, r2);
+        self.force_on_bridge(dist, r1, r2, &self.bridge(r1, r2), saturation)
+    }
+
+    /// [`Self::pair_force`] with the pair's bridge already computed (`r1 ≤ r2`).
+    fn force_on_bridge(&self, dist: Real, r1: Real, r2: Real, b: &Bridge, saturation: Real) -> Real {
         let gap = dist - r1 - r2;
         if gap >= b.rupture_gap {
             return 0.0;
         }
+        let gamma = self.coefficient(saturation);
+        if gamma == 0.0 {
+            return 0.0;
+        }
         rabinovich::bridge_force(gap, b.radius, b.volume, gamma, self.contact_angle)
+    }
+
+    /// The bridge of a pair, reusing `cached` (the bridge of two grains of radius `cached_r`)
+    /// when both radii equal it, the common case.
+    fn bridge_of(&self, r1: Real, r2: Real, cached_r: Real, cached: &Bridge) -> Bridge {
+        if r1 == cached_r && r2 == cached_r {
+            *cached
+        } else {
+            self.bridge(r1, r2)
+        }
     }
 
     /// Largest centre distance with a bridge for grains up to radius `r_max` (m).
@@ -213,24 +227,29 @@ impl Term for CapillaryBridge {
         let saturation = 0.0;
         // pair_force is 0 beyond each pair's own rupture gap; this is the largest reach.
         let reach = self.range(r_max);
+        let cached = self.bridge(r_max, r_max);
         forces.soil.par_iter_mut().enumerate().for_each(|(i, f)| {
             let (xi, ri) = (soil.position[i], soil.radius[i]);
             let mut acc = loam_base::Vec3::zeros();
             grid.for_each_neighbor(&xi, reach, |j, d, r2| {
                 let j = j as usize;
-                if j == i {
+                let dist = r2.sqrt();
+                if j == i || dist <= 0.0 {
                     return;
                 }
-                let dist = r2.sqrt();
-                if dist > 0.0 {
-                    acc += d * (self.pair_force(dist, ri, soil.radius[j], saturation) / dist);
+                let rj = soil.radius[j];
+                let (a, b) = if ri <= rj { (ri, rj) } else { (rj, ri) };
+                let bridge = self.bridge_of(a, b, r_max, &cached);
+                if dist - a - b < bridge.rupture_gap {
+                    acc += d * (self.force_on_bridge(dist, a, b, &bridge, saturation) / dist);
                 }
             });
             if let Some(walls) = walls {
+                let bridge = self.bridge_of(ri, ri, r_max, &cached);
                 walls.for_each_neighbor(&xi, self.range(ri), |_, d, r2| {
                     let dist = r2.sqrt();
-                    if dist > 0.0 {
-                        acc += d * (self.pair_force(dist, ri, ri, saturation) / dist);
+                    if dist > 0.0 && dist - 2.0 * ri < bridge.rupture_gap {
+                        acc += d * (self.force_on_bridge(dist, ri, ri, &bridge, saturation) / dist);
                     }
                 });
             }

@@ -50,15 +50,84 @@ pub fn damping_ratio(restitution: f64) -> f64 {
     -l / (PI * PI + l * l).sqrt()
 }
 
-/// Linear dashpot coefficient `c_n = 2 ζ √(m* K_N)`, N s/m.
-pub fn linear_damping(restitution: f64, effective_mass: f64, stiffness: f64) -> f64 {
-    2.0 * damping_ratio(restitution) * (effective_mass * stiffness).sqrt()
+/// Linear dashpot coefficient `c_n = 2 ζ √(m* K_N)` for damping ratio `ζ`, N s/m.
+pub fn linear_damping(damping_ratio: f64, effective_mass: f64, stiffness: f64) -> f64 {
+    2.0 * damping_ratio * (effective_mass * stiffness).sqrt()
 }
 
-/// Hertz dashpot coefficient (Tsuji et al. 1992 as in LIGGGHTS):
+/// Hertz dashpot coefficient (Tsuji et al. 1992 as in LIGGGHTS) for damping ratio `ζ`:
 /// `c_n = 2 √(5/6) ζ √(m* k_n(δ))` with `k_n(δ) = 2E*√(R*δ)`, N s/m.
-pub fn hertz_damping(restitution: f64, effective_mass: f64, stiffness_at_overlap: f64) -> f64 {
-    2.0 * (5.0f64 / 6.0).sqrt() * damping_ratio(restitution) * (effective_mass * stiffness_at_overlap).sqrt()
+pub fn hertz_damping(damping_ratio: f64, effective_mass: f64, stiffness_at_overlap: f64) -> f64 {
+    2.0 * (5.0f64 / 6.0).sqrt() * damping_ratio * (effective_mass * stiffness_at_overlap).sqrt()
+}
+
+/// Which elastic law a restitution calibration is for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Law {
+    /// `F = k δ` with a constant dashpot.
+    Linear,
+    /// `F = K δ^{3/2}` with Tsuji's dashpot `∝ δ^{1/4}`.
+    Hertz,
+}
+
+/// Restitution of a head-on impact with damping ratio `ζ` when the normal force may not pull
+/// (`F_n = max(0, F_elastic − c_n δ̇)`, ERRATA 10: no artificial cohesion). The contact ends
+/// when the force reaches zero; `e` depends on `ζ` only (both laws are scale-free), so it is
+/// integrated once in dimensionless form (m* = 1, stiffness 1, approach speed 1; RK4,
+/// Δτ = 2e-4, end interpolated within the step).
+pub fn restitution_without_tension(law: Law, damping_ratio: f64) -> f64 {
+    let z = damping_ratio;
+    let force = |x: f64, v: f64| match law {
+        Law::Linear => x + 2.0 * z * v,
+        // k(δ) = 1.5 δ^{1/2} for F = δ^{3/2}: c = 2√(5/6) ζ √(1.5) δ^{1/4} = √5 ζ δ^{1/4}
+        Law::Hertz => {
+            let xp = x.max(0.0);
+            xp * xp.sqrt() + 5f64.sqrt() * z * xp.sqrt().sqrt() * v
+        }
+    };
+    let acc = |x: f64, v: f64| -force(x, v).max(0.0);
+    let (mut x, mut v) = (0.0f64, 1.0f64);
+    let dt = 2e-4;
+    for _ in 0..2_000_000 {
+        let (k1x, k1v) = (v, acc(x, v));
+        let (k2x, k2v) = (v + 0.5 * dt * k1v, acc(x + 0.5 * dt * k1x, v + 0.5 * dt * k1v));
+        let (k3x, k3v) = (v + 0.5 * dt * k2v, acc(x + 0.5 * dt * k2x, v + 0.5 * dt * k2v));
+        let (k4x, k4v) = (v + dt * k3v, acc(x + dt * k3x, v + dt * k3v));
+        let (f0, v0) = (force(x, v), v);
+        x += dt / 6.0 * (k1x + 2.0 * k2x + 2.0 * k3x + k4x);
+        v += dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
+        let f1 = force(x, v);
+        if v < 0.0 && (f1 <= 0.0 || x <= 0.0) {
+            // interpolate the exit speed at the zero of the force (or of the overlap)
+            let s = if f0 > f1 { (f0 / (f0 - f1)).clamp(0.0, 1.0) } else { 1.0 };
+            return -(v0 + s * (v - v0));
+        }
+    }
+    -v
+}
+
+/// The damping ratio that gives restitution `e ∈ (0, 1]` without tension (inverse of
+/// [`restitution_without_tension`], by bisection; `e(ζ)` decreases monotonically).
+pub fn damping_ratio_without_tension(law: Law, restitution: f64) -> f64 {
+    if restitution >= 1.0 {
+        return 0.0;
+    }
+    let (mut lo, mut hi) = (0.0f64, 1.0f64);
+    while restitution_without_tension(law, hi) > restitution && hi < 1e3 {
+        hi *= 2.0;
+    }
+    for _ in 0..50 {
+        let mid = 0.5 * (lo + hi);
+        if restitution_without_tension(law, mid) > restitution {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+        if hi - lo < 1e-10 * hi {
+            break;
+        }
+    }
+    0.5 * (lo + hi)
 }
 
 /// Tangential part of a relative velocity, `v − (v·n̂) n̂` (ERRATA 9), for a unit normal `n̂`.
@@ -222,6 +291,30 @@ mod tests {
         }
     }
 
+    /// Without tension the exact linear relation no longer holds: ζ(e = 0.5) from the analytic
+    /// formula gives e ≈ 0.57 (the dashpot's pull at the end is cut), and the calibration
+    /// restores e; the undamped case is elastic for both laws.
+    #[test]
+    fn no_tension_calibration_round_trips() {
+        for law in [Law::Linear, Law::Hertz] {
+            assert!((restitution_without_tension(law, 0.0) - 1.0).abs() < 1e-6);
+            for e in [0.1, 0.3, 0.5, 0.9] {
+                let z = damping_ratio_without_tension(law, e);
+                assert!(
+                    (restitution_without_tension(law, z) - e).abs() < 1e-6,
+                    "{law:?} e = {e}"
+                );
+                // cutting the pull removes dissipation: more damping is needed than the analytic ζ
+                if law == Law::Linear {
+                    assert!(z > damping_ratio(e), "e = {e}: {z}");
+                }
+            }
+        }
+        // Analytic check: critically damped (ζ = 1), x = τ e^{−τ}; the force x + 2ẋ vanishes at
+        // τ = 2, where ẋ = −e^{−2}.
+        assert!((restitution_without_tension(Law::Linear, 1.0) - (-2.0f64).exp()).abs() < 1e-5);
+    }
+
     #[test]
     fn damping_ratio_table() {
         // e_n = 0.1, 0.2, 0.3 → ζ = 0.591155, 0.455950, 0.357857 (tests/data/dem_linear_spring_dashpot_relations.csv)
@@ -236,7 +329,7 @@ mod tests {
     fn linear_restitution_is_recovered_by_integration() {
         for e in [0.3, 0.6, 0.9] {
             let (m, k) = (1e-3, 1e4);
-            let c = linear_damping(e, m, k);
+            let c = linear_damping(damping_ratio(e), m, k);
             let (mut x, mut v) = (0.0f64, -1.0f64); // x = gap (negative = overlap)
             let dt = 1e-4 * (m / k).sqrt();
             loop {

@@ -35,6 +35,15 @@ pub struct SoilMaterial {
     /// Normal contact law.
     #[serde(default)]
     pub contact_law: ContactLaw,
+    /// Grains rotate (solid spheres, torque from the tangential force). The paper's model has
+    /// no rotation (`false`): grains then slide like blocks and hold arches far wider than real
+    /// sand does.
+    #[serde(default = "default_rotation")]
+    pub rotation: bool,
+}
+
+fn default_rotation() -> bool {
+    true
 }
 
 fn default_density() -> Real {
@@ -62,6 +71,7 @@ impl Default for SoilMaterial {
             restitution: default_restitution(),
             friction_angle: default_friction(),
             contact_law: ContactLaw::Linear,
+            rotation: true,
         }
     }
 }
@@ -81,12 +91,17 @@ pub struct Soil {
     pub tan_friction: Real,
     /// Law.
     pub contact_law: ContactLaw,
+    /// Grains rotate.
+    pub rotation: bool,
     /// `E* = E / (2(1 − ν²))` for two grains of this material, Pa.
     pub pair_modulus: Real,
     /// `E* = E / (1 − ν²)` against a rigid boundary, Pa.
     pub wall_modulus: Real,
     /// Tangential to normal stiffness ratio `2(1 − ν)/(2 − ν)` (Mindlin).
     pub tangential_ratio: Real,
+    /// Normal damping ratio `ζ` that yields `restitution` with a non-pulling dashpot
+    /// ([`crate::contact::damping_ratio_without_tension`] for this law).
+    pub damping_ratio: Real,
 }
 
 impl SoilMaterial {
@@ -103,9 +118,17 @@ impl SoilMaterial {
             restitution,
             tan_friction: phi.tan(),
             contact_law: self.contact_law,
+            rotation: self.rotation,
             pair_modulus: crate::contact::effective_modulus(e, nu, e, nu),
             wall_modulus: e / (1.0 - nu * nu),
             tangential_ratio: 2.0 * (1.0 - nu) / (2.0 - nu),
+            damping_ratio: crate::contact::damping_ratio_without_tension(
+                match self.contact_law {
+                    ContactLaw::Linear => crate::contact::Law::Linear,
+                    ContactLaw::Hertz => crate::contact::Law::Hertz,
+                },
+                restitution,
+            ),
         })
     }
 }

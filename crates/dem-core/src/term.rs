@@ -4,15 +4,21 @@
 //! radius and infinite mass, paper §4.4).
 //!
 //! For a pair with `n̂ = x̂_ij`, overlap `δ = r_i + r_j − |x_ij|`, `v = v_i − v_j`:
-//! * `F_n = F_elastic(δ) − c_n (v·n̂)` along `n̂`. The dashpot may pull slightly at the end of
-//!   a contact, as in the standard linear spring–dashpot (Yade `ViscElPhys`, LIGGGHTS without
-//!   `limitForce`); that is what makes the measured restitution equal the set one (clamping
-//!   `F_n ≥ 0` raises e = 0.2 to 0.32, see `tests/tests/soil.rs`);
+//! * `F_n = max(0, F_elastic(δ) − c_n (v·n̂))` along `n̂`: the dashpot never pulls. A pulling
+//!   dashpot is artificial cohesion: with the paper's soft grains (E = 1e5 Pa, r = 1 mm) its
+//!   pull at the end of a contact exceeds a grain's weight, and dry sand jams in a funnel.
+//!   Cutting the pull changes the restitution (e = 0.2 would come out 0.32), so `c_n` uses the
+//!   damping ratio calibrated for the no-tension contact
+//!   ([`contact::damping_ratio_without_tension`]) and the measured `e` equals the set one;
 //! * `v_t = v − (v·n̂) n̂` (ERRATA 9); the spring `ξ` (m) is kept per contact, projected on the
 //!   current tangent plane, advanced by `v_t Δt` once the step is chosen, and shortened so that
 //!   `k_t |ξ| ≤ |F_n| tan φ`; `F_t = cap(−k_t ξ − c_t v_t)` with `k_t = 2(1−ν)/(2−ν) k_n` and
 //!   `c_t = c_n √(k_t/k_n)` (the same damping ratio as the normal direction, so a stuck grain's
 //!   tangential vibration dies out instead of ringing forever).
+//!
+//! With `rotation` the relative velocity is taken at the contact point,
+//! `v = v_i − v_j − (r_i ω_i + r_j ω_j) × n̂`, and the tangential force `F_t` on `i` exerts the
+//! torque `τ_i = −r_i n̂ × F_t` (solid spheres; the solver integrates `ω`).
 //!
 //! Each grain sums its own contacts (gather form); a pair's two forces are equal and opposite
 //! to the bit, since every quantity flips sign exactly with `i ↔ j`.
@@ -43,6 +49,7 @@ pub struct DemContact {
 /// One evaluated contact.
 struct Contact {
     force: Vec3,
+    tangential_force: Vec3,
     normal_force: Real,
     normal: Vec3,
     tangential_velocity: Vec3,
@@ -104,7 +111,7 @@ impl DemContact {
                 (
                     contact::linear_normal_force(overlap, k),
                     k,
-                    contact::linear_damping(s.restitution, m_eff, k),
+                    contact::linear_damping(s.damping_ratio, m_eff, k),
                 )
             }
             ContactLaw::Hertz => {
@@ -112,12 +119,12 @@ impl DemContact {
                 (
                     contact::hertz_normal_force(overlap, r_eff, s.pair_modulus),
                     k,
-                    contact::hertz_damping(s.restitution, m_eff, k),
+                    contact::hertz_damping(s.damping_ratio, m_eff, k),
                 )
             }
         };
         let v_n = v_rel.dot(&n);
-        let normal_force = elastic - c_n * v_n;
+        let normal_force = (elastic - c_n * v_n).max(0.0);
         let v_t = contact::tangential_velocity(v_rel, &n);
         let k_t = s.tangential_ratio * k_n;
         let c_t = c_n * s.tangential_ratio.sqrt();
@@ -125,6 +132,7 @@ impl DemContact {
         let tangential = contact::coulomb_cap(&(-spring * k_t - v_t * c_t), normal_force, s.tan_friction);
         Some(Contact {
             force: n * normal_force + tangential,
+            tangential_force: tangential,
             normal_force,
             normal: n,
             tangential_velocity: v_t,
@@ -136,13 +144,24 @@ impl DemContact {
     fn advance_spring(&self, c: &Contact, xi: Option<&Vec3>, dt: Real) -> Vec3 {
         let x = xi.copied().unwrap_or_else(Vec3::zeros);
         let next = x - c.normal * x.dot(&c.normal) + c.tangential_velocity * dt;
-        let limit = c.normal_force.abs() * self.soil.tan_friction;
+        let limit = c.normal_force * self.soil.tan_friction;
         let f = c.tangential_stiffness * next.norm();
         if f > limit && f > 0.0 { next * (limit / f) } else { next }
     }
 
     fn spring(&self, key: (u32, u32), sign: Real) -> Option<Vec3> {
         self.springs.get(&key).map(|x| x * sign)
+    }
+}
+
+/// Relative velocity at the contact point, `v_i − v_j − (r_i ω_i + r_j ω_j) × n̂` with
+/// `n̂ = d/|d|` (without rotation: `v_i − v_j`). `spin` is `r_i ω_i + r_j ω_j` (m/s).
+#[inline]
+fn contact_velocity(rotation: bool, dv: Vec3, d: &Vec3, r2: Real, spin: Vec3) -> Vec3 {
+    if rotation && r2 > 0.0 {
+        dv - spin.cross(&(d / r2.sqrt()))
+    } else {
+        dv
     }
 }
 
@@ -179,45 +198,53 @@ impl Term for DemContact {
             Some(ctx.boundary_grid()?)
         };
         let r_max = soil.radius.iter().copied().fold(0.0, Real::max);
-        forces.soil.par_iter_mut().enumerate().for_each(|(i, f)| {
-            let (xi, vi, ri, mi, id) = (
-                soil.position[i],
-                soil.velocity[i],
-                soil.radius[i],
-                soil.mass[i],
-                soil.id[i],
-            );
-            let mut acc = Vec3::zeros();
-            grid.for_each_neighbor(&xi, ri + r_max, |j, d, r2| {
-                let j = j as usize;
-                if j == i {
-                    return;
-                }
-                let (key, sign) = pair_key(id, soil.id[j]);
-                let v = vi - soil.velocity[j];
-                if let Some(c) = self.contact(
-                    &d,
-                    r2,
-                    &v,
-                    ri,
-                    soil.radius[j],
-                    mi,
-                    soil.mass[j],
-                    self.spring(key, sign).as_ref(),
-                ) {
+        let rot = self.soil.rotation;
+        forces
+            .soil
+            .par_iter_mut()
+            .zip(forces.soil_torque.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (f, tau))| {
+                let (xi, vi, ri, mi, id) = (
+                    soil.position[i],
+                    soil.velocity[i],
+                    soil.radius[i],
+                    soil.mass[i],
+                    soil.id[i],
+                );
+                let wi = soil.angular_velocity[i] * ri;
+                let (mut acc, mut torque) = (Vec3::zeros(), Vec3::zeros());
+                let mut add = |c: &Contact| {
                     acc += c.force;
-                }
-            });
-            if let Some(walls) = walls {
-                walls.for_each_neighbor(&xi, 2.0 * ri, |b, d, r2| {
-                    let spring = self.springs.get(&(id, WALL | b));
-                    if let Some(c) = self.contact(&d, r2, &vi, ri, ri, mi, Real::INFINITY, spring) {
-                        acc += c.force;
+                    torque -= c.normal.cross(&c.tangential_force) * ri;
+                };
+                grid.for_each_neighbor(&xi, ri + r_max, |j, d, r2| {
+                    let j = j as usize;
+                    if j == i {
+                        return;
+                    }
+                    let (key, sign) = pair_key(id, soil.id[j]);
+                    let rj = soil.radius[j];
+                    let v = contact_velocity(rot, vi - soil.velocity[j], &d, r2, wi + soil.angular_velocity[j] * rj);
+                    let spring = self.spring(key, sign);
+                    if let Some(c) = self.contact(&d, r2, &v, ri, rj, mi, soil.mass[j], spring.as_ref()) {
+                        add(&c);
                     }
                 });
-            }
-            *f += acc;
-        });
+                if let Some(walls) = walls {
+                    walls.for_each_neighbor(&xi, 2.0 * ri, |b, d, r2| {
+                        let spring = self.springs.get(&(id, WALL | b));
+                        let v = contact_velocity(rot, vi, &d, r2, wi);
+                        if let Some(c) = self.contact(&d, r2, &v, ri, ri, mi, Real::INFINITY, spring) {
+                            add(&c);
+                        }
+                    });
+                }
+                *f += acc;
+                if rot {
+                    *tau += torque;
+                }
+            });
         Ok(())
     }
 
@@ -230,6 +257,7 @@ impl Term for DemContact {
         let walls = ctx.boundary_grid().ok().filter(|_| !ctx.state.boundary.is_empty());
         let r_max = soil.radius.iter().copied().fold(0.0, Real::max);
         let this = &*self;
+        let rot = self.soil.rotation;
         let next: Vec<((u32, u32), Vec3)> = (0..soil.len())
             .into_par_iter()
             .flat_map_iter(|i| {
@@ -240,6 +268,7 @@ impl Term for DemContact {
                     soil.mass[i],
                     soil.id[i],
                 );
+                let wi = soil.angular_velocity[i] * ri;
                 let mut out = Vec::new();
                 grid.for_each_neighbor(&xi, ri + r_max, |j, d, r2| {
                     let j = j as usize;
@@ -249,8 +278,9 @@ impl Term for DemContact {
                     }
                     let key = (id, soil.id[j]);
                     let spring = this.springs.get(&key);
-                    let v = vi - soil.velocity[j];
-                    if let Some(c) = this.contact(&d, r2, &v, ri, soil.radius[j], mi, soil.mass[j], spring) {
+                    let rj = soil.radius[j];
+                    let v = contact_velocity(rot, vi - soil.velocity[j], &d, r2, wi + soil.angular_velocity[j] * rj);
+                    if let Some(c) = this.contact(&d, r2, &v, ri, rj, mi, soil.mass[j], spring) {
                         out.push((key, this.advance_spring(&c, spring, dt)));
                     }
                 });
@@ -258,7 +288,8 @@ impl Term for DemContact {
                     walls.for_each_neighbor(&xi, 2.0 * ri, |b, d, r2| {
                         let key = (id, WALL | b);
                         let spring = this.springs.get(&key);
-                        if let Some(c) = this.contact(&d, r2, &vi, ri, ri, mi, Real::INFINITY, spring) {
+                        let v = contact_velocity(rot, vi, &d, r2, wi);
+                        if let Some(c) = this.contact(&d, r2, &v, ri, ri, mi, Real::INFINITY, spring) {
                             out.push((key, this.advance_spring(&c, spring, dt)));
                         }
                     });

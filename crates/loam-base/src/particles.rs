@@ -46,6 +46,8 @@ pub struct ParticleSet {
     pub position: Vec<Vec3>,
     /// Velocities, m/s.
     pub velocity: Vec<Vec3>,
+    /// Angular velocities, rad/s (soil grains; zero for water, which does not rotate).
+    pub angular_velocity: Vec<Vec3>,
     /// Masses, kg.
     pub mass: Vec<Real>,
     /// Radii, m (water: the particle radius; soil: the grain radius).
@@ -70,6 +72,7 @@ impl ParticleSet {
         let n = positions.len();
         ParticleSet {
             velocity: vec![Vec3::zeros(); n],
+            angular_velocity: vec![Vec3::zeros(); n],
             mass: vec![mass; n],
             radius: vec![radius; n],
             id: (0..n as u32).collect(),
@@ -85,6 +88,7 @@ impl ParticleSet {
         }
         apply(&mut self.position, permutation);
         apply(&mut self.velocity, permutation);
+        apply(&mut self.angular_velocity, permutation);
         apply(&mut self.mass, permutation);
         apply(&mut self.radius, permutation);
         apply(&mut self.id, permutation);
@@ -93,7 +97,11 @@ impl ParticleSet {
     /// Checks that all arrays have the same length.
     pub fn is_consistent(&self) -> bool {
         let n = self.position.len();
-        self.velocity.len() == n && self.mass.len() == n && self.radius.len() == n && self.id.len() == n
+        self.velocity.len() == n
+            && self.angular_velocity.len() == n
+            && self.mass.len() == n
+            && self.radius.len() == n
+            && self.id.len() == n
     }
 }
 
@@ -150,6 +158,8 @@ pub struct Forces {
     pub water: Vec<Vec3>,
     /// Force on each soil grain, N.
     pub soil: Vec<Vec3>,
+    /// Torque on each soil grain about its centre, N m.
+    pub soil_torque: Vec<Vec3>,
 }
 
 impl Forces {
@@ -159,5 +169,7 @@ impl Forces {
         self.water.resize(state.water.len(), Vec3::zeros());
         self.soil.clear();
         self.soil.resize(state.soil.len(), Vec3::zeros());
+        self.soil_torque.clear();
+        self.soil_torque.resize(state.soil.len(), Vec3::zeros());
     }
 }

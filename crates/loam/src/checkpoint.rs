@@ -5,7 +5,9 @@ use anyhow::{Context, Result, bail};
 use loam_base::{ParticleSet, Vec3};
 use std::path::Path;
 
-const MAGIC: &[u8; 8] = b"LOAMCKP2";
+const MAGIC: &[u8; 8] = b"LOAMCKP3";
+/// Version 2 (before grain rotation): read with zero angular velocities.
+const MAGIC_V2: &[u8; 8] = b"LOAMCKP2";
 
 /// What a checkpoint holds.
 #[derive(Debug, Clone, PartialEq)]
@@ -28,7 +30,7 @@ pub struct Checkpoint {
 
 fn put_set(out: &mut Vec<u8>, s: &ParticleSet) {
     out.extend_from_slice(&(s.len() as u64).to_le_bytes());
-    for v in s.position.iter().chain(&s.velocity) {
+    for v in s.position.iter().chain(&s.velocity).chain(&s.angular_velocity) {
         for c in v.iter() {
             out.extend_from_slice(&c.to_bits().to_le_bytes());
         }
@@ -44,6 +46,8 @@ fn put_set(out: &mut Vec<u8>, s: &ParticleSet) {
 struct Reader<'a> {
     bytes: &'a [u8],
     at: usize,
+    /// The file stores angular velocities (version 3).
+    rotation: bool,
 }
 
 impl Reader<'_> {
@@ -69,6 +73,7 @@ impl Reader<'_> {
         if n > self.bytes.len() / 8 {
             bail!("checkpoint is corrupt (particle count {n})");
         }
+        let rotation = self.rotation;
         let mut vec = |k: usize| -> Result<Vec<Vec3>> {
             (0..k)
                 .map(|_| Ok(Vec3::new(self.f64()?, self.f64()?, self.f64()?)))
@@ -76,12 +81,14 @@ impl Reader<'_> {
         };
         let position = vec(n)?;
         let velocity = vec(n)?;
+        let angular_velocity = if rotation { vec(n)? } else { vec![Vec3::zeros(); n] };
         let mass = (0..n).map(|_| self.f64()).collect::<Result<_>>()?;
         let radius = (0..n).map(|_| self.f64()).collect::<Result<_>>()?;
         let id = (0..n).map(|_| self.u32()).collect::<Result<_>>()?;
         Ok(ParticleSet {
             position,
             velocity,
+            angular_velocity,
             mass,
             radius,
             id,
@@ -109,10 +116,14 @@ impl Checkpoint {
     /// Reads a checkpoint file.
     pub fn read(path: &Path) -> Result<Self> {
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-        if bytes.len() < 8 || &bytes[..8] != MAGIC {
+        if bytes.len() < 8 || (&bytes[..8] != MAGIC && &bytes[..8] != MAGIC_V2) {
             bail!("{} is not a loam checkpoint", path.display());
         }
-        let mut r = Reader { bytes: &bytes, at: 8 };
+        let mut r = Reader {
+            bytes: &bytes,
+            at: 8,
+            rotation: &bytes[..8] == MAGIC,
+        };
         let time = r.f64()?;
         let step = r.u64()?;
         let frame = r.u64()?;

@@ -23,6 +23,18 @@ pub const BUNDLED: &[(&str, &str)] = &[
         "hydrostatic-tank",
         include_str!("../../../scenes/hydrostatic-tank.toml"),
     ),
+    (
+        "soil-pouring-sand",
+        include_str!("../../../scenes/soil-pouring-sand.toml"),
+    ),
+    (
+        "soil-pouring-low-cohesion",
+        include_str!("../../../scenes/soil-pouring-low-cohesion.toml"),
+    ),
+    (
+        "soil-pouring-clay",
+        include_str!("../../../scenes/soil-pouring-clay.toml"),
+    ),
 ];
 
 /// The default scene of `loam run`.

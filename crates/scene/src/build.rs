@@ -318,6 +318,19 @@ fn fill(shape: &Shape, spacing: Real) -> Vec<Vec3> {
         .collect()
 }
 
+/// Soil grains filling `shape`: a lattice of spacing `1.05 · 2r` with every grain moved by up
+/// to `±0.02 · 2r` per axis (deterministic, seeded by the body index). Grains start apart (no
+/// stored elastic energy), and the jitter breaks the lattice's symmetry, which otherwise holds
+/// up perfect arches and columns no real packing would.
+fn fill_soil(shape: &Shape, spacing: Real, seed: u64) -> Vec<Vec3> {
+    let mut pts = fill(shape, 1.05 * spacing);
+    let mut rng = solver::geometry::SplitMix64(0x5eed ^ seed);
+    for p in &mut pts {
+        *p += Vec3::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5, rng.next_f64() - 0.5) * (0.04 * spacing);
+    }
+    pts
+}
+
 /// Boundary particles on the surface of `shape`, [`WALL_OFFSET`] spacings away from the water.
 fn sample_surface(shape: &Shape, spacing: Real, side: WaterSide) -> Vec<Vec3> {
     let offset = WALL_OFFSET * spacing;
@@ -486,6 +499,21 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
         ));
     }
 
+    let wall_fraction = sim.wall_spacing;
+    if !(wall_fraction.is_finite() && (0.25..=1.0).contains(&wall_fraction)) {
+        return Err(ctx.err(
+            "simulation.wall_spacing",
+            format!("`wall_spacing` must be in [0.25, 1] (a fraction of 2r), got {wall_fraction}"),
+        ));
+    }
+    let has_water = scene.bodies.iter().any(|b| b.material == Material::Water) || !scene.emitters.is_empty();
+    if wall_fraction != 1.0 && has_water {
+        return Err(ctx.err(
+            "simulation.wall_spacing",
+            "`wall_spacing` other than 1 is for soil-only scenes: Akinci boundaries must be sampled at the water spacing 2r",
+        ));
+    }
+    let wall_spacing = wall_fraction * spacing;
     let mut soil_positions = Vec::new();
     let mut soil_velocities = Vec::new();
     let mut water_positions = Vec::new();
@@ -494,8 +522,9 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
     let mut counts = Vec::new();
     for (i, (b, shape)) in scene.bodies.iter().zip(&shapes).enumerate() {
         let pts = match b.material {
-            Material::Water | Material::Soil => fill(shape, spacing),
-            Material::Boundary => sample_surface(shape, spacing, b.water_side),
+            Material::Water => fill(shape, spacing),
+            Material::Soil => fill_soil(shape, spacing, i as u64),
+            Material::Boundary => sample_surface(shape, wall_spacing, b.water_side),
         };
         if pts.is_empty() {
             return Err(ctx.err(
@@ -569,8 +598,13 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
     let mass = water_material.map_or(0.0, |w| w.particle_mass());
     let mut water_set = ParticleSet::at_rest(water_positions, mass, radius);
     water_set.velocity = water_velocities;
+    // Soil grains have the scene's particle radius and the material's grain mass.
+    let grain_mass = soil_material.as_ref().map_or(0.0, |s| s.grain_mass(radius));
+    let mut soil_set = ParticleSet::at_rest(soil_positions, grain_mass, radius);
+    soil_set.velocity = soil_velocities;
     let state = State {
         water: water_set,
+        soil: soil_set,
         boundary: BoundarySet::new(boundary),
         ..State::default()
     };

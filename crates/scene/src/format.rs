@@ -51,6 +51,16 @@ pub struct Simulation {
     pub fps: Real,
     /// The domain every body must lie in, m.
     pub domain: Domain,
+    /// Spacing of boundary particles as a fraction of `2r` (default 1). Water scenes need 1
+    /// (Akinci boundaries are sampled like the fluid); soil-only scenes may sample walls finer
+    /// (e.g. 0.5) so that grains, which see boundary particles as grains of radius `r`
+    /// (paper §4.4), meet a smoother wall instead of an egg-crate of pockets.
+    #[serde(default = "default_wall_spacing")]
+    pub wall_spacing: Real,
+}
+
+fn default_wall_spacing() -> Real {
+    1.0
 }
 
 fn default_fps() -> Real {

@@ -289,9 +289,11 @@ impl Solver {
         self.stats.add_stage("time_step", t.elapsed());
 
         // Terms with history (tangential springs) advance it with the chosen step.
+        let t = Instant::now();
         for term in &mut self.terms {
             term.prepare_integration(&ctx, dt);
         }
+        self.stats.add_stage("contact_history", t.elapsed());
 
         // Stage 5 — symplectic Euler: v ← v + Δt (F/m + g), x ← x + Δt v. Checked before
         // anything is written, so a failed step leaves the previous state intact.
@@ -299,8 +301,10 @@ impl Solver {
         let g = self.settings.gravity();
         check_integration(state, &state.water, &self.forces.water, Group::Water, g, dt)?;
         check_integration(state, &state.soil, &self.forces.soil, Group::Soil, g, dt)?;
+        check_rotation(state, &self.forces.soil_torque, dt)?;
         integrate(&mut state.water, &self.forces.water, g, dt);
         integrate(&mut state.soil, &self.forces.soil, g, dt);
+        integrate_rotation(&mut state.soil, &self.forces.soil_torque, dt);
         state.time += dt;
         state.step += 1;
         self.stats.add_stage("integrate", t.elapsed());
@@ -437,6 +441,43 @@ fn check_integration(
             ))
         }
     }
+}
+
+/// Moment of inertia of a solid sphere, `2/5 m r²` (kg m²).
+#[inline]
+fn sphere_inertia(mass: Real, radius: Real) -> Real {
+    0.4 * mass * radius * radius
+}
+
+fn check_rotation(state: &State, torque: &[Vec3], dt: Real) -> Result<(), SolverError> {
+    let p = &state.soil;
+    let new_omega = |i: usize| p.angular_velocity[i] + torque[i] * (dt / sphere_inertia(p.mass[i], p.radius[i]));
+    match (0..torque.len().min(p.len()))
+        .into_par_iter()
+        .find_first(|&i| !finite(&new_omega(i)))
+    {
+        None => Ok(()),
+        Some(i) => Err(non_finite(
+            state,
+            Group::Soil,
+            i,
+            "angular velocity",
+            format!("{:?}", new_omega(i).as_slice()),
+            "integrate",
+        )),
+    }
+}
+
+/// Grain rotation: `ω ← ω + Δt τ / I`, `I = 2/5 m r²` (solid spheres). Orientation is not
+/// tracked: spheres need none.
+pub fn integrate_rotation(p: &mut ParticleSet, torque: &[Vec3], dt: Real) {
+    if torque.len() != p.len() {
+        return;
+    }
+    let (masses, radii) = (&p.mass, &p.radius);
+    p.angular_velocity.par_iter_mut().enumerate().for_each(|(i, w)| {
+        *w += torque[i] * (dt / sphere_inertia(masses[i], radii[i]));
+    });
 }
 
 /// Symplectic Euler for one group: `v ← v + Δt (F/m + g)`, then `x ← x + Δt v`.

@@ -16,6 +16,11 @@ pub const CASES: &[&str] = &[
     "dam_break_2d_martin_moyce",
     "dam_break_2d_koshizuka_oka",
     "dam_break_3d_lobovsky",
+    "dem_hertz_impact_chung_ooi",
+    "dem_restitution",
+    "dem_incline_friction",
+    "capillary_yade_regression",
+    "soil_pouring_example_1",
 ];
 
 /// Runs one case by name.
@@ -27,6 +32,11 @@ pub fn run(name: &str, mode: Mode) -> Result<CaseResult> {
         "dam_break_2d_martin_moyce" => dam_break_front(mode, FrontCase::MartinMoyce),
         "dam_break_2d_koshizuka_oka" => dam_break_front(mode, FrontCase::KoshizukaOka),
         "dam_break_3d_lobovsky" => lobovsky(mode),
+        "dem_hertz_impact_chung_ooi" => crate::soil_cases::hertz_impact(mode),
+        "dem_restitution" => crate::soil_cases::restitution(mode),
+        "dem_incline_friction" => crate::soil_cases::incline(mode),
+        "capillary_yade_regression" => crate::soil_cases::capillary_regression(mode),
+        "soil_pouring_example_1" => crate::soil_cases::soil_pouring(mode),
         other => anyhow::bail!("unknown validation case `{other}`; cases: {}", CASES.join(", ")),
     }
 }

@@ -3,7 +3,7 @@
 //! (experiments, analytic solutions), and the report shows error against run time.
 //!
 //! * [`setups`]: water-in-tank fixtures shared with the tests and benchmarks;
-//! * [`cases`]: the validation cases;
+//! * [`cases`]: the validation cases (water); [`soil_cases`]: soil and capillary;
 //! * [`reference`]: the embedded reference data (copied into `tests/data/` with their sources);
 //! * [`report`]: `report.md`, `report.json` and one PNG plot per case.
 
@@ -11,6 +11,7 @@ pub mod cases;
 pub mod reference;
 pub mod report;
 pub mod setups;
+pub mod soil_cases;
 
 /// How much to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

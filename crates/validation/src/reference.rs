@@ -57,3 +57,6 @@ mod tests {
         assert!(c[0].len() > 50);
     }
 }
+
+/// Yade's capillary regression values (model, R1, R2, R_harmonic, γ, θ°, V, separation, F_yade, F_reimplemented).
+pub const CAPILLARY_YADE: &str = include_str!("../../../tests/data/capillary_yade_regression_values.csv");

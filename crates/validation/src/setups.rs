@@ -96,3 +96,143 @@ pub fn benchmark_dam_break(particles: usize, particle_radius: Real) -> WaterInTa
         walls: WallSampling::open_tank(spacing),
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// Soil fixtures
+
+/// A soil-only configuration: `material`, `dem.contact` with `rayleigh_fraction`, the `extra`
+/// terms, no gravity.
+pub fn soil_config(material: dem_core::SoilMaterial, rayleigh_fraction: Real, extra: Vec<TermConfig>) -> SolverConfig {
+    let mut terms = vec![TermConfig::DemContact(dem_core::ContactParams { rayleigh_fraction })];
+    terms.extend(extra);
+    SolverConfig {
+        water: None,
+        soil: Some(material),
+        terms,
+        settings: SolverSettings {
+            gravity: [0.0; 3],
+            ..SolverSettings::default()
+        },
+    }
+}
+
+/// Grains of radius `r` (m) at rest at `positions`, with the material's grain mass.
+pub fn soil_state(positions: Vec<Vec3>, r: Real, material: &dem_core::SoilMaterial) -> State {
+    let mass = material.validate().expect("valid soil").grain_mass(r);
+    State {
+        soil: ParticleSet::at_rest(positions, mass, r),
+        ..State::default()
+    }
+}
+
+/// What a two-grain head-on impact measured.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Impact {
+    /// Separation speed over approach speed.
+    pub restitution: Real,
+    /// Largest overlap, m.
+    pub max_overlap: Real,
+    /// Time in contact, s (zero-overlap crossings interpolated linearly within their steps).
+    pub contact_time: Real,
+    /// Steps taken.
+    pub steps: u64,
+    /// Wall time of the physics loop, s.
+    pub wall_seconds: Real,
+}
+
+/// Two equal grains of radius `r` approach head-on at ±`speed` (m/s), starting 1 % of `r`
+/// apart, with the automatic step (`rayleigh_fraction`) or a fixed one.
+pub fn two_grain_impact(
+    material: &dem_core::SoilMaterial,
+    r: Real,
+    speed: Real,
+    rayleigh_fraction: Real,
+    fixed_dt: Option<Real>,
+) -> Result<Impact, solver::SolverError> {
+    let mut state = soil_state(
+        vec![Vec3::new(-r * 1.01, 0.0, 0.0), Vec3::new(r * 1.01, 0.0, 0.0)],
+        r,
+        material,
+    );
+    state.soil.velocity[0] = Vec3::new(speed, 0.0, 0.0);
+    state.soil.velocity[1] = Vec3::new(-speed, 0.0, 0.0);
+    let mut cfg = soil_config(material.clone(), rayleigh_fraction, vec![]);
+    cfg.settings.fixed_dt = fixed_dt;
+    cfg.settings.min_dt = 1e-15;
+    let mut solver = solver::Solver::new(&cfg, &mut state)?;
+    let (mut max_overlap, mut t_in, mut t_out) = (0.0f64, None, None);
+    let order = |s: &State| if s.soil.id[0] == 0 { (0, 1) } else { (1, 0) };
+    let mut prev = -0.02 * r;
+    while t_out.is_none() {
+        let t0 = state.time;
+        solver.step(&mut state)?;
+        let (a, b) = order(&state);
+        let overlap = 2.0 * r - (state.soil.position[b] - state.soil.position[a]).norm();
+        max_overlap = max_overlap.max(overlap);
+        // Crossings of zero overlap, linearly interpolated inside the step.
+        let crossing = || t0 + (state.time - t0) * prev / (prev - overlap);
+        if overlap > 0.0 && t_in.is_none() {
+            t_in = Some(crossing());
+        }
+        if overlap <= 0.0 && t_in.is_some() {
+            t_out = Some(crossing());
+        }
+        prev = overlap;
+        if state.step > 10_000_000 {
+            break;
+        }
+    }
+    let (a, b) = order(&state);
+    let restitution = (state.soil.velocity[b].x - state.soil.velocity[a].x) / (2.0 * speed);
+    Ok(Impact {
+        restitution,
+        max_overlap,
+        contact_time: t_out.unwrap_or(state.time) - t_in.unwrap_or(0.0),
+        steps: solver.stats().steps,
+        wall_seconds: solver.stats().physics_seconds(),
+    })
+}
+
+/// A square floor of boundary particles at height `z`, spacing `spacing`, half-width `half` (m).
+pub fn floor(half: Real, spacing: Real, z: Real) -> BoundarySet {
+    let n = (half / spacing).ceil() as i32;
+    let mut p = Vec::new();
+    for i in -n..=n {
+        for j in -n..=n {
+            p.push(Vec3::new(i as Real * spacing, j as Real * spacing, z));
+        }
+    }
+    BoundarySet::new(p)
+}
+
+/// A block of `n` grains of radius `r` (m) on a jittered lattice of spacing `2.1 r` in a
+/// closed box of boundary particles, for the DEM benchmark.
+pub fn benchmark_soil_box(n: usize, r: Real) -> (SolverConfig, State) {
+    let side = (n as Real).cbrt().ceil();
+    let spacing = 2.1 * r;
+    let hi = Vec3::repeat(side * spacing);
+    let mut positions = geometry::fill_box(Vec3::zeros(), hi, spacing);
+    positions.truncate(n);
+    let mut rng = geometry::SplitMix64(1);
+    for p in &mut positions {
+        *p += Vec3::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5, rng.next_f64() - 0.5) * (0.08 * r);
+    }
+    let material = dem_core::SoilMaterial::default();
+    let mut state = soil_state(positions, r, &material);
+    let walls = geometry::box_walls(
+        Vec3::repeat(-r),
+        hi + Vec3::new(r, r, 4.0 * r),
+        WallSampling {
+            open_top: false,
+            ..WallSampling::open_tank(2.0 * r)
+        },
+    );
+    state.boundary = BoundarySet::new(walls);
+    let mut cfg = soil_config(
+        material,
+        0.2,
+        vec![TermConfig::CapillaryBridge(capillary::BridgeParams::dry(0.15))],
+    );
+    cfg.settings.gravity = [0.0, 0.0, -GRAVITY];
+    (cfg, state)
+}
