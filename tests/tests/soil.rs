@@ -350,3 +350,34 @@ fn rotating_grain_rolls_down_an_incline() {
         v1 - v0
     );
 }
+
+/// A soil-only scene (the bundled Example 1 clay funnel, at a coarse radius) prepares no water
+/// neighbours and no density, and its run lists exactly the terms that ran.
+#[test]
+fn soil_only_scene_prepares_no_sph_inputs() {
+    let text = loam::BUNDLED.iter().find(|(n, _)| *n == "soil-pouring-clay").unwrap().1;
+    let path = std::path::Path::new("scenes/soil-pouring-clay.toml");
+    let file = scene::parse(text, path).unwrap();
+    let built = scene::build::build(
+        &file,
+        path,
+        scene::build::Overrides {
+            particle_radius: Some(0.003),
+            scale: None,
+        },
+    )
+    .unwrap();
+    let mut state = built.state;
+    assert!(state.water.is_empty() && !state.soil.is_empty());
+    let mut solver = Solver::new(&built.config, &mut state).unwrap();
+    let needs = solver.needs();
+    assert!(!needs.water_neighbors && !needs.fluid_density, "{needs:?}");
+    assert!(needs.soil_neighbors && needs.boundary_neighbors);
+    for _ in 0..20 {
+        solver.step(&mut state).unwrap();
+    }
+    let stages = &solver.stats().stage_seconds;
+    assert!(!stages.contains_key("density"), "{stages:?}");
+    assert_eq!(solver.term_ids(), vec!["dem.contact", "capillary.bridge"]);
+    assert!(solver.stats().term_seconds.contains_key("capillary.bridge"));
+}

@@ -151,6 +151,8 @@ pub struct RunSummary {
     pub bodies: Vec<scene::build::BodyCount>,
     /// Water particles at the end (emitters add some).
     pub water_particles: usize,
+    /// Soil grains.
+    pub soil_grains: usize,
     /// Boundary particles.
     pub boundary_particles: usize,
     /// Frames written (this process).
@@ -262,6 +264,7 @@ pub fn run_scene(
         wall_time_s: 0.0,
         bodies,
         water_particles: 0,
+        soil_grains: runner.state.soil.len(),
         boundary_particles: runner.state.boundary.len(),
         frames_written: 0,
         last_frame: first_frame.saturating_sub(1),
@@ -332,6 +335,7 @@ fn finish(out: &Path, s: &mut RunSummary, runner: &SceneRunner, wall: Instant) -
     s.sim_time_s = runner.state.time;
     s.wall_time_s = wall.elapsed().as_secs_f64();
     s.water_particles = runner.state.water.len();
+    s.soil_grains = runner.state.soil.len();
     s.stats = runner.solver.stats().clone();
     s.dt_mean_s = s.stats.dt_mean();
     output::write_atomic(&out.join("run.json"), serde_json::to_string_pretty(s)?.as_bytes())

@@ -128,15 +128,17 @@ fn report(p: &Progress, bar: &ProgressBar, quiet: bool) {
 }
 
 fn print_summary(s: &RunSummary, out: &std::path::Path) {
-    let particle_steps = s.stats.steps as f64 * s.water_particles as f64;
+    // Moving particles (water and soil) per step; boundary particles are static.
+    let particle_steps = s.stats.steps as f64 * (s.water_particles + s.soil_grains) as f64;
     println!(
-        "loam: {}: {} steps to t = {:.3} s{} in {:.1} s wall ({} water, {} boundary particles, {:.2} M particle-steps/s, dt {:.2e}–{:.2e} s); {} frames in {}",
+        "loam: {}: {} steps to t = {:.3} s{} in {:.1} s wall ({} water, {} soil, {} boundary particles, {:.2} M particle-steps/s, dt {:.2e}–{:.2e} s); {} frames in {}",
         s.scene,
         s.stats.steps,
         s.sim_time_s,
         if s.interrupted { " (interrupted)" } else { "" },
         s.wall_time_s,
         s.water_particles,
+        s.soil_grains,
         s.boundary_particles,
         particle_steps / s.stats.physics_seconds().max(1e-9) / 1e6,
         s.stats.dt_min,

@@ -47,6 +47,9 @@ pub fn cubic_kernel_moments() -> (f64, f64) {
     panic!("cubic kernel row missing from the embedded moments table")
 }
 
+/// Yade's capillary regression values (model, R1, R2, R_harmonic, γ, θ°, V, separation, F_yade, F_reimplemented).
+pub const CAPILLARY_YADE: &str = include_str!("../../../tests/data/capillary_yade_regression_values.csv");
+
 #[cfg(test)]
 mod tests {
     #[test]
@@ -57,6 +60,3 @@ mod tests {
         assert!(c[0].len() > 50);
     }
 }
-
-/// Yade's capillary regression values (model, R1, R2, R_harmonic, γ, θ°, V, separation, F_yade, F_reimplemented).
-pub const CAPILLARY_YADE: &str = include_str!("../../../tests/data/capillary_yade_regression_values.csv");
