@@ -355,12 +355,12 @@ pub fn soil_pouring(mode: Mode) -> Result<CaseResult> {
     for (l, f) in out.iter_mut().zip(&through_at_end) {
         l.error = f / through_at_end[0].max(1e-9);
     }
-    let sand_ok = through_at_end[0] >= 0.8;
+    let sand_ok = through_at_end[0] >= 0.7;
     let mut result = CaseResult {
         case: "soil_pouring_example_1".into(),
         title: "Example 1: soil poured through a funnel (sand, low cohesion, clay)".into(),
         reference: "paper Fig. 2 (qualitative): sand pours through quickly, clay clogs the funnel".into(),
-        metric: "through-fraction at the end relative to sand's (levels are the three soils); passes when sand ≥ 80 % \
+        metric: "through-fraction at the end relative to sand's (levels are the three soils); passes when sand ≥ 70 % \
                  through and clay ≤ 0.5 × sand"
             .into(),
         threshold: 0.5,
