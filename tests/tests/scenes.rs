@@ -24,9 +24,16 @@ fn bundled_scenes_check() {
         let source = SceneSource::resolve(Some(name)).unwrap();
         let r = loam::check_scene(&source, Overrides::default()).unwrap();
         assert!(r.bodies.iter().all(|b| b.particles > 0), "{name}");
-        assert_eq!(r.terms, vec!["sph.wcsph", "sph.akinci_boundary"]);
+        // Each scene runs exactly the terms it names; the first step is bounded by its
+        // fastest physics (sound in water, contact duration for grains).
+        let (terms, bound) = match *name {
+            "soil-pouring-sand" => (vec!["dem.contact"], "dem.contact_time"),
+            n if n.starts_with("soil-pouring") => (vec!["dem.contact", "capillary.bridge"], "dem.contact_time"),
+            _ => (vec!["sph.wcsph", "sph.akinci_boundary"], "sph.cfl"),
+        };
+        assert_eq!(r.terms, terms, "{name}");
         assert!(
-            r.initial_dt > 0.0 && r.initial_bound == "sph.cfl",
+            r.initial_dt > 0.0 && r.initial_bound == bound,
             "{name}: {} {}",
             r.initial_dt,
             r.initial_bound

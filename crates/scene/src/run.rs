@@ -1,7 +1,7 @@
 //! Stepping a scene: the solver plus the emitters that add water over time.
 
 use crate::build::{BuiltScene, EmitterPlan};
-use loam_base::{Real, State};
+use loam_base::{Real, State, Vec3};
 use solver::{Solver, SolverError};
 
 /// A scene in progress: solver, state and emitter clocks.
@@ -66,6 +66,7 @@ impl SceneRunner {
                     let w = &mut self.state.water;
                     w.position.push(e.center + off + e.direction * travelled);
                     w.velocity.push(v);
+                    w.angular_velocity.push(Vec3::zeros());
                     w.mass.push(self.mass);
                     w.radius.push(0.5 * self.spacing);
                     w.id.push(self.next_id);
