@@ -381,3 +381,33 @@ fn soil_only_scene_prepares_no_sph_inputs() {
     assert_eq!(solver.term_ids(), vec!["dem.contact", "capillary.bridge"]);
     assert!(solver.stats().term_seconds.contains_key("capillary.bridge"));
 }
+
+/// Rolling friction: two touching grains spun in opposite senses about an axis across the
+/// contact (no sliding at the contact point) feel only the rolling torques, which are equal and
+/// opposite, so Σ I ω is kept while the relative spin is braked; without it nothing happens.
+#[test]
+fn rolling_friction_brakes_relative_rolling_with_equal_and_opposite_torques() {
+    let r = 0.005;
+    for mu in [0.0, 0.3] {
+        let mat = SoilMaterial {
+            rolling_friction: mu,
+            restitution: 0.5,
+            ..SoilMaterial::default()
+        };
+        // 1 % overlap, held by nothing: the pair also separates slowly, which is fine
+        let mut state = soil_state(vec![Vec3::zeros(), Vec3::new(1.98 * r, 0.0, 0.0)], r, &mat);
+        state.soil.angular_velocity[0] = Vec3::new(0.0, 10.0, 0.0);
+        state.soil.angular_velocity[1] = Vec3::new(0.0, -10.0, 0.0);
+        let mut solver = Solver::new(&soil_config(mat, 0.2, vec![]), &mut state).unwrap();
+        for _ in 0..20 {
+            solver.step(&mut state).unwrap();
+        }
+        let (w0, w1) = (state.soil.angular_velocity[0].y, state.soil.angular_velocity[1].y);
+        assert!((w0 + w1).abs() < 1e-9, "μ_r = {mu}: Σω = {}", w0 + w1);
+        if mu > 0.0 {
+            assert!(w0.abs() < 10.0 - 1e-3, "μ_r = {mu}: not braked, ω = {w0}");
+        } else {
+            assert_eq!(w0.abs(), 10.0, "μ_r = 0 must not brake");
+        }
+    }
+}

@@ -40,6 +40,10 @@ pub struct SoilMaterial {
     /// sand does.
     #[serde(default = "default_rotation")]
     pub rotation: bool,
+    /// Rolling friction coefficient `μ_r` (dimensionless; 0: none). Spheres without it roll
+    /// apart and form no heap; 0.05–0.3 gives sand-like heaps (Ai et al. 2011).
+    #[serde(default)]
+    pub rolling_friction: Real,
 }
 
 fn default_rotation() -> bool {
@@ -72,6 +76,7 @@ impl Default for SoilMaterial {
             friction_angle: default_friction(),
             contact_law: ContactLaw::Linear,
             rotation: true,
+            rolling_friction: 0.0,
         }
     }
 }
@@ -93,6 +98,8 @@ pub struct Soil {
     pub contact_law: ContactLaw,
     /// Grains rotate.
     pub rotation: bool,
+    /// Rolling friction `μ_r`.
+    pub rolling_friction: Real,
     /// `E* = E / (2(1 − ν²))` for two grains of this material, Pa.
     pub pair_modulus: Real,
     /// `E* = E / (1 − ν²)` against a rigid boundary, Pa.
@@ -119,6 +126,7 @@ impl SoilMaterial {
             tan_friction: phi.tan(),
             contact_law: self.contact_law,
             rotation: self.rotation,
+            rolling_friction: ParamError::in_range("rolling_friction", self.rolling_friction, 0.0, 1.0, "in [0, 1]")?,
             pair_modulus: crate::contact::effective_modulus(e, nu, e, nu),
             wall_modulus: e / (1.0 - nu * nu),
             tangential_ratio: 2.0 * (1.0 - nu) / (2.0 - nu),

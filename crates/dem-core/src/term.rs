@@ -18,7 +18,10 @@
 //!
 //! With `rotation` the relative velocity is taken at the contact point,
 //! `v = v_i − v_j − (r_i ω_i + r_j ω_j) × n̂`, and the tangential force `F_t` on `i` exerts the
-//! torque `τ_i = −r_i n̂ × F_t` (solid spheres; the solver integrates `ω`).
+//! torque `τ_i = −r_i n̂ × F_t` (solid spheres; the solver integrates `ω`). With
+//! `rolling_friction` μ_r > 0 a rolling spring (Ai et al. 2011, type C without dashpot) adds
+//! `M_r = −k_r θ_r`, `k_r = 2.25 k_n μ_r² R*²`, `|M_r| ≤ μ_r R* F_n`, `θ_r` accumulated from
+//! `ω_i − ω_j` in the tangent plane; the pair's rolling torques are equal and opposite.
 //!
 //! Each grain sums its own contacts (gather form); a pair's two forces are equal and opposite
 //! to the bit, since every quantity flips sign exactly with `i ↔ j`.
@@ -41,9 +44,28 @@ const WALL: u32 = 1 << 31;
 pub struct DemContact {
     soil: Soil,
     rayleigh_fraction: Real,
-    /// Tangential springs, m, keyed `(lower id, other id)` (grain pairs) or `(grain id, WALL | b)`,
+    /// Contact history keyed `(lower id, other id)` (grain pairs) or `(grain id, WALL | b)`,
     /// oriented as seen from the first key entry.
-    springs: HashMap<(u32, u32), Vec3>,
+    springs: HashMap<(u32, u32), History>,
+}
+
+/// What a contact remembers between steps, as seen from the first grain of its key.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct History {
+    /// Tangential spring `ξ`, m.
+    slide: Vec3,
+    /// Rolling spring `θ_r`, rad (rolling resistance).
+    roll: Vec3,
+}
+
+impl std::ops::Mul<Real> for History {
+    type Output = History;
+    fn mul(self, k: Real) -> History {
+        History {
+            slide: self.slide * k,
+            roll: self.roll * k,
+        }
+    }
 }
 
 /// One evaluated contact.
@@ -54,6 +76,14 @@ struct Contact {
     normal: Vec3,
     tangential_velocity: Vec3,
     tangential_stiffness: Real,
+    /// Rolling resistance torque on the first grain, N m.
+    rolling_torque: Vec3,
+    /// Relative rolling velocity `ω_i − ω_j` in the tangent plane, rad/s.
+    rolling_velocity: Vec3,
+    /// `k_r = 2.25 k_n μ_r² R*²`, N m/rad.
+    rolling_stiffness: Real,
+    /// Largest rolling torque `μ_r R* F_n`, N m.
+    rolling_limit: Real,
 }
 
 impl ContactParams {
@@ -82,19 +112,21 @@ impl DemContact {
         self.springs.len()
     }
 
-    /// The contact between grain `i` and a partner (`mass_j = ∞` for a wall), with the spring
-    /// `xi` as seen from `i`. `None` without overlap or for coincident centres.
+    /// The contact between grain `i` and a partner (`mass_j = ∞` for a wall), with the history
+    /// `hist` as seen from `i`; `w_rel = ω_i − ω_j`. `None` without overlap or for coincident
+    /// centres.
     #[allow(clippy::too_many_arguments)]
     fn contact(
         &self,
         d: &Vec3,
         r2: Real,
         v_rel: &Vec3,
+        w_rel: &Vec3,
         ri: Real,
         rj: Real,
         mi: Real,
         mj: Real,
-        xi: Option<&Vec3>,
+        hist: Option<&History>,
     ) -> Option<Contact> {
         let dist = r2.sqrt();
         let overlap = ri + rj - dist;
@@ -128,8 +160,24 @@ impl DemContact {
         let v_t = contact::tangential_velocity(v_rel, &n);
         let k_t = s.tangential_ratio * k_n;
         let c_t = c_n * s.tangential_ratio.sqrt();
-        let spring = xi.map_or_else(Vec3::zeros, |x| x - n * x.dot(&n));
+        let h = hist.copied().unwrap_or_default();
+        let spring = h.slide - n * h.slide.dot(&n);
         let tangential = contact::coulomb_cap(&(-spring * k_t - v_t * c_t), normal_force, s.tan_friction);
+        // Rolling resistance (Ai et al. 2011, elastic–plastic spring): M_r = −k_r θ_r, capped at
+        // μ_r R* F_n, with θ_r the accumulated relative rolling in the tangent plane.
+        let (rolling_torque, rolling_velocity, k_r, limit) = if s.rolling_friction > 0.0 && s.rotation {
+            let k_r = 2.25 * k_n * (s.rolling_friction * r_eff).powi(2);
+            let limit = s.rolling_friction * r_eff * normal_force;
+            let roll = h.roll - n * h.roll.dot(&n);
+            (
+                contact::coulomb_cap(&(-roll * k_r), limit, 1.0),
+                w_rel - n * w_rel.dot(&n),
+                k_r,
+                limit,
+            )
+        } else {
+            (Vec3::zeros(), Vec3::zeros(), 0.0, 0.0)
+        };
         Some(Contact {
             force: n * normal_force + tangential,
             tangential_force: tangential,
@@ -137,20 +185,39 @@ impl DemContact {
             normal: n,
             tangential_velocity: v_t,
             tangential_stiffness: k_t,
+            rolling_torque,
+            rolling_velocity,
+            rolling_stiffness: k_r,
+            rolling_limit: limit,
         })
     }
 
-    /// The spring after a step `dt`: projected, advanced by `v_t dt`, shortened to the slip limit.
-    fn advance_spring(&self, c: &Contact, xi: Option<&Vec3>, dt: Real) -> Vec3 {
-        let x = xi.copied().unwrap_or_else(Vec3::zeros);
-        let next = x - c.normal * x.dot(&c.normal) + c.tangential_velocity * dt;
-        let limit = c.normal_force * self.soil.tan_friction;
-        let f = c.tangential_stiffness * next.norm();
-        if f > limit && f > 0.0 { next * (limit / f) } else { next }
+    /// The history after a step `dt`: each spring projected on the tangent plane, advanced by
+    /// its relative velocity × dt and shortened to its slip limit.
+    fn advance_spring(&self, c: &Contact, hist: Option<&History>, dt: Real) -> History {
+        let h = hist.copied().unwrap_or_default();
+        let advance = |x: Vec3, rate: Vec3, k: Real, limit: Real| {
+            let next = x - c.normal * x.dot(&c.normal) + rate * dt;
+            let f = k * next.norm();
+            if f > limit && f > 0.0 { next * (limit / f) } else { next }
+        };
+        History {
+            slide: advance(
+                h.slide,
+                c.tangential_velocity,
+                c.tangential_stiffness,
+                c.normal_force * self.soil.tan_friction,
+            ),
+            roll: if c.rolling_stiffness > 0.0 {
+                advance(h.roll, c.rolling_velocity, c.rolling_stiffness, c.rolling_limit)
+            } else {
+                Vec3::zeros()
+            },
+        }
     }
 
-    fn spring(&self, key: (u32, u32), sign: Real) -> Option<Vec3> {
-        self.springs.get(&key).map(|x| x * sign)
+    fn spring(&self, key: (u32, u32), sign: Real) -> Option<History> {
+        self.springs.get(&key).map(|x| *x * sign)
     }
 }
 
@@ -213,10 +280,11 @@ impl Term for DemContact {
                     soil.id[i],
                 );
                 let wi = soil.angular_velocity[i] * ri;
+                let omega_i = soil.angular_velocity[i];
                 let (mut acc, mut torque) = (Vec3::zeros(), Vec3::zeros());
                 let mut add = |c: &Contact| {
                     acc += c.force;
-                    torque -= c.normal.cross(&c.tangential_force) * ri;
+                    torque += c.rolling_torque - c.normal.cross(&c.tangential_force) * ri;
                 };
                 grid.for_each_neighbor(&xi, ri + r_max, |j, d, r2| {
                     let j = j as usize;
@@ -227,7 +295,8 @@ impl Term for DemContact {
                     let rj = soil.radius[j];
                     let v = contact_velocity(rot, vi - soil.velocity[j], &d, r2, wi + soil.angular_velocity[j] * rj);
                     let spring = self.spring(key, sign);
-                    if let Some(c) = self.contact(&d, r2, &v, ri, rj, mi, soil.mass[j], spring.as_ref()) {
+                    let w_rel = omega_i - soil.angular_velocity[j];
+                    if let Some(c) = self.contact(&d, r2, &v, &w_rel, ri, rj, mi, soil.mass[j], spring.as_ref()) {
                         add(&c);
                     }
                 });
@@ -235,7 +304,7 @@ impl Term for DemContact {
                     walls.for_each_neighbor(&xi, 2.0 * ri, |b, d, r2| {
                         let spring = self.springs.get(&(id, WALL | b));
                         let v = contact_velocity(rot, vi, &d, r2, wi);
-                        if let Some(c) = self.contact(&d, r2, &v, ri, ri, mi, Real::INFINITY, spring) {
+                        if let Some(c) = self.contact(&d, r2, &v, &omega_i, ri, ri, mi, Real::INFINITY, spring) {
                             add(&c);
                         }
                     });
@@ -258,7 +327,7 @@ impl Term for DemContact {
         let r_max = soil.radius.iter().copied().fold(0.0, Real::max);
         let this = &*self;
         let rot = self.soil.rotation;
-        let next: Vec<((u32, u32), Vec3)> = (0..soil.len())
+        let next: Vec<((u32, u32), History)> = (0..soil.len())
             .into_par_iter()
             .flat_map_iter(|i| {
                 let (xi, vi, ri, mi, id) = (
@@ -269,6 +338,7 @@ impl Term for DemContact {
                     soil.id[i],
                 );
                 let wi = soil.angular_velocity[i] * ri;
+                let omega_i = soil.angular_velocity[i];
                 let mut out = Vec::new();
                 grid.for_each_neighbor(&xi, ri + r_max, |j, d, r2| {
                     let j = j as usize;
@@ -280,7 +350,8 @@ impl Term for DemContact {
                     let spring = this.springs.get(&key);
                     let rj = soil.radius[j];
                     let v = contact_velocity(rot, vi - soil.velocity[j], &d, r2, wi + soil.angular_velocity[j] * rj);
-                    if let Some(c) = this.contact(&d, r2, &v, ri, rj, mi, soil.mass[j], spring) {
+                    let w_rel = omega_i - soil.angular_velocity[j];
+                    if let Some(c) = this.contact(&d, r2, &v, &w_rel, ri, rj, mi, soil.mass[j], spring) {
                         out.push((key, this.advance_spring(&c, spring, dt)));
                     }
                 });
@@ -289,7 +360,7 @@ impl Term for DemContact {
                         let key = (id, WALL | b);
                         let spring = this.springs.get(&key);
                         let v = contact_velocity(rot, vi, &d, r2, wi);
-                        if let Some(c) = this.contact(&d, r2, &v, ri, ri, mi, Real::INFINITY, spring) {
+                        if let Some(c) = this.contact(&d, r2, &v, &omega_i, ri, ri, mi, Real::INFINITY, spring) {
                             out.push((key, this.advance_spring(&c, spring, dt)));
                         }
                     });

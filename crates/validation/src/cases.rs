@@ -20,6 +20,7 @@ pub const CASES: &[&str] = &[
     "dem_restitution",
     "dem_incline_friction",
     "capillary_yade_regression",
+    "dem_angle_of_repose_capillary",
     "soil_pouring_example_1",
 ];
 
@@ -37,6 +38,7 @@ pub fn run(name: &str, mode: Mode) -> Result<CaseResult> {
         "dem_incline_friction" => crate::soil_cases::incline(mode),
         "capillary_yade_regression" => crate::soil_cases::capillary_regression(mode),
         "soil_pouring_example_1" => crate::soil_cases::soil_pouring(mode),
+        "dem_angle_of_repose_capillary" => crate::soil_cases::angle_of_repose(mode),
         other => anyhow::bail!("unknown validation case `{other}`; cases: {}", CASES.join(", ")),
     }
 }

@@ -218,14 +218,16 @@ fn plot_error_vs_time(path: &Path, r: &CaseResult) -> Result<()> {
     chart
         .draw_series(pts.iter().map(|p| Circle::new(*p, 5, BLUE.filled())))
         .map_err(plot_err)?;
-    chart
-        .draw_series(LineSeries::new(
-            vec![(xmin, r.threshold), (xmax, r.threshold)],
-            RED.stroke_width(1),
-        ))
-        .map_err(plot_err)?
-        .label("threshold")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
+    if r.threshold > 0.0 {
+        chart
+            .draw_series(LineSeries::new(
+                vec![(xmin, r.threshold), (xmax, r.threshold)],
+                RED.stroke_width(1),
+            ))
+            .map_err(plot_err)?
+            .label("threshold")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RED));
+    }
     for (l, p) in r.levels.iter().zip(&pts) {
         chart
             .draw_series(std::iter::once(Text::new(
@@ -292,8 +294,11 @@ fn plot_err<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow::anyhow!("plotting failed: {e:?}")
 }
 
+/// Range of the positive finite values, padded ×2 both ways (for log axes, where 0 has no place).
 fn span(v: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = v.fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
+    let (lo, hi) = v
+        .filter(|x| *x > 0.0 && x.is_finite())
+        .fold((f64::MAX, f64::MIN), |(a, b), x| (a.min(x), b.max(x)));
     if lo > hi { (1e-3, 1.0) } else { (lo / 2.0, hi * 2.0) }
 }
 
