@@ -66,3 +66,18 @@ pub fn soil_box(grains: usize, capillary: bool, warm_steps: usize) -> (Solver, S
     }
     (solver, state)
 }
+
+/// Milliseconds per step of each timer over `steps` timed steps (`before`: the timers when
+/// timing started, so warm-up steps are left out).
+pub fn ms_per_step(
+    now: &std::collections::BTreeMap<String, f64>,
+    before: &std::collections::BTreeMap<String, f64>,
+    steps: u64,
+) -> serde_json::Map<String, serde_json::Value> {
+    now.iter()
+        .map(|(k, v)| {
+            let ms = (v - before.get(k).copied().unwrap_or(0.0)) / steps as f64 * 1e3;
+            (k.clone(), serde_json::json!(ms))
+        })
+        .collect()
+}

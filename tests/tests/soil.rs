@@ -64,14 +64,7 @@ fn hertz_contact_restitution_is_close_to_the_set_coefficient_and_speed_independe
 /// δ_max and t_c of an elastic Hertz impact.
 #[test]
 fn hertz_impact_matches_chung_ooi_test_1() {
-    let mat = SoilMaterial {
-        density: 2800.0,
-        youngs_modulus: 48e9,
-        poisson_ratio: 0.2,
-        restitution: 1.0,
-        contact_law: ContactLaw::Hertz,
-        ..SoilMaterial::default()
-    };
+    let mat = setups::chung_ooi_glass();
     let (e, d_max, t_c) = head_on(&mat, 0.01, 10.0, 0.02);
     assert!((d_max / 2.741127e-4 - 1.0).abs() < 0.01, "δ_max {d_max:e}");
     assert!((t_c / 4.033843e-5 - 1.0).abs() < 0.03, "t_c {t_c:e}");

@@ -2,7 +2,6 @@
 //! soil block (`benches::soil_box`) and prints one JSON line: grain-steps/s, time per stage and
 //! per term. Used by `benches/compare_warp.py` to put loam next to NVIDIA Warp's DEM example.
 
-use std::collections::BTreeMap;
 use std::time::Instant;
 
 fn main() {
@@ -36,15 +35,6 @@ fn main() {
     }
     let wall = t.elapsed().as_secs_f64();
     let s = solver.stats();
-    let per_step =
-        |now: &BTreeMap<String, f64>, before: &BTreeMap<String, f64>| -> serde_json::Map<String, serde_json::Value> {
-            now.iter()
-                .map(|(k, v)| {
-                    let ms = (v - before.get(k).copied().unwrap_or(0.0)) / steps as f64 * 1e3;
-                    (k.clone(), serde_json::json!(ms))
-                })
-                .collect()
-        };
     println!(
         "{}",
         serde_json::json!({
@@ -57,8 +47,8 @@ fn main() {
             "wall_s": wall,
             "ms_per_step": wall / steps as f64 * 1e3,
             "grain_steps_per_s": state.soil.len() as f64 * steps as f64 / wall,
-            "stage_ms_per_step": per_step(&s.stage_seconds, &base.stage_seconds),
-            "term_ms_per_step": per_step(&s.term_seconds, &base.term_seconds),
+            "stage_ms_per_step": benches::ms_per_step(&s.stage_seconds, &base.stage_seconds, steps),
+            "term_ms_per_step": benches::ms_per_step(&s.term_seconds, &base.term_seconds, steps),
         })
     );
 }

@@ -3,7 +3,6 @@
 //! stage and per term, peak RSS per water particle. Used by `benches/compare_splishsplash.py`
 //! to put loam next to SPlisHSPlasH in one run.
 
-use std::collections::BTreeMap;
 use std::time::Instant;
 
 fn main() {
@@ -21,18 +20,8 @@ fn main() {
     }
     let wall = t.elapsed().as_secs_f64();
     let s = solver.stats();
-    // Milliseconds per timed step of each timer (the warm-up steps subtracted).
-    let per_step =
-        |now: &BTreeMap<String, f64>, before: &BTreeMap<String, f64>| -> serde_json::Map<String, serde_json::Value> {
-            now.iter()
-                .map(|(k, v)| {
-                    let ms = (v - before.get(k).copied().unwrap_or(0.0)) / steps as f64 * 1e3;
-                    (k.clone(), serde_json::json!(ms))
-                })
-                .collect()
-        };
-    let stages = per_step(&s.stage_seconds, &base.stage_seconds);
-    let terms = per_step(&s.term_seconds, &base.term_seconds);
+    let stages = benches::ms_per_step(&s.stage_seconds, &base.stage_seconds, steps);
+    let terms = benches::ms_per_step(&s.term_seconds, &base.term_seconds, steps);
     let rss = benches::peak_rss_bytes();
     println!(
         "{}",

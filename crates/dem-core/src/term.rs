@@ -31,7 +31,8 @@ use crate::params::ContactLaw;
 use crate::params::{ContactParams, Soil};
 use crate::time_step::rayleigh_time_step;
 use loam_base::{
-    Forces, ParamError, Real, State, StepContext, Term, TermError, TermId, TimeStepBound, Vec3, term::Needs,
+    Forces, NeighborGrid, ParamError, ParticleSet, Real, State, StepContext, Term, TermError, TermId, TimeStepBound,
+    Vec3, term::Needs,
 };
 use rayon::prelude::*;
 use std::collections::HashMap;
@@ -216,6 +217,61 @@ impl DemContact {
         }
     }
 
+    /// Visits every contact of grain `i` — with other grains, then with boundary particles —
+    /// as `(history key, history as seen from i, contact)`. With `each_pair_once`, a grain pair
+    /// is visited only from its lower id (whose orientation the stored history has).
+    #[allow(clippy::too_many_arguments)]
+    fn for_each_contact(
+        &self,
+        soil: &ParticleSet,
+        grid: &NeighborGrid,
+        walls: Option<&NeighborGrid>,
+        r_max: Real,
+        i: usize,
+        each_pair_once: bool,
+        mut visit: impl FnMut((u32, u32), Option<History>, &Contact),
+    ) {
+        let rot = self.soil.rotation;
+        let (xi, vi, ri, mi, id) = (
+            soil.position[i],
+            soil.velocity[i],
+            soil.radius[i],
+            soil.mass[i],
+            soil.id[i],
+        );
+        let omega_i = soil.angular_velocity[i];
+        grid.for_each_neighbor(&xi, ri + r_max, |j, d, r2| {
+            let j = j as usize;
+            if j == i || (each_pair_once && soil.id[j] < id) {
+                return;
+            }
+            let (key, sign) = pair_key(id, soil.id[j]);
+            let hist = self.spring(key, sign);
+            let rj = soil.radius[j];
+            let v = contact_velocity(
+                rot,
+                vi - soil.velocity[j],
+                &d,
+                r2,
+                omega_i * ri + soil.angular_velocity[j] * rj,
+            );
+            let w_rel = omega_i - soil.angular_velocity[j];
+            if let Some(c) = self.contact(&d, r2, &v, &w_rel, ri, rj, mi, soil.mass[j], hist.as_ref()) {
+                visit(key, hist, &c);
+            }
+        });
+        if let Some(walls) = walls {
+            walls.for_each_neighbor(&xi, 2.0 * ri, |b, d, r2| {
+                let key = (id, WALL | b);
+                let hist = self.springs.get(&key).copied();
+                let v = contact_velocity(rot, vi, &d, r2, omega_i * ri);
+                if let Some(c) = self.contact(&d, r2, &v, &omega_i, ri, ri, mi, Real::INFINITY, hist.as_ref()) {
+                    visit(key, hist, &c);
+                }
+            });
+        }
+    }
+
     fn spring(&self, key: (u32, u32), sign: Real) -> Option<History> {
         self.springs.get(&key).map(|x| *x * sign)
     }
@@ -265,52 +321,20 @@ impl Term for DemContact {
             Some(ctx.boundary_grid()?)
         };
         let r_max = soil.radius.iter().copied().fold(0.0, Real::max);
-        let rot = self.soil.rotation;
         forces
             .soil
             .par_iter_mut()
             .zip(forces.soil_torque.par_iter_mut())
             .enumerate()
             .for_each(|(i, (f, tau))| {
-                let (xi, vi, ri, mi, id) = (
-                    soil.position[i],
-                    soil.velocity[i],
-                    soil.radius[i],
-                    soil.mass[i],
-                    soil.id[i],
-                );
-                let wi = soil.angular_velocity[i] * ri;
-                let omega_i = soil.angular_velocity[i];
+                let ri = soil.radius[i];
                 let (mut acc, mut torque) = (Vec3::zeros(), Vec3::zeros());
-                let mut add = |c: &Contact| {
+                self.for_each_contact(soil, grid, walls, r_max, i, false, |_, _, c| {
                     acc += c.force;
                     torque += c.rolling_torque - c.normal.cross(&c.tangential_force) * ri;
-                };
-                grid.for_each_neighbor(&xi, ri + r_max, |j, d, r2| {
-                    let j = j as usize;
-                    if j == i {
-                        return;
-                    }
-                    let (key, sign) = pair_key(id, soil.id[j]);
-                    let rj = soil.radius[j];
-                    let v = contact_velocity(rot, vi - soil.velocity[j], &d, r2, wi + soil.angular_velocity[j] * rj);
-                    let spring = self.spring(key, sign);
-                    let w_rel = omega_i - soil.angular_velocity[j];
-                    if let Some(c) = self.contact(&d, r2, &v, &w_rel, ri, rj, mi, soil.mass[j], spring.as_ref()) {
-                        add(&c);
-                    }
                 });
-                if let Some(walls) = walls {
-                    walls.for_each_neighbor(&xi, 2.0 * ri, |b, d, r2| {
-                        let spring = self.springs.get(&(id, WALL | b));
-                        let v = contact_velocity(rot, vi, &d, r2, wi);
-                        if let Some(c) = self.contact(&d, r2, &v, &omega_i, ri, ri, mi, Real::INFINITY, spring) {
-                            add(&c);
-                        }
-                    });
-                }
                 *f += acc;
-                if rot {
+                if self.soil.rotation {
                     *tau += torque;
                 }
             });
@@ -326,45 +350,13 @@ impl Term for DemContact {
         let walls = ctx.boundary_grid().ok().filter(|_| !ctx.state.boundary.is_empty());
         let r_max = soil.radius.iter().copied().fold(0.0, Real::max);
         let this = &*self;
-        let rot = self.soil.rotation;
         let next: Vec<((u32, u32), History)> = (0..soil.len())
             .into_par_iter()
             .flat_map_iter(|i| {
-                let (xi, vi, ri, mi, id) = (
-                    soil.position[i],
-                    soil.velocity[i],
-                    soil.radius[i],
-                    soil.mass[i],
-                    soil.id[i],
-                );
-                let wi = soil.angular_velocity[i] * ri;
-                let omega_i = soil.angular_velocity[i];
                 let mut out = Vec::new();
-                grid.for_each_neighbor(&xi, ri + r_max, |j, d, r2| {
-                    let j = j as usize;
-                    // Each pair once, from its lower id.
-                    if j == i || soil.id[j] < id {
-                        return;
-                    }
-                    let key = (id, soil.id[j]);
-                    let spring = this.springs.get(&key);
-                    let rj = soil.radius[j];
-                    let v = contact_velocity(rot, vi - soil.velocity[j], &d, r2, wi + soil.angular_velocity[j] * rj);
-                    let w_rel = omega_i - soil.angular_velocity[j];
-                    if let Some(c) = this.contact(&d, r2, &v, &w_rel, ri, rj, mi, soil.mass[j], spring) {
-                        out.push((key, this.advance_spring(&c, spring, dt)));
-                    }
+                this.for_each_contact(soil, grid, walls, r_max, i, true, |key, hist, c| {
+                    out.push((key, this.advance_spring(c, hist.as_ref(), dt)));
                 });
-                if let Some(walls) = walls {
-                    walls.for_each_neighbor(&xi, 2.0 * ri, |b, d, r2| {
-                        let key = (id, WALL | b);
-                        let spring = this.springs.get(&key);
-                        let v = contact_velocity(rot, vi, &d, r2, wi);
-                        if let Some(c) = this.contact(&d, r2, &v, &omega_i, ri, ri, mi, Real::INFINITY, spring) {
-                            out.push((key, this.advance_spring(&c, spring, dt)));
-                        }
-                    });
-                }
                 out
             })
             .collect();

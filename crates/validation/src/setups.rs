@@ -125,6 +125,19 @@ pub fn soil_state(positions: Vec<Vec3>, r: Real, material: &dem_core::SoilMateri
     }
 }
 
+/// The glass of Chung & Ooi 2011 test 1 (E = 48 GPa, ν = 0.2, ρ = 2800 kg/m³), elastic Hertz
+/// contact (tests/data/dem_hertz_chung_ooi_analytic.csv).
+pub fn chung_ooi_glass() -> dem_core::SoilMaterial {
+    dem_core::SoilMaterial {
+        density: 2800.0,
+        youngs_modulus: 48e9,
+        poisson_ratio: 0.2,
+        restitution: 1.0,
+        contact_law: dem_core::ContactLaw::Hertz,
+        ..dem_core::SoilMaterial::default()
+    }
+}
+
 /// What a two-grain head-on impact measured.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Impact {

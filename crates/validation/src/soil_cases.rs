@@ -27,14 +27,7 @@ fn levels(mode: Mode, quick: &[f64], full: &[f64]) -> Vec<f64> {
 /// Chung & Ooi 2011 test 1 (glass spheres, R = 10 mm, ±10 m/s): peak force and contact time
 /// of an elastic Hertz impact against the analytic values, as a function of Δt / t_c.
 pub fn hertz_impact(mode: Mode) -> Result<CaseResult> {
-    let mat = SoilMaterial {
-        density: 2800.0,
-        youngs_modulus: 48e9,
-        poisson_ratio: 0.2,
-        restitution: 1.0,
-        contact_law: ContactLaw::Hertz,
-        ..SoilMaterial::default()
-    };
+    let mat = setups::chung_ooi_glass();
     let (r, v) = (0.01, 10.0);
     let s = mat.validate()?;
     let m = s.grain_mass(r);
