@@ -21,6 +21,7 @@ pub const CASES: &[&str] = &[
     "dem_incline_friction",
     "capillary_yade_regression",
     "dem_angle_of_repose_capillary",
+    "dem_column_collapse",
     "soil_pouring_example_1",
 ];
 
@@ -39,6 +40,7 @@ pub fn run(name: &str, mode: Mode) -> Result<CaseResult> {
         "capillary_yade_regression" => crate::soil_cases::capillary_regression(mode),
         "soil_pouring_example_1" => crate::soil_cases::soil_pouring(mode),
         "dem_angle_of_repose_capillary" => crate::soil_cases::angle_of_repose(mode),
+        "dem_column_collapse" => crate::soil_cases::column_collapse(mode),
         other => anyhow::bail!("unknown validation case `{other}`; cases: {}", CASES.join(", ")),
     }
 }

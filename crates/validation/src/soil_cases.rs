@@ -371,7 +371,7 @@ pub fn soil_pouring(mode: Mode) -> Result<CaseResult> {
     Ok(result)
 }
 
-/// Rolling friction of the angle-of-repose case.
+/// Rolling friction of the angle-of-repose and column-collapse cases.
 const ROLLING_FRICTION: Real = 0.3;
 
 /// Angle of repose of a collapsed column of grains (a "lifted cylinder": the column stands on
@@ -386,52 +386,19 @@ pub fn angle_of_repose(mode: Mode) -> Result<CaseResult> {
     let mut angles = Vec::new();
     let mut curves = Vec::new();
     for gamma in [0.0, 0.08, 0.15] {
-        // Rotating grains with rolling friction μ_r = 0.1: without it spheres roll apart and
-        // form no heap (dry grains spread over the whole floor); without rotation (the paper's
-        // grains) the column does not collapse at all.
-        let mat = SoilMaterial {
-            rolling_friction: ROLLING_FRICTION,
-            ..SoilMaterial::default()
-        };
-        let spacing = 2.1 * r;
-        let mut positions = Vec::new();
-        let mut rng = solver::geometry::SplitMix64(11);
-        for p in solver::geometry::fill_box(
-            Vec3::new(-radius, -radius, 2.0 * r),
-            Vec3::new(radius, radius, 2.0 * r + height),
-            spacing,
-        ) {
-            if p.x * p.x + p.y * p.y <= radius * radius {
-                positions
-                    .push(p + Vec3::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5, rng.next_f64() - 0.5) * (0.08 * r));
-            }
-        }
-        let mut state = setups::soil_state(positions, r, &mat);
-        // a rough floor: boundary particles every r
-        state.boundary = setups::floor(0.15, r, 0.0);
-        let extra = if gamma > 0.0 {
-            vec![solver::TermConfig::CapillaryBridge(capillary::BridgeParams::dry(gamma))]
-        } else {
-            vec![]
-        };
-        let mut cfg = setups::soil_config(mat, 0.2, extra);
-        cfg.settings.gravity = [0.0, 0.0, -GRAVITY];
-        let mut solver = Solver::new(&cfg, &mut state)?;
-        solver.advance_to(&mut state, t_end)?;
+        let (state, steps, wall) = collapsed_column(r, radius, height, 0.15, gamma, t_end)?;
         // The pile's aspect angle atan(H/R): H and R the 98th percentiles of the grains' height
         // above the floor and of their distance from the axis (a cone: its slope; the column
         // as it stood: atan(2) = 63°). Robust to a few grains scattered far away.
-        let pct = |mut v: Vec<f64>| {
-            v.sort_by(|a, b| a.total_cmp(b));
-            v[((v.len() - 1) as f64 * 0.98) as usize]
-        };
-        let r_pile = pct(state
-            .soil
-            .position
-            .iter()
-            .map(|p| (p.x * p.x + p.y * p.y).sqrt())
-            .collect());
-        let h_pile = pct(state.soil.position.iter().map(|p| p.z - r).collect());
+        let r_pile = percentile_98(
+            state
+                .soil
+                .position
+                .iter()
+                .map(|p| (p.x * p.x + p.y * p.y).sqrt())
+                .collect(),
+        );
+        let h_pile = percentile_98(state.soil.position.iter().map(|p| p.z - r).collect());
         let angle = (h_pile / r_pile).atan().to_degrees();
         let n_bins = 30;
         let mut top = vec![0.0f64; n_bins];
@@ -454,8 +421,8 @@ pub fn angle_of_repose(mode: Mode) -> Result<CaseResult> {
             label: format!("γ_0 = {gamma} N/m"),
             spacing: 0.0,
             particles: state.soil.len() + state.boundary.len(),
-            steps: solver.stats().steps,
-            wall_seconds: solver.stats().physics_seconds(),
+            steps,
+            wall_seconds: wall,
             error: 0.0,
             details: details(&[
                 ("angle_deg", angle),
@@ -503,5 +470,119 @@ pub fn angle_of_repose(mode: Mode) -> Result<CaseResult> {
     }
     .finish(3);
     result.passed = result.passed && all_rise;
+    Ok(result)
+}
+
+/// A cylinder of grains of radius `r` (m), `radius` × `height` (m), released on a rough floor
+/// (boundary particles every r, a square of half-width `floor_half_width`, m) and left to
+/// `t_end` (s): rotating grains with rolling friction
+/// [`ROLLING_FRICTION`] (without it spheres roll apart and form no heap; without rotation, the
+/// paper's grains, the column does not collapse at all), and capillary bridges when `gamma`
+/// (N/m) > 0. Returns the final state, the steps and the physics wall time (s).
+fn collapsed_column(
+    r: Real,
+    radius: Real,
+    height: Real,
+    floor_half_width: Real,
+    gamma: Real,
+    t_end: Real,
+) -> Result<(loam_base::State, u64, f64)> {
+    let mat = SoilMaterial {
+        rolling_friction: ROLLING_FRICTION,
+        ..SoilMaterial::default()
+    };
+    let mut positions = Vec::new();
+    let mut rng = solver::geometry::SplitMix64(11);
+    let lo = Vec3::new(-radius, -radius, 2.0 * r);
+    for p in solver::geometry::fill_box(lo, Vec3::new(radius, radius, 2.0 * r + height), 2.1 * r) {
+        if p.x * p.x + p.y * p.y <= radius * radius {
+            positions
+                .push(p + Vec3::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5, rng.next_f64() - 0.5) * (0.08 * r));
+        }
+    }
+    let mut state = setups::soil_state(positions, r, &mat);
+    state.boundary = setups::floor(floor_half_width, r, 0.0);
+    let extra = if gamma > 0.0 {
+        vec![solver::TermConfig::CapillaryBridge(capillary::BridgeParams::dry(gamma))]
+    } else {
+        vec![]
+    };
+    let mut cfg = setups::soil_config(mat, 0.2, extra);
+    cfg.settings.gravity = [0.0, 0.0, -GRAVITY];
+    let mut solver = Solver::new(&cfg, &mut state)?;
+    solver.advance_to(&mut state, t_end)?;
+    let (steps, wall) = (solver.stats().steps, solver.stats().physics_seconds());
+    Ok((state, steps, wall))
+}
+
+/// The 98th percentile (robust to a few grains scattered far away).
+fn percentile_98(mut v: Vec<f64>) -> f64 {
+    v.sort_by(|a, b| a.total_cmp(b));
+    v[((v.len() - 1) as f64 * 0.98) as usize]
+}
+
+/// Dry granular column collapse (axisymmetric): final runout against Lajeunesse et al. 2004 /
+/// Lube et al. 2004, ΔR/R0 = 1.24 a for a ≤ 1.7 and 1.6 √a above (a = H0/R0).
+pub fn column_collapse(mode: Mode) -> Result<CaseResult> {
+    let (r, r0) = (0.002, 0.03);
+    let mut out = Vec::new();
+    // a ≥ 1: at a = 0.5 the runout is 0.6 R0 = 4.6 grain diameters, below what this resolution
+    // measures (it came out 40 % short); the full run adds a = 4.
+    for a in levels(mode, &[1.0, 2.0, 3.0], &[4.0]) {
+        let h0 = a * r0;
+        let law = if a <= 1.7 { 1.24 * a } else { 1.6 * a.sqrt() };
+        // flow duration ≈ 3 √(H0/g) (Lube et al. 2005); twice that and a margin to settle
+        let t_end = 6.0 * (h0 / GRAVITY).sqrt() + 0.15;
+        let (state, steps, wall) = collapsed_column(r, r0, h0, r0 * (1.0 + 1.5 * law) + 0.01, 0.0, t_end)?;
+        let r_end = percentile_98(
+            state
+                .soil
+                .position
+                .iter()
+                .map(|p| (p.x * p.x + p.y * p.y).sqrt())
+                .collect(),
+        );
+        let runout = (r_end - r0) / r0;
+        out.push(Level {
+            label: format!("a = H0/R0 = {a}"),
+            spacing: a,
+            particles: state.soil.len() + state.boundary.len(),
+            steps,
+            wall_seconds: wall,
+            error: (runout / law - 1.0).abs(),
+            details: details(&[
+                ("runout_dR_over_R0", runout),
+                ("scaling_law_dR_over_R0", law),
+                ("t_end_s", t_end),
+                (
+                    "max_speed_at_end_m_s",
+                    state.soil.velocity.iter().map(|v| v.norm()).fold(0.0, f64::max),
+                ),
+            ]),
+        });
+    }
+    let all_within = |t: f64| out.iter().all(|l| l.error <= t);
+    let threshold = 0.15;
+    let ok = all_within(threshold);
+    let mut result = CaseResult {
+        case: "dem_column_collapse".into(),
+        title: "Dry granular column collapse: runout against the axisymmetric scaling law".into(),
+        reference: "Lajeunesse, Mangeney-Castelnau & Vilotte 2004 and Lube et al. 2004 (experiments): ΔR/R0 = 1.24 a \
+                    (a ≤ 1.7), 1.6 a^½ (a > 1.7) (validation references §3.5)"
+            .into(),
+        metric: "|ΔR/R0 (98th-percentile radius) / law − 1| (levels are aspect ratios; every level gated)".into(),
+        threshold,
+        threshold_reason: "DEM reproductions agree with the experimental laws to about 10–15 % (Staron & Hinch 2005; \
+                           validation references §3.5)"
+            .into(),
+        levels: out,
+        observed_order: None,
+        passed: false,
+        threads: 1,
+        curves: None,
+        secondary_error: None,
+    }
+    .finish(3);
+    result.passed = result.passed && ok;
     Ok(result)
 }
