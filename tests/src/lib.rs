@@ -50,3 +50,14 @@ pub fn soil_kinetic_energy(state: &State) -> f64 {
         .map(|(v, m)| 0.5 * m * v.norm_squared())
         .sum()
 }
+
+/// Total linear momentum of the soil, kg m/s.
+pub fn soil_momentum(state: &State) -> Vec3 {
+    state
+        .soil
+        .velocity
+        .iter()
+        .zip(&state.soil.mass)
+        .map(|(v, m)| v * *m)
+        .sum()
+}

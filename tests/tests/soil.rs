@@ -3,7 +3,7 @@
 
 use capillary::BridgeParams;
 use dem_core::{ContactLaw, SoilMaterial, contact};
-use integration_tests::{soil_config, soil_kinetic_energy, soil_state};
+use integration_tests::{soil_config, soil_kinetic_energy, soil_momentum, soil_state};
 use loam_base::{BoundarySet, State, Vec3};
 use solver::{Solver, SolverError, TermConfig};
 use validation::setups;
@@ -87,13 +87,7 @@ fn contact_and_bridge_forces_keep_momentum() {
     }
     let cfg = soil_config(mat, 0.2, vec![TermConfig::CapillaryBridge(BridgeParams::dry(0.5))]);
     let mut solver = Solver::new(&cfg, &mut state).unwrap();
-    let p0: Vec3 = state
-        .soil
-        .velocity
-        .iter()
-        .zip(&state.soil.mass)
-        .map(|(v, m)| v * *m)
-        .sum();
+    let p0 = soil_momentum(&state);
     let scale: f64 = state
         .soil
         .velocity
@@ -104,13 +98,7 @@ fn contact_and_bridge_forces_keep_momentum() {
     for _ in 0..300 {
         solver.step(&mut state).unwrap();
     }
-    let p1: Vec3 = state
-        .soil
-        .velocity
-        .iter()
-        .zip(&state.soil.mass)
-        .map(|(v, m)| v * *m)
-        .sum();
+    let p1 = soil_momentum(&state);
     assert!(
         (p1 - p0).norm() < 1e-12 * scale.max(1.0) * 300.0,
         "Δp = {:e}",
