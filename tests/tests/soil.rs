@@ -83,7 +83,7 @@ fn contact_and_bridge_forces_keep_momentum() {
     let mat = material(ContactLaw::Hertz, 1e6, 0.5);
     let mut state = soil_state(positions, r, &mat);
     for v in &mut state.soil.velocity {
-        *v = Vec3::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5, rng.next_f64() - 0.5);
+        *v = rng.next_centred();
     }
     let cfg = soil_config(mat, 0.2, vec![TermConfig::CapillaryBridge(BridgeParams::dry(0.5))]);
     let mut solver = Solver::new(&cfg, &mut state).unwrap();

@@ -157,11 +157,11 @@ fn wcsph_conserves_momentum_to_round_off() {
     let mut rng = solver::geometry::SplitMix64(3);
     let positions: Vec<Vec3> = solver::geometry::fill_box(Vec3::zeros(), Vec3::repeat(0.16), 2.0 * r)
         .into_iter()
-        .map(|x| x + Vec3::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5, rng.next_f64() - 0.5) * r)
+        .map(|x| x + rng.next_centred() * r)
         .collect();
     let mut state = water_state(positions, r);
     for v in &mut state.water.velocity {
-        *v = Vec3::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5, rng.next_f64() - 0.5);
+        *v = rng.next_centred();
     }
     let mut config = water_config(r, 20.0);
     config.settings.gravity = [0.0; 3];

@@ -156,6 +156,12 @@ impl CapillaryBridge {
         self.curve.value(saturation)
     }
 
+    /// The largest `Γ` over all saturations (the curve stays within its control values), N/m;
+    /// 0 means the term does nothing.
+    fn max_coefficient(&self) -> Real {
+        self.curve.initial.max(self.curve.optimum).max(self.curve.saturated)
+    }
+
     /// Signed force magnitude along `n̂ = x̂_k1k2` on `k1` (N, ≤ 0: attractive) at centre
     /// distance `dist` (m), for radii `r1`, `r2` and pair saturation `S`.
     /// Symmetric in `r1 ↔ r2` to the bit (the radii are ordered first), so the forces of a
@@ -213,7 +219,7 @@ impl Term for CapillaryBridge {
 
     fn accumulate(&self, ctx: &StepContext<'_>, forces: &mut Forces) -> Result<(), TermError> {
         let soil = &ctx.state.soil;
-        if soil.is_empty() || self.curve.initial.max(self.curve.optimum).max(self.curve.saturated) == 0.0 {
+        if soil.is_empty() || self.max_coefficient() == 0.0 {
             return Ok(());
         }
         let grid = ctx.soil_grid()?;
@@ -240,15 +246,13 @@ impl Term for CapillaryBridge {
                 let rj = soil.radius[j];
                 let (a, b) = if ri <= rj { (ri, rj) } else { (rj, ri) };
                 let bridge = self.bridge_of(a, b, r_max, &cached);
-                if dist - a - b < bridge.rupture_gap {
-                    acc += d * (self.force_on_bridge(dist, a, b, &bridge, saturation) / dist);
-                }
+                acc += d * (self.force_on_bridge(dist, a, b, &bridge, saturation) / dist);
             });
             if let Some(walls) = walls {
                 let bridge = self.bridge_of(ri, ri, r_max, &cached);
                 walls.for_each_neighbor(&xi, self.range(ri), |_, d, r2| {
                     let dist = r2.sqrt();
-                    if dist > 0.0 && dist - 2.0 * ri < bridge.rupture_gap {
+                    if dist > 0.0 {
                         acc += d * (self.force_on_bridge(dist, ri, ri, &bridge, saturation) / dist);
                     }
                 });
@@ -262,7 +266,7 @@ impl Term for CapillaryBridge {
     /// `k = |F(0)| / (R φ0²)` (from `f_sf = F(0)/(1 + H/(Rφ²))`); resolve `π √(m/k)` with 20 steps.
     fn time_step_bounds(&self, ctx: &StepContext<'_>, _forces: &Forces, out: &mut Vec<TimeStepBound>) {
         let soil = &ctx.state.soil;
-        let gamma = self.curve.initial.max(self.curve.optimum).max(self.curve.saturated);
+        let gamma = self.max_coefficient();
         if soil.is_empty() || gamma == 0.0 {
             return;
         }

@@ -135,6 +135,25 @@ pub fn tangential_velocity(v_rel: &Vector3<f64>, normal: &Vector3<f64>) -> Vecto
     v_rel - normal * v_rel.dot(normal)
 }
 
+/// Relative velocity at the contact point of two spheres (m/s), `v_i − v_j − (r_i ω_i + r_j ω_j) × n̂`,
+/// with `n̂` the unit normal from `j` to `i` and `spin = r_i ω_i + r_j ω_j` (m/s). Swapping the
+/// grains (`n̂ → −n̂`, `v_i − v_j → v_j − v_i`, same `spin`) flips its sign exactly.
+pub fn contact_point_velocity(v_rel: &Vector3<f64>, spin: &Vector3<f64>, normal: &Vector3<f64>) -> Vector3<f64> {
+    v_rel - spin.cross(normal)
+}
+
+/// Rolling stiffness of the elastic–plastic rolling spring (Ai, Chen, Rotter & Ooi 2011, Powder Technol. 206:269, model C):
+/// `k_r = 2.25 k_n μ_r² R*²` (N m/rad), from the normal stiffness `k_n` (N/m), the rolling
+/// friction `μ_r` and the effective radius `R*` (m).
+pub fn rolling_stiffness(normal_stiffness: f64, rolling_friction: f64, effective_radius: f64) -> f64 {
+    2.25 * normal_stiffness * (rolling_friction * effective_radius).powi(2)
+}
+
+/// Largest rolling torque `μ_r R* |F_n|` (N m) (same model: the plastic limit of the rolling spring).
+pub fn rolling_torque_limit(rolling_friction: f64, effective_radius: f64, normal_force: f64) -> f64 {
+    rolling_friction * effective_radius * normal_force.abs()
+}
+
 /// The Coulomb cap: `f_t` scaled down to `|F_n| tan φ` when it exceeds it (N).
 pub fn coulomb_cap(tangential: &Vector3<f64>, normal_force: f64, tan_friction: f64) -> Vector3<f64> {
     let limit = normal_force.abs() * tan_friction;
@@ -272,6 +291,32 @@ mod tests {
             prop_assert!(capped.norm() <= fnorm.abs() * phi.tan() * (1.0 + 1e-12) + 1e-12);
             // direction kept
             if capped.norm() > 0.0 { prop_assert!(capped.dot(&Vector3::from(t)) > 0.0); }
+        }
+
+        /// The contact-point velocity of (j, i) is minus that of (i, j), to the bit.
+        #[test]
+        fn contact_point_velocity_is_antisymmetric(v in proptest::array::uniform3(-10.0..10.0f64), s in proptest::array::uniform3(-10.0..10.0f64), n in proptest::array::uniform3(-1.0..1.0f64)) {
+            let (v, s, n) = (Vector3::from(v), Vector3::from(s), Vector3::from(n));
+            prop_assert_eq!(contact_point_velocity(&v, &s, &n), -contact_point_velocity(&-v, &s, &-n));
+        }
+
+        /// Rolling without slip: a relative velocity `v = spin × n̂` leaves the contact point at rest.
+        #[test]
+        fn pure_rolling_has_no_slip(s in proptest::array::uniform3(-10.0..10.0f64), n in proptest::array::uniform3(-1.0..1.0f64)) {
+            let (s, n) = (Vector3::from(s), Vector3::from(n));
+            let v = s.cross(&n);
+            prop_assert!(contact_point_velocity(&v, &s, &n).norm() <= 1e-12 * (1.0 + v.norm()));
+        }
+
+        /// The rolling spring's capped torque never exceeds μ_r R* |F_n|, and the stiffness
+        /// scales with μ_r² and R*².
+        #[test]
+        fn rolling_torque_is_capped(theta in proptest::array::uniform3(-1.0..1.0f64), kn in 1.0..1e6f64, mu in 0.0..1.0f64, r in 1e-4..1e-2f64, fnorm in 0.0..10.0f64) {
+            let k = rolling_stiffness(kn, mu, r);
+            prop_assert!((rolling_stiffness(kn, 2.0 * mu, 2.0 * r) - 16.0 * k).abs() <= 1e-9 * k.max(1e-300));
+            let limit = rolling_torque_limit(mu, r, fnorm);
+            let m = coulomb_cap(&(-Vector3::from(theta) * k), limit, 1.0);
+            prop_assert!(m.norm() <= limit * (1.0 + 1e-12) + 1e-300);
         }
 
         #[test]

@@ -102,8 +102,6 @@ pub struct Soil {
     pub rolling_friction: Real,
     /// `E* = E / (2(1 − ν²))` for two grains of this material, Pa.
     pub pair_modulus: Real,
-    /// `E* = E / (1 − ν²)` against a rigid boundary, Pa.
-    pub wall_modulus: Real,
     /// Tangential to normal stiffness ratio `2(1 − ν)/(2 − ν)` (Mindlin).
     pub tangential_ratio: Real,
     /// Normal damping ratio `ζ` that yields `restitution` with a non-pulling dashpot
@@ -128,7 +126,6 @@ impl SoilMaterial {
             rotation: self.rotation,
             rolling_friction: ParamError::in_range("rolling_friction", self.rolling_friction, 0.0, 1.0, "in [0, 1]")?,
             pair_modulus: crate::contact::effective_modulus(e, nu, e, nu),
-            wall_modulus: e / (1.0 - nu * nu),
             tangential_ratio: 2.0 * (1.0 - nu) / (2.0 - nu),
             damping_ratio: crate::contact::damping_ratio_without_tension(
                 match self.contact_law {

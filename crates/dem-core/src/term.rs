@@ -167,8 +167,8 @@ impl DemContact {
         // Rolling resistance (Ai et al. 2011, elastic–plastic spring): M_r = −k_r θ_r, capped at
         // μ_r R* F_n, with θ_r the accumulated relative rolling in the tangent plane.
         let (rolling_torque, rolling_velocity, k_r, limit) = if s.rolling_friction > 0.0 && s.rotation {
-            let k_r = 2.25 * k_n * (s.rolling_friction * r_eff).powi(2);
-            let limit = s.rolling_friction * r_eff * normal_force;
+            let k_r = contact::rolling_stiffness(k_n, s.rolling_friction, r_eff);
+            let limit = contact::rolling_torque_limit(s.rolling_friction, r_eff, normal_force);
             let roll = h.roll - n * h.roll.dot(&n);
             (
                 contact::coulomb_cap(&(-roll * k_r), limit, 1.0),
@@ -282,7 +282,7 @@ impl DemContact {
 #[inline]
 fn contact_velocity(rotation: bool, dv: Vec3, d: &Vec3, r2: Real, spin: Vec3) -> Vec3 {
     if rotation && r2 > 0.0 {
-        dv - spin.cross(&(d / r2.sqrt()))
+        contact::contact_point_velocity(&dv, &spin, &(d / r2.sqrt()))
     } else {
         dv
     }

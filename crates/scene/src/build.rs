@@ -324,10 +324,7 @@ fn fill(shape: &Shape, spacing: Real) -> Vec<Vec3> {
 /// up perfect arches and columns no real packing would.
 fn fill_soil(shape: &Shape, spacing: Real, seed: u64) -> Vec<Vec3> {
     let mut pts = fill(shape, 1.05 * spacing);
-    let mut rng = solver::geometry::SplitMix64(0x5eed ^ seed);
-    for p in &mut pts {
-        *p += Vec3::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5, rng.next_f64() - 0.5) * (0.04 * spacing);
-    }
+    solver::geometry::jitter(&mut pts, 0.04 * spacing, 0x5eed ^ seed);
     pts
 }
 

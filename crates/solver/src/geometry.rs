@@ -125,6 +125,23 @@ impl SplitMix64 {
         z ^= z >> 31;
         (z >> 11) as f64 / (1u64 << 53) as f64
     }
+
+    /// Next vector with components in `[-½, ½)` (drawn x, y, z in that order).
+    pub fn next_centred(&mut self) -> Vec3 {
+        let x = self.next_f64() - 0.5;
+        let y = self.next_f64() - 0.5;
+        let z = self.next_f64() - 0.5;
+        Vec3::new(x, y, z)
+    }
+}
+
+/// Moves every point by up to `±width/2` per axis (deterministic from `seed`): breaks the
+/// symmetry of a lattice of grains, which otherwise holds up arches no real packing would.
+pub fn jitter(points: &mut [Vec3], width: Real, seed: u64) {
+    let mut rng = SplitMix64(seed);
+    for p in points {
+        *p += rng.next_centred() * width;
+    }
 }
 
 #[cfg(test)]

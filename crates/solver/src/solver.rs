@@ -347,30 +347,31 @@ fn make_context<'a>(
 /// alone, only on this failure path).
 fn check_forces(terms: &[Box<dyn Term>], all: &Forces, ctx: &StepContext<'_>) -> Result<(), SolverError> {
     let bad = |f: &[Vec3]| f.par_iter().position_first(|v| !v.iter().all(|c| c.is_finite()));
-    for (group, forces) in [(Group::Water, &all.water), (Group::Soil, &all.soil)] {
-        let Some(i) = bad(forces) else { continue };
+    // Each accumulator with its group and name; a term that wrote a non-finite entry is named.
+    type Pick = fn(&Forces) -> &[Vec3];
+    let accumulators: [(Group, &'static str, Pick); 3] = [
+        (Group::Water, "force", |f| &f.water),
+        (Group::Soil, "force", |f| &f.soil),
+        (Group::Soil, "torque", |f| &f.soil_torque),
+    ];
+    for (group, quantity, pick) in accumulators {
+        let values = pick(all);
+        let Some(i) = bad(values) else { continue };
         let mut culprit = "sum of the terms";
         let mut scratch = Forces::default();
         for term in terms {
             scratch.reset(ctx.state);
-            if term.accumulate(ctx, &mut scratch).is_ok() {
-                let f = if group == Group::Water {
-                    &scratch.water
-                } else {
-                    &scratch.soil
-                };
-                if !f[i].iter().all(|c| c.is_finite()) {
-                    culprit = term.id();
-                    break;
-                }
+            if term.accumulate(ctx, &mut scratch).is_ok() && !pick(&scratch)[i].iter().all(|c| c.is_finite()) {
+                culprit = term.id();
+                break;
             }
         }
         return Err(non_finite(
             ctx.state,
             group,
             i,
-            "force",
-            format!("{:?}", forces[i].as_slice()),
+            quantity,
+            format!("{:?}", values[i].as_slice()),
             culprit,
         ));
     }
@@ -449,9 +450,15 @@ fn sphere_inertia(mass: Real, radius: Real) -> Real {
     0.4 * mass * radius * radius
 }
 
+/// The change of spin in a step, `Δt τ / I` (rad/s).
+#[inline]
+fn spin_increment(torque: &Vec3, mass: Real, radius: Real, dt: Real) -> Vec3 {
+    torque * (dt / sphere_inertia(mass, radius))
+}
+
 fn check_rotation(state: &State, torque: &[Vec3], dt: Real) -> Result<(), SolverError> {
     let p = &state.soil;
-    let new_omega = |i: usize| p.angular_velocity[i] + torque[i] * (dt / sphere_inertia(p.mass[i], p.radius[i]));
+    let new_omega = |i: usize| p.angular_velocity[i] + spin_increment(&torque[i], p.mass[i], p.radius[i], dt);
     match (0..torque.len().min(p.len()))
         .into_par_iter()
         .find_first(|&i| !finite(&new_omega(i)))
@@ -476,7 +483,7 @@ pub fn integrate_rotation(p: &mut ParticleSet, torque: &[Vec3], dt: Real) {
     }
     let (masses, radii) = (&p.mass, &p.radius);
     p.angular_velocity.par_iter_mut().enumerate().for_each(|(i, w)| {
-        *w += torque[i] * (dt / sphere_inertia(masses[i], radii[i]));
+        *w += spin_increment(&torque[i], masses[i], radii[i], dt);
     });
 }
 

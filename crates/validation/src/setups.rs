@@ -226,10 +226,7 @@ pub fn benchmark_soil_box(n: usize, r: Real) -> (SolverConfig, State) {
     let hi = Vec3::repeat(side * spacing);
     let mut positions = geometry::fill_box(Vec3::zeros(), hi, spacing);
     positions.truncate(n);
-    let mut rng = geometry::SplitMix64(1);
-    for p in &mut positions {
-        *p += Vec3::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5, rng.next_f64() - 0.5) * (0.08 * r);
-    }
+    geometry::jitter(&mut positions, 0.08 * r, 1);
     let material = dem_core::SoilMaterial::default();
     let mut state = soil_state(positions, r, &material);
     let walls = geometry::box_walls(

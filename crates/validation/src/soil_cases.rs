@@ -491,15 +491,12 @@ fn collapsed_column(
         rolling_friction: ROLLING_FRICTION,
         ..SoilMaterial::default()
     };
-    let mut positions = Vec::new();
-    let mut rng = solver::geometry::SplitMix64(11);
     let lo = Vec3::new(-radius, -radius, 2.0 * r);
-    for p in solver::geometry::fill_box(lo, Vec3::new(radius, radius, 2.0 * r + height), 2.1 * r) {
-        if p.x * p.x + p.y * p.y <= radius * radius {
-            positions
-                .push(p + Vec3::new(rng.next_f64() - 0.5, rng.next_f64() - 0.5, rng.next_f64() - 0.5) * (0.08 * r));
-        }
-    }
+    let mut positions: Vec<Vec3> = solver::geometry::fill_box(lo, Vec3::new(radius, radius, 2.0 * r + height), 2.1 * r)
+        .into_iter()
+        .filter(|p| p.x * p.x + p.y * p.y <= radius * radius)
+        .collect();
+    solver::geometry::jitter(&mut positions, 0.08 * r, 11);
     let mut state = setups::soil_state(positions, r, &mat);
     state.boundary = setups::floor(floor_half_width, r, 0.0);
     let extra = if gamma > 0.0 {
