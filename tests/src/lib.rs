@@ -14,6 +14,7 @@ pub fn water_config(r: f64, c: f64) -> SolverConfig {
             TermConfig::Wcsph(WcsphParams::default()),
             TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 }),
         ],
+        coupling: Default::default(),
         settings: SolverSettings::default(),
     }
 }

@@ -1,6 +1,12 @@
-//! Adhesion between water and soil (paper §4.3). **Not implemented yet** (issue 5); this crate
-//! holds no API.
+//! Adhesion between water and soil (paper §4.3): water particles are drawn towards nearby grains
+//! with the Akinci et al. 2013 adhesion spline, with a coefficient that follows the grain's
+//! saturation on the composite Bézier curve `Γ(S)` of the capillary model (β_0, β_mc, β_sat).
 //!
-//! It will hold the Akinci et al. 2013 spline `A(r)` (zero outside `(h/2, h]`), the attractive
-//! water→soil force (eq. 16, ERRATA 20) and its reaction on grains (eq. 17 with the minus sign,
-//! ERRATA 14), with the coefficient `Γ(S)` from `β_0, β_mc, β_sat`.
+//! * [`spline`]: `A(r)`, zero outside `(h/2, h]` (pure formula);
+//! * [`term`]: `"adhesion.akinci"`, the attractive force on water (eq. 16, ERRATA 20) and its
+//!   reaction on grains (eq. 17 with the minus sign, ERRATA 14).
+
+pub mod spline;
+pub mod term;
+
+pub use term::{Adhesion, AdhesionParams};

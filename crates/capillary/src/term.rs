@@ -10,8 +10,8 @@
 //! with `F_Rabinovich < 0` computed with `γ = 1 N/m`, so that `F_k1` points towards `k2`
 //! (ERRATA 5) and `F_k2 = −F_k1` to the bit. `Γ(S)` (N/m) is the capillary coefficient of eq. 7
 //! (ERRATA 7) in place of the surface tension, as in the authors' code: Table 2's γ_0 = 0.15 for
-//! clay is a force scale of 2π·0.15 N/m·R. `S` is the mean saturation of the pair; until the
-//! seepage term sets it, every grain has `S = 0` and `Γ = γ_0`.
+//! clay is a force scale of 2π·0.15 N/m·R. `S` is the mean saturation of the pair (from the
+//! water–soil coupling fields, ERRATA 8); in a scene without water every grain has `S = 0`, `Γ = γ_0`.
 //!
 //! Choices (documented in the crate README section of the top-level README):
 //! * **overlap** (`H ≤ 0`): the constant contact value `F(0)` (MercuryDPM, LIGGGHTS; ERRATA 3),
@@ -112,6 +112,7 @@ impl BridgeParams {
             contact_angle: theta,
             volume_fraction: frac,
             with_boundaries: self.with_boundaries,
+            saturation_dependent: false,
         })
     }
 }
@@ -123,6 +124,7 @@ pub struct CapillaryBridge {
     contact_angle: Real,
     volume_fraction: Real,
     with_boundaries: bool,
+    saturation_dependent: bool,
 }
 
 /// Geometry of one bridge: Derjaguin radius (m), volume (m³), rupture gap (m).
@@ -149,6 +151,20 @@ impl CapillaryBridge {
             volume,
             rupture_gap: rupture::rupture_distance(radius, volume, self.contact_angle),
         }
+    }
+
+    /// Reads each grain's saturation from the water–soil coupling fields when `water` is true
+    /// (the scene has water) and `Γ` is not the same at every saturation; otherwise every grain
+    /// has `S = 0` and `Γ = γ_0`, and no coupling field is computed for this term.
+    pub fn with_saturation(mut self, water: bool) -> Self {
+        let c = &self.curve;
+        self.saturation_dependent = water && !(c.initial == c.optimum && c.optimum == c.saturated);
+        self
+    }
+
+    /// True when every `γ` is 0: the term does nothing (sand).
+    pub fn is_inert(&self) -> bool {
+        self.max_coefficient() == 0.0
     }
 
     /// `Γ(S)`, N/m.
@@ -209,6 +225,7 @@ impl Term for CapillaryBridge {
         Needs {
             soil_neighbors: true,
             boundary_neighbors: self.with_boundaries,
+            coupling: self.saturation_dependent,
             ..Needs::NONE
         }
     }
@@ -229,8 +246,14 @@ impl Term for CapillaryBridge {
             None
         };
         let r_max = soil.radius.iter().copied().fold(0.0, Real::max);
-        // Saturation is 0 until the seepage term provides it (Γ = γ_0).
-        let saturation = 0.0;
+        // Each grain's saturation from the coupling fields (paper eq. 7: Γ(S)); a pair uses the
+        // mean of its two grains, a grain–wall pair the grain's own. Without water, S = 0.
+        let saturation: Option<&[Real]> = if self.saturation_dependent {
+            Some(&ctx.coupling()?.soil_saturation)
+        } else {
+            None
+        };
+        let s_of = |i: usize| saturation.map_or(0.0, |s| s[i]);
         // pair_force is 0 beyond each pair's own rupture gap; this is the largest reach.
         let reach = self.range(r_max);
         let cached = self.bridge(r_max, r_max);
@@ -246,14 +269,15 @@ impl Term for CapillaryBridge {
                 let rj = soil.radius[j];
                 let (a, b) = if ri <= rj { (ri, rj) } else { (rj, ri) };
                 let bridge = self.bridge_of(a, b, r_max, &cached);
-                acc += d * (self.force_on_bridge(dist, a, b, &bridge, saturation) / dist);
+                let s_pair = 0.5 * (s_of(i) + s_of(j));
+                acc += d * (self.force_on_bridge(dist, a, b, &bridge, s_pair) / dist);
             });
             if let Some(walls) = walls {
                 let bridge = self.bridge_of(ri, ri, r_max, &cached);
                 walls.for_each_neighbor(&xi, self.range(ri), |_, d, r2| {
                     let dist = r2.sqrt();
                     if dist > 0.0 {
-                        acc += d * (self.force_on_bridge(dist, ri, ri, &bridge, saturation) / dist);
+                        acc += d * (self.force_on_bridge(dist, ri, ri, &bridge, s_of(i)) / dist);
                     }
                 });
             }

@@ -23,4 +23,10 @@ pub type Vec3 = nalgebra::Vector3<Real>;
 pub use error::ParamError;
 pub use grid::NeighborGrid;
 pub use particles::{BoundarySet, Forces, Group, ParticleSet, State};
-pub use term::{Needs, StepContext, Term, TermError, TermId, TimeStepBound};
+pub use term::{CouplingFields, Needs, StepContext, Term, TermError, TermId, TimeStepBound};
+
+/// Volume of a sphere of radius `radius` (m): `4/3 π r³`, m³ (a soil grain's volume `V_k`).
+#[inline]
+pub fn sphere_volume(radius: Real) -> Real {
+    4.0 / 3.0 * std::f64::consts::PI * radius * radius * radius
+}

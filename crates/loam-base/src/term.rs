@@ -24,6 +24,10 @@ pub struct Needs {
     pub fluid_density: bool,
     /// The soil–soil neighbour grid, rebuilt every step (cell size from [`Term::soil_range`]).
     pub soil_neighbors: bool,
+    /// The water–soil coupling fields ([`CouplingFields`]: porosities, mean water velocity
+    /// around grains, saturation) and a soil grid with the SPH support as its cell. Implies
+    /// `water_neighbors`.
+    pub coupling: bool,
 }
 
 impl Needs {
@@ -33,6 +37,7 @@ impl Needs {
         boundary_neighbors: false,
         fluid_density: false,
         soil_neighbors: false,
+        coupling: false,
     };
 
     /// What either `self` or `other` needs.
@@ -42,6 +47,7 @@ impl Needs {
             boundary_neighbors: self.boundary_neighbors || other.boundary_neighbors,
             fluid_density: self.fluid_density || other.fluid_density,
             soil_neighbors: self.soil_neighbors || other.soil_neighbors,
+            coupling: self.coupling || other.coupling,
         }
     }
 
@@ -51,6 +57,9 @@ impl Needs {
         if n.fluid_density {
             n.water_neighbors = true;
             n.boundary_neighbors = true;
+        }
+        if n.coupling {
+            n.water_neighbors = true;
         }
         n
     }
@@ -63,6 +72,28 @@ pub struct FluidFields {
     pub density: Vec<Real>,
     /// Pressure of each water particle from the equation of state, Pa.
     pub pressure: Vec<Real>,
+}
+
+/// Fields shared by the water–soil coupling terms (seepage drag, buoyancy, adhesion) and the
+/// saturation-dependent capillary bridge, computed once per step by the solver's coupling
+/// pre-pass (`seepage::fields`, paper eq. 9–11 and ERRATA 8, 15) when a term declares
+/// [`Needs::coupling`]. Water volumes are rest volumes `V_j = m_j / ρ_0` (m³); grain volumes
+/// `V_k = 4/3 π r_k³` (m³).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct CouplingFields {
+    /// `Σ_k V_k W_ik`, the solid volume fraction seen by water particle `i` (unclamped, ≥ 0).
+    pub water_solid_fraction: Vec<Real>,
+    /// Porosity of water particle `i`, `n_i = 1 − Σ_k V_k W_ik` clamped to `[n_min, 1]` (eq. 10).
+    pub water_porosity: Vec<Real>,
+    /// `Σ_j V_j W_kj`, the water volume fraction around grain `k` (0 for a dry grain).
+    pub soil_water_fraction: Vec<Real>,
+    /// Porosity around grain `k`, `n_k` (eq. 11; soil-only estimate for a dry grain).
+    pub soil_porosity: Vec<Real>,
+    /// Kernel-averaged water velocity around grain `k`, `v̄_k` (eq. 9), m/s (the grain's own
+    /// velocity for a dry grain, so that no drag acts).
+    pub soil_mean_water_velocity: Vec<Vec3>,
+    /// Saturation of grain `k` in `[0, 1]` (ERRATA 8; with wetness memory, the largest so far).
+    pub soil_saturation: Vec<Real>,
 }
 
 /// An upper bound on the time step from one stability criterion.
@@ -85,6 +116,7 @@ pub struct StepContext<'a> {
     boundary_grid: Option<&'a NeighborGrid>,
     soil_grid: Option<&'a NeighborGrid>,
     fluid: Option<&'a FluidFields>,
+    coupling: Option<(&'a CouplingFields, &'a NeighborGrid)>,
 }
 
 impl<'a> StepContext<'a> {
@@ -97,7 +129,29 @@ impl<'a> StepContext<'a> {
             boundary_grid: None,
             soil_grid: None,
             fluid: None,
+            coupling: None,
         }
+    }
+
+    /// Adds the coupling fields and the soil grid whose cell is the SPH support radius.
+    pub fn with_coupling(mut self, fields: &'a CouplingFields, soil_support_grid: &'a NeighborGrid) -> Self {
+        self.coupling = Some((fields, soil_support_grid));
+        self
+    }
+
+    /// The water–soil coupling fields, or an error if no active term declared them.
+    pub fn coupling(&self) -> Result<&'a CouplingFields, TermError> {
+        self.coupling
+            .map(|c| c.0)
+            .ok_or(TermError::MissingInput("water-soil coupling fields"))
+    }
+
+    /// The soil grid with the SPH support radius as its cell (for water → soil queries), or an
+    /// error if no active term declared [`Needs::coupling`].
+    pub fn soil_support_grid(&self) -> Result<&'a NeighborGrid, TermError> {
+        self.coupling
+            .map(|c| c.1)
+            .ok_or(TermError::MissingInput("soil grid at the SPH support"))
     }
 
     /// Adds the water neighbour grid.
@@ -183,4 +237,16 @@ pub trait Term: Send + Sync {
     /// Called once the step `dt` (s) is chosen, before integration, with the state the forces
     /// were computed from: terms with history (tangential springs) advance it here.
     fn prepare_integration(&mut self, _ctx: &StepContext<'_>, _dt: Real) {}
+
+    /// Adds forces that depend on the chosen step `dt` (s): stiff couplings integrated
+    /// implicitly (the seepage drag, ERRATA 16). Called after the step is chosen from the
+    /// bounds, so such a term imposes no bound. Same rules as [`Term::accumulate`].
+    fn accumulate_implicit(&self, _ctx: &StepContext<'_>, _dt: Real, _forces: &mut Forces) -> Result<(), TermError> {
+        Ok(())
+    }
+
+    /// True when [`Term::accumulate_implicit`] adds anything (the solver skips the stage otherwise).
+    fn has_implicit_part(&self) -> bool {
+        false
+    }
 }

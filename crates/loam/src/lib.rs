@@ -139,8 +139,10 @@ pub struct Progress {
 pub struct RunSummary {
     /// Scene name.
     pub scene: String,
-    /// Active terms.
+    /// Active terms (their time is in `stats.term_seconds`).
     pub terms: Vec<&'static str>,
+    /// Terms of the scene left out because they would do nothing here, with the reason.
+    pub pruned_terms: Vec<PrunedTerm>,
     /// Simulated time reached, s.
     pub sim_time_s: Real,
     /// End time asked for, s.
@@ -171,6 +173,26 @@ pub struct RunSummary {
     pub stats: solver::RunStats,
     /// The error that stopped the run, if any.
     pub error: Option<String>,
+}
+
+/// A scene term that was not run.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct PrunedTerm {
+    /// The term's id.
+    pub term: &'static str,
+    /// Why it was left out.
+    pub reason: String,
+}
+
+fn pruned_terms(solver: &solver::Solver) -> Vec<PrunedTerm> {
+    solver
+        .pruned_terms()
+        .iter()
+        .map(|(term, reason)| PrunedTerm {
+            term,
+            reason: reason.clone(),
+        })
+        .collect()
 }
 
 fn checkpoint_name(frame: usize) -> String {
@@ -259,6 +281,7 @@ pub fn run_scene(
     let mut summary = RunSummary {
         scene: name,
         terms: runner.solver.term_ids(),
+        pruned_terms: pruned_terms(&runner.solver),
         sim_time_s: runner.state.time,
         end_time_s: end_time,
         wall_time_s: 0.0,
@@ -431,6 +454,8 @@ pub struct CheckReport {
     pub emitters: Vec<(String, f64)>,
     /// Active terms.
     pub terms: Vec<&'static str>,
+    /// Terms left out, with the reason.
+    pub pruned_terms: Vec<PrunedTerm>,
     /// The first adaptive time step, s.
     pub initial_dt: Real,
     /// The bound that sets it.
@@ -467,6 +492,7 @@ pub fn check_scene(source: &SceneSource, overrides: Overrides) -> Result<CheckRe
             .map(|e| (e.name.clone(), e.rate(2.0 * built.particle_radius)))
             .collect(),
         terms: Vec::new(),
+        pruned_terms: Vec::new(),
         initial_dt: 0.0,
         initial_bound: "",
         memory_bytes,
@@ -477,6 +503,7 @@ pub fn check_scene(source: &SceneSource, overrides: Overrides) -> Result<CheckRe
     let step = runner.solver.step(&mut runner.state)?;
     Ok(CheckReport {
         terms: runner.solver.term_ids(),
+        pruned_terms: pruned_terms(&runner.solver),
         initial_dt: step.dt,
         initial_bound: step.active_bound,
         ..report

@@ -146,6 +146,19 @@ fn print_summary(s: &RunSummary, out: &std::path::Path) {
         s.last_frame + 1,
         out.display()
     );
+    let total = s.stats.physics_seconds().max(1e-12);
+    let shares: Vec<String> = s
+        .terms
+        .iter()
+        .map(|t| {
+            let secs = s.stats.term_seconds.get(*t).copied().unwrap_or(0.0);
+            format!("{t} {:.1} s ({:.0} %)", secs, 100.0 * secs / total)
+        })
+        .collect();
+    println!("loam: terms: {}", shares.join(", "));
+    for p in &s.pruned_terms {
+        println!("loam: left out: {} ({})", p.term, p.reason);
+    }
 }
 
 fn run(cli: Cli) -> Result<()> {
@@ -227,6 +240,9 @@ fn run(cli: Cli) -> Result<()> {
                 println!("  emitter {name:<17} {rate:>9.0} particles/s");
             }
             println!("  terms: {}", r.terms.join(", "));
+            for p in &r.pruned_terms {
+                println!("  left out: {} ({})", p.term, p.reason);
+            }
             println!(
                 "  initial time step: {:.3e} s, limited by {}",
                 r.initial_dt, r.initial_bound

@@ -450,6 +450,10 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
         t.build(water_material.as_ref(), soil_material.as_ref())
             .map_err(|e| ctx.err(format!("terms[{i}] (\"{}\")", t.id()), e.to_string()))?;
     }
+    scene
+        .coupling
+        .validate()
+        .map_err(|e| ctx.err("coupling", e.to_string()))?;
 
     // Shapes and domain checks first, then a memory check on an upper bound of the particle
     // count, then the sampling.
@@ -615,6 +619,7 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
             water,
             soil: scene.soil.clone(),
             terms: scene.terms.clone(),
+            coupling: scene.coupling.clone(),
             settings: scene.solver.clone(),
         },
         state,

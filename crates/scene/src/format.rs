@@ -29,6 +29,9 @@ pub struct SceneFile {
     /// Active terms, applied in this order.
     #[serde(default)]
     pub terms: Vec<TermConfig>,
+    /// How the water–soil coupling fields are computed (`min_porosity`, `remember_wetness`).
+    #[serde(default)]
+    pub coupling: seepage::CouplingParams,
     /// Bodies: water volumes and rigid boundaries.
     #[serde(default)]
     pub bodies: Vec<Body>,

@@ -1,8 +1,30 @@
-//! Seepage flow through soil (paper §4.2). **Not implemented yet** (issue 5); this crate holds
-//! no API.
+//! Seepage flow through soil (paper §4.2): water and soil grains exchange momentum through a
+//! porosity-dependent drag and a buoyancy, and each grain gets a saturation from the water around
+//! it. Units: SI (m, s, kg, N, Pa).
 //!
-//! It will hold: water porosity (eq. 10) and grain porosity (eq. 11) with clamping (ERRATA 15);
-//! the averaged water velocity around a grain (eq. 9); the drag on grains (eq. 12 as a force,
-//! ERRATA 13) and its reaction on water (eq. 13 with the minus sign, ERRATA 14), integrated
-//! stably when stiff (ERRATA 16); buoyancy (eq. 14–15, ERRATA 18); and the saturation of each
-//! grain (ERRATA 8).
+//! * [`formulas`]: the pure formulas — porosity (eq. 10, clamped per ERRATA 15), saturation
+//!   (ERRATA 8), the drag coefficient of a grain (eq. 12 as a force, ERRATA 13), the exponential
+//!   relaxation factor that keeps the stiff drag stable (ERRATA 16), grain volume;
+//! * [`fields`]: the per-step coupling pre-pass — `n_i` (eq. 10), `n_k` (eq. 11), `v̄_k` (eq. 9)
+//!   and `S_k`, shared by every coupling term and the capillary bridge;
+//! * [`term`]: `"seepage.drag"` (eq. 12–13 with ERRATA 13, 14, 16) and `"seepage.buoyancy"`
+//!   (eq. 14–15, ERRATA 18).
+//!
+//! **Water in pores (ERRATA 19).** The SPH density of a water particle counts water (and
+//! boundary) neighbours only, and loam feeds it to the equation of state unchanged (the
+//! "superficial" choice, as the authors' code): water particles keep their rest spacing inside
+//! the soil, i.e. grains do not exclude water volume. A saturated bed at rest is then exactly
+//! hydrostatic, `p = ρ_0 g (H − z)` through the bed, with no spurious seepage (validated by
+//! `seepage_saturated_bed_at_rest`). The price: the water volume in pores is counted as if the
+//! grains were not there, so a soil body soaks up a volume of water equal to its pores *plus* its
+//! grains; porosity enters only the drag, the buoyancy reaction and the saturation.
+//!
+//! **Limitation (ERRATA 17).** The drag `∝ (1 − n)²/n` vanishes as `n → 1`: an isolated grain
+//! in open water feels only buoyancy and gravity and has no terminal velocity.
+
+pub mod fields;
+pub mod formulas;
+pub mod term;
+
+pub use fields::{CouplingParams, update_coupling_fields};
+pub use term::{Buoyancy, BuoyancyParams, Drag, DragParams};

@@ -22,6 +22,24 @@ pub enum TermConfig {
     /// `"capillary.bridge"`: the attractive liquid-bridge force between grains (paper eq. 7).
     #[serde(rename = "capillary.bridge")]
     CapillaryBridge(capillary::BridgeParams),
+    /// `"seepage.drag"`: the seepage drag between grains and water (paper eq. 12–13).
+    #[serde(rename = "seepage.drag")]
+    SeepageDrag(seepage::DragParams),
+    /// `"seepage.buoyancy"`: the water pressure on grains and its reaction (paper eq. 14–15).
+    #[serde(rename = "seepage.buoyancy")]
+    SeepageBuoyancy(seepage::BuoyancyParams),
+    /// `"adhesion.akinci"`: water drawn towards grains (paper eq. 16–17).
+    #[serde(rename = "adhesion.akinci")]
+    Adhesion(adhesion::AdhesionParams),
+}
+
+/// What [`TermConfig::build`] made of a term.
+pub enum BuiltTerm {
+    /// The term runs.
+    Active(Box<dyn Term>),
+    /// The term would do nothing in this scene and is left out; the reason says why
+    /// (listed in `run.json` under `pruned_terms`).
+    Pruned(String),
 }
 
 impl TermConfig {
@@ -31,6 +49,9 @@ impl TermConfig {
         sph_core::AkinciBoundary::ID,
         dem_core::DemContact::ID,
         capillary::CapillaryBridge::ID,
+        seepage::Drag::ID,
+        seepage::Buoyancy::ID,
+        adhesion::Adhesion::ID,
     ];
 
     /// The stable id of this term.
@@ -40,11 +61,16 @@ impl TermConfig {
             TermConfig::AkinciBoundary(_) => sph_core::AkinciBoundary::ID,
             TermConfig::DemContact(_) => dem_core::DemContact::ID,
             TermConfig::CapillaryBridge(_) => capillary::CapillaryBridge::ID,
+            TermConfig::SeepageDrag(_) => seepage::Drag::ID,
+            TermConfig::SeepageBuoyancy(_) => seepage::Buoyancy::ID,
+            TermConfig::Adhesion(_) => adhesion::Adhesion::ID,
         }
     }
 
-    /// Validates the parameters and builds the CPU term.
-    pub fn build(&self, water: Option<&Water>, soil: Option<&dem_core::Soil>) -> Result<Box<dyn Term>, ParamError> {
+    /// Validates the parameters and builds the CPU term, or prunes it when it would do
+    /// nothing in this scene: a coupling term (seepage, adhesion) without both water and soil,
+    /// a capillary bridge or adhesion whose coefficients are all zero.
+    pub fn build(&self, water: Option<&Water>, soil: Option<&dem_core::Soil>) -> Result<BuiltTerm, ParamError> {
         let need_water = || {
             water.ok_or_else(|| {
                 ParamError::Inconsistent(format!(
@@ -61,15 +87,46 @@ impl TermConfig {
                 ))
             })
         };
-        Ok(match self {
-            TermConfig::Wcsph(p) => Box::new(p.validate(need_water()?)?),
-            TermConfig::AkinciBoundary(p) => Box::new(p.validate(need_water()?)?),
-            TermConfig::DemContact(p) => Box::new(p.validate(need_soil()?)?),
+        let coupling = || match (water, soil) {
+            (Some(w), Some(_)) => Ok(w),
+            (None, _) => Err("the scene has no water".to_owned()),
+            (_, None) => Err("the scene has no soil".to_owned()),
+        };
+        let active = |t: Box<dyn Term>| Ok(BuiltTerm::Active(t));
+        match self {
+            TermConfig::Wcsph(p) => active(Box::new(p.validate(need_water()?)?)),
+            TermConfig::AkinciBoundary(p) => active(Box::new(p.validate(need_water()?)?)),
+            TermConfig::DemContact(p) => active(Box::new(p.validate(need_soil()?)?)),
             TermConfig::CapillaryBridge(p) => {
                 need_soil()?;
-                Box::new(p.validate()?)
+                let term = p.validate()?;
+                if term.is_inert() {
+                    return Ok(BuiltTerm::Pruned("every capillary coefficient γ is 0".into()));
+                }
+                active(Box::new(term.with_saturation(water.is_some())))
             }
-        })
+            TermConfig::SeepageDrag(p) => match coupling() {
+                Ok(w) => active(Box::new(p.validate(w)?)),
+                Err(why) => {
+                    // Still check the parameters, so a typo is reported in every scene.
+                    ParamError::positive("drag_coefficient", p.drag_coefficient)?;
+                    Ok(BuiltTerm::Pruned(why))
+                }
+            },
+            TermConfig::SeepageBuoyancy(p) => match coupling() {
+                Ok(w) => active(Box::new(p.validate(w)?)),
+                Err(why) => Ok(BuiltTerm::Pruned(why)),
+            },
+            TermConfig::Adhesion(p) => {
+                if p.is_inert() {
+                    return Ok(BuiltTerm::Pruned("every adhesion coefficient β is 0".into()));
+                }
+                match coupling() {
+                    Ok(w) => active(Box::new(p.validate(w)?)),
+                    Err(why) => Ok(BuiltTerm::Pruned(why)),
+                }
+            }
+        }
     }
 }
 
@@ -157,6 +214,9 @@ pub struct SolverConfig {
     /// Active terms, applied in this order.
     #[serde(default)]
     pub terms: Vec<TermConfig>,
+    /// How the water–soil coupling fields are computed (porosity clamp, wetness memory).
+    #[serde(default)]
+    pub coupling: seepage::CouplingParams,
     /// Solver settings.
     #[serde(default)]
     pub settings: SolverSettings,
@@ -193,6 +253,14 @@ mod tests {
             TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 }),
             TermConfig::DemContact(dem_core::ContactParams::default()),
             TermConfig::CapillaryBridge(capillary::BridgeParams::dry(0.1)),
+            TermConfig::SeepageDrag(seepage::DragParams { drag_coefficient: 0.05 }),
+            TermConfig::SeepageBuoyancy(seepage::BuoyancyParams::default()),
+            TermConfig::Adhesion(adhesion::AdhesionParams {
+                beta_0: 1.0,
+                beta_mc: 1.2,
+                beta_sat: 0.3,
+                optimum_saturation: 0.1,
+            }),
         ];
         assert_eq!(all.iter().map(|t| t.id()).collect::<Vec<_>>(), TermConfig::IDS);
         for t in all {
@@ -203,12 +271,40 @@ mod tests {
     }
 
     #[test]
+    fn inert_and_uncoupled_terms_are_pruned_with_a_reason() {
+        let water = WaterParams::new(0.001, 20.0).validate().unwrap();
+        let soil = dem_core::SoilMaterial::default().validate().unwrap();
+        let pruned = |t: TermConfig, w: Option<&Water>, s: Option<&dem_core::Soil>| match t.build(w, s).unwrap() {
+            BuiltTerm::Pruned(why) => Some(why),
+            BuiltTerm::Active(_) => None,
+        };
+        let zero = adhesion::AdhesionParams {
+            beta_0: 0.0,
+            beta_mc: 0.0,
+            beta_sat: 0.0,
+            optimum_saturation: 0.1,
+        };
+        assert!(pruned(TermConfig::Adhesion(zero.clone()), Some(&water), Some(&soil)).unwrap().contains("β"));
+        let buoy = TermConfig::SeepageBuoyancy(seepage::BuoyancyParams::default());
+        assert!(pruned(buoy.clone(), None, Some(&soil)).unwrap().contains("no water"));
+        assert!(pruned(buoy.clone(), Some(&water), None).unwrap().contains("no soil"));
+        assert!(pruned(buoy, Some(&water), Some(&soil)).is_none());
+        let sand = TermConfig::CapillaryBridge(capillary::BridgeParams::dry(0.0));
+        assert!(pruned(sand, None, Some(&soil)).unwrap().contains("γ"));
+        // Bad parameters are errors even where the term would be pruned.
+        assert!(
+            TermConfig::SeepageDrag(seepage::DragParams { drag_coefficient: -1.0 })
+                .build(None, Some(&soil))
+                .is_err()
+        );
+    }
+
+    #[test]
     fn water_terms_without_water_are_an_error() {
-        let e = TermConfig::Wcsph(WcsphParams::default())
-            .build(None, None)
-            .err()
-            .unwrap()
-            .to_string();
+        let e = match TermConfig::Wcsph(WcsphParams::default()).build(None, None) {
+            Err(e) => e.to_string(),
+            Ok(_) => panic!("built without water"),
+        };
         assert!(e.contains("no water material"), "{e}");
     }
 }

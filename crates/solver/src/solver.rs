@@ -1,9 +1,9 @@
 //! The solver and its step.
 
-use crate::config::{BoundViolation, SolverConfig, SolverSettings};
+use crate::config::{BoundViolation, BuiltTerm, SolverConfig, SolverSettings};
 use crate::error::SolverError;
 use crate::stats::RunStats;
-use loam_base::term::FluidFields;
+use loam_base::term::{CouplingFields, FluidFields};
 use loam_base::{
     Forces, Group, NeighborGrid, ParticleSet, Real, State, StepContext, Term, TimeStepBound, Vec3, term::Needs,
 };
@@ -27,11 +27,18 @@ pub struct Solver {
     settings: SolverSettings,
     water: Option<Water>,
     terms: Vec<Box<dyn Term>>,
+    pruned: Vec<(&'static str, String)>,
     needs: Needs,
     water_grid: NeighborGrid,
     soil_grid: NeighborGrid,
+    /// Soil grid with the SPH support as its cell, for water → soil queries (coupling terms).
+    soil_support_grid: NeighborGrid,
     boundary_grid: Option<NeighborGrid>,
     fields: FluidFields,
+    coupling_params: seepage::CouplingParams,
+    coupling: CouplingFields,
+    /// The largest saturation each grain has had (wetness memory), by soil index.
+    saturation_memory: Vec<Real>,
     forces: Forces,
     bounds: Vec<TimeStepBound>,
     stats: RunStats,
@@ -54,15 +61,24 @@ impl Solver {
         config.settings.validate()?;
         let water = config.water.as_ref().map(|w| w.validate()).transpose()?;
         let soil = config.soil.as_ref().map(|s| s.validate()).transpose()?;
+        let coupling_params = config.coupling.validate()?;
         let mut terms = Vec::with_capacity(config.terms.len());
+        let mut pruned = Vec::new();
         let mut needs = Needs::NONE;
         for (k, t) in config.terms.iter().enumerate() {
             if config.terms[..k].iter().any(|u| u.id() == t.id()) {
                 return Err(SolverError::State(format!("term `{}` is listed twice", t.id())));
             }
-            let term = t.build(water.as_ref(), soil.as_ref())?;
-            needs = needs.union(term.needs());
-            terms.push(term);
+            match t.build(water.as_ref(), soil.as_ref())? {
+                BuiltTerm::Active(term) => {
+                    needs = needs.union(term.needs());
+                    terms.push(term);
+                }
+                BuiltTerm::Pruned(why) => {
+                    tracing::info!(term = t.id(), reason = %why, "term left out");
+                    pruned.push((t.id(), why));
+                }
+            }
         }
         let needs = needs.closure();
         validate_state(state)?;
@@ -85,11 +101,16 @@ impl Solver {
             settings: config.settings.clone(),
             water,
             terms,
+            pruned,
             needs,
             water_grid: NeighborGrid::new(cell(support)),
             soil_grid: NeighborGrid::new(cell(soil_range)),
+            soil_support_grid: NeighborGrid::new(cell(support)),
             boundary_grid,
             fields: FluidFields::default(),
+            coupling_params,
+            coupling: CouplingFields::default(),
+            saturation_memory: Vec::new(),
             forces: Forces::default(),
             bounds: Vec::new(),
             stats: RunStats::default(),
@@ -100,6 +121,17 @@ impl Solver {
     pub fn push_term(&mut self, term: Box<dyn Term>) {
         self.needs = self.needs.union(term.needs()).closure();
         self.terms.push(term);
+    }
+
+    /// Terms of the configuration that were left out because they would do nothing in this
+    /// scene, with the reason (e.g. adhesion with every β = 0, buoyancy without water).
+    pub fn pruned_terms(&self) -> &[(&'static str, String)] {
+        &self.pruned
+    }
+
+    /// The water–soil coupling fields of the last step (empty if no term needs them).
+    pub fn coupling_fields(&self) -> &CouplingFields {
+        &self.coupling
     }
 
     /// Ids of the active terms, in application order.
@@ -144,10 +176,31 @@ impl Solver {
     /// Recomputes the neighbour grid and the water density and pressure for the current state
     /// (when a term needs them), e.g. to write the initial frame. Stepping does this itself.
     pub fn refresh_fluid_fields(&mut self, state: &State) {
-        if self.needs.fluid_density {
+        if self.needs.fluid_density || self.needs.coupling {
             self.water_grid.rebuild(&state.water.position);
+        }
+        if self.needs.fluid_density {
             self.update_density(state);
         }
+        if self.needs.coupling {
+            self.soil_support_grid.rebuild(&state.soil.position);
+            self.update_coupling(state);
+        }
+    }
+
+    /// The coupling pre-pass (paper eq. 9–11, ERRATA 8) on the current grids.
+    fn update_coupling(&mut self, state: &State) {
+        let water = self.water.as_ref().expect("coupling terms are only built with water");
+        seepage::update_coupling_fields(
+            &water.kernel,
+            water.rest_density,
+            &self.coupling_params,
+            state,
+            &self.water_grid,
+            &self.soil_support_grid,
+            &mut self.saturation_memory,
+            &mut self.coupling,
+        );
     }
 
     /// Density summation and EOS on the current water grid.
@@ -197,6 +250,9 @@ impl Solver {
             if needs.soil_neighbors {
                 self.soil_grid.rebuild(&state.soil.position);
             }
+            if needs.coupling {
+                self.soil_support_grid.rebuild(&state.soil.position);
+            }
             self.stats.add_stage("neighbour_search", t.elapsed());
         }
 
@@ -218,16 +274,28 @@ impl Solver {
             }
         }
 
+        // Stage 2b — water–soil coupling fields: water porosity n_i (eq. 10), grain porosity n_k
+        // (eq. 11), mean water velocity around each grain v̄_k (eq. 9), saturation S_k (ERRATA 8).
+        if needs.coupling {
+            let t = Instant::now();
+            self.update_coupling(state);
+            self.stats.add_stage("coupling_fields", t.elapsed());
+        }
+
         // Stage 3 — forces: every active term adds its force, in scene order.
         let t_forces = Instant::now();
         let ctx = make_context(
             state,
             self.needs,
             self.settings.gravity(),
-            &self.water_grid,
-            &self.soil_grid,
-            self.boundary_grid.as_ref(),
+            Grids {
+                water: &self.water_grid,
+                soil: &self.soil_grid,
+                soil_support: &self.soil_support_grid,
+                boundary: self.boundary_grid.as_ref(),
+            },
             &self.fields,
+            &self.coupling,
         );
         self.forces.reset(state);
         for term in &self.terms {
@@ -237,7 +305,7 @@ impl Solver {
             self.stats.add_term(term.id(), t.elapsed());
         }
         self.stats.add_stage("forces", t_forces.elapsed());
-        check_forces(&self.terms, &self.forces, &ctx)?;
+        check_forces(&self.terms, &self.forces, &ctx, |t, c, f| t.accumulate(c, f))?;
 
         // Stage 4 — time step: the minimum of every active bound (paper eq. 18–19, CFL,
         // viscous), the configured maximum, and the end of the requested interval.
@@ -295,6 +363,23 @@ impl Solver {
         }
         self.stats.add_stage("contact_history", t.elapsed());
 
+        // Stage 4b — stiff couplings with the chosen step: the seepage drag relaxed exactly
+        // (paper eq. 12–13, ERRATA 16), so it imposes no step bound.
+        if self.terms.iter().any(|t| t.has_implicit_part()) {
+            let t_implicit = Instant::now();
+            for term in self.terms.iter().filter(|t| t.has_implicit_part()) {
+                let t = Instant::now();
+                term.accumulate_implicit(&ctx, dt, &mut self.forces)
+                    .map_err(|source| SolverError::Term { id: term.id(), source })?;
+                self.stats.add_term(term.id(), t.elapsed());
+            }
+            self.stats.add_stage("implicit_forces", t_implicit.elapsed());
+            check_forces(&self.terms, &self.forces, &ctx, |t, c, f| {
+                t.accumulate(c, f)?;
+                t.accumulate_implicit(c, dt, f)
+            })?;
+        }
+
         // Stage 5 — symplectic Euler: v ← v + Δt (F/m + g), x ← x + Δt v. Checked before
         // anything is written, so a failed step leaves the previous state intact.
         let t = Instant::now();
@@ -317,35 +402,50 @@ impl Solver {
     }
 }
 
+/// The neighbour grids of one step.
+struct Grids<'a> {
+    water: &'a NeighborGrid,
+    soil: &'a NeighborGrid,
+    soil_support: &'a NeighborGrid,
+    boundary: Option<&'a NeighborGrid>,
+}
+
 /// What the terms may read this step: only the inputs that were prepared.
 fn make_context<'a>(
     state: &'a State,
     needs: Needs,
     gravity: Vec3,
-    water_grid: &'a NeighborGrid,
-    soil_grid: &'a NeighborGrid,
-    boundary_grid: Option<&'a NeighborGrid>,
+    grids: Grids<'a>,
     fields: &'a FluidFields,
+    coupling: &'a CouplingFields,
 ) -> StepContext<'a> {
     let mut ctx = StepContext::new(state, gravity);
     if needs.water_neighbors {
-        ctx = ctx.with_water_grid(water_grid);
+        ctx = ctx.with_water_grid(grids.water);
     }
     if needs.soil_neighbors {
-        ctx = ctx.with_soil_grid(soil_grid);
+        ctx = ctx.with_soil_grid(grids.soil);
     }
-    if let Some(g) = boundary_grid {
+    if let Some(g) = grids.boundary {
         ctx = ctx.with_boundary_grid(g);
     }
     if needs.fluid_density {
         ctx = ctx.with_fluid_fields(fields);
     }
+    if needs.coupling {
+        ctx = ctx.with_coupling(coupling, grids.soil_support);
+    }
     ctx
 }
 
 /// Finds a non-finite force and names the term that produced it (recomputing each term
-/// alone, only on this failure path).
-fn check_forces(terms: &[Box<dyn Term>], all: &Forces, ctx: &StepContext<'_>) -> Result<(), SolverError> {
+/// alone with `eval`, only on this failure path).
+fn check_forces(
+    terms: &[Box<dyn Term>],
+    all: &Forces,
+    ctx: &StepContext<'_>,
+    eval: impl Fn(&dyn Term, &StepContext<'_>, &mut Forces) -> Result<(), loam_base::TermError>,
+) -> Result<(), SolverError> {
     let bad = |f: &[Vec3]| f.par_iter().position_first(|v| !v.iter().all(|c| c.is_finite()));
     // Each accumulator with its group and name; a term that wrote a non-finite entry is named.
     type Pick = fn(&Forces) -> &[Vec3];
@@ -361,7 +461,7 @@ fn check_forces(terms: &[Box<dyn Term>], all: &Forces, ctx: &StepContext<'_>) ->
         let mut scratch = Forces::default();
         for term in terms {
             scratch.reset(ctx.state);
-            if term.accumulate(ctx, &mut scratch).is_ok() && !pick(&scratch)[i].iter().all(|c| c.is_finite()) {
+            if eval(term.as_ref(), ctx, &mut scratch).is_ok() && !pick(&scratch)[i].iter().all(|c| c.is_finite()) {
                 culprit = term.id();
                 break;
             }

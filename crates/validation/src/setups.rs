@@ -54,6 +54,7 @@ impl WaterInTank {
                     friction: self.wall_friction,
                 }),
             ],
+            coupling: Default::default(),
             settings: SolverSettings {
                 gravity: [0.0, 0.0, -GRAVITY],
                 ..SolverSettings::default()
@@ -109,6 +110,7 @@ pub fn soil_config(material: dem_core::SoilMaterial, rayleigh_fraction: Real, ex
         water: None,
         soil: Some(material),
         terms,
+        coupling: Default::default(),
         settings: SolverSettings {
             gravity: [0.0; 3],
             ..SolverSettings::default()

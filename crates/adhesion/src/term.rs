@@ -1,0 +1,131 @@
+//! `"adhesion.akinci"`: water–soil adhesion (paper eq. 16–17, ERRATA 14 and 20).
+
+use crate::spline::adhesion_spline;
+use capillary::bezier::BezierCurve;
+use loam_base::term::Needs;
+use loam_base::{Forces, ParamError, Real, StepContext, Term, TermError, TermId, Vec3, sphere_volume};
+use rayon::prelude::*;
+use sph_core::{CubicSpline, Water};
+
+/// Parameters of `"adhesion.akinci"`: the adhesion coefficient along the saturation curve
+/// (paper §4.3, Table 2: β_0/β_mc/β_sat = 1.0/1.2/0.3 in Examples 3–5, 2.0/2.2/1.0 in Example 2),
+/// in m⁴ kg⁻¹ s⁻² (the force is `β m_i m_k A(r)` with `A` in m⁻³).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdhesionParams {
+    /// `β_0` at `S = 0`.
+    pub beta_0: Real,
+    /// `β_mc` at the optimum saturation.
+    pub beta_mc: Real,
+    /// `β_sat` at `S = 1`.
+    pub beta_sat: Real,
+    /// The optimum saturation `S_mc` in (0, 1) (default 0.1, as the capillary curve).
+    #[serde(default = "default_optimum")]
+    pub optimum_saturation: Real,
+}
+
+fn default_optimum() -> Real {
+    0.1
+}
+
+impl AdhesionParams {
+    /// Checks the parameters against the water material.
+    pub fn validate(&self, water: &Water) -> Result<Adhesion, ParamError> {
+        let b0 = ParamError::non_negative("beta_0", self.beta_0)?;
+        let bmc = ParamError::non_negative("beta_mc", self.beta_mc)?;
+        let bsat = ParamError::non_negative("beta_sat", self.beta_sat)?;
+        let smc = ParamError::in_range("optimum_saturation", self.optimum_saturation, 1e-3, 0.999, "in (0, 1)")?;
+        Ok(Adhesion {
+            kernel: water.kernel,
+            curve: BezierCurve {
+                initial: b0,
+                optimum_saturation: smc,
+                optimum: bmc,
+                saturated: bsat,
+            },
+        })
+    }
+
+    /// True when every β is zero: the term would do nothing and is left out of the run.
+    pub fn is_inert(&self) -> bool {
+        self.beta_0 == 0.0 && self.beta_mc == 0.0 && self.beta_sat == 0.0
+    }
+}
+
+/// The validated term.
+///
+/// On water `i` (eq. 16, attractive, ERRATA 20): `F_i = −m_i Σ_k Γ(S_k) m_k A(|x_ik|) x̂_ik`
+/// (the paper's `x_ik/(|x_ik| + η)`; `A = 0` for `r ≤ h/2`, so coincident particles need no `η`).
+/// On grain `k` (eq. 17 with the minus sign, ERRATA 14): `F_k = −Σ_j F_j V_k W_kj / Σ_k' V_k' W_jk'`,
+/// so `Σ_k F_k = −Σ_j F_j` (each water particle's force is shared out with weights summing to one).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Adhesion {
+    kernel: CubicSpline,
+    curve: BezierCurve,
+}
+
+impl Adhesion {
+    /// Stable id in scene files.
+    pub const ID: TermId = "adhesion.akinci";
+
+    /// `Γ(S)` (m⁴ kg⁻¹ s⁻²).
+    pub fn coefficient(&self, saturation: Real) -> Real {
+        self.curve.value(saturation)
+    }
+}
+
+impl Term for Adhesion {
+    fn id(&self) -> TermId {
+        Self::ID
+    }
+
+    fn needs(&self) -> Needs {
+        Needs {
+            water_neighbors: true,
+            coupling: true,
+            ..Needs::NONE
+        }
+    }
+
+    fn accumulate(&self, ctx: &StepContext<'_>, forces: &mut Forces) -> Result<(), TermError> {
+        let (water, soil) = (&ctx.state.water, &ctx.state.soil);
+        if water.is_empty() || soil.is_empty() {
+            return Ok(());
+        }
+        let f = ctx.coupling()?;
+        let water_grid = ctx.water_grid()?;
+        let soil_grid = ctx.soil_support_grid()?;
+        let h = self.kernel.support_radius();
+        let gamma: Vec<Real> = f.soil_saturation.par_iter().map(|&s| self.coefficient(s)).collect();
+        let on_water: Vec<Vec3> = (0..water.len())
+            .into_par_iter()
+            .map(|i| {
+                let mut acc = Vec3::zeros();
+                soil_grid.for_each_neighbor(&water.position[i], h, |k, d, r2| {
+                    let k = k as usize;
+                    let r = r2.sqrt();
+                    let a = adhesion_spline(r, h);
+                    if a > 0.0 {
+                        // d = x_i − x_k: the force points along −x̂_ik, towards the grain.
+                        acc -= d * (gamma[k] * soil.mass[k] * a / r);
+                    }
+                });
+                acc * water.mass[i]
+            })
+            .collect();
+        forces.soil.par_iter_mut().enumerate().for_each(|(k, fk)| {
+            let vk = sphere_volume(soil.radius[k]);
+            let mut acc = Vec3::zeros();
+            water_grid.for_each_neighbor(&soil.position[k], h, |j, _, r2| {
+                let j = j as usize;
+                let solid = f.water_solid_fraction[j];
+                if solid > 0.0 {
+                    acc -= on_water[j] * (vk * self.kernel.value(r2.sqrt()) / solid);
+                }
+            });
+            *fk += acc;
+        });
+        forces.water.par_iter_mut().zip(&on_water).for_each(|(fw, a)| *fw += a);
+        Ok(())
+    }
+}

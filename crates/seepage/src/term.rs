@@ -1,0 +1,233 @@
+//! The seepage terms `"seepage.drag"` and `"seepage.buoyancy"` (paper eq. 12–15).
+
+use crate::formulas::{STANDARD_GRAVITY, drag_coefficient, grain_volume, relaxation_factor};
+use loam_base::term::Needs;
+use loam_base::{Forces, ParamError, Real, StepContext, Term, TermError, TermId, Vec3};
+use rayon::prelude::*;
+use sph_core::{CubicSpline, Water};
+
+/// Parameters of `"seepage.drag"`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DragParams {
+    /// The paper's drag coefficient `C_d`, m/s (it replaces the Kozeny–Carman constant of eq. 8;
+    /// Table 2: 0.015–0.1). Low `C_d`: strong drag, water hardly seeps; high `C_d`: weak drag.
+    pub drag_coefficient: Real,
+}
+
+/// `"seepage.drag"`: the linear seepage drag between each grain and the water around it.
+///
+/// On grain `k` (eq. 12 × `V_k`, sign of eq. 8; ERRATA 13): `F_k = β_k (v̄_k − v_k)` with
+/// `β_k = V_k γ_w (1 − n_k)² / (C_d n_k)`, `γ_w = ρ_0 g_n`. On water `i` (eq. 13 with the minus
+/// sign, ERRATA 14): `F_i = −Σ_k F_k V_i W_ik / Σ_j V_j W_kj`, so `Σ_i F_i = −Σ_k F_k` (the
+/// weights of each grain sum to one). A grain without water neighbours feels no drag.
+///
+/// **Stiffness (ERRATA 16).** `β_k` grows without bound as `n → 0`; the explicit drag diverges
+/// once `Δt λ > 2`. The drag is therefore added after the step is chosen
+/// ([`Term::accumulate_implicit`]) with `β_k` scaled by the exact exponential-relaxation factor
+/// `φ(λ_k Δt) = (1 − e^{−λ_k Δt})/(λ_k Δt)`, where `λ_k = β_k / m_k + max_{i∈N(k)} Λ_i` and
+/// `Λ_i = Σ_k β_k w_ik / m_i` is the total drag rate on water particle `i`. Each particle's
+/// velocity change from the drag is then at most its relative velocity (factor `1 − e^{−λΔt}` < 1)
+/// whatever `n` is; for `λ Δt ≪ 1`, `φ = 1` and the drag is the explicit eq. 12. The scaling is
+/// the same on both sides of every pair, so Newton's third law still holds to round-off.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Drag {
+    kernel: CubicSpline,
+    rest_density: Real,
+    unit_weight: Real,
+    drag_coefficient: Real,
+}
+
+impl DragParams {
+    /// Checks the parameters against the water material.
+    pub fn validate(&self, water: &Water) -> Result<Drag, ParamError> {
+        let cd = ParamError::positive("drag_coefficient", self.drag_coefficient)?;
+        Ok(Drag {
+            kernel: water.kernel,
+            rest_density: water.rest_density,
+            unit_weight: water.rest_density * STANDARD_GRAVITY,
+            drag_coefficient: cd,
+        })
+    }
+}
+
+impl Drag {
+    /// Stable id in scene files.
+    pub const ID: TermId = "seepage.drag";
+
+    /// `β_k` of grain `k` (N s/m), 0 for a dry grain.
+    fn grain_beta(&self, radius: Real, porosity: Real, water_fraction: Real) -> Real {
+        if water_fraction > 0.0 {
+            drag_coefficient(grain_volume(radius), porosity, self.unit_weight, self.drag_coefficient)
+        } else {
+            0.0
+        }
+    }
+
+    /// The drag on every grain and its reaction on every water particle for a step `dt` (s):
+    /// `(on water, on soil)`, N.
+    pub fn forces(&self, ctx: &StepContext<'_>, dt: Real) -> Result<(Vec<Vec3>, Vec<Vec3>), TermError> {
+        let (water, soil) = (&ctx.state.water, &ctx.state.soil);
+        if water.is_empty() || soil.is_empty() {
+            return Ok((vec![Vec3::zeros(); water.len()], vec![Vec3::zeros(); soil.len()]));
+        }
+        let f = ctx.coupling()?;
+        let water_grid = ctx.water_grid()?;
+        let soil_grid = ctx.soil_support_grid()?;
+        let h = self.kernel.support_radius();
+        let beta: Vec<Real> = (0..soil.len())
+            .into_par_iter()
+            .map(|k| self.grain_beta(soil.radius[k], f.soil_porosity[k], f.soil_water_fraction[k]))
+            .collect();
+        // w_ik = V_i W_ik / A_k, the share of grain k's drag taken by water particle i.
+        let share = |i: usize, k: usize, r2: Real| {
+            water.mass[i] / self.rest_density * self.kernel.value(r2.sqrt()) / f.soil_water_fraction[k]
+        };
+        // Λ_i: the total drag rate on water particle i (1/s).
+        let water_rate: Vec<Real> = (0..water.len())
+            .into_par_iter()
+            .map(|i| {
+                let mut rate = 0.0;
+                soil_grid.for_each_neighbor(&water.position[i], h, |k, _, r2| {
+                    let k = k as usize;
+                    if beta[k] > 0.0 {
+                        rate += beta[k] * share(i, k, r2);
+                    }
+                });
+                rate / water.mass[i]
+            })
+            .collect();
+        let on_soil: Vec<Vec3> = (0..soil.len())
+            .into_par_iter()
+            .map(|k| {
+                if beta[k] == 0.0 {
+                    return Vec3::zeros();
+                }
+                let mut stiffest = 0.0;
+                water_grid.for_each_neighbor(&soil.position[k], h, |i, _, _| {
+                    stiffest = Real::max(stiffest, water_rate[i as usize]);
+                });
+                let rate = beta[k] / soil.mass[k] + stiffest;
+                beta[k] * relaxation_factor(rate * dt) * (f.soil_mean_water_velocity[k] - soil.velocity[k])
+            })
+            .collect();
+        let on_water: Vec<Vec3> = (0..water.len())
+            .into_par_iter()
+            .map(|i| {
+                let mut acc = Vec3::zeros();
+                soil_grid.for_each_neighbor(&water.position[i], h, |k, _, r2| {
+                    let k = k as usize;
+                    if beta[k] > 0.0 {
+                        acc -= on_soil[k] * share(i, k, r2);
+                    }
+                });
+                acc
+            })
+            .collect();
+        Ok((on_water, on_soil))
+    }
+}
+
+impl Term for Drag {
+    fn id(&self) -> TermId {
+        Self::ID
+    }
+
+    fn needs(&self) -> Needs {
+        Needs {
+            water_neighbors: true,
+            coupling: true,
+            ..Needs::NONE
+        }
+    }
+
+    fn accumulate(&self, _ctx: &StepContext<'_>, _forces: &mut Forces) -> Result<(), TermError> {
+        Ok(())
+    }
+
+    fn has_implicit_part(&self) -> bool {
+        true
+    }
+
+    fn accumulate_implicit(&self, ctx: &StepContext<'_>, dt: Real, forces: &mut Forces) -> Result<(), TermError> {
+        let (on_water, on_soil) = self.forces(ctx, dt)?;
+        forces.water.par_iter_mut().zip(&on_water).for_each(|(f, d)| *f += d);
+        forces.soil.par_iter_mut().zip(&on_soil).for_each(|(f, d)| *f += d);
+        Ok(())
+    }
+}
+
+/// Parameters of `"seepage.buoyancy"` (none yet; the table keeps scene files uniform).
+#[derive(Debug, Clone, PartialEq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BuoyancyParams {}
+
+impl BuoyancyParams {
+    /// Builds the term for the water material.
+    pub fn validate(&self, water: &Water) -> Result<Buoyancy, ParamError> {
+        Ok(Buoyancy { kernel: water.kernel })
+    }
+}
+
+/// `"seepage.buoyancy"`: the pressure of the water on the grains (paper eq. 14–15).
+///
+/// On grain `k`: `F_k = −V_k ∇p(x_k) = −V_k Σ_j V_j p_j ∇_k W(x_k − x_j)` with `V_j = m_j/ρ_j`
+/// (eq. 14). On water `j`: `F_j = V_j p_j Σ_k V_k ∇_k W(x_k − x_j)` (eq. 15 with the gradient
+/// taken at the grain, so that each pair's two forces are exactly opposite: ERRATA 18). Held in
+/// still water, a grain feels `ρ_0 g V_k` upwards (Archimedes, validated by
+/// `seepage_archimedes`); the reaction on the water is `V_j p_j ∇n_j`, i.e. it acts only where
+/// the porosity changes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Buoyancy {
+    kernel: CubicSpline,
+}
+
+impl Buoyancy {
+    /// Stable id in scene files.
+    pub const ID: TermId = "seepage.buoyancy";
+}
+
+impl Term for Buoyancy {
+    fn id(&self) -> TermId {
+        Self::ID
+    }
+
+    fn needs(&self) -> Needs {
+        Needs {
+            water_neighbors: true,
+            fluid_density: true,
+            coupling: true,
+            ..Needs::NONE
+        }
+    }
+
+    fn accumulate(&self, ctx: &StepContext<'_>, forces: &mut Forces) -> Result<(), TermError> {
+        let (water, soil) = (&ctx.state.water, &ctx.state.soil);
+        if water.is_empty() || soil.is_empty() {
+            return Ok(());
+        }
+        let fluid = ctx.fluid_fields()?;
+        let water_grid = ctx.water_grid()?;
+        let soil_grid = ctx.soil_support_grid()?;
+        let h = self.kernel.support_radius();
+        // The pair coefficient V_k (V_j p_j), computed identically on both sides.
+        let pair = |k: usize, j: usize| grain_volume(soil.radius[k]) * (water.mass[j] / fluid.density[j] * fluid.pressure[j]);
+        forces.soil.par_iter_mut().enumerate().for_each(|(k, f)| {
+            let mut acc = Vec3::zeros();
+            water_grid.for_each_neighbor(&soil.position[k], h, |j, d, r2| {
+                // d = x_k − x_j
+                acc -= self.kernel.gradient(&d, r2) * pair(k, j as usize);
+            });
+            *f += acc;
+        });
+        forces.water.par_iter_mut().enumerate().for_each(|(j, f)| {
+            let mut acc = Vec3::zeros();
+            soil_grid.for_each_neighbor(&water.position[j], h, |k, d, r2| {
+                // d = x_j − x_k, so −d = x_k − x_j exactly.
+                acc += self.kernel.gradient(&(-d), r2) * pair(k as usize, j);
+            });
+            *f += acc;
+        });
+        Ok(())
+    }
+}
