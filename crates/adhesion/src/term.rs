@@ -129,3 +129,83 @@ impl Term for Adhesion {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use seepage::fixture::{Fixture, arb_mixture};
+
+    fn table2(fx: &Fixture) -> Adhesion {
+        AdhesionParams {
+            beta_0: 1.0,
+            beta_mc: 1.2,
+            beta_sat: 0.3,
+            optimum_saturation: 0.1,
+        }
+        .validate(&fx.water)
+        .unwrap()
+    }
+
+    proptest! {
+        /// Newton's third law (eq. 17 with the minus sign, ERRATA 14): the adhesion on the soil
+        /// sums to minus the adhesion on the water, to round-off.
+        #[test]
+        fn third_law((wp, wv, sp, sv) in arb_mixture()) {
+            let fx = Fixture::new(wp, wv, sp, sv, 1e-3);
+            let f = fx.forces_of(&table2(&fx), 1e-4);
+            let sum = |v: &[Vec3]| v.iter().fold(Vec3::zeros(), |a, b| a + b);
+            let scale: Real = f.water.iter().chain(&f.soil).map(|x| x.norm()).sum::<Real>() + 1e-300;
+            prop_assert!((sum(&f.water) + sum(&f.soil)).norm() <= 1e-12 * scale);
+            prop_assert!(f.water.iter().chain(&f.soil).all(|x| x.iter().all(|c| c.is_finite())));
+        }
+    }
+
+    /// One water particle and one grain: the water is pulled towards the grain (attractive,
+    /// ERRATA 20), the grain towards the water, only for h/2 < r ≤ h.
+    #[test]
+    fn attractive_and_only_in_the_spline_support() {
+        let x = Vec3::new(0.005, 0.005, 0.005);
+        let probe = Fixture::new(vec![x], vec![Vec3::zeros()], vec![x], vec![Vec3::zeros()], 1e-3);
+        let h = probe.water.kernel.support_radius();
+        for q in [0.0, 0.3, 0.5, 0.6, 0.75, 0.9, 0.999, 1.2] {
+            let xw = x + Vec3::new(q * h, 0.0, 0.0);
+            let fx = Fixture::new(vec![xw], vec![Vec3::zeros()], vec![x], vec![Vec3::zeros()], 1e-3);
+            let f = fx.forces_of(&table2(&fx), 1e-4);
+            if q > 0.5 && q < 1.0 {
+                assert!(
+                    f.water[0].x < 0.0,
+                    "q = {q}: water pulled towards the grain, {:?}",
+                    f.water[0]
+                );
+                assert!(f.soil[0].x > 0.0, "q = {q}: grain pulled towards the water");
+                assert!((f.water[0] + f.soil[0]).norm() <= 1e-15 * f.water[0].norm());
+            } else {
+                assert_eq!(f.water[0], Vec3::zeros(), "q = {q}");
+                assert_eq!(f.soil[0], Vec3::zeros(), "q = {q}");
+            }
+        }
+    }
+
+    #[test]
+    fn coefficient_follows_the_saturation_curve_and_params_are_checked() {
+        let probe = Fixture::new(
+            vec![Vec3::zeros()],
+            vec![Vec3::zeros()],
+            vec![Vec3::zeros()],
+            vec![Vec3::zeros()],
+            1e-3,
+        );
+        let a = table2(&probe);
+        assert_eq!(a.coefficient(0.0), 1.0);
+        assert_eq!(a.coefficient(0.1), 1.2);
+        assert!((a.coefficient(1.0) - 0.3).abs() < 1e-15);
+        let bad = AdhesionParams {
+            beta_0: -1.0,
+            beta_mc: 0.0,
+            beta_sat: 0.0,
+            optimum_saturation: 0.1,
+        };
+        assert!(bad.validate(&probe.water).unwrap_err().to_string().contains("beta_0"));
+    }
+}

@@ -52,17 +52,19 @@ pub fn drag_coefficient(grain_volume: Real, porosity: Real, unit_weight: Real, d
 /// isolated pair and never removes more than the whole relative velocity.
 #[inline]
 pub fn relaxation_factor(x: Real) -> Real {
-    if x < 1e-6 {
-        1.0 - 0.5 * x
-    } else {
-        -(-x).exp_m1() / x
-    }
+    if x < 1e-6 { 1.0 - 0.5 * x } else { -(-x).exp_m1() / x }
 }
 
 /// Terminal velocity (m/s) of a porous block of grains settling through still water under the
 /// model's drag, when the water's counterflow is negligible: buoyant weight equals drag,
 /// `(ρ_s − ρ_w) g V_k = β_k v`, so `v = (ρ_s − ρ_w) g C_d n / (γ_w (1 − n)²)`.
-pub fn darcy_settling_velocity(grain_density: Real, rest_density: Real, gravity: Real, porosity: Real, drag_coefficient: Real) -> Real {
+pub fn darcy_settling_velocity(
+    grain_density: Real,
+    rest_density: Real,
+    gravity: Real,
+    porosity: Real,
+    drag_coefficient: Real,
+) -> Real {
     let unit_weight = rest_density * STANDARD_GRAVITY;
     (grain_density - rest_density) * gravity * drag_coefficient * porosity / (unit_weight * (1.0 - porosity).powi(2))
 }
@@ -85,7 +87,7 @@ mod tests {
     fn reference_code_value_at_n_0_4() {
         // validation-references §5.1: k = c_d n³/(1−n)² = 0.0889 m/s for c_d = 0.5, n = 0.4, and
         // the drag per volume ρ0 g n²/k = ρ0 g (1−n)²/(c_d n).
-        let (n, cd) = (0.4, 0.5);
+        let (n, cd): (Real, Real) = (0.4, 0.5);
         let k = cd * n.powi(3) / (1.0 - n).powi(2);
         assert!((k - 0.0889).abs() < 1e-4);
         let gw = 1000.0 * STANDARD_GRAVITY;

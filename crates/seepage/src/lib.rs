@@ -23,6 +23,8 @@
 //! in open water feels only buoyancy and gravity and has no terminal velocity.
 
 pub mod fields;
+#[cfg(any(test, feature = "fixture"))]
+pub mod fixture;
 pub mod formulas;
 pub mod term;
 

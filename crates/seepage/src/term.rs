@@ -211,7 +211,8 @@ impl Term for Buoyancy {
         let soil_grid = ctx.soil_support_grid()?;
         let h = self.kernel.support_radius();
         // The pair coefficient V_k (V_j p_j), computed identically on both sides.
-        let pair = |k: usize, j: usize| grain_volume(soil.radius[k]) * (water.mass[j] / fluid.density[j] * fluid.pressure[j]);
+        let pair =
+            |k: usize, j: usize| grain_volume(soil.radius[k]) * (water.mass[j] / fluid.density[j] * fluid.pressure[j]);
         forces.soil.par_iter_mut().enumerate().for_each(|(k, f)| {
             let mut acc = Vec3::zeros();
             water_grid.for_each_neighbor(&soil.position[k], h, |j, d, r2| {
@@ -229,5 +230,149 @@ impl Term for Buoyancy {
             *f += acc;
         });
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fixture::{Fixture, arb_mixture};
+    use proptest::prelude::*;
+    use sph_core::WaterParams;
+
+    fn sum(v: &[Vec3]) -> Vec3 {
+        v.iter().fold(Vec3::zeros(), |a, b| a + b)
+    }
+
+    fn scale(v: &[Vec3]) -> Real {
+        v.iter().map(|x| x.norm()).sum::<Real>().max(1e-300)
+    }
+
+    fn drag(cd: Real) -> Drag {
+        DragParams { drag_coefficient: cd }
+            .validate(&WaterParams::new(0.001, 20.0).validate().unwrap())
+            .unwrap()
+    }
+
+    proptest! {
+        /// Newton's third law (ERRATA 14): the drag on the water sums to minus the drag on the
+        /// soil, to round-off, whatever the step (stiff or not).
+        #[test]
+        fn drag_third_law((wp, wv, sp, sv) in arb_mixture(), cd in 1e-3..1.0f64, dt in 1e-6..1e-2f64) {
+            let fx = Fixture::new(wp, wv, sp, sv, 1e-4);
+            let f = fx.forces_of(&drag(cd), dt);
+            let (w, s) = (sum(&f.water), sum(&f.soil));
+            prop_assert!((w + s).norm() <= 1e-12 * (scale(&f.water) + scale(&f.soil)), "{w:?} vs {s:?}");
+            prop_assert!(f.water.iter().chain(&f.soil).all(|x| x.iter().all(|c| c.is_finite())));
+        }
+
+        /// The drag on a grain points along v̄_k − v_k (opposes the relative motion) and
+        /// vanishes when grain and water move together.
+        #[test]
+        fn drag_opposes_relative_motion((wp, _wv, sp, sv) in arb_mixture(), u in (-1.0..1.0f64, -1.0..1.0f64, -1.0..1.0f64)) {
+            let u = Vec3::new(u.0, u.1, u.2);
+            let n = wp.len();
+            let fx = Fixture::new(wp.clone(), vec![u; n], sp.clone(), sv, 1e-3);
+            let f = fx.forces_of(&drag(0.05), 1e-4);
+            for k in 0..sp.len() {
+                let rel = fx.coupling.soil_mean_water_velocity[k] - fx.state.soil.velocity[k];
+                prop_assert!(f.soil[k].dot(&rel) >= 0.0);
+                prop_assert!(f.soil[k].cross(&rel).norm() <= 1e-9 * f.soil[k].norm() * rel.norm() + 1e-300);
+            }
+            // Everything moving together: no drag at all.
+            let ns = sp.len();
+            let fx = Fixture::new(wp, vec![u; n], sp, vec![u; ns], 1e-3);
+            let f = fx.forces_of(&drag(0.05), 1e-4);
+            prop_assert!(f.soil.iter().chain(&f.water).all(|x| x.norm() <= 1e-12 * u.norm().max(1.0)));
+        }
+
+        /// Buoyancy pair forces are exactly opposite: the sums cancel to round-off.
+        #[test]
+        fn buoyancy_third_law((wp, wv, sp, sv) in arb_mixture()) {
+            let fx = Fixture::new(wp, wv, sp, sv, 1e-3);
+            let b = BuoyancyParams::default().validate(&fx.water).unwrap();
+            let f = fx.forces_of(&b, 1e-4);
+            let (w, s) = (sum(&f.water), sum(&f.soil));
+            prop_assert!((w + s).norm() <= 1e-12 * (scale(&f.water) + scale(&f.soil)), "{w:?} vs {s:?}");
+        }
+
+        /// The coupling fields stay in range for any arrangement.
+        #[test]
+        fn fields_in_range((wp, wv, sp, sv) in arb_mixture(), nmin in 1e-6..0.3f64) {
+            let fx = Fixture::new(wp, wv, sp, sv, nmin);
+            let c = &fx.coupling;
+            prop_assert!(c.water_porosity.iter().chain(&c.soil_porosity).all(|n| (nmin..=1.0).contains(n)));
+            prop_assert!(c.soil_saturation.iter().all(|s| (0.0..=1.0).contains(s)));
+            prop_assert!(c.soil_mean_water_velocity.iter().all(|v| v.iter().all(|x| x.is_finite())));
+        }
+    }
+
+    /// Isolated particles, coincident particles, n at its clamp and n = 1: finite everything.
+    #[test]
+    fn degenerate_arrangements_are_finite() {
+        let x = Vec3::new(0.005, 0.005, 0.005);
+        let far = Vec3::new(1.0, 1.0, 1.0);
+        let v = Vec3::new(0.1, 0.0, 0.0);
+        let cases = [
+            // a lone grain (dry) and a lone water particle far away: nothing acts
+            (vec![far], vec![v], vec![x], vec![Vec3::zeros()]),
+            // coincident water particle and grain
+            (vec![x], vec![v], vec![x], vec![Vec3::zeros()]),
+            // 30 grains on one spot with one water particle: n clamped at n_min
+            (vec![x], vec![v], vec![x; 30], vec![Vec3::zeros(); 30]),
+        ];
+        for (i, (wp, wv, sp, sv)) in cases.into_iter().enumerate() {
+            let fx = Fixture::new(wp, wv, sp, sv, 1e-4);
+            for term in [
+                &drag(0.02) as &dyn Term,
+                &BuoyancyParams::default().validate(&fx.water).unwrap(),
+            ] {
+                let f = fx.forces_of(term, 1e-3);
+                assert!(
+                    f.water.iter().chain(&f.soil).all(|x| x.iter().all(|c| c.is_finite())),
+                    "case {i}, {}",
+                    term.id()
+                );
+            }
+            if i == 0 {
+                let f = fx.forces_of(&drag(0.02), 1e-3);
+                assert_eq!(f.soil[0], Vec3::zeros(), "a dry grain feels no drag");
+                assert_eq!(fx.coupling.soil_saturation[0], 0.0);
+                assert_eq!(fx.coupling.water_porosity[0], 1.0, "n = 1 away from soil");
+            }
+            if i == 2 {
+                assert_eq!(fx.coupling.water_porosity[0], 1e-4, "clamped at n_min");
+            }
+        }
+    }
+
+    /// ERRATA 16: at n = 1e-4 the drag rate is ~10⁹ 1/s; one relaxed step removes at most the
+    /// relative velocity of the grain and of the water (no overshoot, no sign flip).
+    #[test]
+    fn stiff_drag_at_tiny_porosity_does_not_overshoot() {
+        let x = Vec3::new(0.005, 0.005, 0.005);
+        let u = Vec3::new(0.3, 0.0, 0.0);
+        // Twenty grains stacked around one point and a few water particles: n → n_min = 1e-4.
+        let sp: Vec<Vec3> = (0..20).map(|k| x + Vec3::new(0.0, 0.0, 1e-5 * k as Real)).collect();
+        let wp: Vec<Vec3> = (0..4).map(|k| x + Vec3::new(1e-4 * k as Real, 0.0, 0.0)).collect();
+        let fx = Fixture::new(wp, vec![u; 4], sp, vec![Vec3::zeros(); 20], 1e-4);
+        assert!(
+            fx.coupling.soil_porosity.iter().all(|&n| (n - 1e-4).abs() < 1e-12),
+            "{:?}",
+            fx.coupling.soil_porosity
+        );
+        let d = drag(0.01);
+        for dt in [1e-6, 1e-4, 1e-2] {
+            let f = fx.forces_of(&d, dt);
+            for k in 0..20 {
+                // grain: Δv = F dt/m must not exceed the relative velocity u
+                let dv = f.soil[k] * dt / fx.state.soil.mass[k];
+                assert!(dv.x > 0.0 && dv.x <= u.x * (1.0 + 1e-12), "dt {dt}: grain Δv {dv:?}");
+            }
+            for i in 0..4 {
+                let dv = f.water[i] * dt / fx.state.water.mass[i];
+                assert!(dv.x < 0.0 && -dv.x <= u.x * (1.0 + 1e-12), "dt {dt}: water Δv {dv:?}");
+            }
+        }
     }
 }

@@ -284,7 +284,11 @@ mod tests {
             beta_sat: 0.0,
             optimum_saturation: 0.1,
         };
-        assert!(pruned(TermConfig::Adhesion(zero.clone()), Some(&water), Some(&soil)).unwrap().contains("β"));
+        assert!(
+            pruned(TermConfig::Adhesion(zero.clone()), Some(&water), Some(&soil))
+                .unwrap()
+                .contains("β")
+        );
         let buoy = TermConfig::SeepageBuoyancy(seepage::BuoyancyParams::default());
         assert!(pruned(buoy.clone(), None, Some(&soil)).unwrap().contains("no water"));
         assert!(pruned(buoy.clone(), Some(&water), None).unwrap().contains("no soil"));
