@@ -70,6 +70,7 @@ fn stages(c: &mut Criterion) {
                     &state.water,
                     &grid,
                     Some((&state.boundary, &boundary_grid)),
+                    None,
                     &mut fields,
                 )
             })

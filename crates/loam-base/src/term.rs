@@ -70,7 +70,8 @@ impl Needs {
 pub struct FluidFields {
     /// Density of each water particle, kg/m³ (water and boundary contributions).
     pub density: Vec<Real>,
-    /// Pressure of each water particle from the equation of state, Pa.
+    /// Pressure of each water particle from the equation of state, Pa (among soil grains, the
+    /// pore pressure from the intrinsic density, ERRATA 19; see `seepage`'s crate docs).
     pub pressure: Vec<Real>,
 }
 
@@ -85,6 +86,13 @@ pub struct CouplingFields {
     pub water_solid_fraction: Vec<Real>,
     /// Porosity of water particle `i`, `n_i = 1 − Σ_k V_k W_ik` clamped to `[n_min, 1]` (eq. 10).
     pub water_porosity: Vec<Real>,
+    /// `n_i` smoothed once more over the water neighbours (Shepard average), for the equation of
+    /// state: the grain-scale ripple of eq. 10 would otherwise become pressure noise.
+    pub water_porosity_smoothed: Vec<Real>,
+    /// With the superficial pore model, the solid fraction each water particle overlaps
+    /// (`water_solid_fraction` clamped to `1 − n_min`): that share of the particle is grain, not
+    /// water, and the buoyancy term removes its weight. Empty with the intrinsic model.
+    pub water_displaced_fraction: Vec<Real>,
     /// `Σ_j V_j W_kj`, the water volume fraction around grain `k` (0 for a dry grain).
     pub soil_water_fraction: Vec<Real>,
     /// Porosity around grain `k`, `n_k` (eq. 11; soil-only estimate for a dry grain).
@@ -94,6 +102,9 @@ pub struct CouplingFields {
     pub soil_mean_water_velocity: Vec<Vec3>,
     /// Saturation of grain `k` in `[0, 1]` (ERRATA 8; with wetness memory, the largest so far).
     pub soil_saturation: Vec<Real>,
+    /// The saturation of grain `k` now (no memory): the fraction of the grain's surroundings the
+    /// water covers, which scales its seepage drag.
+    pub soil_wetted_fraction: Vec<Real>,
 }
 
 /// An upper bound on the time step from one stability criterion.

@@ -58,6 +58,7 @@ impl Fixture {
         let params = CouplingParams {
             min_porosity,
             remember_wetness: false,
+            ..CouplingParams::default()
         };
         update_coupling_fields(
             &water.kernel,

@@ -69,13 +69,15 @@ pub fn darcy_settling_velocity(
     (grain_density - rest_density) * gravity * drag_coefficient * porosity / (unit_weight * (1.0 - porosity).powi(2))
 }
 
-/// The model's hydraulic conductivity (m/s) for water pushed through a fixed bed of porosity `n`
-/// by a hydraulic gradient `i` (dimensionless): with the superficial water density (ERRATA 19
-/// choice, see the crate docs) the water fills the bed at `ρ_0`, grains occupy `(1 − n)` of the
-/// volume, so the drag per unit volume is `(1 − n)/V_k · β_k v = γ_w (1 − n)³/(C_d n) v` and the
-/// balance `ρ_0 g_n i = γ_w (1 − n)³/(C_d n) v` gives `v = K i` with `K = C_d n / (1 − n)³`.
-pub fn model_conductivity(porosity: Real, drag_coefficient: Real) -> Real {
-    drag_coefficient * porosity / (1.0 - porosity).powi(3)
+/// The model's hydraulic conductivity for the Darcy flux (m/s) through a fixed bed of
+/// porosity `n`: the drag per unit volume is `(1 − n)/V_k · β_k v = γ_w (1 − n)³/(C_d n) v` for
+/// the interstitial speed `v` (grains fully wetted), the driving force on the pore water
+/// `n ρ_0 g_n i` (with the default superficial pore model, the buoyancy term removes the weight
+/// of the grain share of the overlapping water), so `v = C_d n² i / (1 − n)³` and the flux
+/// `q = n v = K i` with `K = C_d n³ / (1 − n)³`. (Kozeny–Carman has `(1 − n)²`; the extra
+/// `1 − n` comes from multiplying eq. 12 by the grain volume, ERRATA 13.)
+pub fn model_conductivity_flux(porosity: Real, drag_coefficient: Real) -> Real {
+    drag_coefficient * porosity.powi(3) / (1.0 - porosity).powi(3)
 }
 
 #[cfg(test)]

@@ -11,13 +11,16 @@
 //!   (eq. 14–15, ERRATA 18).
 //!
 //! **Water in pores (ERRATA 19).** The SPH density of a water particle counts water (and
-//! boundary) neighbours only, and loam feeds it to the equation of state unchanged (the
-//! "superficial" choice, as the authors' code): water particles keep their rest spacing inside
-//! the soil, i.e. grains do not exclude water volume. A saturated bed at rest is then exactly
-//! hydrostatic, `p = ρ_0 g (H − z)` through the bed, with no spurious seepage (validated by
-//! `seepage_saturated_bed_at_rest`). The price: the water volume in pores is counted as if the
-//! grains were not there, so a soil body soaks up a volume of water equal to its pores *plus* its
-//! grains; porosity enters only the drag, the buoyancy reaction and the saturation.
+//! boundary) neighbours only. loam's default ([`PorePressure::Superficial`], as the authors'
+//! code) feeds it to the equation of state unchanged: water keeps its free-water density among
+//! grains, i.e. it overlaps them, and the pressure stays the free-water pressure. To keep that
+//! consistent, the buoyancy term removes the weight of the grain share `1 − n_i` of each water
+//! particle; with the grains' buoyancy `−V_k ∇p` and its reaction, the water feels
+//! `n (ρ_0 g − ∇p)` per volume: a saturated bed at rest is hydrostatic, `p = ρ_0 g (H − z)`
+//! through the bed, with no spurious seepage (validated by `seepage_saturated_bed_at_rest`).
+//! What it costs: the inertia of water in soil is that of free water, and a soil body soaks up
+//! water as if its grains were not there. [`PorePressure::Intrinsic`] (EOS on `ρ_i / n_i`) is
+//! the textbook alternative; it is experimental here (see its docs for the measured noise).
 //!
 //! **Limitation (ERRATA 17).** The drag `∝ (1 − n)²/n` vanishes as `n → 1`: an isolated grain
 //! in open water feels only buoyancy and gravity and has no terminal velocity.
@@ -28,5 +31,5 @@ pub mod fixture;
 pub mod formulas;
 pub mod term;
 
-pub use fields::{CouplingParams, update_coupling_fields};
+pub use fields::{CouplingParams, PorePressure, update_coupling_fields};
 pub use term::{Buoyancy, BuoyancyParams, Drag, DragParams};

@@ -3,6 +3,8 @@
 use crate::formulas::{STANDARD_GRAVITY, drag_coefficient, grain_volume, relaxation_factor};
 use loam_base::term::Needs;
 use loam_base::{Forces, ParamError, Real, StepContext, Term, TermError, TermId, Vec3};
+
+type Mat3 = nalgebra::Matrix3<Real>;
 use rayon::prelude::*;
 use sph_core::{CubicSpline, Water};
 
@@ -18,7 +20,13 @@ pub struct DragParams {
 /// `"seepage.drag"`: the linear seepage drag between each grain and the water around it.
 ///
 /// On grain `k` (eq. 12 × `V_k`, sign of eq. 8; ERRATA 13): `F_k = β_k (v̄_k − v_k)` with
-/// `β_k = V_k γ_w (1 − n_k)² / (C_d n_k)`, `γ_w = ρ_0 g_n`. On water `i` (eq. 13 with the minus
+/// `β_k = s_k V_k γ_w (1 − n_k)² / (C_d n_k)`, `γ_w = ρ_0 g_n`, where `s_k` is the grain's
+/// wetted fraction, its saturation now (`CouplingFields::soil_wetted_fraction`, 1 inside
+/// saturated soil). The paper applies the full drag to a grain with a single water particle in
+/// its support; with the wetted fraction each water particle feels the drag of the grains around
+/// it whether they are inside the water body or at its edge, so a water body among grains gets
+/// the bulk drag (`seepage_darcy_column`: without it the grains along the walls and ends of the
+/// column added 34–70 % to the drag). On water `i` (eq. 13 with the minus
 /// sign, ERRATA 14): `F_i = −Σ_k F_k V_i W_ik / Σ_j V_j W_kj`, so `Σ_i F_i = −Σ_k F_k` (the
 /// weights of each grain sum to one). A grain without water neighbours feels no drag.
 ///
@@ -55,10 +63,11 @@ impl Drag {
     /// Stable id in scene files.
     pub const ID: TermId = "seepage.drag";
 
-    /// `β_k` of grain `k` (N s/m), 0 for a dry grain.
-    fn grain_beta(&self, radius: Real, porosity: Real, water_fraction: Real) -> Real {
+    /// `β_k` of grain `k` (N s/m): eq. 12 × `V_k`, times the grain's wetted fraction (its
+    /// saturation now); 0 for a dry grain.
+    fn grain_beta(&self, radius: Real, porosity: Real, water_fraction: Real, wetted: Real) -> Real {
         if water_fraction > 0.0 {
-            drag_coefficient(grain_volume(radius), porosity, self.unit_weight, self.drag_coefficient)
+            wetted * drag_coefficient(grain_volume(radius), porosity, self.unit_weight, self.drag_coefficient)
         } else {
             0.0
         }
@@ -77,7 +86,14 @@ impl Drag {
         let h = self.kernel.support_radius();
         let beta: Vec<Real> = (0..soil.len())
             .into_par_iter()
-            .map(|k| self.grain_beta(soil.radius[k], f.soil_porosity[k], f.soil_water_fraction[k]))
+            .map(|k| {
+                self.grain_beta(
+                    soil.radius[k],
+                    f.soil_porosity[k],
+                    f.soil_water_fraction[k],
+                    f.soil_wetted_fraction[k],
+                )
+            })
             .collect();
         // w_ik = V_i W_ik / A_k, the share of grain k's drag taken by water particle i.
         let share = |i: usize, k: usize, r2: Real| {
@@ -171,12 +187,21 @@ impl BuoyancyParams {
 
 /// `"seepage.buoyancy"`: the pressure of the water on the grains (paper eq. 14–15).
 ///
-/// On grain `k`: `F_k = −V_k ∇p(x_k) = −V_k Σ_j V_j p_j ∇_k W(x_k − x_j)` with `V_j = m_j/ρ_j`
-/// (eq. 14). On water `j`: `F_j = V_j p_j Σ_k V_k ∇_k W(x_k − x_j)` (eq. 15 with the gradient
-/// taken at the grain, so that each pair's two forces are exactly opposite: ERRATA 18). Held in
-/// still water, a grain feels `ρ_0 g V_k` upwards (Archimedes, validated by
-/// `seepage_archimedes`); the reaction on the water is `V_j p_j ∇n_j`, i.e. it acts only where
-/// the porosity changes.
+/// On grain `k`: `F_k = −V_k ∇p(x_k)` (eq. 14), with the gradient in corrected difference form,
+/// `F_k = −V_k C_k Σ_j V_j (p_j − p̄_k) ∇_k W(x_k − x_j)`, `V_j = m_j/ρ_j`, `p̄_k` the Shepard
+/// average of the pressure at the grain and `C_k` the gradient correction (≈ I; exact for
+/// linear fields in any particle arrangement). The printed eq. 14 sums `p_j` itself, which is exact only
+/// when `Σ_j V_j ∇W` vanishes; at a depth of a few supports its error is a large fraction of the
+/// buoyancy (30 % measured), the difference form removes it. On water `j` (eq. 15 rewritten as the
+/// reaction of the same pairs, ERRATA 18): `F_j = V_j Σ_k V_k (p_j − p̄_k) C_k ∇_k W(x_k − x_j)`, so each
+/// pair's two forces are exactly opposite; for a smooth pressure it is `V_j (1 − n_j) ∇p`.
+///
+/// With the default superficial pore model the water overlaps the grains at its free-water
+/// density, so the term also removes the weight of the grain share of each water particle,
+/// `+m_j (1 − n_j) (−g)` (an external force, not a pair force). Per volume the water then feels
+/// `−∇p + (1 − n)∇p + n ρ_0 g = n (ρ_0 g − ∇p)`: a saturated bed at rest is hydrostatic
+/// (validated by `seepage_saturated_bed_at_rest`), and a grain held in still water feels
+/// `ρ_0 g V_k` upwards (Archimedes, `seepage_archimedes`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Buoyancy {
     kernel: CubicSpline,
@@ -210,23 +235,57 @@ impl Term for Buoyancy {
         let water_grid = ctx.water_grid()?;
         let soil_grid = ctx.soil_support_grid()?;
         let h = self.kernel.support_radius();
-        // The pair coefficient V_k (V_j p_j), computed identically on both sides.
-        let pair =
-            |k: usize, j: usize| grain_volume(soil.radius[k]) * (water.mass[j] / fluid.density[j] * fluid.pressure[j]);
+        let volume = |j: usize| water.mass[j] / fluid.density[j];
+        // Per grain: p̄_k, the Shepard average of the pressure, and C_k = −M_k⁻¹ with
+        // M_k = Σ_j V_j ∇W(y_j) ⊗ y_j, y_j = x_k − x_j (−I for a full, ordered support): the
+        // gradient correction that makes the estimate exact for a linear pressure field in any
+        // particle arrangement. Without it the settled, disordered water around a held grain
+        // gave 8–12 % too little buoyancy (`seepage_archimedes`).
+        let per_grain: Vec<(Real, Mat3)> = (0..soil.len())
+            .into_par_iter()
+            .map(|k| {
+                let (mut pw, mut w, mut m) = (0.0, 0.0, Mat3::zeros());
+                water_grid.for_each_neighbor(&soil.position[k], h, |j, d, r2| {
+                    let j = j as usize;
+                    let vj = volume(j);
+                    let wk = vj * self.kernel.value(r2.sqrt());
+                    pw += fluid.pressure[j] * wk;
+                    w += wk;
+                    m += self.kernel.gradient(&d, r2) * (d.transpose() * vj);
+                });
+                let correction = (-m)
+                    .try_inverse()
+                    .filter(|c| m.determinant().abs() > 0.1 && c.iter().all(|x| x.is_finite()))
+                    .unwrap_or_else(Mat3::identity);
+                (if w > 0.0 { pw / w } else { 0.0 }, correction)
+            })
+            .collect();
+        // The pair force on the grain, V_k V_j (p_j − p̄_k) C_k ∇W(x_k − x_j), computed
+        // identically on both sides (`d` = x_k − x_j).
+        let pair = |k: usize, j: usize, d: &Vec3, r2: Real| {
+            let (mean, correction) = &per_grain[k];
+            (correction * self.kernel.gradient(d, r2))
+                * (grain_volume(soil.radius[k]) * (volume(j) * (fluid.pressure[j] - mean)))
+        };
         forces.soil.par_iter_mut().enumerate().for_each(|(k, f)| {
             let mut acc = Vec3::zeros();
             water_grid.for_each_neighbor(&soil.position[k], h, |j, d, r2| {
-                // d = x_k − x_j
-                acc -= self.kernel.gradient(&d, r2) * pair(k, j as usize);
+                acc -= pair(k, j as usize, &d, r2);
             });
             *f += acc;
         });
+        let coupling = ctx.coupling()?;
+        let displaced = &coupling.water_displaced_fraction;
         forces.water.par_iter_mut().enumerate().for_each(|(j, f)| {
             let mut acc = Vec3::zeros();
             soil_grid.for_each_neighbor(&water.position[j], h, |k, d, r2| {
                 // d = x_j − x_k, so −d = x_k − x_j exactly.
-                acc += self.kernel.gradient(&(-d), r2) * pair(k as usize, j);
+                acc += pair(k as usize, j, &(-d), r2);
             });
+            // Superficial pore model: the grain share of the particle weighs nothing.
+            if let Some(phi) = displaced.get(j) {
+                acc -= ctx.gravity * (water.mass[j] * phi);
+            }
             *f += acc;
         });
         Ok(())
@@ -286,13 +345,18 @@ mod tests {
             prop_assert!(f.soil.iter().chain(&f.water).all(|x| x.norm() <= 1e-12 * u.norm().max(1.0)));
         }
 
-        /// Buoyancy pair forces are exactly opposite: the sums cancel to round-off.
+        /// Buoyancy pair forces are exactly opposite: the sums cancel to round-off, once the
+        /// external weight correction of the superficial pore model (`−g m_j (1 − n_j)` on each
+        /// water particle) is taken out.
         #[test]
         fn buoyancy_third_law((wp, wv, sp, sv) in arb_mixture()) {
             let fx = Fixture::new(wp, wv, sp, sv, 1e-3);
             let b = BuoyancyParams::default().validate(&fx.water).unwrap();
             let f = fx.forces_of(&b, 1e-4);
-            let (w, s) = (sum(&f.water), sum(&f.soil));
+            let g = fx.ctx().gravity;
+            let external = fx.coupling.water_displaced_fraction.iter().zip(&fx.state.water.mass)
+                .fold(Vec3::zeros(), |a, (phi, m)| a - g * (m * phi));
+            let (w, s) = (sum(&f.water) - external, sum(&f.soil));
             prop_assert!((w + s).norm() <= 1e-12 * (scale(&f.water) + scale(&f.soil)), "{w:?} vs {s:?}");
         }
 
@@ -374,5 +438,63 @@ mod tests {
                 assert!(dv.x < 0.0 && -dv.x <= u.x * (1.0 + 1e-12), "dt {dt}: water Δv {dv:?}");
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod continuum_tests {
+    use super::*;
+    use crate::fixture::Fixture;
+
+    /// A grain lattice (spacing 2.1 r) overlapped by water at its free-water spacing (the
+    /// superficial pore model) with a prescribed hydrostatic pressure `p = ρ g (H − z)`: in the
+    /// bulk each grain feels `ρ g V_k` upwards (Archimedes) and the water's net coupling force
+    /// (reaction `−V_j (1 − n) ρ g` plus the weight correction `+m_j (1 − n) g`) vanishes.
+    #[test]
+    fn bulk_buoyancy_in_a_prescribed_hydrostatic_field() {
+        let r = 0.001;
+        let gs = 2.1 * r;
+        let ws = 2.0 * r;
+        let side = 0.03;
+        let lattice = |s: Real| {
+            let m = (side / s) as usize;
+            let mut v = Vec::new();
+            for k in 0..m {
+                for j in 0..m {
+                    for i in 0..m {
+                        v.push(Vec3::new(i as Real + 0.5, j as Real + 0.5, k as Real + 0.5) * s);
+                    }
+                }
+            }
+            v
+        };
+        let (wp, sp) = (lattice(ws), lattice(gs));
+        let (nw, ns) = (wp.len(), sp.len());
+        let mut fx = Fixture::new(wp, vec![Vec3::zeros(); nw], sp, vec![Vec3::zeros(); ns], 1e-3);
+        let rho_g = 1000.0 * 9.81;
+        fx.fluid.density = vec![1000.0; nw];
+        fx.fluid.pressure = fx.state.water.position.iter().map(|x| rho_g * (side - x.z)).collect();
+        let b = BuoyancyParams::default().validate(&fx.water).unwrap();
+        let f = fx.forces_of(&b, 1e-4);
+        let h = fx.water.kernel.support_radius();
+        let inside = |x: &Vec3| (0..3).all(|a| x[a] > 1.5 * h && x[a] < side - 1.5 * h);
+        let (mut gs_sum, mut gn) = (0.0, 0);
+        for (x, fk) in fx.state.soil.position.iter().zip(&f.soil) {
+            if inside(x) {
+                gs_sum += fk.z / (rho_g * loam_base::sphere_volume(r));
+                gn += 1;
+            }
+        }
+        let (mut ws_sum, mut wn) = (0.0, 0);
+        let weight_share = fx.state.water.mass[0] * (1.0 - fx.coupling.water_porosity[nw / 2]) * 9.81;
+        for (x, fw) in fx.state.water.position.iter().zip(&f.water) {
+            if inside(x) {
+                ws_sum += fw.z / weight_share;
+                wn += 1;
+            }
+        }
+        let (grain, water) = (gs_sum / gn as Real, ws_sum / wn as Real);
+        assert!((grain - 1.0).abs() < 0.02, "grain buoyancy / Archimedes = {grain}");
+        assert!(water.abs() < 0.05, "net water force / grain-share weight = {water}");
     }
 }

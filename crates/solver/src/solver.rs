@@ -129,6 +129,11 @@ impl Solver {
         &self.pruned
     }
 
+    /// The forces (N) and torques (N m) of the last step, all terms.
+    pub fn forces(&self) -> &Forces {
+        &self.forces
+    }
+
     /// The water–soil coupling fields of the last step (empty if no term needs them).
     pub fn coupling_fields(&self) -> &CouplingFields {
         &self.coupling
@@ -179,12 +184,12 @@ impl Solver {
         if self.needs.fluid_density || self.needs.coupling {
             self.water_grid.rebuild(&state.water.position);
         }
-        if self.needs.fluid_density {
-            self.update_density(state);
-        }
         if self.needs.coupling {
             self.soil_support_grid.rebuild(&state.soil.position);
             self.update_coupling(state);
+        }
+        if self.needs.fluid_density {
+            self.update_density(state);
         }
     }
 
@@ -203,11 +208,23 @@ impl Solver {
         );
     }
 
-    /// Density summation and EOS on the current water grid.
+    /// Density summation and EOS on the current water grid (with the intrinsic density `ρ/n`
+    /// among grains when the coupling fields are computed and the pore model is intrinsic).
     fn update_density(&mut self, state: &State) {
         let water = self.water.as_ref().expect("density is only needed by water terms");
         let boundary = self.boundary_grid.as_ref().map(|g| (&state.boundary, g));
-        sph_core::density::update_fluid_fields(water, &state.water, &self.water_grid, boundary, &mut self.fields);
+        let porosity = (self.needs.coupling
+            && self.coupling_params.pore_pressure == seepage::PorePressure::Intrinsic
+            && !state.soil.is_empty())
+        .then_some(self.coupling.water_porosity_smoothed.as_slice());
+        sph_core::density::update_fluid_fields(
+            water,
+            &state.water,
+            &self.water_grid,
+            boundary,
+            porosity,
+            &mut self.fields,
+        );
     }
 
     /// Advances until `state.time` reaches `t_end` (the last step is shortened to land on it).
@@ -256,6 +273,14 @@ impl Solver {
             self.stats.add_stage("neighbour_search", t.elapsed());
         }
 
+        // Stage 2a — water–soil coupling fields: water porosity n_i (eq. 10), grain porosity n_k
+        // (eq. 11), mean water velocity around each grain v̄_k (eq. 9), saturation S_k (ERRATA 8).
+        if needs.coupling {
+            let t = Instant::now();
+            self.update_coupling(state);
+            self.stats.add_stage("coupling_fields", t.elapsed());
+        }
+
         // Stage 2 — density summation with Akinci boundaries (Akinci 2012 eq. 5) and Tait
         // pressure (Becker & Teschner 2007 eq. 7).
         if needs.fluid_density {
@@ -272,14 +297,6 @@ impl Solver {
                     "sph.density",
                 ));
             }
-        }
-
-        // Stage 2b — water–soil coupling fields: water porosity n_i (eq. 10), grain porosity n_k
-        // (eq. 11), mean water velocity around each grain v̄_k (eq. 9), saturation S_k (ERRATA 8).
-        if needs.coupling {
-            let t = Instant::now();
-            self.update_coupling(state);
-            self.stats.add_stage("coupling_fields", t.elapsed());
         }
 
         // Stage 3 — forces: every active term adds its force, in scene order.

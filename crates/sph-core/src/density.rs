@@ -12,12 +12,17 @@ use rayon::prelude::*;
 
 /// Fills `fields` with the density and pressure of every water particle.
 ///
-/// `boundary` may be `None` when there is no boundary particle.
+/// `boundary` may be `None` when there is no boundary particle. With `porosity` (the water
+/// porosity `n_i` of each particle among soil grains, seepage eq. 10), the summed water density
+/// is the superficial density `n_i ρ`: the equation of state gets the intrinsic density
+/// `ρ_w,i / n_i + ρ_wall,i` (walls stand for water at its intrinsic density) and `fields.density`
+/// holds the superficial `n_i` times that (paper ERRATA 19).
 pub fn update_fluid_fields(
     water: &Water,
     particles: &ParticleSet,
     water_grid: &NeighborGrid,
     boundary: Option<(&BoundarySet, &NeighborGrid)>,
+    porosity: Option<&[Real]>,
     fields: &mut FluidFields,
 ) {
     let n = particles.len();
@@ -36,15 +41,27 @@ pub fn update_fluid_fields(
             water_grid.for_each_neighbor(xi, support, |j, _, r2| {
                 sum += particles.mass[j as usize] * kernel.value(r2.sqrt());
             });
+            let mut wall: Real = 0.0;
             if let Some((b, grid)) = boundary {
                 let mut sum_b: Real = 0.0;
                 grid.for_each_neighbor(xi, support, |k, _, r2| {
                     sum_b += b.volume[k as usize] * kernel.value(r2.sqrt());
                 });
-                sum += water.rest_density * sum_b;
+                wall = water.rest_density * sum_b;
             }
-            *rho = sum;
-            *p = water.pressure(sum);
+            match porosity {
+                // Walls stand for water at its intrinsic density: ρ̃ = ρ_water / n + ρ_wall, and
+                // the superficial density the momentum terms see is n ρ̃.
+                Some(n) => {
+                    let intrinsic = sum / n[i] + wall;
+                    *rho = n[i] * intrinsic;
+                    *p = water.pressure(intrinsic);
+                }
+                None => {
+                    *rho = sum + wall;
+                    *p = water.pressure(sum + wall);
+                }
+            }
         });
 }
 
@@ -60,7 +77,7 @@ mod tests {
         let mut grid = NeighborGrid::new(water.kernel.support_radius());
         grid.rebuild(&set.position);
         let mut f = FluidFields::default();
-        update_fluid_fields(water, &set, &grid, None, &mut f);
+        update_fluid_fields(water, &set, &grid, None, None, &mut f);
         f
     }
 

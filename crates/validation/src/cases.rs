@@ -23,6 +23,9 @@ pub const CASES: &[&str] = &[
     "dem_angle_of_repose_capillary",
     "dem_column_collapse",
     "soil_pouring_example_1",
+    "seepage_archimedes",
+    "seepage_saturated_bed_at_rest",
+    "seepage_darcy_column",
 ];
 
 /// Runs one case by name.
@@ -41,6 +44,9 @@ pub fn run(name: &str, mode: Mode) -> Result<CaseResult> {
         "soil_pouring_example_1" => crate::soil_cases::soil_pouring(mode),
         "dem_angle_of_repose_capillary" => crate::soil_cases::angle_of_repose(mode),
         "dem_column_collapse" => crate::soil_cases::column_collapse(mode),
+        "seepage_archimedes" => crate::seepage_cases::archimedes(mode),
+        "seepage_saturated_bed_at_rest" => crate::seepage_cases::saturated_bed(mode),
+        "seepage_darcy_column" => crate::seepage_cases::darcy_column(mode),
         other => anyhow::bail!("unknown validation case `{other}`; cases: {}", CASES.join(", ")),
     }
 }
@@ -448,7 +454,7 @@ fn probe_field(state: &State, field: &[f64], kernel: &CubicSpline, x: &Vec3) -> 
 }
 
 /// Shepard-interpolated pressure at `x` from the particles binned in `grid` (0 where no water is near).
-fn shepard(grid: &loam_base::NeighborGrid, pressure: &[f64], kernel: &CubicSpline, x: &Vec3) -> f64 {
+pub(crate) fn shepard(grid: &loam_base::NeighborGrid, pressure: &[f64], kernel: &CubicSpline, x: &Vec3) -> f64 {
     let (mut pw, mut w) = (0.0, 0.0);
     grid.for_each_neighbor(x, kernel.support_radius(), |j, _, r2| {
         let wk = kernel.value(r2.sqrt());

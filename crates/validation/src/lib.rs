@@ -10,6 +10,7 @@
 pub mod cases;
 pub mod reference;
 pub mod report;
+pub mod seepage_cases;
 pub mod setups;
 pub mod soil_cases;
 

@@ -1,0 +1,494 @@
+//! Seepage validation cases (validation references §5, §7.1): Archimedes on a held grain, a
+//! saturated bed at rest, and Darcy flow through a frozen packing. Grains are *held* (their
+//! positions and velocities restored after every step), so only the water moves.
+
+use crate::cases::shepard;
+use crate::setups::GRAVITY;
+use crate::{CaseResult, Curve, Level, Mode};
+use anyhow::{Context, Result};
+use loam_base::{BoundarySet, ParticleSet, Real, State, Vec3, sphere_volume};
+use seepage::formulas::{STANDARD_GRAVITY, model_conductivity_flux};
+use solver::geometry::{self, WallSampling};
+use solver::{Solver, SolverConfig, SolverSettings, TermConfig};
+use sph_core::{AkinciBoundaryParams, WaterParams, WcsphParams};
+
+fn details(pairs: &[(&str, f64)]) -> serde_json::Map<String, serde_json::Value> {
+    pairs
+        .iter()
+        .map(|(k, v)| ((*k).to_owned(), serde_json::json!(v)))
+        .collect()
+}
+
+fn levels(mode: Mode, quick: &[f64], full: &[f64]) -> Vec<f64> {
+    let mut v = quick.to_vec();
+    if mode.full {
+        v.extend_from_slice(full);
+    }
+    v
+}
+
+/// Grain density of every case, kg/m³ (the paper's soil).
+const GRAIN_DENSITY: Real = 2700.0;
+
+/// Spacing of a simple-cubic grain lattice, as a multiple of the grain radius: solid fraction
+/// `(4/3 π)/2.1³ = 0.452`, porosity 0.548.
+const LATTICE: Real = 2.1;
+
+/// Geometric porosity of the grain lattice of spacing `LATTICE r`.
+fn lattice_porosity() -> Real {
+    1.0 - sphere_volume(1.0) / LATTICE.powi(3)
+}
+
+/// Water of particle radius `r` in `regions` (box, lattice spacing), grains of radius `r` at
+/// `grains`, walls, and the configuration with `terms` (after `sph.wcsph` and
+/// `sph.akinci_boundary`).
+fn mixture(
+    r: Real,
+    speed_of_sound: Real,
+    regions: &[(Vec3, Vec3, Real)],
+    grains: Vec<Vec3>,
+    walls: Vec<Vec3>,
+    gravity: Real,
+    terms: Vec<TermConfig>,
+) -> Result<(SolverConfig, State)> {
+    let water = WaterParams::new(r, speed_of_sound);
+    let mass = water.validate()?.particle_mass();
+    let positions: Vec<Vec3> = regions
+        .iter()
+        .flat_map(|(lo, hi, s)| geometry::fill_box(*lo, *hi, *s))
+        .collect();
+    let material = dem_core::SoilMaterial {
+        density: GRAIN_DENSITY,
+        ..Default::default()
+    };
+    let state = State {
+        water: ParticleSet::at_rest(positions, mass, r),
+        soil: ParticleSet::at_rest(grains, material.validate()?.grain_mass(r), r),
+        boundary: BoundarySet::new(walls),
+        ..State::default()
+    };
+    let mut all = vec![
+        TermConfig::Wcsph(WcsphParams {
+            viscosity: 0.1,
+            ..WcsphParams::default()
+        }),
+        TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 }),
+    ];
+    all.extend(terms);
+    let config = SolverConfig {
+        water: Some(water),
+        soil: Some(material),
+        terms: all,
+        coupling: Default::default(),
+        settings: SolverSettings {
+            gravity: [0.0, 0.0, -gravity],
+            ..SolverSettings::default()
+        },
+    };
+    Ok((config, state))
+}
+
+/// Advances to `t_end` holding the grains in place, calling `sample` every `sample_dt`.
+fn run_held(
+    solver: &mut Solver,
+    state: &mut State,
+    t_end: Real,
+    sample_dt: Real,
+    mut sample: impl FnMut(&State, &Solver),
+) -> Result<(u64, f64)> {
+    let held = state.soil.position.clone();
+    let mut next = 0.0;
+    while state.time < t_end - 1e-12 {
+        next = Real::min(next + sample_dt, t_end);
+        while state.time < next - 1e-12 {
+            solver.step(state)?;
+            state.soil.position.copy_from_slice(&held);
+            state.soil.velocity.iter_mut().for_each(|v| *v = Vec3::zeros());
+        }
+        sample(state, solver);
+    }
+    Ok((solver.stats().steps, solver.stats().physics_seconds()))
+}
+
+// ---------------------------------------------------------------------------------------------
+
+/// §7.1: grains held at several depths in a hydrostatic tank feel `ρ_w g V_k` upwards.
+pub fn archimedes(mode: Mode) -> Result<CaseResult> {
+    let depth = 0.4;
+    let mut out = Vec::new();
+    let mut curves = Vec::new();
+    for n in levels(mode, &[8.0, 12.0, 16.0], &[24.0]) {
+        let spacing = depth / n;
+        let r = 0.5 * spacing;
+        let h = 2.0 * spacing;
+        // Four layers of 3 × 3 grains, 0.1 m apart (one support at n = 8), at depths 0.28, 0.2
+        // and 0.12 m (the bulk) and half a support below the surface.
+        let heights = [0.12, 0.2, 0.28, depth - 0.5 * h];
+        let grains: Vec<Vec3> = heights
+            .iter()
+            .flat_map(|&z| (0..9).map(move |q| Vec3::new(0.1 + 0.1 * (q % 3) as Real, 0.1 + 0.1 * (q / 3) as Real, z)))
+            .collect();
+        let walls = geometry::box_walls(
+            Vec3::zeros(),
+            Vec3::new(depth, depth, 1.5 * depth),
+            WallSampling::open_tank(spacing),
+        );
+        let (cfg, mut state) = mixture(
+            r,
+            10.0 * (2.0 * GRAVITY * depth).sqrt(),
+            &[(Vec3::zeros(), Vec3::repeat(depth), spacing)],
+            grains.clone(),
+            walls,
+            GRAVITY,
+            vec![TermConfig::SeepageBuoyancy(seepage::BuoyancyParams::default())],
+        )?;
+        let mut solver = Solver::new(&cfg, &mut state).context("Archimedes set-up")?;
+        let weight = 1000.0 * GRAVITY * sphere_volume(r);
+        let (t_end, window) = (1.0, 0.6);
+        let mut sums = vec![0.0; grains.len()];
+        let mut samples = 0usize;
+        let (steps, wall) = run_held(&mut solver, &mut state, t_end, 0.0025, |s, solver| {
+            if s.time >= window - 1e-9 {
+                for (k, sum) in sums.iter_mut().enumerate() {
+                    *sum += solver.forces().soil[k].z / weight;
+                }
+                samples += 1;
+            }
+        })?;
+        // Mean over each layer of nine grains.
+        let ratios: Vec<Real> = sums
+            .chunks(9)
+            .map(|layer| layer.iter().sum::<Real>() / (9 * samples.max(1)) as Real)
+            .collect();
+        let error = ratios[..3].iter().map(|q| (q - 1.0).abs()).fold(0.0, Real::max);
+        curves.push(Curve {
+            label: format!("H/dx = {n}"),
+            x: heights.iter().map(|z| depth - z).collect(),
+            y: ratios.clone(),
+            reference: false,
+        });
+        out.push(Level {
+            label: format!("H/dx = {n}"),
+            spacing,
+            particles: state.water.len() + state.boundary.len(),
+            steps,
+            wall_seconds: wall,
+            error,
+            details: details(&[
+                ("ratio_depth_0.28m", ratios[0]),
+                ("ratio_depth_0.20m", ratios[1]),
+                ("ratio_depth_0.12m", ratios[2]),
+                ("ratio_near_surface", ratios[3]),
+                ("near_surface_depth_over_support", 0.5),
+            ]),
+        });
+    }
+    curves.push(Curve {
+        label: "Archimedes".into(),
+        x: vec![0.0, depth],
+        y: vec![1.0, 1.0],
+        reference: true,
+    });
+    Ok(CaseResult {
+        case: "seepage_archimedes".into(),
+        title: "Buoyancy of held grains in a still tank (Archimedes)".into(),
+        reference: "Archimedes: F = ρ_w g V_k upwards (validation references §7.1)".into(),
+        metric: "max over the three bulk layers of |F_z / (ρ_w g V_k) − 1|, F_z averaged over the nine grains of a layer and over t ∈ [0.6, 1.0] s; the layer half a support below the surface is reported, not gated".into(),
+        threshold: 0.05,
+        threshold_reason: "validation references §7.1 expect a few per cent in the bulk (kernel-sum error of ∇p)".into(),
+        levels: out,
+        observed_order: None,
+        passed: false,
+        threads: 1,
+        curves: Some(("depth below the surface (m)".into(), "F_z / (ρ_w g V_k)".into(), curves)),
+        secondary_error: None,
+    }
+    .finish(3))
+}
+
+// ---------------------------------------------------------------------------------------------
+
+/// §5.1 test B: a frozen grain bed under a free water layer at rest stays hydrostatic.
+pub fn saturated_bed(mode: Mode) -> Result<CaseResult> {
+    let depth = 0.4;
+    let bed_top = 0.4 * depth;
+    let n0 = lattice_porosity();
+    let mut out = Vec::new();
+    let mut curves = Vec::new();
+    for n in levels(mode, &[8.0, 12.0, 16.0], &[24.0]) {
+        let spacing = depth / n;
+        let r = 0.5 * spacing;
+        let h = 2.0 * spacing;
+        let gs = LATTICE * r;
+        let m = (depth / gs).floor() as usize;
+        let layers = (bed_top / gs).round() as usize;
+        let mut grains = Vec::new();
+        for k in 0..layers {
+            for j in 0..m {
+                for i in 0..m {
+                    grains.push(Vec3::new(i as Real + 0.5, j as Real + 0.5, k as Real + 0.5) * gs);
+                }
+            }
+        }
+        let bed = layers as Real * gs;
+        let walls = geometry::box_walls(
+            Vec3::zeros(),
+            Vec3::new(depth, depth, 1.5 * depth),
+            WallSampling::open_tank(spacing),
+        );
+        // Water fills the tank and the bed at its free-water spacing (the default superficial
+        // pore model: water overlaps the grains).
+        let (cfg, mut state) = mixture(
+            r,
+            10.0 * (2.0 * GRAVITY * depth).sqrt(),
+            &[(Vec3::zeros(), Vec3::repeat(depth), spacing)],
+            grains,
+            walls,
+            GRAVITY,
+            vec![
+                TermConfig::SeepageDrag(seepage::DragParams { drag_coefficient: 0.05 }),
+                TermConfig::SeepageBuoyancy(seepage::BuoyancyParams::default()),
+            ],
+        )?;
+        let mut solver = Solver::new(&cfg, &mut state).context("saturated-bed set-up")?;
+        let kernel = solver.water().expect("water").kernel;
+        let rho_g = 1000.0 * GRAVITY;
+        // Probes on the centre line from one support above the floor to one below the surface.
+        let probes: Vec<Vec3> = (0..)
+            .map(|k| Vec3::new(0.5 * depth, 0.5 * depth, h + k as Real * 0.5 * spacing))
+            .take_while(|x| x.z <= depth - h)
+            .collect();
+        let (t_end, window) = (1.0, 0.6);
+        let mut probe_sum = vec![0.0; probes.len()];
+        let (mut samples, mut v2_bed, mut v_count) = (0usize, 0.0, 0usize);
+        let mut grid = loam_base::NeighborGrid::new(kernel.support_radius());
+        let (steps, wall) = run_held(&mut solver, &mut state, t_end, 0.0025, |s, solver| {
+            if s.time < window - 1e-9 {
+                return;
+            }
+            let p = &solver.fluid_fields().pressure;
+            grid.rebuild(&s.water.position);
+            for (sum, x) in probe_sum.iter_mut().zip(&probes) {
+                *sum += shepard(&grid, p, &kernel, x);
+            }
+            for (x, v) in s.water.position.iter().zip(&s.water.velocity) {
+                if x.z < bed - h && x.z > h && (h..depth - h).contains(&x.x) && (h..depth - h).contains(&x.y) {
+                    v2_bed += v.norm_squared();
+                    v_count += 1;
+                }
+            }
+            samples += 1;
+        })?;
+        let mean: Vec<Real> = probe_sum.iter().map(|s| s / samples.max(1) as Real).collect();
+        let exact = |z: Real| rho_g * (depth - z);
+        let rms = |sel: &dyn Fn(Real) -> bool| {
+            let v: Vec<Real> = probes
+                .iter()
+                .zip(&mean)
+                .filter(|(x, _)| sel(x.z))
+                .map(|(x, p)| (p - exact(x.z)).powi(2))
+                .collect();
+            (v.iter().sum::<Real>() / v.len().max(1) as Real).sqrt() / (rho_g * depth)
+        };
+        let error = rms(&|_| true);
+        let error_bed = rms(&|z| z < bed);
+        let v_rms = (v2_bed / v_count.max(1) as Real).sqrt();
+        curves.push(Curve {
+            label: format!("H/dx = {n}"),
+            x: probes.iter().map(|x| x.z).collect(),
+            y: mean.iter().map(|p| p / rho_g).collect(),
+            reference: false,
+        });
+        out.push(Level {
+            label: format!("H/dx = {n}"),
+            spacing,
+            particles: state.water.len() + state.soil.len() + state.boundary.len(),
+            steps,
+            wall_seconds: wall,
+            error,
+            details: details(&[
+                ("rel_l2_pressure_in_bed", error_bed),
+                ("bed_height_m", bed),
+                ("lattice_porosity", n0),
+                ("spurious_speed_rms_in_bed_m_per_s", v_rms),
+                ("spurious_speed_over_sqrt_gH", v_rms / (GRAVITY * depth).sqrt()),
+            ]),
+        });
+    }
+    curves.push(Curve {
+        label: "hydrostatic ρ g (H − z)".into(),
+        x: vec![0.0, depth],
+        y: vec![depth, 0.0],
+        reference: true,
+    });
+    Ok(CaseResult {
+        case: "seepage_saturated_bed_at_rest".into(),
+        title: "Saturated grain bed at rest under free water (hydrostatic through the bed)".into(),
+        reference: "hydrostatic pore pressure p = ρ_w g (H − z) through the bed and above it, zero water velocity (validation references §5.1 test B)".into(),
+        metric: "relative L2 error of the time-averaged pore pressure on the centre line (t ∈ [0.6, 1.0] s) against ρ g (H − z), / ρ g H; the bed-only error and the rms water speed in the bed are reported".into(),
+        threshold: 0.03,
+        threshold_reason: "the free-water hydrostatic case reaches 1.2 % at H/dx = 16; the bed adds the kernel error of the porosity at its top".into(),
+        levels: out,
+        observed_order: None,
+        passed: false,
+        threads: 1,
+        curves: Some(("z (m)".into(), "p / (ρ g) (m)".into(), curves)),
+        secondary_error: Some("spurious_speed_over_sqrt_gH".into()),
+    }
+    .finish(3))
+}
+
+// ---------------------------------------------------------------------------------------------
+
+/// §5.1 test A: water driven through a frozen packing by a hydraulic gradient `i` (gravity
+/// `i g_n` in a tube filled with grains): Darcy's law `q = K i` with the model's conductivity.
+pub fn darcy_column(mode: Mode) -> Result<CaseResult> {
+    let r = 0.001;
+    let spacing = 2.0 * r;
+    let cd = 0.05;
+    let n0 = lattice_porosity();
+    let k_model = model_conductivity_flux(n0, cd);
+    let gs = LATTICE * r;
+    // Superficial pore model: water in the bed at its free-water spacing.
+    let in_bed = spacing;
+    let width = 5.0 * in_bed;
+    let column = 24.0 * in_bed;
+    let t_end = 0.18;
+    let mut out = Vec::new();
+    let mut curve = Curve {
+        label: "loam".into(),
+        x: vec![],
+        y: vec![],
+        reference: false,
+    };
+    for i in levels(mode, &[0.25, 0.5, 1.0], &[2.0]) {
+        let travel = 1.5 * k_model * i / n0 * t_end;
+        let height = column + travel + 4.0 * spacing;
+        let h = 2.0 * spacing;
+        // Grains fill the tube and extend one support beyond its walls, so that water near a
+        // wall sees the same packing as in the middle.
+        let (lo, hi) = (
+            Vec3::new(-h, -h, -travel - h),
+            Vec3::new(width + h, width + h, column + h),
+        );
+        let count = |a: usize| ((hi[a] - lo[a]) / gs).floor() as usize;
+        let mut grains = Vec::new();
+        for k in 0..count(2) {
+            for j in 0..count(1) {
+                for q in 0..count(0) {
+                    grains.push(lo + Vec3::new(q as Real + 0.5, j as Real + 0.5, k as Real + 0.5) * gs);
+                }
+            }
+        }
+        let walls = geometry::box_walls(
+            Vec3::new(0.0, 0.0, -height + column),
+            Vec3::new(width, width, column + spacing),
+            WallSampling {
+                open_top: false,
+                ..WallSampling::open_tank(spacing)
+            },
+        );
+        let g = i * STANDARD_GRAVITY;
+        let (cfg, mut state) = mixture(
+            r,
+            10.0,
+            &[(Vec3::zeros(), Vec3::new(width, width, column), in_bed)],
+            grains,
+            walls,
+            g,
+            vec![
+                TermConfig::SeepageDrag(seepage::DragParams { drag_coefficient: cd }),
+                TermConfig::SeepageBuoyancy(seepage::BuoyancyParams::default()),
+            ],
+        )?;
+        let mut solver = Solver::new(&cfg, &mut state).context("Darcy set-up")?;
+        let (mut v_sum, mut samples) = (0.0, 0usize);
+        let (steps, wall) = run_held(&mut solver, &mut state, t_end, 0.002, |s, _| {
+            if s.time < 0.6 * t_end - 1e-9 {
+                return;
+            }
+            // Mean downward speed of the water away from the column's ends.
+            let zs: Vec<Real> = s.water.position.iter().map(|x| x.z).collect();
+            let (zmin, zmax) = zs
+                .iter()
+                .fold((Real::INFINITY, Real::NEG_INFINITY), |(a, b), z| (a.min(*z), b.max(*z)));
+            let (mut sum, mut cnt) = (0.0, 0usize);
+            for (x, v) in s.water.position.iter().zip(&s.water.velocity) {
+                if x.z > zmin + 0.25 * (zmax - zmin) && x.z < zmax - 0.25 * (zmax - zmin) {
+                    sum += -v.z;
+                    cnt += 1;
+                }
+            }
+            v_sum += sum / cnt.max(1) as Real;
+            samples += 1;
+        })?;
+        let v = v_sum / samples.max(1) as Real;
+        let flux = n0 * v;
+        let expected = k_model * i;
+        curve.x.push(i);
+        curve.y.push(flux);
+        let porosity_sph = {
+            let c = solver.coupling_fields();
+            c.water_porosity.iter().sum::<Real>() / c.water_porosity.len().max(1) as Real
+        };
+        out.push(Level {
+            label: format!("i = {i}"),
+            spacing: i,
+            particles: state.water.len() + state.soil.len() + state.boundary.len(),
+            steps,
+            wall_seconds: wall,
+            error: (flux / expected - 1.0).abs(),
+            details: details(&[
+                ("hydraulic_gradient", i),
+                ("flux_m_per_s", flux),
+                ("flux_model_m_per_s", expected),
+                ("conductivity_model_m_per_s", k_model),
+                ("lattice_porosity", n0),
+                ("mean_sph_porosity_of_water", porosity_sph),
+                ("rel_error_porosity", (porosity_sph / n0 - 1.0).abs()),
+            ]),
+        });
+    }
+    // Linearity: least-squares line q = q_0 + K_fit i; the slope is gated, the intercept (flow at
+    // zero gradient: drift of the water towards the lattice's larger pores, and the column ends)
+    // is reported.
+    let m = curve.x.len() as Real;
+    let (mx, my) = (curve.x.iter().sum::<Real>() / m, curve.y.iter().sum::<Real>() / m);
+    let sxx: Real = curve.x.iter().map(|x| (x - mx).powi(2)).sum();
+    let sxy: Real = curve.x.iter().zip(&curve.y).map(|(x, y)| (x - mx) * (y - my)).sum();
+    let slope = sxy / sxx;
+    let intercept = my - slope * mx;
+    for l in &mut out {
+        let point = l.error;
+        l.error = (slope / k_model - 1.0).abs();
+        l.details.insert("rel_error_point".into(), serde_json::json!(point));
+        l.details
+            .insert("fitted_conductivity_m_per_s".into(), serde_json::json!(slope));
+        l.details
+            .insert("flux_at_zero_gradient_m_per_s".into(), serde_json::json!(intercept));
+    }
+    let xs = curve.x.clone();
+    let reference = Curve {
+        label: format!("q = K i, K = C_d n³/(1−n)³ = {k_model:.4} m/s"),
+        y: xs.iter().map(|i| k_model * i).collect(),
+        x: xs,
+        reference: true,
+    };
+    Ok(CaseResult {
+        case: "seepage_darcy_column".into(),
+        title: "Darcy flow through a frozen grain packing (flux against hydraulic gradient)".into(),
+        reference: "Darcy's law q = K i with the model's conductivity K = C_d n³/(1 − n)³ (derived from eq. 12 × V_k at the lattice porosity n = 0.548, C_d = 0.05 m/s; seepage::formulas)".into(),
+        metric: "|K_fit/K − 1|, K_fit the slope of the least-squares line through (i, q) over all gradients (every level shows it); \
+                 q = n × mean water speed in the middle half of the column over the last 40 % of 0.18 s (from 3.6 relaxation times ρ_0 C_d n/(γ_w (1−n)³) = 30 ms on). \
+                 Per-gradient |q/(K i) − 1| and the zero-gradient intercept are in the details".into(),
+        threshold: 0.1,
+        threshold_reason: "the SPH porosity seen by the water differs from the lattice one by up to 5 % (drag ∝ (1−n)²/n: ≈ 10 %), and the column ends add partially wetted grains".into(),
+        levels: out,
+        observed_order: None,
+        passed: false,
+        threads: 1,
+        curves: Some(("hydraulic gradient i".into(), "Darcy flux q (m/s)".into(), vec![curve, reference])),
+        secondary_error: Some("rel_error_point".into()),
+    }
+    .finish(3))
+}
