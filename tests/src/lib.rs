@@ -15,6 +15,7 @@ pub fn water_config(r: f64, c: f64) -> SolverConfig {
             TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 }),
         ],
         coupling: Default::default(),
+        soil_bodies: Vec::new(),
         settings: SolverSettings::default(),
     }
 }

@@ -29,6 +29,29 @@ fn bundled_scenes_check() {
         let (terms, bound) = match *name {
             "soil-pouring-sand" => (vec!["dem.contact"], "dem.contact_time"),
             n if n.starts_with("soil-pouring") => (vec!["dem.contact", "capillary.bridge"], "dem.contact_time"),
+            n if n.ends_with("no-adhesion") => (
+                vec![
+                    "sph.wcsph",
+                    "sph.akinci_boundary",
+                    "dem.contact",
+                    "capillary.bridge",
+                    "seepage.drag",
+                    "seepage.buoyancy",
+                ],
+                "sph.cfl",
+            ),
+            n if n.starts_with("dam-") || n.starts_with("chess-") || n.starts_with("bunny-") => (
+                vec![
+                    "sph.wcsph",
+                    "sph.akinci_boundary",
+                    "dem.contact",
+                    "capillary.bridge",
+                    "seepage.drag",
+                    "seepage.buoyancy",
+                    "adhesion.akinci",
+                ],
+                "sph.cfl",
+            ),
             _ => (vec!["sph.wcsph", "sph.akinci_boundary"], "sph.cfl"),
         };
         assert_eq!(r.terms, terms, "{name}");

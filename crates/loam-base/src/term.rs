@@ -75,6 +75,18 @@ pub struct FluidFields {
     pub pressure: Vec<Real>,
 }
 
+/// A named soil body of the scene: its grains are `first .. first + count` of the soil group
+/// (the soil group is never reordered), so terms can give bodies their own parameters.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct SoilBody {
+    /// The body's name in the scene file.
+    pub name: String,
+    /// Index of its first grain.
+    pub first: usize,
+    /// Number of its grains.
+    pub count: usize,
+}
+
 /// Fields shared by the water–soil coupling terms (seepage drag, buoyancy, adhesion) and the
 /// saturation-dependent capillary bridge, computed once per step by the solver's coupling
 /// pre-pass (`seepage::fields`, paper eq. 9–11 and ERRATA 8, 15) when a term declares
@@ -87,7 +99,8 @@ pub struct CouplingFields {
     /// Porosity of water particle `i`, `n_i = 1 − Σ_k V_k W_ik` clamped to `[n_min, 1]` (eq. 10).
     pub water_porosity: Vec<Real>,
     /// `n_i` smoothed once more over the water neighbours (Shepard average), for the equation of
-    /// state: the grain-scale ripple of eq. 10 would otherwise become pressure noise.
+    /// state: the grain-scale ripple of eq. 10 would otherwise become pressure noise. Only with
+    /// the intrinsic pore model (empty otherwise).
     pub water_porosity_smoothed: Vec<Real>,
     /// With the superficial pore model, the solid fraction each water particle overlaps
     /// (`water_solid_fraction` clamped to `1 − n_min`): that share of the particle is grain, not
@@ -253,6 +266,12 @@ pub trait Term: Send + Sync {
     /// implicitly (the seepage drag, ERRATA 16). Called after the step is chosen from the
     /// bounds, so such a term imposes no bound. Same rules as [`Term::accumulate`].
     fn accumulate_implicit(&self, _ctx: &StepContext<'_>, _dt: Real, _forces: &mut Forces) -> Result<(), TermError> {
+        Ok(())
+    }
+
+    /// Called once by the solver with the scene's soil bodies, for terms with per-body
+    /// parameters; an unknown body name is an error.
+    fn bind_soil_bodies(&mut self, _bodies: &[SoilBody]) -> Result<(), crate::ParamError> {
         Ok(())
     }
 

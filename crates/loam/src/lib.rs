@@ -35,6 +35,25 @@ pub const BUNDLED: &[(&str, &str)] = &[
         "soil-pouring-clay",
         include_str!("../../../scenes/soil-pouring-clay.toml"),
     ),
+    (
+        "dam-seepage-erosion",
+        include_str!("../../../scenes/dam-seepage-erosion.toml"),
+    ),
+    ("dam-overtopping", include_str!("../../../scenes/dam-overtopping.toml")),
+    (
+        "chess-flood-adhesion",
+        include_str!("../../../scenes/chess-flood-adhesion.toml"),
+    ),
+    (
+        "chess-flood-no-adhesion",
+        include_str!("../../../scenes/chess-flood-no-adhesion.toml"),
+    ),
+    ("bunny-sand", include_str!("../../../scenes/bunny-sand.toml")),
+    (
+        "bunny-low-cohesion",
+        include_str!("../../../scenes/bunny-low-cohesion.toml"),
+    ),
+    ("bunny-clay", include_str!("../../../scenes/bunny-clay.toml")),
 ];
 
 /// The default scene of `loam run`.
@@ -63,10 +82,20 @@ impl SceneSource {
         }
         let name = arg.trim_end_matches(".toml").rsplit('/').next().unwrap_or(arg);
         match BUNDLED.iter().find(|(n, _)| *n == name) {
-            Some((n, text)) => Ok(SceneSource {
-                path: PathBuf::from(format!("scenes/{n}.toml")),
-                text: (*text).to_owned(),
-            }),
+            Some((n, text)) => {
+                // Meshes of bundled scenes (scenes/assets/) resolve against the checkout's
+                // scenes/ folder when it is there, else against ./scenes.
+                let checkout = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../scenes");
+                let dir = if checkout.is_dir() {
+                    checkout.canonicalize().unwrap_or(checkout)
+                } else {
+                    PathBuf::from("scenes")
+                };
+                Ok(SceneSource {
+                    path: dir.join(format!("{n}.toml")),
+                    text: (*text).to_owned(),
+                })
+            }
             None => bail!(
                 "no scene file `{arg}` and no bundled scene of that name; bundled scenes: {}",
                 BUNDLED.iter().map(|(n, _)| *n).collect::<Vec<_>>().join(", ")

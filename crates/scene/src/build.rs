@@ -521,6 +521,7 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
     let mut water_velocities = Vec::new();
     let mut boundary = Vec::new();
     let mut counts = Vec::new();
+    let mut soil_bodies = Vec::new();
     for (i, (b, shape)) in scene.bodies.iter().zip(&shapes).enumerate() {
         let pts = match b.material {
             Material::Water => fill(shape, spacing),
@@ -544,6 +545,11 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
                 water_positions.extend(pts);
             }
             Material::Soil => {
+                soil_bodies.push(loam_base::SoilBody {
+                    name: b.name.clone(),
+                    first: soil_positions.len(),
+                    count: pts.len(),
+                });
                 soil_velocities.extend(std::iter::repeat_n(v3(b.velocity), pts.len()));
                 soil_positions.extend(pts);
             }
@@ -620,6 +626,7 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
             soil: scene.soil.clone(),
             terms: scene.terms.clone(),
             coupling: scene.coupling.clone(),
+            soil_bodies,
             settings: scene.solver.clone(),
         },
         state,

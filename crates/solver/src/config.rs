@@ -217,6 +217,9 @@ pub struct SolverConfig {
     /// How the water–soil coupling fields are computed (porosity clamp, wetness memory).
     #[serde(default)]
     pub coupling: seepage::CouplingParams,
+    /// The named soil bodies (for per-body term parameters); empty for hand-made states.
+    #[serde(default)]
+    pub soil_bodies: Vec<loam_base::SoilBody>,
     /// Solver settings.
     #[serde(default)]
     pub settings: SolverSettings,
@@ -253,7 +256,10 @@ mod tests {
             TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 }),
             TermConfig::DemContact(dem_core::ContactParams::default()),
             TermConfig::CapillaryBridge(capillary::BridgeParams::dry(0.1)),
-            TermConfig::SeepageDrag(seepage::DragParams { drag_coefficient: 0.05 }),
+            TermConfig::SeepageDrag(seepage::DragParams {
+                drag_coefficient: 0.05,
+                by_body: Default::default(),
+            }),
             TermConfig::SeepageBuoyancy(seepage::BuoyancyParams::default()),
             TermConfig::Adhesion(adhesion::AdhesionParams {
                 beta_0: 1.0,
@@ -297,9 +303,12 @@ mod tests {
         assert!(pruned(sand, None, Some(&soil)).unwrap().contains("γ"));
         // Bad parameters are errors even where the term would be pruned.
         assert!(
-            TermConfig::SeepageDrag(seepage::DragParams { drag_coefficient: -1.0 })
-                .build(None, Some(&soil))
-                .is_err()
+            TermConfig::SeepageDrag(seepage::DragParams {
+                drag_coefficient: -1.0,
+                by_body: Default::default()
+            })
+            .build(None, Some(&soil))
+            .is_err()
         );
     }
 

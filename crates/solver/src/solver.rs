@@ -70,7 +70,9 @@ impl Solver {
                 return Err(SolverError::State(format!("term `{}` is listed twice", t.id())));
             }
             match t.build(water.as_ref(), soil.as_ref())? {
-                BuiltTerm::Active(term) => {
+                BuiltTerm::Active(mut term) => {
+                    term.bind_soil_bodies(&config.soil_bodies)
+                        .map_err(|e| SolverError::State(format!("term `{}`: {e}", t.id())))?;
                     needs = needs.union(term.needs());
                     terms.push(term);
                 }

@@ -26,6 +26,9 @@ pub const CASES: &[&str] = &[
     "seepage_archimedes",
     "seepage_saturated_bed_at_rest",
     "seepage_darcy_column",
+    "example_2_chess_flood",
+    "example_3_bunny",
+    "example_4_dam_breaking",
 ];
 
 /// Runs one case by name.
@@ -47,6 +50,9 @@ pub fn run(name: &str, mode: Mode) -> Result<CaseResult> {
         "seepage_archimedes" => crate::seepage_cases::archimedes(mode),
         "seepage_saturated_bed_at_rest" => crate::seepage_cases::saturated_bed(mode),
         "seepage_darcy_column" => crate::seepage_cases::darcy_column(mode),
+        "example_2_chess_flood" => crate::example_cases::chess_flood(mode),
+        "example_3_bunny" => crate::example_cases::bunny(mode),
+        "example_4_dam_breaking" => crate::example_cases::dam_breaking(mode),
         other => anyhow::bail!("unknown validation case `{other}`; cases: {}", CASES.join(", ")),
     }
 }

@@ -8,6 +8,7 @@
 //! * [`report`]: `report.md`, `report.json` and one PNG plot per case.
 
 pub mod cases;
+pub mod example_cases;
 pub mod reference;
 pub mod report;
 pub mod seepage_cases;

@@ -80,6 +80,7 @@ fn mixture(
         soil: Some(material),
         terms: all,
         coupling: Default::default(),
+        soil_bodies: Vec::new(),
         settings: SolverSettings {
             gravity: [0.0, 0.0, -gravity],
             ..SolverSettings::default()
@@ -246,7 +247,10 @@ pub fn saturated_bed(mode: Mode) -> Result<CaseResult> {
             walls,
             GRAVITY,
             vec![
-                TermConfig::SeepageDrag(seepage::DragParams { drag_coefficient: 0.05 }),
+                TermConfig::SeepageDrag(seepage::DragParams {
+                    drag_coefficient: 0.05,
+                    by_body: Default::default(),
+                }),
                 TermConfig::SeepageBuoyancy(seepage::BuoyancyParams::default()),
             ],
         )?;
@@ -397,7 +401,10 @@ pub fn darcy_column(mode: Mode) -> Result<CaseResult> {
             walls,
             g,
             vec![
-                TermConfig::SeepageDrag(seepage::DragParams { drag_coefficient: cd }),
+                TermConfig::SeepageDrag(seepage::DragParams {
+                    drag_coefficient: cd,
+                    by_body: Default::default(),
+                }),
                 TermConfig::SeepageBuoyancy(seepage::BuoyancyParams::default()),
             ],
         )?;

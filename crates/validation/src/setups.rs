@@ -55,6 +55,7 @@ impl WaterInTank {
                 }),
             ],
             coupling: Default::default(),
+            soil_bodies: Vec::new(),
             settings: SolverSettings {
                 gravity: [0.0, 0.0, -GRAVITY],
                 ..SolverSettings::default()
@@ -111,6 +112,7 @@ pub fn soil_config(material: dem_core::SoilMaterial, rayleigh_fraction: Real, ex
         soil: Some(material),
         terms,
         coupling: Default::default(),
+        soil_bodies: Vec::new(),
         settings: SolverSettings {
             gravity: [0.0; 3],
             ..SolverSettings::default()
