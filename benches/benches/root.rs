@@ -130,5 +130,39 @@ fn dem_step(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(all, wcsph_step, stages, dem_step);
+/// One solver step of the coupled tank (SPH + DEM + seepage + capillary + adhesion) at about
+/// 100k, 500k and 1.4M moving particles; throughput in moving particles (`elem/s` =
+/// particle-steps per second). Prints each term's and stage's share of the step.
+fn coupled_step(c: &mut Criterion) {
+    let mut group = c.benchmark_group("coupled.step");
+    group.sample_size(10);
+    for n in benches::coupled_sizes() {
+        let (mut solver, mut state) = benches::coupled_tank(n, 3);
+        let moving = state.water.len() + state.soil.len();
+        group.throughput(Throughput::Elements(moving as u64));
+        group.bench_function(BenchmarkId::from_parameter(label(n)), |b| {
+            b.iter(|| solver.step(&mut state).expect("stable"))
+        });
+        let s = solver.stats();
+        let total: f64 = s.stage_seconds.values().sum();
+        let share = |m: &std::collections::BTreeMap<String, f64>| {
+            m.iter()
+                .map(|(k, v)| format!("{k} {:.1} ms ({:.0} %)", v / s.steps as f64 * 1e3, 100.0 * v / total))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        println!(
+            "coupled.step/{}: {} water, {} grains, {} boundary; per step: terms {}; stages {}",
+            label(n),
+            state.water.len(),
+            state.soil.len(),
+            state.boundary.len(),
+            share(&s.term_seconds),
+            share(&s.stage_seconds)
+        );
+    }
+    group.finish();
+}
+
+criterion_group!(all, wcsph_step, stages, dem_step, coupled_step);
 criterion_main!(all);

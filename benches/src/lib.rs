@@ -81,3 +81,24 @@ pub fn ms_per_step(
         })
         .collect()
 }
+
+/// Coupled-step benchmark sizes (moving particles: water + grains): about 100k, 500k and 1.4M
+/// (the paper's Example 4), or 10k and 40k with `BENCH_QUICK=1`.
+pub fn coupled_sizes() -> Vec<usize> {
+    if std::env::var_os("BENCH_QUICK").is_some() {
+        vec![10_000, 40_000]
+    } else {
+        vec![100_000, 500_000, 1_400_000]
+    }
+}
+
+/// The coupled tank (`validation::setups::benchmark_coupled`, grains of radius 1 mm) with about
+/// `particles` moving particles, advanced `warm_steps` steps.
+pub fn coupled_tank(particles: usize, warm_steps: usize) -> (Solver, State) {
+    let (config, mut state) = validation::setups::benchmark_coupled(particles, 0.001);
+    let mut solver = Solver::new(&config, &mut state).expect("benchmark set-up is valid");
+    for _ in 0..warm_steps {
+        solver.step(&mut state).expect("benchmark steps are stable");
+    }
+    (solver, state)
+}

@@ -40,18 +40,24 @@ fn bundled_scenes_check() {
                 ],
                 "sph.cfl",
             ),
-            n if n.starts_with("dam-") || n.starts_with("chess-") || n.starts_with("bunny-") => (
-                vec![
-                    "sph.wcsph",
-                    "sph.akinci_boundary",
-                    "dem.contact",
-                    "capillary.bridge",
-                    "seepage.drag",
-                    "seepage.buoyancy",
-                    "adhesion.akinci",
-                ],
-                "sph.cfl",
-            ),
+            n if n.starts_with("dam-")
+                || n.starts_with("chess-")
+                || n.starts_with("bunny-")
+                || n.starts_with("valley-") =>
+            {
+                (
+                    vec![
+                        "sph.wcsph",
+                        "sph.akinci_boundary",
+                        "dem.contact",
+                        "capillary.bridge",
+                        "seepage.drag",
+                        "seepage.buoyancy",
+                        "adhesion.akinci",
+                    ],
+                    "sph.cfl",
+                )
+            }
             _ => (vec!["sph.wcsph", "sph.akinci_boundary"], "sph.cfl"),
         };
         assert_eq!(r.terms, terms, "{name}");

@@ -54,6 +54,10 @@ pub const BUNDLED: &[(&str, &str)] = &[
         include_str!("../../../scenes/bunny-low-cohesion.toml"),
     ),
     ("bunny-clay", include_str!("../../../scenes/bunny-clay.toml")),
+    (
+        "valley-three-dams",
+        include_str!("../../../scenes/valley-three-dams.toml"),
+    ),
 ];
 
 /// The default scene of `loam run`.

@@ -436,6 +436,45 @@ mod tests {
         }
     }
 
+    /// Per-body drag coefficients: unknown body names are errors that list the bodies; the
+    /// named body's grains get its C_d (a tight body drags harder), the others the default.
+    #[test]
+    fn per_body_drag_coefficients() {
+        let water = WaterParams::new(0.001, 20.0).validate().unwrap();
+        let bodies = [
+            loam_base::SoilBody {
+                name: "left".into(),
+                first: 0,
+                count: 1,
+            },
+            loam_base::SoilBody {
+                name: "right".into(),
+                first: 1,
+                count: 1,
+            },
+        ];
+        let params = |name: &str| DragParams {
+            drag_coefficient: 0.05,
+            by_body: [(name.to_owned(), 0.01)].into(),
+        };
+        let mut bad = params("middle").validate(&water).unwrap();
+        let e = bad.bind_soil_bodies(&bodies).unwrap_err().to_string();
+        assert!(e.contains("`middle`") && e.contains("left, right"), "{e}");
+        let mut d = params("right").validate(&water).unwrap();
+        d.bind_soil_bodies(&bodies).unwrap();
+        // Two grains side by side in the same moving water: the `right` one (C_d = 0.01) feels
+        // five times the drag of the `left` one (0.05), up to their slightly different porosity.
+        let x = Vec3::new(0.005, 0.005, 0.005);
+        let wp: Vec<Vec3> = (0..27)
+            .map(|q| x + Vec3::new((q % 3) as Real, ((q / 3) % 3) as Real, (q / 9) as Real) * 0.002)
+            .collect();
+        let sp = vec![x + Vec3::new(0.001, 0.002, 0.002), x + Vec3::new(0.003, 0.002, 0.002)];
+        let fx = Fixture::new(wp, vec![Vec3::new(0.1, 0.0, 0.0); 27], sp, vec![Vec3::zeros(); 2], 1e-3);
+        let f = fx.forces_of(&d, 1e-7);
+        let ratio = f.soil[1].x / f.soil[0].x;
+        assert!((ratio - 5.0).abs() < 0.5, "drag ratio {ratio}");
+    }
+
     /// Isolated particles, coincident particles, n at its clamp and n = 1: finite everything.
     #[test]
     fn degenerate_arrangements_are_finite() {

@@ -29,6 +29,15 @@ pub const CASES: &[&str] = &[
     "example_2_chess_flood",
     "example_3_bunny",
     "example_4_dam_breaking",
+    "example_5_valley_three_dams",
+];
+
+/// Cases that only `--full` runs (or naming them): the paper's Examples 2, 3 and 5 take minutes
+/// each at their preview size; the quick run keeps Example 4 (at half size).
+pub const FULL_ONLY: &[&str] = &[
+    "example_2_chess_flood",
+    "example_3_bunny",
+    "example_5_valley_three_dams",
 ];
 
 /// Runs one case by name.
@@ -53,6 +62,7 @@ pub fn run(name: &str, mode: Mode) -> Result<CaseResult> {
         "example_2_chess_flood" => crate::example_cases::chess_flood(mode),
         "example_3_bunny" => crate::example_cases::bunny(mode),
         "example_4_dam_breaking" => crate::example_cases::dam_breaking(mode),
+        "example_5_valley_three_dams" => crate::example_cases::valley(mode),
         other => anyhow::bail!("unknown validation case `{other}`; cases: {}", CASES.join(", ")),
     }
 }

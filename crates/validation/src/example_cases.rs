@@ -348,3 +348,115 @@ fn shape_kept(
     }
     .finish(1))
 }
+
+// ---------------------------------------------------------------------------------------------
+
+/// Example 5: three dams side by side, C_d = 0.02 (left), 0.015 (middle), 0.05 (right), under
+/// one flood. Measured per dam: eroded fraction and the water that has passed it, against time.
+/// Gated: the tight middle dam lets the least water through (paper Fig. 10: it fails only by
+/// overtopping, the other two by seepage).
+pub fn valley(mode: Mode) -> Result<CaseResult> {
+    let (scale, t_end) = if mode.full { (1.0, 1.5) } else { (0.4, 0.8) };
+    let text = include_str!("../../../scenes/valley-three-dams.toml");
+    anyhow::ensure!(
+        text.contains("origin = [0.16, 0.09]") && text.contains("origin = [0.16, 0.18]"),
+        "the dams of valley-three-dams moved; update the lanes"
+    );
+    // Lanes (y ranges) and C_d of the three dams, in scene order.
+    let lanes = [
+        ("left C_d = 0.02", 0.0, 0.08),
+        ("middle C_d = 0.015", 0.09, 0.17),
+        ("right C_d = 0.05", 0.18, 0.26),
+    ];
+    let mut body_of: Vec<usize> = Vec::new();
+    let run = run_scene("valley-three-dams.toml", text, scale, t_end, 0.02, |s, initial| {
+        if body_of.is_empty() {
+            // Grain ids follow the scene's body order; the dams are equal, so thirds.
+            let n = s.soil.len();
+            body_of = (0..n).map(|i| i * 3 / n.max(1)).collect();
+        }
+        let r = s.soil.radius.first().copied().unwrap_or(0.0);
+        let mut out = Vec::new();
+        for (d, (_, y0, y1)) in lanes.iter().enumerate() {
+            let (mut moved, mut total) = (0usize, 0usize);
+            for (x, id) in s.soil.position.iter().zip(&s.soil.id) {
+                if body_of[*id as usize] == d {
+                    total += 1;
+                    if (x - initial[*id as usize]).norm() > 4.0 * r {
+                        moved += 1;
+                    }
+                }
+            }
+            let passed = s
+                .water
+                .position
+                .iter()
+                .filter(|x| x.x > DAM_TOES.1 && x.y > *y0 && x.y < *y1)
+                .count() as Real
+                / s.water.len().max(1) as Real;
+            out.push(moved as Real / total.max(1) as Real);
+            out.push(passed);
+        }
+        out
+    })?;
+    let mut out = Vec::new();
+    let mut curves = Vec::new();
+    let mut passed_at_end = Vec::new();
+    for (d, (label, _, _)) in lanes.iter().enumerate() {
+        let (eroded, passed) = (series(&run, 2 * d), series(&run, 2 * d + 1));
+        passed_at_end.push(*passed.last().unwrap_or(&0.0));
+        out.push(Level {
+            label: (*label).into(),
+            spacing: 0.0,
+            particles: run.particles,
+            steps: run.steps,
+            wall_seconds: if d == 0 { run.wall } else { 0.0 },
+            error: 0.0,
+            details: details(&[
+                ("eroded_fraction_at_end", *eroded.last().unwrap_or(&0.0)),
+                ("water_past_the_dam_at_end", *passed.last().unwrap_or(&0.0)),
+                ("t_end_s", t_end),
+                ("scale", scale),
+            ]),
+        });
+        curves.push(Curve {
+            label: format!("{label}: eroded fraction"),
+            x: run.t.clone(),
+            y: eroded,
+            reference: false,
+        });
+        curves.push(Curve {
+            label: format!("{label}: water past the dam"),
+            x: run.t.clone(),
+            y: passed,
+            reference: false,
+        });
+    }
+    // error = the middle dam's through-flow over the smaller of the other two.
+    let others = passed_at_end[0].min(passed_at_end[2]);
+    let ratio = if others > 0.0 {
+        passed_at_end[1] / others
+    } else if passed_at_end[1] == 0.0 {
+        0.0
+    } else {
+        Real::INFINITY
+    };
+    for l in &mut out {
+        l.error = ratio;
+    }
+    Ok(CaseResult {
+        case: "example_5_valley_three_dams".into(),
+        title: "Example 5: three dams in a valley (C_d = 0.02, 0.015, 0.05) under one flood".into(),
+        reference: "paper Fig. 10 (qualitative): the permeable dams fail by seepage, the tight middle one only by overtopping".into(),
+        metric: "water past the middle (tight) dam at the end over the smaller of the other two; curves: eroded fraction and water past each dam".into(),
+        threshold: 0.9,
+        threshold_reason: "the tight dam must pass clearly less water than either permeable one".into(),
+        levels: out,
+        observed_order: None,
+        passed: false,
+        threads: 1,
+        curves: Some(("t (s)".into(), "fraction".into(), curves)),
+        secondary_error: None,
+    }
+    .finish(1))
+}

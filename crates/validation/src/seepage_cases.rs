@@ -118,7 +118,7 @@ pub fn archimedes(mode: Mode) -> Result<CaseResult> {
     let depth = 0.4;
     let mut out = Vec::new();
     let mut curves = Vec::new();
-    for n in levels(mode, &[8.0, 12.0, 16.0], &[24.0]) {
+    for n in levels(mode, &[8.0, 12.0], &[16.0, 24.0]) {
         let spacing = depth / n;
         let r = 0.5 * spacing;
         let h = 2.0 * spacing;
@@ -204,7 +204,7 @@ pub fn archimedes(mode: Mode) -> Result<CaseResult> {
         curves: Some(("depth below the surface (m)".into(), "F_z / (ρ_w g V_k)".into(), curves)),
         secondary_error: None,
     }
-    .finish(3))
+    .finish(2))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -216,7 +216,7 @@ pub fn saturated_bed(mode: Mode) -> Result<CaseResult> {
     let n0 = lattice_porosity();
     let mut out = Vec::new();
     let mut curves = Vec::new();
-    for n in levels(mode, &[8.0, 12.0, 16.0], &[24.0]) {
+    for n in levels(mode, &[8.0, 12.0], &[16.0, 24.0]) {
         let spacing = depth / n;
         let r = 0.5 * spacing;
         let h = 2.0 * spacing;
@@ -331,7 +331,7 @@ pub fn saturated_bed(mode: Mode) -> Result<CaseResult> {
         reference: "hydrostatic pore pressure p = ρ_w g (H − z) through the bed and above it, zero water velocity (validation references §5.1 test B)".into(),
         metric: "relative L2 error of the time-averaged pore pressure on the centre line (t ∈ [0.6, 1.0] s) against ρ g (H − z), / ρ g H; the bed-only error and the rms water speed in the bed are reported".into(),
         threshold: 0.03,
-        threshold_reason: "the free-water hydrostatic case reaches 1.2 % at H/dx = 16; the bed adds the kernel error of the porosity at its top".into(),
+        threshold_reason: "the free-water hydrostatic case reaches 1.6 % at H/dx = 12; the bed adds the kernel error of the porosity at its top".into(),
         levels: out,
         observed_order: None,
         passed: false,
@@ -339,7 +339,7 @@ pub fn saturated_bed(mode: Mode) -> Result<CaseResult> {
         curves: Some(("z (m)".into(), "p / (ρ g) (m)".into(), curves)),
         secondary_error: Some("spurious_speed_over_sqrt_gH".into()),
     }
-    .finish(3))
+    .finish(2))
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -365,7 +365,7 @@ pub fn darcy_column(mode: Mode) -> Result<CaseResult> {
         y: vec![],
         reference: false,
     };
-    for i in levels(mode, &[0.25, 0.5, 1.0], &[2.0]) {
+    for i in levels(mode, &[0.5, 1.0], &[0.25, 2.0]) {
         let travel = 1.5 * k_model * i / n0 * t_end;
         let height = column + travel + 4.0 * spacing;
         let h = 2.0 * spacing;
@@ -456,6 +456,9 @@ pub fn darcy_column(mode: Mode) -> Result<CaseResult> {
             ]),
         });
     }
+    let mut pts: Vec<(Real, Real)> = curve.x.iter().copied().zip(curve.y.iter().copied()).collect();
+    pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+    (curve.x, curve.y) = pts.into_iter().unzip();
     // Linearity: least-squares line q = q_0 + K_fit i; the slope is gated, the intercept (flow at
     // zero gradient: drift of the water towards the lattice's larger pores, and the column ends)
     // is reported.
@@ -497,5 +500,5 @@ pub fn darcy_column(mode: Mode) -> Result<CaseResult> {
         curves: Some(("hydraulic gradient i".into(), "Darcy flux q (m/s)".into(), vec![curve, reference])),
         secondary_error: Some("rel_error_point".into()),
     }
-    .finish(3))
+    .finish(2))
 }

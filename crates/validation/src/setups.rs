@@ -250,3 +250,67 @@ pub fn benchmark_soil_box(n: usize, r: Real) -> (SolverConfig, State) {
     cfg.settings.gravity = [0.0, 0.0, -GRAVITY];
     (cfg, state)
 }
+
+// ---------------------------------------------------------------------------------------------
+// Coupled fixture
+
+/// A tank of water over a bed of free grains (the lower 40 %) that the water overlaps, with every
+/// coupled term of the paper (WCSPH, Akinci walls, DEM contact, capillary bridges Γ(S), seepage
+/// drag, buoyancy, adhesion; Table 2, Example 4 parameters), about `total` moving particles of
+/// radius `r` (m). For the coupled-step benchmark: every term has work everywhere.
+pub fn benchmark_coupled(total: usize, r: Real) -> (SolverConfig, State) {
+    let spacing = 2.0 * r;
+    // water L³/(2r)³ plus grains 0.4 L³/(2.1 r)³ = total
+    let per_volume = 1.0 / spacing.powi(3) + 0.4 / (2.1 * r).powi(3);
+    let side = (total as Real / per_volume).cbrt();
+    let water_pos = geometry::fill_box(Vec3::zeros(), Vec3::repeat(side), spacing);
+    let mut grains = geometry::fill_box(Vec3::zeros(), Vec3::new(side, side, 0.4 * side), 2.1 * r);
+    geometry::jitter(&mut grains, 0.05 * r, 3);
+    let water = WaterParams::new(r, 10.0 * (2.0 * GRAVITY * side).sqrt());
+    let mass = water.validate().expect("valid").particle_mass();
+    let material = dem_core::SoilMaterial::default();
+    let grain_mass = material.validate().expect("valid").grain_mass(r);
+    let walls = geometry::box_walls(
+        Vec3::zeros(),
+        Vec3::new(side, side, 1.3 * side),
+        WallSampling::open_tank(spacing),
+    );
+    let state = State {
+        water: ParticleSet::at_rest(water_pos, mass, r),
+        soil: ParticleSet::at_rest(grains, grain_mass, r),
+        boundary: BoundarySet::new(walls),
+        ..State::default()
+    };
+    let config = SolverConfig {
+        water: Some(water),
+        soil: Some(material),
+        terms: vec![
+            TermConfig::Wcsph(WcsphParams::default()),
+            TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 }),
+            TermConfig::DemContact(dem_core::ContactParams::default()),
+            TermConfig::CapillaryBridge(capillary::BridgeParams {
+                gamma_mc: Some(1.0),
+                gamma_sat: Some(0.1),
+                ..capillary::BridgeParams::dry(0.6)
+            }),
+            TermConfig::SeepageDrag(seepage::DragParams {
+                drag_coefficient: 0.05,
+                by_body: Default::default(),
+            }),
+            TermConfig::SeepageBuoyancy(seepage::BuoyancyParams::default()),
+            TermConfig::Adhesion(adhesion::AdhesionParams {
+                beta_0: 1.0,
+                beta_mc: 1.2,
+                beta_sat: 0.3,
+                optimum_saturation: 0.1,
+            }),
+        ],
+        coupling: Default::default(),
+        soil_bodies: Vec::new(),
+        settings: SolverSettings {
+            gravity: [0.0, 0.0, -GRAVITY],
+            ..SolverSettings::default()
+        },
+    };
+    (config, state)
+}

@@ -43,6 +43,10 @@ fn run() -> Result<()> {
         if !only.is_empty() && !only.iter().any(|c| c == case) {
             continue;
         }
+        if !full && only.is_empty() && cases::FULL_ONLY.contains(&case) {
+            println!("{case:<36} skipped (runs with --full)");
+            continue;
+        }
         let t = std::time::Instant::now();
         let r = cases::run(case, mode)?;
         let gate = r
