@@ -1,6 +1,7 @@
 //! loam's integration tests: one binary, one module per topic.
 
 mod cli;
+mod coupling;
 mod scenes;
 mod soil;
 mod solver_core;

@@ -40,7 +40,7 @@ fn bundled_scenes_check() {
                 ],
                 "sph.cfl",
             ),
-            n if n.starts_with("dam-")
+            n if (n.starts_with("dam-") && n != "dam-break")
                 || n.starts_with("chess-")
                 || n.starts_with("bunny-")
                 || n.starts_with("valley-") =>

@@ -312,18 +312,27 @@ impl Term for Buoyancy {
         let per_grain: Vec<(Vec3, Real)> = (0..soil.len())
             .into_par_iter()
             .map(|k| {
-                let (mut g, mut w) = (Vec3::zeros(), 0.0);
+                let (mut g, mut w, mut cap) = (Vec3::zeros(), 0.0, 0.0);
                 water_grid.for_each_neighbor(&soil.position[k], h, |j, _, r2| {
                     let j = j as usize;
                     let wk = water.mass[j] / rho[j] * self.kernel.value(r2.sqrt());
                     g += gradient[j] * wk;
                     w += wk;
+                    // Where overlapping grains sum to a solid fraction above 1 − n_min, their
+                    // buoyancy is scaled down so that the reaction on the water stays that of
+                    // the clamped solid fraction (otherwise it exceeds the water's own pressure
+                    // force and the water runs away).
+                    let phi = coupling.water_solid_fraction[j];
+                    cap += wk
+                        * if phi > 0.0 {
+                            ((1.0 - coupling.water_porosity[j]) / phi).min(1.0)
+                        } else {
+                            1.0
+                        };
                 });
                 if w > 0.0 {
-                    (
-                        -(g / w) * (grain_volume(soil.radius[k]) * coupling.soil_wetted_fraction[k]),
-                        w,
-                    )
+                    let scale = grain_volume(soil.radius[k]) * coupling.soil_wetted_fraction[k] * (cap / w);
+                    (-(g / w) * scale, w)
                 } else {
                     (Vec3::zeros(), 0.0)
                 }
