@@ -5,7 +5,9 @@ use anyhow::{Context, Result, bail};
 use loam_base::{ParticleSet, Vec3};
 use std::path::Path;
 
-const MAGIC: &[u8; 8] = b"LOAMCKP3";
+const MAGIC: &[u8; 8] = b"LOAMCKP4";
+/// Version 3 (before the remembered saturation): read with no saturation memory.
+const MAGIC_V3: &[u8; 8] = b"LOAMCKP3";
 /// Version 2 (before grain rotation): read with zero angular velocities.
 const MAGIC_V2: &[u8; 8] = b"LOAMCKP2";
 
@@ -26,6 +28,8 @@ pub struct Checkpoint {
     pub water: ParticleSet,
     /// Soil grains.
     pub soil: ParticleSet,
+    /// The saturation each grain remembers (wetness memory; empty without water–soil coupling).
+    pub saturation: Vec<f64>,
 }
 
 fn put_set(out: &mut Vec<u8>, s: &ParticleSet) {
@@ -110,19 +114,23 @@ impl Checkpoint {
         }
         put_set(&mut out, &self.water);
         put_set(&mut out, &self.soil);
+        out.extend_from_slice(&(self.saturation.len() as u64).to_le_bytes());
+        for s in &self.saturation {
+            out.extend_from_slice(&s.to_bits().to_le_bytes());
+        }
         out
     }
 
     /// Reads a checkpoint file.
     pub fn read(path: &Path) -> Result<Self> {
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-        if bytes.len() < 8 || (&bytes[..8] != MAGIC && &bytes[..8] != MAGIC_V2) {
+        if bytes.len() < 8 || ![MAGIC, MAGIC_V3, MAGIC_V2].contains(&&bytes[..8].try_into()?) {
             bail!("{} is not a loam checkpoint", path.display());
         }
         let mut r = Reader {
             bytes: &bytes,
             at: 8,
-            rotation: &bytes[..8] == MAGIC,
+            rotation: &bytes[..8] != MAGIC_V2,
         };
         let time = r.f64()?;
         let step = r.u64()?;
@@ -132,6 +140,15 @@ impl Checkpoint {
         let next_emission = (0..n).map(|_| r.f64()).collect::<Result<_>>()?;
         let water = r.set()?;
         let soil = r.set()?;
+        let saturation = if &bytes[..8] == MAGIC {
+            let n = r.u64()? as usize;
+            if n > bytes.len() / 8 {
+                bail!("checkpoint is corrupt (saturation count {n})");
+            }
+            (0..n).map(|_| r.f64()).collect::<Result<_>>()?
+        } else {
+            Vec::new()
+        };
         Ok(Checkpoint {
             time,
             step,
@@ -140,6 +157,7 @@ impl Checkpoint {
             next_emission,
             water,
             soil,
+            saturation,
         })
     }
 }
@@ -167,6 +185,7 @@ mod tests {
             next_emission: vec![0.5, 1.0 / 7.0],
             water,
             soil: ParticleSet::default(),
+            saturation: vec![0.25, 1.0],
         };
         let dir = std::env::temp_dir().join(format!("loam-ckpt-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

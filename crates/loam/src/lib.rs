@@ -290,6 +290,8 @@ pub fn run_scene(
                 soil: c.soil,
                 boundary: runner.state.boundary.clone(),
             };
+            // The remembered wetness first: restoring recomputes the coupling fields from it.
+            runner.solver.set_saturation_memory(c.saturation);
             runner.restore(state, c.next_emission, c.next_id);
             index.retain(|e| e.frame <= c.frame as usize);
             (c.frame as usize + 1, Some(t))
@@ -365,6 +367,7 @@ pub fn run_scene(
                 next_emission: runner.next_emission.clone(),
                 water: runner.state.water.clone(),
                 soil: runner.state.soil.clone(),
+                saturation: runner.solver.saturation_memory().to_vec(),
             };
             output::write_atomic(&out.join(checkpoint_name(k)), &c.to_bytes())?;
             let every = opts.checkpoint_every.unwrap_or(Real::INFINITY);

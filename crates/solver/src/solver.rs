@@ -131,6 +131,17 @@ impl Solver {
         &self.pruned
     }
 
+    /// The saturation each grain remembers (wetness memory), by soil index; empty until the
+    /// coupling fields were first computed or without coupling terms.
+    pub fn saturation_memory(&self) -> &[Real] {
+        &self.saturation_memory
+    }
+
+    /// Restores the remembered saturation (from a checkpoint), before the next coupling update.
+    pub fn set_saturation_memory(&mut self, memory: Vec<Real>) {
+        self.saturation_memory = memory;
+    }
+
     /// The forces (N) and torques (N m) of the last step, all terms.
     pub fn forces(&self) -> &Forces {
         &self.forces

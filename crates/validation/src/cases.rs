@@ -180,6 +180,7 @@ fn kernel_moments(mode: Mode) -> CaseResult {
         threads: 1,
         curves: None,
         secondary_error: None,
+        gated_level: None,
     }
     .finish(3)
 }
@@ -318,6 +319,7 @@ fn hydrostatic(mode: Mode, irregular: bool) -> Result<CaseResult> {
         threads: 1,
         curves: None,
         secondary_error: None,
+        gated_level: None,
     }
     .finish(3))
 }
@@ -448,6 +450,7 @@ fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
         threads: 1,
         curves: Some(("T = t √(2g/a)".into(), "Z = x_front / a".into(), curves)),
         secondary_error: matches!(which, FrontCase::KoshizukaOka).then(|| "mean_rel_error_vs_koshizuka_oka_mps".to_owned()),
+        gated_level: None,
     }
     .finish(3))
 }
@@ -608,6 +611,7 @@ fn lobovsky(mode: Mode) -> Result<CaseResult> {
         threads: 1,
         curves: Some(("t √(g/H)".into(), "p / (ρ g H)".into(), curves)),
         secondary_error: None,
+        gated_level: None,
     }
     .finish(3))
 }

@@ -213,6 +213,7 @@ pub fn dam_breaking(mode: Mode) -> Result<CaseResult> {
         threads: 1,
         curves: Some(("t (s)".into(), "fraction".into(), curves)),
         secondary_error: None,
+        gated_level: None,
     }
     .finish(2))
 }
@@ -345,6 +346,7 @@ fn shape_kept(
         threads: 1,
         curves: Some(("t (s)".into(), "fraction of grains in place".into(), curves)),
         secondary_error: None,
+        gated_level: None,
     }
     .finish(1))
 }
@@ -457,6 +459,7 @@ pub fn valley(mode: Mode) -> Result<CaseResult> {
         threads: 1,
         curves: Some(("t (s)".into(), "fraction".into(), curves)),
         secondary_error: None,
+        gated_level: None,
     }
     .finish(1))
 }

@@ -82,6 +82,9 @@ pub struct CaseResult {
     /// A detail key holding a second error of every level (e.g. against a numerical reference),
     /// drawn next to the gated error in the error-vs-time plot.
     pub secondary_error: Option<String>,
+    /// Index of the level whose error is gated (set by [`CaseResult::finish`]).
+    #[serde(default)]
+    pub gated_level: Option<usize>,
 }
 
 impl CaseResult {
@@ -89,7 +92,9 @@ impl CaseResult {
     /// levels that a quick run has (the threshold applies to the last of them).
     pub fn finish(mut self, quick_levels: usize) -> Self {
         self.observed_order = observed_order(&self.levels);
-        let gate = self.levels.get(quick_levels.min(self.levels.len()).saturating_sub(1));
+        let index = quick_levels.min(self.levels.len()).saturating_sub(1);
+        self.gated_level = (!self.levels.is_empty()).then_some(index);
+        let gate = self.levels.get(index);
         self.passed =
             self.levels.iter().all(|l| l.error.is_finite()) && gate.is_some_and(|l| l.error <= self.threshold);
         self.threads = rayon::current_num_threads();

@@ -91,12 +91,12 @@ fn markdown(machine: &Machine, results: &[CaseResult]) -> String {
     );
     let _ = writeln!(
         s,
-        "| case | finest quick error | threshold | observed order | result |\n|---|---|---|---|---|"
+        "| case | gated error (finest quick level) | threshold | observed order | result |\n|---|---|---|---|---|"
     );
     for r in results {
         let gate = r
-            .levels
-            .get(2.min(r.levels.len().saturating_sub(1)))
+            .gated_level
+            .and_then(|i| r.levels.get(i))
             .map_or(f64::NAN, |l| l.error);
         let _ = writeln!(
             s,

@@ -203,6 +203,7 @@ pub fn archimedes(mode: Mode) -> Result<CaseResult> {
         threads: 1,
         curves: Some(("depth below the surface (m)".into(), "F_z / (ρ_w g V_k)".into(), curves)),
         secondary_error: None,
+        gated_level: None,
     }
     .finish(2))
 }
@@ -338,6 +339,7 @@ pub fn saturated_bed(mode: Mode) -> Result<CaseResult> {
         threads: 1,
         curves: Some(("z (m)".into(), "p / (ρ g) (m)".into(), curves)),
         secondary_error: Some("spurious_speed_over_sqrt_gH".into()),
+        gated_level: None,
     }
     .finish(2))
 }
@@ -499,6 +501,7 @@ pub fn darcy_column(mode: Mode) -> Result<CaseResult> {
         threads: 1,
         curves: Some(("hydraulic gradient i".into(), "Darcy flux q (m/s)".into(), vec![curve, reference])),
         secondary_error: Some("rel_error_point".into()),
+        gated_level: None,
     }
     .finish(2))
 }

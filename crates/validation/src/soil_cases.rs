@@ -76,6 +76,7 @@ pub fn hertz_impact(mode: Mode) -> Result<CaseResult> {
         threads: 1,
         curves: None,
         secondary_error: Some("abs_error_restitution".into()),
+        gated_level: None,
     }
     .finish(3))
 }
@@ -152,6 +153,7 @@ pub fn restitution(mode: Mode) -> Result<CaseResult> {
         threads: 1,
         curves: None,
         secondary_error: Some("hertz_max_rel_error".into()),
+        gated_level: None,
     }
     .finish(3))
 }
@@ -224,6 +226,7 @@ pub fn incline(mode: Mode) -> Result<CaseResult> {
         threads: 1,
         curves: None,
         secondary_error: None,
+        gated_level: None,
     }
     .finish(3))
 }
@@ -275,6 +278,7 @@ pub fn capillary_regression(_mode: Mode) -> Result<CaseResult> {
         threads: 1,
         curves: None,
         secondary_error: None,
+        gated_level: None,
     }
     .finish(n))
 }
@@ -365,6 +369,7 @@ pub fn soil_pouring(mode: Mode) -> Result<CaseResult> {
         threads: 1,
         curves: Some(("t, s".into(), "fraction of grains through the outlet".into(), curves)),
         secondary_error: None,
+        gated_level: None,
     }
     .finish(3);
     result.passed = result.passed && sand_ok && ratio <= 0.5;
@@ -467,6 +472,7 @@ pub fn angle_of_repose(mode: Mode) -> Result<CaseResult> {
         threads: 1,
         curves: Some(("r, m".into(), "pile surface height z, m".into(), curves)),
         secondary_error: None,
+        gated_level: None,
     }
     .finish(3);
     result.passed = result.passed && all_rise;
@@ -578,6 +584,7 @@ pub fn column_collapse(mode: Mode) -> Result<CaseResult> {
         threads: 1,
         curves: None,
         secondary_error: None,
+        gated_level: None,
     }
     .finish(3);
     result.passed = result.passed && ok;

@@ -50,8 +50,8 @@ fn run() -> Result<()> {
         let t = std::time::Instant::now();
         let r = cases::run(case, mode)?;
         let gate = r
-            .levels
-            .get(2.min(r.levels.len().saturating_sub(1)))
+            .gated_level
+            .and_then(|i| r.levels.get(i))
             .map_or(f64::NAN, |l| l.error);
         println!(
             "{:<36} {}  error {:.3e} (threshold {:.1e}), order {}, {:.1} s",
