@@ -505,3 +505,164 @@ pub fn darcy_column(mode: Mode) -> Result<CaseResult> {
     }
     .finish(2))
 }
+
+// ---------------------------------------------------------------------------------------------
+
+/// Validation references §7.2: a porous block of grains (a rigid lattice spanning the tank, so
+/// the water cannot go round it) settling through still water reaches the model's Darcy terminal
+/// velocity. With the superficial pore model the grains do not displace water, so the water stays
+/// at rest and carries the drag as a pressure gradient `D/n` across the block (`D` the drag per
+/// volume), which the grains feel as extra buoyancy: per grain `β v (1 + (1 − n)/n) = β v / n`
+/// balances the buoyant weight, `v_t = n · v_D`, `v_D = (ρ_s/ρ_w − 1) (g/g_n) C_d n/(1 − n)²`
+/// (`seepage::formulas::darcy_settling_velocity`).
+pub fn porous_block(mode: Mode) -> Result<CaseResult> {
+    let r = 0.001;
+    let spacing = 2.0 * r;
+    let cd = 0.01;
+    let n0 = lattice_porosity();
+    let gs = LATTICE * r;
+    let cells = 11usize;
+    let width = cells as Real * gs;
+    let height = 0.06;
+    let v_expected = n0 * seepage::formulas::darcy_settling_velocity(GRAIN_DENSITY, 1000.0, GRAVITY, n0, cd);
+    let mut out = Vec::new();
+    let mut curves = Vec::new();
+    for layers in levels(mode, &[4.0, 8.0], &[12.0, 16.0]) {
+        let layers = layers as usize;
+        let top = 0.7 * height;
+        // The block spans the tank and goes on behind the side walls for one support (those
+        // grains follow the block but do not drive it), so that water next to a wall sees the
+        // same packing as in the middle instead of a leak along the wall.
+        let outer = 2i64;
+        let (mut grains, mut inner) = (Vec::new(), Vec::new());
+        for k in 0..layers {
+            for j in -outer..cells as i64 + outer {
+                for i in -outer..cells as i64 + outer {
+                    grains.push(Vec3::new(
+                        (i as Real + 0.5) * gs,
+                        (j as Real + 0.5) * gs,
+                        top - (k as Real + 0.5) * gs,
+                    ));
+                    inner.push((0..cells as i64).contains(&i) && (0..cells as i64).contains(&j));
+                }
+            }
+        }
+        let walls = geometry::box_walls(
+            Vec3::zeros(),
+            Vec3::new(width, width, 1.2 * height),
+            WallSampling::open_tank(spacing),
+        );
+        let (cfg, mut state) = mixture(
+            r,
+            10.0,
+            &[(Vec3::zeros(), Vec3::new(width, width, height), spacing)],
+            grains,
+            walls,
+            GRAVITY,
+            vec![
+                TermConfig::SeepageDrag(seepage::DragParams {
+                    drag_coefficient: cd,
+                    by_body: Default::default(),
+                }),
+                TermConfig::SeepageBuoyancy(seepage::BuoyancyParams::default()),
+            ],
+        )?;
+        let mut solver = Solver::new(&cfg, &mut state).context("porous-block set-up")?;
+        let start = state.soil.position.clone();
+        let centre0 = start
+            .iter()
+            .zip(&inner)
+            .filter(|(_, b)| **b)
+            .fold(Vec3::zeros(), |a, (x, _)| a + x)
+            / inner.iter().filter(|b| **b).count() as Real;
+        let t_end = 0.1;
+        let (mut t, mut v) = (vec![0.0], vec![0.0]);
+        let (mut sum, mut samples) = (0.0, 0usize);
+        let mut next = 0.0;
+        while state.time < t_end - 1e-12 {
+            next = Real::min(next + 0.002, t_end);
+            while state.time < next - 1e-12 {
+                solver.step(&mut state)?;
+                // The block moves as one rigid body with the mean velocity of its grains inside
+                // the tank; it only translates, and only vertically (the walls hold it).
+                let n = inner.iter().filter(|b| **b).count() as Real;
+                let vz = state
+                    .soil
+                    .velocity
+                    .iter()
+                    .zip(&inner)
+                    .filter(|(_, b)| **b)
+                    .map(|(v, _)| v.z)
+                    .sum::<Real>()
+                    / n;
+                let z = state
+                    .soil
+                    .position
+                    .iter()
+                    .zip(&inner)
+                    .filter(|(_, b)| **b)
+                    .map(|(x, _)| x.z)
+                    .sum::<Real>()
+                    / n;
+                for (x, x0) in state.soil.position.iter_mut().zip(&start) {
+                    *x = x0 + Vec3::new(0.0, 0.0, z - centre0.z);
+                }
+                state
+                    .soil
+                    .velocity
+                    .iter_mut()
+                    .for_each(|x| *x = Vec3::new(0.0, 0.0, vz));
+            }
+            let speed = -state.soil.velocity[0].z;
+            t.push(state.time);
+            v.push(speed);
+            if state.time >= 0.5 * t_end - 1e-9 {
+                sum += speed;
+                samples += 1;
+            }
+        }
+        let measured = sum / samples.max(1) as Real;
+        curves.push(Curve {
+            label: format!("{layers} grain layers"),
+            x: t,
+            y: v,
+            reference: false,
+        });
+        out.push(Level {
+            label: format!("block {layers} grains thick"),
+            spacing: 1.0 / layers as Real,
+            particles: state.water.len() + state.soil.len() + state.boundary.len(),
+            steps: solver.stats().steps,
+            wall_seconds: solver.stats().physics_seconds(),
+            error: (measured / v_expected - 1.0).abs(),
+            details: details(&[
+                ("terminal_velocity_m_per_s", measured),
+                ("model_terminal_velocity_m_per_s", v_expected),
+                ("lattice_porosity", n0),
+                ("drag_coefficient_m_per_s", cd),
+            ]),
+        });
+    }
+    curves.push(Curve {
+        label: format!("model v_t = n v_D = {v_expected:.4} m/s"),
+        x: vec![0.0, 0.1],
+        y: vec![v_expected, v_expected],
+        reference: true,
+    });
+    Ok(CaseResult {
+        case: "seepage_porous_block_settling".into(),
+        title: "Porous block settling at the model's Darcy terminal velocity".into(),
+        reference: "the model's terminal velocity v_t = n (ρ_s/ρ_w − 1) C_d n/(1 − n)² (derived from eq. 12 × V_k, the buoyancy and the superficial pore model; validation references §7.2)".into(),
+        metric: "|v/v_t − 1|, v the block's sinking speed averaged over t ∈ [0.05, 0.1] s (≈ 12–25 relaxation times)".into(),
+        threshold: 0.1,
+        threshold_reason: "the block's faces and the walls (no grains behind them) smear the pressure jump over a kernel support".into(),
+        levels: out,
+        observed_order: None,
+        passed: false,
+        threads: 1,
+        curves: Some(("t (s)".into(), "sinking speed (m/s)".into(), curves)),
+        secondary_error: None,
+        gated_level: None,
+    }
+    .finish(2))
+}
