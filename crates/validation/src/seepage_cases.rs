@@ -568,6 +568,10 @@ pub fn porous_block(mode: Mode) -> Result<CaseResult> {
             ],
         )?;
         let mut solver = Solver::new(&cfg, &mut state).context("porous-block set-up")?;
+        // The water starts as a lattice without pressure: hold the block while it settles to
+        // hydrostatic (its acoustic ringing would carry the block), then release it.
+        let settle = 0.3;
+        run_held(&mut solver, &mut state, settle, 0.05, |_, _| {})?;
         let start = state.soil.position.clone();
         let centre0 = start
             .iter()
@@ -575,10 +579,10 @@ pub fn porous_block(mode: Mode) -> Result<CaseResult> {
             .filter(|(_, b)| **b)
             .fold(Vec3::zeros(), |a, (x, _)| a + x)
             / inner.iter().filter(|b| **b).count() as Real;
-        let t_end = 0.1;
+        let t_end = settle + 0.08;
         let (mut t, mut v) = (vec![0.0], vec![0.0]);
         let (mut sum, mut samples) = (0.0, 0usize);
-        let mut next = 0.0;
+        let mut next = settle;
         while state.time < t_end - 1e-12 {
             next = Real::min(next + 0.002, t_end);
             while state.time < next - 1e-12 {
@@ -614,9 +618,9 @@ pub fn porous_block(mode: Mode) -> Result<CaseResult> {
                     .for_each(|x| *x = Vec3::new(0.0, 0.0, vz));
             }
             let speed = -state.soil.velocity[0].z;
-            t.push(state.time);
+            t.push(state.time - settle);
             v.push(speed);
-            if state.time >= 0.5 * t_end - 1e-9 {
+            if state.time >= settle + 0.03 - 1e-9 {
                 sum += speed;
                 samples += 1;
             }
@@ -645,7 +649,7 @@ pub fn porous_block(mode: Mode) -> Result<CaseResult> {
     }
     curves.push(Curve {
         label: format!("model v_t = n v_D = {v_expected:.4} m/s"),
-        x: vec![0.0, 0.1],
+        x: vec![0.0, 0.08],
         y: vec![v_expected, v_expected],
         reference: true,
     });
@@ -653,7 +657,7 @@ pub fn porous_block(mode: Mode) -> Result<CaseResult> {
         case: "seepage_porous_block_settling".into(),
         title: "Porous block settling at the model's Darcy terminal velocity".into(),
         reference: "the model's terminal velocity v_t = n (ρ_s/ρ_w − 1) C_d n/(1 − n)² (derived from eq. 12 × V_k, the buoyancy and the superficial pore model; validation references §7.2)".into(),
-        metric: "|v/v_t − 1|, v the block's sinking speed averaged over t ∈ [0.05, 0.1] s (≈ 12–25 relaxation times)".into(),
+        metric: "|v/v_t − 1|, v the block's sinking speed averaged from 0.03 to 0.08 s after its release (≈ 7–20 relaxation times), the water settled for 0.3 s with the block held".into(),
         threshold: 0.1,
         threshold_reason: "the block's faces and the walls (no grains behind them) smear the pressure jump over a kernel support".into(),
         levels: out,
