@@ -1,7 +1,7 @@
 //! The validation cases (see the design docs' validation references §1–2).
 
 use crate::setups::{self, GRAVITY, WaterInTank};
-use crate::{CaseResult, Curve, Level, Mode, interpolate, reference};
+use crate::{CaseResult, Curve, Level, Mode, details, interpolate, levels, reference};
 use anyhow::{Context, Result};
 use loam_base::{Real, State, Vec3};
 use solver::Solver;
@@ -72,14 +72,6 @@ pub fn run(name: &str, mode: Mode) -> Result<CaseResult> {
     }
 }
 
-fn levels(mode: Mode, quick: &[f64], full: &[f64]) -> Vec<f64> {
-    let mut v = quick.to_vec();
-    if mode.full {
-        v.extend_from_slice(full);
-    }
-    v
-}
-
 /// Runs `solver` to `t_end`, calling `sample` every `sample_dt` (not timed). Returns the steps
 /// and the wall time of the physics loop.
 fn simulate(
@@ -96,13 +88,6 @@ fn simulate(
         sample(state, solver);
     }
     Ok((solver.stats().steps, solver.stats().physics_seconds()))
-}
-
-fn details(pairs: &[(&str, f64)]) -> serde_json::Map<String, serde_json::Value> {
-    pairs
-        .iter()
-        .map(|(k, v)| ((*k).to_owned(), serde_json::json!(v)))
-        .collect()
 }
 
 // ---------------------------------------------------------------------------------------------

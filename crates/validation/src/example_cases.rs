@@ -3,18 +3,11 @@
 //! There is no quantitative reference: each case gates the contrast the paper shows (which
 //! variant keeps its shape, which dam lets the water through) and draws the curves.
 
-use crate::{CaseResult, Curve, Level, Mode};
+use crate::{CaseResult, Curve, Level, Mode, details};
 use anyhow::{Context, Result};
 use loam_base::{Real, State, Vec3};
 use scene::build::Overrides;
 use scene::run::SceneRunner;
-
-fn details(pairs: &[(&str, f64)]) -> serde_json::Map<String, serde_json::Value> {
-    pairs
-        .iter()
-        .map(|(k, v)| ((*k).to_owned(), serde_json::json!(v)))
-        .collect()
-}
 
 /// A scene of `scenes/` run to `t_end` at `scale`, sampled every `every` s.
 struct Run {

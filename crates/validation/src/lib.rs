@@ -15,6 +15,23 @@ pub mod seepage_cases;
 pub mod setups;
 pub mod soil_cases;
 
+/// The levels of a case: `quick`, then `full` too with `--full`.
+pub(crate) fn levels(mode: Mode, quick: &[f64], full: &[f64]) -> Vec<f64> {
+    let mut v = quick.to_vec();
+    if mode.full {
+        v.extend_from_slice(full);
+    }
+    v
+}
+
+/// Named figures of a level, for [`Level::details`].
+pub(crate) fn details(pairs: &[(&str, f64)]) -> serde_json::Map<String, serde_json::Value> {
+    pairs
+        .iter()
+        .map(|(k, v)| ((*k).to_owned(), serde_json::json!(v)))
+        .collect()
+}
+
 /// How much to run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Mode {

@@ -4,28 +4,13 @@
 
 use crate::cases::shepard;
 use crate::setups::GRAVITY;
-use crate::{CaseResult, Curve, Level, Mode};
+use crate::{CaseResult, Curve, Level, Mode, details, levels};
 use anyhow::{Context, Result};
 use loam_base::{BoundarySet, ParticleSet, Real, State, Vec3, sphere_volume};
 use seepage::formulas::{STANDARD_GRAVITY, model_conductivity_flux};
 use solver::geometry::{self, WallSampling};
 use solver::{Solver, SolverConfig, SolverSettings, TermConfig};
 use sph_core::{AkinciBoundaryParams, WaterParams, WcsphParams};
-
-fn details(pairs: &[(&str, f64)]) -> serde_json::Map<String, serde_json::Value> {
-    pairs
-        .iter()
-        .map(|(k, v)| ((*k).to_owned(), serde_json::json!(v)))
-        .collect()
-}
-
-fn levels(mode: Mode, quick: &[f64], full: &[f64]) -> Vec<f64> {
-    let mut v = quick.to_vec();
-    if mode.full {
-        v.extend_from_slice(full);
-    }
-    v
-}
 
 /// Grain density of every case, kg/m³ (the paper's soil).
 const GRAIN_DENSITY: Real = 2700.0;

@@ -3,26 +3,11 @@
 //! paper's Example 1 funnels.
 
 use crate::setups::{self, GRAVITY};
-use crate::{CaseResult, Curve, Level, Mode};
+use crate::{CaseResult, Curve, Level, Mode, details, levels};
 use anyhow::{Context, Result};
 use dem_core::{ContactLaw, SoilMaterial, contact};
 use loam_base::{BoundarySet, Real, Vec3};
 use solver::Solver;
-
-fn details(pairs: &[(&str, f64)]) -> serde_json::Map<String, serde_json::Value> {
-    pairs
-        .iter()
-        .map(|(k, v)| ((*k).to_owned(), serde_json::json!(v)))
-        .collect()
-}
-
-fn levels(mode: Mode, quick: &[f64], full: &[f64]) -> Vec<f64> {
-    let mut v = quick.to_vec();
-    if mode.full {
-        v.extend_from_slice(full);
-    }
-    v
-}
 
 /// Chung & Ooi 2011 test 1 (glass spheres, R = 10 mm, ±10 m/s): peak force and contact time
 /// of an elastic Hertz impact against the analytic values, as a function of Δt / t_c.
