@@ -1,7 +1,30 @@
-//! GPU versions of loam's terms through wgpu (WGSL). **Not implemented yet** (issue 6); this
-//! crate holds no API and does not depend on wgpu yet.
+//! GPU versions of loam's terms through wgpu (WGSL compute shaders).
 //!
-//! It will hold one WGSL kernel per term (neighbour search with atomics and a prefix sum, SPH
-//! density and WCSPH forces, Akinci boundaries, DEM contact, capillary, seepage, adhesion,
-//! integration and the time-step reductions), each the twin of its Rust formula, with parity
-//! tests against the CPU terms that run on Mesa lavapipe in CI.
+//! **Status (issue 6, in progress):** the neighbour search ([`grid`]: cell counting with
+//! atomics, prefix sum, scatter, per-cell sort) and the SPH density/pressure pre-pass
+//! ([`density`]) run on the GPU and are tested against the CPU on the same inputs. The other
+//! terms (WCSPH forces, Akinci boundary forces, DEM contact, capillary, seepage, adhesion,
+//! integration, time-step reductions) and the solver's `--backend gpu` are not on the GPU yet.
+//!
+//! Each WGSL function is the twin of a Rust formula, with the same name stem and arguments,
+//! and its comment names the twin (`cubic_spline_value` ↔ `sph_core::CubicSpline::value`,
+//! `tait_pressure` ↔ `sph_core::eos::tait_pressure`, `cell_coords` ↔ `loam_base::grid`).
+//! Constants derived from parameters (kernel normalisation, Tait stiffness) are computed once
+//! in Rust and passed in uniforms. The GPU computes in f32 (positions relative to a frame
+//! point inside the domain); the CPU in f64.
+//!
+//! Without an adapter [`Gpu::open`] returns [`GpuError::NoAdapter`] (no panic); on Linux
+//! without a GPU, Mesa's lavapipe (`apt-get install mesa-vulkan-drivers libvulkan1`) provides a
+//! CPU Vulkan adapter that runs every kernel. Tests skip with a message when no adapter exists,
+//! and fail instead when `LOAM_REQUIRE_GPU=1` (CI).
+
+pub mod context;
+pub mod density;
+pub mod grid;
+
+pub use context::{Gpu, GpuError, REQUIRE_GPU_VAR, skip_test};
+pub use density::{FluidFieldsKernel, FluidPrePass, GpuFluidFields};
+pub use grid::{GpuGrid, GridKernels, pack_positions};
+
+#[cfg(test)]
+mod tests;

@@ -67,6 +67,35 @@ impl NeighborGrid {
         self.dims
     }
 
+    /// Origin (m) of the cells of the last rebuild (or [`NeighborGrid::plan`]).
+    pub fn origin(&self) -> Vec3 {
+        self.origin
+    }
+
+    /// Side (m) of the cells of the last rebuild (or plan): [`NeighborGrid::cell_size`], or
+    /// larger where the particles were spread too thin for the cell budget.
+    pub fn binning_cell(&self) -> Real {
+        self.binning_cell
+    }
+
+    /// CSR offsets of the cells of the last rebuild: the particles of cell `c` are
+    /// `sorted_indices()[cell_starts()[c]..cell_starts()[c + 1]]`; cells are numbered
+    /// `x + nx (y + ny z)`.
+    pub fn cell_starts(&self) -> &[u32] {
+        &self.cell_start
+    }
+
+    /// Particle indices in cell order (stable: ascending within a cell).
+    pub fn sorted_indices(&self) -> &[u32] {
+        &self.sorted_index
+    }
+
+    /// Chooses the cells (origin, side, dimensions) for `positions` as a rebuild does, without
+    /// binning: what a GPU twin of the grid needs before it bins on the device.
+    pub fn plan(&mut self, positions: &[Vec3]) {
+        self.choose_domain(positions);
+    }
+
     /// Number of particles binned at the last rebuild.
     pub fn len(&self) -> usize {
         self.sorted_index.len()

@@ -1,0 +1,341 @@
+//! The wgpu device: opening it (with a clear error where there is no adapter), buffers checked
+//! against the adapter's limits before they are made, uploads, read-backs and pipelines.
+
+use bytemuck::Pod;
+use std::borrow::Cow;
+use std::sync::mpsc;
+use wgpu::util::DeviceExt;
+
+/// What can go wrong on the GPU path. None of these is a panic: callers report them.
+#[derive(Debug, thiserror::Error)]
+pub enum GpuError {
+    /// No adapter: no GPU driver, no Vulkan/Metal/DX12 loader, or the backend excluded by
+    /// `WGPU_BACKEND`.
+    #[error(
+        "no GPU adapter ({0}); on Linux without a GPU install Mesa's lavapipe \
+         (apt-get install mesa-vulkan-drivers libvulkan1), or run on the CPU backend"
+    )]
+    NoAdapter(String),
+    /// The adapter refused a device with the limits loam asks for.
+    #[error("the GPU adapter {adapter} refused a device: {reason}")]
+    Device {
+        /// Adapter name.
+        adapter: String,
+        /// wgpu's reason.
+        reason: String,
+    },
+    /// A buffer would exceed what the adapter can bind or allocate.
+    #[error(
+        "{what}: {bytes} bytes exceed the adapter's {limit_name} of {limit} bytes \
+         ({adapter}); use fewer particles or the CPU backend"
+    )]
+    BufferTooLarge {
+        /// What the buffer holds.
+        what: &'static str,
+        /// Bytes it needs.
+        bytes: u64,
+        /// The limit it exceeds.
+        limit: u64,
+        /// Which limit.
+        limit_name: &'static str,
+        /// Adapter name.
+        adapter: String,
+    },
+    /// A dispatch would need more workgroups than the adapter allows.
+    #[error("{what}: {items} items need more than {limit} × {limit} workgroups of {size}")]
+    TooManyWorkgroups {
+        /// The kernel.
+        what: &'static str,
+        /// Items to process.
+        items: u64,
+        /// Workgroup size.
+        size: u32,
+        /// The adapter's `max_compute_workgroups_per_dimension`.
+        limit: u32,
+    },
+    /// wgpu reported a validation or out-of-memory error.
+    #[error("GPU error in {what}: {reason}")]
+    Wgpu {
+        /// Where.
+        what: &'static str,
+        /// wgpu's message.
+        reason: String,
+    },
+}
+
+/// An open wgpu device and its queue.
+#[derive(Debug)]
+pub struct Gpu {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    info: wgpu::AdapterInfo,
+    limits: wgpu::Limits,
+}
+
+/// The environment variable that turns a missing adapter into a test failure (CI sets it).
+pub const REQUIRE_GPU_VAR: &str = "LOAM_REQUIRE_GPU";
+
+/// Prints `SKIPPED test: why` on standard error (not captured by the test harness), or panics
+/// where `LOAM_REQUIRE_GPU=1`, so that CI fails instead of skipping.
+pub fn skip_test(test: &str, why: &GpuError) {
+    let msg = format!("SKIPPED {test}: {why}. Set {REQUIRE_GPU_VAR}=1 to make this a failure.");
+    if std::env::var_os(REQUIRE_GPU_VAR).is_some_and(|v| v == "1") {
+        panic!("{REQUIRE_GPU_VAR}=1 but {}", msg.replacen("SKIPPED ", "", 1));
+    }
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "{msg}");
+}
+
+impl Gpu {
+    /// Opens the best adapter wgpu finds (`WGPU_BACKEND`, `WGPU_ADAPTER_NAME` and friends are
+    /// honoured) with the adapter's own limits, so that large storage bindings are available
+    /// where the hardware has them.
+    pub fn open() -> Result<Gpu, GpuError> {
+        let instance = wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+        let adapter = pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions {
+            power_preference: wgpu::PowerPreference::from_env().unwrap_or(wgpu::PowerPreference::HighPerformance),
+            force_fallback_adapter: false,
+            compatible_surface: None,
+            apply_limit_buckets: false,
+        }))
+        .map_err(|e| GpuError::NoAdapter(e.to_string()))?;
+        let info = adapter.get_info();
+        let limits = adapter.limits();
+        let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+            label: Some("loam"),
+            required_features: wgpu::Features::empty(),
+            required_limits: limits.clone(),
+            ..Default::default()
+        }))
+        .map_err(|e| GpuError::Device {
+            adapter: info.name.clone(),
+            reason: e.to_string(),
+        })?;
+        Ok(Gpu {
+            device,
+            queue,
+            info,
+            limits,
+        })
+    }
+
+    /// Opens the device for a test, or prints why the test is skipped and returns `None`.
+    /// With `LOAM_REQUIRE_GPU=1` (CI) a missing adapter panics, so that the test fails.
+    pub fn open_for_test(test: &str) -> Option<Gpu> {
+        match Gpu::open() {
+            Ok(gpu) => Some(gpu),
+            Err(e) => {
+                skip_test(test, &e);
+                None
+            }
+        }
+    }
+
+    /// The adapter's name, backend and type, e.g. `llvmpipe (LLVM 15.0.6, 256 bits) (Vulkan, Cpu)`.
+    pub fn adapter_description(&self) -> String {
+        format!(
+            "{} ({:?}, {:?})",
+            self.info.name, self.info.backend, self.info.device_type
+        )
+    }
+
+    /// The device's limits (those of the adapter).
+    pub fn limits(&self) -> &wgpu::Limits {
+        &self.limits
+    }
+
+    pub(crate) fn device(&self) -> &wgpu::Device {
+        &self.device
+    }
+
+    pub(crate) fn queue(&self) -> &wgpu::Queue {
+        &self.queue
+    }
+
+    /// Refuses a storage buffer of `bytes` that the adapter could not bind, with the numbers.
+    pub fn check_storage(&self, what: &'static str, bytes: u64) -> Result<(), GpuError> {
+        let too_large = |limit: u64, limit_name| GpuError::BufferTooLarge {
+            what,
+            bytes,
+            limit,
+            limit_name,
+            adapter: self.info.name.clone(),
+        };
+        if bytes > self.limits.max_storage_buffer_binding_size {
+            return Err(too_large(
+                self.limits.max_storage_buffer_binding_size,
+                "max_storage_buffer_binding_size",
+            ));
+        }
+        if bytes > self.limits.max_buffer_size {
+            return Err(too_large(self.limits.max_buffer_size, "max_buffer_size"));
+        }
+        Ok(())
+    }
+
+    /// A zeroed storage buffer of `bytes` (at least 16: one `vec4`), usable as copy source and
+    /// target.
+    pub(crate) fn storage(&self, what: &'static str, bytes: u64) -> Result<wgpu::Buffer, GpuError> {
+        let bytes = bytes.max(16);
+        self.check_storage(what, bytes)?;
+        Ok(self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some(what),
+            size: bytes,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        }))
+    }
+
+    /// A storage buffer holding `data` (zeros when `data` is empty).
+    pub(crate) fn upload<T: Pod>(&self, what: &'static str, data: &[T]) -> Result<wgpu::Buffer, GpuError> {
+        let bytes: &[u8] = bytemuck::cast_slice(data);
+        if bytes.is_empty() {
+            return self.storage(what, 16);
+        }
+        self.check_storage(what, bytes.len() as u64)?;
+        Ok(self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(what),
+            contents: bytes,
+            usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+        }))
+    }
+
+    /// A uniform buffer holding `value`.
+    pub(crate) fn uniform<T: Pod>(&self, what: &'static str, value: &T) -> wgpu::Buffer {
+        self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(what),
+            contents: bytemuck::bytes_of(value),
+            usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+        })
+    }
+
+    /// Copies the first `len` elements of `buffer` back to the host (waits for the queue).
+    pub fn read_back<T: Pod>(&self, what: &'static str, buffer: &wgpu::Buffer, len: usize) -> Result<Vec<T>, GpuError> {
+        let bytes = (len * std::mem::size_of::<T>()) as u64;
+        if bytes == 0 {
+            return Ok(Vec::new());
+        }
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("read-back"),
+            size: bytes,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let mut encoder = self.device.create_command_encoder(&Default::default());
+        encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, bytes);
+        self.queue.submit([encoder.finish()]);
+        let (tx, rx) = mpsc::channel();
+        staging.map_async(wgpu::MapMode::Read, .., move |r| {
+            let _ = tx.send(r);
+        });
+        self.wait(what)?;
+        let wgpu_err = |reason: String| GpuError::Wgpu { what, reason };
+        rx.recv()
+            .map_err(|e| wgpu_err(e.to_string()))?
+            .map_err(|e| wgpu_err(e.to_string()))?;
+        let out = {
+            let view = staging.get_mapped_range(..).map_err(|e| wgpu_err(e.to_string()))?;
+            bytemuck::cast_slice::<u8, T>(&view).to_vec()
+        };
+        staging.unmap();
+        Ok(out)
+    }
+
+    /// Waits until the queue is idle.
+    pub(crate) fn wait(&self, what: &'static str) -> Result<(), GpuError> {
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map(|_| ())
+            .map_err(|e| GpuError::Wgpu {
+                what,
+                reason: e.to_string(),
+            })
+    }
+
+    /// The compute pipeline of `entry_point` in `source` (WGSL), its bind-group layout derived
+    /// from the shader. Shader errors are programming errors; they are returned, not panicked.
+    pub(crate) fn pipeline(
+        &self,
+        what: &'static str,
+        source: &str,
+        entry_point: &str,
+    ) -> Result<wgpu::ComputePipeline, GpuError> {
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(what),
+            source: wgpu::ShaderSource::Wgsl(Cow::Borrowed(source)),
+        });
+        let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(what),
+            layout: None,
+            module: &module,
+            entry_point: Some(entry_point),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(GpuError::Wgpu {
+                what,
+                reason: e.to_string(),
+            });
+        }
+        Ok(pipeline)
+    }
+
+    /// A bind group for group 0 of `pipeline` with `buffers` at bindings 0, 1, 2, ….
+    pub(crate) fn bind(&self, pipeline: &wgpu::ComputePipeline, buffers: &[&wgpu::Buffer]) -> wgpu::BindGroup {
+        let entries: Vec<wgpu::BindGroupEntry<'_>> = buffers
+            .iter()
+            .enumerate()
+            .map(|(i, b)| wgpu::BindGroupEntry {
+                binding: i as u32,
+                resource: b.as_entire_binding(),
+            })
+            .collect();
+        self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &pipeline.get_bind_group_layout(0),
+            entries: &entries,
+        })
+    }
+
+    /// Workgroup counts `(x, y)` covering `items` with workgroups of `size`: one row of up to
+    /// the adapter's per-dimension limit, more rows beyond it. Shaders linearise
+    /// `workgroup_id.x + workgroup_id.y * num_workgroups.x`.
+    pub(crate) fn workgroups(&self, what: &'static str, items: u64, size: u32) -> Result<(u32, u32), GpuError> {
+        let groups = items.div_ceil(size as u64).max(1);
+        let limit = self.limits.max_compute_workgroups_per_dimension;
+        let x = groups.min(limit as u64);
+        let y = groups.div_ceil(x);
+        if y > limit as u64 {
+            return Err(GpuError::TooManyWorkgroups {
+                what,
+                items,
+                size,
+                limit,
+            });
+        }
+        Ok((x as u32, y as u32))
+    }
+
+    /// Records a dispatch of `pipeline` over `items` items into `encoder`.
+    pub(crate) fn dispatch(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        what: &'static str,
+        pipeline: &wgpu::ComputePipeline,
+        bind_group: &wgpu::BindGroup,
+        items: u64,
+        size: u32,
+    ) -> Result<(), GpuError> {
+        let (x, y) = self.workgroups(what, items, size)?;
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(what),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(pipeline);
+        pass.set_bind_group(0, bind_group, &[]);
+        pass.dispatch_workgroups(x, y, 1);
+        Ok(())
+    }
+}

@@ -1,0 +1,347 @@
+//! The neighbour search on the GPU: the twin of [`loam_base::NeighborGrid`].
+//!
+//! The CPU chooses the cells ([`NeighborGrid::plan`]: the bounding box, or the bulk's quantile
+//! box when a few particles fly far away, and the cell budget), the GPU bins: the cell of every
+//! particle and the per-cell counts with atomics (`grid_bin.wgsl`), an exclusive prefix sum into
+//! the CSR offsets `cell_start` (`scan.wgsl`, blocks of 256 scanned level by level), a scatter
+//! through an atomic cursor per cell (`grid_scatter.wgsl`), an insertion sort of each cell so
+//! that the order is the CPU's stable counting sort (`grid_sort.wgsl`), and the positions in
+//! cell order (`grid_gather.wgsl`). Queries scan 3 × 3 rows of three cells, as on the CPU
+//! (`grid_common.wgsl`).
+//!
+//! Positions are uploaded as `vec4<f32>` relative to a frame point chosen by the caller (the
+//! CPU keeps f64): with the frame inside the domain, f32 keeps about 7 digits of the distance
+//! from it, so a particle within ~1e-7 of a cell face may land in the neighbouring cell. Such a
+//! particle is still found by every query (the 3 × 3 × 3 scan is one cell wide on each side and
+//! the assignment is monotone in the position); only the CSR layout differs from the CPU's.
+
+use crate::context::{Gpu, GpuError};
+use bytemuck::{Pod, Zeroable};
+use loam_base::{NeighborGrid, Vec3};
+
+/// WGSL shared by the grid kernels and every kernel that queries a grid.
+pub(crate) const GRID_COMMON: &str = include_str!("shaders/grid_common.wgsl");
+
+/// The `Grid` uniform of `grid_common.wgsl`.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub(crate) struct GridUniform {
+    origin_inv: [f32; 4],
+    dims: [u32; 4],
+}
+
+impl GridUniform {
+    /// A grid of `dims` cells (w: particles) at the origin with unit cells.
+    pub(crate) fn zeroed_with_dims(dims: [u32; 4]) -> Self {
+        GridUniform {
+            origin_inv: [0.0, 0.0, 0.0, 1.0],
+            dims,
+        }
+    }
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct QueryUniform {
+    radius: f32,
+    queries: u32,
+    pad: [u32; 2],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct ScanUniform {
+    len: u32,
+    pad: [u32; 3],
+}
+
+const PARTICLE_WORKGROUP: u32 = 64;
+const SCAN_BLOCK: u32 = 256;
+
+/// The grid pipelines, made once per device.
+#[derive(Debug)]
+pub struct GridKernels {
+    bin: wgpu::ComputePipeline,
+    scan_blocks: wgpu::ComputePipeline,
+    add_offsets: wgpu::ComputePipeline,
+    scatter: wgpu::ComputePipeline,
+    sort: wgpu::ComputePipeline,
+    gather: wgpu::ComputePipeline,
+    count: wgpu::ComputePipeline,
+}
+
+impl GridKernels {
+    /// Compiles the grid kernels.
+    pub fn new(gpu: &Gpu) -> Result<Self, GpuError> {
+        let with_common = |s: &str| format!("{GRID_COMMON}\n{s}");
+        let scan = include_str!("shaders/scan.wgsl");
+        Ok(GridKernels {
+            bin: gpu.pipeline(
+                "grid: bin particles",
+                &with_common(include_str!("shaders/grid_bin.wgsl")),
+                "bin_particles",
+            )?,
+            scan_blocks: gpu.pipeline("grid: scan blocks", scan, "scan_blocks")?,
+            add_offsets: gpu.pipeline("grid: add block offsets", scan, "add_block_offsets")?,
+            scatter: gpu.pipeline(
+                "grid: scatter",
+                &with_common(include_str!("shaders/grid_scatter.wgsl")),
+                "scatter_particles",
+            )?,
+            sort: gpu.pipeline(
+                "grid: sort cells",
+                &with_common(include_str!("shaders/grid_sort.wgsl")),
+                "sort_cells",
+            )?,
+            gather: gpu.pipeline(
+                "grid: gather positions",
+                &with_common(include_str!("shaders/grid_gather.wgsl")),
+                "gather_positions",
+            )?,
+            count: gpu.pipeline(
+                "grid: count neighbours",
+                &with_common(include_str!("shaders/grid_count.wgsl")),
+                "count_neighbors",
+            )?,
+        })
+    }
+}
+
+/// A grid binned on the GPU. Its buffers stay on the device for the kernels that query it.
+#[derive(Debug)]
+pub struct GpuGrid {
+    pub(crate) uniform: wgpu::Buffer,
+    pub(crate) cell_start: wgpu::Buffer,
+    pub(crate) sorted_position: wgpu::Buffer,
+    sorted_index: wgpu::Buffer,
+    cell_of: wgpu::Buffer,
+    particles: usize,
+    cells: usize,
+}
+
+impl GpuGrid {
+    /// Bins the `particles` positions of `positions` (`vec4<f32>`, xyz relative to `frame`,
+    /// w a payload the queries read, e.g. the mass) into the cells `plan` chose
+    /// ([`NeighborGrid::plan`] or a rebuild on the same positions).
+    pub fn build(
+        gpu: &Gpu,
+        kernels: &GridKernels,
+        positions: &wgpu::Buffer,
+        particles: usize,
+        plan: &NeighborGrid,
+        frame: Vec3,
+    ) -> Result<GpuGrid, GpuError> {
+        let dims = plan.dims();
+        let cells = dims[0] * dims[1] * dims[2];
+        let origin = plan.origin() - frame;
+        let to_u32 = |what: &'static str, v: usize| {
+            u32::try_from(v).map_err(|_| GpuError::TooManyWorkgroups {
+                what,
+                items: v as u64,
+                size: 1,
+                limit: u32::MAX,
+            })
+        };
+        let uniform_value = GridUniform {
+            origin_inv: [
+                origin.x as f32,
+                origin.y as f32,
+                origin.z as f32,
+                (1.0 / plan.binning_cell()) as f32,
+            ],
+            dims: [
+                to_u32("grid cells", dims[0])?,
+                to_u32("grid cells", dims[1])?,
+                to_u32("grid cells", dims[2])?,
+                to_u32("grid particles", particles)?,
+            ],
+        };
+        to_u32("grid cells", cells + 1)?;
+        let uniform = gpu.uniform("grid", &uniform_value);
+        let cell_start = gpu.storage("grid cell offsets", 4 * (cells as u64 + 1))?;
+        let cursor = gpu.storage("grid cursors", 4 * cells as u64)?;
+        let cell_of = gpu.storage("grid cell of each particle", 4 * particles as u64)?;
+        let sorted_index = gpu.storage("grid sorted indices", 4 * particles as u64)?;
+        let sorted_position = gpu.storage("grid sorted positions", 16 * particles as u64)?;
+
+        let device = gpu.device();
+        let mut encoder = device.create_command_encoder(&Default::default());
+        encoder.clear_buffer(&cell_start, 0, None);
+        let bin = gpu.bind(&kernels.bin, &[&uniform, positions, &cell_of, &cell_start]);
+        gpu.dispatch(
+            &mut encoder,
+            "grid: bin particles",
+            &kernels.bin,
+            &bin,
+            particles as u64,
+            PARTICLE_WORKGROUP,
+        )?;
+
+        // Exclusive scan of the counts (and a trailing 0) into the offsets, level by level.
+        let mut levels: Vec<(wgpu::Buffer, u64)> = Vec::new();
+        let mut len = cells as u64 + 1;
+        let mut binds = Vec::new();
+        loop {
+            let blocks = len.div_ceil(SCAN_BLOCK as u64);
+            let sums = gpu.storage("grid scan block sums", 4 * blocks)?;
+            let u = gpu.uniform(
+                "scan",
+                &ScanUniform {
+                    len: len as u32,
+                    pad: [0; 3],
+                },
+            );
+            let data = levels.last().map_or(&cell_start, |(b, _)| b);
+            let scan_bind = gpu.bind(&kernels.scan_blocks, &[&u, data, &sums]);
+            gpu.dispatch(
+                &mut encoder,
+                "grid: scan blocks",
+                &kernels.scan_blocks,
+                &scan_bind,
+                len,
+                SCAN_BLOCK,
+            )?;
+            let add_bind = gpu.bind(&kernels.add_offsets, &[&u, data, &sums]);
+            binds.push((add_bind, len, blocks));
+            levels.push((sums, blocks));
+            if blocks <= 1 {
+                break;
+            }
+            len = blocks;
+        }
+        for (add_bind, len, blocks) in binds.iter().rev() {
+            if *blocks > 1 {
+                gpu.dispatch(
+                    &mut encoder,
+                    "grid: add block offsets",
+                    &kernels.add_offsets,
+                    add_bind,
+                    *len,
+                    SCAN_BLOCK,
+                )?;
+            }
+        }
+
+        if cells > 0 {
+            encoder.copy_buffer_to_buffer(&cell_start, 0, &cursor, 0, 4 * cells as u64);
+        }
+        let scatter = gpu.bind(&kernels.scatter, &[&uniform, &cell_of, &cursor, &sorted_index]);
+        gpu.dispatch(
+            &mut encoder,
+            "grid: scatter",
+            &kernels.scatter,
+            &scatter,
+            particles as u64,
+            PARTICLE_WORKGROUP,
+        )?;
+        let sort = gpu.bind(&kernels.sort, &[&uniform, &cell_start, &sorted_index]);
+        gpu.dispatch(
+            &mut encoder,
+            "grid: sort cells",
+            &kernels.sort,
+            &sort,
+            cells as u64,
+            PARTICLE_WORKGROUP,
+        )?;
+        let gather = gpu.bind(&kernels.gather, &[&uniform, positions, &sorted_index, &sorted_position]);
+        gpu.dispatch(
+            &mut encoder,
+            "grid: gather",
+            &kernels.gather,
+            &gather,
+            particles as u64,
+            PARTICLE_WORKGROUP,
+        )?;
+        gpu.queue().submit([encoder.finish()]);
+
+        Ok(GpuGrid {
+            uniform,
+            cell_start,
+            sorted_position,
+            sorted_index,
+            cell_of,
+            particles,
+            cells,
+        })
+    }
+
+    /// Number of binned particles.
+    pub fn len(&self) -> usize {
+        self.particles
+    }
+
+    /// True when no particle was binned.
+    pub fn is_empty(&self) -> bool {
+        self.particles == 0
+    }
+
+    /// The CSR offsets (`cells + 1` values), read back.
+    pub fn cell_starts(&self, gpu: &Gpu) -> Result<Vec<u32>, GpuError> {
+        gpu.read_back("grid cell offsets", &self.cell_start, self.cells + 1)
+    }
+
+    /// The particle indices in cell order, read back.
+    pub fn sorted_indices(&self, gpu: &Gpu) -> Result<Vec<u32>, GpuError> {
+        gpu.read_back("grid sorted indices", &self.sorted_index, self.particles)
+    }
+
+    /// For every point of `queries` (`vec4<f32>` in the grid's frame), the number of binned
+    /// particles closer than `radius` (m, at most the cell side), read back.
+    pub fn count_neighbors(
+        &self,
+        gpu: &Gpu,
+        kernels: &GridKernels,
+        queries: &wgpu::Buffer,
+        query_count: usize,
+        radius: f64,
+    ) -> Result<Vec<u32>, GpuError> {
+        let uniform = gpu.uniform(
+            "neighbour query",
+            &QueryUniform {
+                radius: radius as f32,
+                queries: query_count as u32,
+                pad: [0; 2],
+            },
+        );
+        let count = gpu.storage("neighbour counts", 4 * query_count as u64)?;
+        let bind = gpu.bind(
+            &kernels.count,
+            &[
+                &uniform,
+                &self.uniform,
+                &self.cell_start,
+                &self.sorted_position,
+                queries,
+                &count,
+            ],
+        );
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        gpu.dispatch(
+            &mut encoder,
+            "grid: count neighbours",
+            &kernels.count,
+            &bind,
+            query_count as u64,
+            PARTICLE_WORKGROUP,
+        )?;
+        gpu.queue().submit([encoder.finish()]);
+        gpu.read_back("neighbour counts", &count, query_count)
+    }
+
+    /// The cell of every particle, read back.
+    pub fn cells_of(&self, gpu: &Gpu) -> Result<Vec<u32>, GpuError> {
+        gpu.read_back("grid cells", &self.cell_of, self.particles)
+    }
+}
+
+/// Positions as `vec4<f32>` relative to `frame`, with `payload[i]` in w.
+pub fn pack_positions(positions: &[Vec3], payload: &[f64], frame: Vec3) -> Vec<[f32; 4]> {
+    positions
+        .iter()
+        .zip(payload)
+        .map(|(x, w)| {
+            let d = x - frame;
+            [d.x as f32, d.y as f32, d.z as f32, *w as f32]
+        })
+        .collect()
+}

@@ -1,0 +1,265 @@
+//! Parity tests: each GPU kernel against its CPU twin on the same inputs. Skipped with a
+//! message where no adapter exists; failures where `LOAM_REQUIRE_GPU=1`.
+
+use crate::context::skip_test;
+use crate::{FluidPrePass, Gpu, GpuError, GpuGrid, GridKernels, pack_positions};
+use loam_base::term::FluidFields;
+use loam_base::{BoundarySet, NeighborGrid, ParticleSet, Real, Vec3};
+use sph_core::WaterParams;
+use std::sync::OnceLock;
+
+/// One device for all tests of the binary (opening one per test costs ~20 ms each on lavapipe,
+/// and a real GPU may allow only a few devices); each test without one says so.
+fn gpu(test: &str) -> Option<&'static Gpu> {
+    static GPU: OnceLock<Result<Gpu, GpuError>> = OnceLock::new();
+    match GPU.get_or_init(Gpu::open) {
+        Ok(gpu) => Some(gpu),
+        Err(e) => {
+            skip_test(test, e);
+            None
+        }
+    }
+}
+
+/// splitmix64: a reproducible stream of uniform numbers in [0, 1).
+struct Rng(u64);
+
+impl Rng {
+    fn next(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.0;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 53) as f64
+    }
+
+    fn point(&mut self, lo: Vec3, hi: Vec3) -> Vec3 {
+        Vec3::new(
+            lo.x + (hi.x - lo.x) * self.next(),
+            lo.y + (hi.y - lo.y) * self.next(),
+            lo.z + (hi.z - lo.z) * self.next(),
+        )
+    }
+}
+
+/// Point sets: a uniform box, a box with far outliers (the grid falls back to the bulk's
+/// quantile box and clamps), a single particle, coincident particles.
+fn point_sets() -> Vec<(&'static str, Vec<Vec3>, Real)> {
+    let mut rng = Rng(7);
+    let uniform: Vec<Vec3> = (0..20_000)
+        .map(|_| rng.point(Vec3::new(-0.3, 0.1, 0.0), Vec3::new(0.2, 0.4, 0.25)))
+        .collect();
+    let mut outliers: Vec<Vec3> = (0..5_000)
+        .map(|_| rng.point(Vec3::zeros(), Vec3::new(0.1, 0.1, 0.1)))
+        .collect();
+    for k in 0..20 {
+        outliers.push(Vec3::new(50.0 + k as Real, -30.0, 400.0 * rng.next()));
+    }
+    let coincident = vec![Vec3::new(0.5, 0.5, 0.5); 40];
+    // Enough cells for three levels of the prefix sum (cells enlarged to the cell budget).
+    let fine: Vec<Vec3> = (0..30_000)
+        .map(|_| rng.point(Vec3::zeros(), Vec3::new(0.5, 0.4, 0.25)))
+        .collect();
+    vec![
+        ("fine", fine, 0.004),
+        ("empty", Vec::new(), 0.1),
+        ("uniform box", uniform, 0.02),
+        ("outliers", outliers, 0.01),
+        ("single", vec![Vec3::new(1.0, 2.0, 3.0)], 0.1),
+        ("coincident", coincident, 0.05),
+    ]
+}
+
+/// Distance (in cells) from `x` to the nearest face of its cell on any axis, in the CPU's f64.
+fn distance_to_cell_face(grid: &NeighborGrid, x: &Vec3) -> Real {
+    let (o, inv) = (grid.origin(), 1.0 / grid.binning_cell());
+    (0..3)
+        .map(|a| {
+            let c = (x[a] - o[a]) * inv;
+            (c - c.round()).abs()
+        })
+        .fold(Real::INFINITY, Real::min)
+}
+
+/// The grid on the GPU bins every particle into the CPU's cell (but for particles within f32
+/// rounding of a cell face), its CSR offsets are the exact counting sort of its cells, each
+/// cell ascending as on the CPU, and neighbour counts agree but for pairs within f32 rounding
+/// of the radius.
+#[test]
+fn grid_matches_cpu() {
+    let Some(gpu) = gpu("grid_matches_cpu") else { return };
+    let kernels = GridKernels::new(gpu).unwrap();
+    for (name, positions, radius) in point_sets() {
+        let mut cpu = NeighborGrid::new(radius);
+        cpu.rebuild(&positions);
+        let frame = cpu.origin() + Vec3::repeat(0.5 * radius);
+        let packed = pack_positions(&positions, &vec![1.0; positions.len()], frame);
+        let buffer = gpu.upload("test positions", &packed).unwrap();
+        let grid = GpuGrid::build(gpu, &kernels, &buffer, positions.len(), &cpu, frame).unwrap();
+        let (starts, sorted, cells) = (
+            grid.cell_starts(gpu).unwrap(),
+            grid.sorted_indices(gpu).unwrap(),
+            grid.cells_of(gpu).unwrap(),
+        );
+        // Cells: the CPU's, but for particles within f32 rounding of a face.
+        let mut cpu_cell = vec![0u32; positions.len()];
+        for c in 0..cpu.cell_starts().len() - 1 {
+            for k in cpu.cell_starts()[c]..cpu.cell_starts()[c + 1] {
+                cpu_cell[cpu.sorted_indices()[k as usize] as usize] = c as u32;
+            }
+        }
+        let mut moved = 0;
+        for i in 0..positions.len() {
+            if cells[i] != cpu_cell[i] {
+                moved += 1;
+                let d = distance_to_cell_face(&cpu, &positions[i]);
+                assert!(
+                    d < 1e-4,
+                    "{name}: particle {i} in cell {} on the GPU, {} on the CPU, {d} cells from a face",
+                    cells[i],
+                    cpu_cell[i]
+                );
+            }
+        }
+        // CSR: exactly the stable counting sort of the GPU's cells.
+        let ncells = cpu.cell_starts().len() - 1;
+        let mut expect_start = vec![0u32; ncells + 1];
+        for &c in &cells {
+            expect_start[c as usize + 1] += 1;
+        }
+        for c in 0..ncells {
+            expect_start[c + 1] += expect_start[c];
+        }
+        let mut cursor = expect_start.clone();
+        let mut expect_sorted = vec![0u32; positions.len()];
+        for (i, &c) in cells.iter().enumerate() {
+            expect_sorted[cursor[c as usize] as usize] = i as u32;
+            cursor[c as usize] += 1;
+        }
+        assert_eq!(starts, expect_start, "{name}: cell offsets");
+        assert_eq!(sorted, expect_sorted, "{name}: sorted indices");
+        if moved == 0 {
+            assert_eq!(&starts[..], cpu.cell_starts(), "{name}");
+            assert_eq!(&sorted[..], cpu.sorted_indices(), "{name}");
+        }
+        // Neighbour counts: between the CPU counts at radius (1 ∓ 1e-5) R.
+        let counts = grid
+            .count_neighbors(gpu, &kernels, &buffer, positions.len(), radius)
+            .unwrap();
+        let mut wide = NeighborGrid::new(radius * (1.0 + 1e-5));
+        wide.rebuild(&positions);
+        for (i, x) in positions.iter().enumerate() {
+            let lo = cpu.neighbors_within(x, radius * (1.0 - 1e-5)).len() as u32;
+            let hi = wide.neighbors_within(x, radius * (1.0 + 1e-5)).len() as u32;
+            assert!(
+                lo <= counts[i] && counts[i] <= hi,
+                "{name}: particle {i}: GPU {} neighbours, CPU {lo}..{hi}",
+                counts[i]
+            );
+        }
+        eprintln!(
+            "{name}: {} particles, {ncells} cells, {moved} binned across a face by f32",
+            positions.len()
+        );
+    }
+}
+
+/// A jittered water block resting on a sampled floor and against one wall (Akinci volumes).
+fn water_on_floor(r: Real, n: usize, jitter: Real, rng: &mut Rng) -> (ParticleSet, BoundarySet) {
+    let s = 2.0 * r;
+    let mut water = Vec::new();
+    for i in 0..n {
+        for j in 0..n {
+            for k in 0..n {
+                let base = Vec3::new(i as Real + 0.5, j as Real + 0.5, k as Real + 0.5) * s;
+                let d = Vec3::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5) * (jitter * s);
+                water.push(base + d);
+            }
+        }
+    }
+    let mut walls = Vec::new();
+    for i in -2..n as i64 + 2 {
+        for j in -2..n as i64 + 2 {
+            walls.push(Vec3::new(i as Real, j as Real, -0.5) * s);
+            walls.push(Vec3::new(-0.5, i as Real, j as Real) * s);
+        }
+    }
+    let params = WaterParams::new(r, 20.0).validate().unwrap();
+    let set = ParticleSet::at_rest(water, params.particle_mass(), r);
+    let mut boundary = BoundarySet::new(walls);
+    let mut grid = NeighborGrid::new(params.kernel.support_radius());
+    grid.rebuild(&boundary.position);
+    boundary.volume = sph_core::akinci::boundary_volumes(&params.kernel, &boundary.position, &grid);
+    (set, boundary)
+}
+
+/// The density pre-pass on the GPU matches `sph_core::density::update_fluid_fields` in f64:
+/// density within 1e-5 relative (f32 carries ~6e-8 of each position relative to the frame,
+/// ~1e-6 of the kernel value at the block's size; observed below), pressure within the same
+/// relative error carried through the Tait slope γ (ρ/ρ0)^γ B.
+#[test]
+fn fluid_fields_match_cpu() {
+    let Some(gpu) = gpu("fluid_fields_match_cpu") else {
+        return;
+    };
+    let prepass = FluidPrePass::new(gpu).unwrap();
+    let mut rng = Rng(11);
+    for (r, n, jitter, with_walls) in [(0.01, 24, 0.3, true), (0.002, 16, 0.6, true), (0.05, 10, 0.0, false)] {
+        let (set, boundary) = water_on_floor(r, n, jitter, &mut rng);
+        let water = WaterParams::new(r, 20.0).validate().unwrap();
+        let mut grid = NeighborGrid::new(water.kernel.support_radius());
+        grid.rebuild(&set.position);
+        let mut bgrid = NeighborGrid::new(water.kernel.support_radius());
+        bgrid.rebuild(&boundary.position);
+        let mut cpu = FluidFields::default();
+        let walls = with_walls.then_some((&boundary, &bgrid));
+        sph_core::density::update_fluid_fields(&water, &set, &grid, walls, None, &mut cpu);
+        let (density, pressure) = prepass
+            .fluid_fields(gpu, &water, &set, with_walls.then_some(&boundary))
+            .unwrap();
+        let mut worst: (Real, Real) = (0.0, 0.0);
+        for i in 0..set.len() {
+            let rel = (density[i] - cpu.density[i]).abs() / cpu.density[i];
+            assert!(
+                rel <= 1e-5,
+                "r = {r}: particle {i}: density {} on the GPU, {} on the CPU",
+                density[i],
+                cpu.density[i]
+            );
+            let slope =
+                water.exponent as Real * water.stiffness * (cpu.density[i] / water.rest_density).powi(water.exponent);
+            let dp = (pressure[i] - cpu.pressure[i]).abs();
+            assert!(
+                dp <= 1e-5 * slope + 1e-6 * cpu.pressure[i].abs(),
+                "r = {r}: particle {i}: pressure {} on the GPU, {} on the CPU",
+                pressure[i],
+                cpu.pressure[i]
+            );
+            worst = (worst.0.max(rel), worst.1.max(dp / slope));
+        }
+        eprintln!(
+            "r = {r}: {} water particles, worst density error {:.1e}, pressure {:.1e} of γB(ρ/ρ0)^γ",
+            set.len(),
+            worst.0,
+            worst.1
+        );
+    }
+}
+
+/// A buffer the adapter cannot bind is refused with the numbers, not a panic.
+#[test]
+fn oversized_buffer_is_a_clear_error() {
+    let Some(gpu) = gpu("oversized_buffer_is_a_clear_error") else {
+        return;
+    };
+    let limit = gpu.limits().max_storage_buffer_binding_size;
+    let err = gpu
+        .check_storage("water positions", limit + 16)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains(&(limit + 16).to_string()) && err.contains(&limit.to_string()),
+        "{err}"
+    );
+    assert!(gpu.check_storage("water positions", limit).is_ok());
+}
