@@ -25,6 +25,7 @@ fn options(out: &Path, until: f64) -> RunOptions {
         checkpoint_every: Some(0.05),
         preview: true,
         surface: true,
+        backend: Default::default(),
     }
 }
 

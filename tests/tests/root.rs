@@ -2,6 +2,7 @@
 
 mod cli;
 mod coupling;
+mod gpu_backend;
 mod scenes;
 mod soil;
 mod solver_core;

@@ -5,6 +5,10 @@
 //!   This is the project's test command.
 //! * `cargo xtask validate [--full]`: the validation cases; writes `target/validation/`.
 //! * `cargo xtask bench [--quick]`: the criterion benchmarks (`BENCH_QUICK=1` with `--quick`).
+//! * `cargo xtask bench-gpu [--sizes N,N,…] [--reps K]`: the GPU stages against their CPU twins
+//!   (`loam-bench-gpu`; default sizes 100k, 500k, 1.8M particles). `verify` runs it at a small
+//!   size so that it is tested (on lavapipe in CI: not performance figures), and the default
+//!   scene on `loam run --backend gpu` for 0.05 s.
 
 use std::io::{BufRead, BufReader};
 use std::path::Path;
@@ -34,8 +38,11 @@ fn main() -> ExitCode {
             }
             run("bench", c).ok
         }
+        Some("bench-gpu") => run("gpu bench", bench_gpu_command(&root, &args[1..])).ok,
         _ => {
-            eprintln!("usage: cargo xtask <verify | validate [--full] | bench [--quick]>");
+            eprintln!(
+                "usage: cargo xtask <verify | validate [--full] | bench [--quick] | bench-gpu [--sizes N,N,…] [--reps K]>"
+            );
             return ExitCode::from(2);
         }
     };
@@ -124,6 +131,22 @@ fn validate_command(root: &Path, full: bool) -> Command {
     c
 }
 
+fn bench_gpu_command(root: &Path, args: &[String]) -> Command {
+    let mut c = cargo(root);
+    c.args([
+        "run",
+        "--release",
+        "--quiet",
+        "-p",
+        "gpu",
+        "--bin",
+        "loam-bench-gpu",
+        "--",
+    ]);
+    c.args(args);
+    c
+}
+
 fn verify(root: &Path) -> bool {
     let start = Instant::now();
     let mut steps: Vec<(&str, Command)> = Vec::new();
@@ -144,6 +167,31 @@ fn verify(root: &Path) -> bool {
     let mut test = cargo(root);
     test.args(["test", "--workspace", "--release"]);
     steps.push(("tests", test));
+    // The default scene on the GPU backend (lavapipe in CI), briefly: the backend switch works.
+    let smoke = root.join("target").join("gpu-smoke");
+    let _ = std::fs::remove_dir_all(&smoke);
+    let mut gpu_run = cargo(root);
+    gpu_run.args([
+        "run",
+        "--release",
+        "--quiet",
+        "-p",
+        "loam",
+        "--features",
+        "gpu",
+        "--",
+        "run",
+        "--backend",
+        "gpu",
+        "--until",
+        "0.05",
+        "--quiet",
+        "--out",
+    ]);
+    gpu_run.arg(&smoke);
+    steps.push(("gpu run (default scene, 0.05 s)", gpu_run));
+    let small = ["--sizes", "5000,20000", "--reps", "2"].map(String::from);
+    steps.push(("gpu bench (small)", bench_gpu_command(root, &small)));
     steps.push(("quick validation", validate_command(root, false)));
 
     let (mut passed, mut failed) = (0, 0);

@@ -186,6 +186,12 @@ impl Gpu {
         }))
     }
 
+    /// A storage buffer of packed positions ([`crate::pack_positions`]) for the grid and the
+    /// kernels that read positions.
+    pub fn upload_positions(&self, what: &'static str, packed: &[[f32; 4]]) -> Result<wgpu::Buffer, GpuError> {
+        self.upload(what, packed)
+    }
+
     /// A storage buffer holding `data` (zeros when `data` is empty).
     pub(crate) fn upload<T: Pod>(&self, what: &'static str, data: &[T]) -> Result<wgpu::Buffer, GpuError> {
         let bytes: &[u8] = bytemuck::cast_slice(data);
@@ -242,7 +248,7 @@ impl Gpu {
     }
 
     /// Waits until the queue is idle.
-    pub(crate) fn wait(&self, what: &'static str) -> Result<(), GpuError> {
+    pub fn wait(&self, what: &'static str) -> Result<(), GpuError> {
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map(|_| ())

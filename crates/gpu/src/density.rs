@@ -127,14 +127,14 @@ impl FluidFieldsKernel {
 }
 
 /// A grid with no particle, bound where a kernel has no walls.
-struct EmptyGrid {
-    uniform: wgpu::Buffer,
-    cell_start: wgpu::Buffer,
-    sorted: wgpu::Buffer,
+pub(crate) struct EmptyGrid {
+    pub(crate) uniform: wgpu::Buffer,
+    pub(crate) cell_start: wgpu::Buffer,
+    pub(crate) sorted: wgpu::Buffer,
 }
 
 impl EmptyGrid {
-    fn new(gpu: &Gpu) -> Result<Self, GpuError> {
+    pub(crate) fn new(gpu: &Gpu) -> Result<Self, GpuError> {
         Ok(EmptyGrid {
             uniform: gpu.uniform("empty grid", &GridUniform::zeroed_with_dims([1, 1, 1, 0])),
             cell_start: gpu.upload("empty grid offsets", &[0u32, 0])?,
@@ -162,6 +162,11 @@ impl FluidPrePass {
     /// The grid kernels.
     pub fn grid_kernels(&self) -> &GridKernels {
         &self.grid
+    }
+
+    /// The density kernel.
+    pub fn density_kernel(&self) -> &FluidFieldsKernel {
+        &self.density
     }
 
     /// Uploads the water (and walls, with their volumes), bins both on the GPU into the cells

@@ -113,7 +113,7 @@ pub struct GpuGrid {
     pub(crate) uniform: wgpu::Buffer,
     pub(crate) cell_start: wgpu::Buffer,
     pub(crate) sorted_position: wgpu::Buffer,
-    sorted_index: wgpu::Buffer,
+    pub(crate) sorted_index: wgpu::Buffer,
     cell_of: wgpu::Buffer,
     particles: usize,
     cells: usize,

@@ -263,3 +263,101 @@ fn oversized_buffer_is_a_clear_error() {
     );
     assert!(gpu.check_storage("water positions", limit).is_ok());
 }
+
+/// The water forces on the GPU (WCSPH pressure and viscosity, Akinci wall pressure and
+/// friction, after the GPU's own density pass) match `sph.wcsph` + `sph.akinci_boundary` on the CPU,
+/// for jittered water with random velocities against walls; so do the time-step maxima. The
+/// tolerance is relative to the largest force: a particle's net force is a sum of pair forces
+/// up to a hundred times larger that cancel, so its own relative error is not meaningful.
+#[test]
+fn water_forces_match_cpu() {
+    use loam_base::term::Term;
+    use loam_base::{Forces, State, StepContext};
+    let Some(gpu) = gpu("water_forces_match_cpu") else {
+        return;
+    };
+    let mut rng = Rng(5);
+    for (r, n, jitter, friction, alpha) in [(0.01, 20, 0.4, 0.5, 0.1), (0.002, 14, 0.2, 0.0, 0.02)] {
+        let (mut set, boundary) = water_on_floor(r, n, jitter, &mut rng);
+        for v in &mut set.velocity {
+            *v = Vec3::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5) * 2.0;
+        }
+        let water = WaterParams::new(r, 20.0).validate().unwrap();
+        let wcsph = sph_core::WcsphParams {
+            viscosity: alpha,
+            ..Default::default()
+        }
+        .validate(&water)
+        .unwrap();
+        let walls = sph_core::AkinciBoundaryParams { friction }.validate(&water).unwrap();
+        let state = State {
+            water: set,
+            boundary,
+            ..State::default()
+        };
+        let support = water.kernel.support_radius();
+        let mut grid = NeighborGrid::new(support);
+        grid.rebuild(&state.water.position);
+        let mut bgrid = NeighborGrid::new(support);
+        bgrid.rebuild(&state.boundary.position);
+        let mut fields = FluidFields::default();
+        sph_core::density::update_fluid_fields(
+            &water,
+            &state.water,
+            &grid,
+            Some((&state.boundary, &bgrid)),
+            None,
+            &mut fields,
+        );
+        let gravity = Vec3::new(0.0, 0.0, -9.81);
+        let ctx = StepContext::new(&state, gravity)
+            .with_water_grid(&grid)
+            .with_boundary_grid(&bgrid)
+            .with_fluid_fields(&fields);
+        let mut cpu = Forces::default();
+        cpu.reset(&state);
+        wcsph.accumulate(&ctx, &mut cpu).unwrap();
+        walls.accumulate(&ctx, &mut cpu).unwrap();
+
+        let mut stepper = crate::GpuWater::new(
+            gpu,
+            crate::WaterStepConfig {
+                water,
+                viscosity: wcsph.viscosity(),
+                wall_friction: friction,
+                gravity,
+            },
+        )
+        .unwrap();
+        stepper.upload(gpu, &state).unwrap();
+        let maxima = stepper.forces_and_maxima(gpu).unwrap();
+        let f = stepper.forces(gpu).unwrap();
+        let scale = cpu.water.iter().map(|x| x.norm()).fold(0.0, Real::max);
+        let worst = f
+            .iter()
+            .zip(&cpu.water)
+            .map(|(a, b)| (a - b).norm() / scale)
+            .fold(0.0, Real::max);
+        assert!(
+            worst <= 1e-5,
+            "r = {r}: force differs by {worst:.2e} of the largest force"
+        );
+        let m = &state.water.mass;
+        let max_speed = state.water.velocity.iter().map(|v| v.norm()).fold(0.0, Real::max);
+        let max_accel = (0..m.len())
+            .map(|i| (cpu.water[i] / m[i] + gravity).norm())
+            .fold(0.0, Real::max);
+        assert!(maxima.finite);
+        assert!(
+            (maxima.max_speed / max_speed - 1.0).abs() < 1e-6,
+            "{} vs {max_speed}",
+            maxima.max_speed
+        );
+        assert!(
+            (maxima.max_acceleration / max_accel - 1.0).abs() < 1e-5,
+            "{} vs {max_accel}",
+            maxima.max_acceleration
+        );
+        eprintln!("r = {r}: {} water, forces within {worst:.1e} of the largest", m.len());
+    }
+}

@@ -115,6 +115,18 @@ impl SceneSource {
     }
 }
 
+/// Where the physics runs.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Backend {
+    /// The CPU solver (every term).
+    #[default]
+    Cpu,
+    /// The water step on the GPU through wgpu (a loam built with the `gpu` feature; water-only
+    /// scenes so far: `sph.wcsph` and `sph.akinci_boundary`).
+    Gpu,
+}
+
 /// Everything a run is configured with (saved as `run-config.json` for `loam resume`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RunOptions {
@@ -139,6 +151,9 @@ pub struct RunOptions {
     /// Write the water surface mesh (OBJ) per frame.
     #[serde(default)]
     pub surface: bool,
+    /// Where the physics runs.
+    #[serde(default)]
+    pub backend: Backend,
 }
 
 impl RunOptions {
@@ -196,6 +211,8 @@ pub struct RunSummary {
     pub last_frame: usize,
     /// Worker threads.
     pub threads: usize,
+    /// `cpu`, or `gpu: ADAPTER` (the adapter's name, backend and type).
+    pub backend: String,
     /// Stopped by Ctrl-C after a frame.
     pub interrupted: bool,
     /// Resumed from a checkpoint at this time, s.
@@ -226,6 +243,23 @@ fn pruned_terms(solver: &solver::Solver) -> Vec<PrunedTerm> {
             reason: reason.clone(),
         })
         .collect()
+}
+
+/// Moves the solver to the backend asked for; returns its description for `run.json`.
+fn select_backend(backend: Backend, solver: &mut solver::Solver, config: &solver::SolverConfig) -> Result<String> {
+    match backend {
+        Backend::Cpu => {
+            let _ = (solver, config);
+            Ok("cpu".into())
+        }
+        #[cfg(feature = "gpu")]
+        Backend::Gpu => Ok(format!("gpu: {}", solver.use_gpu(config)?)),
+        #[cfg(not(feature = "gpu"))]
+        Backend::Gpu => bail!(
+            "this loam was built without the GPU backend; rebuild it with \
+             `cargo build --release -p loam --features gpu` (needs a Vulkan, Metal or DX12 adapter)"
+        ),
+    }
 }
 
 fn checkpoint_name(frame: usize) -> String {
@@ -272,7 +306,9 @@ pub fn run_scene(
     let radius = built.particle_radius;
     let name = built.name.clone();
     let bodies = built.bodies.clone();
+    let solver_config = built.config.clone();
     let mut runner = SceneRunner::new(built)?;
+    let backend = select_backend(opts.backend, &mut runner.solver, &solver_config)?;
     let camera = preview::Camera::front(dlo, dhi, 800);
     let boundary_positions: Vec<Vec3> = runner.state.boundary.position.clone();
     let mut index: Vec<FrameEntry> = std::fs::read_to_string(out.join("frames.json"))
@@ -327,6 +363,7 @@ pub fn run_scene(
         frames_written: 0,
         last_frame: first_frame.saturating_sub(1),
         threads: rayon::current_num_threads(),
+        backend,
         interrupted: false,
         resumed_from,
         dt_mean_s: 0.0,

@@ -61,6 +61,10 @@ enum Cmd {
         /// Write the water surface mesh per frame (OBJ, splashsurf).
         #[arg(long)]
         surface: bool,
+        /// Where the physics runs: `cpu`, or `gpu` (a loam built with `--features gpu`;
+        /// water-only scenes so far).
+        #[arg(long, default_value = "cpu", value_parser = ["cpu", "gpu"])]
+        backend: String,
     },
     /// Check a scene: particle counts, terms, first time step and its bound, memory estimate.
     Check {
@@ -155,7 +159,18 @@ fn print_summary(s: &RunSummary, out: &std::path::Path) {
             format!("{t} {:.1} s ({:.0} %)", secs, 100.0 * secs / total)
         })
         .collect();
-    println!("loam: terms: {}", shares.join(", "));
+    if s.backend == "cpu" {
+        println!("loam: terms: {}", shares.join(", "));
+    } else {
+        // The GPU runs the terms in one submission: their time is the `gpu_step` stage.
+        let gpu = s.stats.stage_seconds.get("gpu_step").copied().unwrap_or(0.0);
+        println!(
+            "loam: {}; terms {} on the GPU together: {gpu:.1} s ({:.0} %)",
+            s.backend,
+            s.terms.join(" + "),
+            100.0 * gpu / total
+        );
+    }
     for p in &s.pruned_terms {
         println!("loam: left out: {} ({})", p.term, p.reason);
     }
@@ -187,6 +202,7 @@ fn run(cli: Cli) -> Result<()> {
             checkpoint_every,
             preview,
             surface,
+            backend,
         } => {
             let source = SceneSource::resolve(scene.as_deref())?;
             let name = source
@@ -205,6 +221,11 @@ fn run(cli: Cli) -> Result<()> {
                 checkpoint_every,
                 preview,
                 surface,
+                backend: if backend == "gpu" {
+                    loam::Backend::Gpu
+                } else {
+                    loam::Backend::Cpu
+                },
             };
             let bar = progress_bar(quiet);
             let summary = loam::run_scene(&opts, None, stop, |p| report(p, &bar, quiet));

@@ -134,5 +134,16 @@ mod tests {
             prop_assert!(f > 0.0 && f <= 1.0);
             prop_assert!(f * x <= 1.0 + 1e-15);
         }
+
+        /// The settling velocity balances the buoyant weight with the drag of
+        /// [`drag_coefficient`] (the two formulas agree), and is zero for neutral grains.
+        #[test]
+        fn settling_velocity_balances_weight_and_drag(n in 0.05..0.95f64, cd in 1e-3..1.0f64, rho_s in 1000.0..8000.0f64, v_k in 1e-12..1e-6f64) {
+            let v = darcy_settling_velocity(rho_s, 1000.0, STANDARD_GRAVITY, n, cd);
+            let beta = drag_coefficient(v_k, n, 1000.0 * STANDARD_GRAVITY, cd);
+            let weight = (rho_s - 1000.0) * STANDARD_GRAVITY * v_k;
+            prop_assert!((beta * v - weight).abs() <= 1e-12 * weight.max(1e-300));
+            prop_assert_eq!(darcy_settling_velocity(1000.0, 1000.0, STANDARD_GRAVITY, n, cd), 0.0);
+        }
     }
 }

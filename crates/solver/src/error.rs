@@ -68,6 +68,10 @@ pub enum SolverError {
         /// The active bound.
         bound: &'static str,
     },
+    /// The GPU backend cannot run this scene or failed (no adapter, a buffer over the
+    /// adapter's limits, a term not on the GPU yet).
+    #[error("GPU backend: {0}")]
+    Gpu(String),
     /// The initial state is unusable.
     #[error("invalid initial state: {0}")]
     State(String),

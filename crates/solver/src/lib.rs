@@ -10,6 +10,8 @@
 pub mod config;
 pub mod error;
 pub mod geometry;
+#[cfg(feature = "gpu")]
+mod gpu_backend;
 pub mod solver;
 pub mod stats;
 

@@ -24,8 +24,8 @@ pub struct StepReport {
 
 /// Composes the active terms and advances a [`State`].
 pub struct Solver {
-    settings: SolverSettings,
-    water: Option<Water>,
+    pub(crate) settings: SolverSettings,
+    pub(crate) water: Option<Water>,
     terms: Vec<Box<dyn Term>>,
     pruned: Vec<(&'static str, String)>,
     needs: Needs,
@@ -34,14 +34,17 @@ pub struct Solver {
     /// Soil grid with the SPH support as its cell, for water → soil queries (coupling terms).
     soil_support_grid: NeighborGrid,
     boundary_grid: Option<NeighborGrid>,
-    fields: FluidFields,
+    pub(crate) fields: FluidFields,
     coupling_params: seepage::CouplingParams,
     coupling: CouplingFields,
     /// The largest saturation each grain has had (wetness memory), by soil index.
     saturation_memory: Vec<Real>,
     forces: Forces,
-    bounds: Vec<TimeStepBound>,
-    stats: RunStats,
+    pub(crate) bounds: Vec<TimeStepBound>,
+    pub(crate) stats: RunStats,
+    /// The GPU backend, when [`Solver::use_gpu`] moved the water step there.
+    #[cfg(feature = "gpu")]
+    pub(crate) gpu: Option<Box<crate::gpu_backend::GpuBackend>>,
 }
 
 impl std::fmt::Debug for Solver {
@@ -116,6 +119,8 @@ impl Solver {
             forces: Forces::default(),
             bounds: Vec::new(),
             stats: RunStats::default(),
+            #[cfg(feature = "gpu")]
+            gpu: None,
         })
     }
 
@@ -242,6 +247,10 @@ impl Solver {
 
     /// Advances until `state.time` reaches `t_end` (the last step is shortened to land on it).
     pub fn advance_to(&mut self, state: &mut State, t_end: Real) -> Result<(), SolverError> {
+        #[cfg(feature = "gpu")]
+        if self.gpu.is_some() {
+            return self.gpu_advance(state, Some(t_end)).map(|_| ());
+        }
         while t_end - state.time > 1e-12 * t_end.abs().max(1.0) {
             self.step_limited(state, Some(t_end - state.time))?;
         }
@@ -250,6 +259,10 @@ impl Solver {
 
     /// Takes one step.
     pub fn step(&mut self, state: &mut State) -> Result<StepReport, SolverError> {
+        #[cfg(feature = "gpu")]
+        if self.gpu.is_some() {
+            return self.gpu_advance(state, None);
+        }
         self.step_limited(state, None)
     }
 
@@ -344,46 +357,8 @@ impl Solver {
         for term in &self.terms {
             term.time_step_bounds(&ctx, &self.forces, &mut self.bounds);
         }
-        let (mut stability_limit, mut limiting) = (Real::INFINITY, "max_dt");
-        for b in &self.bounds {
-            if b.max_dt < stability_limit {
-                (stability_limit, limiting) = (b.max_dt, b.name);
-            }
-        }
-        let (mut dt, mut active) = match self.settings.fixed_dt {
-            Some(fixed) => {
-                if fixed > stability_limit * (1.0 + 1e-9) {
-                    match self.settings.bound_violation {
-                        BoundViolation::Error => {
-                            return Err(SolverError::StepAboveBound {
-                                step: state.step,
-                                time: state.time,
-                                dt: fixed,
-                                bound: limiting,
-                                max_dt: stability_limit,
-                            });
-                        }
-                        BoundViolation::Record => self.stats.bound_violations += 1,
-                    }
-                }
-                (fixed, "fixed_dt")
-            }
-            None if stability_limit < self.settings.max_dt => (stability_limit, limiting),
-            None => (self.settings.max_dt, "max_dt"),
-        };
-        if let Some(rem) = remaining
-            && rem < dt
-        {
-            (dt, active) = (rem, "end_of_interval");
-        }
-        if self.settings.fixed_dt.is_none() && dt < self.settings.min_dt && active != "end_of_interval" {
-            return Err(SolverError::TimeStepCollapsed {
-                step: state.step,
-                time: state.time,
-                dt,
-                bound: active,
-            });
-        }
+        let (dt, active, stability_limit) =
+            choose_step(&self.settings, &self.bounds, &mut self.stats, state, remaining)?;
         self.stats.add_stage("time_step", t.elapsed());
 
         // Terms with history (tangential springs) advance it with the chosen step.
@@ -430,6 +405,59 @@ impl Solver {
             stability_limit,
         })
     }
+}
+
+/// Stage 4's choice: the minimum of the bounds in `bounds`, the configured maximum (or
+/// the fixed step, checked against them) and the end of the requested interval. Returns the
+/// step, the bound that set it and the smallest stability bound.
+pub(crate) fn choose_step(
+    settings: &SolverSettings,
+    bounds: &[TimeStepBound],
+    stats: &mut RunStats,
+    state: &State,
+    remaining: Option<Real>,
+) -> Result<(Real, &'static str, Real), SolverError> {
+    let (mut stability_limit, mut limiting) = (Real::INFINITY, "max_dt");
+    for b in bounds {
+        if b.max_dt < stability_limit {
+            (stability_limit, limiting) = (b.max_dt, b.name);
+        }
+    }
+    let (mut dt, mut active) = match settings.fixed_dt {
+        Some(fixed) => {
+            if fixed > stability_limit * (1.0 + 1e-9) {
+                match settings.bound_violation {
+                    BoundViolation::Error => {
+                        return Err(SolverError::StepAboveBound {
+                            step: state.step,
+                            time: state.time,
+                            dt: fixed,
+                            bound: limiting,
+                            max_dt: stability_limit,
+                        });
+                    }
+                    BoundViolation::Record => stats.bound_violations += 1,
+                }
+            }
+            (fixed, "fixed_dt")
+        }
+        None if stability_limit < settings.max_dt => (stability_limit, limiting),
+        None => (settings.max_dt, "max_dt"),
+    };
+    if let Some(rem) = remaining
+        && rem < dt
+    {
+        (dt, active) = (rem, "end_of_interval");
+    }
+    if settings.fixed_dt.is_none() && dt < settings.min_dt && active != "end_of_interval" {
+        return Err(SolverError::TimeStepCollapsed {
+            step: state.step,
+            time: state.time,
+            dt,
+            bound: active,
+        });
+    }
+    Ok((dt, active, stability_limit))
 }
 
 /// The neighbour grids of one step.

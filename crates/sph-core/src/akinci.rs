@@ -103,6 +103,18 @@ impl Term for AkinciBoundary {
     }
 
     fn time_step_bounds(&self, _ctx: &StepContext<'_>, _forces: &Forces, out: &mut Vec<TimeStepBound>) {
+        self.bounds(out);
+    }
+}
+
+impl AkinciBoundary {
+    /// The wall friction `σ`.
+    pub fn friction(&self) -> Real {
+        self.friction
+    }
+
+    /// The bound of this term (`sph.boundary_viscous`); it depends on no state.
+    pub fn bounds(&self, out: &mut Vec<TimeStepBound>) {
         let ell = self.water.kernel.smoothing_length();
         // The wall friction acts like the artificial viscosity with α = σ/2 (ν = σ ℓ c / (2ρ) above).
         let nu = viscosity::effective_kinematic_viscosity(0.5 * self.friction, ell, self.water.speed_of_sound);

@@ -76,6 +76,32 @@ impl Wcsph {
     pub fn water(&self) -> &Water {
         &self.water
     }
+
+    /// The artificial viscosity `α`.
+    pub fn viscosity(&self) -> Real {
+        self.alpha
+    }
+
+    /// The bounds of this term (paper eq. 19 and the viscous bound) for the largest water
+    /// speed (m/s) and acceleration `|F/m + g|` (m/s²): `sph.cfl`, `sph.force`, `sph.viscous`.
+    pub fn bounds_for(&self, max_speed: Real, max_acceleration: Real, out: &mut Vec<TimeStepBound>) {
+        let r = self.water.particle_radius;
+        let c = self.water.speed_of_sound;
+        out.push(TimeStepBound {
+            name: "sph.cfl",
+            max_dt: time_step::sound_bound(self.cfl_number, r, c, max_speed),
+        });
+        out.push(TimeStepBound {
+            name: "sph.force",
+            max_dt: time_step::force_bound(self.force_number, r, max_acceleration),
+        });
+        let ell = self.water.kernel.smoothing_length();
+        let nu = viscosity::effective_kinematic_viscosity(self.alpha, ell, c);
+        out.push(TimeStepBound {
+            name: "sph.viscous",
+            max_dt: time_step::viscous_bound(ell, nu),
+        });
+    }
 }
 
 impl Term for Wcsph {
@@ -130,22 +156,7 @@ impl Term for Wcsph {
             .zip(forces.water.par_iter().zip(water.mass.par_iter()))
             .map(|(v, (f, m))| (v.norm_squared(), (f / *m + ctx.gravity).norm_squared()))
             .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)));
-        let r = self.water.particle_radius;
-        let c = self.water.speed_of_sound;
-        out.push(TimeStepBound {
-            name: "sph.cfl",
-            max_dt: time_step::sound_bound(self.cfl_number, r, c, max_speed2.sqrt()),
-        });
-        out.push(TimeStepBound {
-            name: "sph.force",
-            max_dt: time_step::force_bound(self.force_number, r, max_accel2.sqrt()),
-        });
-        let ell = self.water.kernel.smoothing_length();
-        let nu = viscosity::effective_kinematic_viscosity(self.alpha, ell, c);
-        out.push(TimeStepBound {
-            name: "sph.viscous",
-            max_dt: time_step::viscous_bound(ell, nu),
-        });
+        self.bounds_for(max_speed2.sqrt(), max_accel2.sqrt(), out);
     }
 }
 

@@ -35,8 +35,7 @@ pub const CASES: &[&str] = &[
 
 /// Cases that only `--full` runs (or naming them): the paper's Examples 2, 3 and 5 take minutes
 /// each at their preview size (the quick run keeps Example 4, at half size); the porous-block
-/// settling case does not agree with the model yet (65 % fast with 4 grain layers, 35 % with 8,
-/// falling about as 1/thickness: an effect of the block's faces): `--full` runs and reports it.
+/// settling case needs four blocks up to 16 layers thick for its extrapolation (12 min).
 pub const FULL_ONLY: &[&str] = &[
     "seepage_porous_block_settling",
     "example_2_chess_flood",

@@ -500,6 +500,13 @@ pub fn darcy_column(mode: Mode) -> Result<CaseResult> {
 /// volume), which the grains feel as extra buoyancy: per grain `β v (1 + (1 − n)/n) = β v / n`
 /// balances the buoyant weight, `v_t = n · v_D`, `v_D = (ρ_s/ρ_w − 1) (g/g_n) C_d n/(1 − n)²`
 /// (`seepage::formulas::darcy_settling_velocity`).
+///
+/// That velocity is the bulk's. At each face the grain porosity of eq. 11 (a kernel sum over
+/// the grains around) sees the missing grains beyond the face: the face layers have a larger
+/// n_k, a much weaker drag (∝ (1 − n)²/n) and part of the pressure jump is smeared outside the
+/// block, so a block of T layers sinks faster by a face term ∝ 1/T. The case measures blocks of
+/// 4, 8, 12 and 16 layers and extrapolates `v(T) = v_∞ + a/T` (least squares over the three
+/// thickest blocks up to each level) to the bulk value, which is compared with `v_t`.
 pub fn porous_block(mode: Mode) -> Result<CaseResult> {
     let r = 0.001;
     let spacing = 2.0 * r;
@@ -512,14 +519,20 @@ pub fn porous_block(mode: Mode) -> Result<CaseResult> {
     let v_expected = n0 * seepage::formulas::darcy_settling_velocity(GRAIN_DENSITY, 1000.0, GRAVITY, n0, cd);
     let mut out = Vec::new();
     let mut curves = Vec::new();
+    let mut measured_speeds: Vec<(Real, Real)> = Vec::new();
     for layers in levels(mode, &[4.0, 8.0], &[12.0, 16.0]) {
         let layers = layers as usize;
         let top = 0.7 * height;
-        // The block spans the tank and goes on behind the side walls for one support (those
-        // grains follow the block but do not drive it), so that water next to a wall sees the
-        // same packing as in the middle instead of a leak along the wall.
+        // The block spans the tank and goes on behind the side walls for one support, so that
+        // water next to a wall sees the same packing as in the middle instead of a leak along
+        // the wall. Only the grains at least one lattice cell from the walls drive the block;
+        // the others follow it: next to an Akinci wall the water's SPH pressure gradient is
+        // truncated, and a probe (8 layers) measured 0.94 of the grain weight carried by the
+        // ring at the wall against 1.17–1.18 on every ring inside; with that ring driving too, the
+        // extrapolated bulk speed came out 9.7 % above v_t in this 11-cell-wide tank, without it
+        // 2.5 %. The interior stands for a wide block.
         let outer = 2i64;
-        let (mut grains, mut inner) = (Vec::new(), Vec::new());
+        let (mut grains, mut inner, mut layer) = (Vec::new(), Vec::new(), Vec::new());
         for k in 0..layers {
             for j in -outer..cells as i64 + outer {
                 for i in -outer..cells as i64 + outer {
@@ -528,7 +541,9 @@ pub fn porous_block(mode: Mode) -> Result<CaseResult> {
                         (j as Real + 0.5) * gs,
                         top - (k as Real + 0.5) * gs,
                     ));
-                    inner.push((0..cells as i64).contains(&i) && (0..cells as i64).contains(&j));
+                    let driving = 1..cells as i64 - 1;
+                    inner.push(driving.contains(&i) && driving.contains(&j));
+                    layer.push(k);
                 }
             }
         }
@@ -572,8 +587,8 @@ pub fn porous_block(mode: Mode) -> Result<CaseResult> {
             next = Real::min(next + 0.002, t_end);
             while state.time < next - 1e-12 {
                 solver.step(&mut state)?;
-                // The block moves as one rigid body with the mean velocity of its grains inside
-                // the tank; it only translates, and only vertically (the walls hold it).
+                // The block moves as one rigid body with the mean velocity of its driving
+                // grains; it only translates, and only vertically (the walls hold it).
                 let n = inner.iter().filter(|b| **b).count() as Real;
                 let vz = state
                     .soil
@@ -611,6 +626,17 @@ pub fn porous_block(mode: Mode) -> Result<CaseResult> {
             }
         }
         let measured = sum / samples.max(1) as Real;
+        // Grain porosity n_k (eq. 11) of the inner grains of the top face layer and of the
+        // middle layer: the face effect.
+        let layer_porosity = |l: usize| {
+            let n: Vec<Real> = (0..state.soil.len())
+                .filter(|&k| inner[k] && layer[k] == l)
+                .map(|k| solver.coupling_fields().soil_porosity[k])
+                .collect();
+            n.iter().sum::<Real>() / n.len().max(1) as Real
+        };
+        let (face_porosity, bulk_porosity) = (layer_porosity(0), layer_porosity(layers / 2));
+        measured_speeds.push((layers as Real, measured));
         curves.push(Curve {
             label: format!("{layers} grain layers"),
             x: t,
@@ -627,11 +653,24 @@ pub fn porous_block(mode: Mode) -> Result<CaseResult> {
             details: details(&[
                 ("terminal_velocity_m_per_s", measured),
                 ("model_terminal_velocity_m_per_s", v_expected),
+                ("rel_error_this_block", (measured / v_expected - 1.0).abs()),
                 ("lattice_porosity", n0),
+                ("grain_porosity_face_layer", face_porosity),
+                ("grain_porosity_middle_layer", bulk_porosity),
                 ("drag_coefficient_m_per_s", cd),
             ]),
         });
     }
+    // Bulk speed: v(T) = v_∞ + a/T fitted to the (up to) three thickest blocks so far.
+    for k in 1..out.len() {
+        let pts = &measured_speeds[k.saturating_sub(2)..=k];
+        let bulk = extrapolate_inverse_thickness(pts);
+        out[k].error = (bulk / v_expected - 1.0).abs();
+        out[k]
+            .details
+            .insert("bulk_terminal_velocity_m_per_s".into(), serde_json::json!(bulk));
+    }
+
     curves.push(Curve {
         label: format!("model v_t = n v_D = {v_expected:.4} m/s"),
         x: vec![0.0, 0.08],
@@ -642,16 +681,47 @@ pub fn porous_block(mode: Mode) -> Result<CaseResult> {
         case: "seepage_porous_block_settling".into(),
         title: "Porous block settling at the model's Darcy terminal velocity".into(),
         reference: "the model's terminal velocity v_t = n (ρ_s/ρ_w − 1) C_d n/(1 − n)² (derived from eq. 12 × V_k, the buoyancy and the superficial pore model; validation references §7.2)".into(),
-        metric: "|v/v_t − 1|, v the block's sinking speed averaged from 0.03 to 0.08 s after its release (≈ 7–20 relaxation times), the water settled for 0.3 s with the block held".into(),
+        metric: "|v_∞/v_t − 1|, v_∞ the bulk speed extrapolated from v(T) = v_∞ + a/T (least squares over the three thickest blocks up to the level; the first level shows its own |v/v_t − 1|), \
+                 v the block's sinking speed averaged from 0.03 to 0.08 s after its release (≈ 7–20 relaxation times), the water settled for 0.3 s with the block held. \
+                 Each block's own error and the face and middle layers' grain porosity are in the details".into(),
         threshold: 0.1,
-        threshold_reason: "the block's faces and the walls (no grains behind them) smear the pressure jump over a kernel support".into(),
+        threshold_reason: "the extrapolation in 1/T leaves the O(1/T²) face terms (the 4-to-8-layer pair extrapolates to −6.5 %, the three thickest to +2.5 %), and the SPH porosity the water sees differs from the lattice one by a few per cent (drag ∝ (1−n)²/n)".into(),
         levels: out,
         observed_order: None,
         passed: false,
         threads: 1,
         curves: Some(("t (s)".into(), "sinking speed (m/s)".into(), curves)),
-        secondary_error: None,
+        secondary_error: Some("rel_error_this_block".into()),
         gated_level: None,
     }
-    .finish(2))
+    .finish(4))
+}
+
+/// `v_∞` of the least-squares line `v = v_∞ + a/T` through `(T, v)` points (one point: its `v`).
+fn extrapolate_inverse_thickness(points: &[(Real, Real)]) -> Real {
+    let m = points.len() as Real;
+    let (mx, my) = (
+        points.iter().map(|(t, _)| 1.0 / t).sum::<Real>() / m,
+        points.iter().map(|(_, v)| v).sum::<Real>() / m,
+    );
+    let sxx: Real = points.iter().map(|(t, _)| (1.0 / t - mx).powi(2)).sum();
+    if sxx <= 0.0 {
+        return my;
+    }
+    let sxy: Real = points.iter().map(|(t, v)| (1.0 / t - mx) * (v - my)).sum();
+    my - sxy / sxx * mx
+}
+
+#[cfg(test)]
+mod tests {
+    use super::extrapolate_inverse_thickness;
+
+    /// The fit recovers `v_∞` of an exact `v_∞ + a/T` law and of a single point.
+    #[test]
+    fn inverse_thickness_extrapolation() {
+        let law = |t: f64| 0.025 + 0.07 / t;
+        let pts: Vec<(f64, f64)> = [8.0, 12.0, 16.0].iter().map(|&t| (t, law(t))).collect();
+        assert!((extrapolate_inverse_thickness(&pts) - 0.025).abs() < 1e-12);
+        assert_eq!(extrapolate_inverse_thickness(&pts[..1]), law(8.0));
+    }
 }

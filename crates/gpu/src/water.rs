@@ -1,0 +1,311 @@
+//! The water step on the GPU: neighbour search, density and pressure, WCSPH and Akinci forces,
+//! the time-step maxima and symplectic Euler, with the state kept on the device between
+//! uploads. Twins: the CPU solver's stages 1–5 for the terms `sph.wcsph` and
+//! `sph.akinci_boundary` (`solver::Solver::step`).
+//!
+//! The host chooses the step from the maxima the GPU reduces (so the bounds are the CPU's own
+//! formulas, `sph_core::time_step`), and plans the grid's cells at each upload over the
+//! particles' box padded by a margin; particles that leave it are clamped into the border cells,
+//! which keeps the search exact (only slower) until the next upload re-plans.
+
+use crate::context::{Gpu, GpuError};
+use crate::density::FluidPrePass;
+use crate::grid::{GRID_COMMON, GpuGrid, pack_positions};
+use bytemuck::{Pod, Zeroable};
+use loam_base::{NeighborGrid, Real, State, Vec3};
+use sph_core::Water;
+
+/// What the water step needs from the scene: the material, the WCSPH and wall parameters.
+#[derive(Debug, Clone, Copy)]
+pub struct WaterStepConfig {
+    /// The water material (kernel, equation of state).
+    pub water: Water,
+    /// Artificial viscosity `α` of `sph.wcsph`.
+    pub viscosity: Real,
+    /// Friction `σ` of `sph.akinci_boundary` (its viscosity acts with `α = σ/2`).
+    pub wall_friction: Real,
+    /// Gravity, m/s².
+    pub gravity: Vec3,
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct ForcesUniform {
+    kernel: [f32; 4],
+    coef: [f32; 4],
+    flags: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct ReduceUniform {
+    gravity: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct IntegrateUniform {
+    gravity_dt: [f32; 4],
+    count: [u32; 4],
+}
+
+/// The maxima of one step's state (for the time-step bounds).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepMaxima {
+    /// Largest water speed, m/s.
+    pub max_speed: Real,
+    /// Largest water acceleration `|F/m + g|`, m/s².
+    pub max_acceleration: Real,
+    /// False when a velocity or acceleration is not finite (the host then looks for it).
+    pub finite: bool,
+}
+
+/// The water of a state on the device, and the kernels that step it.
+#[derive(Debug)]
+pub struct GpuWater {
+    config: WaterStepConfig,
+    prepass: FluidPrePass,
+    forces: wgpu::ComputePipeline,
+    reduce: wgpu::ComputePipeline,
+    integrate: wgpu::ComputePipeline,
+    resident: Option<Resident>,
+}
+
+/// Buffers of the uploaded state.
+#[derive(Debug)]
+struct Resident {
+    frame: Vec3,
+    plan: NeighborGrid,
+    particles: usize,
+    position: wgpu::Buffer,
+    velocity: wgpu::Buffer,
+    force: wgpu::Buffer,
+    walls: Option<(wgpu::Buffer, GpuGrid)>,
+    fields: Option<crate::GpuFluidFields>,
+}
+
+impl GpuWater {
+    /// Compiles the kernels.
+    pub fn new(gpu: &Gpu, config: WaterStepConfig) -> Result<Self, GpuError> {
+        let with_common = |s: &str| format!("{GRID_COMMON}\n{s}");
+        Ok(GpuWater {
+            config,
+            prepass: FluidPrePass::new(gpu)?,
+            forces: gpu.pipeline(
+                "water forces",
+                &with_common(include_str!("shaders/sph_forces.wgsl")),
+                "water_forces",
+            )?,
+            reduce: gpu.pipeline(
+                "step maxima",
+                &with_common(include_str!("shaders/step_reduce.wgsl")),
+                "step_maxima",
+            )?,
+            integrate: gpu.pipeline(
+                "integrate",
+                &with_common(include_str!("shaders/integrate.wgsl")),
+                "integrate",
+            )?,
+            resident: None,
+        })
+    }
+
+    /// Uploads the water and walls of `state` (wall volumes must be filled, as the solver does)
+    /// and plans the grid over the water's box padded by a tenth of its size and two cells.
+    pub fn upload(&mut self, gpu: &Gpu, state: &State) -> Result<(), GpuError> {
+        let water = &state.water;
+        let support = self.config.water.kernel.support_radius();
+        let mut plan = NeighborGrid::new(support);
+        if water.is_empty() {
+            plan.plan(&[]);
+        } else {
+            let (mut lo, mut hi) = (water.position[0], water.position[0]);
+            for x in &water.position {
+                lo = lo.inf(x);
+                hi = hi.sup(x);
+            }
+            let margin = Vec3::repeat(2.0 * support) + (hi - lo) * 0.1;
+            let mut padded = water.position.clone();
+            padded.push(lo - margin);
+            padded.push(hi + margin);
+            plan.plan(&padded);
+        }
+        let frame = plan.origin();
+        let position = gpu.upload("water positions", &pack_positions(&water.position, &water.mass, frame))?;
+        let zeros = vec![0.0; water.len()];
+        let velocity = gpu.upload(
+            "water velocities",
+            &pack_positions(&water.velocity, &zeros, Vec3::zeros()),
+        )?;
+        let force = gpu.storage("water forces", 16 * water.len() as u64)?;
+        let walls = if state.boundary.is_empty() {
+            None
+        } else {
+            let b = &state.boundary;
+            let mut wall_plan = NeighborGrid::new(support);
+            wall_plan.plan(&b.position);
+            let buffer = gpu.upload("wall positions", &pack_positions(&b.position, &b.volume, frame))?;
+            let grid = GpuGrid::build(gpu, self.prepass.grid_kernels(), &buffer, b.len(), &wall_plan, frame)?;
+            Some((buffer, grid))
+        };
+        self.resident = Some(Resident {
+            frame,
+            plan,
+            particles: water.len(),
+            position,
+            velocity,
+            force,
+            walls,
+            fields: None,
+        });
+        Ok(())
+    }
+
+    fn resident(&self) -> Result<&Resident, GpuError> {
+        self.resident.as_ref().ok_or(GpuError::Wgpu {
+            what: "water step",
+            reason: "no state uploaded".into(),
+        })
+    }
+
+    /// Neighbour search, density and pressure, forces and the maxima of the current state.
+    pub fn forces_and_maxima(&mut self, gpu: &Gpu) -> Result<StepMaxima, GpuError> {
+        let cfg = self.config;
+        let r = self.resident.as_mut().ok_or(GpuError::Wgpu {
+            what: "water step",
+            reason: "no state uploaded".into(),
+        })?;
+        let n = r.particles;
+        let grid = GpuGrid::build(gpu, self.prepass.grid_kernels(), &r.position, n, &r.plan, r.frame)?;
+        let walls = r.walls.as_ref().map(|(_, g)| g);
+        let fields = self
+            .prepass
+            .density_kernel()
+            .run(gpu, &cfg.water, &r.position, n, &grid, walls)?;
+        let kernel = cfg.water.kernel;
+        let uniform = gpu.uniform(
+            "water forces",
+            &ForcesUniform {
+                kernel: [
+                    kernel.support_radius() as f32,
+                    kernel.value_at_zero() as f32,
+                    kernel.smoothing_length() as f32,
+                    cfg.water.speed_of_sound as f32,
+                ],
+                coef: [
+                    cfg.viscosity as f32,
+                    (0.5 * cfg.wall_friction) as f32,
+                    cfg.water.rest_density as f32,
+                    n as f32,
+                ],
+                flags: [u32::from(walls.is_some()), 0, 0, 0],
+            },
+        );
+        let empty = crate::density::EmptyGrid::new(gpu)?;
+        let (wu, ws, wp) = match walls {
+            Some(w) => (&w.uniform, &w.cell_start, &w.sorted_position),
+            None => (&empty.uniform, &empty.cell_start, &empty.sorted),
+        };
+        let bind = gpu.bind(
+            &self.forces,
+            &[
+                &uniform,
+                &grid.uniform,
+                &grid.cell_start,
+                &grid.sorted_position,
+                &grid.sorted_index,
+                wu,
+                ws,
+                wp,
+                &r.position,
+                &r.velocity,
+                &fields.density,
+                &fields.pressure,
+                &r.force,
+            ],
+        );
+        let g = cfg.gravity;
+        let reduce_uniform = gpu.uniform(
+            "step maxima",
+            &ReduceUniform {
+                gravity: [g.x as f32, g.y as f32, g.z as f32, n as f32],
+            },
+        );
+        let maxima = gpu.upload("step maxima", &[0u32; 4])?;
+        let reduce_bind = gpu.bind(
+            &self.reduce,
+            &[&reduce_uniform, &r.position, &r.velocity, &r.force, &maxima],
+        );
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        gpu.dispatch(&mut encoder, "water forces", &self.forces, &bind, n as u64, 64)?;
+        gpu.dispatch(&mut encoder, "step maxima", &self.reduce, &reduce_bind, n as u64, 64)?;
+        gpu.queue().submit([encoder.finish()]);
+        let bits: Vec<u32> = gpu.read_back("step maxima", &maxima, 2)?;
+        r.fields = Some(fields);
+        let [v2, a2] = [f32::from_bits(bits[0]), f32::from_bits(bits[1])];
+        let finite = bits[0] < 0x7f80_0000 && bits[1] < 0x7f80_0000;
+        Ok(StepMaxima {
+            max_speed: Real::from(v2).sqrt(),
+            max_acceleration: Real::from(a2).sqrt(),
+            finite,
+        })
+    }
+
+    /// Symplectic Euler with the step `dt` (s) and the forces of the last
+    /// [`GpuWater::forces_and_maxima`].
+    pub fn integrate(&mut self, gpu: &Gpu, dt: Real) -> Result<(), GpuError> {
+        let g = self.config.gravity;
+        let r = self.resident()?;
+        let uniform = gpu.uniform(
+            "integrate",
+            &IntegrateUniform {
+                gravity_dt: [g.x as f32, g.y as f32, g.z as f32, dt as f32],
+                count: [r.particles as u32, 0, 0, 0],
+            },
+        );
+        let bind = gpu.bind(&self.integrate, &[&uniform, &r.position, &r.velocity, &r.force]);
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        gpu.dispatch(
+            &mut encoder,
+            "integrate",
+            &self.integrate,
+            &bind,
+            r.particles as u64,
+            64,
+        )?;
+        gpu.queue().submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// Writes the device's water positions and velocities into `state` (f32 → f64).
+    pub fn download(&self, gpu: &Gpu, state: &mut State) -> Result<(), GpuError> {
+        let r = self.resident()?;
+        let x: Vec<[f32; 4]> = gpu.read_back("water positions", &r.position, r.particles)?;
+        let v: Vec<[f32; 4]> = gpu.read_back("water velocities", &r.velocity, r.particles)?;
+        let to_vec = |p: &[f32; 4]| Vec3::new(p[0].into(), p[1].into(), p[2].into());
+        for (dst, p) in state.water.position.iter_mut().zip(&x) {
+            *dst = r.frame + to_vec(p);
+        }
+        for (dst, p) in state.water.velocity.iter_mut().zip(&v) {
+            *dst = to_vec(p);
+        }
+        Ok(())
+    }
+
+    /// Density and pressure of the last [`GpuWater::forces_and_maxima`] (empty before).
+    pub fn fluid_fields(&self, gpu: &Gpu) -> Result<(Vec<Real>, Vec<Real>), GpuError> {
+        match self.resident()?.fields.as_ref() {
+            Some(f) => f.read(gpu),
+            None => Ok((Vec::new(), Vec::new())),
+        }
+    }
+
+    /// The forces of the last [`GpuWater::forces_and_maxima`] (N).
+    pub fn forces(&self, gpu: &Gpu) -> Result<Vec<Vec3>, GpuError> {
+        let r = self.resident()?;
+        let f: Vec<[f32; 4]> = gpu.read_back("water forces", &r.force, r.particles)?;
+        Ok(f.iter()
+            .map(|p| Vec3::new(p[0].into(), p[1].into(), p[2].into()))
+            .collect())
+    }
+}
