@@ -274,7 +274,9 @@ const FUNNEL_OUTLET_Z: Real = 0.05;
 /// Paper Example 1: the three funnel scenes; fraction of the grains below the outlet against
 /// time. Sand must drain, clay must hold most of its mass in the funnel.
 pub fn soil_pouring(mode: Mode) -> Result<CaseResult> {
-    let scenes = [
+    // The quick run keeps the two soils the gate compares (sand and clay); low cohesion, in
+    // between, runs with `--full`.
+    let mut scenes = vec![
         ("sand γ_0 = 0", include_str!("../../../scenes/soil-pouring-sand.toml")),
         (
             "low cohesion γ_0 = 0.08",
@@ -285,6 +287,9 @@ pub fn soil_pouring(mode: Mode) -> Result<CaseResult> {
             include_str!("../../../scenes/soil-pouring-clay.toml"),
         ),
     ];
+    if !mode.full {
+        scenes.remove(1);
+    }
     let t_end = if mode.full { 1.0 } else { 0.5 };
     let mut out = Vec::new();
     let mut curves = Vec::new();
@@ -333,7 +338,8 @@ pub fn soil_pouring(mode: Mode) -> Result<CaseResult> {
     }
     // The gated number: clay's through-fraction relative to sand's (paper Fig. 2: sand flows
     // through, clay clogs).
-    let ratio = through_at_end[2] / through_at_end[0].max(1e-9);
+    let clay = *through_at_end.last().unwrap_or(&0.0);
+    let ratio = clay / through_at_end[0].max(1e-9);
     for (l, f) in out.iter_mut().zip(&through_at_end) {
         l.error = f / through_at_end[0].max(1e-9);
     }
@@ -356,7 +362,7 @@ pub fn soil_pouring(mode: Mode) -> Result<CaseResult> {
         secondary_error: None,
         gated_level: None,
     }
-    .finish(3);
+    .finish(usize::MAX);
     result.passed = result.passed && sand_ok && ratio <= 0.5;
     Ok(result)
 }
