@@ -41,6 +41,16 @@ pub enum GpuError {
         /// Adapter name.
         adapter: String,
     },
+    /// More particles (or cells) than a kernel can index.
+    #[error("{what}: {count} exceeds the GPU kernels' limit of {limit}; use the CPU backend")]
+    TooMany {
+        /// What is counted.
+        what: &'static str,
+        /// How many there are.
+        count: u64,
+        /// The largest count the kernels take.
+        limit: u64,
+    },
     /// A dispatch would need more workgroups than the adapter allows.
     #[error("{what}: {items} items need more than {limit} × {limit} workgroups of {size}")]
     TooManyWorkgroups {

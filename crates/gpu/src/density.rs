@@ -82,11 +82,10 @@ impl FluidFieldsKernel {
             },
         );
         if particles >= 1 << 24 {
-            // The particle count travels as an f32 in the uniform.
-            return Err(GpuError::TooManyWorkgroups {
-                what: "sph density",
-                items: particles as u64,
-                size: 1,
+            // The particle count travels as an f32 in the uniform (exact below 2²⁴).
+            return Err(GpuError::TooMany {
+                what: "sph density: water particles",
+                count: particles as u64,
                 limit: 1 << 24,
             });
         }

@@ -135,11 +135,10 @@ impl GpuGrid {
         let cells = dims[0] * dims[1] * dims[2];
         let origin = plan.origin() - frame;
         let to_u32 = |what: &'static str, v: usize| {
-            u32::try_from(v).map_err(|_| GpuError::TooManyWorkgroups {
+            u32::try_from(v).map_err(|_| GpuError::TooMany {
                 what,
-                items: v as u64,
-                size: 1,
-                limit: u32::MAX,
+                count: v as u64,
+                limit: u32::MAX as u64,
             })
         };
         let uniform_value = GridUniform {

@@ -114,6 +114,14 @@ impl GpuWater {
     /// and plans the grid over the water's box padded by a tenth of its size and two cells.
     pub fn upload(&mut self, gpu: &Gpu, state: &State) -> Result<(), GpuError> {
         let water = &state.water;
+        if water.len() >= 1 << 24 {
+            // The kernels receive the particle count as an f32 (exact below 2²⁴).
+            return Err(GpuError::TooMany {
+                what: "water step: water particles",
+                count: water.len() as u64,
+                limit: 1 << 24,
+            });
+        }
         let support = self.config.water.kernel.support_radius();
         let mut plan = NeighborGrid::new(support);
         if water.is_empty() {
