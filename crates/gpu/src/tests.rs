@@ -329,7 +329,7 @@ fn water_forces_match_cpu() {
             },
         )
         .unwrap();
-        stepper.upload(gpu, &state).unwrap();
+        stepper.upload(gpu, &state, true).unwrap();
         let maxima = stepper.forces_and_maxima(gpu).unwrap();
         let f = stepper.forces(gpu).unwrap();
         let scale = cpu.water.iter().map(|x| x.norm()).fold(0.0, Real::max);

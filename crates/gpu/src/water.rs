@@ -110,9 +110,10 @@ impl GpuWater {
         })
     }
 
-    /// Uploads the water and walls of `state` (wall volumes must be filled, as the solver does)
-    /// and plans the grid over the water's box padded by a tenth of its size and two cells.
-    pub fn upload(&mut self, gpu: &Gpu, state: &State) -> Result<(), GpuError> {
+    /// Uploads the water of `state`, and its walls with `with_walls` (wall volumes must be
+    /// filled, as the solver does when `sph.akinci_boundary` runs), and plans the grid over the
+    /// water's box padded by a tenth of its size and two cells.
+    pub fn upload(&mut self, gpu: &Gpu, state: &State, with_walls: bool) -> Result<(), GpuError> {
         let water = &state.water;
         if water.len() >= 1 << 24 {
             // The kernels receive the particle count as an f32 (exact below 2²⁴).
@@ -146,7 +147,7 @@ impl GpuWater {
             &pack_positions(&water.velocity, &zeros, Vec3::zeros()),
         )?;
         let force = gpu.storage("water forces", 16 * water.len() as u64)?;
-        let walls = if state.boundary.is_empty() {
+        let walls = if !with_walls || state.boundary.is_empty() {
             None
         } else {
             let b = &state.boundary;

@@ -101,18 +101,7 @@ impl Solver {
         t_end: Option<Real>,
     ) -> Result<StepReport, SolverError> {
         let t = Instant::now();
-        let walls_on = b.walls.is_some();
-        let upload_state;
-        let uploaded = if walls_on {
-            state as &State
-        } else {
-            upload_state = State {
-                boundary: Default::default(),
-                ..state.clone()
-            };
-            &upload_state
-        };
-        b.water.upload(&b.gpu, uploaded).map_err(gpu_error)?;
+        b.water.upload(&b.gpu, state, b.walls.is_some()).map_err(gpu_error)?;
         self.stats.add_stage("gpu_transfer", t.elapsed());
         let mut report = StepReport {
             dt: 0.0,
