@@ -162,6 +162,31 @@ impl CapillaryBridge {
         self
     }
 
+    /// The curve `Γ(S)` (N/m).
+    pub fn curve(&self) -> BezierCurve {
+        self.curve
+    }
+
+    /// Contact angle `θ`, rad.
+    pub fn contact_angle(&self) -> Real {
+        self.contact_angle
+    }
+
+    /// Bridge volume as a fraction of `(2R)³`.
+    pub fn volume_fraction(&self) -> Real {
+        self.volume_fraction
+    }
+
+    /// True when bridges also form with boundary particles.
+    pub fn with_boundaries(&self) -> bool {
+        self.with_boundaries
+    }
+
+    /// True when `Γ` is read at each grain's saturation (see [`Self::with_saturation`]).
+    pub fn is_saturation_dependent(&self) -> bool {
+        self.saturation_dependent
+    }
+
     /// True when every `γ` is 0: the term does nothing (sand).
     pub fn is_inert(&self) -> bool {
         self.max_coefficient() == 0.0

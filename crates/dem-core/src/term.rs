@@ -108,6 +108,11 @@ impl DemContact {
     /// Stable id in scene files.
     pub const ID: TermId = "dem.contact";
 
+    /// The soil material the term was validated with (the GPU twin reads its constants).
+    pub fn soil(&self) -> &Soil {
+        &self.soil
+    }
+
     /// Number of contacts with a tangential spring.
     pub fn springs(&self) -> usize {
         self.springs.len()

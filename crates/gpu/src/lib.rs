@@ -24,11 +24,13 @@
 pub mod context;
 pub mod density;
 pub mod grid;
+pub mod soil;
 pub mod water;
 
 pub use context::{Gpu, GpuError, REQUIRE_GPU_VAR, skip_test};
 pub use density::{FluidFieldsKernel, FluidPrePass, GpuFluidFields};
 pub use grid::{GpuGrid, GridKernels, pack_positions};
+pub use soil::{CONTACT_SLOTS, GpuSoil, SoilStepConfig};
 pub use water::{GpuWater, StepMaxima, WaterStepConfig};
 
 #[cfg(test)]

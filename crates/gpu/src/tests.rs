@@ -361,3 +361,192 @@ fn water_forces_match_cpu() {
         eprintln!("r = {r}: {} water, forces within {worst:.1e} of the largest", m.len());
     }
 }
+
+/// A jittered cubic pack of `n³` grains of radius about `r` (±10 %) at spacing `2r(1 − squeeze)`
+/// on a sampled floor and one side wall, with random velocities and spins; positions and
+/// walls rounded to f32 (frame at the origin), so both backends see the same input.
+fn grain_pack(r: Real, n: usize, squeeze: Real, rng: &mut Rng) -> loam_base::State {
+    let s = 2.0 * r * (1.0 - squeeze);
+    let f32_exact = |x: Vec3| Vec3::new(x.x as f32 as Real, x.y as f32 as Real, x.z as f32 as Real);
+    let mut position = Vec::new();
+    for i in 0..n {
+        for j in 0..n {
+            for k in 0..n {
+                let base = Vec3::new(i as Real + 0.5, j as Real + 0.5, k as Real + 0.5) * s;
+                let d = Vec3::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5) * (0.1 * r);
+                position.push(f32_exact(base + d + Vec3::new(0.0, 0.0, -0.1 * r)));
+            }
+        }
+    }
+    let soil_material = dem_core::SoilMaterial::default().validate().unwrap();
+    let mut soil = ParticleSet::at_rest(position, 0.0, r);
+    for g in 0..soil.len() {
+        soil.radius[g] = r * (0.9 + 0.2 * rng.next()) as f32 as Real;
+        soil.mass[g] = soil_material.grain_mass(soil.radius[g]) as f32 as Real;
+        soil.velocity[g] = f32_exact(Vec3::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5) * 0.2);
+        soil.angular_velocity[g] =
+            f32_exact(Vec3::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5) * (0.2 / r));
+    }
+    // Wall particles at the grain spacing: the floor z = -r/2 and the side x = -r/2.
+    let mut walls = Vec::new();
+    for i in -1..n as i64 + 1 {
+        for j in -1..n as i64 + 1 {
+            walls.push(f32_exact(Vec3::new(i as Real * s, j as Real * s, -0.5 * r)));
+            walls.push(f32_exact(Vec3::new(-0.5 * r, i as Real * s, j as Real * s)));
+        }
+    }
+    loam_base::State {
+        soil,
+        boundary: BoundarySet::new(walls),
+        ..loam_base::State::default()
+    }
+}
+
+/// Largest difference between two force lists, relative to the largest force of `reference`.
+fn worst_relative(gpu: &[Vec3], reference: &[Vec3]) -> Real {
+    let scale = reference.iter().map(|x| x.norm()).fold(0.0, Real::max).max(1e-300);
+    gpu.iter()
+        .zip(reference)
+        .map(|(a, b)| (a - b).norm() / scale)
+        .fold(0.0, Real::max)
+}
+
+/// DEM contact (both laws, rotation with rolling friction or without rotation) and the
+/// capillary bridge (dry Γ and Γ(S) at random saturations) on the GPU match `dem.contact` and
+/// `capillary.bridge` on the CPU for a jittered, squeezed pack on two walls: forces and torques
+/// of the fresh contacts, then again after one `advance_history` / `prepare_integration` with
+/// the same steps, so the springs (tangential and rolling, capped) are compared too. The inputs
+/// are exact in f32; the GPU's f32 arithmetic then loses ~6e-8 of each coordinate in the
+/// centre distance, which the overlap (here up to 15 % of a radius) amplifies by |x|/δ: the
+/// bound is 1e-5 of the largest force or torque (observed ~1e-6, printed). A grain's net force
+/// is a sum of pair forces that partly cancel, hence the scale of the largest.
+#[test]
+fn soil_forces_match_cpu() {
+    use loam_base::term::{CouplingFields, Term};
+    use loam_base::{Forces, StepContext};
+    let Some(gpu) = gpu("soil_forces_match_cpu") else {
+        return;
+    };
+    let mut rng = Rng(23);
+    let cases = [
+        (dem_core::ContactLaw::Linear, true, 0.3, Some(0.15), false),
+        (dem_core::ContactLaw::Hertz, true, 0.0, Some(0.6), true),
+        (dem_core::ContactLaw::Linear, false, 0.0, None, false),
+    ];
+    for (law, rotation, rolling, gamma, saturated) in cases {
+        let r = 0.001;
+        let mut state = grain_pack(r, 12, 0.05, &mut rng);
+        let material = dem_core::SoilMaterial {
+            contact_law: law,
+            rotation,
+            rolling_friction: rolling,
+            youngs_modulus: if law == dem_core::ContactLaw::Hertz { 5e6 } else { 1e5 },
+            ..Default::default()
+        };
+        let soil = material.validate().unwrap();
+        let mut contact = dem_core::ContactParams::default().validate(&soil).unwrap();
+        let bridge = gamma.map(|g| {
+            let mut p = capillary::BridgeParams::dry(g);
+            if saturated {
+                p.gamma_mc = Some(1.2 * g);
+                p.gamma_sat = Some(0.3 * g);
+            }
+            p.validate().unwrap().with_saturation(saturated)
+        });
+        if !rotation {
+            for w in &mut state.soil.angular_velocity {
+                *w = Vec3::zeros();
+            }
+        }
+        let range = bridge
+            .as_ref()
+            .map_or(0.0, |b| b.soil_range(&state))
+            .max(contact.soil_range(&state));
+        let mut grid = NeighborGrid::new(range);
+        grid.rebuild(&state.soil.position);
+        let mut walls = NeighborGrid::new(range);
+        walls.rebuild(&state.boundary.position);
+        let mut coupling = CouplingFields::default();
+        if saturated {
+            coupling.soil_saturation = (0..state.soil.len()).map(|_| rng.next() as f32 as Real).collect();
+        }
+        let gravity = Vec3::new(0.0, 0.0, -9.81);
+        let cpu_forces = |contact: &dem_core::DemContact| {
+            let mut ctx = StepContext::new(&state, gravity)
+                .with_soil_grid(&grid)
+                .with_boundary_grid(&walls);
+            if saturated {
+                ctx = ctx.with_coupling(&coupling, &grid);
+            }
+            let mut f = Forces::default();
+            f.reset(&state);
+            contact.accumulate(&ctx, &mut f).unwrap();
+            if let Some(b) = &bridge {
+                b.accumulate(&ctx, &mut f).unwrap();
+            }
+            f
+        };
+        // Twenty advances on the same state grow the springs to ~4e-5 m, past the Coulomb cap.
+        const ADVANCES: usize = 20;
+        let dt = 2e-5;
+        let fresh = cpu_forces(&contact);
+        for _ in 0..ADVANCES {
+            let ctx = StepContext::new(&state, gravity)
+                .with_soil_grid(&grid)
+                .with_boundary_grid(&walls);
+            contact.prepare_integration(&ctx, dt);
+        }
+        let sprung = cpu_forces(&contact);
+
+        let mut stepper = crate::GpuSoil::new(
+            gpu,
+            crate::SoilStepConfig {
+                contact: Some(contact.clone()),
+                bridge: bridge.clone(),
+                gravity,
+            },
+        )
+        .unwrap();
+        stepper.upload(gpu, &state, Some(Vec3::zeros())).unwrap();
+        let saturation = saturated.then(|| {
+            let s: Vec<f32> = coupling.soil_saturation.iter().map(|&s| s as f32).collect();
+            gpu.upload("saturation", &s).unwrap()
+        });
+        stepper.forces(gpu, saturation.as_ref()).unwrap();
+        let (f0, t0) = stepper.read_forces(gpu).unwrap();
+        for _ in 0..ADVANCES {
+            stepper.advance_history(gpu, dt).unwrap();
+        }
+        stepper.forces(gpu, saturation.as_ref()).unwrap();
+        let (f1, t1) = stepper.read_forces(gpu).unwrap();
+        stepper.check_history(gpu).unwrap();
+        let errors = [
+            worst_relative(&f0, &fresh.soil),
+            worst_relative(&t0, &fresh.soil_torque),
+            worst_relative(&f1, &sprung.soil),
+            worst_relative(&t1, &sprung.soil_torque),
+        ];
+        eprintln!(
+            "{law:?}, rotation {rotation}, μ_r {rolling}, Γ {gamma:?} (S-dependent {saturated}): {} grains, {} springs; \
+             worst force/torque error fresh {:.1e}/{:.1e}, with springs {:.1e}/{:.1e} of the largest",
+            state.soil.len(),
+            contact.springs(),
+            errors[0],
+            errors[1],
+            errors[2],
+            errors[3]
+        );
+        assert!(contact.springs() > state.soil.len(), "the pack must be in contact");
+        let spring_effect = worst_relative(&sprung.soil, &fresh.soil);
+        assert!(spring_effect > 1e-2, "the springs must matter ({spring_effect:.1e})");
+        for e in errors {
+            assert!(
+                e <= 1e-5,
+                "{law:?}: GPU and CPU differ by {e:.2e} of the largest force or torque"
+            );
+        }
+        if !rotation {
+            assert!(t1.iter().all(|t| t.norm() == 0.0));
+        }
+    }
+}

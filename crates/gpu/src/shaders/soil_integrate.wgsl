@@ -1,0 +1,31 @@
+// Symplectic Euler for the soil with rotation: the twin of solver::integrate and
+// solver::integrate_rotation: v ← v + Δt (F/m + g), x ← x + Δt v, ω ← ω + Δt τ / (2/5 m r²).
+struct Integrate {
+    gravity_dt: vec4<f32>,   // xyz: gravity (m/s²), w: Δt (s)
+    count: vec4<u32>,        // x: grains
+}
+
+@group(0) @binding(0) var<uniform> params: Integrate;
+@group(0) @binding(1) var<storage, read_write> position: array<vec4<f32>>;   // w: radius
+@group(0) @binding(2) var<storage, read_write> velocity: array<vec4<f32>>;   // w: mass
+@group(0) @binding(3) var<storage, read_write> spin: array<vec4<f32>>;       // w: id bits
+@group(0) @binding(4) var<storage, read> force: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> torque: array<vec4<f32>>;
+
+@compute @workgroup_size(64)
+fn integrate_soil(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                  @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, 64u);
+    if (i >= params.count.x) {
+        return;
+    }
+    let dt = params.gravity_dt.w;
+    let p = position[i];
+    let m = velocity[i].w;
+    let v = velocity[i].xyz + (force[i].xyz / m + params.gravity_dt.xyz) * dt;
+    velocity[i] = vec4<f32>(v, m);
+    position[i] = vec4<f32>(p.xyz + v * dt, p.w);
+    let s = spin[i];
+    // sphere_inertia, spin_increment
+    spin[i] = vec4<f32>(s.xyz + torque[i].xyz * (dt / (0.4 * m * p.w * p.w)), s.w);
+}

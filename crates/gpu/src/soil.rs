@@ -1,0 +1,517 @@
+//! The soil on the GPU: DEM contact with its history (`shaders/dem_contact.wgsl`, twin of
+//! `dem.contact`), the capillary bridge with `Γ(S)` (`shaders/capillary_bridge.wgsl`, twin of
+//! `capillary.bridge`) and the soil's symplectic Euler with rotation
+//! (`shaders/soil_integrate.wgsl`, twin of `solver::integrate` and `solver::integrate_rotation`).
+//!
+//! The contact history (tangential and rolling springs) lives on the device: each grain keeps
+//! up to [`CONTACT_SLOTS`] contacts keyed by the partner's stable id (wall particles: `WALL |
+//! index`), as seen from itself. It survives re-uploads of the same grains (same ids in the
+//! same order, as the soil group is never reordered), so a run split into frames keeps its
+//! springs. A grain with more contacts than slots loses the history of the extra ones; this is
+//! reported as [`GpuError::TooMany`] by [`GpuSoil::check_history`].
+
+use crate::context::{Gpu, GpuError};
+use crate::grid::{GRID_COMMON, GpuGrid, GridKernels};
+use bytemuck::{Pod, Zeroable};
+use capillary::CapillaryBridge;
+use dem_core::{ContactLaw, DemContact};
+use loam_base::{NeighborGrid, Real, State, Vec3};
+
+/// Contacts (grains and wall particles) whose history one grain keeps on the device. A dense
+/// packing of equal spheres has 12 neighbours; a grain in a sampled corner touches a few wall
+/// particles more.
+pub const CONTACT_SLOTS: u32 = 20;
+
+const EMPTY: u32 = u32::MAX;
+
+/// The soil terms on the device (each `None` when the scene does not use it).
+#[derive(Debug, Clone)]
+pub struct SoilStepConfig {
+    /// `dem.contact`.
+    pub contact: Option<DemContact>,
+    /// `capillary.bridge` (an inert one, γ = 0 everywhere, is left out).
+    pub bridge: Option<CapillaryBridge>,
+    /// Gravity, m/s².
+    pub gravity: Vec3,
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct ContactUniform {
+    material: [f32; 4],
+    friction: [f32; 4],
+    flags: [u32; 4],
+    slots: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct BridgeUniform {
+    curve: [f32; 4],
+    geometry: [f32; 4],
+    flags: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct IntegrateUniform {
+    gravity_dt: [f32; 4],
+    count: [u32; 4],
+}
+
+/// The soil of a state on the device and the kernels that step it.
+#[derive(Debug)]
+pub struct GpuSoil {
+    config: SoilStepConfig,
+    grid_kernels: GridKernels,
+    contact_forces: wgpu::ComputePipeline,
+    advance_history: wgpu::ComputePipeline,
+    bridge: wgpu::ComputePipeline,
+    integrate: wgpu::ComputePipeline,
+    resident: Option<Resident>,
+    history: Option<History>,
+}
+
+#[derive(Debug)]
+struct Resident {
+    frame: Vec3,
+    plan: NeighborGrid,
+    grains: usize,
+    r_max: Real,
+    /// xyz: position in the frame, w: radius.
+    position: wgpu::Buffer,
+    /// xyz: velocity, w: mass.
+    velocity: wgpu::Buffer,
+    /// xyz: angular velocity, w: the id's bits.
+    spin: wgpu::Buffer,
+    force: wgpu::Buffer,
+    torque: wgpu::Buffer,
+    walls: Option<GpuGrid>,
+    /// The soil grid of the last [`GpuSoil::forces`].
+    grid: Option<GpuGrid>,
+}
+
+#[derive(Debug)]
+struct History {
+    ids: Vec<u32>,
+    key: wgpu::Buffer,
+    spring: wgpu::Buffer,
+    next_key: wgpu::Buffer,
+    next_spring: wgpu::Buffer,
+    overflow: wgpu::Buffer,
+}
+
+fn no_state() -> GpuError {
+    GpuError::Wgpu {
+        what: "soil step",
+        reason: "no state uploaded".into(),
+    }
+}
+
+impl GpuSoil {
+    /// Compiles the kernels.
+    pub fn new(gpu: &Gpu, config: SoilStepConfig) -> Result<Self, GpuError> {
+        let with_common = |s: &str| format!("{GRID_COMMON}\n{s}");
+        let contact = with_common(include_str!("shaders/dem_contact.wgsl"));
+        Ok(GpuSoil {
+            config,
+            grid_kernels: GridKernels::new(gpu)?,
+            contact_forces: gpu.pipeline("dem contact forces", &contact, "contact_forces")?,
+            advance_history: gpu.pipeline("dem contact history", &contact, "advance_history")?,
+            bridge: gpu.pipeline(
+                "capillary bridge",
+                &with_common(include_str!("shaders/capillary_bridge.wgsl")),
+                "bridge_forces",
+            )?,
+            integrate: gpu.pipeline(
+                "soil integrate",
+                &with_common(include_str!("shaders/soil_integrate.wgsl")),
+                "integrate_soil",
+            )?,
+            resident: None,
+            history: None,
+        })
+    }
+
+    /// The soil grid's cell: the largest reach of the active terms (the CPU solver's
+    /// `soil_range`).
+    fn soil_range(&self, state: &State) -> Real {
+        use loam_base::Term;
+        let a = self.config.contact.as_ref().map_or(0.0, |c| c.soil_range(state));
+        let b = self.config.bridge.as_ref().map_or(0.0, |c| c.soil_range(state));
+        a.max(b)
+    }
+
+    /// Uploads the soil of `state` with positions relative to `frame` (the water's, so that
+    /// coupling kernels see one frame; `None`: the soil grid's own origin), and the walls (as
+    /// contact and bridge partners). Returns the frame. The contact history is kept when the
+    /// grains are the same as at the last upload (same ids), else it starts empty.
+    pub fn upload(&mut self, gpu: &Gpu, state: &State, frame: Option<Vec3>) -> Result<Vec3, GpuError> {
+        let soil = &state.soil;
+        if soil.len() >= 1 << 24 {
+            return Err(GpuError::TooMany {
+                what: "soil step: grains",
+                count: soil.len() as u64,
+                limit: 1 << 24,
+            });
+        }
+        let range = self.soil_range(state).max(1e-12);
+        let mut plan = NeighborGrid::new(range);
+        if soil.is_empty() {
+            plan.plan(&[]);
+        } else {
+            let (mut lo, mut hi) = (soil.position[0], soil.position[0]);
+            for x in &soil.position {
+                lo = lo.inf(x);
+                hi = hi.sup(x);
+            }
+            let margin = Vec3::repeat(2.0 * range) + (hi - lo) * 0.1;
+            let mut padded = soil.position.clone();
+            padded.push(lo - margin);
+            padded.push(hi + margin);
+            plan.plan(&padded);
+        }
+        let frame = frame.unwrap_or_else(|| plan.origin());
+        let pack = |v: &[Vec3], w: &[f32], rel: Vec3| -> Vec<[f32; 4]> {
+            v.iter()
+                .zip(w)
+                .map(|(x, w)| {
+                    let d = x - rel;
+                    [d.x as f32, d.y as f32, d.z as f32, *w]
+                })
+                .collect()
+        };
+        let radius: Vec<f32> = soil.radius.iter().map(|&r| r as f32).collect();
+        let mass: Vec<f32> = soil.mass.iter().map(|&m| m as f32).collect();
+        let ids: Vec<f32> = soil.id.iter().map(|&i| f32::from_bits(i)).collect();
+        let position = gpu.upload("soil positions", &pack(&soil.position, &radius, frame))?;
+        let velocity = gpu.upload("soil velocities", &pack(&soil.velocity, &mass, Vec3::zeros()))?;
+        let spin = gpu.upload(
+            "soil angular velocities",
+            &pack(&soil.angular_velocity, &ids, Vec3::zeros()),
+        )?;
+        let force = gpu.storage("soil forces", 16 * soil.len() as u64)?;
+        let torque = gpu.storage("soil torques", 16 * soil.len() as u64)?;
+        let with_walls = !state.boundary.is_empty()
+            && (self.config.contact.is_some() || self.config.bridge.as_ref().is_some_and(|b| b.with_boundaries()));
+        let walls = if with_walls {
+            let b = &state.boundary;
+            let mut wall_plan = NeighborGrid::new(range);
+            wall_plan.plan(&b.position);
+            let buffer = gpu.upload(
+                "soil: wall positions",
+                &crate::pack_positions(&b.position, &b.volume, frame),
+            )?;
+            Some(GpuGrid::build(
+                gpu,
+                &self.grid_kernels,
+                &buffer,
+                b.len(),
+                &wall_plan,
+                frame,
+            )?)
+        } else {
+            None
+        };
+        if self.config.contact.is_some() && self.history.as_ref().is_none_or(|h| h.ids != soil.id) {
+            let slots = soil.len() as u64 * CONTACT_SLOTS as u64;
+            let keys = vec![EMPTY; slots as usize];
+            self.history = Some(History {
+                ids: soil.id.clone(),
+                key: gpu.upload("contact history keys", &keys)?,
+                spring: gpu.storage("contact history springs", 32 * slots)?,
+                next_key: gpu.upload("contact history keys", &keys)?,
+                next_spring: gpu.storage("contact history springs", 32 * slots)?,
+                overflow: gpu.upload("contact history overflow", &[0u32; 4])?,
+            });
+        }
+        self.resident = Some(Resident {
+            frame,
+            plan,
+            grains: soil.len(),
+            r_max: soil.radius.iter().copied().fold(0.0, Real::max),
+            position,
+            velocity,
+            spin,
+            force,
+            torque,
+            walls,
+            grid: None,
+        });
+        Ok(frame)
+    }
+
+    fn contact_uniform(&self, r: &Resident, dt: Real) -> Option<ContactUniform> {
+        let c = self.config.contact.as_ref()?;
+        let s = c.soil();
+        Some(ContactUniform {
+            material: [
+                s.youngs_modulus as f32,
+                s.pair_modulus as f32,
+                s.damping_ratio as f32,
+                s.tangential_ratio as f32,
+            ],
+            friction: [
+                s.tan_friction as f32,
+                s.rolling_friction as f32,
+                r.r_max as f32,
+                dt as f32,
+            ],
+            flags: [
+                u32::from(s.contact_law == ContactLaw::Hertz),
+                u32::from(s.rotation),
+                r.grains as u32,
+                u32::from(r.walls.is_some()),
+            ],
+            slots: [CONTACT_SLOTS, 0, 0, 0],
+        })
+    }
+
+    fn contact_bind(
+        &self,
+        gpu: &Gpu,
+        pipeline: &wgpu::ComputePipeline,
+        r: &Resident,
+        grid: &GpuGrid,
+        dt: Real,
+    ) -> Result<Option<wgpu::BindGroup>, GpuError> {
+        let (Some(u), Some(h)) = (self.contact_uniform(r, dt), self.history.as_ref()) else {
+            return Ok(None);
+        };
+        let uniform = gpu.uniform("dem contact", &u);
+        let empty = crate::density::EmptyGrid::new(gpu)?;
+        let empty_index = gpu.upload("empty grid indices", &[0u32])?;
+        let (wu, ws, wp, wi) = match &r.walls {
+            Some(w) => (&w.uniform, &w.cell_start, &w.sorted_position, &w.sorted_index),
+            None => (&empty.uniform, &empty.cell_start, &empty.sorted, &empty_index),
+        };
+        Ok(Some(gpu.bind(
+            pipeline,
+            &[
+                &uniform,
+                &grid.uniform,
+                &grid.cell_start,
+                &grid.sorted_position,
+                &grid.sorted_index,
+                wu,
+                ws,
+                wp,
+                wi,
+                &r.position,
+                &r.velocity,
+                &r.spin,
+                &h.key,
+                &h.spring,
+                &r.force,
+                &r.torque,
+                &h.next_key,
+                &h.next_spring,
+                &h.overflow,
+            ],
+        )))
+    }
+
+    /// Bins the grains and computes the contact and bridge forces and torques of the current
+    /// state into the device's accumulators (zeroed first). `saturation` (`array<f32>`, one per
+    /// grain) is read when the bridge depends on it.
+    pub fn forces(&mut self, gpu: &Gpu, saturation: Option<&wgpu::Buffer>) -> Result<(), GpuError> {
+        let mut r = self.resident.take().ok_or_else(no_state)?;
+        let result = self.forces_on(gpu, &mut r, saturation);
+        self.resident = Some(r);
+        result
+    }
+
+    fn forces_on(&self, gpu: &Gpu, r: &mut Resident, saturation: Option<&wgpu::Buffer>) -> Result<(), GpuError> {
+        let n = r.grains;
+        let grid = GpuGrid::build(gpu, &self.grid_kernels, &r.position, n, &r.plan, r.frame)?;
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        encoder.clear_buffer(&r.force, 0, None);
+        encoder.clear_buffer(&r.torque, 0, None);
+        if let Some(bind) = self.contact_bind(gpu, &self.contact_forces, r, &grid, 0.0)? {
+            gpu.dispatch(
+                &mut encoder,
+                "dem contact forces",
+                &self.contact_forces,
+                &bind,
+                n as u64,
+                64,
+            )?;
+        }
+        if let Some(b) = self.config.bridge.as_ref().filter(|b| !b.is_inert()) {
+            let curve = b.curve();
+            let theta = b.contact_angle();
+            let frac = b.volume_fraction();
+            let dependent = b.is_saturation_dependent();
+            if dependent && saturation.is_none() {
+                return Err(GpuError::Wgpu {
+                    what: "capillary bridge",
+                    reason: "Γ depends on the saturation but no saturation was given".into(),
+                });
+            }
+            let uniform = gpu.uniform(
+                "capillary bridge",
+                &BridgeUniform {
+                    curve: [
+                        curve.initial as f32,
+                        curve.optimum_saturation as f32,
+                        curve.optimum as f32,
+                        curve.saturated as f32,
+                    ],
+                    geometry: [
+                        theta as f32,
+                        frac as f32,
+                        // d_rup / R: V_lb / R³ = 8 · fraction for every pair
+                        capillary::rupture::rupture_distance(1.0, 8.0 * frac, theta) as f32,
+                        b.range(r.r_max) as f32,
+                    ],
+                    flags: [
+                        n as u32,
+                        u32::from(b.with_boundaries() && r.walls.is_some()),
+                        u32::from(dependent),
+                        0,
+                    ],
+                },
+            );
+            let empty = crate::density::EmptyGrid::new(gpu)?;
+            let zeros;
+            let sat = match saturation {
+                Some(s) => s,
+                None => {
+                    zeros = gpu.storage("zero saturation", 4 * n as u64)?;
+                    &zeros
+                }
+            };
+            let (wu, ws, wp) = match &r.walls {
+                Some(w) => (&w.uniform, &w.cell_start, &w.sorted_position),
+                None => (&empty.uniform, &empty.cell_start, &empty.sorted),
+            };
+            let bind = gpu.bind(
+                &self.bridge,
+                &[
+                    &uniform,
+                    &grid.uniform,
+                    &grid.cell_start,
+                    &grid.sorted_position,
+                    &grid.sorted_index,
+                    wu,
+                    ws,
+                    wp,
+                    &r.position,
+                    sat,
+                    &r.force,
+                ],
+            );
+            gpu.dispatch(&mut encoder, "capillary bridge", &self.bridge, &bind, n as u64, 64)?;
+        }
+        gpu.queue().submit([encoder.finish()]);
+        r.grid = Some(grid);
+        Ok(())
+    }
+
+    /// Advances the contact history with the step `dt` (s) from the state the last
+    /// [`GpuSoil::forces`] saw (twin of `DemContact::prepare_integration`).
+    pub fn advance_history(&mut self, gpu: &Gpu, dt: Real) -> Result<(), GpuError> {
+        let r = self.resident.as_ref().ok_or_else(no_state)?;
+        let Some(grid) = r.grid.as_ref() else {
+            return Err(GpuError::Wgpu {
+                what: "dem contact history",
+                reason: "no forces computed on this state".into(),
+            });
+        };
+        let Some(bind) = self.contact_bind(gpu, &self.advance_history, r, grid, dt)? else {
+            return Ok(());
+        };
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        gpu.dispatch(
+            &mut encoder,
+            "dem contact history",
+            &self.advance_history,
+            &bind,
+            r.grains as u64,
+            64,
+        )?;
+        gpu.queue().submit([encoder.finish()]);
+        let h = self.history.as_mut().expect("a contact term has a history");
+        std::mem::swap(&mut h.key, &mut h.next_key);
+        std::mem::swap(&mut h.spring, &mut h.next_spring);
+        Ok(())
+    }
+
+    /// An error when some grain had more contacts than [`CONTACT_SLOTS`] since the history was
+    /// made (their history was dropped: those contacts lost their springs).
+    pub fn check_history(&self, gpu: &Gpu) -> Result<(), GpuError> {
+        let Some(h) = self.history.as_ref() else {
+            return Ok(());
+        };
+        let most: Vec<u32> = gpu.read_back("contact history overflow", &h.overflow, 1)?;
+        if most[0] > CONTACT_SLOTS {
+            return Err(GpuError::TooMany {
+                what: "dem contact: contacts of one grain (history slots on the GPU)",
+                count: most[0] as u64,
+                limit: CONTACT_SLOTS as u64,
+            });
+        }
+        Ok(())
+    }
+
+    /// Symplectic Euler with rotation over the step `dt` (s), with the forces on the device.
+    pub fn integrate(&self, gpu: &Gpu, dt: Real) -> Result<(), GpuError> {
+        let r = self.resident.as_ref().ok_or_else(no_state)?;
+        let g = self.config.gravity;
+        let uniform = gpu.uniform(
+            "soil integrate",
+            &IntegrateUniform {
+                gravity_dt: [g.x as f32, g.y as f32, g.z as f32, dt as f32],
+                count: [r.grains as u32, 0, 0, 0],
+            },
+        );
+        let bind = gpu.bind(
+            &self.integrate,
+            &[&uniform, &r.position, &r.velocity, &r.spin, &r.force, &r.torque],
+        );
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        gpu.dispatch(
+            &mut encoder,
+            "soil integrate",
+            &self.integrate,
+            &bind,
+            r.grains as u64,
+            64,
+        )?;
+        gpu.queue().submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// Writes the device's positions, velocities and angular velocities into `state`.
+    pub fn download(&self, gpu: &Gpu, state: &mut State) -> Result<(), GpuError> {
+        let r = self.resident.as_ref().ok_or_else(no_state)?;
+        let read = |what, b| gpu.read_back::<[f32; 4]>(what, b, r.grains);
+        let (x, v, w) = (
+            read("soil positions", &r.position)?,
+            read("soil velocities", &r.velocity)?,
+            read("soil angular velocities", &r.spin)?,
+        );
+        let to_vec = |p: &[f32; 4]| Vec3::new(p[0].into(), p[1].into(), p[2].into());
+        let s = &mut state.soil;
+        for i in 0..r.grains.min(s.len()) {
+            s.position[i] = r.frame + to_vec(&x[i]);
+            s.velocity[i] = to_vec(&v[i]);
+            s.angular_velocity[i] = to_vec(&w[i]);
+        }
+        Ok(())
+    }
+
+    /// The forces (N) and torques (N m) on the device, read back.
+    pub fn read_forces(&self, gpu: &Gpu) -> Result<(Vec<Vec3>, Vec<Vec3>), GpuError> {
+        let r = self.resident.as_ref().ok_or_else(no_state)?;
+        let to_vecs = |v: Vec<[f32; 4]>| {
+            v.iter()
+                .map(|p| Vec3::new(p[0].into(), p[1].into(), p[2].into()))
+                .collect()
+        };
+        Ok((
+            to_vecs(gpu.read_back("soil forces", &r.force, r.grains)?),
+            to_vecs(gpu.read_back("soil torques", &r.torque, r.grains)?),
+        ))
+    }
+}
