@@ -68,6 +68,11 @@ impl Adhesion {
     /// Stable id in scene files.
     pub const ID: TermId = "adhesion.akinci";
 
+    /// The curve `Γ(S)` (m⁴ kg⁻¹ s⁻²).
+    pub fn curve(&self) -> BezierCurve {
+        self.curve
+    }
+
     /// `Γ(S)` (m⁴ kg⁻¹ s⁻²).
     pub fn coefficient(&self, saturation: Real) -> Real {
         self.curve.value(saturation)

@@ -63,6 +63,9 @@ pub enum GpuError {
         /// The adapter's `max_compute_workgroups_per_dimension`.
         limit: u32,
     },
+    /// A model option the GPU kernels do not have.
+    #[error("{0} is not on the GPU backend; run this scene on the CPU backend")]
+    Unsupported(String),
     /// wgpu reported a validation or out-of-memory error.
     #[error("GPU error in {what}: {reason}")]
     Wgpu {
@@ -305,6 +308,27 @@ impl Gpu {
             .enumerate()
             .map(|(i, b)| wgpu::BindGroupEntry {
                 binding: i as u32,
+                resource: b.as_entire_binding(),
+            })
+            .collect();
+        self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &pipeline.get_bind_group_layout(0),
+            entries: &entries,
+        })
+    }
+
+    /// A bind group for group 0 of `pipeline` with each buffer at its binding (for entry points
+    /// that use only some of their module's bindings).
+    pub(crate) fn bind_at(
+        &self,
+        pipeline: &wgpu::ComputePipeline,
+        buffers: &[(u32, &wgpu::Buffer)],
+    ) -> wgpu::BindGroup {
+        let entries: Vec<wgpu::BindGroupEntry<'_>> = buffers
+            .iter()
+            .map(|(i, b)| wgpu::BindGroupEntry {
+                binding: *i,
                 resource: b.as_entire_binding(),
             })
             .collect();

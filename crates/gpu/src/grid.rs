@@ -22,6 +22,44 @@ use loam_base::{NeighborGrid, Vec3};
 /// WGSL shared by the grid kernels and every kernel that queries a grid.
 pub(crate) const GRID_COMMON: &str = include_str!("shaders/grid_common.wgsl");
 
+/// WGSL twins of `sph_core::kernel::CubicSpline` (value, derivative, gradient).
+pub(crate) const SPH_KERNEL: &str = include_str!("shaders/sph_kernel.wgsl");
+
+/// Joins WGSL sources and expands their neighbour loops. A line `// @neighbors G k x` opens a
+/// loop over the particles of grid `G` (the bindings `G_grid` and `G_cell_start`) in the
+/// 3 × 3 × 3 cells around the point `x`, with `k` the index into `G`'s cell-ordered arrays
+/// (`G_sorted`, `G_sorted_index`); the line `// @end` closes it. The scan is the twin of
+/// `loam_base::NeighborGrid::for_each_neighbor` (three rows of three cells per layer); the
+/// body filters by distance. Written once here instead of in every kernel (WGSL cannot pass
+/// storage arrays to functions).
+pub(crate) fn shader(parts: &[&str]) -> String {
+    let mut out = String::new();
+    for part in parts {
+        for line in part.lines() {
+            let t = line.trim_start();
+            if let Some(args) = t.strip_prefix("// @neighbors ") {
+                let a: Vec<&str> = args.split_whitespace().collect();
+                let (g, k, x) = (a[0], a[1], a[2]);
+                out.push_str(&format!(
+                    "{{ let {k}_c = cell_coords({x}, {g}_grid); let {k}_dims = {g}_grid.dims.xyz;\n\
+                     let {k}_x_lo = select({k}_c.x - 1u, 0u, {k}_c.x == 0u); let {k}_x_hi = min({k}_c.x + 1u, {k}_dims.x - 1u);\n\
+                     for (var {k}_iz = select({k}_c.z - 1u, 0u, {k}_c.z == 0u); {k}_iz <= min({k}_c.z + 1u, {k}_dims.z - 1u); {k}_iz = {k}_iz + 1u) {{\n\
+                     for (var {k}_iy = select({k}_c.y - 1u, 0u, {k}_c.y == 0u); {k}_iy <= min({k}_c.y + 1u, {k}_dims.y - 1u); {k}_iy = {k}_iy + 1u) {{\n\
+                     let {k}_row = {k}_dims.x * ({k}_iy + {k}_dims.y * {k}_iz);\n\
+                     for (var {k} = {g}_cell_start[{k}_row + {k}_x_lo]; {k} < {g}_cell_start[{k}_row + {k}_x_hi + 1u]; {k} = {k} + 1u) {{\n"
+                ));
+            } else if t.starts_with("// @end") {
+                out.push_str("} } } }\n");
+            } else {
+                out.push_str(line);
+                out.push('\n');
+            }
+        }
+        out.push('\n');
+    }
+    out
+}
+
 /// The `Grid` uniform of `grid_common.wgsl`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]

@@ -22,12 +22,14 @@
 //! and fail instead when `LOAM_REQUIRE_GPU=1` (CI).
 
 pub mod context;
+pub mod coupling;
 pub mod density;
 pub mod grid;
 pub mod soil;
 pub mod water;
 
 pub use context::{Gpu, GpuError, REQUIRE_GPU_VAR, skip_test};
+pub use coupling::{CouplingStepConfig, GpuCoupling};
 pub use density::{FluidFieldsKernel, FluidPrePass, GpuFluidFields};
 pub use grid::{GpuGrid, GridKernels, pack_positions};
 pub use soil::{CONTACT_SLOTS, GpuSoil, SoilStepConfig};

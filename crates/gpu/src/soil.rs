@@ -155,7 +155,12 @@ impl GpuSoil {
                 limit: 1 << 24,
             });
         }
-        let range = self.soil_range(state).max(1e-12);
+        let r_max = soil.radius.iter().copied().fold(0.0, Real::max);
+        // Without a soil–soil term the grid only serves the coupling (a cell of a diameter).
+        let range = match self.soil_range(state) {
+            r if r > 0.0 => r,
+            _ => (2.0 * r_max).max(1e-6),
+        };
         let mut plan = NeighborGrid::new(range);
         if soil.is_empty() {
             plan.plan(&[]);
@@ -229,7 +234,7 @@ impl GpuSoil {
             frame,
             plan,
             grains: soil.len(),
-            r_max: soil.radius.iter().copied().fold(0.0, Real::max),
+            r_max,
             position,
             velocity,
             spin,
@@ -514,4 +519,38 @@ impl GpuSoil {
             to_vecs(gpu.read_back("soil torques", &r.torque, r.grains)?),
         ))
     }
+
+    /// Sets every soil force and torque on the device to zero (to look at one coupling term
+    /// alone).
+    pub fn clear_forces(&self, gpu: &Gpu) -> Result<(), GpuError> {
+        let r = self.resident.as_ref().ok_or_else(no_state)?;
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        encoder.clear_buffer(&r.force, 0, None);
+        encoder.clear_buffer(&r.torque, 0, None);
+        gpu.queue().submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// The device buffers of the uploaded grains, for the coupling kernels.
+    pub(crate) fn view(&self) -> Result<SoilView<'_>, GpuError> {
+        let r = self.resident.as_ref().ok_or_else(no_state)?;
+        Ok(SoilView {
+            grains: r.grains,
+            frame: r.frame,
+            position: &r.position,
+            velocity: &r.velocity,
+            force: &r.force,
+        })
+    }
+}
+
+/// The device buffers of the uploaded grains.
+pub(crate) struct SoilView<'a> {
+    pub(crate) grains: usize,
+    pub(crate) frame: Vec3,
+    /// xyz: position in the frame, w: radius.
+    pub(crate) position: &'a wgpu::Buffer,
+    /// xyz: velocity, w: mass.
+    pub(crate) velocity: &'a wgpu::Buffer,
+    pub(crate) force: &'a wgpu::Buffer,
 }

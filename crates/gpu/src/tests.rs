@@ -550,3 +550,272 @@ fn soil_forces_match_cpu() {
         }
     }
 }
+
+/// Water over and among grains on a sampled floor: a jittered water block covering the left
+/// half of a grain pack and the water above it, so that grains are saturated, partly wetted
+/// and dry; random velocities. Positions, velocities, masses and radii exact in f32 (frame at
+/// the origin).
+fn mixture(rng: &mut Rng) -> (loam_base::State, sph_core::Water) {
+    let r = 0.001;
+    let f32_exact = |x: Vec3| Vec3::new(x.x as f32 as Real, x.y as f32 as Real, x.z as f32 as Real);
+    let random = |rng: &mut Rng, scale: Real| Vec3::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5) * scale;
+    let water = WaterParams::new(r, 20.0).validate().unwrap();
+    let mut grains = Vec::new();
+    for i in 0..10 {
+        for j in 0..8 {
+            for k in 0..6 {
+                let base = Vec3::new(i as Real + 0.5, j as Real + 0.5, k as Real + 0.5) * (2.0 * r);
+                grains.push(f32_exact(base + random(rng, 0.2 * r)));
+            }
+        }
+    }
+    let mut drops = Vec::new();
+    for i in -2..6 {
+        for j in -1..9 {
+            for k in 0..12 {
+                let base = Vec3::new(i as Real + 0.5, j as Real + 0.5, k as Real + 0.5) * (2.0 * r);
+                drops.push(f32_exact(base + random(rng, 0.6 * r)));
+            }
+        }
+    }
+    let mut soil = ParticleSet::at_rest(grains, (2650.0 * loam_base::sphere_volume(r)) as f32 as Real, r);
+    for k in 0..soil.len() {
+        soil.velocity[k] = f32_exact(random(rng, 0.2));
+    }
+    let mut w = ParticleSet::at_rest(drops, water.particle_mass() as f32 as Real, r);
+    for i in 0..w.len() {
+        w.velocity[i] = f32_exact(random(rng, 0.4));
+    }
+    let mut walls = Vec::new();
+    for i in -6..14 {
+        for j in -5..13 {
+            walls.push(f32_exact(Vec3::new(i as Real, j as Real, -0.5) * (2.0 * r)));
+        }
+    }
+    let mut boundary = BoundarySet::new(walls);
+    let mut grid = NeighborGrid::new(water.kernel.support_radius());
+    grid.rebuild(&boundary.position);
+    boundary.volume = sph_core::akinci::boundary_volumes(&water.kernel, &boundary.position, &grid);
+    (
+        loam_base::State {
+            water: w,
+            soil,
+            boundary,
+            ..loam_base::State::default()
+        },
+        water,
+    )
+}
+
+/// The coupling on the GPU matches the CPU on the mixture above: the coupling fields (eq. 9–11,
+/// with saturation memory), buoyancy, adhesion and the relaxed drag (at a step where it is
+/// explicit and at one where the relaxation factor is well below 1), each term alone on both
+/// backends. Fields: fractions and saturations within 1e-5, the mean velocity within 1e-5 of
+/// the largest speed. Forces within 1e-5 of the largest force of the term (observed ≤ 2.4e-6
+/// on lavapipe), 2e-5 for adhesion (5.6e-6 observed): its spline takes `pow(·, 0.25)` and
+/// `pow(h, 3.25)`, whose WGSL accuracy derives from `exp2(y log2 x)` and is looser than the
+/// other operations.
+#[test]
+fn coupling_matches_cpu() {
+    use loam_base::term::{CouplingFields, Term};
+    use loam_base::{Forces, StepContext};
+    let Some(gpu) = gpu("coupling_matches_cpu") else {
+        return;
+    };
+    let mut rng = Rng(31);
+    let (state, water) = mixture(&mut rng);
+    let h = water.kernel.support_radius();
+    let gravity = Vec3::new(0.0, 0.0, -9.81);
+    let mut water_grid = NeighborGrid::new(h);
+    water_grid.rebuild(&state.water.position);
+    let mut soil_grid = NeighborGrid::new(h);
+    soil_grid.rebuild(&state.soil.position);
+    let mut wall_grid = NeighborGrid::new(h);
+    wall_grid.rebuild(&state.boundary.position);
+    let mut fluid = FluidFields::default();
+    sph_core::density::update_fluid_fields(
+        &water,
+        &state.water,
+        &water_grid,
+        Some((&state.boundary, &wall_grid)),
+        None,
+        &mut fluid,
+    );
+    let params = seepage::CouplingParams::default();
+    let memory0: Vec<Real> = (0..state.soil.len())
+        .map(|_| (0.5 * rng.next()) as f32 as Real)
+        .collect();
+    let mut memory = memory0.clone();
+    let mut cpu = CouplingFields::default();
+    seepage::update_coupling_fields(
+        &water.kernel,
+        water.rest_density,
+        &params,
+        &state,
+        &water_grid,
+        &soil_grid,
+        &mut memory,
+        &mut cpu,
+    );
+    let wet = cpu.soil_water_fraction.iter().filter(|&&a| a > 0.0).count();
+    let full = cpu.soil_wetted_fraction.iter().filter(|&&s| s >= 1.0).count();
+    assert!(
+        wet > full && full > 0 && wet < state.soil.len(),
+        "the mixture must have dry, wet and saturated grains"
+    );
+    let ctx = StepContext::new(&state, gravity)
+        .with_water_grid(&water_grid)
+        .with_boundary_grid(&wall_grid)
+        .with_fluid_fields(&fluid)
+        .with_coupling(&cpu, &soil_grid);
+    let cpu_term = |f: &dyn Fn(&mut Forces)| {
+        let mut forces = Forces::default();
+        forces.reset(&state);
+        f(&mut forces);
+        forces
+    };
+    let buoyancy = seepage::BuoyancyParams {}.validate(&water).unwrap();
+    let adhesion = adhesion::AdhesionParams {
+        beta_0: 1.0,
+        beta_mc: 1.2,
+        beta_sat: 0.3,
+        optimum_saturation: 0.1,
+    }
+    .validate(&water)
+    .unwrap();
+    let drag = seepage::DragParams {
+        drag_coefficient: 0.05,
+        by_body: Default::default(),
+    }
+    .validate(&water)
+    .unwrap();
+
+    let mut gpu_water = crate::GpuWater::new(
+        gpu,
+        crate::WaterStepConfig {
+            water,
+            viscosity: 0.0,
+            wall_friction: 0.0,
+            gravity,
+        },
+    )
+    .unwrap();
+    let frame = Vec3::zeros();
+    gpu_water.upload_in_frame(gpu, &state, true, Some(frame)).unwrap();
+    gpu_water.prepare(gpu).unwrap();
+    let mut gpu_soil = crate::GpuSoil::new(
+        gpu,
+        crate::SoilStepConfig {
+            contact: None,
+            bridge: None,
+            gravity,
+        },
+    )
+    .unwrap();
+    gpu_soil.upload(gpu, &state, Some(frame)).unwrap();
+    let coupling_with = |buoyancy: bool, adhesion: Option<adhesion::Adhesion>, drag: Option<seepage::Drag>| {
+        let mut c = crate::GpuCoupling::new(
+            gpu,
+            crate::CouplingStepConfig {
+                water,
+                params: params.clone(),
+                drag,
+                buoyancy,
+                adhesion,
+                gravity,
+            },
+        )
+        .unwrap();
+        c.upload(gpu, &state, frame, &memory0).unwrap();
+        c.fields(gpu, &gpu_water, &gpu_soil).unwrap();
+        gpu_water.clear_forces(gpu).unwrap();
+        gpu_soil.clear_forces(gpu).unwrap();
+        c
+    };
+
+    // The fields.
+    let c = coupling_with(false, None, None);
+    let g = c.read_fields(gpu).unwrap();
+    let close = |what: &str, a: &[Real], b: &[Real], tol: Real| {
+        assert_eq!(a.len(), b.len(), "{what}");
+        let worst = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, Real::max);
+        eprintln!("{what}: worst difference {worst:.1e}");
+        assert!(worst <= tol, "{what}: GPU and CPU differ by {worst:.2e}");
+    };
+    close(
+        "water solid fraction",
+        &g.water_solid_fraction,
+        &cpu.water_solid_fraction,
+        1e-5,
+    );
+    close("water porosity", &g.water_porosity, &cpu.water_porosity, 1e-5);
+    close(
+        "water displaced fraction",
+        &g.water_displaced_fraction,
+        &cpu.water_displaced_fraction,
+        1e-5,
+    );
+    close(
+        "soil water fraction",
+        &g.soil_water_fraction,
+        &cpu.soil_water_fraction,
+        1e-5,
+    );
+    close("soil porosity", &g.soil_porosity, &cpu.soil_porosity, 1e-5);
+    close("soil saturation", &g.soil_saturation, &cpu.soil_saturation, 1e-5);
+    close(
+        "soil wetted fraction",
+        &g.soil_wetted_fraction,
+        &cpu.soil_wetted_fraction,
+        1e-5,
+    );
+    close("saturation memory", &c.saturation_memory(gpu).unwrap(), &memory, 1e-5);
+    let top = state.water.velocity.iter().map(|v| v.norm()).fold(0.0, Real::max);
+    let dv = worst_relative(&g.soil_mean_water_velocity, &cpu.soil_mean_water_velocity)
+        * cpu
+            .soil_mean_water_velocity
+            .iter()
+            .map(|v| v.norm())
+            .fold(0.0, Real::max)
+        / top;
+    eprintln!("mean water velocity: worst difference {dv:.1e} of the largest speed");
+    assert!(
+        dv <= 1e-5,
+        "mean water velocity differs by {dv:.2e} of the largest speed"
+    );
+
+    let compare = |what: &str, reference: &Forces, tol: Real| {
+        let (soil, _) = gpu_soil.read_forces(gpu).unwrap();
+        let water_f = gpu_water.forces(gpu).unwrap();
+        let (ew, es) = (
+            worst_relative(&water_f, &reference.water),
+            worst_relative(&soil, &reference.soil),
+        );
+        eprintln!("{what}: worst water/soil force error {ew:.1e}/{es:.1e} of the largest");
+        assert!(
+            reference.soil.iter().any(|f| f.norm() > 0.0),
+            "{what}: the term must act"
+        );
+        assert!(
+            ew <= tol && es <= tol,
+            "{what}: GPU and CPU differ by {ew:.2e} (water) / {es:.2e} (soil)"
+        );
+    };
+    let c = coupling_with(true, None, None);
+    c.explicit_forces(gpu, &gpu_water, &gpu_soil).unwrap();
+    compare("buoyancy", &cpu_term(&|f| buoyancy.accumulate(&ctx, f).unwrap()), 1e-5);
+    let c = coupling_with(false, Some(adhesion.clone()), None);
+    c.explicit_forces(gpu, &gpu_water, &gpu_soil).unwrap();
+    compare("adhesion", &cpu_term(&|f| adhesion.accumulate(&ctx, f).unwrap()), 2e-5);
+    for dt in [1e-5, 0.1] {
+        let c = coupling_with(false, None, Some(drag.clone()));
+        c.drag(gpu, &gpu_water, &gpu_soil, dt).unwrap();
+        let (on_water, on_soil) = drag.forces(&ctx, dt).unwrap();
+        let reference = Forces {
+            water: on_water,
+            soil: on_soil,
+            soil_torque: Vec::new(),
+        };
+        compare(&format!("drag, Δt = {dt} s"), &reference, 1e-5);
+    }
+}

@@ -82,6 +82,19 @@ struct Resident {
     force: wgpu::Buffer,
     walls: Option<(wgpu::Buffer, GpuGrid)>,
     fields: Option<crate::GpuFluidFields>,
+    /// The water grid of the last [`GpuWater::prepare`].
+    grid: Option<GpuGrid>,
+}
+
+/// The device buffers of the uploaded water, for the coupling kernels.
+pub(crate) struct WaterView<'a> {
+    /// xyz: position in the frame, w: mass.
+    pub(crate) position: &'a wgpu::Buffer,
+    pub(crate) velocity: &'a wgpu::Buffer,
+    pub(crate) force: &'a wgpu::Buffer,
+    pub(crate) grid: &'a GpuGrid,
+    pub(crate) walls: Option<&'a GpuGrid>,
+    pub(crate) fields: &'a crate::GpuFluidFields,
 }
 
 impl GpuWater {
@@ -114,6 +127,18 @@ impl GpuWater {
     /// filled, as the solver does when `sph.akinci_boundary` runs), and plans the grid over the
     /// water's box padded by a tenth of its size and two cells.
     pub fn upload(&mut self, gpu: &Gpu, state: &State, with_walls: bool) -> Result<(), GpuError> {
+        self.upload_in_frame(gpu, state, with_walls, None).map(|_| ())
+    }
+
+    /// [`GpuWater::upload`] with positions relative to `frame` (`None`: the grid's origin);
+    /// returns the frame.
+    pub fn upload_in_frame(
+        &mut self,
+        gpu: &Gpu,
+        state: &State,
+        with_walls: bool,
+        frame: Option<Vec3>,
+    ) -> Result<Vec3, GpuError> {
         let water = &state.water;
         if water.len() >= 1 << 24 {
             // The kernels receive the particle count as an f32 (exact below 2²⁴).
@@ -139,7 +164,7 @@ impl GpuWater {
             padded.push(hi + margin);
             plan.plan(&padded);
         }
-        let frame = plan.origin();
+        let frame = frame.unwrap_or_else(|| plan.origin());
         let position = gpu.upload("water positions", &pack_positions(&water.position, &water.mass, frame))?;
         let zeros = vec![0.0; water.len()];
         let velocity = gpu.upload(
@@ -166,8 +191,9 @@ impl GpuWater {
             force,
             walls,
             fields: None,
+            grid: None,
         });
-        Ok(())
+        Ok(frame)
     }
 
     fn resident(&self) -> Result<&Resident, GpuError> {
@@ -179,6 +205,13 @@ impl GpuWater {
 
     /// Neighbour search, density and pressure, forces and the maxima of the current state.
     pub fn forces_and_maxima(&mut self, gpu: &Gpu) -> Result<StepMaxima, GpuError> {
+        self.prepare(gpu)?;
+        self.maxima(gpu)
+    }
+
+    /// Neighbour search, density and pressure, and the WCSPH and wall forces of the current
+    /// state into the force accumulators (overwritten).
+    pub fn prepare(&mut self, gpu: &Gpu) -> Result<(), GpuError> {
         let cfg = self.config;
         let r = self.resident.as_mut().ok_or(GpuError::Wgpu {
             what: "water step",
@@ -233,6 +266,20 @@ impl GpuWater {
                 &r.force,
             ],
         );
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        gpu.dispatch(&mut encoder, "water forces", &self.forces, &bind, n as u64, 64)?;
+        gpu.queue().submit([encoder.finish()]);
+        r.fields = Some(fields);
+        r.grid = Some(grid);
+        Ok(())
+    }
+
+    /// The maxima of |v| and |F/m + g| over the water, with the forces now on the device
+    /// (one read-back).
+    pub fn maxima(&self, gpu: &Gpu) -> Result<StepMaxima, GpuError> {
+        let cfg = self.config;
+        let r = self.resident()?;
+        let n = r.particles;
         let g = cfg.gravity;
         let reduce_uniform = gpu.uniform(
             "step maxima",
@@ -246,11 +293,9 @@ impl GpuWater {
             &[&reduce_uniform, &r.position, &r.velocity, &r.force, &maxima],
         );
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        gpu.dispatch(&mut encoder, "water forces", &self.forces, &bind, n as u64, 64)?;
         gpu.dispatch(&mut encoder, "step maxima", &self.reduce, &reduce_bind, n as u64, 64)?;
         gpu.queue().submit([encoder.finish()]);
         let bits: Vec<u32> = gpu.read_back("step maxima", &maxima, 2)?;
-        r.fields = Some(fields);
         let [v2, a2] = [f32::from_bits(bits[0]), f32::from_bits(bits[1])];
         let finite = bits[0] < 0x7f80_0000 && bits[1] < 0x7f80_0000;
         Ok(StepMaxima {
@@ -258,6 +303,37 @@ impl GpuWater {
             max_acceleration: Real::from(a2).sqrt(),
             finite,
         })
+    }
+
+    /// Sets every water force on the device to zero (to look at one coupling term alone).
+    pub fn clear_forces(&self, gpu: &Gpu) -> Result<(), GpuError> {
+        let r = self.resident()?;
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        encoder.clear_buffer(&r.force, 0, None);
+        gpu.queue().submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// The device buffers after [`GpuWater::prepare`].
+    pub(crate) fn view(&self) -> Result<WaterView<'_>, GpuError> {
+        let r = self.resident()?;
+        let not_prepared = || GpuError::Wgpu {
+            what: "water step",
+            reason: "the water grid and density are not computed yet".into(),
+        };
+        Ok(WaterView {
+            position: &r.position,
+            velocity: &r.velocity,
+            force: &r.force,
+            grid: r.grid.as_ref().ok_or_else(not_prepared)?,
+            walls: r.walls.as_ref().map(|(_, g)| g),
+            fields: r.fields.as_ref().ok_or_else(not_prepared)?,
+        })
+    }
+
+    /// The water's material.
+    pub fn material(&self) -> &Water {
+        &self.config.water
     }
 
     /// Symplectic Euler with the step `dt` (s) and the forces of the last

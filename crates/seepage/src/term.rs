@@ -73,11 +73,21 @@ impl Drag {
     /// Stable id in scene files.
     pub const ID: TermId = "seepage.drag";
 
+    /// `C_d` of grain `k` (m/s): its body's own, or the term's.
+    pub fn grain_drag_coefficient(&self, k: usize) -> Real {
+        self.per_grain.get(k).copied().unwrap_or(self.drag_coefficient)
+    }
+
+    /// `γ_w = ρ_0 g_n`, the unit weight of water in eq. 12, N/m³.
+    pub fn unit_weight(&self) -> Real {
+        self.unit_weight
+    }
+
     /// `β_k` of grain `k` (N s/m): eq. 12 × `V_k`, times the grain's wetted fraction (its
     /// saturation now); 0 for a dry grain.
     fn grain_beta(&self, k: usize, radius: Real, porosity: Real, water_fraction: Real, wetted: Real) -> Real {
         if water_fraction > 0.0 {
-            let cd = self.per_grain.get(k).copied().unwrap_or(self.drag_coefficient);
+            let cd = self.grain_drag_coefficient(k);
             wetted * drag_coefficient(grain_volume(radius), porosity, self.unit_weight, cd)
         } else {
             0.0

@@ -1,0 +1,576 @@
+//! The water–soil coupling on the GPU: the coupling fields (`shaders/coupling_fields.wgsl`,
+//! twin of `seepage::update_coupling_fields`), buoyancy (`shaders/seepage_buoyancy.wgsl`, twin
+//! of `seepage.buoyancy`), adhesion (`shaders/adhesion.wgsl`, twin of `adhesion.akinci`) and
+//! the relaxed seepage drag (`shaders/seepage_drag.wgsl`, twin of `seepage.drag`).
+//!
+//! The kernels read the water and soil buffers of [`GpuWater`] and [`GpuSoil`] (uploaded in
+//! one frame) and add their forces to those accumulators. The grains are binned once more per
+//! step into a grid whose cell is the SPH support (the CPU's `soil_support_grid`).
+
+use crate::context::{Gpu, GpuError};
+use crate::grid::{GRID_COMMON, GpuGrid, GridKernels, SPH_KERNEL, shader};
+use crate::{GpuSoil, GpuWater};
+use bytemuck::{Pod, Zeroable};
+use loam_base::term::CouplingFields;
+use loam_base::{NeighborGrid, Real, State, Vec3};
+use seepage::{CouplingParams, PorePressure};
+use sph_core::Water;
+
+/// The coupling terms on the device (each `None`/`false` when the scene does not use it).
+#[derive(Debug, Clone)]
+pub struct CouplingStepConfig {
+    /// The water material (kernel, rest density).
+    pub water: Water,
+    /// `[coupling]` of the scene (the superficial pore model only).
+    pub params: CouplingParams,
+    /// `seepage.drag`.
+    pub drag: Option<seepage::Drag>,
+    /// `seepage.buoyancy`.
+    pub buoyancy: bool,
+    /// `adhesion.akinci`.
+    pub adhesion: Option<adhesion::Adhesion>,
+    /// Gravity, m/s².
+    pub gravity: Vec3,
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct FieldsUniform {
+    kernel: [f32; 4],
+    flags: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct DragUniform {
+    kernel: [f32; 4],
+    flags: [u32; 4],
+    step: [f32; 4],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct BuoyancyUniform {
+    kernel: [f32; 4],
+    gravity: [f32; 4],
+    flags: [u32; 4],
+}
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+struct AdhesionUniform {
+    kernel: [f32; 4],
+    curve: [f32; 4],
+    flags: [u32; 4],
+}
+
+/// The coupling kernels and the per-particle fields on the device.
+#[derive(Debug)]
+pub struct GpuCoupling {
+    config: CouplingStepConfig,
+    grid_kernels: GridKernels,
+    water_fields: wgpu::ComputePipeline,
+    grain_fields: wgpu::ComputePipeline,
+    grain_beta: wgpu::ComputePipeline,
+    water_drag_rate: wgpu::ComputePipeline,
+    grain_drag: wgpu::ComputePipeline,
+    water_drag: wgpu::ComputePipeline,
+    pressure_gradient: wgpu::ComputePipeline,
+    grain_buoyancy: wgpu::ComputePipeline,
+    water_buoyancy: wgpu::ComputePipeline,
+    water_adhesion: wgpu::ComputePipeline,
+    grain_adhesion: wgpu::ComputePipeline,
+    resident: Option<Resident>,
+}
+
+#[derive(Debug)]
+struct Resident {
+    frame: Vec3,
+    plan: NeighborGrid,
+    water: usize,
+    grains: usize,
+    water_solid_fraction: wgpu::Buffer,
+    water_porosity: wgpu::Buffer,
+    water_displaced_fraction: wgpu::Buffer,
+    soil_water_fraction: wgpu::Buffer,
+    soil_porosity: wgpu::Buffer,
+    soil_mean_water_velocity: wgpu::Buffer,
+    soil_saturation: wgpu::Buffer,
+    soil_wetted_fraction: wgpu::Buffer,
+    saturation_memory: wgpu::Buffer,
+    drag_coefficient: wgpu::Buffer,
+    beta: wgpu::Buffer,
+    water_rate: wgpu::Buffer,
+    on_soil: wgpu::Buffer,
+    gradient: wgpu::Buffer,
+    per_grain: wgpu::Buffer,
+    on_water: wgpu::Buffer,
+    /// The grains binned at the SPH support, from the last [`GpuCoupling::fields`].
+    support_grid: Option<GpuGrid>,
+}
+
+fn no_state() -> GpuError {
+    GpuError::Wgpu {
+        what: "coupling",
+        reason: "no state uploaded, or no fields computed".into(),
+    }
+}
+
+impl GpuCoupling {
+    /// Compiles the kernels. The intrinsic pore model is refused (its smoothed porosity in the
+    /// equation of state is not on the GPU).
+    pub fn new(gpu: &Gpu, config: CouplingStepConfig) -> Result<Self, GpuError> {
+        if config.params.pore_pressure == PorePressure::Intrinsic {
+            return Err(GpuError::Unsupported(
+                "the intrinsic pore model (`[coupling] pore_pressure = \"intrinsic\"`)".into(),
+            ));
+        }
+        let src = |s: &str| shader(&[GRID_COMMON, SPH_KERNEL, s]);
+        let fields = src(include_str!("shaders/coupling_fields.wgsl"));
+        let drag = src(include_str!("shaders/seepage_drag.wgsl"));
+        let buoyancy = src(include_str!("shaders/seepage_buoyancy.wgsl"));
+        let adhesion = src(include_str!("shaders/adhesion.wgsl"));
+        Ok(GpuCoupling {
+            grid_kernels: GridKernels::new(gpu)?,
+            water_fields: gpu.pipeline("coupling: water fields", &fields, "water_fields")?,
+            grain_fields: gpu.pipeline("coupling: grain fields", &fields, "grain_fields")?,
+            grain_beta: gpu.pipeline("seepage drag: β", &drag, "grain_beta")?,
+            water_drag_rate: gpu.pipeline("seepage drag: water rate", &drag, "water_drag_rate")?,
+            grain_drag: gpu.pipeline("seepage drag: grains", &drag, "grain_drag")?,
+            water_drag: gpu.pipeline("seepage drag: water", &drag, "water_drag")?,
+            pressure_gradient: gpu.pipeline("buoyancy: pressure gradient", &buoyancy, "pressure_gradient")?,
+            grain_buoyancy: gpu.pipeline("buoyancy: grains", &buoyancy, "grain_buoyancy")?,
+            water_buoyancy: gpu.pipeline("buoyancy: water", &buoyancy, "water_buoyancy")?,
+            water_adhesion: gpu.pipeline("adhesion: water", &adhesion, "water_adhesion")?,
+            grain_adhesion: gpu.pipeline("adhesion: grains", &adhesion, "grain_adhesion")?,
+            config,
+            resident: None,
+        })
+    }
+
+    /// Allocates the fields for the water and soil of `state` (uploaded to `water` and `soil`
+    /// in one frame) and uploads the remembered saturation `memory` (one per grain; missing
+    /// entries are 0) and each grain's `C_d`.
+    pub fn upload(&mut self, gpu: &Gpu, state: &State, frame: Vec3, memory: &[Real]) -> Result<(), GpuError> {
+        let (nw, ns) = (state.water.len(), state.soil.len());
+        let support = self.config.water.kernel.support_radius();
+        let mut plan = NeighborGrid::new(support);
+        if state.soil.is_empty() {
+            plan.plan(&[]);
+        } else {
+            let soil = &state.soil.position;
+            let (mut lo, mut hi) = (soil[0], soil[0]);
+            for x in soil {
+                lo = lo.inf(x);
+                hi = hi.sup(x);
+            }
+            let margin = Vec3::repeat(2.0 * support) + (hi - lo) * 0.1;
+            let mut padded = soil.clone();
+            padded.push(lo - margin);
+            padded.push(hi + margin);
+            plan.plan(&padded);
+        }
+        let memory: Vec<f32> = (0..ns).map(|k| memory.get(k).copied().unwrap_or(0.0) as f32).collect();
+        let cd: Vec<f32> = (0..ns)
+            .map(|k| self.config.drag.as_ref().map_or(1.0, |d| d.grain_drag_coefficient(k)) as f32)
+            .collect();
+        let f = |what, n: usize| gpu.storage(what, 4 * n as u64);
+        let v = |what, n: usize| gpu.storage(what, 16 * n as u64);
+        self.resident = Some(Resident {
+            frame,
+            plan,
+            water: nw,
+            grains: ns,
+            water_solid_fraction: f("water solid fraction", nw)?,
+            water_porosity: f("water porosity", nw)?,
+            water_displaced_fraction: f("water displaced fraction", nw)?,
+            soil_water_fraction: f("soil water fraction", ns)?,
+            soil_porosity: f("soil porosity", ns)?,
+            soil_mean_water_velocity: v("soil mean water velocity", ns)?,
+            soil_saturation: f("soil saturation", ns)?,
+            soil_wetted_fraction: f("soil wetted fraction", ns)?,
+            saturation_memory: gpu.upload("saturation memory", &memory)?,
+            drag_coefficient: gpu.upload("drag coefficient", &cd)?,
+            beta: f("drag β", ns)?,
+            water_rate: f("water drag rate", nw)?,
+            on_soil: v("drag on soil", ns)?,
+            gradient: v("pressure gradient", nw)?,
+            per_grain: v("buoyancy per grain", ns)?,
+            on_water: v("adhesion on water", nw)?,
+            support_grid: None,
+        });
+        Ok(())
+    }
+
+    fn kernel_constants(&self) -> [f32; 4] {
+        let w = &self.config.water;
+        [
+            w.kernel.support_radius() as f32,
+            w.kernel.value_at_zero() as f32,
+            w.rest_density as f32,
+            0.0,
+        ]
+    }
+
+    /// Bins the grains at the SPH support and computes the coupling fields (after
+    /// [`GpuWater::prepare`], which binned the water).
+    pub fn fields(&mut self, gpu: &Gpu, water: &GpuWater, soil: &GpuSoil) -> Result<(), GpuError> {
+        let w = water.view()?;
+        let s = soil.view()?;
+        let mut k = self.kernel_constants();
+        let r = self.resident.as_mut().ok_or_else(no_state)?;
+        if s.frame != r.frame || s.grains != r.grains {
+            return Err(GpuError::Wgpu {
+                what: "coupling fields",
+                reason: "the soil was uploaded in another frame or with another count than the coupling".into(),
+            });
+        }
+        let grid = GpuGrid::build(gpu, &self.grid_kernels, s.position, s.grains, &r.plan, r.frame)?;
+        let w_ = &self.config;
+        k[3] = w_.params.min_porosity as f32;
+        let uniform = gpu.uniform(
+            "coupling fields",
+            &FieldsUniform {
+                kernel: k,
+                flags: [
+                    r.water as u32,
+                    r.grains as u32,
+                    u32::from(w_.params.pore_pressure == PorePressure::Superficial),
+                    u32::from(w_.params.remember_wetness),
+                ],
+            },
+        );
+        let water_bind = gpu.bind_at(
+            &self.water_fields,
+            &[
+                (0, &uniform),
+                (5, &grid.uniform),
+                (6, &grid.cell_start),
+                (7, &grid.sorted_position),
+                (9, w.position),
+                (13, &r.water_solid_fraction),
+                (14, &r.water_porosity),
+                (15, &r.water_displaced_fraction),
+            ],
+        );
+        let grain_bind = gpu.bind_at(
+            &self.grain_fields,
+            &[
+                (0, &uniform),
+                (1, &w.grid.uniform),
+                (2, &w.grid.cell_start),
+                (3, &w.grid.sorted_position),
+                (4, &w.grid.sorted_index),
+                (5, &grid.uniform),
+                (6, &grid.cell_start),
+                (7, &grid.sorted_position),
+                (10, w.velocity),
+                (11, s.position),
+                (12, s.velocity),
+                (14, &r.water_porosity),
+                (16, &r.soil_water_fraction),
+                (17, &r.soil_porosity),
+                (18, &r.soil_mean_water_velocity),
+                (19, &r.soil_saturation),
+                (20, &r.soil_wetted_fraction),
+                (21, &r.saturation_memory),
+            ],
+        );
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        gpu.dispatch(
+            &mut encoder,
+            "coupling: water fields",
+            &self.water_fields,
+            &water_bind,
+            r.water as u64,
+            64,
+        )?;
+        gpu.dispatch(
+            &mut encoder,
+            "coupling: grain fields",
+            &self.grain_fields,
+            &grain_bind,
+            r.grains as u64,
+            64,
+        )?;
+        gpu.queue().submit([encoder.finish()]);
+        r.support_grid = Some(grid);
+        Ok(())
+    }
+
+    /// Each grain's saturation (`array<f32>`) of the last [`GpuCoupling::fields`], for `Γ(S)`.
+    pub fn saturation(&self) -> Option<&wgpu::Buffer> {
+        self.resident.as_ref().map(|r| &r.soil_saturation)
+    }
+
+    /// Adds buoyancy and adhesion (the explicit coupling forces) to the water's and the soil's
+    /// accumulators, after [`GpuCoupling::fields`] and [`GpuWater::prepare`].
+    pub fn explicit_forces(&self, gpu: &Gpu, water: &GpuWater, soil: &GpuSoil) -> Result<(), GpuError> {
+        let w = water.view()?;
+        let s = soil.view()?;
+        let r = self.resident.as_ref().ok_or_else(no_state)?;
+        let grid = r.support_grid.as_ref().ok_or_else(no_state)?;
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        let (nw, ns) = (r.water as u64, r.grains as u64);
+        if self.config.buoyancy {
+            let g = self.config.gravity;
+            let uniform = gpu.uniform(
+                "buoyancy",
+                &BuoyancyUniform {
+                    kernel: self.kernel_constants(),
+                    gravity: [g.x as f32, g.y as f32, g.z as f32, 0.0],
+                    flags: [
+                        r.water as u32,
+                        r.grains as u32,
+                        u32::from(w.walls.is_some()),
+                        u32::from(self.config.params.pore_pressure == PorePressure::Superficial),
+                    ],
+                },
+            );
+            let empty = crate::density::EmptyGrid::new(gpu)?;
+            let (wu, ws, wp) = match w.walls {
+                Some(g) => (&g.uniform, &g.cell_start, &g.sorted_position),
+                None => (&empty.uniform, &empty.cell_start, &empty.sorted),
+            };
+            let water_grid = [
+                (1, &w.grid.uniform),
+                (2, &w.grid.cell_start),
+                (3, &w.grid.sorted_position),
+                (4, &w.grid.sorted_index),
+            ];
+            let mut gradient = vec![(0, &uniform)];
+            gradient.extend(water_grid);
+            gradient.extend([
+                (9, wu),
+                (10, ws),
+                (11, wp),
+                (12, w.position),
+                (13, &w.fields.density),
+                (14, &w.fields.pressure),
+                (15, &r.water_solid_fraction),
+                (19, &r.gradient),
+            ]);
+            let mut grains = vec![(0, &uniform)];
+            grains.extend(water_grid);
+            grains.extend([
+                (13, &w.fields.density),
+                (15, &r.water_solid_fraction),
+                (16, &r.water_porosity),
+                (17, s.position),
+                (18, &r.soil_wetted_fraction),
+                (19, &r.gradient),
+                (20, &r.per_grain),
+                (22, s.force),
+            ]);
+            let on_water = [
+                (0, &uniform),
+                (5, &grid.uniform),
+                (6, &grid.cell_start),
+                (7, &grid.sorted_position),
+                (8, &grid.sorted_index),
+                (12, w.position),
+                (13, &w.fields.density),
+                (20, &r.per_grain),
+                (21, w.force),
+                (23, &r.water_displaced_fraction),
+            ];
+            for (what, pipeline, bind, n) in [
+                (
+                    "buoyancy: pressure gradient",
+                    &self.pressure_gradient,
+                    gpu.bind_at(&self.pressure_gradient, &gradient),
+                    nw,
+                ),
+                (
+                    "buoyancy: grains",
+                    &self.grain_buoyancy,
+                    gpu.bind_at(&self.grain_buoyancy, &grains),
+                    ns,
+                ),
+                (
+                    "buoyancy: water",
+                    &self.water_buoyancy,
+                    gpu.bind_at(&self.water_buoyancy, &on_water),
+                    nw,
+                ),
+            ] {
+                gpu.dispatch(&mut encoder, what, pipeline, &bind, n, 64)?;
+            }
+        }
+        if let Some(a) = &self.config.adhesion {
+            let c = a.curve();
+            let uniform = gpu.uniform(
+                "adhesion",
+                &AdhesionUniform {
+                    kernel: self.kernel_constants(),
+                    curve: [
+                        c.initial as f32,
+                        c.optimum_saturation as f32,
+                        c.optimum as f32,
+                        c.saturated as f32,
+                    ],
+                    flags: [r.water as u32, r.grains as u32, 0, 0],
+                },
+            );
+            let on_water = gpu.bind_at(
+                &self.water_adhesion,
+                &[
+                    (0, &uniform),
+                    (5, &grid.uniform),
+                    (6, &grid.cell_start),
+                    (7, &grid.sorted_position),
+                    (8, &grid.sorted_index),
+                    (9, w.position),
+                    (11, s.velocity),
+                    (12, &r.soil_saturation),
+                    (14, &r.on_water),
+                    (15, w.force),
+                ],
+            );
+            let on_grains = gpu.bind_at(
+                &self.grain_adhesion,
+                &[
+                    (0, &uniform),
+                    (1, &w.grid.uniform),
+                    (2, &w.grid.cell_start),
+                    (3, &w.grid.sorted_position),
+                    (4, &w.grid.sorted_index),
+                    (10, s.position),
+                    (13, &r.water_solid_fraction),
+                    (14, &r.on_water),
+                    (16, s.force),
+                ],
+            );
+            gpu.dispatch(&mut encoder, "adhesion: water", &self.water_adhesion, &on_water, nw, 64)?;
+            gpu.dispatch(
+                &mut encoder,
+                "adhesion: grains",
+                &self.grain_adhesion,
+                &on_grains,
+                ns,
+                64,
+            )?;
+        }
+        gpu.queue().submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// Adds the seepage drag relaxed over the step `dt` (s) to both accumulators (after
+    /// [`GpuCoupling::fields`]).
+    pub fn drag(&self, gpu: &Gpu, water: &GpuWater, soil: &GpuSoil, dt: Real) -> Result<(), GpuError> {
+        let Some(d) = &self.config.drag else {
+            return Ok(());
+        };
+        let w = water.view()?;
+        let s = soil.view()?;
+        let r = self.resident.as_ref().ok_or_else(no_state)?;
+        let grid = r.support_grid.as_ref().ok_or_else(no_state)?;
+        let mut k = self.kernel_constants();
+        k[3] = d.unit_weight() as f32;
+        let uniform = gpu.uniform(
+            "seepage drag",
+            &DragUniform {
+                kernel: k,
+                flags: [r.water as u32, r.grains as u32, 0, 0],
+                step: [dt as f32, 0.0, 0.0, 0.0],
+            },
+        );
+        let water_grid = [
+            (1, &w.grid.uniform),
+            (2, &w.grid.cell_start),
+            (3, &w.grid.sorted_position),
+            (4, &w.grid.sorted_index),
+        ];
+        let soil_grid = [
+            (5, &grid.uniform),
+            (6, &grid.cell_start),
+            (7, &grid.sorted_position),
+            (8, &grid.sorted_index),
+        ];
+        let beta = [
+            (0, &uniform),
+            (10, s.position),
+            (12, &r.soil_porosity),
+            (13, &r.soil_water_fraction),
+            (14, &r.soil_wetted_fraction),
+            (16, &r.drag_coefficient),
+            (17, &r.beta),
+        ];
+        let mut rate = vec![(0, &uniform)];
+        rate.extend(soil_grid);
+        rate.extend([
+            (9, w.position),
+            (13, &r.soil_water_fraction),
+            (17, &r.beta),
+            (18, &r.water_rate),
+        ]);
+        let mut grains = vec![(0, &uniform)];
+        grains.extend(water_grid);
+        grains.extend([
+            (10, s.position),
+            (11, s.velocity),
+            (15, &r.soil_mean_water_velocity),
+            (17, &r.beta),
+            (18, &r.water_rate),
+            (19, &r.on_soil),
+            (21, s.force),
+        ]);
+        let mut on_water = vec![(0, &uniform)];
+        on_water.extend(soil_grid);
+        on_water.extend([
+            (9, w.position),
+            (13, &r.soil_water_fraction),
+            (17, &r.beta),
+            (19, &r.on_soil),
+            (20, w.force),
+        ]);
+        let (nw, ns) = (r.water as u64, r.grains as u64);
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        for (what, pipeline, entries, n) in [
+            ("seepage drag: β", &self.grain_beta, &beta[..], ns),
+            ("seepage drag: water rate", &self.water_drag_rate, &rate[..], nw),
+            ("seepage drag: grains", &self.grain_drag, &grains[..], ns),
+            ("seepage drag: water", &self.water_drag, &on_water[..], nw),
+        ] {
+            let bind = gpu.bind_at(pipeline, entries);
+            gpu.dispatch(&mut encoder, what, pipeline, &bind, n, 64)?;
+        }
+        gpu.queue().submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// The coupling fields of the last [`GpuCoupling::fields`], read back (the smoothed
+    /// porosity, an intrinsic-model field, stays empty).
+    pub fn read_fields(&self, gpu: &Gpu) -> Result<CouplingFields, GpuError> {
+        let r = self.resident.as_ref().ok_or_else(no_state)?;
+        let scalars = |what, b, n| -> Result<Vec<Real>, GpuError> {
+            Ok(gpu.read_back::<f32>(what, b, n)?.into_iter().map(Real::from).collect())
+        };
+        let (nw, ns) = (r.water, r.grains);
+        Ok(CouplingFields {
+            water_solid_fraction: scalars("water solid fraction", &r.water_solid_fraction, nw)?,
+            water_porosity: scalars("water porosity", &r.water_porosity, nw)?,
+            water_porosity_smoothed: Vec::new(),
+            water_displaced_fraction: scalars("water displaced fraction", &r.water_displaced_fraction, nw)?,
+            soil_water_fraction: scalars("soil water fraction", &r.soil_water_fraction, ns)?,
+            soil_porosity: scalars("soil porosity", &r.soil_porosity, ns)?,
+            soil_mean_water_velocity: gpu
+                .read_back::<[f32; 4]>("soil mean water velocity", &r.soil_mean_water_velocity, ns)?
+                .iter()
+                .map(|p| Vec3::new(p[0].into(), p[1].into(), p[2].into()))
+                .collect(),
+            soil_saturation: scalars("soil saturation", &r.soil_saturation, ns)?,
+            soil_wetted_fraction: scalars("soil wetted fraction", &r.soil_wetted_fraction, ns)?,
+        })
+    }
+
+    /// The remembered saturation of every grain, read back.
+    pub fn saturation_memory(&self, gpu: &Gpu) -> Result<Vec<Real>, GpuError> {
+        let r = self.resident.as_ref().ok_or_else(no_state)?;
+        Ok(gpu
+            .read_back::<f32>("saturation memory", &r.saturation_memory, r.grains)?
+            .into_iter()
+            .map(Real::from)
+            .collect())
+    }
+}

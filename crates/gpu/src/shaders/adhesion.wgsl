@@ -1,0 +1,107 @@
+// Water–soil adhesion (twin of adhesion::term::Adhesion::accumulate; paper eq. 16–17,
+// ERRATA 14 and 20):
+//   F_i = −m_i Σ_k Γ(S_k) m_k A(|x_ik|) x̂_ik                                  water_adhesion
+//   F_k = −Σ_j F_j V_k W_kj / Σ_k' V_k' W_jk'                                  grain_adhesion
+// A is the Akinci spline (adhesion::spline::adhesion_spline, 1/m³); Γ in m⁴ kg⁻¹ s⁻².
+
+// kernel: support R (m), normalisation (1/m³); curve: β0, S_mc, β_mc, β_sat; flags: water
+// particles, grains.
+struct Adhesion {
+    kernel: vec4<f32>,
+    curve: vec4<f32>,
+    flags: vec4<u32>,
+}
+
+const PI: f32 = 3.14159265358979;
+
+@group(0) @binding(0) var<uniform> params: Adhesion;
+@group(0) @binding(1) var<uniform> water_grid: Grid;
+@group(0) @binding(2) var<storage, read> water_cell_start: array<u32>;
+@group(0) @binding(3) var<storage, read> water_sorted: array<vec4<f32>>;      // w: mass
+@group(0) @binding(4) var<storage, read> water_sorted_index: array<u32>;
+@group(0) @binding(5) var<uniform> soil_grid: Grid;
+@group(0) @binding(6) var<storage, read> soil_cell_start: array<u32>;
+@group(0) @binding(7) var<storage, read> soil_sorted: array<vec4<f32>>;       // w: radius
+@group(0) @binding(8) var<storage, read> soil_sorted_index: array<u32>;
+@group(0) @binding(9) var<storage, read> water_position: array<vec4<f32>>;    // w: mass
+@group(0) @binding(10) var<storage, read> soil_position: array<vec4<f32>>;    // w: radius
+@group(0) @binding(11) var<storage, read> soil_velocity: array<vec4<f32>>;    // w: mass
+@group(0) @binding(12) var<storage, read> soil_saturation: array<f32>;
+@group(0) @binding(13) var<storage, read> water_solid_fraction: array<f32>;
+@group(0) @binding(14) var<storage, read_write> on_water: array<vec4<f32>>;
+@group(0) @binding(15) var<storage, read_write> water_force: array<vec4<f32>>;
+@group(0) @binding(16) var<storage, read_write> soil_force: array<vec4<f32>>;
+
+// Twin of capillary::bezier::BezierCurve::value (the adhesion coefficient along S).
+fn bezier_value(saturation: f32) -> f32 {
+    let s = clamp(saturation, 0.0, 1.0);
+    let smc = params.curve.y;
+    if (s <= smc) {
+        let t = s / smc;
+        return params.curve.z + (1.0 - t) * (1.0 - t) * (params.curve.x - params.curve.z);
+    }
+    let t = (s - smc) / (1.0 - smc);
+    return params.curve.z + t * t * (params.curve.w - params.curve.z);
+}
+
+// Twin of adhesion::spline::adhesion_spline: A(r), 1/m³.
+fn adhesion_spline(r: f32, support_radius: f32) -> f32 {
+    let h = support_radius;
+    if (2.0 * r > h && r <= h) {
+        let inner = -4.0 * r * r / h + 6.0 * r - 2.0 * h;
+        return 0.007 / pow(h, 3.25) * pow(max(inner, 0.0), 0.25);
+    }
+    return 0.0;
+}
+
+@compute @workgroup_size(64)
+fn water_adhesion(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                  @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, 64u);
+    if (i >= params.flags.x) {
+        return;
+    }
+    let support = params.kernel.x;
+    let p = water_position[i];
+    var acc = vec3<f32>(0.0);
+    // @neighbors soil m p.xyz
+        let d = p.xyz - soil_sorted[m].xyz;
+        let r2 = dot(d, d);
+        if (r2 < support * support) {
+            let r = sqrt(r2);
+            let a = adhesion_spline(r, support);
+            if (a > 0.0) {
+                let k = soil_sorted_index[m];
+                acc = acc - d * (bezier_value(soil_saturation[k]) * soil_velocity[k].w * a / r);
+            }
+        }
+    // @end
+    let f = acc * p.w;
+    on_water[i] = vec4<f32>(f, 0.0);
+    water_force[i] = water_force[i] + vec4<f32>(f, 0.0);
+}
+
+@compute @workgroup_size(64)
+fn grain_adhesion(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                  @builtin(local_invocation_index) lid: u32) {
+    let k = linear_index(wg, nwg, lid, 64u);
+    if (k >= params.flags.y) {
+        return;
+    }
+    let support = params.kernel.x;
+    let p = soil_position[k];
+    let vk = 4.0 / 3.0 * PI * p.w * p.w * p.w;
+    var acc = vec3<f32>(0.0);
+    // @neighbors water m p.xyz
+        let d = p.xyz - water_sorted[m].xyz;
+        let r2 = dot(d, d);
+        if (r2 < support * support) {
+            let j = water_sorted_index[m];
+            let solid = water_solid_fraction[j];
+            if (solid > 0.0) {
+                acc = acc - on_water[j].xyz * (vk * cubic_spline_value(sqrt(r2), support, params.kernel.y) / solid);
+            }
+        }
+    // @end
+    soil_force[k] = soil_force[k] + vec4<f32>(acc, 0.0);
+}

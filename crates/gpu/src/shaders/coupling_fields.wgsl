@@ -1,0 +1,140 @@
+// The water–soil coupling fields (twin of seepage::fields::update_coupling_fields, paper
+// eq. 9–11, ERRATA 8 and 15), with the superficial or intrinsic pore model's saturation (the
+// intrinsic model's smoothed porosity for the equation of state is not on the GPU).
+//
+//   φ_i = Σ_k V_k W_ik,  n_i = clamp(1 − φ_i, n_min, 1)                       (eq. 10)
+//   A_k = Σ_j V_j W_kj,  n_k = clamp(Σ_j n_j V_j W_kj / A_k, n_min, 1)          (eq. 11)
+//   v̄_k = Σ_j v_j V_j W_kj / A_k                                               (eq. 9)
+//   S_k = saturation(n_k A_k (superficial) or A_k, n_k), remembered as its maximum
+// A dry grain (A_k = 0): n_k from the soil alone, v̄_k = v_k, S_k = 0.
+
+// kernel: support R (m), normalisation (1/m³), ρ0 (kg/m³), n_min; flags: water particles,
+// grains, superficial (1) or intrinsic (0), remember wetness (0/1).
+struct Coupling {
+    kernel: vec4<f32>,
+    flags: vec4<u32>,
+}
+
+const PI: f32 = 3.14159265358979;
+
+@group(0) @binding(0) var<uniform> params: Coupling;
+@group(0) @binding(1) var<uniform> water_grid: Grid;
+@group(0) @binding(2) var<storage, read> water_cell_start: array<u32>;
+@group(0) @binding(3) var<storage, read> water_sorted: array<vec4<f32>>;      // w: mass
+@group(0) @binding(4) var<storage, read> water_sorted_index: array<u32>;
+@group(0) @binding(5) var<uniform> soil_grid: Grid;
+@group(0) @binding(6) var<storage, read> soil_cell_start: array<u32>;
+@group(0) @binding(7) var<storage, read> soil_sorted: array<vec4<f32>>;       // w: radius
+@group(0) @binding(9) var<storage, read> water_position: array<vec4<f32>>;
+@group(0) @binding(10) var<storage, read> water_velocity: array<vec4<f32>>;
+@group(0) @binding(11) var<storage, read> soil_position: array<vec4<f32>>;
+@group(0) @binding(12) var<storage, read> soil_velocity: array<vec4<f32>>;
+@group(0) @binding(13) var<storage, read_write> water_solid_fraction: array<f32>;
+@group(0) @binding(14) var<storage, read_write> water_porosity: array<f32>;
+@group(0) @binding(15) var<storage, read_write> water_displaced_fraction: array<f32>;
+@group(0) @binding(16) var<storage, read_write> soil_water_fraction: array<f32>;
+@group(0) @binding(17) var<storage, read_write> soil_porosity: array<f32>;
+@group(0) @binding(18) var<storage, read_write> soil_mean_water_velocity: array<vec4<f32>>;
+@group(0) @binding(19) var<storage, read_write> soil_saturation: array<f32>;
+@group(0) @binding(20) var<storage, read_write> soil_wetted_fraction: array<f32>;
+@group(0) @binding(21) var<storage, read_write> saturation_memory: array<f32>;
+
+// Twin of loam_base::sphere_volume (seepage::formulas::grain_volume): 4/3 π r³, m³.
+fn grain_volume(radius: f32) -> f32 {
+    return 4.0 / 3.0 * PI * radius * radius * radius;
+}
+
+// Twin of seepage::formulas::porosity: clamp(1 − φ, n_min, 1).
+fn porosity(solid_fraction: f32, min_porosity: f32) -> f32 {
+    return clamp(1.0 - solid_fraction, min_porosity, 1.0);
+}
+
+// Twin of seepage::formulas::saturation: clamp(water fraction / porosity, 0, 1), 0 when dry.
+fn saturation(water_fraction: f32, porosity: f32) -> f32 {
+    if (water_fraction <= 0.0) {
+        return 0.0;
+    } else if (porosity <= 0.0) {
+        return 1.0;
+    }
+    return clamp(water_fraction / porosity, 0.0, 1.0);
+}
+
+// Σ_k V_k W(|x − x_k|) over the grains.
+fn solid_fraction_at(x: vec3<f32>) -> f32 {
+    let support = params.kernel.x;
+    var phi = 0.0;
+    // @neighbors soil k x
+        let q = soil_sorted[k];
+        let d = x - q.xyz;
+        let r2 = dot(d, d);
+        if (r2 < support * support) {
+            phi = phi + grain_volume(q.w) * cubic_spline_value(sqrt(r2), support, params.kernel.y);
+        }
+    // @end
+    return phi;
+}
+
+@compute @workgroup_size(64)
+fn water_fields(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, 64u);
+    if (i >= params.flags.x) {
+        return;
+    }
+    let phi = solid_fraction_at(water_position[i].xyz);
+    let n = porosity(phi, params.kernel.w);
+    water_solid_fraction[i] = phi;
+    water_porosity[i] = n;
+    water_displaced_fraction[i] = 1.0 - n;
+}
+
+@compute @workgroup_size(64)
+fn grain_fields(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                @builtin(local_invocation_index) lid: u32) {
+    let k = linear_index(wg, nwg, lid, 64u);
+    if (k >= params.flags.y) {
+        return;
+    }
+    let support = params.kernel.x;
+    let rho0 = params.kernel.z;
+    let n_min = params.kernel.w;
+    let xk = soil_position[k].xyz;
+    var a = 0.0;
+    var b = 0.0;
+    var c = vec3<f32>(0.0);
+    // @neighbors water m xk
+        let q = water_sorted[m];
+        let d = xk - q.xyz;
+        let r2 = dot(d, d);
+        if (r2 < support * support) {
+            let j = water_sorted_index[m];
+            let w = q.w / rho0 * cubic_spline_value(sqrt(r2), support, params.kernel.y);
+            a = a + w;
+            b = b + water_porosity[j] * w;
+            c = c + water_velocity[j].xyz * w;
+        }
+    // @end
+    var n: f32;
+    var v: vec3<f32>;
+    if (a > 0.0) {
+        n = clamp(b / a, n_min, 1.0);
+        v = c / a;
+    } else {
+        n = porosity(solid_fraction_at(xk), n_min);
+        v = soil_velocity[k].xyz;
+    }
+    var pore_water = a;
+    if (params.flags.z == 1u) {
+        pore_water = a * n;
+    }
+    var s = saturation(pore_water, n);
+    soil_wetted_fraction[k] = s;
+    if (params.flags.w == 1u) {
+        s = max(s, saturation_memory[k]);
+        saturation_memory[k] = s;
+    }
+    soil_porosity[k] = n;
+    soil_water_fraction[k] = a;
+    soil_mean_water_velocity[k] = vec4<f32>(v, 0.0);
+    soil_saturation[k] = s;
+}

@@ -1,0 +1,143 @@
+// The seepage drag with its exact relaxation (twin of seepage::term::Drag::forces; paper
+// eq. 12–13, ERRATA 13, 14 and 16), in four passes:
+//   β_k = s_k V_k γ_w (1 − n_k)² / (C_d n_k)    (0 for a dry grain)             grain_beta
+//   Λ_i = Σ_k β_k w_ik / m_i,  w_ik = V_i W_ik / A_k                           water_rate
+//   F_k = β_k φ(λ_k Δt) (v̄_k − v_k),  λ_k = β_k / m_k + max_{i∈N(k)} Λ_i        grain_drag
+//   F_i = −Σ_k F_k w_ik                                                       water_drag
+// Forces are added to the water's and the soil's accumulators (N).
+
+// kernel: support R (m), normalisation (1/m³), ρ0 (kg/m³), γ_w (N/m³); flags: water
+// particles, grains; step.x: Δt (s).
+struct Drag {
+    kernel: vec4<f32>,
+    flags: vec4<u32>,
+    step: vec4<f32>,
+}
+
+const PI: f32 = 3.14159265358979;
+
+@group(0) @binding(0) var<uniform> params: Drag;
+@group(0) @binding(1) var<uniform> water_grid: Grid;
+@group(0) @binding(2) var<storage, read> water_cell_start: array<u32>;
+@group(0) @binding(3) var<storage, read> water_sorted: array<vec4<f32>>;      // w: mass
+@group(0) @binding(4) var<storage, read> water_sorted_index: array<u32>;
+@group(0) @binding(5) var<uniform> soil_grid: Grid;
+@group(0) @binding(6) var<storage, read> soil_cell_start: array<u32>;
+@group(0) @binding(7) var<storage, read> soil_sorted: array<vec4<f32>>;       // w: radius
+@group(0) @binding(8) var<storage, read> soil_sorted_index: array<u32>;
+@group(0) @binding(9) var<storage, read> water_position: array<vec4<f32>>;    // w: mass
+@group(0) @binding(10) var<storage, read> soil_position: array<vec4<f32>>;    // w: radius
+@group(0) @binding(11) var<storage, read> soil_velocity: array<vec4<f32>>;    // w: mass
+@group(0) @binding(12) var<storage, read> soil_porosity: array<f32>;
+@group(0) @binding(13) var<storage, read> soil_water_fraction: array<f32>;
+@group(0) @binding(14) var<storage, read> soil_wetted_fraction: array<f32>;
+@group(0) @binding(15) var<storage, read> soil_mean_water_velocity: array<vec4<f32>>;
+@group(0) @binding(16) var<storage, read> grain_drag_coefficient: array<f32>;
+@group(0) @binding(17) var<storage, read_write> beta: array<f32>;
+@group(0) @binding(18) var<storage, read_write> water_rate: array<f32>;
+@group(0) @binding(19) var<storage, read_write> on_soil: array<vec4<f32>>;
+@group(0) @binding(20) var<storage, read_write> water_force: array<vec4<f32>>;
+@group(0) @binding(21) var<storage, read_write> soil_force: array<vec4<f32>>;
+
+// Twin of seepage::formulas::drag_coefficient: V_k γ_w (1 − n)² / (C_d n), N s/m.
+fn drag_coefficient(grain_volume: f32, porosity: f32, unit_weight: f32, drag_coefficient: f32) -> f32 {
+    let solid = 1.0 - porosity;
+    return grain_volume * unit_weight * solid * solid / (drag_coefficient * porosity);
+}
+
+// Twin of seepage::formulas::relaxation_factor: (1 − e^{−x})/x, by its series below 0.1 (f32
+// would lose the difference 1 − e^{−x} there).
+fn relaxation_factor(x: f32) -> f32 {
+    if (x < 0.1) {
+        return 1.0 - x / 2.0 * (1.0 - x / 3.0 * (1.0 - x / 4.0 * (1.0 - x / 5.0 * (1.0 - x / 6.0))));
+    }
+    return (1.0 - exp(-x)) / x;
+}
+
+@compute @workgroup_size(64)
+fn grain_beta(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+              @builtin(local_invocation_index) lid: u32) {
+    let k = linear_index(wg, nwg, lid, 64u);
+    if (k >= params.flags.y) {
+        return;
+    }
+    var b = 0.0;
+    if (soil_water_fraction[k] > 0.0) {
+        let r = soil_position[k].w;
+        b = soil_wetted_fraction[k]
+            * drag_coefficient(4.0 / 3.0 * PI * r * r * r, soil_porosity[k], params.kernel.w, grain_drag_coefficient[k]);
+    }
+    beta[k] = b;
+}
+
+@compute @workgroup_size(64)
+fn water_drag_rate(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                   @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, 64u);
+    if (i >= params.flags.x) {
+        return;
+    }
+    let support = params.kernel.x;
+    let p = water_position[i];
+    var rate = 0.0;
+    // @neighbors soil m p.xyz
+        let d = p.xyz - soil_sorted[m].xyz;
+        let r2 = dot(d, d);
+        let k = soil_sorted_index[m];
+        if (r2 < support * support && beta[k] > 0.0) {
+            rate = rate + beta[k] * (p.w / params.kernel.z * cubic_spline_value(sqrt(r2), support, params.kernel.y)
+                / soil_water_fraction[k]);
+        }
+    // @end
+    water_rate[i] = rate / p.w;
+}
+
+@compute @workgroup_size(64)
+fn grain_drag(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+              @builtin(local_invocation_index) lid: u32) {
+    let k = linear_index(wg, nwg, lid, 64u);
+    if (k >= params.flags.y) {
+        return;
+    }
+    let b = beta[k];
+    if (b == 0.0) {
+        on_soil[k] = vec4<f32>(0.0);
+        return;
+    }
+    let support = params.kernel.x;
+    let xk = soil_position[k].xyz;
+    var stiffest = 0.0;
+    // @neighbors water m xk
+        let d = xk - water_sorted[m].xyz;
+        if (dot(d, d) < support * support) {
+            stiffest = max(stiffest, water_rate[water_sorted_index[m]]);
+        }
+    // @end
+    let v = soil_velocity[k];
+    let rate = b / v.w + stiffest;
+    let f = (soil_mean_water_velocity[k].xyz - v.xyz) * (b * relaxation_factor(rate * params.step.x));
+    on_soil[k] = vec4<f32>(f, 0.0);
+    soil_force[k] = soil_force[k] + vec4<f32>(f, 0.0);
+}
+
+@compute @workgroup_size(64)
+fn water_drag(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+              @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, 64u);
+    if (i >= params.flags.x) {
+        return;
+    }
+    let support = params.kernel.x;
+    let p = water_position[i];
+    var acc = vec3<f32>(0.0);
+    // @neighbors soil m p.xyz
+        let d = p.xyz - soil_sorted[m].xyz;
+        let r2 = dot(d, d);
+        let k = soil_sorted_index[m];
+        if (r2 < support * support && beta[k] > 0.0) {
+            acc = acc - on_soil[k].xyz * (p.w / params.kernel.z * cubic_spline_value(sqrt(r2), support, params.kernel.y)
+                / soil_water_fraction[k]);
+        }
+    // @end
+    water_force[i] = water_force[i] + vec4<f32>(acc, 0.0);
+}
