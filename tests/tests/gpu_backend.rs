@@ -83,22 +83,258 @@ fn dam_break_matches_the_cpu() {
     assert!(rho_dev < 1e-3, "densities differ by {rho_dev:.1e}");
 }
 
-/// A scene with soil is refused with the terms that are not on the GPU yet (before any
-/// adapter is looked for, so this runs everywhere).
+/// Largest distance between the positions of two runs, by particle id (the CPU reorders its
+/// water), and the largest velocity difference.
+fn deviation(a: &loam_base::ParticleSet, b: &loam_base::ParticleSet) -> (Real, Real) {
+    assert_eq!(a.len(), b.len());
+    let mut order: Vec<usize> = (0..b.len()).collect();
+    order.sort_by_key(|&i| b.id[i]);
+    let mut sorted_ids: Vec<u32> = b.id.clone();
+    sorted_ids.sort_unstable();
+    let by_id = |i: usize| order[sorted_ids.binary_search(&a.id[i]).unwrap()];
+    let dx = (0..a.len())
+        .map(|i| (a.position[i] - b.position[by_id(i)]).norm())
+        .fold(0.0, Real::max);
+    let dv = (0..a.len())
+        .map(|i| (a.velocity[i] - b.velocity[by_id(i)]).norm())
+        .fold(0.0, Real::max);
+    (dx, dv)
+}
+
+/// Every term at once: water in a tank over and in half of a bed of grains (WCSPH, Akinci
+/// walls, DEM contact with rotation and rolling friction, the capillary bridge with Γ(S),
+/// seepage drag, buoyancy and adhesion with the saturation memory), in Example 4's materials.
+const MIXTURE: &str = r#"
+name = "gpu-parity-mixture"
+[simulation]
+particle_radius = 0.002
+end_time = 0.1
+fps = 100
+domain = { min = [-0.01, -0.01, -0.01], max = [0.07, 0.04, 0.07] }
+[solver]
+max_dt = 0.001
+[water]
+rest_density = 1000.0
+speed_of_sound = 15.0
+[soil]
+density = 2700.0
+youngs_modulus = 1e5
+restitution = 0.3
+friction_angle = 0.5
+rolling_friction = 0.1
+[coupling]
+remember_wetness = true
+[[terms]]
+kind = "sph.wcsph"
+viscosity = 0.02
+[[terms]]
+kind = "sph.akinci_boundary"
+friction = 0.1
+[[terms]]
+kind = "dem.contact"
+[[terms]]
+kind = "capillary.bridge"
+gamma_0 = 0.6
+gamma_mc = 1.0
+gamma_sat = 0.1
+[[terms]]
+kind = "seepage.drag"
+drag_coefficient = 0.05
+[[terms]]
+kind = "seepage.buoyancy"
+[[terms]]
+kind = "adhesion.akinci"
+beta_0 = 1.0
+beta_mc = 1.2
+beta_sat = 0.3
+[[bodies]]
+name = "water"
+material = "water"
+shape.box = { min = [0.0, 0.0, 0.0], max = [0.03, 0.03, 0.035] }
+[[bodies]]
+name = "bed"
+material = "soil"
+shape.box = { min = [0.0, 0.0, 0.0], max = [0.06, 0.03, 0.014] }
+[[bodies]]
+name = "tank"
+material = "boundary"
+shape.box = { min = [0.0, 0.0, 0.0], max = [0.06, 0.03, 0.06], open_top = true }
+"#;
+
+/// [`MIXTURE`] on both backends from the same state. The GPU rounds positions to f32 (~7e-9 m
+/// here) at every step, and the flow and the soft contacts amplify such differences: the CPU
+/// itself, started from the f32-rounded positions, drifts from its f64 run (printed). So the
+/// test checks (a) after 0.002 s (about 40 steps), when the runs differ only by rounding
+/// (observed 1.0e-5 and 8e-6 spacing for water and soil on lavapipe), that positions agree
+/// within 1e-4 spacing: a missing or wrong term shows there already — checked by switching
+/// each coupling term off on the GPU alone: without buoyancy the runs differ by 1.7e-3
+/// spacing, without the drag by 4.4e-4, without adhesion by 2.3e-3, with Γ(S) read at S = 0 by
+/// 2.1e-2; and (b) after 0.02 s, the same number of steps, positions within 1e-2 spacing
+/// (observed 6.7e-4), velocities within 5e-2 of the top speed (observed 1.3e-2) and the total
+/// saturation within 1 % (observed 5e-6 relative).
 #[test]
-fn soil_scenes_are_refused_with_the_missing_terms() {
+fn coupled_scene_matches_the_cpu() {
+    if let Err(e) = gpu::Gpu::open() {
+        gpu::skip_test("coupled_scene_matches_the_cpu", &e);
+        return;
+    }
+    let source = SceneSource {
+        path: std::path::PathBuf::from("gpu-parity-mixture.toml"),
+        text: MIXTURE.to_owned(),
+    };
+    let (_, built) = source.build(Overrides::default()).unwrap();
+    let config = built.config.clone();
+    let spacing = 2.0 * built.particle_radius;
+    let mut cpu = SceneRunner::new(built.clone()).unwrap();
+    let mut gpu = SceneRunner::new(built).unwrap();
+    let adapter = gpu.solver.use_gpu(&config).unwrap();
+    // The CPU from the state rounded to f32, for the printed reference drift.
+    let mut rounded = SceneRunner::new(source.build(Overrides::default()).unwrap().1).unwrap();
+    for x in rounded
+        .state
+        .water
+        .position
+        .iter_mut()
+        .chain(rounded.state.soil.position.iter_mut())
+    {
+        *x = x.map(|c| c as f32 as Real);
+    }
+    let (t_short, t_end) = (0.002, 0.02);
+    for runner in [&mut cpu, &mut gpu, &mut rounded] {
+        runner.advance_to(t_short).unwrap();
+    }
+    let (w_short, _) = deviation(&cpu.state.water, &gpu.state.water);
+    let (s_short, _) = deviation(&cpu.state.soil, &gpu.state.soil);
+    for runner in [&mut cpu, &mut gpu, &mut rounded] {
+        runner.advance_to(t_end).unwrap();
+    }
+    let (a, b) = (&cpu.state, &gpu.state);
+    let (dx_w, dv_w) = deviation(&a.water, &b.water);
+    let (dx_s, dv_s) = deviation(&a.soil, &b.soil);
+    let (rx_w, _) = deviation(&a.water, &rounded.state.water);
+    let (rx_s, _) = deviation(&a.soil, &rounded.state.soil);
+    let top_w = a.water.velocity.iter().map(|v| v.norm()).fold(0.0, Real::max);
+    let top_s = a.soil.velocity.iter().map(|v| v.norm()).fold(0.0, Real::max);
+    let sat = |s: &SceneRunner| s.solver.saturation_memory().iter().sum::<Real>();
+    let (sat_a, sat_b) = (sat(&cpu), sat(&gpu));
+    let (sa, sb) = (cpu.solver.stats(), gpu.solver.stats());
+    eprintln!(
+        "GPU ({adapter}) vs CPU, {} water + {} grains, every term: after {t_short} s positions {:.2e} / {:.2e} \
+         spacing (water / soil); after {t_end} s ({} / {} steps) positions {:.2e} / {:.2e} spacing, velocities \
+         {:.2e} of {top_w:.3} m/s / {:.2e} of {top_s:.3} m/s, total saturation {sat_b:.4} / {sat_a:.4}; \
+         the CPU from f32-rounded positions: {:.2e} / {:.2e} spacing",
+        a.water.len(),
+        a.soil.len(),
+        w_short / spacing,
+        s_short / spacing,
+        sb.steps,
+        sa.steps,
+        dx_w / spacing,
+        dx_s / spacing,
+        dv_w / top_w,
+        dv_s / top_s,
+        rx_w / spacing,
+        rx_s / spacing,
+    );
+    assert!(a.soil.len() > 100 && a.water.len() > 100);
+    assert!(sat_a > 0.0, "the water must reach the grains");
+    assert!(
+        w_short < 1e-4 * spacing && s_short < 1e-4 * spacing,
+        "after {t_short} s positions differ by {:.2e} (water) / {:.2e} (soil) spacing",
+        w_short / spacing,
+        s_short / spacing
+    );
+    assert!((a.time - b.time).abs() < 1e-12);
+    assert!((sa.steps as i64 - sb.steps as i64).abs() <= sa.steps as i64 / 100 + 1);
+    assert!(
+        dx_w < 1e-2 * spacing && dx_s < 1e-2 * spacing,
+        "positions differ by {:.2e} (water) / {:.2e} (soil) spacing",
+        dx_w / spacing,
+        dx_s / spacing
+    );
+    assert!(
+        dv_w < 5e-2 * top_w && dv_s < 5e-2 * top_s,
+        "velocities differ by {:.2e} / {:.2e} of the top speeds",
+        dv_w / top_w,
+        dv_s / top_s
+    );
+    assert!(
+        (sat_a - sat_b).abs() <= 1e-2 * sat_a,
+        "total saturation {sat_b} vs {sat_a}"
+    );
+}
+
+/// A scene with the intrinsic pore model is refused before any adapter is looked for (its
+/// smoothed porosity in the equation of state is not on the GPU), so this runs everywhere.
+#[test]
+fn intrinsic_pore_model_is_refused() {
     let source = SceneSource::resolve(Some("dam-seepage-erosion")).unwrap();
     let overrides = Overrides {
         particle_radius: None,
         scale: Some(0.05),
     };
-    let (_, built) = source.build(overrides).unwrap();
+    let (_, mut built) = source.build(overrides).unwrap();
+    built.config.coupling.pore_pressure = seepage::PorePressure::Intrinsic;
     let config = built.config.clone();
     let mut runner = SceneRunner::new(built).unwrap();
     let err = runner.solver.use_gpu(&config).unwrap_err().to_string();
-    for id in ["dem.contact", "seepage.drag", "seepage.buoyancy"] {
-        assert!(err.contains(id), "{err}");
-    }
-    assert!(err.contains("CPU backend"), "{err}");
+    assert!(err.contains("intrinsic") && err.contains("CPU backend"), "{err}");
     assert!(!runner.solver.on_gpu());
+}
+
+/// Example 1's clay funnel at a tenth of its size (grains only: DEM contact with rotation, the
+/// capillary bridge between grains and with the walls, walls sampled every half spacing) on
+/// both backends: positions within 1e-4 spacing after 0.002 s, where the runs differ by
+/// rounding only (observed 7.9e-6 on lavapipe), and within 1e-2 spacing after 0.02 s with the
+/// same number of steps (observed 5.7e-4; velocities 9.4e-3 of the top speed, bound 5e-2). The
+/// grains fall freely through the open outlet: the bulk moves about a spacing by then.
+#[test]
+fn clay_funnel_matches_the_cpu() {
+    if let Err(e) = gpu::Gpu::open() {
+        gpu::skip_test("clay_funnel_matches_the_cpu", &e);
+        return;
+    }
+    let source = SceneSource::resolve(Some("soil-pouring-clay")).unwrap();
+    let overrides = Overrides {
+        particle_radius: None,
+        scale: Some(0.1),
+    };
+    let (_, built) = source.build(overrides).unwrap();
+    let config = built.config.clone();
+    let spacing = 2.0 * built.particle_radius;
+    let mut cpu = SceneRunner::new(built.clone()).unwrap();
+    let mut gpu = SceneRunner::new(built).unwrap();
+    gpu.solver.use_gpu(&config).unwrap();
+    let (t_short, t_end) = (0.002, 0.02);
+    cpu.advance_to(t_short).unwrap();
+    gpu.advance_to(t_short).unwrap();
+    let (short, _) = deviation(&cpu.state.soil, &gpu.state.soil);
+    cpu.advance_to(t_end).unwrap();
+    gpu.advance_to(t_end).unwrap();
+    let (dx, dv) = deviation(&cpu.state.soil, &gpu.state.soil);
+    let top = cpu.state.soil.velocity.iter().map(|v| v.norm()).fold(0.0, Real::max);
+    let (sa, sb) = (cpu.solver.stats(), gpu.solver.stats());
+    eprintln!(
+        "clay funnel, {} grains: after {t_short} s positions {:.2e} spacing; after {t_end} s ({} / {} steps) \
+         positions {:.2e} spacing, velocities {:.2e} of {top:.3} m/s",
+        cpu.state.soil.len(),
+        short / spacing,
+        sb.steps,
+        sa.steps,
+        dx / spacing,
+        dv / top
+    );
+    assert!(cpu.state.soil.len() > 300 && cpu.state.water.is_empty());
+    assert!(
+        short < 1e-4 * spacing,
+        "after {t_short} s: {:.2e} spacing",
+        short / spacing
+    );
+    assert!((sa.steps as i64 - sb.steps as i64).abs() <= sa.steps as i64 / 100 + 1);
+    assert!(dx < 1e-2 * spacing, "after {t_end} s: {:.2e} spacing", dx / spacing);
+    assert!(
+        dv < 5e-2 * top,
+        "velocities differ by {:.2e} of the top speed",
+        dv / top
+    );
 }

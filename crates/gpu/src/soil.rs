@@ -68,6 +68,7 @@ pub struct GpuSoil {
     advance_history: wgpu::ComputePipeline,
     bridge: wgpu::ComputePipeline,
     integrate: wgpu::ComputePipeline,
+    maxima: wgpu::ComputePipeline,
     resident: Option<Resident>,
     history: Option<History>,
 }
@@ -113,6 +114,7 @@ impl GpuSoil {
     pub fn new(gpu: &Gpu, config: SoilStepConfig) -> Result<Self, GpuError> {
         let with_common = |s: &str| format!("{GRID_COMMON}\n{s}");
         let contact = with_common(include_str!("shaders/dem_contact.wgsl"));
+        let integrate = with_common(include_str!("shaders/soil_integrate.wgsl"));
         Ok(GpuSoil {
             config,
             grid_kernels: GridKernels::new(gpu)?,
@@ -123,11 +125,8 @@ impl GpuSoil {
                 &with_common(include_str!("shaders/capillary_bridge.wgsl")),
                 "bridge_forces",
             )?,
-            integrate: gpu.pipeline(
-                "soil integrate",
-                &with_common(include_str!("shaders/soil_integrate.wgsl")),
-                "integrate_soil",
-            )?,
+            integrate: gpu.pipeline("soil integrate", &integrate, "integrate_soil")?,
+            maxima: gpu.pipeline("soil maxima", &integrate, "soil_maxima")?,
             resident: None,
             history: None,
         })
@@ -485,6 +484,44 @@ impl GpuSoil {
         )?;
         gpu.queue().submit([encoder.finish()]);
         Ok(())
+    }
+
+    /// The largest speed (m/s), acceleration `|F/m + g|` (m/s²) and spin-up rate `|τ/I|`
+    /// (rad/s²) of the grains with the forces now on the device (one read-back); a non-finite
+    /// value comes back as infinity.
+    pub fn maxima(&self, gpu: &Gpu) -> Result<[Real; 3], GpuError> {
+        let r = self.resident.as_ref().ok_or_else(no_state)?;
+        let g = self.config.gravity;
+        let uniform = gpu.uniform(
+            "soil maxima",
+            &IntegrateUniform {
+                gravity_dt: [g.x as f32, g.y as f32, g.z as f32, 0.0],
+                count: [r.grains as u32, 0, 0, 0],
+            },
+        );
+        let maxima = gpu.upload("soil maxima", &[0u32; 4])?;
+        let bind = gpu.bind_at(
+            &self.maxima,
+            &[
+                (0, &uniform),
+                (1, &r.position),
+                (2, &r.velocity),
+                (4, &r.force),
+                (5, &r.torque),
+                (6, &maxima),
+            ],
+        );
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        gpu.dispatch(&mut encoder, "soil maxima", &self.maxima, &bind, r.grains as u64, 64)?;
+        gpu.queue().submit([encoder.finish()]);
+        let bits: Vec<u32> = gpu.read_back("soil maxima", &maxima, 3)?;
+        Ok([0, 1, 2].map(|k| {
+            if bits[k] >= 0x7f80_0000 {
+                Real::INFINITY
+            } else {
+                Real::from(f32::from_bits(bits[k])).sqrt()
+            }
+        }))
     }
 
     /// Writes the device's positions, velocities and angular velocities into `state`.

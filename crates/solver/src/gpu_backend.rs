@@ -1,97 +1,246 @@
-//! The GPU backend (cargo feature `gpu`): the water step (`sph.wcsph` with
-//! `sph.akinci_boundary`) runs on the GPU through the `gpu` crate; the host keeps the run
+//! The GPU backend (cargo feature `gpu`): the whole step runs on the GPU through the `gpu`
+//! crate — neighbour search, density and pressure, the WCSPH and Akinci forces, DEM contact
+//! with its history, the capillary bridge, the coupling fields, buoyancy, adhesion, the
+//! relaxed seepage drag and the integration of both groups. The host keeps the run
 //! statistics, chooses each step from the maxima the GPU reduces with the CPU's own bound
-//! formulas, and holds the state between calls. Soil and the coupling terms are not on the GPU
-//! yet: a scene that uses them is refused with the list of terms.
+//! formulas (the soil's bounds depend on radii and masses only and are taken from the CPU
+//! terms at each upload), and holds the state between calls.
 //!
 //! Each [`Solver::advance_to`] uploads the state (so emitters and restored checkpoints are
-//! seen), steps on the device and downloads positions, velocities, density and pressure at the
-//! end. The GPU computes in f32 (positions relative to a frame point near the water).
+//! seen), steps on the device and downloads positions, velocities, angular velocities,
+//! density, pressure, the coupling fields and the saturation memory at the end. The contact
+//! history stays on the device between calls. The GPU computes in f32 (positions relative to a
+//! frame point near the water or the soil).
 
 use crate::config::{SolverConfig, TermConfig};
 use crate::error::SolverError;
 use crate::solver::{Solver, StepReport, choose_step};
-use loam_base::{Group, Real, State, Vec3};
+use loam_base::term::TimeStepBound;
+use loam_base::{Forces, Group, Real, State, StepContext, Vec3};
 use std::time::Instant;
 
-/// The device and the water kernels of a solver on the GPU backend.
+/// The device and the kernels of a solver on the GPU backend.
 pub(crate) struct GpuBackend {
     gpu: gpu::Gpu,
-    water: gpu::GpuWater,
-    wcsph: sph_core::Wcsph,
+    water: Option<gpu::GpuWater>,
+    soil: Option<gpu::GpuSoil>,
+    coupling: Option<gpu::GpuCoupling>,
+    wcsph: Option<sph_core::Wcsph>,
     walls: Option<sph_core::AkinciBoundary>,
+    /// The soil terms' bounds for the uploaded grains (they depend on radii and masses only).
+    soil_bounds: Vec<TimeStepBound>,
 }
 
-/// Terms the GPU backend runs.
-const ON_GPU: [&str; 2] = [sph_core::Wcsph::ID, sph_core::AkinciBoundary::ID];
+/// Terms the GPU backend runs (all of loam's terms).
+const ON_GPU: [&str; 7] = [
+    sph_core::Wcsph::ID,
+    sph_core::AkinciBoundary::ID,
+    dem_core::DemContact::ID,
+    capillary::CapillaryBridge::ID,
+    seepage::Drag::ID,
+    seepage::Buoyancy::ID,
+    adhesion::Adhesion::ID,
+];
+
+/// Terms whose time-step bounds do not depend on the state's motion.
+const STATIC_BOUNDS: [&str; 2] = [dem_core::DemContact::ID, capillary::CapillaryBridge::ID];
 
 fn gpu_error(e: gpu::GpuError) -> SolverError {
     SolverError::Gpu(e.to_string())
 }
 
 impl Solver {
-    /// Moves the water step onto the GPU. Refused, with the reason, when no adapter exists or
-    /// the scene uses a term that is not on the GPU yet. Returns the adapter's description.
+    /// Moves the step onto the GPU. Refused, with the reason, when no adapter exists, the scene
+    /// uses a term or option that is not on the GPU, or a custom term was pushed. Returns the
+    /// adapter's description.
     pub fn use_gpu(&mut self, config: &SolverConfig) -> Result<String, SolverError> {
-        let off_gpu: Vec<&str> = self.term_ids().into_iter().filter(|id| !ON_GPU.contains(id)).collect();
+        let active = self.term_ids();
+        let off_gpu: Vec<&str> = active.iter().copied().filter(|id| !ON_GPU.contains(id)).collect();
         if !off_gpu.is_empty() {
             return Err(SolverError::Gpu(format!(
-                "the GPU backend runs only {} so far; this scene also uses {} (run it on the CPU backend)",
-                ON_GPU.join(" and "),
+                "the GPU backend does not run {} (run this scene on the CPU backend)",
                 off_gpu.join(", ")
             )));
         }
-        let water = self
-            .water
-            .ok_or_else(|| SolverError::Gpu("the GPU backend needs water (`sph.wcsph`)".into()))?;
-        let active = self.term_ids();
-        let mut wcsph = None;
-        let mut walls = None;
-        for t in &config.terms {
+        if self.needs().coupling && self.coupling_params.pore_pressure == seepage::PorePressure::Intrinsic {
+            return Err(SolverError::Gpu(
+                "the intrinsic pore model (`[coupling] pore_pressure = \"intrinsic\"`) is not on the GPU \
+                 backend; run this scene on the CPU backend"
+                    .into(),
+            ));
+        }
+        let water = self.water;
+        let soil = config.soil.as_ref().map(|s| s.validate()).transpose()?;
+        let gravity = self.settings.gravity();
+        let (mut wcsph, mut walls, mut contact, mut bridge, mut drag, mut adhesion) =
+            (None, None, None, None, None, None);
+        let mut buoyancy = false;
+        for t in config.terms.iter().filter(|t| active.contains(&t.id())) {
+            let need = |what: &str| SolverError::Gpu(format!("`{}` needs {what}", t.id()));
             match t {
-                TermConfig::Wcsph(p) if active.contains(&sph_core::Wcsph::ID) => wcsph = Some(p.validate(&water)?),
-                TermConfig::AkinciBoundary(p) if active.contains(&sph_core::AkinciBoundary::ID) => {
-                    walls = Some(p.validate(&water)?)
+                TermConfig::Wcsph(p) => wcsph = Some(p.validate(&water.ok_or_else(|| need("water"))?)?),
+                TermConfig::AkinciBoundary(p) => walls = Some(p.validate(&water.ok_or_else(|| need("water"))?)?),
+                TermConfig::DemContact(p) => contact = Some(p.validate(soil.as_ref().ok_or_else(|| need("soil"))?)?),
+                TermConfig::CapillaryBridge(p) => bridge = Some(p.validate()?.with_saturation(water.is_some())),
+                TermConfig::SeepageDrag(p) => {
+                    let mut d = p.validate(&water.ok_or_else(|| need("water"))?)?;
+                    loam_base::Term::bind_soil_bodies(&mut d, &config.soil_bodies)
+                        .map_err(|e| SolverError::State(format!("term `{}`: {e}", t.id())))?;
+                    drag = Some(d);
                 }
-                _ => {}
+                TermConfig::SeepageBuoyancy(_) => buoyancy = true,
+                TermConfig::Adhesion(p) => adhesion = Some(p.validate(&water.ok_or_else(|| need("water"))?)?),
             }
         }
-        let wcsph = wcsph.ok_or_else(|| SolverError::Gpu("the GPU backend needs `sph.wcsph`".into()))?;
+        if wcsph.is_none() && walls.is_some() {
+            return Err(SolverError::Gpu(
+                "the GPU backend runs `sph.akinci_boundary` only with `sph.wcsph`".into(),
+            ));
+        }
         let gpu = gpu::Gpu::open().map_err(gpu_error)?;
-        let step_config = gpu::WaterStepConfig {
-            water,
-            viscosity: wcsph.viscosity(),
-            wall_friction: walls.as_ref().map_or(0.0, |w| w.friction()),
-            gravity: self.settings.gravity(),
+        let water_kernels = match (&wcsph, water) {
+            (Some(w), Some(material)) => Some(
+                gpu::GpuWater::new(
+                    &gpu,
+                    gpu::WaterStepConfig {
+                        water: material,
+                        viscosity: w.viscosity(),
+                        wall_friction: walls.as_ref().map_or(0.0, |w| w.friction()),
+                        gravity,
+                    },
+                )
+                .map_err(gpu_error)?,
+            ),
+            _ => None,
         };
-        let kernels = gpu::GpuWater::new(&gpu, step_config).map_err(gpu_error)?;
+        let coupled = drag.is_some()
+            || buoyancy
+            || adhesion.is_some()
+            || bridge.as_ref().is_some_and(|b| b.is_saturation_dependent());
+        let coupling = match (coupled, water, &water_kernels) {
+            (true, Some(material), Some(_)) => Some(
+                gpu::GpuCoupling::new(
+                    &gpu,
+                    gpu::CouplingStepConfig {
+                        water: material,
+                        params: self.coupling_params.clone(),
+                        drag,
+                        buoyancy,
+                        adhesion,
+                        gravity,
+                    },
+                )
+                .map_err(gpu_error)?,
+            ),
+            (true, _, _) => {
+                return Err(SolverError::Gpu(
+                    "the GPU backend runs the water–soil coupling only with `sph.wcsph`".into(),
+                ));
+            }
+            _ => None,
+        };
+        let soil_kernels = if contact.is_some() || bridge.is_some() || coupling.is_some() {
+            Some(
+                gpu::GpuSoil::new(
+                    &gpu,
+                    gpu::SoilStepConfig {
+                        contact,
+                        bridge,
+                        gravity,
+                    },
+                )
+                .map_err(gpu_error)?,
+            )
+        } else {
+            None
+        };
         let description = gpu.adapter_description();
         self.gpu = Some(Box::new(GpuBackend {
             gpu,
-            water: kernels,
+            water: water_kernels,
+            soil: soil_kernels,
+            coupling,
             wcsph,
             walls,
+            soil_bounds: Vec::new(),
         }));
         Ok(description)
     }
 
-    /// True when the water step runs on the GPU.
+    /// True when the step runs on the GPU.
     pub fn on_gpu(&self) -> bool {
         self.gpu.is_some()
     }
 
     /// Steps on the GPU until `t_end` (or once, with `t_end = None`).
     pub(crate) fn gpu_advance(&mut self, state: &mut State, t_end: Option<Real>) -> Result<StepReport, SolverError> {
-        if !state.soil.is_empty() {
-            return Err(SolverError::Gpu(format!(
-                "the state has {} soil grains; soil is not on the GPU backend yet",
-                state.soil.len()
-            )));
-        }
         let mut backend = self.gpu.take().expect("gpu_advance on the GPU backend");
         let result = self.gpu_steps(&mut backend, state, t_end);
         self.gpu = Some(backend);
         result
+    }
+
+    fn gpu_upload(&mut self, b: &mut GpuBackend, state: &State) -> Result<(), SolverError> {
+        let g = &b.gpu;
+        let mut frame = None;
+        if let Some(w) = b.water.as_mut() {
+            frame = Some(
+                w.upload_in_frame(g, state, b.walls.is_some(), None)
+                    .map_err(gpu_error)?,
+            );
+        }
+        if let Some(s) = b.soil.as_mut() {
+            frame = Some(s.upload(g, state, frame).map_err(gpu_error)?);
+        }
+        if let (Some(c), Some(frame)) = (b.coupling.as_mut(), frame) {
+            c.upload(g, state, frame, &self.saturation_memory).map_err(gpu_error)?;
+        }
+        b.soil_bounds.clear();
+        let ctx = StepContext::new(state, self.settings.gravity());
+        let mut forces = Forces::default();
+        forces.reset(state);
+        for term in self.terms.iter().filter(|t| STATIC_BOUNDS.contains(&t.id())) {
+            term.time_step_bounds(&ctx, &forces, &mut b.soil_bounds);
+        }
+        Ok(())
+    }
+
+    /// Stages 1–3 on the device; returns the water's maxima (speed, acceleration) after
+    /// checking that water and soil are finite.
+    fn gpu_forces(&self, b: &mut GpuBackend, state: &mut State) -> Result<(Real, Real), SolverError> {
+        let g = &b.gpu;
+        // Stage 1–2: water grid, density and pressure, WCSPH and wall forces.
+        if let Some(w) = b.water.as_mut() {
+            w.prepare(g).map_err(gpu_error)?;
+        }
+        // Stage 2a: the coupling fields (eq. 9–11) on a soil grid at the SPH support.
+        if let (Some(c), Some(w), Some(s)) = (b.coupling.as_mut(), b.water.as_ref(), b.soil.as_ref()) {
+            c.fields(g, w, s).map_err(gpu_error)?;
+        }
+        // Stage 3: contact and bridge (soil accumulators zeroed first), then buoyancy and
+        // adhesion on both groups.
+        if let Some(s) = b.soil.as_mut() {
+            s.forces(g, b.coupling.as_ref().and_then(|c| c.saturation()))
+                .map_err(gpu_error)?;
+        }
+        if let (Some(c), Some(w), Some(s)) = (b.coupling.as_ref(), b.water.as_ref(), b.soil.as_ref()) {
+            c.explicit_forces(g, w, s).map_err(gpu_error)?;
+        }
+        let mut maxima = (0.0, 0.0);
+        if let Some(w) = b.water.as_ref() {
+            let m = w.maxima(g).map_err(gpu_error)?;
+            if !m.finite {
+                return Err(self.gpu_non_finite_water(b, state));
+            }
+            maxima = (m.max_speed, m.max_acceleration);
+        }
+        if let Some(s) = b.soil.as_ref() {
+            let m = s.maxima(g).map_err(gpu_error)?;
+            if m.iter().any(|x| !x.is_finite()) {
+                return Err(self.gpu_non_finite_soil(b, state));
+            }
+        }
+        Ok(maxima)
     }
 
     fn gpu_steps(
@@ -101,7 +250,7 @@ impl Solver {
         t_end: Option<Real>,
     ) -> Result<StepReport, SolverError> {
         let t = Instant::now();
-        b.water.upload(&b.gpu, state, b.walls.is_some()).map_err(gpu_error)?;
+        self.gpu_upload(b, state)?;
         self.stats.add_stage("gpu_transfer", t.elapsed());
         let mut report = StepReport {
             dt: 0.0,
@@ -114,35 +263,34 @@ impl Solver {
                 Some(end) => Some(end - state.time),
                 None => None,
             };
-            // Stages 1–3 on the device: neighbour search, density and pressure, WCSPH and
-            // Akinci forces, and the maxima of |v| and |F/m + g|.
+            // Stages 1–3 on the device.
             let t = Instant::now();
-            let maxima = match b.water.forces_and_maxima(&b.gpu) {
+            let (max_speed, max_acceleration) = match self.gpu_forces(b, state) {
                 Ok(m) => m,
-                Err(e) => break Err(gpu_error(e)),
+                Err(e) => break Err(e),
             };
             self.stats.add_stage("gpu_step", t.elapsed());
-            if !maxima.finite {
-                break Err(self.gpu_non_finite(b, state));
-            }
             // Stage 4 — the step from the CPU's bound formulas.
             let t = Instant::now();
             self.bounds.clear();
-            b.wcsph
-                .bounds_for(maxima.max_speed, maxima.max_acceleration, &mut self.bounds);
+            if let Some(w) = &b.wcsph {
+                w.bounds_for(max_speed, max_acceleration, &mut self.bounds);
+            }
             if let Some(w) = &b.walls {
                 w.bounds(&mut self.bounds);
             }
+            self.bounds.extend_from_slice(&b.soil_bounds);
             let (dt, active, stability_limit) =
                 match choose_step(&self.settings, &self.bounds, &mut self.stats, state, remaining) {
                     Ok(x) => x,
                     Err(e) => break Err(e),
                 };
             self.stats.add_stage("time_step", t.elapsed());
-            // Stage 5 — symplectic Euler on the device.
+            // Stage 4a–5 on the device: the contact history with the chosen step, the relaxed
+            // drag (eq. 12–13, ERRATA 16), symplectic Euler for both groups.
             let t = Instant::now();
-            if let Err(e) = b.water.integrate(&b.gpu, dt) {
-                break Err(gpu_error(e));
+            if let Err(e) = self.gpu_finish_step(b, dt) {
+                break Err(e);
             }
             self.stats.add_stage("integrate", t.elapsed());
             state.time += dt;
@@ -159,49 +307,117 @@ impl Solver {
         };
         // The device holds the last good state (a failed step integrates nothing).
         let t = Instant::now();
-        b.water.download(&b.gpu, state).map_err(gpu_error)?;
-        let (density, pressure) = b.water.fluid_fields(&b.gpu).map_err(gpu_error)?;
-        self.fields.density = density;
-        self.fields.pressure = pressure;
+        self.gpu_download(b, state)?;
         self.stats.add_stage("gpu_transfer", t.elapsed());
         result
     }
 
+    fn gpu_finish_step(&self, b: &mut GpuBackend, dt: Real) -> Result<(), SolverError> {
+        let g = &b.gpu;
+        if let Some(s) = b.soil.as_mut() {
+            s.advance_history(g, dt).map_err(gpu_error)?;
+        }
+        if let (Some(c), Some(w), Some(s)) = (b.coupling.as_ref(), b.water.as_ref(), b.soil.as_ref()) {
+            c.drag(g, w, s, dt).map_err(gpu_error)?;
+        }
+        if let Some(w) = b.water.as_mut() {
+            w.integrate(g, dt).map_err(gpu_error)?;
+        }
+        if let Some(s) = b.soil.as_ref() {
+            s.integrate(g, dt).map_err(gpu_error)?;
+        }
+        Ok(())
+    }
+
+    fn gpu_download(&mut self, b: &GpuBackend, state: &mut State) -> Result<(), SolverError> {
+        let g = &b.gpu;
+        if let Some(w) = b.water.as_ref() {
+            w.download(g, state).map_err(gpu_error)?;
+            let (density, pressure) = w.fluid_fields(g).map_err(gpu_error)?;
+            self.fields.density = density;
+            self.fields.pressure = pressure;
+        }
+        if let Some(s) = b.soil.as_ref() {
+            s.download(g, state).map_err(gpu_error)?;
+            s.check_history(g).map_err(gpu_error)?;
+        }
+        if let Some(c) = b.coupling.as_ref() {
+            self.coupling = c.read_fields(g).map_err(gpu_error)?;
+            self.saturation_memory = c.saturation_memory(g).map_err(gpu_error)?;
+        }
+        Ok(())
+    }
+
     /// Names the first water particle whose velocity or acceleration is not finite.
-    fn gpu_non_finite(&self, b: &GpuBackend, state: &mut State) -> SolverError {
+    fn gpu_non_finite_water(&self, b: &GpuBackend, state: &mut State) -> SolverError {
+        let w = b.water.as_ref().expect("water on the device");
         let mut probe = state.clone();
-        let forces = match b
-            .water
-            .download(&b.gpu, &mut probe)
-            .and_then(|_| b.water.forces(&b.gpu))
-        {
+        let forces = match w.download(&b.gpu, &mut probe).and_then(|_| w.forces(&b.gpu)) {
             Ok(f) => f,
             Err(e) => return gpu_error(e),
         };
         let g = self.settings.gravity();
-        let finite = |v: &Vec3| v.iter().all(|c| c.is_finite());
-        let w = &probe.water;
-        let bad = (0..w.len()).find_map(|i| {
-            let a = forces[i] / w.mass[i] + g;
-            if !finite(&w.velocity[i]) {
-                Some((i, "velocity", w.velocity[i]))
+        let p = &probe.water;
+        let bad = (0..p.len()).find_map(|i| {
+            let a = forces[i] / p.mass[i] + g;
+            if !finite(&p.velocity[i]) {
+                Some((i, "velocity", p.velocity[i]))
             } else if !finite(&a) {
                 Some((i, "force", forces[i]))
             } else {
                 None
             }
         });
+        self.non_finite_error(state, Group::Water, &probe.water.id, bad)
+    }
+
+    /// Names the first grain whose velocity, force or torque is not finite.
+    fn gpu_non_finite_soil(&self, b: &GpuBackend, state: &mut State) -> SolverError {
+        let s = b.soil.as_ref().expect("soil on the device");
+        let mut probe = state.clone();
+        let (forces, torques) = match s.download(&b.gpu, &mut probe).and_then(|_| s.read_forces(&b.gpu)) {
+            Ok(f) => f,
+            Err(e) => return gpu_error(e),
+        };
+        let p = &probe.soil;
+        let bad = (0..p.len()).find_map(|i| {
+            if !finite(&p.velocity[i]) {
+                Some((i, "velocity", p.velocity[i]))
+            } else if !finite(&forces[i]) {
+                Some((i, "force", forces[i]))
+            } else if !finite(&torques[i]) {
+                Some((i, "torque", torques[i]))
+            } else {
+                None
+            }
+        });
+        self.non_finite_error(state, Group::Soil, &probe.soil.id, bad)
+    }
+
+    fn non_finite_error(
+        &self,
+        state: &State,
+        group: Group,
+        ids: &[u32],
+        bad: Option<(usize, &'static str, Vec3)>,
+    ) -> SolverError {
         match bad {
             Some((i, quantity, value)) => SolverError::NonFinite {
                 step: state.step,
                 time: state.time,
-                group: Group::Water,
-                particle_id: w.id.get(i).copied().unwrap_or(i as u32),
+                group,
+                particle_id: ids.get(i).copied().unwrap_or(i as u32),
                 quantity,
                 value: format!("{:?}", value.as_slice()),
-                term: "gpu: sph.wcsph + sph.akinci_boundary",
+                term: "gpu step (the active terms on the device)",
             },
-            None => SolverError::Gpu("the GPU reduced a non-finite maximum that the host cannot find".into()),
+            None => SolverError::Gpu(format!(
+                "the GPU reduced a non-finite {group} maximum that the host cannot find"
+            )),
         }
     }
+}
+
+fn finite(v: &Vec3) -> bool {
+    v.iter().all(|c| c.is_finite())
 }

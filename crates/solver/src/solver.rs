@@ -26,7 +26,7 @@ pub struct StepReport {
 pub struct Solver {
     pub(crate) settings: SolverSettings,
     pub(crate) water: Option<Water>,
-    terms: Vec<Box<dyn Term>>,
+    pub(crate) terms: Vec<Box<dyn Term>>,
     pruned: Vec<(&'static str, String)>,
     needs: Needs,
     water_grid: NeighborGrid,
@@ -35,10 +35,10 @@ pub struct Solver {
     soil_support_grid: NeighborGrid,
     boundary_grid: Option<NeighborGrid>,
     pub(crate) fields: FluidFields,
-    coupling_params: seepage::CouplingParams,
-    coupling: CouplingFields,
+    pub(crate) coupling_params: seepage::CouplingParams,
+    pub(crate) coupling: CouplingFields,
     /// The largest saturation each grain has had (wetness memory), by soil index.
-    saturation_memory: Vec<Real>,
+    pub(crate) saturation_memory: Vec<Real>,
     forces: Forces,
     pub(crate) bounds: Vec<TimeStepBound>,
     pub(crate) stats: RunStats,

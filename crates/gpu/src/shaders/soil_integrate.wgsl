@@ -29,3 +29,31 @@ fn integrate_soil(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
     // sphere_inertia, spin_increment
     spin[i] = vec4<f32>(s.xyz + torque[i].xyz * (dt / (0.4 * m * p.w * p.w)), s.w);
 }
+
+// The soil's finiteness check before a step (twin of the soil part of the CPU solver's
+// check_integration and check_rotation): the largest |v|², |F/m + g|² and |τ/I|² as ordered
+// f32 bits (NaN and ∞ above every finite value).
+@group(0) @binding(6) var<storage, read_write> maxima: array<atomic<u32>, 4>;
+
+fn as_ordered(x: f32) -> u32 {
+    if (!(x <= 3.4e38)) {
+        return 0x7fffffffu;
+    }
+    return bitcast<u32>(x);
+}
+
+@compute @workgroup_size(64)
+fn soil_maxima(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+               @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, 64u);
+    if (i >= params.count.x) {
+        return;
+    }
+    let v = velocity[i];
+    let a = force[i].xyz / v.w + params.gravity_dt.xyz;
+    let r = position[i].w;
+    let spin_rate = torque[i].xyz / (0.4 * v.w * r * r);
+    atomicMax(&maxima[0], as_ordered(dot(v.xyz, v.xyz)));
+    atomicMax(&maxima[1], as_ordered(dot(a, a)));
+    atomicMax(&maxima[2], as_ordered(dot(spin_rate, spin_rate)));
+}
