@@ -83,7 +83,19 @@ pub struct Gpu {
     queue: wgpu::Queue,
     info: wgpu::AdapterInfo,
     limits: wgpu::Limits,
+    /// Per-dispatch timestamps while a profile is being taken ([`Gpu::start_profile`]).
+    profiler: std::sync::Mutex<Option<Profiler>>,
 }
+
+/// Timestamp queries around each dispatch (adapters with `TIMESTAMP_QUERY`).
+#[derive(Debug)]
+struct Profiler {
+    query_set: wgpu::QuerySet,
+    labels: Vec<&'static str>,
+}
+
+/// Dispatches one profile records at most (two timestamps each).
+const PROFILE_DISPATCHES: u32 = 2048;
 
 /// The environment variable that turns a missing adapter into a test failure (CI sets it).
 pub const REQUIRE_GPU_VAR: &str = "LOAM_REQUIRE_GPU";
@@ -114,9 +126,11 @@ impl Gpu {
         .map_err(|e| GpuError::NoAdapter(e.to_string()))?;
         let info = adapter.get_info();
         let limits = adapter.limits();
+        // Timestamps where the adapter has them (loam-bench-gpu's per-kernel times).
+        let features = adapter.features() & wgpu::Features::TIMESTAMP_QUERY;
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("loam"),
-            required_features: wgpu::Features::empty(),
+            required_features: features,
             required_limits: limits.clone(),
             ..Default::default()
         }))
@@ -129,6 +143,7 @@ impl Gpu {
             queue,
             info,
             limits,
+            profiler: std::sync::Mutex::new(None),
         })
     }
 
@@ -358,6 +373,57 @@ impl Gpu {
         Ok((x as u32, y as u32))
     }
 
+    /// True when the adapter can time dispatches (`TIMESTAMP_QUERY`).
+    pub fn has_timestamps(&self) -> bool {
+        self.device.features().contains(wgpu::Features::TIMESTAMP_QUERY)
+    }
+
+    /// Starts timing every dispatch (up to 2048) on the device's clock; false (and nothing
+    /// is timed) when the adapter has no timestamp queries.
+    pub fn start_profile(&self) -> bool {
+        if !self.has_timestamps() {
+            return false;
+        }
+        let query_set = self.device.create_query_set(&wgpu::QuerySetDescriptor {
+            label: Some("dispatch timestamps"),
+            ty: wgpu::QueryType::Timestamp,
+            count: 2 * PROFILE_DISPATCHES,
+        });
+        *self.profiler.lock().unwrap_or_else(|e| e.into_inner()) = Some(Profiler {
+            query_set,
+            labels: Vec::new(),
+        });
+        true
+    }
+
+    /// Ends the profile: the device time (s) of each dispatch since [`Gpu::start_profile`], by
+    /// its label, in dispatch order (empty without a profile).
+    pub fn take_profile(&self) -> Result<Vec<(&'static str, f64)>, GpuError> {
+        let Some(p) = self.profiler.lock().unwrap_or_else(|e| e.into_inner()).take() else {
+            return Ok(Vec::new());
+        };
+        let n = 2 * p.labels.len() as u32;
+        if n == 0 {
+            return Ok(Vec::new());
+        }
+        let resolve = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("timestamps"),
+            size: 8 * n as u64,
+            usage: wgpu::BufferUsages::QUERY_RESOLVE | wgpu::BufferUsages::COPY_SRC,
+            mapped_at_creation: false,
+        });
+        let mut encoder = self.device.create_command_encoder(&Default::default());
+        encoder.resolve_query_set(&p.query_set, 0..n, &resolve, 0);
+        self.queue.submit([encoder.finish()]);
+        let ticks: Vec<u64> = self.read_back("timestamps", &resolve, n as usize)?;
+        let period = f64::from(self.queue.get_timestamp_period()) * 1e-9;
+        Ok(p.labels
+            .iter()
+            .enumerate()
+            .map(|(k, label)| (*label, ticks[2 * k + 1].saturating_sub(ticks[2 * k]) as f64 * period))
+            .collect())
+    }
+
     /// Records a dispatch of `pipeline` over `items` items into `encoder`.
     pub(crate) fn dispatch(
         &self,
@@ -369,9 +435,22 @@ impl Gpu {
         size: u32,
     ) -> Result<(), GpuError> {
         let (x, y) = self.workgroups(what, items, size)?;
+        let mut profiler = self.profiler.lock().unwrap_or_else(|e| e.into_inner());
+        let timestamp_writes = match profiler.as_mut() {
+            Some(p) if (p.labels.len() as u32) < PROFILE_DISPATCHES => {
+                let k = 2 * p.labels.len() as u32;
+                p.labels.push(what);
+                Some(wgpu::ComputePassTimestampWrites {
+                    query_set: &p.query_set,
+                    beginning_of_pass_write_index: Some(k),
+                    end_of_pass_write_index: Some(k + 1),
+                })
+            }
+            _ => None,
+        };
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: Some(what),
-            timestamp_writes: None,
+            timestamp_writes,
         });
         pass.set_pipeline(pipeline);
         pass.set_bind_group(0, bind_group, &[]);

@@ -26,6 +26,7 @@ pub mod coupling;
 pub mod density;
 pub mod grid;
 pub mod soil;
+pub mod step;
 pub mod water;
 
 pub use context::{Gpu, GpuError, REQUIRE_GPU_VAR, skip_test};
@@ -33,6 +34,7 @@ pub use coupling::{CouplingStepConfig, GpuCoupling};
 pub use density::{FluidFieldsKernel, FluidPrePass, GpuFluidFields};
 pub use grid::{GpuGrid, GridKernels, pack_positions};
 pub use soil::{CONTACT_SLOTS, GpuSoil, SoilStepConfig};
+pub use step::{CoupledMaxima, GpuStep};
 pub use water::{GpuWater, StepMaxima, WaterStepConfig};
 
 #[cfg(test)]

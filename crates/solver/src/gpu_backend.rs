@@ -22,9 +22,7 @@ use std::time::Instant;
 /// The device and the kernels of a solver on the GPU backend.
 pub(crate) struct GpuBackend {
     gpu: gpu::Gpu,
-    water: Option<gpu::GpuWater>,
-    soil: Option<gpu::GpuSoil>,
-    coupling: Option<gpu::GpuCoupling>,
+    step: gpu::GpuStep,
     wcsph: Option<sph_core::Wcsph>,
     walls: Option<sph_core::AkinciBoundary>,
     /// The soil terms' bounds for the uploaded grains (they depend on radii and masses only).
@@ -155,11 +153,15 @@ impl Solver {
             None
         };
         let description = gpu.adapter_description();
+        let water_walls = walls.is_some();
         self.gpu = Some(Box::new(GpuBackend {
             gpu,
-            water: water_kernels,
-            soil: soil_kernels,
-            coupling,
+            step: gpu::GpuStep {
+                water: water_kernels,
+                soil: soil_kernels,
+                coupling,
+                water_walls,
+            },
             wcsph,
             walls,
             soil_bounds: Vec::new(),
@@ -181,20 +183,9 @@ impl Solver {
     }
 
     fn gpu_upload(&mut self, b: &mut GpuBackend, state: &State) -> Result<(), SolverError> {
-        let g = &b.gpu;
-        let mut frame = None;
-        if let Some(w) = b.water.as_mut() {
-            frame = Some(
-                w.upload_in_frame(g, state, b.walls.is_some(), None)
-                    .map_err(gpu_error)?,
-            );
-        }
-        if let Some(s) = b.soil.as_mut() {
-            frame = Some(s.upload(g, state, frame).map_err(gpu_error)?);
-        }
-        if let (Some(c), Some(frame)) = (b.coupling.as_mut(), frame) {
-            c.upload(g, state, frame, &self.saturation_memory).map_err(gpu_error)?;
-        }
+        b.step
+            .upload(&b.gpu, state, &self.saturation_memory)
+            .map_err(gpu_error)?;
         b.soil_bounds.clear();
         let ctx = StepContext::new(state, self.settings.gravity());
         let mut forces = Forces::default();
@@ -208,39 +199,14 @@ impl Solver {
     /// Stages 1–3 on the device; returns the water's maxima (speed, acceleration) after
     /// checking that water and soil are finite.
     fn gpu_forces(&self, b: &mut GpuBackend, state: &mut State) -> Result<(Real, Real), SolverError> {
-        let g = &b.gpu;
-        // Stage 1–2: water grid, density and pressure, WCSPH and wall forces.
-        if let Some(w) = b.water.as_mut() {
-            w.prepare(g).map_err(gpu_error)?;
+        let maxima = b.step.forces(&b.gpu).map_err(gpu_error)?;
+        if maxima.water.is_some_and(|m| !m.finite) {
+            return Err(self.gpu_non_finite_water(b, state));
         }
-        // Stage 2a: the coupling fields (eq. 9–11) on a soil grid at the SPH support.
-        if let (Some(c), Some(w), Some(s)) = (b.coupling.as_mut(), b.water.as_ref(), b.soil.as_ref()) {
-            c.fields(g, w, s).map_err(gpu_error)?;
+        if !maxima.finite() {
+            return Err(self.gpu_non_finite_soil(b, state));
         }
-        // Stage 3: contact and bridge (soil accumulators zeroed first), then buoyancy and
-        // adhesion on both groups.
-        if let Some(s) = b.soil.as_mut() {
-            s.forces(g, b.coupling.as_ref().and_then(|c| c.saturation()))
-                .map_err(gpu_error)?;
-        }
-        if let (Some(c), Some(w), Some(s)) = (b.coupling.as_ref(), b.water.as_ref(), b.soil.as_ref()) {
-            c.explicit_forces(g, w, s).map_err(gpu_error)?;
-        }
-        let mut maxima = (0.0, 0.0);
-        if let Some(w) = b.water.as_ref() {
-            let m = w.maxima(g).map_err(gpu_error)?;
-            if !m.finite {
-                return Err(self.gpu_non_finite_water(b, state));
-            }
-            maxima = (m.max_speed, m.max_acceleration);
-        }
-        if let Some(s) = b.soil.as_ref() {
-            let m = s.maxima(g).map_err(gpu_error)?;
-            if m.iter().any(|x| !x.is_finite()) {
-                return Err(self.gpu_non_finite_soil(b, state));
-            }
-        }
-        Ok(maxima)
+        Ok(maxima.water.map_or((0.0, 0.0), |m| (m.max_speed, m.max_acceleration)))
     }
 
     fn gpu_steps(
@@ -313,35 +279,22 @@ impl Solver {
     }
 
     fn gpu_finish_step(&self, b: &mut GpuBackend, dt: Real) -> Result<(), SolverError> {
-        let g = &b.gpu;
-        if let Some(s) = b.soil.as_mut() {
-            s.advance_history(g, dt).map_err(gpu_error)?;
-        }
-        if let (Some(c), Some(w), Some(s)) = (b.coupling.as_ref(), b.water.as_ref(), b.soil.as_ref()) {
-            c.drag(g, w, s, dt).map_err(gpu_error)?;
-        }
-        if let Some(w) = b.water.as_mut() {
-            w.integrate(g, dt).map_err(gpu_error)?;
-        }
-        if let Some(s) = b.soil.as_ref() {
-            s.integrate(g, dt).map_err(gpu_error)?;
-        }
-        Ok(())
+        b.step.finish(&b.gpu, dt).map_err(gpu_error)
     }
 
     fn gpu_download(&mut self, b: &GpuBackend, state: &mut State) -> Result<(), SolverError> {
         let g = &b.gpu;
-        if let Some(w) = b.water.as_ref() {
+        if let Some(w) = b.step.water.as_ref() {
             w.download(g, state).map_err(gpu_error)?;
             let (density, pressure) = w.fluid_fields(g).map_err(gpu_error)?;
             self.fields.density = density;
             self.fields.pressure = pressure;
         }
-        if let Some(s) = b.soil.as_ref() {
+        if let Some(s) = b.step.soil.as_ref() {
             s.download(g, state).map_err(gpu_error)?;
             s.check_history(g).map_err(gpu_error)?;
         }
-        if let Some(c) = b.coupling.as_ref() {
+        if let Some(c) = b.step.coupling.as_ref() {
             self.coupling = c.read_fields(g).map_err(gpu_error)?;
             self.saturation_memory = c.saturation_memory(g).map_err(gpu_error)?;
         }
@@ -350,7 +303,7 @@ impl Solver {
 
     /// Names the first water particle whose velocity or acceleration is not finite.
     fn gpu_non_finite_water(&self, b: &GpuBackend, state: &mut State) -> SolverError {
-        let w = b.water.as_ref().expect("water on the device");
+        let w = b.step.water.as_ref().expect("water on the device");
         let mut probe = state.clone();
         let forces = match w.download(&b.gpu, &mut probe).and_then(|_| w.forces(&b.gpu)) {
             Ok(f) => f,
@@ -373,7 +326,7 @@ impl Solver {
 
     /// Names the first grain whose velocity, force or torque is not finite.
     fn gpu_non_finite_soil(&self, b: &GpuBackend, state: &mut State) -> SolverError {
-        let s = b.soil.as_ref().expect("soil on the device");
+        let s = b.step.soil.as_ref().expect("soil on the device");
         let mut probe = state.clone();
         let (forces, torques) = match s.download(&b.gpu, &mut probe).and_then(|_| s.read_forces(&b.gpu)) {
             Ok(f) => f,

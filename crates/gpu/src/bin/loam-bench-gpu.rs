@@ -1,15 +1,18 @@
-//! `loam-bench-gpu [--sizes N,N,…] [--reps K]`: times the stages that run on the GPU today
-//! (upload, neighbour search, SPH density/pressure) on a water block resting in a tank, next to
-//! the same stages on the CPU, and prints ms per step for each (median of K repetitions).
+//! `loam-bench-gpu [--sizes N,N,…] [--reps K]`: times the coupled step on the GPU — every
+//! term of the paper at once (WCSPH, Akinci walls, DEM contact with rotation, the capillary
+//! bridge with Γ(S), the coupling fields, seepage drag and buoyancy, adhesion, integration) —
+//! on a saturated soil bed half covered by water in an open tank of about N particles (half
+//! water, half grains, Example 4's materials), and prints ms per step for each stage (median
+//! of K steps) and the particle-steps per second.
 //!
-//! Stage times are wall-clock with the queue drained after each stage (no timestamp queries:
-//! they need the `TIMESTAMP_QUERY` feature, which not every adapter has), so they include the
-//! submission and synchronisation cost. On lavapipe (Mesa's CPU Vulkan) the figures check that
-//! the benchmark runs; they are not GPU performance.
+//! Stage times are wall-clock with the queue drained after each stage, so they include the
+//! submission and synchronisation cost. Where the adapter has timestamp queries, one more
+//! step is timed on the device's clock per kernel and summed per stage (no draining). On
+//! lavapipe (Mesa's CPU Vulkan) the figures check that the benchmark runs; they are not GPU
+//! performance.
 
-use gpu::{FluidFieldsKernel, Gpu, GpuGrid, GridKernels, pack_positions};
-use loam_base::term::FluidFields;
-use loam_base::{BoundarySet, NeighborGrid, ParticleSet, Real, Vec3};
+use gpu::{CouplingStepConfig, Gpu, GpuCoupling, GpuSoil, GpuStep, GpuWater, SoilStepConfig, WaterStepConfig};
+use loam_base::{BoundarySet, NeighborGrid, ParticleSet, Real, State, Vec3};
 use sph_core::WaterParams;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -46,109 +49,269 @@ fn parse_args() -> Result<(Vec<usize>, usize), String> {
     Ok((sizes, reps))
 }
 
-/// A cubic water block of about `n` particles on a floor and against two walls.
-fn tank(n: usize, r: Real) -> (ParticleSet, BoundarySet) {
-    let side = (n as Real).cbrt().round().max(1.0) as i64;
-    let s = 2.0 * r;
-    let mut water = Vec::with_capacity((side * side * side) as usize);
-    for k in 0..side {
-        for j in 0..side {
-            for i in 0..side {
-                water.push(Vec3::new(i as Real + 0.5, j as Real + 0.5, k as Real + 0.5) * s);
+/// Grain radius = water particle radius, m.
+const RADIUS: Real = 0.002;
+
+/// An open tank `a × a` cells wide: grains in the lower half (`a/2` layers, jittered), water
+/// over the left half of the tank from the floor up (`a` layers, overlapping the grains as in
+/// the superficial pore model), walls on the floor and four sides.
+fn tank(n: usize, water: &sph_core::Water, soil_density: Real) -> State {
+    let a = ((n as Real).cbrt().round() as i64).max(2);
+    let s = 2.0 * RADIUS;
+    let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+    let mut jitter = || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as Real / (1u64 << 53) as Real - 0.5
+    };
+    let cell = |i: i64, j: i64, k: i64| Vec3::new(i as Real + 0.5, j as Real + 0.5, k as Real + 0.5) * s;
+    let (mut grains, mut drops) = (Vec::new(), Vec::new());
+    for k in 0..a {
+        for j in 0..a {
+            for i in 0..a {
+                if k < a / 2 {
+                    let d = Vec3::new(jitter(), jitter(), jitter()) * (0.05 * RADIUS);
+                    grains.push(cell(i, j, k) + d);
+                }
+                if i < a / 2 {
+                    drops.push(cell(i, j, k));
+                }
             }
         }
     }
     let mut walls = Vec::new();
-    for a in -1..=side {
-        for b in -1..=side {
-            walls.push(Vec3::new(a as Real, b as Real, -0.5) * s);
-            walls.push(Vec3::new(-0.5, a as Real, b as Real) * s);
-            walls.push(Vec3::new(a as Real, -0.5, b as Real) * s);
+    for p in -1..=a {
+        for q in -1..=a {
+            walls.push(Vec3::new(p as Real, q as Real, -0.5) * s);
+        }
+        for q in 0..=a {
+            walls.push(Vec3::new(-0.5, p as Real, q as Real) * s);
+            walls.push(Vec3::new(a as Real - 0.5, p as Real, q as Real) * s);
+            walls.push(Vec3::new(p as Real, -0.5, q as Real) * s);
+            walls.push(Vec3::new(p as Real, a as Real - 0.5, q as Real) * s);
         }
     }
-    let p = WaterParams::new(r, 20.0).validate().expect("valid water");
-    (
-        ParticleSet::at_rest(water, p.particle_mass(), r),
-        BoundarySet::new(walls),
-    )
+    let mut boundary = BoundarySet::new(walls);
+    let mut grid = NeighborGrid::new(water.kernel.support_radius());
+    grid.rebuild(&boundary.position);
+    boundary.volume = sph_core::akinci::boundary_volumes(&water.kernel, &boundary.position, &grid);
+    State {
+        water: ParticleSet::at_rest(drops, water.particle_mass(), RADIUS),
+        soil: ParticleSet::at_rest(grains, soil_density * loam_base::sphere_volume(RADIUS), RADIUS),
+        boundary,
+        ..State::default()
+    }
 }
+
+/// The stage of a kernel, by its label.
+fn stage_of(label: &str) -> &'static str {
+    match label {
+        l if l.starts_with("grid:") => "grids",
+        "sph density" => "density",
+        "water forces" => "sph forces",
+        l if l.starts_with("coupling:") => "fields",
+        "dem contact forces" => "contact",
+        "capillary bridge" => "bridge",
+        l if l.starts_with("buoyancy:") || l.starts_with("adhesion:") => "buoy+adh",
+        "step maxima" | "soil maxima" => "maxima",
+        "dem contact history" => "history",
+        l if l.starts_with("seepage drag:") => "drag",
+        _ => "integrate",
+    }
+}
+
+const STAGES: [&str; 11] = [
+    "grids",
+    "density",
+    "sph forces",
+    "fields",
+    "contact",
+    "bridge",
+    "buoy+adh",
+    "maxima",
+    "history",
+    "drag",
+    "integrate",
+];
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     v[v.len() / 2]
 }
 
+fn build_step(gpu: &Gpu, water: sph_core::Water, gravity: Vec3) -> Result<GpuStep, String> {
+    let e = |e: gpu::GpuError| e.to_string();
+    let p = |e: loam_base::ParamError| e.to_string();
+    let material = dem_core::SoilMaterial {
+        restitution: 0.3,
+        rolling_friction: 0.1,
+        ..Default::default()
+    };
+    let soil = material.validate().map_err(p)?;
+    let mut bridge = capillary::BridgeParams::dry(0.6);
+    bridge.gamma_mc = Some(1.0);
+    bridge.gamma_sat = Some(0.1);
+    let drag = seepage::DragParams {
+        drag_coefficient: 0.05,
+        by_body: Default::default(),
+    }
+    .validate(&water)
+    .map_err(p)?;
+    let adhesion = adhesion::AdhesionParams {
+        beta_0: 1.0,
+        beta_mc: 1.2,
+        beta_sat: 0.3,
+        optimum_saturation: 0.1,
+    }
+    .validate(&water)
+    .map_err(p)?;
+    Ok(GpuStep {
+        water: Some(
+            GpuWater::new(
+                gpu,
+                WaterStepConfig {
+                    water,
+                    viscosity: 0.02,
+                    wall_friction: 0.0,
+                    gravity,
+                },
+            )
+            .map_err(e)?,
+        ),
+        soil: Some(
+            GpuSoil::new(
+                gpu,
+                SoilStepConfig {
+                    contact: Some(dem_core::ContactParams::default().validate(&soil).map_err(p)?),
+                    bridge: Some(bridge.validate().map_err(p)?.with_saturation(true)),
+                    gravity,
+                },
+            )
+            .map_err(e)?,
+        ),
+        coupling: Some(
+            GpuCoupling::new(
+                gpu,
+                CouplingStepConfig {
+                    water,
+                    params: seepage::CouplingParams::default(),
+                    drag: Some(drag),
+                    buoyancy: true,
+                    adhesion: Some(adhesion),
+                    gravity,
+                },
+            )
+            .map_err(e)?,
+        ),
+        water_walls: true,
+    })
+}
+
 fn run() -> Result<(), String> {
     let (sizes, reps) = parse_args()?;
-    let gpu = Gpu::open().map_err(|e| e.to_string())?;
+    let e = |e: gpu::GpuError| e.to_string();
+    let gpu = Gpu::open().map_err(e)?;
     println!("adapter: {}", gpu.adapter_description());
-    println!("CPU: {} rayon threads", rayon::current_num_threads());
-    let grid_kernels = GridKernels::new(&gpu).map_err(|e| e.to_string())?;
-    let density_kernel = FluidFieldsKernel::new(&gpu).map_err(|e| e.to_string())?;
-    println!(
-        "{:>10} {:>10} {:>12} {:>12} {:>12} {:>12} {:>12} {:>12}",
-        "particles", "walls", "gpu upload", "gpu grid", "gpu density", "gpu total", "cpu grid", "cpu density"
-    );
-    let r = 0.005;
-    let water = WaterParams::new(r, 20.0).validate().map_err(|e| e.to_string())?;
-    let support = water.kernel.support_radius();
-    for n in sizes {
-        let (set, mut walls) = tank(n, r);
-        let mut wall_grid = NeighborGrid::new(support);
-        wall_grid.rebuild(&walls.position);
-        walls.volume = sph_core::akinci::boundary_volumes(&water.kernel, &walls.position, &wall_grid);
-        let mut water_grid = NeighborGrid::new(support);
-        let (mut upload, mut grid_t, mut dens, mut cpu_grid, mut cpu_dens) = (vec![], vec![], vec![], vec![], vec![]);
-        for _ in 0..reps {
-            // GPU: upload, bin both groups, density; the queue is drained after each stage.
-            let t = Instant::now();
-            water_grid.plan(&set.position);
-            let frame = water_grid.origin();
-            let water_buf = gpu
-                .upload_positions("water positions", &pack_positions(&set.position, &set.mass, frame))
-                .map_err(|e| e.to_string())?;
-            let wall_buf = gpu
-                .upload_positions("wall positions", &pack_positions(&walls.position, &walls.volume, frame))
-                .map_err(|e| e.to_string())?;
-            gpu.wait("upload").map_err(|e| e.to_string())?;
-            upload.push(t.elapsed().as_secs_f64());
-            let t = Instant::now();
-            let wg = GpuGrid::build(&gpu, &grid_kernels, &water_buf, set.len(), &water_grid, frame)
-                .map_err(|e| e.to_string())?;
-            let bg = GpuGrid::build(&gpu, &grid_kernels, &wall_buf, walls.len(), &wall_grid, frame)
-                .map_err(|e| e.to_string())?;
-            gpu.wait("grid").map_err(|e| e.to_string())?;
-            grid_t.push(t.elapsed().as_secs_f64());
-            let t = Instant::now();
-            let fields = density_kernel
-                .run(&gpu, &water, &water_buf, set.len(), &wg, Some(&bg))
-                .map_err(|e| e.to_string())?;
-            gpu.wait("density").map_err(|e| e.to_string())?;
-            dens.push(t.elapsed().as_secs_f64());
-            drop(fields);
-            // CPU twins of the same stages.
-            let t = Instant::now();
-            water_grid.rebuild(&set.position);
-            cpu_grid.push(t.elapsed().as_secs_f64());
-            let t = Instant::now();
-            let mut f = FluidFields::default();
-            sph_core::density::update_fluid_fields(&water, &set, &water_grid, Some((&walls, &wall_grid)), None, &mut f);
-            cpu_dens.push(t.elapsed().as_secs_f64());
-        }
-        let ms = |v: Vec<f64>| 1e3 * median(v);
-        let (u, g, d) = (ms(upload), ms(grid_t), ms(dens));
-        println!(
-            "{:>10} {:>10} {:>12.2} {:>12.2} {:>12.2} {:>12.2} {:>12.2} {:>12.2}",
-            set.len(),
-            walls.len(),
-            u,
-            g,
-            d,
-            u + g + d,
-            ms(cpu_grid),
-            ms(cpu_dens)
-        );
+    println!("timestamp queries: {}", if gpu.has_timestamps() { "yes" } else { "no" });
+    let water = WaterParams::new(RADIUS, 15.0).validate().map_err(|e| e.to_string())?;
+    let gravity = Vec3::new(0.0, 0.0, -9.81);
+    let mut step = build_step(&gpu, water, gravity)?;
+    let dt = 1e-5;
+    print!("{:>9} {:>8} {:>8}", "particles", "grains", "walls");
+    // water: grid, density, WCSPH and wall forces; fields: soil grid at the support and the
+    // coupling fields; soil: soil grid, contact, bridge; implicit: contact history and drag.
+    for s in [
+        "upload",
+        "water",
+        "fields",
+        "soil",
+        "buoy+adh",
+        "maxima",
+        "implicit",
+        "integrate",
+    ] {
+        print!(" {s:>12}");
     }
-    println!("(ms per step, median of {reps}; wall-clock with the queue drained after each stage)");
+    println!(" {:>9} {:>11}", "total", "M p-steps/s");
+    let mut profiles = Vec::new();
+    for n in sizes {
+        let state = tank(n, &water, 2700.0);
+        let t = Instant::now();
+        step.upload(&gpu, &state, &[]).map_err(e)?;
+        gpu.wait("upload").map_err(e)?;
+        let upload = t.elapsed().as_secs_f64();
+        let mut times: Vec<Vec<f64>> = vec![Vec::new(); 7];
+        for rep in 0..reps + 1 {
+            let mut k = 0;
+            let mut timed = |times: &mut Vec<Vec<f64>>, f: &mut dyn FnMut() -> Result<(), gpu::GpuError>| {
+                let t = Instant::now();
+                f().and_then(|_| gpu.wait("stage")).map_err(e)?;
+                if rep > 0 {
+                    times[k].push(t.elapsed().as_secs_f64());
+                }
+                k += 1;
+                Ok::<(), String>(())
+            };
+            // The coupling fields need the water grid: stage 1–2 then 2a, timed apart.
+            timed(&mut times, &mut || step.prepare_water(&gpu))?;
+            timed(&mut times, &mut || step.coupling_fields(&gpu))?;
+            timed(&mut times, &mut || step.soil_forces(&gpu))?;
+            timed(&mut times, &mut || step.coupling_forces(&gpu))?;
+            let mut maxima = None;
+            timed(&mut times, &mut || {
+                maxima = Some(step.maxima(&gpu)?);
+                Ok(())
+            })?;
+            if !maxima.is_some_and(|m| m.finite()) {
+                return Err(format!("{n} particles: the state became non-finite"));
+            }
+            timed(&mut times, &mut || step.implicit(&gpu, dt))?;
+            timed(&mut times, &mut || step.integrate(&gpu, dt))?;
+        }
+        let ms: Vec<f64> = times.into_iter().map(|v| 1e3 * median(v)).collect();
+        let total: f64 = ms.iter().sum();
+        let particles = state.water.len() + state.soil.len();
+        print!(
+            "{:>9} {:>8} {:>8} {:>12.2}",
+            particles,
+            state.soil.len(),
+            state.boundary.len(),
+            1e3 * upload
+        );
+        for t in &ms {
+            print!(" {t:>12.2}");
+        }
+        println!(" {total:>9.2} {:>11.3}", particles as f64 / (total * 1e-3) / 1e6);
+        if gpu.start_profile() {
+            step.forces(&gpu).map_err(e)?;
+            step.finish(&gpu, dt).map_err(e)?;
+            let mut per_stage = vec![0.0; STAGES.len()];
+            for (label, seconds) in gpu.take_profile().map_err(e)? {
+                let k = STAGES
+                    .iter()
+                    .position(|s| *s == stage_of(label))
+                    .unwrap_or(STAGES.len() - 1);
+                per_stage[k] += seconds;
+            }
+            profiles.push((particles, per_stage));
+        }
+    }
+    println!("(ms per step, median of {reps}; wall-clock with the queue drained after each stage; dt = {dt} s)");
+    if !profiles.is_empty() {
+        println!("device time per stage, one step (timestamp queries), ms:");
+        print!("{:>9}", "particles");
+        for s in STAGES {
+            print!(" {s:>10}");
+        }
+        println!(" {:>9}", "total");
+        for (n, per_stage) in profiles {
+            print!("{n:>9}");
+            for t in &per_stage {
+                print!(" {:>10.3}", 1e3 * t);
+            }
+            println!(" {:>9.3}", 1e3 * per_stage.iter().sum::<f64>());
+        }
+    }
     Ok(())
 }
