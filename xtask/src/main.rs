@@ -5,8 +5,8 @@
 //!   This is the project's test command.
 //! * `cargo xtask validate [--full]`: the validation cases; writes `target/validation/`.
 //! * `cargo xtask bench [--quick]`: the criterion benchmarks (`BENCH_QUICK=1` with `--quick`).
-//! * `cargo xtask bench-gpu [--sizes N,N,…] [--reps K]`: the GPU stages against their CPU twins
-//!   (`loam-bench-gpu`; default sizes 100k, 500k, 1.8M particles). `verify` runs it at a small
+//! * `cargo xtask bench-gpu [--sizes N,N,…] [--reps K]`: the coupled step on the GPU, ms per
+//!   stage (`loam-bench-gpu`; default sizes 100k, 500k, 1.8M particles). `verify` runs it at a small
 //!   size so that it is tested (on lavapipe in CI: not performance figures), and the default
 //!   scene on `loam run --backend gpu` for 0.05 s.
 

@@ -1,17 +1,31 @@
 //! GPU versions of loam's terms through wgpu (WGSL compute shaders).
 //!
-//! **Status (issue 6, in progress):** the water step runs on the GPU ([`water::GpuWater`]): the
-//! neighbour search ([`grid`]: cell counting with atomics, prefix sum, scatter, per-cell sort),
-//! the SPH density and Tait pressure with Akinci walls ([`density`]), the WCSPH pressure and
-//! viscosity and the Akinci wall pressure and friction (`shaders/sph_forces.wgsl`), the
-//! time-step maxima (`shaders/step_reduce.wgsl`) and symplectic Euler (`shaders/integrate.wgsl`);
-//! the solver's GPU backend (`solver` feature `gpu`, `loam run --backend gpu`) drives it. DEM
-//! contact, the capillary bridge, the seepage terms and adhesion are not on the GPU yet.
+//! **Every term of loam runs on the GPU**, driven stage by stage in the CPU solver's order by
+//! [`step::GpuStep`] (the solver's GPU backend, `solver` feature `gpu`, `loam run --backend
+//! gpu`, and `loam-bench-gpu` use it):
+//! * the neighbour search ([`grid`]: cell counting with atomics, prefix sum, scatter, per-cell
+//!   sort), one grid per group and per reach;
+//! * water ([`water::GpuWater`]): SPH density and Tait pressure with Akinci walls
+//!   ([`density`]), WCSPH pressure and viscosity, Akinci wall pressure and friction
+//!   (`shaders/sph_forces.wgsl`), the time-step maxima and symplectic Euler;
+//! * soil ([`soil::GpuSoil`]): DEM contact — linear or Hertz, no-tension damping, tangential
+//!   spring with Coulomb cap, rotation and rolling resistance — with the contact history on the
+//!   device (`shaders/dem_contact.wgsl`), the capillary bridge with Γ(S)
+//!   (`shaders/capillary_bridge.wgsl`), the soil's maxima and its integration with rotation;
+//! * the coupling ([`coupling::GpuCoupling`]): porosities, mean water velocity and saturation
+//!   with memory (`shaders/coupling_fields.wgsl`), buoyancy (`shaders/seepage_buoyancy.wgsl`),
+//!   adhesion (`shaders/adhesion.wgsl`) and the exactly relaxed seepage drag
+//!   (`shaders/seepage_drag.wgsl`). Not on the GPU: the experimental intrinsic pore model
+//!   (refused with [`GpuError::Unsupported`]).
 //!
 //! Each WGSL function is the twin of a Rust formula, with the same name stem and arguments,
 //! and its comment names the twin (`cubic_spline_value` ↔ `sph_core::CubicSpline::value`,
 //! `tait_pressure` ↔ `sph_core::eos::tait_pressure`, `monaghan_pi` ↔
-//! `sph_core::viscosity::monaghan_pi`, `cell_coords` ↔ `loam_base::grid`).
+//! `sph_core::viscosity::monaghan_pi`, `cell_coords` ↔ `loam_base::grid`, `contact` ↔
+//! `dem_core::term::DemContact::contact`, `bridge_force` ↔ `capillary::rabinovich::bridge_force`,
+//! `relaxation_factor` ↔ `seepage::formulas::relaxation_factor`, `adhesion_spline` ↔
+//! `adhesion::spline::adhesion_spline`, …). Neighbour loops are written once
+//! (`grid::shader` expands `// @neighbors` lines).
 //! Constants derived from parameters (kernel normalisation, Tait stiffness) are computed once
 //! in Rust and passed in uniforms. The GPU computes in f32 (positions relative to a frame
 //! point inside the domain); the CPU in f64.
@@ -19,7 +33,8 @@
 //! Without an adapter [`Gpu::open`] returns [`GpuError::NoAdapter`] (no panic); on Linux
 //! without a GPU, Mesa's lavapipe (`apt-get install mesa-vulkan-drivers libvulkan1`) provides a
 //! CPU Vulkan adapter that runs every kernel. Tests skip with a message when no adapter exists,
-//! and fail instead when `LOAM_REQUIRE_GPU=1` (CI).
+//! and fail instead when `LOAM_REQUIRE_GPU=1` (CI). Where the adapter has timestamp queries,
+//! [`Gpu::start_profile`] / [`Gpu::take_profile`] time every dispatch on the device.
 
 pub mod context;
 pub mod coupling;
