@@ -3,7 +3,7 @@
 //! on the GPU yet).
 
 use crate::context::{Gpu, GpuError};
-use crate::grid::{GRID_COMMON, GpuGrid, GridKernels, GridUniform, pack_positions};
+use crate::grid::{GRID_COMMON, GpuGrid, GridKernels, GridUniform, SPH_KERNEL, pack_positions, shader};
 use bytemuck::{Pod, Zeroable};
 use loam_base::{BoundarySet, NeighborGrid, ParticleSet, Real, Vec3};
 use sph_core::Water;
@@ -46,7 +46,7 @@ impl GpuFluidFields {
 impl FluidFieldsKernel {
     /// Compiles the kernel.
     pub fn new(gpu: &Gpu) -> Result<Self, GpuError> {
-        let source = format!("{GRID_COMMON}\n{}", include_str!("shaders/sph_density.wgsl"));
+        let source = shader(&[GRID_COMMON, SPH_KERNEL, include_str!("shaders/sph_density.wgsl")]);
         Ok(FluidFieldsKernel {
             pipeline: gpu.pipeline("sph density", &source, "update_fluid_fields")?,
         })

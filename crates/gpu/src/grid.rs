@@ -111,7 +111,7 @@ pub struct GridKernels {
 impl GridKernels {
     /// Compiles the grid kernels.
     pub fn new(gpu: &Gpu) -> Result<Self, GpuError> {
-        let with_common = |s: &str| format!("{GRID_COMMON}\n{s}");
+        let with_common = |s: &str| shader(&[GRID_COMMON, SPH_KERNEL, s]);
         let scan = include_str!("shaders/scan.wgsl");
         Ok(GridKernels {
             bin: gpu.pipeline(

@@ -11,7 +11,7 @@
 //! reported as [`GpuError::TooMany`] by [`GpuSoil::check_history`].
 
 use crate::context::{Gpu, GpuError};
-use crate::grid::{GRID_COMMON, GpuGrid, GridKernels};
+use crate::grid::{GRID_COMMON, GpuGrid, GridKernels, SPH_KERNEL, shader};
 use bytemuck::{Pod, Zeroable};
 use capillary::CapillaryBridge;
 use dem_core::{ContactLaw, DemContact};
@@ -112,7 +112,7 @@ fn no_state() -> GpuError {
 impl GpuSoil {
     /// Compiles the kernels.
     pub fn new(gpu: &Gpu, config: SoilStepConfig) -> Result<Self, GpuError> {
-        let with_common = |s: &str| format!("{GRID_COMMON}\n{s}");
+        let with_common = |s: &str| shader(&[GRID_COMMON, SPH_KERNEL, s]);
         let contact = with_common(include_str!("shaders/dem_contact.wgsl"));
         let integrate = with_common(include_str!("shaders/soil_integrate.wgsl"));
         Ok(GpuSoil {

@@ -10,7 +10,7 @@
 
 use crate::context::{Gpu, GpuError};
 use crate::density::FluidPrePass;
-use crate::grid::{GRID_COMMON, GpuGrid, pack_positions};
+use crate::grid::{GRID_COMMON, GpuGrid, SPH_KERNEL, pack_positions, shader};
 use bytemuck::{Pod, Zeroable};
 use loam_base::{NeighborGrid, Real, State, Vec3};
 use sph_core::Water;
@@ -100,7 +100,7 @@ pub(crate) struct WaterView<'a> {
 impl GpuWater {
     /// Compiles the kernels.
     pub fn new(gpu: &Gpu, config: WaterStepConfig) -> Result<Self, GpuError> {
-        let with_common = |s: &str| format!("{GRID_COMMON}\n{s}");
+        let with_common = |s: &str| shader(&[GRID_COMMON, SPH_KERNEL, s]);
         Ok(GpuWater {
             config,
             prepass: FluidPrePass::new(gpu)?,

@@ -88,50 +88,32 @@ fn bridge_forces(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) 
     var acc = vec3<f32>(0.0);
     {
         let reach = params.geometry.w;
-        let c = cell_coords(xi, soil_grid);
-        let dims = soil_grid.dims.xyz;
-        let x_lo = select(c.x - 1u, 0u, c.x == 0u);
-        let x_hi = min(c.x + 1u, dims.x - 1u);
-        for (var iz = select(c.z - 1u, 0u, c.z == 0u); iz <= min(c.z + 1u, dims.z - 1u); iz = iz + 1u) {
-            for (var iy = select(c.y - 1u, 0u, c.y == 0u); iy <= min(c.y + 1u, dims.y - 1u); iy = iy + 1u) {
-                let row = dims.x * (iy + dims.y * iz);
-                for (var k = soil_cell_start[row + x_lo]; k < soil_cell_start[row + x_hi + 1u]; k = k + 1u) {
-                    let q = soil_sorted[k];
-                    let d = xi - q.xyz;
-                    let r2 = dot(d, d);
-                    let j = soil_sorted_index[k];
-                    let dist = sqrt(r2);
-                    if (r2 >= reach * reach || j == i || dist <= 0.0) {
-                        continue;
-                    }
-                    let rj = q.w;
-                    let s_pair = 0.5 * (si + saturation_of(j));
-                    acc = acc + d * (force_on_bridge(dist, min(ri, rj), max(ri, rj), s_pair) / dist);
-                }
+        // @neighbors soil k xi
+            let q = soil_sorted[k];
+            let d = xi - q.xyz;
+            let r2 = dot(d, d);
+            let j = soil_sorted_index[k];
+            let dist = sqrt(r2);
+            if (r2 >= reach * reach || j == i || dist <= 0.0) {
+                continue;
             }
-        }
+            let rj = q.w;
+            let s_pair = 0.5 * (si + saturation_of(j));
+            acc = acc + d * (force_on_bridge(dist, min(ri, rj), max(ri, rj), s_pair) / dist);
+        // @end
     }
     if (params.flags.y == 1u) {
         // range(r_i) = 2 r_i + d_rup(r_i, r_i)
         let reach = ri * (2.0 + params.geometry.z);
-        let c = cell_coords(xi, wall_grid);
-        let dims = wall_grid.dims.xyz;
-        let x_lo = select(c.x - 1u, 0u, c.x == 0u);
-        let x_hi = min(c.x + 1u, dims.x - 1u);
-        for (var iz = select(c.z - 1u, 0u, c.z == 0u); iz <= min(c.z + 1u, dims.z - 1u); iz = iz + 1u) {
-            for (var iy = select(c.y - 1u, 0u, c.y == 0u); iy <= min(c.y + 1u, dims.y - 1u); iy = iy + 1u) {
-                let row = dims.x * (iy + dims.y * iz);
-                for (var k = wall_cell_start[row + x_lo]; k < wall_cell_start[row + x_hi + 1u]; k = k + 1u) {
-                    let d = xi - wall_sorted[k].xyz;
-                    let r2 = dot(d, d);
-                    let dist = sqrt(r2);
-                    if (r2 >= reach * reach || dist <= 0.0) {
-                        continue;
-                    }
-                    acc = acc + d * (force_on_bridge(dist, ri, ri, si) / dist);
-                }
+        // @neighbors wall k xi
+            let d = xi - wall_sorted[k].xyz;
+            let r2 = dot(d, d);
+            let dist = sqrt(r2);
+            if (r2 >= reach * reach || dist <= 0.0) {
+                continue;
             }
-        }
+            acc = acc + d * (force_on_bridge(dist, ri, ri, si) / dist);
+        // @end
     }
     force[i] = force[i] + vec4<f32>(acc, 0.0);
 }

@@ -191,88 +191,70 @@ fn visit_contacts(i: u32, mode: u32) {
     // grains within r_i + r_max
     {
         let reach = ri + r_max;
-        let c = cell_coords(xi, soil_grid);
-        let dims = soil_grid.dims.xyz;
-        let x_lo = select(c.x - 1u, 0u, c.x == 0u);
-        let x_hi = min(c.x + 1u, dims.x - 1u);
-        for (var iz = select(c.z - 1u, 0u, c.z == 0u); iz <= min(c.z + 1u, dims.z - 1u); iz = iz + 1u) {
-            for (var iy = select(c.y - 1u, 0u, c.y == 0u); iy <= min(c.y + 1u, dims.y - 1u); iy = iy + 1u) {
-                let row = dims.x * (iy + dims.y * iz);
-                for (var k = soil_cell_start[row + x_lo]; k < soil_cell_start[row + x_hi + 1u]; k = k + 1u) {
-                    let q = soil_sorted[k];
-                    let d = xi - q.xyz;
-                    let r2 = dot(d, d);
-                    let j = soil_sorted_index[k];
-                    if (r2 >= reach * reach || j == i) {
-                        continue;
-                    }
-                    let rj = q.w;
-                    let dist = sqrt(r2);
-                    if (ri + rj - dist <= 0.0 || dist <= 0.0) {
-                        continue;
-                    }
-                    let sj = spin[j];
-                    let key = bitcast<u32>(sj.w);
-                    let vj = velocity[j];
-                    let slot = find_slot(i, key);
-                    var hs = vec3<f32>(0.0);
-                    var hr = vec3<f32>(0.0);
-                    if (slot < slots) {
-                        hs = history_spring[2u * (i * slots + slot)].xyz;
-                        hr = history_spring[2u * (i * slots + slot) + 1u].xyz;
-                    }
-                    let v = contact_velocity(vi.xyz - vj.xyz, d, r2, omega_i * ri + sj.xyz * rj);
-                    let e = contact(d, r2, v, omega_i - sj.xyz, ri, rj, vi.w, vj.w, false, hs, hr);
-                    if (mode == 0u) {
-                        acc = acc + e.force;
-                        tau = tau + e.rolling_torque - cross(e.normal, e.tangential_force) * ri;
-                    } else {
-                        write_history(i, &written, key, e, hs, hr);
-                    }
-                }
+        // @neighbors soil k xi
+            let q = soil_sorted[k];
+            let d = xi - q.xyz;
+            let r2 = dot(d, d);
+            let j = soil_sorted_index[k];
+            if (r2 >= reach * reach || j == i) {
+                continue;
             }
-        }
+            let rj = q.w;
+            let dist = sqrt(r2);
+            if (ri + rj - dist <= 0.0 || dist <= 0.0) {
+                continue;
+            }
+            let sj = spin[j];
+            let key = bitcast<u32>(sj.w);
+            let vj = velocity[j];
+            let slot = find_slot(i, key);
+            var hs = vec3<f32>(0.0);
+            var hr = vec3<f32>(0.0);
+            if (slot < slots) {
+                hs = history_spring[2u * (i * slots + slot)].xyz;
+                hr = history_spring[2u * (i * slots + slot) + 1u].xyz;
+            }
+            let v = contact_velocity(vi.xyz - vj.xyz, d, r2, omega_i * ri + sj.xyz * rj);
+            let e = contact(d, r2, v, omega_i - sj.xyz, ri, rj, vi.w, vj.w, false, hs, hr);
+            if (mode == 0u) {
+                acc = acc + e.force;
+                tau = tau + e.rolling_torque - cross(e.normal, e.tangential_force) * ri;
+            } else {
+                write_history(i, &written, key, e, hs, hr);
+            }
+        // @end
     }
     // wall particles within 2 r_i (walls act as grains of the same radius, infinite mass)
     if (params.flags.w == 1u) {
         let reach = 2.0 * ri;
-        let c = cell_coords(xi, wall_grid);
-        let dims = wall_grid.dims.xyz;
-        let x_lo = select(c.x - 1u, 0u, c.x == 0u);
-        let x_hi = min(c.x + 1u, dims.x - 1u);
-        for (var iz = select(c.z - 1u, 0u, c.z == 0u); iz <= min(c.z + 1u, dims.z - 1u); iz = iz + 1u) {
-            for (var iy = select(c.y - 1u, 0u, c.y == 0u); iy <= min(c.y + 1u, dims.y - 1u); iy = iy + 1u) {
-                let row = dims.x * (iy + dims.y * iz);
-                for (var k = wall_cell_start[row + x_lo]; k < wall_cell_start[row + x_hi + 1u]; k = k + 1u) {
-                    let q = wall_sorted[k];
-                    let d = xi - q.xyz;
-                    let r2 = dot(d, d);
-                    if (r2 >= reach * reach) {
-                        continue;
-                    }
-                    let dist = sqrt(r2);
-                    if (2.0 * ri - dist <= 0.0 || dist <= 0.0) {
-                        continue;
-                    }
-                    let key = WALL | wall_sorted_index[k];
-                    let slot = find_slot(i, key);
-                    var hs = vec3<f32>(0.0);
-                    var hr = vec3<f32>(0.0);
-                    if (slot < slots) {
-                        hs = history_spring[2u * (i * slots + slot)].xyz;
-                        hr = history_spring[2u * (i * slots + slot) + 1u].xyz;
-                    }
-                    let v = contact_velocity(vi.xyz, d, r2, omega_i * ri);
-                    let e = contact(d, r2, v, omega_i, ri, ri, vi.w, 0.0, true, hs, hr);
-                    if (mode == 0u) {
-                        acc = acc + e.force;
-                        tau = tau + e.rolling_torque - cross(e.normal, e.tangential_force) * ri;
-                    } else {
-                        write_history(i, &written, key, e, hs, hr);
-                    }
-                }
+        // @neighbors wall k xi
+            let q = wall_sorted[k];
+            let d = xi - q.xyz;
+            let r2 = dot(d, d);
+            if (r2 >= reach * reach) {
+                continue;
             }
-        }
+            let dist = sqrt(r2);
+            if (2.0 * ri - dist <= 0.0 || dist <= 0.0) {
+                continue;
+            }
+            let key = WALL | wall_sorted_index[k];
+            let slot = find_slot(i, key);
+            var hs = vec3<f32>(0.0);
+            var hr = vec3<f32>(0.0);
+            if (slot < slots) {
+                hs = history_spring[2u * (i * slots + slot)].xyz;
+                hr = history_spring[2u * (i * slots + slot) + 1u].xyz;
+            }
+            let v = contact_velocity(vi.xyz, d, r2, omega_i * ri);
+            let e = contact(d, r2, v, omega_i, ri, ri, vi.w, 0.0, true, hs, hr);
+            if (mode == 0u) {
+                acc = acc + e.force;
+                tau = tau + e.rolling_torque - cross(e.normal, e.tangential_force) * ri;
+            } else {
+                write_history(i, &written, key, e, hs, hr);
+            }
+        // @end
     }
     if (mode == 0u) {
         force[i] = force[i] + vec4<f32>(acc, 0.0);

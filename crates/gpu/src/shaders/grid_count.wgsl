@@ -8,9 +8,9 @@ struct Query {
 }
 
 @group(0) @binding(0) var<uniform> query: Query;
-@group(0) @binding(1) var<uniform> grid: Grid;
-@group(0) @binding(2) var<storage, read> cell_start: array<u32>;
-@group(0) @binding(3) var<storage, read> sorted_position: array<vec4<f32>>;
+@group(0) @binding(1) var<uniform> binned_grid: Grid;
+@group(0) @binding(2) var<storage, read> binned_cell_start: array<u32>;
+@group(0) @binding(3) var<storage, read> binned_sorted: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read> query_position: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read_write> count: array<u32>;
 
@@ -22,21 +22,12 @@ fn count_neighbors(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups
         return;
     }
     let x = query_position[i].xyz;
-    let c = cell_coords(x, grid);
-    let dims = grid.dims.xyz;
-    let x_lo = select(c.x - 1u, 0u, c.x == 0u);
-    let x_hi = min(c.x + 1u, dims.x - 1u);
     var n = 0u;
-    for (var iz = select(c.z - 1u, 0u, c.z == 0u); iz <= min(c.z + 1u, dims.z - 1u); iz = iz + 1u) {
-        for (var iy = select(c.y - 1u, 0u, c.y == 0u); iy <= min(c.y + 1u, dims.y - 1u); iy = iy + 1u) {
-            let row = dims.x * (iy + dims.y * iz);
-            for (var k = cell_start[row + x_lo]; k < cell_start[row + x_hi + 1u]; k = k + 1u) {
-                let d = x - sorted_position[k].xyz;
-                if (dot(d, d) < query.radius * query.radius) {
-                    n = n + 1u;
-                }
-            }
+    // @neighbors binned k x
+        let d = x - binned_sorted[k].xyz;
+        if (dot(d, d) < query.radius * query.radius) {
+            n = n + 1u;
         }
-    }
+    // @end
     count[i] = n;
 }

@@ -22,18 +22,6 @@ struct Fluid {
 @group(0) @binding(8) var<storage, read_write> density: array<f32>;
 @group(0) @binding(9) var<storage, read_write> pressure: array<f32>;
 
-// Twin of sph_core::kernel::CubicSpline::value: W(r), 1/m³.
-fn cubic_spline_value(r: f32, support_radius: f32, normalisation: f32) -> f32 {
-    let q = r / support_radius;
-    if (q <= 0.5) {
-        return normalisation * (6.0 * q * q * (q - 1.0) + 1.0);
-    } else if (q <= 1.0) {
-        let s = 1.0 - q;
-        return normalisation * 2.0 * s * s * s;
-    }
-    return 0.0;
-}
-
 // Twin of sph_core::eos::tait_pressure: B((ρ/ρ0)^γ − 1), negative values times `negative_scale`.
 fn tait_pressure(density: f32, rest_density: f32, stiffness: f32, exponent: u32, negative_scale: f32) -> f32 {
     let ratio = density / rest_density;
@@ -48,50 +36,33 @@ fn tait_pressure(density: f32, rest_density: f32, stiffness: f32, exponent: u32,
     return p;
 }
 
-// Σ w W(|x − x_k|) over the particles of one grid within the support (w the payload).
+// Σ w W(|x − x_k|) over the water within the support (w the payload: mass).
 fn kernel_sum_water(x: vec3<f32>) -> f32 {
     let support = fluid.kernel.x;
-    let c = cell_coords(x, water_grid);
-    let dims = water_grid.dims.xyz;
-    let x_lo = select(c.x - 1u, 0u, c.x == 0u);
-    let x_hi = min(c.x + 1u, dims.x - 1u);
     var sum = 0.0;
-    for (var iz = select(c.z - 1u, 0u, c.z == 0u); iz <= min(c.z + 1u, dims.z - 1u); iz = iz + 1u) {
-        for (var iy = select(c.y - 1u, 0u, c.y == 0u); iy <= min(c.y + 1u, dims.y - 1u); iy = iy + 1u) {
-            let row = dims.x * (iy + dims.y * iz);
-            for (var k = water_cell_start[row + x_lo]; k < water_cell_start[row + x_hi + 1u]; k = k + 1u) {
-                let p = water_sorted[k];
-                let d = x - p.xyz;
-                let r2 = dot(d, d);
-                if (r2 < support * support) {
-                    sum = sum + p.w * cubic_spline_value(sqrt(r2), support, fluid.kernel.y);
-                }
-            }
+    // @neighbors water k x
+        let p = water_sorted[k];
+        let d = x - p.xyz;
+        let r2 = dot(d, d);
+        if (r2 < support * support) {
+            sum = sum + p.w * cubic_spline_value(sqrt(r2), support, fluid.kernel.y);
         }
-    }
+    // @end
     return sum;
 }
 
+// The same over the wall particles (payload: volume).
 fn kernel_sum_walls(x: vec3<f32>) -> f32 {
     let support = fluid.kernel.x;
-    let c = cell_coords(x, wall_grid);
-    let dims = wall_grid.dims.xyz;
-    let x_lo = select(c.x - 1u, 0u, c.x == 0u);
-    let x_hi = min(c.x + 1u, dims.x - 1u);
     var sum = 0.0;
-    for (var iz = select(c.z - 1u, 0u, c.z == 0u); iz <= min(c.z + 1u, dims.z - 1u); iz = iz + 1u) {
-        for (var iy = select(c.y - 1u, 0u, c.y == 0u); iy <= min(c.y + 1u, dims.y - 1u); iy = iy + 1u) {
-            let row = dims.x * (iy + dims.y * iz);
-            for (var k = wall_cell_start[row + x_lo]; k < wall_cell_start[row + x_hi + 1u]; k = k + 1u) {
-                let p = wall_sorted[k];
-                let d = x - p.xyz;
-                let r2 = dot(d, d);
-                if (r2 < support * support) {
-                    sum = sum + p.w * cubic_spline_value(sqrt(r2), support, fluid.kernel.y);
-                }
-            }
+    // @neighbors wall k x
+        let p = wall_sorted[k];
+        let d = x - p.xyz;
+        let r2 = dot(d, d);
+        if (r2 < support * support) {
+            sum = sum + p.w * cubic_spline_value(sqrt(r2), support, fluid.kernel.y);
         }
-    }
+    // @end
     return sum;
 }
 

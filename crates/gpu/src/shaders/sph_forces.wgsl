@@ -39,28 +39,6 @@ fn monaghan_pi(v_dot_x: f32, r2: f32, smoothing_length: f32, speed_of_sound: f32
     return -nu * v_dot_x / (r2 + EPSILON * smoothing_length * smoothing_length);
 }
 
-// Twin of sph_core::kernel::CubicSpline::derivative: dW/dr, 1/m⁴.
-fn cubic_spline_derivative(r: f32, support_radius: f32, normalisation: f32) -> f32 {
-    let q = r / support_radius;
-    let scale = normalisation / support_radius;
-    if (q <= 0.5) {
-        return scale * q * (18.0 * q - 12.0);
-    } else if (q <= 1.0) {
-        let s = 1.0 - q;
-        return -6.0 * scale * s * s;
-    }
-    return 0.0;
-}
-
-// Twin of sph_core::kernel::CubicSpline::gradient: ∇_i W for d = x_i − x_j, zero at d = 0.
-fn cubic_spline_gradient(d: vec3<f32>, r2: f32, support_radius: f32, normalisation: f32) -> vec3<f32> {
-    if (r2 <= 0.0) {
-        return vec3<f32>(0.0);
-    }
-    let r = sqrt(r2);
-    return d * (cubic_spline_derivative(r, support_radius, normalisation) / r);
-}
-
 @compute @workgroup_size(64)
 fn water_forces(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
@@ -80,58 +58,38 @@ fn water_forces(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
 
     // WCSPH (B&T 2007 eq. 6 and 11).
     var acc = vec3<f32>(0.0);
-    var cell = cell_coords(xi, water_grid);
-    var dims = water_grid.dims.xyz;
-    var x_lo = select(cell.x - 1u, 0u, cell.x == 0u);
-    var x_hi = min(cell.x + 1u, dims.x - 1u);
-    for (var iz = select(cell.z - 1u, 0u, cell.z == 0u); iz <= min(cell.z + 1u, dims.z - 1u); iz = iz + 1u) {
-        for (var iy = select(cell.y - 1u, 0u, cell.y == 0u); iy <= min(cell.y + 1u, dims.y - 1u); iy = iy + 1u) {
-            let row = dims.x * (iy + dims.y * iz);
-            for (var k = water_cell_start[row + x_lo]; k < water_cell_start[row + x_hi + 1u]; k = k + 1u) {
-                let pj = water_sorted[k];
-                let d = xi - pj.xyz;
-                let r2 = dot(d, d);
-                if (r2 <= 0.0 || r2 >= support * support) {
-                    continue;
-                }
-                let j = water_sorted_index[k];
-                let rho_j = density[j];
-                var coefficient = pi_term + pressure[j] / (rho_j * rho_j);
-                if (params.coef.x > 0.0) {
-                    let v_dot_x = dot(vi - velocity[j].xyz, d);
-                    coefficient = coefficient + monaghan_pi(v_dot_x, r2, ell, c, rho_i, rho_j, params.coef.x);
-                }
-                acc = acc - cubic_spline_gradient(d, r2, support, norm) * (pj.w * coefficient);
+    // @neighbors water k xi
+        let pj = water_sorted[k];
+        let d = xi - pj.xyz;
+        let r2 = dot(d, d);
+        if (r2 > 0.0 && r2 < support * support) {
+            let j = water_sorted_index[k];
+            let rho_j = density[j];
+            var coefficient = pi_term + pressure[j] / (rho_j * rho_j);
+            if (params.coef.x > 0.0) {
+                let v_dot_x = dot(vi - velocity[j].xyz, d);
+                coefficient = coefficient + monaghan_pi(v_dot_x, r2, ell, c, rho_i, rho_j, params.coef.x);
             }
+            acc = acc - cubic_spline_gradient(d, r2, support, norm) * (pj.w * coefficient);
         }
-    }
+    // @end
 
     // Akinci boundary pressure and friction (Akinci et al. 2012 eq. 10–13).
     if (params.flags.x == 1u) {
         let rho0 = params.coef.z;
-        cell = cell_coords(xi, wall_grid);
-        dims = wall_grid.dims.xyz;
-        x_lo = select(cell.x - 1u, 0u, cell.x == 0u);
-        x_hi = min(cell.x + 1u, dims.x - 1u);
-        for (var iz = select(cell.z - 1u, 0u, cell.z == 0u); iz <= min(cell.z + 1u, dims.z - 1u); iz = iz + 1u) {
-            for (var iy = select(cell.y - 1u, 0u, cell.y == 0u); iy <= min(cell.y + 1u, dims.y - 1u); iy = iy + 1u) {
-                let row = dims.x * (iy + dims.y * iz);
-                for (var k = wall_cell_start[row + x_lo]; k < wall_cell_start[row + x_hi + 1u]; k = k + 1u) {
-                    let pb = wall_sorted[k];
-                    let d = xi - pb.xyz;
-                    let r2 = dot(d, d);
-                    if (r2 >= support * support) {
-                        continue;
-                    }
-                    let psi = rho0 * pb.w;
-                    var coefficient = pi_term;
-                    if (params.coef.y > 0.0) {
-                        coefficient = coefficient + monaghan_pi(dot(vi, d), r2, ell, c, rho_i, rho_i, params.coef.y);
-                    }
-                    acc = acc - cubic_spline_gradient(d, r2, support, norm) * (psi * coefficient);
+        // @neighbors wall k xi
+            let pb = wall_sorted[k];
+            let d = xi - pb.xyz;
+            let r2 = dot(d, d);
+            if (r2 < support * support) {
+                let psi = rho0 * pb.w;
+                var coefficient = pi_term;
+                if (params.coef.y > 0.0) {
+                    coefficient = coefficient + monaghan_pi(dot(vi, d), r2, ell, c, rho_i, rho_i, params.coef.y);
                 }
+                acc = acc - cubic_spline_gradient(d, r2, support, norm) * (psi * coefficient);
             }
-        }
+        // @end
     }
     force[i] = vec4<f32>(acc * mi, 0.0);
 }
