@@ -80,6 +80,7 @@ pub struct GpuCoupling {
     water_buoyancy: wgpu::ComputePipeline,
     water_adhesion: wgpu::ComputePipeline,
     grain_adhesion: wgpu::ComputePipeline,
+    empty: crate::density::EmptyGrid,
     resident: Option<Resident>,
 }
 
@@ -143,6 +144,7 @@ impl GpuCoupling {
             water_buoyancy: gpu.pipeline("buoyancy: water", &buoyancy, "water_buoyancy")?,
             water_adhesion: gpu.pipeline("adhesion: water", &adhesion, "water_adhesion")?,
             grain_adhesion: gpu.pipeline("adhesion: grains", &adhesion, "grain_adhesion")?,
+            empty: crate::density::EmptyGrid::new(gpu)?,
             config,
             resident: None,
         })
@@ -225,7 +227,15 @@ impl GpuCoupling {
                 reason: "the soil was uploaded in another frame or with another count than the coupling".into(),
             });
         }
-        let grid = GpuGrid::build(gpu, &self.grid_kernels, s.position, s.grains, &r.plan, r.frame)?;
+        let grid = GpuGrid::rebuild(
+            gpu,
+            &self.grid_kernels,
+            s.position,
+            s.grains,
+            &r.plan,
+            r.frame,
+            r.support_grid.take(),
+        )?;
         let w_ = &self.config;
         k[3] = w_.params.min_porosity as f32;
         let uniform = gpu.uniform(
@@ -327,7 +337,7 @@ impl GpuCoupling {
                     ],
                 },
             );
-            let empty = crate::density::EmptyGrid::new(gpu)?;
+            let empty = &self.empty;
             let (wu, ws, wp) = match w.walls {
                 Some(g) => (&g.uniform, &g.cell_start, &g.sorted_position),
                 None => (&empty.uniform, &empty.cell_start, &empty.sorted),

@@ -63,6 +63,21 @@ impl FluidFieldsKernel {
         water_grid: &GpuGrid,
         walls: Option<&GpuGrid>,
     ) -> Result<GpuFluidFields, GpuError> {
+        self.run_reusing(gpu, water, water_position, particles, water_grid, walls, None)
+    }
+
+    /// [`FluidFieldsKernel::run`] into the buffers of `previous` when it has as many particles.
+    #[allow(clippy::too_many_arguments)]
+    pub fn run_reusing(
+        &self,
+        gpu: &Gpu,
+        water: &Water,
+        water_position: &wgpu::Buffer,
+        particles: usize,
+        water_grid: &GpuGrid,
+        walls: Option<&GpuGrid>,
+        previous: Option<GpuFluidFields>,
+    ) -> Result<GpuFluidFields, GpuError> {
         let kernel = water.kernel;
         let uniform = gpu.uniform(
             "sph density",
@@ -89,8 +104,13 @@ impl FluidFieldsKernel {
                 limit: 1 << 24,
             });
         }
-        let density = gpu.storage("density", 4 * particles as u64)?;
-        let pressure = gpu.storage("pressure", 4 * particles as u64)?;
+        let (density, pressure) = match previous {
+            Some(f) if f.particles == particles => (f.density, f.pressure),
+            _ => (
+                gpu.storage("density", 4 * particles as u64)?,
+                gpu.storage("pressure", 4 * particles as u64)?,
+            ),
+        };
         let empty;
         let (wall_uniform, wall_start, wall_sorted) = match walls {
             Some(w) => (&w.uniform, &w.cell_start, &w.sorted_position),
@@ -126,10 +146,12 @@ impl FluidFieldsKernel {
 }
 
 /// A grid with no particle, bound where a kernel has no walls.
+#[derive(Debug)]
 pub(crate) struct EmptyGrid {
     pub(crate) uniform: wgpu::Buffer,
     pub(crate) cell_start: wgpu::Buffer,
     pub(crate) sorted: wgpu::Buffer,
+    pub(crate) sorted_index: wgpu::Buffer,
 }
 
 impl EmptyGrid {
@@ -138,6 +160,7 @@ impl EmptyGrid {
             uniform: gpu.uniform("empty grid", &GridUniform::zeroed_with_dims([1, 1, 1, 0])),
             cell_start: gpu.upload("empty grid offsets", &[0u32, 0])?,
             sorted: gpu.upload("empty grid positions", &[[0f32; 4]])?,
+            sorted_index: gpu.upload("empty grid indices", &[0u32])?,
         })
     }
 }

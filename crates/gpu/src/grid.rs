@@ -145,7 +145,9 @@ impl GridKernels {
     }
 }
 
-/// A grid binned on the GPU. Its buffers stay on the device for the kernels that query it.
+/// A grid binned on the GPU. Its buffers stay on the device for the kernels that query it, and
+/// are reused by the next [`GpuGrid::rebuild`] of the same particles in the same cells (the
+/// step-to-step case), so a step allocates nothing for its grids.
 #[derive(Debug)]
 pub struct GpuGrid {
     pub(crate) uniform: wgpu::Buffer,
@@ -155,6 +157,22 @@ pub struct GpuGrid {
     cell_of: wgpu::Buffer,
     particles: usize,
     cells: usize,
+    /// The positions it bins (the same buffer at every rebuild).
+    source: wgpu::Buffer,
+    /// The bind groups of its passes, recorded again at each rebuild.
+    passes: GridPasses,
+}
+
+#[derive(Debug)]
+struct GridPasses {
+    cursor: wgpu::Buffer,
+    bin: wgpu::BindGroup,
+    /// Per scan level: the bind groups of the block scan and of the offset pass, the length
+    /// and the block count (the buffers they bind live in the bind groups).
+    scan: Vec<(wgpu::BindGroup, wgpu::BindGroup, u64, u64)>,
+    scatter: wgpu::BindGroup,
+    sort: wgpu::BindGroup,
+    gather: wgpu::BindGroup,
 }
 
 impl GpuGrid {
@@ -168,6 +186,20 @@ impl GpuGrid {
         particles: usize,
         plan: &NeighborGrid,
         frame: Vec3,
+    ) -> Result<GpuGrid, GpuError> {
+        Self::rebuild(gpu, kernels, positions, particles, plan, frame, None)
+    }
+
+    /// [`GpuGrid::build`], reusing the buffers and bind groups of `previous` when it binned the
+    /// same buffer with as many particles into as many cells (made by the same `kernels`).
+    pub fn rebuild(
+        gpu: &Gpu,
+        kernels: &GridKernels,
+        positions: &wgpu::Buffer,
+        particles: usize,
+        plan: &NeighborGrid,
+        frame: Vec3,
+        previous: Option<GpuGrid>,
     ) -> Result<GpuGrid, GpuError> {
         let dims = plan.dims();
         let cells = dims[0] * dims[1] * dims[2];
@@ -194,30 +226,37 @@ impl GpuGrid {
             ],
         };
         to_u32("grid cells", cells + 1)?;
-        let uniform = gpu.uniform("grid", &uniform_value);
+        let grid = match previous {
+            Some(g) if g.source == *positions && g.particles == particles && g.cells == cells => {
+                gpu.queue()
+                    .write_buffer(&g.uniform, 0, bytemuck::bytes_of(&uniform_value));
+                g
+            }
+            _ => Self::allocate(gpu, kernels, positions, particles, cells, &uniform_value)?,
+        };
+        grid.record(gpu, kernels)?;
+        Ok(grid)
+    }
+
+    fn allocate(
+        gpu: &Gpu,
+        kernels: &GridKernels,
+        positions: &wgpu::Buffer,
+        particles: usize,
+        cells: usize,
+        uniform_value: &GridUniform,
+    ) -> Result<GpuGrid, GpuError> {
+        let uniform = gpu.uniform("grid", uniform_value);
         let cell_start = gpu.storage("grid cell offsets", 4 * (cells as u64 + 1))?;
         let cursor = gpu.storage("grid cursors", 4 * cells as u64)?;
         let cell_of = gpu.storage("grid cell of each particle", 4 * particles as u64)?;
         let sorted_index = gpu.storage("grid sorted indices", 4 * particles as u64)?;
         let sorted_position = gpu.storage("grid sorted positions", 16 * particles as u64)?;
-
-        let device = gpu.device();
-        let mut encoder = device.create_command_encoder(&Default::default());
-        encoder.clear_buffer(&cell_start, 0, None);
         let bin = gpu.bind(&kernels.bin, &[&uniform, positions, &cell_of, &cell_start]);
-        gpu.dispatch(
-            &mut encoder,
-            "grid: bin particles",
-            &kernels.bin,
-            &bin,
-            particles as u64,
-            PARTICLE_WORKGROUP,
-        )?;
-
         // Exclusive scan of the counts (and a trailing 0) into the offsets, level by level.
-        let mut levels: Vec<(wgpu::Buffer, u64)> = Vec::new();
+        let mut scan = Vec::new();
+        let mut sums_of_level: Vec<wgpu::Buffer> = Vec::new();
         let mut len = cells as u64 + 1;
-        let mut binds = Vec::new();
         loop {
             let blocks = len.div_ceil(SCAN_BLOCK as u64);
             let sums = gpu.storage("grid scan block sums", 4 * blocks)?;
@@ -228,25 +267,63 @@ impl GpuGrid {
                     pad: [0; 3],
                 },
             );
-            let data = levels.last().map_or(&cell_start, |(b, _)| b);
+            let data = sums_of_level.last().unwrap_or(&cell_start);
             let scan_bind = gpu.bind(&kernels.scan_blocks, &[&u, data, &sums]);
-            gpu.dispatch(
-                &mut encoder,
-                "grid: scan blocks",
-                &kernels.scan_blocks,
-                &scan_bind,
-                len,
-                SCAN_BLOCK,
-            )?;
             let add_bind = gpu.bind(&kernels.add_offsets, &[&u, data, &sums]);
-            binds.push((add_bind, len, blocks));
-            levels.push((sums, blocks));
+            scan.push((scan_bind, add_bind, len, blocks));
+            sums_of_level.push(sums);
             if blocks <= 1 {
                 break;
             }
             len = blocks;
         }
-        for (add_bind, len, blocks) in binds.iter().rev() {
+        let scatter = gpu.bind(&kernels.scatter, &[&uniform, &cell_of, &cursor, &sorted_index]);
+        let sort = gpu.bind(&kernels.sort, &[&uniform, &cell_start, &sorted_index]);
+        let gather = gpu.bind(&kernels.gather, &[&uniform, positions, &sorted_index, &sorted_position]);
+        Ok(GpuGrid {
+            uniform,
+            cell_start,
+            sorted_position,
+            sorted_index,
+            cell_of,
+            particles,
+            cells,
+            source: positions.clone(),
+            passes: GridPasses {
+                cursor,
+                bin,
+                scan,
+                scatter,
+                sort,
+                gather,
+            },
+        })
+    }
+
+    /// Records and submits the binning passes.
+    fn record(&self, gpu: &Gpu, kernels: &GridKernels) -> Result<(), GpuError> {
+        let (particles, cells, p) = (self.particles as u64, self.cells as u64, &self.passes);
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        encoder.clear_buffer(&self.cell_start, 0, None);
+        gpu.dispatch(
+            &mut encoder,
+            "grid: bin particles",
+            &kernels.bin,
+            &p.bin,
+            particles,
+            PARTICLE_WORKGROUP,
+        )?;
+        for (scan_bind, _, len, _) in &p.scan {
+            gpu.dispatch(
+                &mut encoder,
+                "grid: scan blocks",
+                &kernels.scan_blocks,
+                scan_bind,
+                *len,
+                SCAN_BLOCK,
+            )?;
+        }
+        for (_, add_bind, len, blocks) in p.scan.iter().rev() {
             if *blocks > 1 {
                 gpu.dispatch(
                     &mut encoder,
@@ -258,48 +335,35 @@ impl GpuGrid {
                 )?;
             }
         }
-
         if cells > 0 {
-            encoder.copy_buffer_to_buffer(&cell_start, 0, &cursor, 0, 4 * cells as u64);
+            encoder.copy_buffer_to_buffer(&self.cell_start, 0, &p.cursor, 0, 4 * cells);
         }
-        let scatter = gpu.bind(&kernels.scatter, &[&uniform, &cell_of, &cursor, &sorted_index]);
         gpu.dispatch(
             &mut encoder,
             "grid: scatter",
             &kernels.scatter,
-            &scatter,
-            particles as u64,
+            &p.scatter,
+            particles,
             PARTICLE_WORKGROUP,
         )?;
-        let sort = gpu.bind(&kernels.sort, &[&uniform, &cell_start, &sorted_index]);
         gpu.dispatch(
             &mut encoder,
             "grid: sort cells",
             &kernels.sort,
-            &sort,
-            cells as u64,
+            &p.sort,
+            cells,
             PARTICLE_WORKGROUP,
         )?;
-        let gather = gpu.bind(&kernels.gather, &[&uniform, positions, &sorted_index, &sorted_position]);
         gpu.dispatch(
             &mut encoder,
             "grid: gather",
             &kernels.gather,
-            &gather,
-            particles as u64,
+            &p.gather,
+            particles,
             PARTICLE_WORKGROUP,
         )?;
         gpu.queue().submit([encoder.finish()]);
-
-        Ok(GpuGrid {
-            uniform,
-            cell_start,
-            sorted_position,
-            sorted_index,
-            cell_of,
-            particles,
-            cells,
-        })
+        Ok(())
     }
 
     /// Number of binned particles.

@@ -69,6 +69,7 @@ pub struct GpuSoil {
     bridge: wgpu::ComputePipeline,
     integrate: wgpu::ComputePipeline,
     maxima: wgpu::ComputePipeline,
+    empty: crate::density::EmptyGrid,
     resident: Option<Resident>,
     history: Option<History>,
 }
@@ -88,6 +89,8 @@ struct Resident {
     force: wgpu::Buffer,
     torque: wgpu::Buffer,
     walls: Option<GpuGrid>,
+    /// Zeros, the saturation a bridge reads when `Γ` does not depend on it.
+    zero_saturation: wgpu::Buffer,
     /// The soil grid of the last [`GpuSoil::forces`].
     grid: Option<GpuGrid>,
 }
@@ -127,6 +130,7 @@ impl GpuSoil {
             )?,
             integrate: gpu.pipeline("soil integrate", &integrate, "integrate_soil")?,
             maxima: gpu.pipeline("soil maxima", &integrate, "soil_maxima")?,
+            empty: crate::density::EmptyGrid::new(gpu)?,
             resident: None,
             history: None,
         })
@@ -240,6 +244,7 @@ impl GpuSoil {
             force,
             torque,
             walls,
+            zero_saturation: gpu.storage("zero saturation", 4 * soil.len() as u64)?,
             grid: None,
         });
         Ok(frame)
@@ -283,11 +288,10 @@ impl GpuSoil {
             return Ok(None);
         };
         let uniform = gpu.uniform("dem contact", &u);
-        let empty = crate::density::EmptyGrid::new(gpu)?;
-        let empty_index = gpu.upload("empty grid indices", &[0u32])?;
+        let empty = &self.empty;
         let (wu, ws, wp, wi) = match &r.walls {
             Some(w) => (&w.uniform, &w.cell_start, &w.sorted_position, &w.sorted_index),
-            None => (&empty.uniform, &empty.cell_start, &empty.sorted, &empty_index),
+            None => (&empty.uniform, &empty.cell_start, &empty.sorted, &empty.sorted_index),
         };
         Ok(Some(gpu.bind(
             pipeline,
@@ -327,7 +331,7 @@ impl GpuSoil {
 
     fn forces_on(&self, gpu: &Gpu, r: &mut Resident, saturation: Option<&wgpu::Buffer>) -> Result<(), GpuError> {
         let n = r.grains;
-        let grid = GpuGrid::build(gpu, &self.grid_kernels, &r.position, n, &r.plan, r.frame)?;
+        let grid = GpuGrid::rebuild(gpu, &self.grid_kernels, &r.position, n, &r.plan, r.frame, r.grid.take())?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
         encoder.clear_buffer(&r.force, 0, None);
         encoder.clear_buffer(&r.torque, 0, None);
@@ -376,15 +380,8 @@ impl GpuSoil {
                     ],
                 },
             );
-            let empty = crate::density::EmptyGrid::new(gpu)?;
-            let zeros;
-            let sat = match saturation {
-                Some(s) => s,
-                None => {
-                    zeros = gpu.storage("zero saturation", 4 * n as u64)?;
-                    &zeros
-                }
-            };
+            let empty = &self.empty;
+            let sat = saturation.unwrap_or(&r.zero_saturation);
             let (wu, ws, wp) = match &r.walls {
                 Some(w) => (&w.uniform, &w.cell_start, &w.sorted_position),
                 None => (&empty.uniform, &empty.cell_start, &empty.sorted),

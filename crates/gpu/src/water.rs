@@ -68,6 +68,7 @@ pub struct GpuWater {
     forces: wgpu::ComputePipeline,
     reduce: wgpu::ComputePipeline,
     integrate: wgpu::ComputePipeline,
+    empty: crate::density::EmptyGrid,
     resident: Option<Resident>,
 }
 
@@ -119,6 +120,7 @@ impl GpuWater {
                 &with_common(include_str!("shaders/integrate.wgsl")),
                 "integrate",
             )?,
+            empty: crate::density::EmptyGrid::new(gpu)?,
             resident: None,
         })
     }
@@ -218,12 +220,25 @@ impl GpuWater {
             reason: "no state uploaded".into(),
         })?;
         let n = r.particles;
-        let grid = GpuGrid::build(gpu, self.prepass.grid_kernels(), &r.position, n, &r.plan, r.frame)?;
+        let grid = GpuGrid::rebuild(
+            gpu,
+            self.prepass.grid_kernels(),
+            &r.position,
+            n,
+            &r.plan,
+            r.frame,
+            r.grid.take(),
+        )?;
         let walls = r.walls.as_ref().map(|(_, g)| g);
-        let fields = self
-            .prepass
-            .density_kernel()
-            .run(gpu, &cfg.water, &r.position, n, &grid, walls)?;
+        let fields = self.prepass.density_kernel().run_reusing(
+            gpu,
+            &cfg.water,
+            &r.position,
+            n,
+            &grid,
+            walls,
+            r.fields.take(),
+        )?;
         let kernel = cfg.water.kernel;
         let uniform = gpu.uniform(
             "water forces",
@@ -243,7 +258,7 @@ impl GpuWater {
                 flags: [u32::from(walls.is_some()), 0, 0, 0],
             },
         );
-        let empty = crate::density::EmptyGrid::new(gpu)?;
+        let empty = &self.empty;
         let (wu, ws, wp) = match walls {
             Some(w) => (&w.uniform, &w.cell_start, &w.sorted_position),
             None => (&empty.uniform, &empty.cell_start, &empty.sorted),
