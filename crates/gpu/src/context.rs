@@ -275,6 +275,26 @@ impl Gpu {
         Ok(out)
     }
 
+    /// The first `len` elements of each of `buffers`, concatenated, in one copy and one wait.
+    pub(crate) fn read_back_all<T: Pod>(
+        &self,
+        what: &'static str,
+        buffers: &[&wgpu::Buffer],
+        len: usize,
+    ) -> Result<Vec<T>, GpuError> {
+        let bytes = (len * std::mem::size_of::<T>()) as u64;
+        if buffers.is_empty() || bytes == 0 {
+            return Ok(Vec::new());
+        }
+        let all = self.storage(what, bytes * buffers.len() as u64)?;
+        let mut encoder = self.device.create_command_encoder(&Default::default());
+        for (k, b) in buffers.iter().enumerate() {
+            encoder.copy_buffer_to_buffer(b, 0, &all, k as u64 * bytes, bytes);
+        }
+        self.queue.submit([encoder.finish()]);
+        self.read_back(what, &all, len * buffers.len())
+    }
+
     /// Waits until the queue is idle.
     pub fn wait(&self, what: &'static str) -> Result<(), GpuError> {
         self.device

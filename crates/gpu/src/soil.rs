@@ -7,8 +7,9 @@
 //! up to [`CONTACT_SLOTS`] contacts keyed by the partner's stable id (wall particles: `WALL |
 //! index`), as seen from itself. It survives re-uploads of the same grains (same ids in the
 //! same order, as the soil group is never reordered), so a run split into frames keeps its
-//! springs. A grain with more contacts than slots loses the history of the extra ones; this is
-//! reported as [`GpuError::TooMany`] by [`GpuSoil::check_history`].
+//! springs. A grain with more contacts than slots loses the history of the extra ones; the
+//! step's maxima carry the count (`GpuStep::maxima`, so the solver stops at that step with
+//! [`GpuError::TooMany`]), and [`GpuSoil::check_history`] reports it too.
 
 use crate::context::{Gpu, GpuError};
 use crate::grid::{GRID_COMMON, GpuGrid, GridKernels, SPH_KERNEL, shader};
@@ -487,6 +488,21 @@ impl GpuSoil {
     /// (rad/s²) of the grains with the forces now on the device (one read-back); a non-finite
     /// value comes back as infinity.
     pub fn maxima(&self, gpu: &Gpu) -> Result<[Real; 3], GpuError> {
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        let maxima = self.record_maxima(gpu, &mut encoder)?;
+        gpu.queue().submit([encoder.finish()]);
+        let bits: Vec<u32> = gpu.read_back("soil maxima", &maxima, 4)?;
+        Ok(Self::maxima_from(&bits).0)
+    }
+
+    /// Records the soil's maxima into `encoder`; returns the buffer it fills (`u32` × 4: the
+    /// ordered bits of |v|², |F/m + g|², |τ/I|², and the most contacts of a grain beyond the
+    /// slots since the history was made, 0 when none).
+    pub(crate) fn record_maxima(
+        &self,
+        gpu: &Gpu,
+        encoder: &mut wgpu::CommandEncoder,
+    ) -> Result<wgpu::Buffer, GpuError> {
         let r = self.resident.as_ref().ok_or_else(no_state)?;
         let g = self.config.gravity;
         let uniform = gpu.uniform(
@@ -508,17 +524,26 @@ impl GpuSoil {
                 (6, &maxima),
             ],
         );
-        let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        gpu.dispatch(&mut encoder, "soil maxima", &self.maxima, &bind, r.grains as u64, 64)?;
-        gpu.queue().submit([encoder.finish()]);
-        let bits: Vec<u32> = gpu.read_back("soil maxima", &maxima, 3)?;
-        Ok([0, 1, 2].map(|k| {
-            if bits[k] >= 0x7f80_0000 {
-                Real::INFINITY
-            } else {
-                Real::from(f32::from_bits(bits[k])).sqrt()
-            }
-        }))
+        gpu.dispatch(encoder, "soil maxima", &self.maxima, &bind, r.grains as u64, 64)?;
+        if let Some(h) = &self.history {
+            encoder.copy_buffer_to_buffer(&h.overflow, 0, &maxima, 12, 4);
+        }
+        Ok(maxima)
+    }
+
+    /// `(speed, acceleration, spin-up rate)` and the most contacts of a grain from what
+    /// [`GpuSoil::record_maxima`] wrote.
+    pub(crate) fn maxima_from(bits: &[u32]) -> ([Real; 3], u32) {
+        (
+            [0, 1, 2].map(|k| {
+                if bits[k] >= 0x7f80_0000 {
+                    Real::INFINITY
+                } else {
+                    Real::from(f32::from_bits(bits[k])).sqrt()
+                }
+            }),
+            bits[3],
+        )
     }
 
     /// Writes the device's positions, velocities and angular velocities into `state`.

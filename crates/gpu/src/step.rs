@@ -35,6 +35,9 @@ pub struct CoupledMaxima {
     /// The soil's largest speed (m/s), `|F/m + g|` (m/s²) and `|τ/I|` (rad/s²); infinite
     /// where a value is not finite (none without soil).
     pub soil: Option<[Real; 3]>,
+    /// The most contacts of a grain that had more than [`crate::CONTACT_SLOTS`] (whose
+    /// histories the device keeps) at a history update since the upload; 0 when none had.
+    pub most_contacts: u32,
 }
 
 impl CoupledMaxima {
@@ -102,11 +105,35 @@ impl GpuStep {
         }
     }
 
-    /// The maxima of both groups with the forces now on the device.
+    /// The maxima of both groups with the forces now on the device (one read-back).
     pub fn maxima(&self, gpu: &Gpu) -> Result<CoupledMaxima, GpuError> {
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        let water = self
+            .water
+            .as_ref()
+            .map(|w| w.record_maxima(gpu, &mut encoder))
+            .transpose()?;
+        let soil = self
+            .soil
+            .as_ref()
+            .map(|s| s.record_maxima(gpu, &mut encoder))
+            .transpose()?;
+        gpu.queue().submit([encoder.finish()]);
+        let buffers: Vec<&wgpu::Buffer> = water.iter().chain(soil.iter()).collect();
+        let bits = gpu.read_back_all("step maxima", &buffers, 4)?;
+        let mut parts = bits.chunks(4);
+        let water = water.map(|_| GpuWater::maxima_from(parts.next().expect("water maxima")));
+        let (soil, most_contacts) = match soil {
+            Some(_) => {
+                let (m, most) = GpuSoil::maxima_from(parts.next().expect("soil maxima"));
+                (Some(m), most)
+            }
+            None => (None, 0),
+        };
         Ok(CoupledMaxima {
-            water: self.water.as_ref().map(|w| w.maxima(gpu)).transpose()?,
-            soil: self.soil.as_ref().map(|s| s.maxima(gpu)).transpose()?,
+            water,
+            soil,
+            most_contacts,
         })
     }
 

@@ -819,3 +819,58 @@ fn coupling_matches_cpu() {
         compare(&format!("drag, Δt = {dt} s"), &reference, 1e-5);
     }
 }
+
+/// A grain touched by more partners than the device keeps histories for is an error with the
+/// numbers (here 26 grains squeezed around one), reported by the history check and by the
+/// step's maxima; a pack within the slots is not.
+#[test]
+fn contact_slots_overflow_is_an_error() {
+    let Some(gpu) = gpu("contact_slots_overflow_is_an_error") else {
+        return;
+    };
+    let r = 0.001;
+    let soil_material = dem_core::SoilMaterial::default().validate().unwrap();
+    let contact = dem_core::ContactParams::default().validate(&soil_material).unwrap();
+    let gravity = Vec3::new(0.0, 0.0, -9.81);
+    for (spacing, overflow) in [(1.1 * r, true), (1.9 * r, false)] {
+        let mut position = Vec::new();
+        for i in -1..=1 {
+            for j in -1..=1 {
+                for k in -1..=1 {
+                    position.push(Vec3::new(i as Real, j as Real, k as Real) * spacing);
+                }
+            }
+        }
+        let state = loam_base::State {
+            soil: ParticleSet::at_rest(position, soil_material.grain_mass(r), r),
+            ..loam_base::State::default()
+        };
+        let mut step = crate::GpuStep {
+            soil: Some(
+                crate::GpuSoil::new(
+                    gpu,
+                    crate::SoilStepConfig {
+                        contact: Some(contact.clone()),
+                        bridge: None,
+                        gravity,
+                    },
+                )
+                .unwrap(),
+            ),
+            ..Default::default()
+        };
+        step.upload(gpu, &state, &[]).unwrap();
+        step.forces(gpu).unwrap();
+        step.finish(gpu, 1e-6).unwrap();
+        let maxima = step.forces(gpu).unwrap();
+        let check = step.soil.as_ref().unwrap().check_history(gpu);
+        if overflow {
+            assert_eq!(maxima.most_contacts, 26, "the centre grain touches all 26");
+            let e = check.unwrap_err().to_string();
+            assert!(e.contains("26") && e.contains(&crate::CONTACT_SLOTS.to_string()), "{e}");
+        } else {
+            assert_eq!(maxima.most_contacts, 0, "counted only beyond the slots");
+            check.unwrap();
+        }
+    }
+}

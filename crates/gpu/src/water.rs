@@ -292,10 +292,23 @@ impl GpuWater {
     /// The maxima of |v| and |F/m + g| over the water, with the forces now on the device
     /// (one read-back).
     pub fn maxima(&self, gpu: &Gpu) -> Result<StepMaxima, GpuError> {
-        let cfg = self.config;
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        let maxima = self.record_maxima(gpu, &mut encoder)?;
+        gpu.queue().submit([encoder.finish()]);
+        let bits: Vec<u32> = gpu.read_back("step maxima", &maxima, 2)?;
+        Ok(Self::maxima_from(&bits))
+    }
+
+    /// Records the maxima reduction into `encoder`; returns the buffer it fills (`u32` × 4:
+    /// the ordered bits of |v|² and |F/m + g|²).
+    pub(crate) fn record_maxima(
+        &self,
+        gpu: &Gpu,
+        encoder: &mut wgpu::CommandEncoder,
+    ) -> Result<wgpu::Buffer, GpuError> {
         let r = self.resident()?;
         let n = r.particles;
-        let g = cfg.gravity;
+        let g = self.config.gravity;
         let reduce_uniform = gpu.uniform(
             "step maxima",
             &ReduceUniform {
@@ -307,17 +320,18 @@ impl GpuWater {
             &self.reduce,
             &[&reduce_uniform, &r.position, &r.velocity, &r.force, &maxima],
         );
-        let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        gpu.dispatch(&mut encoder, "step maxima", &self.reduce, &reduce_bind, n as u64, 64)?;
-        gpu.queue().submit([encoder.finish()]);
-        let bits: Vec<u32> = gpu.read_back("step maxima", &maxima, 2)?;
+        gpu.dispatch(encoder, "step maxima", &self.reduce, &reduce_bind, n as u64, 64)?;
+        Ok(maxima)
+    }
+
+    /// The maxima from the first two values [`GpuWater::record_maxima`] wrote.
+    pub(crate) fn maxima_from(bits: &[u32]) -> StepMaxima {
         let [v2, a2] = [f32::from_bits(bits[0]), f32::from_bits(bits[1])];
-        let finite = bits[0] < 0x7f80_0000 && bits[1] < 0x7f80_0000;
-        Ok(StepMaxima {
+        StepMaxima {
             max_speed: Real::from(v2).sqrt(),
             max_acceleration: Real::from(a2).sqrt(),
-            finite,
-        })
+            finite: bits[0] < 0x7f80_0000 && bits[1] < 0x7f80_0000,
+        }
     }
 
     /// Sets every water force on the device to zero (to look at one coupling term alone).

@@ -206,6 +206,13 @@ impl Solver {
         if !maxima.finite() {
             return Err(self.gpu_non_finite_soil(b, state));
         }
+        if maxima.most_contacts > gpu::CONTACT_SLOTS {
+            return Err(gpu_error(gpu::GpuError::TooMany {
+                what: "dem contact: contacts of one grain (history slots on the GPU)",
+                count: maxima.most_contacts.into(),
+                limit: gpu::CONTACT_SLOTS.into(),
+            }));
+        }
         Ok(maxima.water.map_or((0.0, 0.0), |m| (m.max_speed, m.max_acceleration)))
     }
 
