@@ -8,7 +8,7 @@
 //! step into a grid whose cell is the SPH support (the CPU's `soil_support_grid`).
 
 use crate::context::{Gpu, GpuError};
-use crate::grid::{GRID_COMMON, GpuGrid, GridKernels, SPH_KERNEL, shader};
+use crate::grid::{BEZIER, GRID_COMMON, GpuGrid, GridKernels, SPH_KERNEL, shader};
 use crate::{GpuSoil, GpuWater};
 use bytemuck::{Pod, Zeroable};
 use loam_base::term::CouplingFields;
@@ -126,7 +126,7 @@ impl GpuCoupling {
                 "the intrinsic pore model (`[coupling] pore_pressure = \"intrinsic\"`)".into(),
             ));
         }
-        let src = |s: &str| shader(&[GRID_COMMON, SPH_KERNEL, s]);
+        let src = |s: &str| shader(&[GRID_COMMON, SPH_KERNEL, BEZIER, s]);
         let fields = src(include_str!("shaders/coupling_fields.wgsl"));
         let drag = src(include_str!("shaders/seepage_drag.wgsl"));
         let buoyancy = src(include_str!("shaders/seepage_buoyancy.wgsl"));

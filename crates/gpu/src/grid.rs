@@ -25,13 +25,18 @@ pub(crate) const GRID_COMMON: &str = include_str!("shaders/grid_common.wgsl");
 /// WGSL twins of `sph_core::kernel::CubicSpline` (value, derivative, gradient).
 pub(crate) const SPH_KERNEL: &str = include_str!("shaders/sph_kernel.wgsl");
 
+/// WGSL twin of `capillary::bezier::BezierCurve::value` (Γ(S) of the bridge and of adhesion).
+pub(crate) const BEZIER: &str = include_str!("shaders/bezier.wgsl");
+
 /// Joins WGSL sources and expands their neighbour loops. A line `// @neighbors G k x` opens a
 /// loop over the particles of grid `G` (the bindings `G_grid` and `G_cell_start`) in the
 /// 3 × 3 × 3 cells around the point `x`, with `k` the index into `G`'s cell-ordered arrays
 /// (`G_sorted`, `G_sorted_index`); the line `// @end` closes it. The scan is the twin of
 /// `loam_base::NeighborGrid::for_each_neighbor` (three rows of three cells per layer); the
-/// body filters by distance. Written once here instead of in every kernel (WGSL cannot pass
-/// storage arrays to functions).
+/// body filters by distance. A line `// @grid G b0 b1 b2 [b3]` declares grid `G`'s bindings
+/// `G_grid` (the `Grid` uniform), `G_cell_start`, `G_sorted` and, with a fourth number,
+/// `G_sorted_index` at those binding numbers (the rest of the line after `//` is a comment).
+/// Written once here instead of in every kernel (WGSL cannot pass storage arrays to functions).
 pub(crate) fn shader(parts: &[&str]) -> String {
     let mut out = String::new();
     for part in parts {
@@ -48,6 +53,18 @@ pub(crate) fn shader(parts: &[&str]) -> String {
                      let {k}_row = {k}_dims.x * ({k}_iy + {k}_dims.y * {k}_iz);\n\
                      for (var {k} = {g}_cell_start[{k}_row + {k}_x_lo]; {k} < {g}_cell_start[{k}_row + {k}_x_hi + 1u]; {k} = {k} + 1u) {{\n"
                 ));
+            } else if let Some(args) = t.strip_prefix("// @grid ") {
+                let args = args.split("//").next().unwrap_or_default();
+                let a: Vec<&str> = args.split_whitespace().collect();
+                let kinds = [
+                    ("var<uniform>", "grid", "Grid"),
+                    ("var<storage, read>", "cell_start", "array<u32>"),
+                    ("var<storage, read>", "sorted", "array<vec4<f32>>"),
+                    ("var<storage, read>", "sorted_index", "array<u32>"),
+                ];
+                for (binding, (var, name, ty)) in a[1..].iter().zip(kinds) {
+                    out.push_str(&format!("@group(0) @binding({binding}) {var} {}_{name}: {ty};\n", a[0]));
+                }
             } else if t.starts_with("// @end") {
                 out.push_str("} } } }\n");
             } else {

@@ -12,7 +12,7 @@
 //! [`GpuError::TooMany`]), and [`GpuSoil::check_history`] reports it too.
 
 use crate::context::{Gpu, GpuError};
-use crate::grid::{GRID_COMMON, GpuGrid, GridKernels, SPH_KERNEL, shader};
+use crate::grid::{BEZIER, GRID_COMMON, GpuGrid, GridKernels, SPH_KERNEL, shader};
 use bytemuck::{Pod, Zeroable};
 use capillary::CapillaryBridge;
 use dem_core::{ContactLaw, DemContact};
@@ -126,7 +126,7 @@ impl GpuSoil {
             advance_history: gpu.pipeline("dem contact history", &contact, "advance_history")?,
             bridge: gpu.pipeline(
                 "capillary bridge",
-                &with_common(include_str!("shaders/capillary_bridge.wgsl")),
+                &shader(&[GRID_COMMON, BEZIER, include_str!("shaders/capillary_bridge.wgsl")]),
                 "bridge_forces",
             )?,
             integrate: gpu.pipeline("soil integrate", &integrate, "integrate_soil")?,

@@ -29,16 +29,9 @@ pub(crate) struct GpuBackend {
     soil_bounds: Vec<TimeStepBound>,
 }
 
-/// Terms the GPU backend runs (all of loam's terms).
-const ON_GPU: [&str; 7] = [
-    sph_core::Wcsph::ID,
-    sph_core::AkinciBoundary::ID,
-    dem_core::DemContact::ID,
-    capillary::CapillaryBridge::ID,
-    seepage::Drag::ID,
-    seepage::Buoyancy::ID,
-    adhesion::Adhesion::ID,
-];
+/// Terms the GPU backend runs: all of loam's (a custom term pushed with `Solver::push_term`
+/// is refused).
+const ON_GPU: &[&str] = TermConfig::IDS;
 
 /// Terms whose time-step bounds do not depend on the state's motion.
 const STATIC_BOUNDS: [&str; 2] = [dem_core::DemContact::ID, capillary::CapillaryBridge::ID];

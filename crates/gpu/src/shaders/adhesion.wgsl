@@ -15,14 +15,8 @@ struct Adhesion {
 const PI: f32 = 3.14159265358979;
 
 @group(0) @binding(0) var<uniform> params: Adhesion;
-@group(0) @binding(1) var<uniform> water_grid: Grid;
-@group(0) @binding(2) var<storage, read> water_cell_start: array<u32>;
-@group(0) @binding(3) var<storage, read> water_sorted: array<vec4<f32>>;      // w: mass
-@group(0) @binding(4) var<storage, read> water_sorted_index: array<u32>;
-@group(0) @binding(5) var<uniform> soil_grid: Grid;
-@group(0) @binding(6) var<storage, read> soil_cell_start: array<u32>;
-@group(0) @binding(7) var<storage, read> soil_sorted: array<vec4<f32>>;       // w: radius
-@group(0) @binding(8) var<storage, read> soil_sorted_index: array<u32>;
+// @grid water 1 2 3 4 // w: mass
+// @grid soil 5 6 7 8 // w: radius
 @group(0) @binding(9) var<storage, read> water_position: array<vec4<f32>>;    // w: mass
 @group(0) @binding(10) var<storage, read> soil_position: array<vec4<f32>>;    // w: radius
 @group(0) @binding(11) var<storage, read> soil_velocity: array<vec4<f32>>;    // w: mass
@@ -31,18 +25,6 @@ const PI: f32 = 3.14159265358979;
 @group(0) @binding(14) var<storage, read_write> on_water: array<vec4<f32>>;
 @group(0) @binding(15) var<storage, read_write> water_force: array<vec4<f32>>;
 @group(0) @binding(16) var<storage, read_write> soil_force: array<vec4<f32>>;
-
-// Twin of capillary::bezier::BezierCurve::value (the adhesion coefficient along S).
-fn bezier_value(saturation: f32) -> f32 {
-    let s = clamp(saturation, 0.0, 1.0);
-    let smc = params.curve.y;
-    if (s <= smc) {
-        let t = s / smc;
-        return params.curve.z + (1.0 - t) * (1.0 - t) * (params.curve.x - params.curve.z);
-    }
-    let t = (s - smc) / (1.0 - smc);
-    return params.curve.z + t * t * (params.curve.w - params.curve.z);
-}
 
 // Twin of adhesion::spline::adhesion_spline: A(r), 1/m³.
 fn adhesion_spline(r: f32, support_radius: f32) -> f32 {
@@ -72,7 +54,7 @@ fn water_adhesion(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
             let a = adhesion_spline(r, support);
             if (a > 0.0) {
                 let k = soil_sorted_index[m];
-                acc = acc - d * (bezier_value(soil_saturation[k]) * soil_velocity[k].w * a / r);
+                acc = acc - d * (bezier_value(params.curve, soil_saturation[k]) * soil_velocity[k].w * a / r);
             }
         }
     // @end

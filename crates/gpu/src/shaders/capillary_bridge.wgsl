@@ -15,29 +15,12 @@ struct Bridge {
 const PI: f32 = 3.14159265358979;
 
 @group(0) @binding(0) var<uniform> params: Bridge;
-@group(0) @binding(1) var<uniform> soil_grid: Grid;
-@group(0) @binding(2) var<storage, read> soil_cell_start: array<u32>;
-@group(0) @binding(3) var<storage, read> soil_sorted: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> soil_sorted_index: array<u32>;
-@group(0) @binding(5) var<uniform> wall_grid: Grid;
-@group(0) @binding(6) var<storage, read> wall_cell_start: array<u32>;
-@group(0) @binding(7) var<storage, read> wall_sorted: array<vec4<f32>>;
+// @grid soil 1 2 3 4
+// @grid wall 5 6 7
 // xyz: position in the frame (m), w: radius (m)
 @group(0) @binding(8) var<storage, read> position: array<vec4<f32>>;
 @group(0) @binding(9) var<storage, read> saturation: array<f32>;
 @group(0) @binding(10) var<storage, read_write> force: array<vec4<f32>>;
-
-// Twin of capillary::bezier::BezierCurve::value: Γ(S), N/m.
-fn bezier_value(saturation: f32) -> f32 {
-    let s = clamp(saturation, 0.0, 1.0);
-    let smc = params.curve.y;
-    if (s <= smc) {
-        let t = s / smc;
-        return params.curve.z + (1.0 - t) * (1.0 - t) * (params.curve.x - params.curve.z);
-    }
-    let t = (s - smc) / (1.0 - smc);
-    return params.curve.z + t * t * (params.curve.w - params.curve.z);
-}
 
 // Twin of capillary::rabinovich::bridge_force: the bridge force along n̂ (N, ≤ 0), the gap
 // clamped at 0 (contact value in overlap, ERRATA 3).
@@ -59,7 +42,7 @@ fn force_on_bridge(dist: f32, r1: f32, r2: f32, s: f32) -> f32 {
     if (gap >= params.geometry.z * radius) {
         return 0.0;
     }
-    let gamma = bezier_value(s);
+    let gamma = bezier_value(params.curve, s);
     if (gamma == 0.0) {
         return 0.0;
     }

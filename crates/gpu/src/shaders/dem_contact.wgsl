@@ -24,14 +24,8 @@ const WALL: u32 = 0x80000000u;
 const EMPTY: u32 = 0xffffffffu;
 
 @group(0) @binding(0) var<uniform> params: Contact;
-@group(0) @binding(1) var<uniform> soil_grid: Grid;
-@group(0) @binding(2) var<storage, read> soil_cell_start: array<u32>;
-@group(0) @binding(3) var<storage, read> soil_sorted: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> soil_sorted_index: array<u32>;
-@group(0) @binding(5) var<uniform> wall_grid: Grid;
-@group(0) @binding(6) var<storage, read> wall_cell_start: array<u32>;
-@group(0) @binding(7) var<storage, read> wall_sorted: array<vec4<f32>>;
-@group(0) @binding(8) var<storage, read> wall_sorted_index: array<u32>;
+// @grid soil 1 2 3 4
+// @grid wall 5 6 7 8
 // xyz: position in the frame (m), w: radius (m)
 @group(0) @binding(9) var<storage, read> position: array<vec4<f32>>;
 // xyz: velocity (m/s), w: mass (kg)
@@ -166,6 +160,17 @@ fn find_slot(i: u32, key: u32) -> u32 {
     return slots;
 }
 
+// The springs (ξ, θ_r) grain i keeps for the contact `key`, zero for a new contact.
+fn history_of(i: u32, key: u32) -> array<vec3<f32>, 2> {
+    let slots = params.slots.x;
+    let slot = find_slot(i, key);
+    if (slot < slots) {
+        let k = 2u * (i * slots + slot);
+        return array<vec3<f32>, 2>(history_spring[k].xyz, history_spring[k + 1u].xyz);
+    }
+    return array<vec3<f32>, 2>(vec3<f32>(0.0), vec3<f32>(0.0));
+}
+
 // Contact-point velocity (twin of term::contact_velocity): v_i − v_j − spin × n̂.
 fn contact_velocity(dv: vec3<f32>, d: vec3<f32>, r2: f32, spin_sum: vec3<f32>) -> vec3<f32> {
     if (params.flags.y == 1u && r2 > 0.0) {
@@ -207,13 +212,9 @@ fn visit_contacts(i: u32, mode: u32) {
             let sj = spin[j];
             let key = bitcast<u32>(sj.w);
             let vj = velocity[j];
-            let slot = find_slot(i, key);
-            var hs = vec3<f32>(0.0);
-            var hr = vec3<f32>(0.0);
-            if (slot < slots) {
-                hs = history_spring[2u * (i * slots + slot)].xyz;
-                hr = history_spring[2u * (i * slots + slot) + 1u].xyz;
-            }
+            let h = history_of(i, key);
+            let hs = h[0];
+            let hr = h[1];
             let v = contact_velocity(vi.xyz - vj.xyz, d, r2, omega_i * ri + sj.xyz * rj);
             let e = contact(d, r2, v, omega_i - sj.xyz, ri, rj, vi.w, vj.w, false, hs, hr);
             if (mode == 0u) {
@@ -239,13 +240,9 @@ fn visit_contacts(i: u32, mode: u32) {
                 continue;
             }
             let key = WALL | wall_sorted_index[k];
-            let slot = find_slot(i, key);
-            var hs = vec3<f32>(0.0);
-            var hr = vec3<f32>(0.0);
-            if (slot < slots) {
-                hs = history_spring[2u * (i * slots + slot)].xyz;
-                hr = history_spring[2u * (i * slots + slot) + 1u].xyz;
-            }
+            let h = history_of(i, key);
+            let hs = h[0];
+            let hr = h[1];
             let v = contact_velocity(vi.xyz, d, r2, omega_i * ri);
             let e = contact(d, r2, v, omega_i, ri, ri, vi.w, 0.0, true, hs, hr);
             if (mode == 0u) {

@@ -8,9 +8,7 @@ struct Query {
 }
 
 @group(0) @binding(0) var<uniform> query: Query;
-@group(0) @binding(1) var<uniform> binned_grid: Grid;
-@group(0) @binding(2) var<storage, read> binned_cell_start: array<u32>;
-@group(0) @binding(3) var<storage, read> binned_sorted: array<vec4<f32>>;
+// @grid binned 1 2 3
 @group(0) @binding(4) var<storage, read> query_position: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read_write> count: array<u32>;
 

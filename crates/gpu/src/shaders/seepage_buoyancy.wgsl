@@ -16,17 +16,9 @@ struct Buoyancy {
 const PI: f32 = 3.14159265358979;
 
 @group(0) @binding(0) var<uniform> params: Buoyancy;
-@group(0) @binding(1) var<uniform> water_grid: Grid;
-@group(0) @binding(2) var<storage, read> water_cell_start: array<u32>;
-@group(0) @binding(3) var<storage, read> water_sorted: array<vec4<f32>>;      // w: mass
-@group(0) @binding(4) var<storage, read> water_sorted_index: array<u32>;
-@group(0) @binding(5) var<uniform> soil_grid: Grid;
-@group(0) @binding(6) var<storage, read> soil_cell_start: array<u32>;
-@group(0) @binding(7) var<storage, read> soil_sorted: array<vec4<f32>>;       // w: radius
-@group(0) @binding(8) var<storage, read> soil_sorted_index: array<u32>;
-@group(0) @binding(9) var<uniform> wall_grid: Grid;
-@group(0) @binding(10) var<storage, read> wall_cell_start: array<u32>;
-@group(0) @binding(11) var<storage, read> wall_sorted: array<vec4<f32>>;      // w: volume
+// @grid water 1 2 3 4 // w: mass
+// @grid soil 5 6 7 8 // w: radius
+// @grid wall 9 10 11 // w: volume
 @group(0) @binding(12) var<storage, read> water_position: array<vec4<f32>>;   // w: mass
 @group(0) @binding(13) var<storage, read> density: array<f32>;
 @group(0) @binding(14) var<storage, read> pressure: array<f32>;

@@ -17,14 +17,8 @@ struct Drag {
 const PI: f32 = 3.14159265358979;
 
 @group(0) @binding(0) var<uniform> params: Drag;
-@group(0) @binding(1) var<uniform> water_grid: Grid;
-@group(0) @binding(2) var<storage, read> water_cell_start: array<u32>;
-@group(0) @binding(3) var<storage, read> water_sorted: array<vec4<f32>>;      // w: mass
-@group(0) @binding(4) var<storage, read> water_sorted_index: array<u32>;
-@group(0) @binding(5) var<uniform> soil_grid: Grid;
-@group(0) @binding(6) var<storage, read> soil_cell_start: array<u32>;
-@group(0) @binding(7) var<storage, read> soil_sorted: array<vec4<f32>>;       // w: radius
-@group(0) @binding(8) var<storage, read> soil_sorted_index: array<u32>;
+// @grid water 1 2 3 4 // w: mass
+// @grid soil 5 6 7 8 // w: radius
 @group(0) @binding(9) var<storage, read> water_position: array<vec4<f32>>;    // w: mass
 @group(0) @binding(10) var<storage, read> soil_position: array<vec4<f32>>;    // w: radius
 @group(0) @binding(11) var<storage, read> soil_velocity: array<vec4<f32>>;    // w: mass
@@ -52,6 +46,13 @@ fn relaxation_factor(x: f32) -> f32 {
         return 1.0 - x / 2.0 * (1.0 - x / 3.0 * (1.0 - x / 4.0 * (1.0 - x / 5.0 * (1.0 - x / 6.0))));
     }
     return (1.0 - exp(-x)) / x;
+}
+
+// w_ik = V_i W_ik / A_k: the share of grain k's drag taken by water particle i (mass m_i) at
+// squared distance r2.
+fn share(mass_i: f32, r2: f32, k: u32) -> f32 {
+    let support = params.kernel.x;
+    return mass_i / params.kernel.z * cubic_spline_value(sqrt(r2), support, params.kernel.y) / soil_water_fraction[k];
 }
 
 @compute @workgroup_size(64)
@@ -85,8 +86,7 @@ fn water_drag_rate(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups
         let r2 = dot(d, d);
         let k = soil_sorted_index[m];
         if (r2 < support * support && beta[k] > 0.0) {
-            rate = rate + beta[k] * (p.w / params.kernel.z * cubic_spline_value(sqrt(r2), support, params.kernel.y)
-                / soil_water_fraction[k]);
+            rate = rate + beta[k] * share(p.w, r2, k);
         }
     // @end
     water_rate[i] = rate / p.w;
@@ -135,8 +135,7 @@ fn water_drag(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
         let r2 = dot(d, d);
         let k = soil_sorted_index[m];
         if (r2 < support * support && beta[k] > 0.0) {
-            acc = acc - on_soil[k].xyz * (p.w / params.kernel.z * cubic_spline_value(sqrt(r2), support, params.kernel.y)
-                / soil_water_fraction[k]);
+            acc = acc - on_soil[k].xyz * share(p.w, r2, k);
         }
     // @end
     water_force[i] = water_force[i] + vec4<f32>(acc, 0.0);

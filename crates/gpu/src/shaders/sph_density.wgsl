@@ -12,12 +12,8 @@ struct Fluid {
 }
 
 @group(0) @binding(0) var<uniform> fluid: Fluid;
-@group(0) @binding(1) var<uniform> water_grid: Grid;
-@group(0) @binding(2) var<storage, read> water_cell_start: array<u32>;
-@group(0) @binding(3) var<storage, read> water_sorted: array<vec4<f32>>;
-@group(0) @binding(4) var<uniform> wall_grid: Grid;
-@group(0) @binding(5) var<storage, read> wall_cell_start: array<u32>;
-@group(0) @binding(6) var<storage, read> wall_sorted: array<vec4<f32>>;
+// @grid water 1 2 3
+// @grid wall 4 5 6
 @group(0) @binding(7) var<storage, read> water_position: array<vec4<f32>>;
 @group(0) @binding(8) var<storage, read_write> density: array<f32>;
 @group(0) @binding(9) var<storage, read_write> pressure: array<f32>;

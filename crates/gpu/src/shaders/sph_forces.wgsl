@@ -14,13 +14,8 @@ struct Forces {
 }
 
 @group(0) @binding(0) var<uniform> params: Forces;
-@group(0) @binding(1) var<uniform> water_grid: Grid;
-@group(0) @binding(2) var<storage, read> water_cell_start: array<u32>;
-@group(0) @binding(3) var<storage, read> water_sorted: array<vec4<f32>>;
-@group(0) @binding(4) var<storage, read> water_sorted_index: array<u32>;
-@group(0) @binding(5) var<uniform> wall_grid: Grid;
-@group(0) @binding(6) var<storage, read> wall_cell_start: array<u32>;
-@group(0) @binding(7) var<storage, read> wall_sorted: array<vec4<f32>>;
+// @grid water 1 2 3 4
+// @grid wall 5 6 7
 @group(0) @binding(8) var<storage, read> position: array<vec4<f32>>;
 @group(0) @binding(9) var<storage, read> velocity: array<vec4<f32>>;
 @group(0) @binding(10) var<storage, read> density: array<f32>;
