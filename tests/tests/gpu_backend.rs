@@ -338,3 +338,54 @@ fn clay_funnel_matches_the_cpu() {
         dv / top
     );
 }
+
+/// The GPU backend against the analytic solutions, not against the CPU: Chung & Ooi's (2011)
+/// Hertz impact of two glass spheres (test 1: F_max = 10.70 kN, t_c = 40.34 µs, Johnson's
+/// formulas) at t_c/Δt = 40 within 1 % (the CPU validation case's gate) and elastic to 1e-3,
+/// and the linear law's measured restitution within 5 % of the set e = 0.2, 0.5, 0.8 at
+/// t_c/Δt = 80 (the CPU case's gate; the explicit dashpot is first order in Δt).
+#[test]
+fn gpu_impacts_match_the_analytic_solutions() {
+    use dem_core::contact;
+    if let Err(e) = gpu::Gpu::open() {
+        gpu::skip_test("gpu_impacts_match_the_analytic_solutions", &e);
+        return;
+    }
+    let on_gpu = |s: &mut solver::Solver, c: &solver::SolverConfig| s.use_gpu(c).map(|_| ());
+    let mat = validation::setups::chung_ooi_glass();
+    let (r, v) = (0.01, 10.0);
+    let s = mat.validate().unwrap();
+    let m = s.grain_mass(r);
+    let (r_eff, m_eff) = (contact::effective_radius(r, r), contact::effective_mass(m, m));
+    let (_, f_exact, t_exact) = contact::hertz_impact(2.0 * v, m_eff, r_eff, s.pair_modulus);
+    let imp = validation::setups::two_grain_impact_on(&mat, r, v, 1.0, Some(t_exact / 40.0), on_gpu).unwrap();
+    let f_max = contact::hertz_normal_force(imp.max_overlap, r_eff, s.pair_modulus);
+    let (ef, et) = ((f_max / f_exact - 1.0).abs(), (imp.contact_time / t_exact - 1.0).abs());
+    eprintln!(
+        "GPU Hertz impact: F_max {f_max:.1} N ({ef:.1e}), t_c {:.3e} s ({et:.1e}), restitution {:.5}",
+        imp.contact_time, imp.restitution
+    );
+    assert!(ef < 0.01 && et < 0.01, "F_max error {ef:.2e}, t_c error {et:.2e}");
+    assert!(
+        (imp.restitution - 1.0).abs() < 1e-3,
+        "elastic restitution {}",
+        imp.restitution
+    );
+    let r = 0.005;
+    for e in [0.2, 0.5, 0.8] {
+        let mat = dem_core::SoilMaterial {
+            youngs_modulus: 1e7,
+            restitution: e,
+            ..Default::default()
+        };
+        let m_eff = 0.5 * mat.validate().unwrap().grain_mass(r);
+        let t_c = std::f64::consts::PI * (m_eff / contact::linear_stiffness(1e7, r, r)).sqrt();
+        let imp = validation::setups::two_grain_impact_on(&mat, r, 0.5, 1.0, Some(t_c / 80.0), on_gpu).unwrap();
+        eprintln!("GPU linear impact: e = {e}: measured {:.4}", imp.restitution);
+        assert!(
+            (imp.restitution / e - 1.0).abs() < 0.05,
+            "e = {e}: measured {}",
+            imp.restitution
+        );
+    }
+}

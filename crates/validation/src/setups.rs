@@ -166,6 +166,19 @@ pub fn two_grain_impact(
     rayleigh_fraction: Real,
     fixed_dt: Option<Real>,
 ) -> Result<Impact, solver::SolverError> {
+    two_grain_impact_on(material, r, speed, rayleigh_fraction, fixed_dt, |_, _| Ok(()))
+}
+
+/// [`two_grain_impact`] with `backend` applied to the solver before the first step (e.g. to
+/// move it to the GPU).
+pub fn two_grain_impact_on(
+    material: &dem_core::SoilMaterial,
+    r: Real,
+    speed: Real,
+    rayleigh_fraction: Real,
+    fixed_dt: Option<Real>,
+    backend: impl FnOnce(&mut solver::Solver, &SolverConfig) -> Result<(), solver::SolverError>,
+) -> Result<Impact, solver::SolverError> {
     let mut state = soil_state(
         vec![Vec3::new(-r * 1.01, 0.0, 0.0), Vec3::new(r * 1.01, 0.0, 0.0)],
         r,
@@ -177,6 +190,7 @@ pub fn two_grain_impact(
     cfg.settings.fixed_dt = fixed_dt;
     cfg.settings.min_dt = 1e-15;
     let mut solver = solver::Solver::new(&cfg, &mut state)?;
+    backend(&mut solver, &cfg)?;
     let (mut max_overlap, mut t_in, mut t_out) = (0.0f64, None, None);
     let order = |s: &State| if s.soil.id[0] == 0 { (0, 1) } else { (1, 0) };
     let mut prev = -0.02 * r;
