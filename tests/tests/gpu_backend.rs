@@ -389,3 +389,42 @@ fn gpu_impacts_match_the_analytic_solutions() {
         );
     }
 }
+
+/// Grains that no term acts on still fall under gravity on the GPU backend (the soil is
+/// stepped whenever the scene has a soil material), as on the CPU: ½ g t² after 0.01 s.
+#[test]
+fn grains_without_soil_terms_fall_on_the_gpu() {
+    if let Err(e) = gpu::Gpu::open() {
+        gpu::skip_test("grains_without_soil_terms_fall_on_the_gpu", &e);
+        return;
+    }
+    let terms_start = MIXTURE.find("[[terms]]").unwrap();
+    let bodies_start = MIXTURE.find("[[bodies]]").unwrap();
+    let text = format!(
+        "{}[[terms]]\nkind = \"sph.wcsph\"\nviscosity = 0.02\n{}",
+        &MIXTURE[..terms_start],
+        &MIXTURE[bodies_start..]
+    );
+    let source = SceneSource {
+        path: std::path::PathBuf::from("gpu-free-fall.toml"),
+        text,
+    };
+    let (_, built) = source.build(Overrides::default()).unwrap();
+    let config = built.config.clone();
+    let mut runner = SceneRunner::new(built).unwrap();
+    let z0: Vec<Real> = runner.state.soil.position.iter().map(|x| x.z).collect();
+    runner.solver.use_gpu(&config).unwrap();
+    let t = 0.01;
+    runner.advance_to(t).unwrap();
+    let expected = 0.5 * 9.81 * t * t;
+    let worst = runner
+        .state
+        .soil
+        .position
+        .iter()
+        .zip(&z0)
+        .map(|(x, z)| ((z - x.z) / expected - 1.0).abs())
+        .fold(0.0, Real::max);
+    assert!(!z0.is_empty());
+    assert!(worst < 1e-2, "grains fell {worst:.2e} off ½ g t²");
+}

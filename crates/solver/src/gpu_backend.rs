@@ -130,7 +130,8 @@ impl Solver {
             }
             _ => None,
         };
-        let soil_kernels = if contact.is_some() || bridge.is_some() || coupling.is_some() {
+        // Grains move under gravity even where no soil term acts on them.
+        let soil_kernels = if soil.is_some() || contact.is_some() || bridge.is_some() || coupling.is_some() {
             Some(
                 gpu::GpuSoil::new(
                     &gpu,
@@ -176,6 +177,19 @@ impl Solver {
     }
 
     fn gpu_upload(&mut self, b: &mut GpuBackend, state: &State) -> Result<(), SolverError> {
+        if !state.water.is_empty() && b.step.water.is_none() {
+            return Err(SolverError::Gpu(format!(
+                "the state has {} water particles but the scene has no `sph.wcsph`: the GPU backend \
+                 steps water only with it (run this scene on the CPU backend)",
+                state.water.len()
+            )));
+        }
+        if !state.soil.is_empty() && b.step.soil.is_none() {
+            return Err(SolverError::Gpu(format!(
+                "the state has {} grains but the scene has no soil material",
+                state.soil.len()
+            )));
+        }
         b.step
             .upload(&b.gpu, state, &self.saturation_memory)
             .map_err(gpu_error)?;
