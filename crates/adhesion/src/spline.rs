@@ -2,6 +2,12 @@
 
 use loam_base::Real;
 
+/// The spline's scale `0.007 / h^3.25` (m^-3.25) for the support radius `h` (m).
+#[inline]
+pub fn adhesion_spline_scale(support_radius: Real) -> Real {
+    0.007 / support_radius.powf(3.25)
+}
+
 /// `A(r) = 0.007 / h^3.25 · (−4r²/h + 6r − 2h)^{1/4}` for `h/2 < r ≤ h`, else 0, in m⁻³, with `h`
 /// the kernel support radius (m) and `r` the particle distance (m). Non-negative; zero at both
 /// ends of its support, largest at `r = 3h/4`.
@@ -11,7 +17,7 @@ pub fn adhesion_spline(r: Real, support_radius: Real) -> Real {
     if 2.0 * r > h && r <= h {
         let inner = -4.0 * r * r / h + 6.0 * r - 2.0 * h;
         // `inner` ≥ 0 on (h/2, h] analytically; round-off can make it −0 at the ends.
-        0.007 / h.powf(3.25) * inner.max(0.0).powf(0.25)
+        adhesion_spline_scale(h) * inner.max(0.0).powf(0.25)
     } else {
         0.0
     }

@@ -412,7 +412,12 @@ impl GpuCoupling {
             let uniform = gpu.uniform(
                 "adhesion",
                 &AdhesionUniform {
-                    kernel: self.kernel_constants(),
+                    kernel: {
+                        let mut k = self.kernel_constants();
+                        k[3] =
+                            adhesion::spline::adhesion_spline_scale(self.config.water.kernel.support_radius()) as f32;
+                        k
+                    },
                     curve: [
                         c.initial as f32,
                         c.optimum_saturation as f32,

@@ -612,9 +612,7 @@ fn mixture(rng: &mut Rng) -> (loam_base::State, sph_core::Water) {
 /// explicit and at one where the relaxation factor is well below 1), each term alone on both
 /// backends. Fields: fractions and saturations within 1e-5, the mean velocity within 1e-5 of
 /// the largest speed. Forces within 1e-5 of the largest force of the term (observed ≤ 2.4e-6
-/// on lavapipe), 2e-5 for adhesion (5.6e-6 observed): its spline takes `pow(·, 0.25)` and
-/// `pow(h, 3.25)`, whose WGSL accuracy derives from `exp2(y log2 x)` and is looser than the
-/// other operations.
+/// on lavapipe).
 #[test]
 fn coupling_matches_cpu() {
     use loam_base::term::{CouplingFields, Term};

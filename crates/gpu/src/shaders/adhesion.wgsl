@@ -4,7 +4,7 @@
 //   F_k = −Σ_j F_j V_k W_kj / Σ_k' V_k' W_jk'                                  grain_adhesion
 // A is the Akinci spline (adhesion::spline::adhesion_spline, 1/m³); Γ in m⁴ kg⁻¹ s⁻².
 
-// kernel: support R (m), normalisation (1/m³); curve: β0, S_mc, β_mc, β_sat; flags: water
+// kernel: support R (m), normalisation (1/m³), ρ0 (unused), 0.007/R^3.25 (m^-3.25); curve: β0, S_mc, β_mc, β_sat; flags: water
 // particles, grains.
 struct Adhesion {
     kernel: vec4<f32>,
@@ -26,12 +26,13 @@ const PI: f32 = 3.14159265358979;
 @group(0) @binding(15) var<storage, read_write> water_force: array<vec4<f32>>;
 @group(0) @binding(16) var<storage, read_write> soil_force: array<vec4<f32>>;
 
-// Twin of adhesion::spline::adhesion_spline: A(r), 1/m³.
-fn adhesion_spline(r: f32, support_radius: f32) -> f32 {
+// Twin of adhesion::spline::adhesion_spline: A(r), 1/m³; `scale` = 0.007 / h^3.25 from
+// adhesion::spline::adhesion_spline_scale, once in Rust (the fourth root as two square roots).
+fn adhesion_spline(r: f32, support_radius: f32, scale: f32) -> f32 {
     let h = support_radius;
     if (2.0 * r > h && r <= h) {
         let inner = -4.0 * r * r / h + 6.0 * r - 2.0 * h;
-        return 0.007 / pow(h, 3.25) * pow(max(inner, 0.0), 0.25);
+        return scale * sqrt(sqrt(max(inner, 0.0)));
     }
     return 0.0;
 }
@@ -51,7 +52,7 @@ fn water_adhesion(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
         let r2 = dot(d, d);
         if (r2 < support * support) {
             let r = sqrt(r2);
-            let a = adhesion_spline(r, support);
+            let a = adhesion_spline(r, support, params.kernel.w);
             if (a > 0.0) {
                 let k = soil_sorted_index[m];
                 acc = acc - d * (bezier_value(params.curve, soil_saturation[k]) * soil_velocity[k].w * a / r);
