@@ -49,7 +49,7 @@ pub use coupling::{CouplingStepConfig, GpuCoupling};
 pub use density::{FluidFieldsKernel, FluidPrePass, GpuFluidFields};
 pub use grid::{GpuGrid, GridKernels, pack_positions};
 pub use soil::{CONTACT_SLOTS, GpuSoil, SoilStepConfig};
-pub use step::{CoupledMaxima, GpuStep};
+pub use step::{CoupledMaxima, GpuStep, KERNEL_GROUPS, kernel_group};
 pub use water::{GpuWater, StepMaxima, WaterStepConfig};
 
 #[cfg(test)]

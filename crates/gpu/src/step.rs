@@ -14,6 +14,40 @@ use crate::context::{Gpu, GpuError};
 use crate::{GpuCoupling, GpuSoil, GpuWater, StepMaxima};
 use loam_base::{Real, State, Vec3};
 
+/// The groups [`kernel_group`] sorts dispatches into, in step order: the term ids, and the
+/// stages that serve several terms.
+pub const KERNEL_GROUPS: [&str; 11] = [
+    "neighbour search",
+    "density",
+    "sph.wcsph + sph.akinci_boundary",
+    "coupling fields",
+    "dem.contact",
+    "capillary.bridge",
+    "seepage.buoyancy",
+    "adhesion.akinci",
+    "maxima",
+    "seepage.drag",
+    "integrate",
+];
+
+/// The group of a dispatch, by its label: the term it computes (`dem.contact` for the contact
+/// forces and their history, …; the WCSPH and wall forces are one kernel), or the shared stage.
+pub fn kernel_group(label: &str) -> &'static str {
+    match label {
+        l if l.starts_with("grid:") => KERNEL_GROUPS[0],
+        "sph density" => KERNEL_GROUPS[1],
+        "water forces" => KERNEL_GROUPS[2],
+        l if l.starts_with("coupling:") => KERNEL_GROUPS[3],
+        "dem contact forces" | "dem contact history" => KERNEL_GROUPS[4],
+        "capillary bridge" => KERNEL_GROUPS[5],
+        l if l.starts_with("buoyancy:") => KERNEL_GROUPS[6],
+        l if l.starts_with("adhesion:") => KERNEL_GROUPS[7],
+        "step maxima" | "soil maxima" => KERNEL_GROUPS[8],
+        l if l.starts_with("seepage drag:") => KERNEL_GROUPS[9],
+        _ => KERNEL_GROUPS[10],
+    }
+}
+
 /// The kernels of the active terms, each group's part `None` when the scene lacks it.
 #[derive(Debug, Default)]
 pub struct GpuStep {

@@ -170,6 +170,22 @@ fn print_summary(s: &RunSummary, out: &std::path::Path) {
             s.terms.join(" + "),
             100.0 * gpu / total
         );
+        let device = &s.stats.gpu_kernel_seconds;
+        let device_total: f64 = device.values().sum();
+        let timed = s.stats.gpu_profiled_steps;
+        if device_total > 0.0 && timed > 0 {
+            let mut groups: Vec<(&String, &f64)> = device.iter().collect();
+            groups.sort_by(|a, b| b.1.total_cmp(a.1));
+            let parts: Vec<String> = groups
+                .iter()
+                .map(|(g, t)| format!("{g} {:.0} %", 100.0 * *t / device_total))
+                .collect();
+            println!(
+                "loam: device time per step {:.2} ms (timestamps, {timed} steps timed): {}",
+                1e3 * device_total / timed as f64,
+                parts.join(", ")
+            );
+        }
     }
     for p in &s.pruned_terms {
         println!("loam: left out: {} ({})", p.term, p.reason);

@@ -243,11 +243,16 @@ impl Solver {
                 Some(end) => Some(end - state.time),
                 None => None,
             };
+            // One step in GPU_PROFILE_EVERY is timed on the device (timestamp queries).
+            let profiled = state.step.is_multiple_of(crate::stats::GPU_PROFILE_EVERY) && b.gpu.start_profile();
             // Stages 1–3 on the device.
             let t = Instant::now();
             let (max_speed, max_acceleration) = match self.gpu_forces(b, state) {
                 Ok(m) => m,
-                Err(e) => break Err(e),
+                Err(e) => {
+                    let _ = b.gpu.take_profile();
+                    break Err(e);
+                }
             };
             self.stats.add_stage("gpu_step", t.elapsed());
             // Stage 4 — the step from the CPU's bound formulas.
@@ -270,9 +275,20 @@ impl Solver {
             // drag (eq. 12–13, ERRATA 16), symplectic Euler for both groups.
             let t = Instant::now();
             if let Err(e) = self.gpu_finish_step(b, dt) {
+                let _ = b.gpu.take_profile();
                 break Err(e);
             }
             self.stats.add_stage("integrate", t.elapsed());
+            if profiled {
+                match b.gpu.take_profile() {
+                    Ok(kernels) => {
+                        let grouped: Vec<(&str, f64)> =
+                            kernels.iter().map(|(l, t)| (gpu::kernel_group(l), *t)).collect();
+                        self.stats.add_gpu_profile(&grouped);
+                    }
+                    Err(e) => break Err(gpu_error(e)),
+                }
+            }
             state.time += dt;
             state.step += 1;
             self.stats.record_dt(dt, active);

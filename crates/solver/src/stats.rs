@@ -23,7 +23,22 @@ pub struct RunStats {
     pub stage_seconds: BTreeMap<String, f64>,
     /// Wall time of each term's `accumulate`, s.
     pub term_seconds: BTreeMap<String, f64>,
+    /// GPU backend, where the adapter has timestamp queries: device time of each kernel group
+    /// (the terms, and the shared stages, `gpu::KERNEL_GROUPS`), s, summed over the
+    /// `gpu_profiled_steps` steps timed (one in [`GPU_PROFILE_EVERY`]); not part of the wall time.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub gpu_kernel_seconds: BTreeMap<String, f64>,
+    /// Steps timed on the device (see `gpu_kernel_seconds`).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub gpu_profiled_steps: u64,
 }
+
+fn is_zero(n: &u64) -> bool {
+    *n == 0
+}
+
+/// The GPU backend times one step in this many on the device.
+pub const GPU_PROFILE_EVERY: u64 = 50;
 
 impl RunStats {
     /// Mean step, s.
@@ -57,6 +72,14 @@ impl RunStats {
 
     pub(crate) fn add_term(&mut self, id: &str, d: Duration) {
         *self.term_seconds.entry(id.to_owned()).or_default() += d.as_secs_f64();
+    }
+
+    #[cfg_attr(not(feature = "gpu"), allow(dead_code))]
+    pub(crate) fn add_gpu_profile(&mut self, kernels: &[(&str, f64)]) {
+        for (group, seconds) in kernels {
+            *self.gpu_kernel_seconds.entry((*group).to_owned()).or_default() += seconds;
+        }
+        self.gpu_profiled_steps += 1;
     }
 
     /// Total wall time of the physics loop, s (sum of the stages).

@@ -11,7 +11,10 @@
 //! lavapipe (Mesa's CPU Vulkan) the figures check that the benchmark runs; they are not GPU
 //! performance.
 
-use gpu::{CouplingStepConfig, Gpu, GpuCoupling, GpuSoil, GpuStep, GpuWater, SoilStepConfig, WaterStepConfig};
+use gpu::{
+    CouplingStepConfig, Gpu, GpuCoupling, GpuSoil, GpuStep, GpuWater, KERNEL_GROUPS, SoilStepConfig, WaterStepConfig,
+    kernel_group,
+};
 use loam_base::{BoundarySet, NeighborGrid, ParticleSet, Real, State, Vec3};
 use sph_core::WaterParams;
 use std::process::ExitCode;
@@ -103,37 +106,6 @@ fn tank(n: usize, water: &sph_core::Water, soil_density: Real) -> State {
         ..State::default()
     }
 }
-
-/// The stage of a kernel, by its label.
-fn stage_of(label: &str) -> &'static str {
-    match label {
-        l if l.starts_with("grid:") => "grids",
-        "sph density" => "density",
-        "water forces" => "sph forces",
-        l if l.starts_with("coupling:") => "fields",
-        "dem contact forces" => "contact",
-        "capillary bridge" => "bridge",
-        l if l.starts_with("buoyancy:") || l.starts_with("adhesion:") => "buoy+adh",
-        "step maxima" | "soil maxima" => "maxima",
-        "dem contact history" => "history",
-        l if l.starts_with("seepage drag:") => "drag",
-        _ => "integrate",
-    }
-}
-
-const STAGES: [&str; 11] = [
-    "grids",
-    "density",
-    "sph forces",
-    "fields",
-    "contact",
-    "bridge",
-    "buoy+adh",
-    "maxima",
-    "history",
-    "drag",
-    "integrate",
-];
 
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
@@ -286,12 +258,13 @@ fn run() -> Result<(), String> {
         if gpu.start_profile() {
             step.forces(&gpu).map_err(e)?;
             step.finish(&gpu, dt).map_err(e)?;
-            let mut per_stage = vec![0.0; STAGES.len()];
+            let mut per_stage = vec![0.0; KERNEL_GROUPS.len()];
             for (label, seconds) in gpu.take_profile().map_err(e)? {
-                let k = STAGES
+                let group = kernel_group(label);
+                let k = KERNEL_GROUPS
                     .iter()
-                    .position(|s| *s == stage_of(label))
-                    .unwrap_or(STAGES.len() - 1);
+                    .position(|g| *g == group)
+                    .unwrap_or(KERNEL_GROUPS.len() - 1);
                 per_stage[k] += seconds;
             }
             profiles.push((particles, per_stage));
@@ -299,18 +272,15 @@ fn run() -> Result<(), String> {
     }
     println!("(ms per step, median of {reps}; wall-clock with the queue drained after each stage; dt = {dt} s)");
     if !profiles.is_empty() {
-        println!("device time per stage, one step (timestamp queries), ms:");
-        print!("{:>9}", "particles");
-        for s in STAGES {
-            print!(" {s:>10}");
-        }
-        println!(" {:>9}", "total");
+        println!("device time per kernel group, one step (timestamp queries), ms:");
         for (n, per_stage) in profiles {
-            print!("{n:>9}");
-            for t in &per_stage {
-                print!(" {:>10.3}", 1e3 * t);
-            }
-            println!(" {:>9.3}", 1e3 * per_stage.iter().sum::<f64>());
+            let total: f64 = per_stage.iter().sum();
+            let parts: Vec<String> = KERNEL_GROUPS
+                .iter()
+                .zip(&per_stage)
+                .map(|(g, t)| format!("{g} {:.3}", 1e3 * t))
+                .collect();
+            println!("{n:>9} particles: {}; total {:.3}", parts.join(", "), 1e3 * total);
         }
     }
     Ok(())
