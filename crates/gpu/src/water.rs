@@ -68,9 +68,14 @@ pub struct GpuWater {
     forces: wgpu::ComputePipeline,
     reduce: wgpu::ComputePipeline,
     integrate: wgpu::ComputePipeline,
+    reorder: wgpu::ComputePipeline,
     empty: crate::density::EmptyGrid,
     resident: Option<Resident>,
 }
+
+/// Steps between two reorders of the water on the device (the CPU solver's default
+/// `reorder_interval`).
+pub const REORDER_EVERY: u64 = 25;
 
 /// Buffers of the uploaded state.
 #[derive(Debug)]
@@ -85,6 +90,12 @@ struct Resident {
     fields: Option<crate::GpuFluidFields>,
     /// The water grid of the last [`GpuWater::prepare`].
     grid: Option<GpuGrid>,
+    /// Host index of each device particle (the device reorders its water for locality).
+    order: wgpu::Buffer,
+    /// Buffers the reorder writes into (position, velocity, order), then swapped in.
+    spare: [wgpu::Buffer; 3],
+    /// Steps taken since the upload.
+    steps: u64,
 }
 
 /// The device buffers of the uploaded water, for the coupling kernels.
@@ -119,6 +130,11 @@ impl GpuWater {
                 "integrate",
                 &with_common(include_str!("shaders/integrate.wgsl")),
                 "integrate",
+            )?,
+            reorder: gpu.pipeline(
+                "water reorder",
+                &with_common(include_str!("shaders/water_reorder.wgsl")),
+                "reorder_water",
             )?,
             empty: crate::density::EmptyGrid::new(gpu)?,
             resident: None,
@@ -194,6 +210,13 @@ impl GpuWater {
             walls,
             fields: None,
             grid: None,
+            order: gpu.upload("water order", &(0..water.len() as u32).collect::<Vec<u32>>())?,
+            spare: [
+                gpu.storage("water positions", 16 * water.len() as u64)?,
+                gpu.storage("water velocities", 16 * water.len() as u64)?,
+                gpu.storage("water order", 4 * water.len() as u64)?,
+            ],
+            steps: 0,
         });
         Ok(frame)
     }
@@ -220,6 +243,32 @@ impl GpuWater {
             reason: "no state uploaded".into(),
         })?;
         let n = r.particles;
+        if r.steps.is_multiple_of(REORDER_EVERY)
+            && let Some(previous) = r.grid.as_ref()
+        {
+            // Stage 0 — locality: the arrays in the previous grid's cell order.
+            let uniform = gpu.uniform("water reorder", &[n as u32, 0, 0, 0]);
+            let bind = gpu.bind(
+                &self.reorder,
+                &[
+                    &uniform,
+                    &previous.sorted_index,
+                    &r.position,
+                    &r.velocity,
+                    &r.order,
+                    &r.spare[0],
+                    &r.spare[1],
+                    &r.spare[2],
+                ],
+            );
+            let mut encoder = gpu.device().create_command_encoder(&Default::default());
+            gpu.dispatch(&mut encoder, "water reorder", &self.reorder, &bind, n as u64, 64)?;
+            gpu.queue().submit([encoder.finish()]);
+            let [x, v, o] = &mut r.spare;
+            std::mem::swap(&mut r.position, x);
+            std::mem::swap(&mut r.velocity, v);
+            std::mem::swap(&mut r.order, o);
+        }
         let grid = GpuGrid::rebuild(
             gpu,
             self.prepass.grid_kernels(),
@@ -388,7 +437,30 @@ impl GpuWater {
             64,
         )?;
         gpu.queue().submit([encoder.finish()]);
+        if let Some(r) = self.resident.as_mut() {
+            r.steps += 1;
+        }
         Ok(())
+    }
+
+    /// The host index of each device particle, read back.
+    fn host_order(&self, gpu: &Gpu) -> Result<Vec<u32>, GpuError> {
+        let r = self.resident()?;
+        gpu.read_back("water order", &r.order, r.particles)
+    }
+
+    /// A per-water-particle array read from the device (in its order) put in the host's order
+    /// (the device reorders its water every [`REORDER_EVERY`] steps).
+    pub fn to_host_order<T: Copy + Default>(&self, gpu: &Gpu, device: Vec<T>) -> Result<Vec<T>, GpuError> {
+        if device.is_empty() {
+            return Ok(device);
+        }
+        let order = self.host_order(gpu)?;
+        let mut out = vec![T::default(); device.len()];
+        for (k, &i) in order.iter().enumerate().take(device.len()) {
+            out[i as usize] = device[k];
+        }
+        Ok(out)
     }
 
     /// Writes the device's water positions and velocities into `state` (f32 → f64).
@@ -396,12 +468,12 @@ impl GpuWater {
         let r = self.resident()?;
         let x: Vec<[f32; 4]> = gpu.read_back("water positions", &r.position, r.particles)?;
         let v: Vec<[f32; 4]> = gpu.read_back("water velocities", &r.velocity, r.particles)?;
+        let order = self.host_order(gpu)?;
         let to_vec = |p: &[f32; 4]| Vec3::new(p[0].into(), p[1].into(), p[2].into());
-        for (dst, p) in state.water.position.iter_mut().zip(&x) {
-            *dst = r.frame + to_vec(p);
-        }
-        for (dst, p) in state.water.velocity.iter_mut().zip(&v) {
-            *dst = to_vec(p);
+        let w = &mut state.water;
+        for (k, &i) in order.iter().enumerate().take(w.len()) {
+            w.position[i as usize] = r.frame + to_vec(&x[k]);
+            w.velocity[i as usize] = to_vec(&v[k]);
         }
         Ok(())
     }
@@ -409,7 +481,10 @@ impl GpuWater {
     /// Density and pressure of the last [`GpuWater::forces_and_maxima`] (empty before).
     pub fn fluid_fields(&self, gpu: &Gpu) -> Result<(Vec<Real>, Vec<Real>), GpuError> {
         match self.resident()?.fields.as_ref() {
-            Some(f) => f.read(gpu),
+            Some(f) => {
+                let (density, pressure) = f.read(gpu)?;
+                Ok((self.to_host_order(gpu, density)?, self.to_host_order(gpu, pressure)?))
+            }
             None => Ok((Vec::new(), Vec::new())),
         }
     }
@@ -418,8 +493,10 @@ impl GpuWater {
     pub fn forces(&self, gpu: &Gpu) -> Result<Vec<Vec3>, GpuError> {
         let r = self.resident()?;
         let f: Vec<[f32; 4]> = gpu.read_back("water forces", &r.force, r.particles)?;
-        Ok(f.iter()
+        let f: Vec<Vec3> = f
+            .iter()
             .map(|p| Vec3::new(p[0].into(), p[1].into(), p[2].into()))
-            .collect())
+            .collect();
+        self.to_host_order(gpu, f)
     }
 }

@@ -325,7 +325,18 @@ impl Solver {
             s.check_history(g).map_err(gpu_error)?;
         }
         if let Some(c) = b.step.coupling.as_ref() {
-            self.coupling = c.read_fields(g).map_err(gpu_error)?;
+            let mut fields = c.read_fields(g).map_err(gpu_error)?;
+            if let Some(w) = b.step.water.as_ref() {
+                // The water's fields in the host's order (the device reorders its water).
+                for v in [
+                    &mut fields.water_solid_fraction,
+                    &mut fields.water_porosity,
+                    &mut fields.water_displaced_fraction,
+                ] {
+                    *v = w.to_host_order(g, std::mem::take(v)).map_err(gpu_error)?;
+                }
+            }
+            self.coupling = fields;
             self.saturation_memory = c.saturation_memory(g).map_err(gpu_error)?;
         }
         Ok(())
