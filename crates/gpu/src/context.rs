@@ -245,18 +245,31 @@ impl Gpu {
 
     /// Copies the first `len` elements of `buffer` back to the host (waits for the queue).
     pub fn read_back<T: Pod>(&self, what: &'static str, buffer: &wgpu::Buffer, len: usize) -> Result<Vec<T>, GpuError> {
+        self.read_back_all(what, &[buffer], len)
+    }
+
+    /// The first `len` elements of each of `buffers`, concatenated: one copy each into one
+    /// staging buffer, one wait.
+    pub(crate) fn read_back_all<T: Pod>(
+        &self,
+        what: &'static str,
+        buffers: &[&wgpu::Buffer],
+        len: usize,
+    ) -> Result<Vec<T>, GpuError> {
         let bytes = (len * std::mem::size_of::<T>()) as u64;
-        if bytes == 0 {
+        if buffers.is_empty() || bytes == 0 {
             return Ok(Vec::new());
         }
         let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("read-back"),
-            size: bytes,
+            size: bytes * buffers.len() as u64,
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
         let mut encoder = self.device.create_command_encoder(&Default::default());
-        encoder.copy_buffer_to_buffer(buffer, 0, &staging, 0, bytes);
+        for (k, b) in buffers.iter().enumerate() {
+            encoder.copy_buffer_to_buffer(b, 0, &staging, k as u64 * bytes, bytes);
+        }
         self.queue.submit([encoder.finish()]);
         let (tx, rx) = mpsc::channel();
         staging.map_async(wgpu::MapMode::Read, .., move |r| {
@@ -273,26 +286,6 @@ impl Gpu {
         };
         staging.unmap();
         Ok(out)
-    }
-
-    /// The first `len` elements of each of `buffers`, concatenated, in one copy and one wait.
-    pub(crate) fn read_back_all<T: Pod>(
-        &self,
-        what: &'static str,
-        buffers: &[&wgpu::Buffer],
-        len: usize,
-    ) -> Result<Vec<T>, GpuError> {
-        let bytes = (len * std::mem::size_of::<T>()) as u64;
-        if buffers.is_empty() || bytes == 0 {
-            return Ok(Vec::new());
-        }
-        let all = self.storage(what, bytes * buffers.len() as u64)?;
-        let mut encoder = self.device.create_command_encoder(&Default::default());
-        for (k, b) in buffers.iter().enumerate() {
-            encoder.copy_buffer_to_buffer(b, 0, &all, k as u64 * bytes, bytes);
-        }
-        self.queue.submit([encoder.finish()]);
-        self.read_back(what, &all, len * buffers.len())
     }
 
     /// Waits until the queue is idle.

@@ -8,7 +8,7 @@
 //! step into a grid whose cell is the SPH support (the CPU's `soil_support_grid`).
 
 use crate::context::{Gpu, GpuError};
-use crate::grid::{BEZIER, GRID_COMMON, GpuGrid, GridKernels, SPH_KERNEL, shader};
+use crate::grid::{BEZIER, GRID_COMMON, GpuGrid, GridKernels, SPH_KERNEL, padded_plan, shader};
 use crate::{GpuSoil, GpuWater};
 use bytemuck::{Pod, Zeroable};
 use loam_base::term::CouplingFields;
@@ -156,22 +156,7 @@ impl GpuCoupling {
     pub fn upload(&mut self, gpu: &Gpu, state: &State, frame: Vec3, memory: &[Real]) -> Result<(), GpuError> {
         let (nw, ns) = (state.water.len(), state.soil.len());
         let support = self.config.water.kernel.support_radius();
-        let mut plan = NeighborGrid::new(support);
-        if state.soil.is_empty() {
-            plan.plan(&[]);
-        } else {
-            let soil = &state.soil.position;
-            let (mut lo, mut hi) = (soil[0], soil[0]);
-            for x in soil {
-                lo = lo.inf(x);
-                hi = hi.sup(x);
-            }
-            let margin = Vec3::repeat(2.0 * support) + (hi - lo) * 0.1;
-            let mut padded = soil.clone();
-            padded.push(lo - margin);
-            padded.push(hi + margin);
-            plan.plan(&padded);
-        }
+        let plan = padded_plan(support, &state.soil.position);
         let memory: Vec<f32> = (0..ns).map(|k| memory.get(k).copied().unwrap_or(0.0) as f32).collect();
         let cd: Vec<f32> = (0..ns)
             .map(|k| self.config.drag.as_ref().map_or(1.0, |d| d.grain_drag_coefficient(k)) as f32)

@@ -53,22 +53,10 @@ impl FluidFieldsKernel {
     }
 
     /// Density and pressure of the `particles` water particles at `water_position` (the
-    /// buffer `water_grid` was built from), with the walls of `walls` (payload: volume).
-    pub fn run(
-        &self,
-        gpu: &Gpu,
-        water: &Water,
-        water_position: &wgpu::Buffer,
-        particles: usize,
-        water_grid: &GpuGrid,
-        walls: Option<&GpuGrid>,
-    ) -> Result<GpuFluidFields, GpuError> {
-        self.run_reusing(gpu, water, water_position, particles, water_grid, walls, None)
-    }
-
-    /// [`FluidFieldsKernel::run`] into the buffers of `previous` when it has as many particles.
+    /// buffer `water_grid` was built from), with the walls of `walls` (payload: volume), into
+    /// the buffers of `previous` when it has as many particles.
     #[allow(clippy::too_many_arguments)]
-    pub fn run_reusing(
+    pub fn run(
         &self,
         gpu: &Gpu,
         water: &Water,
@@ -226,6 +214,7 @@ impl FluidPrePass {
                 particles.len(),
                 &water_grid,
                 wall_grid.as_ref(),
+                None,
             )?
             .read(gpu)
     }

@@ -452,6 +452,28 @@ impl GpuGrid {
     }
 }
 
+/// Cells of side `cell` (m) planned over the box of `positions` padded by two cells and a
+/// tenth of its size on each side, so that the particles of a resident state stay inside for
+/// a while (a particle that leaves is clamped into a border cell: exact, only slower).
+pub(crate) fn padded_plan(cell: f64, positions: &[Vec3]) -> NeighborGrid {
+    let mut plan = NeighborGrid::new(cell);
+    let Some(first) = positions.first() else {
+        plan.plan(&[]);
+        return plan;
+    };
+    let (mut lo, mut hi) = (*first, *first);
+    for x in positions {
+        lo = lo.inf(x);
+        hi = hi.sup(x);
+    }
+    let margin = Vec3::repeat(2.0 * cell) + (hi - lo) * 0.1;
+    let mut padded = positions.to_vec();
+    padded.push(lo - margin);
+    padded.push(hi + margin);
+    plan.plan(&padded);
+    plan
+}
+
 /// Positions as `vec4<f32>` relative to `frame`, with `payload[i]` in w.
 pub fn pack_positions(positions: &[Vec3], payload: &[f64], frame: Vec3) -> Vec<[f32; 4]> {
     positions

@@ -12,7 +12,7 @@
 //! [`GpuError::TooMany`]), and [`GpuSoil::check_history`] reports it too.
 
 use crate::context::{Gpu, GpuError};
-use crate::grid::{BEZIER, GRID_COMMON, GpuGrid, GridKernels, SPH_KERNEL, shader};
+use crate::grid::{BEZIER, GRID_COMMON, GpuGrid, GridKernels, SPH_KERNEL, pack_positions, padded_plan, shader};
 use bytemuck::{Pod, Zeroable};
 use capillary::CapillaryBridge;
 use dem_core::{ContactLaw, DemContact};
@@ -92,6 +92,8 @@ struct Resident {
     walls: Option<GpuGrid>,
     /// Zeros, the saturation a bridge reads when `Γ` does not depend on it.
     zero_saturation: wgpu::Buffer,
+    /// The maxima reduction's uniform and result (`u32` × 4), made once per upload.
+    maxima: (wgpu::Buffer, wgpu::Buffer),
     /// The soil grid of the last [`GpuSoil::forces`].
     grid: Option<GpuGrid>,
 }
@@ -160,45 +162,26 @@ impl GpuSoil {
             });
         }
         let r_max = soil.radius.iter().copied().fold(0.0, Real::max);
-        // Without a soil–soil term the grid only serves the coupling (a cell of a diameter).
+        // Without a soil–soil term no soil grid is built (a cell of a diameter keeps the plan valid).
         let range = match self.soil_range(state) {
             r if r > 0.0 => r,
             _ => (2.0 * r_max).max(1e-6),
         };
-        let mut plan = NeighborGrid::new(range);
-        if soil.is_empty() {
-            plan.plan(&[]);
-        } else {
-            let (mut lo, mut hi) = (soil.position[0], soil.position[0]);
-            for x in &soil.position {
-                lo = lo.inf(x);
-                hi = hi.sup(x);
-            }
-            let margin = Vec3::repeat(2.0 * range) + (hi - lo) * 0.1;
-            let mut padded = soil.position.clone();
-            padded.push(lo - margin);
-            padded.push(hi + margin);
-            plan.plan(&padded);
-        }
+        let plan = padded_plan(range, &soil.position);
         let frame = frame.unwrap_or_else(|| plan.origin());
-        let pack = |v: &[Vec3], w: &[f32], rel: Vec3| -> Vec<[f32; 4]> {
-            v.iter()
-                .zip(w)
-                .map(|(x, w)| {
-                    let d = x - rel;
-                    [d.x as f32, d.y as f32, d.z as f32, *w]
-                })
-                .collect()
-        };
-        let radius: Vec<f32> = soil.radius.iter().map(|&r| r as f32).collect();
-        let mass: Vec<f32> = soil.mass.iter().map(|&m| m as f32).collect();
-        let ids: Vec<f32> = soil.id.iter().map(|&i| f32::from_bits(i)).collect();
-        let position = gpu.upload("soil positions", &pack(&soil.position, &radius, frame))?;
-        let velocity = gpu.upload("soil velocities", &pack(&soil.velocity, &mass, Vec3::zeros()))?;
-        let spin = gpu.upload(
-            "soil angular velocities",
-            &pack(&soil.angular_velocity, &ids, Vec3::zeros()),
+        let position = gpu.upload("soil positions", &pack_positions(&soil.position, &soil.radius, frame))?;
+        let velocity = gpu.upload(
+            "soil velocities",
+            &pack_positions(&soil.velocity, &soil.mass, Vec3::zeros()),
         )?;
+        // w: the id's bits, copied as they are (an f64 round trip could change a NaN pattern).
+        let spin: Vec<[f32; 4]> = soil
+            .angular_velocity
+            .iter()
+            .zip(&soil.id)
+            .map(|(w, id)| [w.x as f32, w.y as f32, w.z as f32, f32::from_bits(*id)])
+            .collect();
+        let spin = gpu.upload("soil angular velocities", &spin)?;
         let force = gpu.storage("soil forces", 16 * soil.len() as u64)?;
         let torque = gpu.storage("soil torques", 16 * soil.len() as u64)?;
         let with_walls = !state.boundary.is_empty()
@@ -207,10 +190,7 @@ impl GpuSoil {
             let b = &state.boundary;
             let mut wall_plan = NeighborGrid::new(range);
             wall_plan.plan(&b.position);
-            let buffer = gpu.upload(
-                "soil: wall positions",
-                &crate::pack_positions(&b.position, &b.volume, frame),
-            )?;
+            let buffer = gpu.upload("soil: wall positions", &pack_positions(&b.position, &b.volume, frame))?;
             Some(GpuGrid::build(
                 gpu,
                 &self.grid_kernels,
@@ -246,6 +226,19 @@ impl GpuSoil {
             torque,
             walls,
             zero_saturation: gpu.storage("zero saturation", 4 * soil.len() as u64)?,
+            maxima: {
+                let g = self.config.gravity;
+                (
+                    gpu.uniform(
+                        "soil maxima",
+                        &IntegrateUniform {
+                            gravity_dt: [g.x as f32, g.y as f32, g.z as f32, 0.0],
+                            count: [soil.len() as u32, 0, 0, 0],
+                        },
+                    ),
+                    gpu.storage("soil maxima", 16)?,
+                )
+            },
             grid: None,
         });
         Ok(frame)
@@ -332,10 +325,16 @@ impl GpuSoil {
 
     fn forces_on(&self, gpu: &Gpu, r: &mut Resident, saturation: Option<&wgpu::Buffer>) -> Result<(), GpuError> {
         let n = r.grains;
-        let grid = GpuGrid::rebuild(gpu, &self.grid_kernels, &r.position, n, &r.plan, r.frame, r.grid.take())?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
         encoder.clear_buffer(&r.force, 0, None);
         encoder.clear_buffer(&r.torque, 0, None);
+        let bridge_acts = self.config.bridge.as_ref().is_some_and(|b| !b.is_inert());
+        if self.config.contact.is_none() && !bridge_acts {
+            // No soil–soil term: the grains are binned only by the coupling (at its own cell).
+            gpu.queue().submit([encoder.finish()]);
+            return Ok(());
+        }
+        let grid = GpuGrid::rebuild(gpu, &self.grid_kernels, &r.position, n, &r.plan, r.frame, r.grid.take())?;
         if let Some(bind) = self.contact_bind(gpu, &self.contact_forces, r, &grid, 0.0)? {
             gpu.dispatch(
                 &mut encoder,
@@ -414,6 +413,9 @@ impl GpuSoil {
     /// [`GpuSoil::forces`] saw (twin of `DemContact::prepare_integration`).
     pub fn advance_history(&mut self, gpu: &Gpu, dt: Real) -> Result<(), GpuError> {
         let r = self.resident.as_ref().ok_or_else(no_state)?;
+        if self.config.contact.is_none() {
+            return Ok(());
+        }
         let Some(grid) = r.grid.as_ref() else {
             return Err(GpuError::Wgpu {
                 what: "dem contact history",
@@ -504,31 +506,24 @@ impl GpuSoil {
         encoder: &mut wgpu::CommandEncoder,
     ) -> Result<wgpu::Buffer, GpuError> {
         let r = self.resident.as_ref().ok_or_else(no_state)?;
-        let g = self.config.gravity;
-        let uniform = gpu.uniform(
-            "soil maxima",
-            &IntegrateUniform {
-                gravity_dt: [g.x as f32, g.y as f32, g.z as f32, 0.0],
-                count: [r.grains as u32, 0, 0, 0],
-            },
-        );
-        let maxima = gpu.upload("soil maxima", &[0u32; 4])?;
+        let (uniform, maxima) = &r.maxima;
+        encoder.clear_buffer(maxima, 0, None);
         let bind = gpu.bind_at(
             &self.maxima,
             &[
-                (0, &uniform),
+                (0, uniform),
                 (1, &r.position),
                 (2, &r.velocity),
                 (4, &r.force),
                 (5, &r.torque),
-                (6, &maxima),
+                (6, maxima),
             ],
         );
         gpu.dispatch(encoder, "soil maxima", &self.maxima, &bind, r.grains as u64, 64)?;
         if let Some(h) = &self.history {
-            encoder.copy_buffer_to_buffer(&h.overflow, 0, &maxima, 12, 4);
+            encoder.copy_buffer_to_buffer(&h.overflow, 0, maxima, 12, 4);
         }
-        Ok(maxima)
+        Ok(maxima.clone())
     }
 
     /// `(speed, acceleration, spin-up rate)` and the most contacts of a grain from what

@@ -10,7 +10,7 @@
 
 use crate::context::{Gpu, GpuError};
 use crate::density::FluidPrePass;
-use crate::grid::{GRID_COMMON, GpuGrid, SPH_KERNEL, pack_positions, shader};
+use crate::grid::{GRID_COMMON, GpuGrid, SPH_KERNEL, pack_positions, padded_plan, shader};
 use bytemuck::{Pod, Zeroable};
 use loam_base::{NeighborGrid, Real, State, Vec3};
 use sph_core::Water;
@@ -96,6 +96,8 @@ struct Resident {
     spare: [wgpu::Buffer; 3],
     /// Steps taken since the upload.
     steps: u64,
+    /// The maxima reduction's uniform and result (`u32` × 4), made once per upload.
+    maxima: (wgpu::Buffer, wgpu::Buffer),
 }
 
 /// The device buffers of the uploaded water, for the coupling kernels.
@@ -167,21 +169,7 @@ impl GpuWater {
             });
         }
         let support = self.config.water.kernel.support_radius();
-        let mut plan = NeighborGrid::new(support);
-        if water.is_empty() {
-            plan.plan(&[]);
-        } else {
-            let (mut lo, mut hi) = (water.position[0], water.position[0]);
-            for x in &water.position {
-                lo = lo.inf(x);
-                hi = hi.sup(x);
-            }
-            let margin = Vec3::repeat(2.0 * support) + (hi - lo) * 0.1;
-            let mut padded = water.position.clone();
-            padded.push(lo - margin);
-            padded.push(hi + margin);
-            plan.plan(&padded);
-        }
+        let plan = padded_plan(support, &water.position);
         let frame = frame.unwrap_or_else(|| plan.origin());
         let position = gpu.upload("water positions", &pack_positions(&water.position, &water.mass, frame))?;
         let zeros = vec![0.0; water.len()];
@@ -217,6 +205,19 @@ impl GpuWater {
                 gpu.storage("water order", 4 * water.len() as u64)?,
             ],
             steps: 0,
+            maxima: {
+                let g = self.config.gravity;
+                let n = water.len() as f32;
+                (
+                    gpu.uniform(
+                        "step maxima",
+                        &ReduceUniform {
+                            gravity: [g.x as f32, g.y as f32, g.z as f32, n],
+                        },
+                    ),
+                    gpu.storage("step maxima", 16)?,
+                )
+            },
         });
         Ok(frame)
     }
@@ -279,15 +280,10 @@ impl GpuWater {
             r.grid.take(),
         )?;
         let walls = r.walls.as_ref().map(|(_, g)| g);
-        let fields = self.prepass.density_kernel().run_reusing(
-            gpu,
-            &cfg.water,
-            &r.position,
-            n,
-            &grid,
-            walls,
-            r.fields.take(),
-        )?;
+        let fields =
+            self.prepass
+                .density_kernel()
+                .run(gpu, &cfg.water, &r.position, n, &grid, walls, r.fields.take())?;
         let kernel = cfg.water.kernel;
         let uniform = gpu.uniform(
             "water forces",
@@ -356,21 +352,18 @@ impl GpuWater {
         encoder: &mut wgpu::CommandEncoder,
     ) -> Result<wgpu::Buffer, GpuError> {
         let r = self.resident()?;
-        let n = r.particles;
-        let g = self.config.gravity;
-        let reduce_uniform = gpu.uniform(
+        let (uniform, maxima) = &r.maxima;
+        encoder.clear_buffer(maxima, 0, None);
+        let reduce_bind = gpu.bind(&self.reduce, &[uniform, &r.position, &r.velocity, &r.force, maxima]);
+        gpu.dispatch(
+            encoder,
             "step maxima",
-            &ReduceUniform {
-                gravity: [g.x as f32, g.y as f32, g.z as f32, n as f32],
-            },
-        );
-        let maxima = gpu.upload("step maxima", &[0u32; 4])?;
-        let reduce_bind = gpu.bind(
             &self.reduce,
-            &[&reduce_uniform, &r.position, &r.velocity, &r.force, &maxima],
-        );
-        gpu.dispatch(encoder, "step maxima", &self.reduce, &reduce_bind, n as u64, 64)?;
-        Ok(maxima)
+            &reduce_bind,
+            r.particles as u64,
+            64,
+        )?;
+        Ok(maxima.clone())
     }
 
     /// The maxima from the first two values [`GpuWater::record_maxima`] wrote.

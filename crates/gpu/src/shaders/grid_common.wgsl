@@ -24,3 +24,13 @@ fn cell_index(c: vec3<u32>, grid: Grid) -> u32 {
 fn linear_index(wg: vec3<u32>, nwg: vec3<u32>, lid: u32, size: u32) -> u32 {
     return (wg.x + wg.y * nwg.x) * size + lid;
 }
+
+// A non-negative f32 (or NaN) as bits that order like the value, for atomicMax reductions:
+// every NaN maps above +∞ (NaN patterns may carry the sign bit), so a non-finite state shows
+// as a maximum ≥ 0x7f800000.
+fn as_ordered(x: f32) -> u32 {
+    if (!(x <= 3.4e38)) {
+        return 0x7fffffffu;
+    }
+    return bitcast<u32>(x);
+}

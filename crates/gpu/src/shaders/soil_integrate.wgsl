@@ -35,13 +35,6 @@ fn integrate_soil(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
 // f32 bits (NaN and ∞ above every finite value).
 @group(0) @binding(6) var<storage, read_write> maxima: array<atomic<u32>, 4>;
 
-fn as_ordered(x: f32) -> u32 {
-    if (!(x <= 3.4e38)) {
-        return 0x7fffffffu;
-    }
-    return bitcast<u32>(x);
-}
-
 @compute @workgroup_size(64)
 fn soil_maxima(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {

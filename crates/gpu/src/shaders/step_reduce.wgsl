@@ -12,14 +12,6 @@ struct Reduce {
 @group(0) @binding(3) var<storage, read> force: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> maxima: array<atomic<u32>, 2>;
 
-fn as_ordered(x: f32) -> u32 {
-    // |x|² is ≥ 0 or NaN; NaN bit patterns may carry the sign bit: map every NaN above ∞.
-    if (!(x <= 3.4e38)) {
-        return 0x7fffffffu;
-    }
-    return bitcast<u32>(x);
-}
-
 @compute @workgroup_size(64)
 fn step_maxima(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
