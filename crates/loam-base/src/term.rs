@@ -233,8 +233,22 @@ pub enum TermError {
     MissingInput(&'static str),
 }
 
+/// Access to a term's concrete type (blanket-implemented), so that a backend that runs a
+/// term its own way (the GPU) can take the solver's validated term instead of building it
+/// again from the scene.
+pub trait AsAny {
+    /// The term as `Any`, for `downcast_ref`.
+    fn as_any(&self) -> &dyn std::any::Any;
+}
+
+impl<T: std::any::Any> AsAny for T {
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+}
+
 /// One physical contribution to the forces on particles.
-pub trait Term: Send + Sync {
+pub trait Term: AsAny + Send + Sync {
     /// Stable id (see [`TermId`]).
     fn id(&self) -> TermId;
 

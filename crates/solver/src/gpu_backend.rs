@@ -61,27 +61,32 @@ impl Solver {
             ));
         }
         let water = self.water;
-        let soil = config.soil.as_ref().map(|s| s.validate()).transpose()?;
         let gravity = self.settings.gravity();
-        let (mut wcsph, mut walls, mut contact, mut bridge, mut drag, mut adhesion) =
-            (None, None, None, None, None, None);
-        let mut buoyancy = false;
-        for t in config.terms.iter().filter(|t| active.contains(&t.id())) {
-            let need = |what: &str| SolverError::Gpu(format!("`{}` needs {what}", t.id()));
-            match t {
-                TermConfig::Wcsph(p) => wcsph = Some(p.validate(&water.ok_or_else(|| need("water"))?)?),
-                TermConfig::AkinciBoundary(p) => walls = Some(p.validate(&water.ok_or_else(|| need("water"))?)?),
-                TermConfig::DemContact(p) => contact = Some(p.validate(soil.as_ref().ok_or_else(|| need("soil"))?)?),
-                TermConfig::CapillaryBridge(p) => bridge = Some(p.validate()?.with_saturation(water.is_some())),
-                TermConfig::SeepageDrag(p) => {
-                    let mut d = p.validate(&water.ok_or_else(|| need("water"))?)?;
-                    loam_base::Term::bind_soil_bodies(&mut d, &config.soil_bodies)
-                        .map_err(|e| SolverError::State(format!("term `{}`: {e}", t.id())))?;
-                    drag = Some(d);
-                }
-                TermConfig::SeepageBuoyancy(_) => buoyancy = true,
-                TermConfig::Adhesion(p) => adhesion = Some(p.validate(&water.ok_or_else(|| need("water"))?)?),
-            }
+        // The solver's own validated terms (per-body C_d bound, Γ(S) wired to the water).
+        fn typed<T: Clone + 'static>(terms: &[Box<dyn loam_base::Term>]) -> Option<T> {
+            terms.iter().find_map(|t| t.as_any().downcast_ref::<T>().cloned())
+        }
+        let terms = &self.terms;
+        let wcsph: Option<sph_core::Wcsph> = typed(terms);
+        let walls: Option<sph_core::AkinciBoundary> = typed(terms);
+        let contact: Option<dem_core::DemContact> = typed(terms);
+        let bridge: Option<capillary::CapillaryBridge> = typed(terms);
+        let drag: Option<seepage::Drag> = typed(terms);
+        let buoyancy = typed::<seepage::Buoyancy>(terms).is_some();
+        let adhesion: Option<adhesion::Adhesion> = typed(terms);
+        let known = [
+            wcsph.is_some(),
+            walls.is_some(),
+            contact.is_some(),
+            bridge.is_some(),
+            drag.is_some(),
+            buoyancy,
+            adhesion.is_some(),
+        ];
+        if known.iter().filter(|k| **k).count() != active.len() {
+            return Err(SolverError::Gpu(
+                "a term was added with `Solver::push_term`: the GPU backend runs only the terms it knows".into(),
+            ));
         }
         if wcsph.is_none() && walls.is_some() {
             return Err(SolverError::Gpu(
@@ -131,7 +136,7 @@ impl Solver {
             _ => None,
         };
         // Grains move under gravity even where no soil term acts on them.
-        let soil_kernels = if soil.is_some() || contact.is_some() || bridge.is_some() || coupling.is_some() {
+        let soil_kernels = if config.soil.is_some() || contact.is_some() || bridge.is_some() || coupling.is_some() {
             Some(
                 gpu::GpuSoil::new(
                     &gpu,
