@@ -92,7 +92,7 @@ fn stages(c: &mut Criterion) {
         group.bench_function(BenchmarkId::new("integrate", &id), |b| {
             b.iter_batched_ref(
                 || state.water.clone(),
-                |w| solver::solver::integrate(w, &forces.water, Vec3::new(0.0, 0.0, -9.81), benches::FIXED_DT),
+                |w| solver::integrate(w, &forces.water, Vec3::new(0.0, 0.0, -9.81), benches::FIXED_DT),
                 BatchSize::LargeInput,
             )
         });

@@ -28,7 +28,7 @@ fn dam_break_matches_the_cpu() {
     let spacing = 2.0 * built.particle_radius;
     let mut cpu = SceneRunner::new(built.clone()).unwrap();
     let mut gpu = SceneRunner::new(built).unwrap();
-    let adapter = gpu.solver.use_gpu(&config).unwrap();
+    let adapter = gpu.solver.use_gpu().unwrap();
     assert!(gpu.solver.on_gpu());
     let t_end = 0.05;
     cpu.advance_to(t_end).unwrap();
@@ -187,7 +187,7 @@ fn coupled_scene_matches_the_cpu() {
     let spacing = 2.0 * built.particle_radius;
     let mut cpu = SceneRunner::new(built.clone()).unwrap();
     let mut gpu = SceneRunner::new(built).unwrap();
-    let adapter = gpu.solver.use_gpu(&config).unwrap();
+    let adapter = gpu.solver.use_gpu().unwrap();
     // The CPU from the state rounded to f32, for the printed reference drift.
     let mut rounded = SceneRunner::new(source.build(Overrides::default()).unwrap().1).unwrap();
     for x in rounded
@@ -277,7 +277,7 @@ fn intrinsic_pore_model_is_refused() {
     built.config.coupling.pore_pressure = seepage::PorePressure::Intrinsic;
     let config = built.config.clone();
     let mut runner = SceneRunner::new(built).unwrap();
-    let err = runner.solver.use_gpu(&config).unwrap_err().to_string();
+    let err = runner.solver.use_gpu().unwrap_err().to_string();
     assert!(err.contains("intrinsic") && err.contains("CPU backend"), "{err}");
     assert!(!runner.solver.on_gpu());
 }
@@ -304,7 +304,7 @@ fn clay_funnel_matches_the_cpu() {
     let spacing = 2.0 * built.particle_radius;
     let mut cpu = SceneRunner::new(built.clone()).unwrap();
     let mut gpu = SceneRunner::new(built).unwrap();
-    gpu.solver.use_gpu(&config).unwrap();
+    gpu.solver.use_gpu().unwrap();
     let (t_short, t_end) = (0.002, 0.02);
     cpu.advance_to(t_short).unwrap();
     gpu.advance_to(t_short).unwrap();
@@ -351,7 +351,7 @@ fn gpu_impacts_match_the_analytic_solutions() {
         gpu::skip_test("gpu_impacts_match_the_analytic_solutions", &e);
         return;
     }
-    let on_gpu = |s: &mut solver::Solver, c: &solver::SolverConfig| s.use_gpu(c).map(|_| ());
+    let on_gpu = |s: &mut solver::Solver, _: &solver::SolverConfig| s.use_gpu().map(|_| ());
     let mat = validation::setups::chung_ooi_glass();
     let (r, v) = (0.01, 10.0);
     let s = mat.validate().unwrap();
@@ -413,7 +413,7 @@ fn grains_without_soil_terms_fall_on_the_gpu() {
     let config = built.config.clone();
     let mut runner = SceneRunner::new(built).unwrap();
     let z0: Vec<Real> = runner.state.soil.position.iter().map(|x| x.z).collect();
-    runner.solver.use_gpu(&config).unwrap();
+    runner.solver.use_gpu().unwrap();
     let t = 0.01;
     runner.advance_to(t).unwrap();
     let expected = 0.5 * 9.81 * t * t;

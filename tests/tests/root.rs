@@ -2,6 +2,7 @@
 
 mod cli;
 mod coupling;
+#[cfg(feature = "gpu")]
 mod gpu_backend;
 mod scenes;
 mod soil;

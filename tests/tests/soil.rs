@@ -1,5 +1,5 @@
 //! Soil grains through the solver: restitution, Hertz impact, momentum, resting contact,
-//! friction, stiffness sweep and the capillary bridge (validation references §3, §4, §8).
+//! friction, stiffness sweep and the capillary bridge (VALIDATION §3, §4, §8).
 
 use capillary::BridgeParams;
 use dem_core::{ContactLaw, SoilMaterial, contact};
@@ -60,7 +60,7 @@ fn hertz_contact_restitution_is_close_to_the_set_coefficient_and_speed_independe
     }
 }
 
-/// Chung & Ooi 2011 test 1 (glass, 10 mm, ±10 m/s, tests/data/dem_hertz_chung_ooi_analytic.csv):
+/// [Chung 2011] test 1 (glass, 10 mm, ±10 m/s, tests/data/dem_hertz_chung_ooi_analytic.csv):
 /// δ_max and t_c of an elastic Hertz impact.
 #[test]
 fn hertz_impact_matches_chung_ooi_test_1() {

@@ -33,11 +33,13 @@ impl Term for PoisonTerm {
 #[test]
 fn nan_names_the_particle_the_term_and_the_step_and_keeps_the_state() {
     let (config, mut state) = setups::lobovsky_dam_break(0.05).build();
-    let mut solver = Solver::new(&config, &mut state).unwrap();
-    solver.push_term(Box::new(PoisonTerm {
-        target_id: 17,
-        from_step: 3,
-    }));
+    let mut solver = Solver::builder(&config)
+        .term(Box::new(PoisonTerm {
+            target_id: 17,
+            from_step: 3,
+        }))
+        .build(&mut state)
+        .unwrap();
     for _ in 0..3 {
         solver.step(&mut state).unwrap();
     }
@@ -91,15 +93,17 @@ impl Term for Undeclared {
 #[test]
 fn reading_an_undeclared_input_is_an_error() {
     let mut state = water_state(vec![Vec3::zeros()], 0.01);
-    let mut solver = Solver::new(&solver::SolverConfig::default(), &mut state).unwrap();
-    solver.push_term(Box::new(Undeclared));
+    let mut solver = Solver::builder(&solver::SolverConfig::default())
+        .term(Box::new(Undeclared))
+        .build(&mut state)
+        .unwrap();
     let err = solver.step(&mut state).unwrap_err();
     assert!(
         matches!(
             err,
             SolverError::Term {
                 id: "test.undeclared",
-                source: TermError::MissingInput(_)
+                cause: TermError::MissingInput(_)
             }
         ),
         "{err}"

@@ -1,4 +1,4 @@
-//! Stability on stiff and extreme inputs (validation references §8).
+//! Stability on stiff and extreme inputs (VALIDATION §8).
 
 use integration_tests::{water_config, water_state};
 use loam_base::{BoundarySet, ParticleSet, State, Vec3};

@@ -1,5 +1,7 @@
 //! loam's developer tasks (the xtask pattern: plain Rust, no extra tools).
 //!
+//! * `cargo xtask tidy`: every `ERRATA N`, reference key and `VALIDATION §N` cited in the code
+//!   and the docs exists in `docs/` (`tidy.rs`); `verify` runs it first.
 //! * `cargo xtask verify`: rustfmt check, clippy with warnings denied, all tests, the quick
 //!   validation; a summary line and a closing `verify: N passed, M failed` line at the end.
 //!   This is the project's test command.
@@ -15,6 +17,8 @@ use std::path::Path;
 use std::process::{Command, ExitCode, Stdio};
 use std::time::Instant;
 
+mod tidy;
+
 fn main() -> ExitCode {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let root = Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -23,6 +27,7 @@ fn main() -> ExitCode {
         .to_path_buf();
     let ok = match args.first().map(String::as_str) {
         Some("verify") => verify(&root),
+        Some("tidy") => run_tidy(&root),
         Some("validate") => {
             run(
                 "validation",
@@ -41,7 +46,7 @@ fn main() -> ExitCode {
         Some("bench-gpu") => run("gpu bench", bench_gpu_command(&root, &args[1..])).ok,
         _ => {
             eprintln!(
-                "usage: cargo xtask <verify | validate [--full] | bench [--quick] | bench-gpu [--sizes N,N,…] [--reps K]>"
+                "usage: cargo xtask <verify | tidy | validate [--full] | bench [--quick] | bench-gpu [--sizes N,N,…] [--reps K]>"
             );
             return ExitCode::from(2);
         }
@@ -147,8 +152,86 @@ fn bench_gpu_command(root: &Path, args: &[String]) -> Command {
     c
 }
 
+/// The `tidy` check; prints each missing citation target.
+fn run_tidy(root: &Path) -> bool {
+    eprintln!("xtask: tidy: citations in the code and the docs against docs/");
+    match tidy::check(root, &root.join("docs")) {
+        Ok(problems) if problems.is_empty() => true,
+        Ok(problems) => {
+            for p in &problems {
+                eprintln!("tidy: {p}");
+            }
+            eprintln!("xtask: tidy failed: {} citation(s) without a target in docs/", problems.len());
+            false
+        }
+        Err(e) => {
+            eprintln!("xtask: tidy failed: {e}");
+            false
+        }
+    }
+}
+
+/// Mesa's software Vulkan driver (lavapipe), which the GPU tests run on where there is no GPU.
+const VULKAN_PACKAGES: [&str; 2] = ["mesa-vulkan-drivers", "libvulkan1"];
+
+/// True when a Vulkan driver is installed (an ICD manifest in the loader's search path).
+fn has_vulkan_driver() -> bool {
+    ["/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d", "/usr/local/share/vulkan/icd.d"]
+        .iter()
+        .filter_map(|d| std::fs::read_dir(d).ok())
+        .flatten()
+        .filter_map(Result::ok)
+        .any(|e| e.file_name().to_string_lossy().ends_with(".json"))
+}
+
+/// Makes sure the GPU tests can run: installs Mesa's Vulkan driver when it is missing and
+/// this is a root shell with apt, or says at once which packages to install. Also sets the
+/// environment the GPU tests expect (`WGPU_BACKEND=vulkan`, `LOAM_REQUIRE_GPU=1`) unless the
+/// caller set it.
+fn prepare_gpu_tests() -> Result<Vec<(&'static str, &'static str)>, String> {
+    if !has_vulkan_driver() {
+        let install = format!("apt-get install -y {}", VULKAN_PACKAGES.join(" "));
+        let root = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0\n"));
+        let apt = Path::new("/usr/bin/apt-get").exists();
+        if !(root && apt) {
+            return Err(format!(
+                "the GPU tests need a Vulkan driver (Mesa's lavapipe on a machine without a GPU): run `sudo {install}`"
+            ));
+        }
+        eprintln!("xtask: no Vulkan driver: installing {} (apt-get)", VULKAN_PACKAGES.join(" "));
+        let ok = Command::new("apt-get").arg("update").arg("-qq").status().is_ok_and(|s| s.success())
+            && Command::new("apt-get")
+                .args(["install", "-y", "-qq"])
+                .args(VULKAN_PACKAGES)
+                .env("DEBIAN_FRONTEND", "noninteractive")
+                .status()
+                .is_ok_and(|s| s.success());
+        if !ok || !has_vulkan_driver() {
+            return Err(format!("installing the Vulkan driver failed: run `{install}`"));
+        }
+    }
+    Ok([("WGPU_BACKEND", "vulkan"), ("LOAM_REQUIRE_GPU", "1")]
+        .into_iter()
+        .filter(|(key, _)| std::env::var_os(key).is_none())
+        .collect())
+}
+
 fn verify(root: &Path) -> bool {
     let start = Instant::now();
+    let gpu_env = match prepare_gpu_tests() {
+        Ok(env) => env,
+        Err(e) => {
+            eprintln!("xtask: {e}");
+            println!("verify: FAILED before the tests: {e}");
+            println!("verify: 0 passed, 1 failed");
+            return false;
+        }
+    };
+    if !run_tidy(root) {
+        println!("verify: FAILED at tidy");
+        println!("verify: 0 passed, 1 failed");
+        return false;
+    }
     let mut steps: Vec<(&str, Command)> = Vec::new();
     let mut fmt = cargo(root);
     fmt.args(["fmt", "--all", "--check"]);
@@ -165,7 +248,8 @@ fn verify(root: &Path) -> bool {
     ]);
     steps.push(("clippy", clippy));
     let mut test = cargo(root);
-    test.args(["test", "--workspace", "--release"]);
+    // Every crate's tests, and the GPU backend's whole-scene tests (`integration-tests/gpu`).
+    test.args(["test", "--workspace", "--release", "--features", "integration-tests/gpu"]);
     steps.push(("tests", test));
     // The default scene on the GPU backend (lavapipe in CI), briefly: the backend switch works.
     let smoke = root.join("target").join("gpu-smoke");
@@ -197,7 +281,8 @@ fn verify(root: &Path) -> bool {
     let (mut passed, mut failed) = (0, 0);
     let mut done = Vec::new();
     let mut failed_step = None;
-    for (name, cmd) in steps {
+    for (name, mut cmd) in steps {
+        cmd.envs(gpu_env.iter().copied());
         let o = run(name, cmd);
         passed += o.passed;
         failed += o.failed;

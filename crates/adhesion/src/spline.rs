@@ -1,4 +1,4 @@
-//! The Akinci et al. 2013 adhesion spline (their eq. 7; paper §4.3).
+//! The [Akinci 2013] adhesion spline (their eq. 7; paper §4.3).
 
 use loam_base::Real;
 

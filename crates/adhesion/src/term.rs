@@ -1,4 +1,4 @@
-//! `"adhesion.akinci"`: water–soil adhesion (paper eq. 16–17, ERRATA 14 and 20).
+//! `"adhesion.akinci"`: water–soil adhesion (paper eq. 16–17, ERRATA 20 and 22).
 
 use crate::spline::adhesion_spline;
 use capillary::bezier::BezierCurve;
@@ -56,7 +56,7 @@ impl AdhesionParams {
 ///
 /// On water `i` (eq. 16, attractive, ERRATA 20): `F_i = −m_i Σ_k Γ(S_k) m_k A(|x_ik|) x̂_ik`
 /// (the paper's `x_ik/(|x_ik| + η)`; `A = 0` for `r ≤ h/2`, so coincident particles need no `η`).
-/// On grain `k` (eq. 17 with the minus sign, ERRATA 14): `F_k = −Σ_j F_j V_k W_kj / Σ_k' V_k' W_jk'`,
+/// On grain `k` (eq. 17 with the minus sign, ERRATA 22): `F_k = −Σ_j F_j V_k W_kj / Σ_k' V_k' W_jk'`,
 /// so `Σ_k F_k = −Σ_j F_j` (each water particle's force is shared out with weights summing to one).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Adhesion {
@@ -153,7 +153,7 @@ mod tests {
     }
 
     proptest! {
-        /// Newton's third law (eq. 17 with the minus sign, ERRATA 14): the adhesion on the soil
+        /// Newton's third law (eq. 17 with the minus sign, ERRATA 22): the adhesion on the soil
         /// sums to minus the adhesion on the water, to round-off.
         #[test]
         fn third_law((wp, wv, sp, sv) in arb_mixture()) {

@@ -1,4 +1,4 @@
-//! Rabinovich et al. 2005 (Langmuir 21:10992) capillary force between two spheres, the form
+//! [Rabinovich 2005] (Langmuir 21:10992) capillary force between two spheres, the form
 //! of the paper's eq. 1–5 with the corrections of ERRATA 1–3:
 //!
 //! * `H` (m) is the surface gap `|x_k1k2| − (r1 + r2)`, `R = 2 r1 r2 / (r1 + r2)` the Derjaguin

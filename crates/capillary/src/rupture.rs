@@ -1,4 +1,4 @@
-//! Rupture distance of a liquid bridge, Willett et al. 2000 (Langmuir 16:9396) eq. 15, as the
+//! Rupture distance of a liquid bridge, [Willett 2000] (Langmuir 16:9396) eq. 15, as the
 //! corrected paper eq. 6 (ERRATA 4): `d_rup = R (1 + θ/2) (V*^⅓ + 0.1 V*^⅔)`, `V* = V/R³`,
 //! `R` the Derjaguin radius (m), `V` the bridge volume (m³), `θ` the contact angle (rad).
 
@@ -21,7 +21,7 @@ mod tests {
     }
 
     proptest! {
-        /// Grows with the volume and the contact angle, roughly as V^⅓ (Lian et al. 1993).
+        /// Grows with the volume and the contact angle, roughly as V^⅓ ([Lian 1993]).
         #[test]
         fn monotone_and_cube_root(r in 1e-5..1e-2f64, vrel in 1e-9..1e-2f64, th in 0.0..1.0f64) {
             let v = vrel * r.powi(3);

@@ -313,6 +313,10 @@ impl Term for CapillaryBridge {
 
     /// `capillary.stiffness`: the steepest slope of the bridge force is at contact,
     /// `k = |F(0)| / (R φ0²)` (from `f_sf = F(0)/(1 + H/(Rφ²))`); resolve `π √(m/k)` with 20 steps.
+    fn bounds_are_static(&self) -> bool {
+        true
+    }
+
     fn time_step_bounds(&self, ctx: &StepContext<'_>, _forces: &Forces, out: &mut Vec<TimeStepBound>) {
         let soil = &ctx.state.soil;
         let gamma = self.max_coefficient();

@@ -1,5 +1,5 @@
-//! Willett et al. 2000 (Langmuir 16:9396) closed-form bridge force between equal spheres, the
-//! cross-check model of the validation references §4.4 (as Yade's `Willett_analytic_f`):
+//! [Willett 2000] (Langmuir 16:9396) closed-form bridge force between equal spheres, the
+//! cross-check model of VALIDATION §4.4 (as Yade's `Willett_analytic_f`):
 //!
 //! `F = 2πRγ cosθ / (1 + 2.1 S⁺ + 10 S⁺²)`, `S⁺ = (S/2) √(R/V)`, `S` the full surface gap (m),
 //! `R` the (Derjaguin) radius (m), `V` the bridge volume (m³), `γ` (N/m), `θ` (rad). Returns the

@@ -32,7 +32,7 @@ pub fn hertz_stiffness(overlap: f64, effective_radius: f64, effective_modulus: f
     2.0 * effective_modulus * (effective_radius * overlap.max(0.0)).sqrt()
 }
 
-/// The paper's linear normal stiffness (Hentz et al. 2004) `K_N = E · 2 r1 r2 / (r1 + r2)`
+/// The paper's linear normal stiffness ([Hentz 2004]) `K_N = E · 2 r1 r2 / (r1 + r2)`
 /// (`E·r` for equal radii, as the authors' code), N/m.
 pub fn linear_stiffness(youngs_modulus: f64, r1: f64, r2: f64) -> f64 {
     youngs_modulus * 2.0 * effective_radius(r1, r2)
@@ -55,7 +55,7 @@ pub fn linear_damping(damping_ratio: f64, effective_mass: f64, stiffness: f64) -
     2.0 * damping_ratio * (effective_mass * stiffness).sqrt()
 }
 
-/// Hertz dashpot coefficient (Tsuji et al. 1992 as in LIGGGHTS) for damping ratio `ζ`:
+/// Hertz dashpot coefficient ([Tsuji 1992] as in LIGGGHTS) for damping ratio `ζ`:
 /// `c_n = 2 √(5/6) ζ √(m* k_n(δ))` with `k_n(δ) = 2E*√(R*δ)`, N s/m.
 pub fn hertz_damping(damping_ratio: f64, effective_mass: f64, stiffness_at_overlap: f64) -> f64 {
     2.0 * (5.0f64 / 6.0).sqrt() * damping_ratio * (effective_mass * stiffness_at_overlap).sqrt()
@@ -142,7 +142,7 @@ pub fn contact_point_velocity(v_rel: &Vector3<f64>, spin: &Vector3<f64>, normal:
     v_rel - spin.cross(normal)
 }
 
-/// Rolling stiffness of the elastic–plastic rolling spring (Ai, Chen, Rotter & Ooi 2011, Powder Technol. 206:269, model C):
+/// Rolling stiffness of the elastic–plastic rolling spring ([Ai 2011], model C):
 /// `k_r = 2.25 k_n μ_r² R*²` (N m/rad), from the normal stiffness `k_n` (N/m), the rolling
 /// friction `μ_r` and the effective radius `R*` (m).
 pub fn rolling_stiffness(normal_stiffness: f64, rolling_friction: f64, effective_radius: f64) -> f64 {
@@ -167,7 +167,7 @@ pub fn coulomb_cap(tangential: &Vector3<f64>, normal_force: f64, tan_friction: f
 
 /// Analytic elastic Hertz impact at relative speed `v` (m/s): `(δ_max, F_max, t_c)`,
 /// `δ_max = (15 m* v² / (16 E* √R*))^{2/5}`, `F_max = 4/3 E* √R* δ_max^{3/2}`,
-/// `t_c = 2.9432 δ_max / v` (Johnson 1985).
+/// `t_c = 2.9432 δ_max / v` ([Johnson 1985]).
 pub fn hertz_impact(speed: f64, effective_mass: f64, effective_radius: f64, effective_modulus: f64) -> (f64, f64, f64) {
     let d = (15.0 * effective_mass * speed * speed / (16.0 * effective_modulus * effective_radius.sqrt())).powf(0.4);
     (
@@ -182,7 +182,7 @@ mod tests {
     use super::*;
     use proptest::prelude::*;
 
-    /// Chung & Ooi 2011 tests 1–2 (tests/data/dem_hertz_chung_ooi_analytic.csv; F_max of the
+    /// [Chung 2011] tests 1–2 (tests/data/dem_hertz_chung_ooi_analytic.csv; F_max of the
     /// limestone and magnesium cases matches Kratos' 7108 N and 7233 N).
     #[test]
     fn chung_ooi_analytic_values() {

@@ -2,9 +2,9 @@
 //! Units: SI (m, kg, N, Pa, s).
 //!
 //! * [`contact`]: effective radius, mass and modulus; the Hertz normal force
-//!   (`F = 4/3 E* √R* δ^{3/2}`) and the paper's linear spring (Hentz et al. 2004, `K_N = E·2r1r2/(r1+r2)`);
+//!   (`F = 4/3 E* √R* δ^{3/2}`) and the paper's linear spring ([Hentz 2004], `K_N = E·2r1r2/(r1+r2)`);
 //!   normal damping from a coefficient of restitution (ERRATA 10: exact for the linear spring,
-//!   Tsuji et al. 1992 for Hertz); the tangential velocity `v_t = v − (v·n̂)n̂` (ERRATA 9) and
+//!   [Tsuji 1992] for Hertz); the tangential velocity `v_t = v − (v·n̂)n̂` (ERRATA 9) and
 //!   the Coulomb cap `|F_t| ≤ |F_n| tan φ`; the analytic Hertz impact (δ_max, F_max, t_c);
 //! * [`time_step`]: the Rayleigh step (paper eq. 18 with the shear modulus, ERRATA 12).
 //!

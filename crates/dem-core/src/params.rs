@@ -6,7 +6,7 @@ use loam_base::{ParamError, Real};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ContactLaw {
-    /// The paper's linear spring (Hentz et al. 2004), `K_N = E · 2 r1 r2/(r1 + r2)`.
+    /// The paper's linear spring ([Hentz 2004]), `K_N = E · 2 r1 r2/(r1 + r2)`.
     #[default]
     Linear,
     /// Hertz, `F = 4/3 E* √R* δ^{3/2}`.
@@ -41,7 +41,7 @@ pub struct SoilMaterial {
     #[serde(default = "default_rotation")]
     pub rotation: bool,
     /// Rolling friction coefficient `μ_r` (dimensionless; 0: none). Spheres without it roll
-    /// apart and form no heap; 0.05–0.3 gives sand-like heaps (Ai et al. 2011).
+    /// apart and form no heap; 0.05–0.3 gives sand-like heaps ([Ai 2011]).
     #[serde(default)]
     pub rolling_friction: Real,
 }

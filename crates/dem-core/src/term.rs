@@ -1,5 +1,5 @@
 //! The contact term `"dem.contact"`: normal force (linear or Hertz) with restitution damping,
-//! and a tangential spring with history capped by Coulomb friction (Cundall & Strack 1979),
+//! and a tangential spring with history capped by Coulomb friction ([Cundall 1979]),
 //! between grains and between grains and boundary particles (which act as grains of the same
 //! radius and infinite mass, paper §4.4).
 //!
@@ -19,7 +19,7 @@
 //! With `rotation` the relative velocity is taken at the contact point,
 //! `v = v_i − v_j − (r_i ω_i + r_j ω_j) × n̂`, and the tangential force `F_t` on `i` exerts the
 //! torque `τ_i = −r_i n̂ × F_t` (solid spheres; the solver integrates `ω`). With
-//! `rolling_friction` μ_r > 0 a rolling spring (Ai et al. 2011, type C without dashpot) adds
+//! `rolling_friction` μ_r > 0 a rolling spring ([Ai 2011], type C without dashpot) adds
 //! `M_r = −k_r θ_r`, `k_r = 2.25 k_n μ_r² R*²`, `|M_r| ≤ μ_r R* F_n`, `θ_r` accumulated from
 //! `ω_i − ω_j` in the tangent plane; the pair's rolling torques are equal and opposite.
 //!
@@ -169,7 +169,7 @@ impl DemContact {
         let h = hist.copied().unwrap_or_default();
         let spring = h.slide - n * h.slide.dot(&n);
         let tangential = contact::coulomb_cap(&(-spring * k_t - v_t * c_t), normal_force, s.tan_friction);
-        // Rolling resistance (Ai et al. 2011, elastic–plastic spring): M_r = −k_r θ_r, capped at
+        // Rolling resistance ([Ai 2011], elastic–plastic spring): M_r = −k_r θ_r, capped at
         // μ_r R* F_n, with θ_r the accumulated relative rolling in the tangent plane.
         let (rolling_torque, rolling_velocity, k_r, limit) = if s.rolling_friction > 0.0 && s.rotation {
             let k_r = contact::rolling_stiffness(k_n, s.rolling_friction, r_eff);
@@ -346,7 +346,7 @@ impl Term for DemContact {
         Ok(())
     }
 
-    fn prepare_integration(&mut self, ctx: &StepContext<'_>, dt: Real) {
+    fn advance_history(&mut self, ctx: &StepContext<'_>, dt: Real) {
         let soil = &ctx.state.soil;
         let (Ok(grid), true) = (ctx.soil_grid(), !soil.is_empty()) else {
             self.springs.clear();
@@ -366,6 +366,10 @@ impl Term for DemContact {
             })
             .collect();
         self.springs = next.into_iter().collect();
+    }
+
+    fn bounds_are_static(&self) -> bool {
+        true
     }
 
     fn time_step_bounds(&self, ctx: &StepContext<'_>, _forces: &Forces, out: &mut Vec<TimeStepBound>) {

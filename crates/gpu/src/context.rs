@@ -6,8 +6,43 @@ use std::borrow::Cow;
 use std::sync::mpsc;
 use wgpu::util::DeviceExt;
 
+/// Threads per workgroup of every particle kernel: the Rust side's dispatch size and, through
+/// the header `grid::shader` prepends, the WGSL constant `WORKGROUP_SIZE` of every
+/// `@workgroup_size` and `linear_index` (the prefix sum has its own block size).
+pub const WORKGROUP_SIZE: u32 = 64;
+
+/// A kernel as device profiles see it: its label and the group its time is reported under —
+/// the id of the term it computes (`dem.contact`, …) or a shared stage (`crate::step::group`).
+/// Declared where the kernel is dispatched, so a kernel cannot fall into another's group.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Kernel {
+    /// The term id or the shared stage.
+    pub group: &'static str,
+    /// The dispatch's label (also in wgpu's error messages).
+    pub label: &'static str,
+}
+
+impl Kernel {
+    /// The kernel `label` of `group`.
+    pub const fn new(group: &'static str, label: &'static str) -> Self {
+        Kernel { group, label }
+    }
+}
+
+/// The device time of one dispatch of a profile.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ProfiledKernel {
+    /// The term id or shared stage of the kernel.
+    pub group: &'static str,
+    /// The kernel's label.
+    pub label: &'static str,
+    /// Device time, s.
+    pub seconds: f64,
+}
+
 /// What can go wrong on the GPU path. None of these is a panic: callers report them.
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[non_exhaustive]
 pub enum GpuError {
     /// No adapter: no GPU driver, no Vulkan/Metal/DX12 loader, or the backend excluded by
     /// `WGPU_BACKEND`.
@@ -66,6 +101,10 @@ pub enum GpuError {
     /// A model option the GPU kernels do not have.
     #[error("{0} is not on the GPU backend; run this scene on the CPU backend")]
     Unsupported(String),
+    /// A kernel group was used out of order (e.g. stepped before a state was uploaded): a
+    /// bug in the caller, reported instead of a panic.
+    #[error("GPU backend used out of order: {0}")]
+    Order(&'static str),
     /// wgpu reported a validation or out-of-memory error.
     #[error("GPU error in {what}: {reason}")]
     Wgpu {
@@ -91,7 +130,7 @@ pub struct Gpu {
 #[derive(Debug)]
 struct Profiler {
     query_set: wgpu::QuerySet,
-    labels: Vec<&'static str>,
+    labels: Vec<Kernel>,
 }
 
 /// Dispatches one profile records at most (two timestamps each).
@@ -330,20 +369,13 @@ impl Gpu {
     }
 
     /// A bind group for group 0 of `pipeline` with `buffers` at bindings 0, 1, 2, ….
-    pub(crate) fn bind(&self, pipeline: &wgpu::ComputePipeline, buffers: &[&wgpu::Buffer]) -> wgpu::BindGroup {
-        let entries: Vec<wgpu::BindGroupEntry<'_>> = buffers
-            .iter()
-            .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry {
-                binding: i as u32,
-                resource: b.as_entire_binding(),
-            })
-            .collect();
-        self.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: None,
-            layout: &pipeline.get_bind_group_layout(0),
-            entries: &entries,
-        })
+    pub(crate) fn bind(
+        &self,
+        pipeline: &wgpu::ComputePipeline,
+        buffers: &[&wgpu::Buffer],
+    ) -> Result<wgpu::BindGroup, GpuError> {
+        let numbered: Vec<(u32, &wgpu::Buffer)> = buffers.iter().enumerate().map(|(i, b)| (i as u32, *b)).collect();
+        self.bind_at(pipeline, &numbered)
     }
 
     /// A bind group for group 0 of `pipeline` with each buffer at its binding (for entry points
@@ -352,7 +384,7 @@ impl Gpu {
         &self,
         pipeline: &wgpu::ComputePipeline,
         buffers: &[(u32, &wgpu::Buffer)],
-    ) -> wgpu::BindGroup {
+    ) -> Result<wgpu::BindGroup, GpuError> {
         let entries: Vec<wgpu::BindGroupEntry<'_>> = buffers
             .iter()
             .map(|(i, b)| wgpu::BindGroupEntry {
@@ -360,11 +392,25 @@ impl Gpu {
                 resource: b.as_entire_binding(),
             })
             .collect();
-        self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+        // Inside an error scope: a binding the shader lacks, or one it needs left out, is a
+        // validation error returned with the binding numbers, not a panic of wgpu's
+        // uncaptured-error handler.
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: None,
             layout: &pipeline.get_bind_group_layout(0),
             entries: &entries,
-        })
+        });
+        match pollster::block_on(scope.pop()) {
+            None => Ok(group),
+            Some(e) => {
+                let bindings: Vec<u32> = buffers.iter().map(|(i, _)| *i).collect();
+                Err(GpuError::Wgpu {
+                    what: "bind group",
+                    reason: format!("bindings {bindings:?}: {e}"),
+                })
+            }
+        }
     }
 
     /// Workgroup counts `(x, y)` covering `items` with workgroups of `size`: one row of up to
@@ -411,7 +457,7 @@ impl Gpu {
 
     /// Ends the profile: the device time (s) of each dispatch since [`Gpu::start_profile`], by
     /// its label, in dispatch order (empty without a profile).
-    pub fn take_profile(&self) -> Result<Vec<(&'static str, f64)>, GpuError> {
+    pub fn take_profile(&self) -> Result<Vec<ProfiledKernel>, GpuError> {
         let Some(p) = self.profiler.lock().unwrap_or_else(|e| e.into_inner()).take() else {
             return Ok(Vec::new());
         };
@@ -433,7 +479,11 @@ impl Gpu {
         Ok(p.labels
             .iter()
             .enumerate()
-            .map(|(k, label)| (*label, ticks[2 * k + 1].saturating_sub(ticks[2 * k]) as f64 * period))
+            .map(|(k, kernel)| ProfiledKernel {
+                group: kernel.group,
+                label: kernel.label,
+                seconds: ticks[2 * k + 1].saturating_sub(ticks[2 * k]) as f64 * period,
+            })
             .collect())
     }
 
@@ -441,18 +491,19 @@ impl Gpu {
     pub(crate) fn dispatch(
         &self,
         encoder: &mut wgpu::CommandEncoder,
-        what: &'static str,
+        kernel: Kernel,
         pipeline: &wgpu::ComputePipeline,
         bind_group: &wgpu::BindGroup,
         items: u64,
         size: u32,
     ) -> Result<(), GpuError> {
+        let what = kernel.label;
         let (x, y) = self.workgroups(what, items, size)?;
         let mut profiler = self.profiler.lock().unwrap_or_else(|e| e.into_inner());
         let timestamp_writes = match profiler.as_mut() {
             Some(p) if (p.labels.len() as u32) < PROFILE_DISPATCHES => {
                 let k = 2 * p.labels.len() as u32;
-                p.labels.push(what);
+                p.labels.push(kernel);
                 Some(wgpu::ComputePassTimestampWrites {
                     query_set: &p.query_set,
                     beginning_of_pass_write_index: Some(k),

@@ -7,7 +7,8 @@
 //! one frame) and add their forces to those accumulators. The grains are binned once more per
 //! step into a grid whose cell is the SPH support (the CPU's `soil_support_grid`).
 
-use crate::context::{Gpu, GpuError};
+use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
+use crate::step::group;
 use crate::grid::{BEZIER, GRID_COMMON, GpuGrid, GridKernels, SPH_KERNEL, padded_plan, shader};
 use crate::{GpuSoil, GpuWater};
 use bytemuck::{Pod, Zeroable};
@@ -247,7 +248,7 @@ impl GpuCoupling {
                 (14, &r.water_porosity),
                 (15, &r.water_displaced_fraction),
             ],
-        );
+        )?;
         let grain_bind = gpu.bind_at(
             &self.grain_fields,
             &[
@@ -270,23 +271,23 @@ impl GpuCoupling {
                 (20, &r.soil_wetted_fraction),
                 (21, &r.saturation_memory),
             ],
-        );
+        )?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
         gpu.dispatch(
             &mut encoder,
-            "coupling: water fields",
+            Kernel::new(group::COUPLING_FIELDS, "coupling: water fields"),
             &self.water_fields,
             &water_bind,
             r.water as u64,
-            64,
+            WORKGROUP_SIZE,
         )?;
         gpu.dispatch(
             &mut encoder,
-            "coupling: grain fields",
+            Kernel::new(group::COUPLING_FIELDS, "coupling: grain fields"),
             &self.grain_fields,
             &grain_bind,
             r.grains as u64,
-            64,
+            WORKGROUP_SIZE,
         )?;
         gpu.queue().submit([encoder.finish()]);
         r.support_grid = Some(grid);
@@ -373,23 +374,23 @@ impl GpuCoupling {
                 (
                     "buoyancy: pressure gradient",
                     &self.pressure_gradient,
-                    gpu.bind_at(&self.pressure_gradient, &gradient),
+                    gpu.bind_at(&self.pressure_gradient, &gradient)?,
                     nw,
                 ),
                 (
                     "buoyancy: grains",
                     &self.grain_buoyancy,
-                    gpu.bind_at(&self.grain_buoyancy, &grains),
+                    gpu.bind_at(&self.grain_buoyancy, &grains)?,
                     ns,
                 ),
                 (
                     "buoyancy: water",
                     &self.water_buoyancy,
-                    gpu.bind_at(&self.water_buoyancy, &on_water),
+                    gpu.bind_at(&self.water_buoyancy, &on_water)?,
                     nw,
                 ),
             ] {
-                gpu.dispatch(&mut encoder, what, pipeline, &bind, n, 64)?;
+                gpu.dispatch(&mut encoder, Kernel::new(seepage::Buoyancy::ID, what), pipeline, &bind, n, WORKGROUP_SIZE)?;
             }
         }
         if let Some(a) = &self.config.adhesion {
@@ -426,7 +427,7 @@ impl GpuCoupling {
                     (14, &r.on_water),
                     (15, w.force),
                 ],
-            );
+            )?;
             let on_grains = gpu.bind_at(
                 &self.grain_adhesion,
                 &[
@@ -440,15 +441,15 @@ impl GpuCoupling {
                     (14, &r.on_water),
                     (16, s.force),
                 ],
-            );
-            gpu.dispatch(&mut encoder, "adhesion: water", &self.water_adhesion, &on_water, nw, 64)?;
+            )?;
+            gpu.dispatch(&mut encoder, Kernel::new(adhesion::Adhesion::ID, "adhesion: water"), &self.water_adhesion, &on_water, nw, WORKGROUP_SIZE)?;
             gpu.dispatch(
                 &mut encoder,
-                "adhesion: grains",
+                Kernel::new(adhesion::Adhesion::ID, "adhesion: grains"),
                 &self.grain_adhesion,
                 &on_grains,
                 ns,
-                64,
+                WORKGROUP_SIZE,
             )?;
         }
         gpu.queue().submit([encoder.finish()]);
@@ -532,8 +533,8 @@ impl GpuCoupling {
             ("seepage drag: grains", &self.grain_drag, &grains[..], ns),
             ("seepage drag: water", &self.water_drag, &on_water[..], nw),
         ] {
-            let bind = gpu.bind_at(pipeline, entries);
-            gpu.dispatch(&mut encoder, what, pipeline, &bind, n, 64)?;
+            let bind = gpu.bind_at(pipeline, entries)?;
+            gpu.dispatch(&mut encoder, Kernel::new(seepage::Drag::ID, what), pipeline, &bind, n, WORKGROUP_SIZE)?;
         }
         gpu.queue().submit([encoder.finish()]);
         Ok(())

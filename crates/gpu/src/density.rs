@@ -2,7 +2,8 @@
 //! [`sph_core::density::update_fluid_fields`] (water among walls; the porosity of soil is not
 //! on the GPU yet).
 
-use crate::context::{Gpu, GpuError};
+use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
+use crate::step::group;
 use crate::grid::{GRID_COMMON, GpuGrid, GridKernels, GridUniform, SPH_KERNEL, pack_positions, shader};
 use bytemuck::{Pod, Zeroable};
 use loam_base::{BoundarySet, NeighborGrid, ParticleSet, Real, Vec3};
@@ -121,9 +122,9 @@ impl FluidFieldsKernel {
                 &density,
                 &pressure,
             ],
-        );
+        )?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        gpu.dispatch(&mut encoder, "sph density", &self.pipeline, &bind, particles as u64, 64)?;
+        gpu.dispatch(&mut encoder, Kernel::new(group::DENSITY, "sph density"), &self.pipeline, &bind, particles as u64, WORKGROUP_SIZE)?;
         gpu.queue().submit([encoder.finish()]);
         Ok(GpuFluidFields {
             density,

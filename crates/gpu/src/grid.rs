@@ -15,7 +15,8 @@
 //! particle is still found by every query (the 3 × 3 × 3 scan is one cell wide on each side and
 //! the assignment is monotone in the position); only the CSR layout differs from the CPU's.
 
-use crate::context::{Gpu, GpuError};
+use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
+use crate::step::group;
 use bytemuck::{Pod, Zeroable};
 use loam_base::{NeighborGrid, Vec3};
 
@@ -110,7 +111,6 @@ struct ScanUniform {
     pad: [u32; 3],
 }
 
-const PARTICLE_WORKGROUP: u32 = 64;
 const SCAN_BLOCK: u32 = 256;
 
 /// The grid pipelines, made once per device.
@@ -269,7 +269,7 @@ impl GpuGrid {
         let cell_of = gpu.storage("grid cell of each particle", 4 * particles as u64)?;
         let sorted_index = gpu.storage("grid sorted indices", 4 * particles as u64)?;
         let sorted_position = gpu.storage("grid sorted positions", 16 * particles as u64)?;
-        let bin = gpu.bind(&kernels.bin, &[&uniform, positions, &cell_of, &cell_start]);
+        let bin = gpu.bind(&kernels.bin, &[&uniform, positions, &cell_of, &cell_start])?;
         // Exclusive scan of the counts (and a trailing 0) into the offsets, level by level.
         let mut scan = Vec::new();
         let mut sums_of_level: Vec<wgpu::Buffer> = Vec::new();
@@ -285,8 +285,8 @@ impl GpuGrid {
                 },
             );
             let data = sums_of_level.last().unwrap_or(&cell_start);
-            let scan_bind = gpu.bind(&kernels.scan_blocks, &[&u, data, &sums]);
-            let add_bind = gpu.bind(&kernels.add_offsets, &[&u, data, &sums]);
+            let scan_bind = gpu.bind(&kernels.scan_blocks, &[&u, data, &sums])?;
+            let add_bind = gpu.bind(&kernels.add_offsets, &[&u, data, &sums])?;
             scan.push((scan_bind, add_bind, len, blocks));
             sums_of_level.push(sums);
             if blocks <= 1 {
@@ -294,9 +294,9 @@ impl GpuGrid {
             }
             len = blocks;
         }
-        let scatter = gpu.bind(&kernels.scatter, &[&uniform, &cell_of, &cursor, &sorted_index]);
-        let sort = gpu.bind(&kernels.sort, &[&uniform, &cell_start, &sorted_index]);
-        let gather = gpu.bind(&kernels.gather, &[&uniform, positions, &sorted_index, &sorted_position]);
+        let scatter = gpu.bind(&kernels.scatter, &[&uniform, &cell_of, &cursor, &sorted_index])?;
+        let sort = gpu.bind(&kernels.sort, &[&uniform, &cell_start, &sorted_index])?;
+        let gather = gpu.bind(&kernels.gather, &[&uniform, positions, &sorted_index, &sorted_position])?;
         Ok(GpuGrid {
             uniform,
             cell_start,
@@ -324,16 +324,16 @@ impl GpuGrid {
         encoder.clear_buffer(&self.cell_start, 0, None);
         gpu.dispatch(
             &mut encoder,
-            "grid: bin particles",
+            Kernel::new(group::NEIGHBOUR_SEARCH, "grid: bin particles"),
             &kernels.bin,
             &p.bin,
             particles,
-            PARTICLE_WORKGROUP,
+            WORKGROUP_SIZE,
         )?;
         for (scan_bind, _, len, _) in &p.scan {
             gpu.dispatch(
                 &mut encoder,
-                "grid: scan blocks",
+                Kernel::new(group::NEIGHBOUR_SEARCH, "grid: scan blocks"),
                 &kernels.scan_blocks,
                 scan_bind,
                 *len,
@@ -344,7 +344,7 @@ impl GpuGrid {
             if *blocks > 1 {
                 gpu.dispatch(
                     &mut encoder,
-                    "grid: add block offsets",
+                    Kernel::new(group::NEIGHBOUR_SEARCH, "grid: add block offsets"),
                     &kernels.add_offsets,
                     add_bind,
                     *len,
@@ -357,27 +357,27 @@ impl GpuGrid {
         }
         gpu.dispatch(
             &mut encoder,
-            "grid: scatter",
+            Kernel::new(group::NEIGHBOUR_SEARCH, "grid: scatter"),
             &kernels.scatter,
             &p.scatter,
             particles,
-            PARTICLE_WORKGROUP,
+            WORKGROUP_SIZE,
         )?;
         gpu.dispatch(
             &mut encoder,
-            "grid: sort cells",
+            Kernel::new(group::NEIGHBOUR_SEARCH, "grid: sort cells"),
             &kernels.sort,
             &p.sort,
             cells,
-            PARTICLE_WORKGROUP,
+            WORKGROUP_SIZE,
         )?;
         gpu.dispatch(
             &mut encoder,
-            "grid: gather",
+            Kernel::new(group::NEIGHBOUR_SEARCH, "grid: gather"),
             &kernels.gather,
             &p.gather,
             particles,
-            PARTICLE_WORKGROUP,
+            WORKGROUP_SIZE,
         )?;
         gpu.queue().submit([encoder.finish()]);
         Ok(())
@@ -432,15 +432,15 @@ impl GpuGrid {
                 queries,
                 &count,
             ],
-        );
+        )?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
         gpu.dispatch(
             &mut encoder,
-            "grid: count neighbours",
+            Kernel::new(group::NEIGHBOUR_SEARCH, "grid: count neighbours"),
             &kernels.count,
             &bind,
             query_count as u64,
-            PARTICLE_WORKGROUP,
+            WORKGROUP_SIZE,
         )?;
         gpu.queue().submit([encoder.finish()]);
         gpu.read_back("neighbour counts", &count, query_count)

@@ -44,13 +44,28 @@ pub mod soil;
 pub mod step;
 pub mod water;
 
-pub use context::{Gpu, GpuError, REQUIRE_GPU_VAR, skip_test};
+pub use context::{Gpu, GpuError, Kernel, ProfiledKernel, REQUIRE_GPU_VAR, WORKGROUP_SIZE, skip_test};
 pub use coupling::{CouplingStepConfig, GpuCoupling};
 pub use density::{FluidFieldsKernel, FluidPrePass, GpuFluidFields};
 pub use grid::{GpuGrid, GridKernels, pack_positions};
 pub use soil::{CONTACT_SLOTS, GpuSoil, SoilStepConfig};
-pub use step::{CoupledMaxima, GpuStep, KERNEL_GROUPS, kernel_group};
-pub use water::{GpuWater, StepMaxima, WaterStepConfig};
+pub use step::{CoupledMaxima, GpuStep, KERNEL_GROUPS, group};
+pub use water::{DEFAULT_REORDER_INTERVAL, GpuWater, StepMaxima, WaterStepConfig};
+
+/// The GPU registration: the terms whose kernels this crate has. Each is dispatched by its
+/// host module (water: `sph.wcsph`, `sph.akinci_boundary`; soil: `dem.contact`,
+/// `capillary.bridge`; coupling: `seepage.*`, `adhesion.akinci`) with [`Kernel`]s that report
+/// under its id. The solver's term registry marks the same terms `GpuSupport::Kernels`
+/// (checked by a test in `solver`).
+pub const GPU_TERMS: &[&str] = &[
+    sph_core::Wcsph::ID,
+    sph_core::AkinciBoundary::ID,
+    dem_core::DemContact::ID,
+    capillary::CapillaryBridge::ID,
+    seepage::Drag::ID,
+    seepage::Buoyancy::ID,
+    adhesion::Adhesion::ID,
+];
 
 #[cfg(test)]
 mod tests;

@@ -11,7 +11,8 @@
 //! step's maxima carry the count (`GpuStep::maxima`, so the solver stops at that step with
 //! [`GpuError::TooMany`]), and [`GpuSoil::check_history`] reports it too.
 
-use crate::context::{Gpu, GpuError};
+use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
+use crate::step::group;
 use crate::grid::{BEZIER, GRID_COMMON, GpuGrid, GridKernels, SPH_KERNEL, pack_positions, padded_plan, shader};
 use bytemuck::{Pod, Zeroable};
 use capillary::CapillaryBridge;
@@ -310,7 +311,7 @@ impl GpuSoil {
                 &h.next_spring,
                 &h.overflow,
             ],
-        )))
+        )?))
     }
 
     /// Bins the grains and computes the contact and bridge forces and torques of the current
@@ -338,11 +339,11 @@ impl GpuSoil {
         if let Some(bind) = self.contact_bind(gpu, &self.contact_forces, r, &grid, 0.0)? {
             gpu.dispatch(
                 &mut encoder,
-                "dem contact forces",
+                Kernel::new(dem_core::DemContact::ID, "dem contact forces"),
                 &self.contact_forces,
                 &bind,
                 n as u64,
-                64,
+                WORKGROUP_SIZE,
             )?;
         }
         if let Some(b) = self.config.bridge.as_ref().filter(|b| !b.is_inert()) {
@@ -401,8 +402,8 @@ impl GpuSoil {
                     sat,
                     &r.force,
                 ],
-            );
-            gpu.dispatch(&mut encoder, "capillary bridge", &self.bridge, &bind, n as u64, 64)?;
+            )?;
+            gpu.dispatch(&mut encoder, Kernel::new(capillary::CapillaryBridge::ID, "capillary bridge"), &self.bridge, &bind, n as u64, WORKGROUP_SIZE)?;
         }
         gpu.queue().submit([encoder.finish()]);
         r.grid = Some(grid);
@@ -410,7 +411,7 @@ impl GpuSoil {
     }
 
     /// Advances the contact history with the step `dt` (s) from the state the last
-    /// [`GpuSoil::forces`] saw (twin of `DemContact::prepare_integration`).
+    /// [`GpuSoil::forces`] saw (twin of `DemContact::advance_history`).
     pub fn advance_history(&mut self, gpu: &Gpu, dt: Real) -> Result<(), GpuError> {
         let r = self.resident.as_ref().ok_or_else(no_state)?;
         if self.config.contact.is_none() {
@@ -428,11 +429,11 @@ impl GpuSoil {
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
         gpu.dispatch(
             &mut encoder,
-            "dem contact history",
+            Kernel::new(dem_core::DemContact::ID, "dem contact history"),
             &self.advance_history,
             &bind,
             r.grains as u64,
-            64,
+            WORKGROUP_SIZE,
         )?;
         gpu.queue().submit([encoder.finish()]);
         let h = self.history.as_mut().expect("a contact term has a history");
@@ -472,15 +473,15 @@ impl GpuSoil {
         let bind = gpu.bind(
             &self.integrate,
             &[&uniform, &r.position, &r.velocity, &r.spin, &r.force, &r.torque],
-        );
+        )?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
         gpu.dispatch(
             &mut encoder,
-            "soil integrate",
+            Kernel::new(group::INTEGRATE, "soil integrate"),
             &self.integrate,
             &bind,
             r.grains as u64,
-            64,
+            WORKGROUP_SIZE,
         )?;
         gpu.queue().submit([encoder.finish()]);
         Ok(())
@@ -518,8 +519,8 @@ impl GpuSoil {
                 (5, &r.torque),
                 (6, maxima),
             ],
-        );
-        gpu.dispatch(encoder, "soil maxima", &self.maxima, &bind, r.grains as u64, 64)?;
+        )?;
+        gpu.dispatch(encoder, Kernel::new(group::MAXIMA, "soil maxima"), &self.maxima, &bind, r.grains as u64, WORKGROUP_SIZE)?;
         if let Some(h) = &self.history {
             encoder.copy_buffer_to_buffer(&h.overflow, 0, maxima, 12, 4);
         }

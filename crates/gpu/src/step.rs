@@ -14,39 +14,40 @@ use crate::context::{Gpu, GpuError};
 use crate::{GpuCoupling, GpuSoil, GpuWater, StepMaxima};
 use loam_base::{Real, State, Vec3};
 
-/// The groups [`kernel_group`] sorts dispatches into, in step order: the term ids, and the
-/// stages that serve several terms.
-pub const KERNEL_GROUPS: [&str; 11] = [
-    "neighbour search",
-    "density",
-    "sph.wcsph + sph.akinci_boundary",
-    "coupling fields",
-    "dem.contact",
-    "capillary.bridge",
-    "seepage.buoyancy",
-    "adhesion.akinci",
-    "maxima",
-    "seepage.drag",
-    "integrate",
-];
-
-/// The group of a dispatch, by its label: the term it computes (`dem.contact` for the contact
-/// forces and their history, …; the WCSPH and wall forces are one kernel), or the shared stage.
-pub fn kernel_group(label: &str) -> &'static str {
-    match label {
-        l if l.starts_with("grid:") => KERNEL_GROUPS[0],
-        "sph density" => KERNEL_GROUPS[1],
-        "water forces" => KERNEL_GROUPS[2],
-        l if l.starts_with("coupling:") => KERNEL_GROUPS[3],
-        "dem contact forces" | "dem contact history" => KERNEL_GROUPS[4],
-        "capillary bridge" => KERNEL_GROUPS[5],
-        l if l.starts_with("buoyancy:") => KERNEL_GROUPS[6],
-        l if l.starts_with("adhesion:") => KERNEL_GROUPS[7],
-        "step maxima" | "soil maxima" => KERNEL_GROUPS[8],
-        l if l.starts_with("seepage drag:") => KERNEL_GROUPS[9],
-        _ => KERNEL_GROUPS[10],
-    }
+/// The shared stages a kernel's time is reported under when it serves several terms
+/// (a term's own kernels report under its id; see [`crate::Kernel`]).
+pub mod group {
+    /// Stage 0: the water in cell order.
+    pub const REORDER: &str = "reorder";
+    /// Stage 1: binning, prefix sums, scatter, sort.
+    pub const NEIGHBOUR_SEARCH: &str = "neighbour search";
+    /// Stage 2: density and Tait pressure.
+    pub const DENSITY: &str = "density";
+    /// Stage 3: the WCSPH and Akinci wall forces, one kernel for both terms.
+    pub const WATER_FORCES: &str = "sph.wcsph + sph.akinci_boundary";
+    /// Stage 2a: porosities, mean water velocity, saturation.
+    pub const COUPLING_FIELDS: &str = "coupling fields";
+    /// The maxima of the time-step bounds.
+    pub const MAXIMA: &str = "maxima";
+    /// Stage 5: symplectic Euler.
+    pub const INTEGRATE: &str = "integrate";
 }
+
+/// Every group a kernel reports under, in step order (for tables of device time).
+pub const KERNEL_GROUPS: [&str; 12] = [
+    group::REORDER,
+    group::NEIGHBOUR_SEARCH,
+    group::DENSITY,
+    group::WATER_FORCES,
+    group::COUPLING_FIELDS,
+    dem_core::DemContact::ID,
+    capillary::CapillaryBridge::ID,
+    seepage::Buoyancy::ID,
+    adhesion::Adhesion::ID,
+    group::MAXIMA,
+    seepage::Drag::ID,
+    group::INTEGRATE,
+];
 
 /// The kernels of the active terms, each group's part `None` when the scene lacks it.
 #[derive(Debug, Default)]

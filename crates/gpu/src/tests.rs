@@ -326,6 +326,7 @@ fn water_forces_match_cpu() {
                 viscosity: wcsph.viscosity(),
                 wall_friction: friction,
                 gravity,
+                reorder_interval: crate::DEFAULT_REORDER_INTERVAL,
             },
         )
         .unwrap();
@@ -414,7 +415,7 @@ fn worst_relative(gpu: &[Vec3], reference: &[Vec3]) -> Real {
 /// DEM contact (both laws, rotation with rolling friction or without rotation) and the
 /// capillary bridge (dry Γ and Γ(S) at random saturations) on the GPU match `dem.contact` and
 /// `capillary.bridge` on the CPU for a jittered, squeezed pack on two walls: forces and torques
-/// of the fresh contacts, then again after one `advance_history` / `prepare_integration` with
+/// of the fresh contacts, then again after one `advance_history` (GPU and CPU) with
 /// the same steps, so the springs (tangential and rolling, capped) are compared too. The inputs
 /// are exact in f32; the GPU's f32 arithmetic then loses ~6e-8 of each coordinate in the
 /// centre distance, which the overlap (here up to 15 % of a radius) amplifies by |x|/δ: the
@@ -494,7 +495,7 @@ fn soil_forces_match_cpu() {
             let ctx = StepContext::new(&state, gravity)
                 .with_soil_grid(&grid)
                 .with_boundary_grid(&walls);
-            contact.prepare_integration(&ctx, dt);
+            contact.advance_history(&ctx, dt);
         }
         let sprung = cpu_forces(&contact);
 
@@ -695,6 +696,7 @@ fn coupling_matches_cpu() {
             viscosity: 0.0,
             wall_friction: 0.0,
             gravity,
+            reorder_interval: crate::DEFAULT_REORDER_INTERVAL,
         },
     )
     .unwrap();

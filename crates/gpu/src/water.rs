@@ -8,7 +8,8 @@
 //! particles' box padded by a margin; particles that leave it are clamped into the border cells,
 //! which keeps the search exact (only slower) until the next upload re-plans.
 
-use crate::context::{Gpu, GpuError};
+use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
+use crate::step::group;
 use crate::density::FluidPrePass;
 use crate::grid::{GRID_COMMON, GpuGrid, SPH_KERNEL, pack_positions, padded_plan, shader};
 use bytemuck::{Pod, Zeroable};
@@ -26,6 +27,9 @@ pub struct WaterStepConfig {
     pub wall_friction: Real,
     /// Gravity, m/s².
     pub gravity: Vec3,
+    /// Steps between reorders of the water in cell order (`[solver] reorder_interval`; 0: never),
+    /// counted by the state's step index as on the CPU.
+    pub reorder_interval: u32,
 }
 
 #[repr(C)]
@@ -73,9 +77,9 @@ pub struct GpuWater {
     resident: Option<Resident>,
 }
 
-/// Steps between two reorders of the water on the device (the CPU solver's default
-/// `reorder_interval`).
-pub const REORDER_EVERY: u64 = 25;
+/// The CPU solver's default `reorder_interval`, for callers that drive the kernels themselves
+/// (benchmarks, tests).
+pub const DEFAULT_REORDER_INTERVAL: u32 = 25;
 
 /// Buffers of the uploaded state.
 #[derive(Debug)]
@@ -94,7 +98,7 @@ struct Resident {
     order: wgpu::Buffer,
     /// Buffers the reorder writes into (position, velocity, order), then swapped in.
     spare: [wgpu::Buffer; 3],
-    /// Steps taken since the upload.
+    /// The step index of the state on the device (the uploaded state's, then counted).
     steps: u64,
     /// The maxima reduction's uniform and result (`u32` × 4), made once per upload.
     maxima: (wgpu::Buffer, wgpu::Buffer),
@@ -204,7 +208,7 @@ impl GpuWater {
                 gpu.storage("water velocities", 16 * water.len() as u64)?,
                 gpu.storage("water order", 4 * water.len() as u64)?,
             ],
-            steps: 0,
+            steps: state.step,
             maxima: {
                 let g = self.config.gravity;
                 let n = water.len() as f32;
@@ -244,7 +248,9 @@ impl GpuWater {
             reason: "no state uploaded".into(),
         })?;
         let n = r.particles;
-        if r.steps.is_multiple_of(REORDER_EVERY)
+        let every = u64::from(cfg.reorder_interval);
+        if every > 0
+            && r.steps.is_multiple_of(every)
             && let Some(previous) = r.grid.as_ref()
         {
             // Stage 0 — locality: the arrays in the previous grid's cell order.
@@ -261,9 +267,9 @@ impl GpuWater {
                     &r.spare[1],
                     &r.spare[2],
                 ],
-            );
+            )?;
             let mut encoder = gpu.device().create_command_encoder(&Default::default());
-            gpu.dispatch(&mut encoder, "water reorder", &self.reorder, &bind, n as u64, 64)?;
+            gpu.dispatch(&mut encoder, Kernel::new(group::REORDER, "water reorder"), &self.reorder, &bind, n as u64, WORKGROUP_SIZE)?;
             gpu.queue().submit([encoder.finish()]);
             let [x, v, o] = &mut r.spare;
             std::mem::swap(&mut r.position, x);
@@ -325,9 +331,9 @@ impl GpuWater {
                 &fields.pressure,
                 &r.force,
             ],
-        );
+        )?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        gpu.dispatch(&mut encoder, "water forces", &self.forces, &bind, n as u64, 64)?;
+        gpu.dispatch(&mut encoder, Kernel::new(group::WATER_FORCES, "water forces"), &self.forces, &bind, n as u64, WORKGROUP_SIZE)?;
         gpu.queue().submit([encoder.finish()]);
         r.fields = Some(fields);
         r.grid = Some(grid);
@@ -354,14 +360,14 @@ impl GpuWater {
         let r = self.resident()?;
         let (uniform, maxima) = &r.maxima;
         encoder.clear_buffer(maxima, 0, None);
-        let reduce_bind = gpu.bind(&self.reduce, &[uniform, &r.position, &r.velocity, &r.force, maxima]);
+        let reduce_bind = gpu.bind(&self.reduce, &[uniform, &r.position, &r.velocity, &r.force, maxima])?;
         gpu.dispatch(
             encoder,
-            "step maxima",
+            Kernel::new(group::MAXIMA, "step maxima"),
             &self.reduce,
             &reduce_bind,
             r.particles as u64,
-            64,
+            WORKGROUP_SIZE,
         )?;
         Ok(maxima.clone())
     }
@@ -419,15 +425,15 @@ impl GpuWater {
                 count: [r.particles as u32, 0, 0, 0],
             },
         );
-        let bind = gpu.bind(&self.integrate, &[&uniform, &r.position, &r.velocity, &r.force]);
+        let bind = gpu.bind(&self.integrate, &[&uniform, &r.position, &r.velocity, &r.force])?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
         gpu.dispatch(
             &mut encoder,
-            "integrate",
+            Kernel::new(group::INTEGRATE, "integrate"),
             &self.integrate,
             &bind,
             r.particles as u64,
-            64,
+            WORKGROUP_SIZE,
         )?;
         gpu.queue().submit([encoder.finish()]);
         if let Some(r) = self.resident.as_mut() {
@@ -443,7 +449,7 @@ impl GpuWater {
     }
 
     /// A per-water-particle array read from the device (in its order) put in the host's order
-    /// (the device reorders its water every [`REORDER_EVERY`] steps).
+    /// (the device reorders its water every `reorder_interval` steps).
     pub fn to_host_order<T: Copy + Default>(&self, gpu: &Gpu, device: Vec<T>) -> Result<Vec<T>, GpuError> {
         if device.is_empty() {
             return Ok(device);

@@ -1,4 +1,4 @@
-//! Uniform-grid neighbour search (Green 2010, "Particle simulation using CUDA").
+//! Uniform-grid neighbour search ([Green 2010], "Particle simulation using CUDA").
 //!
 //! Each rebuild bins the particles into cubic cells as wide as the largest query radius, sorts
 //! them by cell with a counting sort (`cell_start` is the CSR offset of each cell) and keeps a
@@ -191,7 +191,13 @@ impl NeighborGrid {
     /// sphere's chord, test fewer candidates but were 1.4–1.9× slower here: see the benchmarks.)
     #[inline]
     pub fn for_each_neighbor<F: FnMut(u32, Vec3, Real)>(&self, x: &Vec3, radius: Real, mut visit: F) {
-        debug_assert!(radius <= self.cell_size * (1.0 + 1e-12));
+        // A radius above the cell size would silently miss neighbours two cells away: checked in
+        // every build (one comparison per query), not only in debug builds.
+        assert!(
+            radius <= self.cell_size * (1.0 + 1e-12),
+            "neighbour query radius {radius} m exceeds the grid's cell size {} m",
+            self.cell_size
+        );
         if self.sorted_index.is_empty() {
             return;
         }

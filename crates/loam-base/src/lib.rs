@@ -2,7 +2,7 @@
 //!
 //! * [`particles`]: the particle groups (water, soil grains, rigid boundary) stored as
 //!   structure-of-arrays, and the force buffers terms add into.
-//! * [`grid`]: the uniform-grid neighbour search after Green 2010 (counting sort by cell,
+//! * [`grid`]: the uniform-grid neighbour search after [Green 2010] (counting sort by cell,
 //!   rows of cells contiguous), and the Morton (Z-curve) order used to reorder particles.
 //! * [`term`]: the interface every physical contribution implements ([`term::Term`]), what a
 //!   term asks the solver to prepare ([`term::Needs`]) and what it may read ([`term::StepContext`]).

@@ -14,7 +14,7 @@ pub enum Group {
     Water,
     /// DEM soil grains.
     Soil,
-    /// Static rigid-boundary particles (Akinci et al. 2012).
+    /// Static rigid-boundary particles ([Akinci 2012]).
     Boundary,
 }
 
@@ -105,13 +105,13 @@ impl ParticleSet {
     }
 }
 
-/// Static boundary particles sampled on rigid surfaces (Akinci et al. 2012).
+/// Static boundary particles sampled on rigid surfaces ([Akinci 2012]).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct BoundarySet {
     /// Positions, m.
     pub position: Vec<Vec3>,
     /// Boundary volume `V_b = 1 / Σ_b' W_bb'` (m³), from the boundary neighbours of each
-    /// boundary particle (Akinci et al. 2012, eq. 4). Filled by the solver.
+    /// boundary particle ([Akinci 2012], eq. 4). Filled by the solver.
     pub volume: Vec<Real>,
 }
 

@@ -272,25 +272,37 @@ pub trait Term: AsAny + Send + Sync {
         0.0
     }
 
-    /// Called once the step `dt` (s) is chosen, before integration, with the state the forces
-    /// were computed from: terms with history (tangential springs) advance it here.
-    fn prepare_integration(&mut self, _ctx: &StepContext<'_>, _dt: Real) {}
+    /// Stage 4a: called once the step `dt` (s) is chosen, before integration, with the state
+    /// the forces were computed from. Terms with history (tangential and rolling springs)
+    /// advance it here; nothing else may change.
+    fn advance_history(&mut self, _ctx: &StepContext<'_>, _dt: Real) {}
 
-    /// Adds forces that depend on the chosen step `dt` (s): stiff couplings integrated
-    /// implicitly (the seepage drag, ERRATA 16). Called after the step is chosen from the
-    /// bounds, so such a term imposes no bound. Same rules as [`Term::accumulate`].
-    fn accumulate_implicit(&self, _ctx: &StepContext<'_>, _dt: Real, _forces: &mut Forces) -> Result<(), TermError> {
-        Ok(())
+    /// Stage 4b: adds forces that depend on the chosen step `dt` (s) — stiff couplings
+    /// integrated implicitly (the seepage drag, ERRATA 16) — and returns `Some` of the outcome.
+    /// Called after the step is chosen from the bounds, so such a term imposes no bound. Same
+    /// rules as [`Term::accumulate`]. A term without an implicit part keeps the default, `None`:
+    /// implementing this method is the one declaration of an implicit part.
+    fn accumulate_implicit(
+        &self,
+        _ctx: &StepContext<'_>,
+        _dt: Real,
+        _forces: &mut Forces,
+    ) -> Option<Result<(), TermError>> {
+        None
+    }
+
+    /// True when [`Term::time_step_bounds`] depends only on the grains' radii and masses and the
+    /// term's parameters, not on positions, velocities or forces (the Rayleigh step, the contact
+    /// time, the capillary stiffness): a backend that computes forces elsewhere (the GPU)
+    /// evaluates such bounds once per upload. Terms with state-dependent bounds that a backend
+    /// runs its own way provide them through that backend's registration.
+    fn bounds_are_static(&self) -> bool {
+        false
     }
 
     /// Called once by the solver with the scene's soil bodies, for terms with per-body
     /// parameters; an unknown body name is an error.
     fn bind_soil_bodies(&mut self, _bodies: &[SoilBody]) -> Result<(), crate::ParamError> {
         Ok(())
-    }
-
-    /// True when [`Term::accumulate_implicit`] adds anything (the solver skips the stage otherwise).
-    fn has_implicit_part(&self) -> bool {
-        false
     }
 }

@@ -122,8 +122,8 @@ pub enum Backend {
     /// The CPU solver (every term).
     #[default]
     Cpu,
-    /// The water step on the GPU through wgpu (a loam built with the `gpu` feature; water-only
-    /// scenes so far: `sph.wcsph` and `sph.akinci_boundary`).
+    /// The whole step on the GPU through wgpu (a loam built with the `gpu` feature; every term
+    /// has a GPU kernel; the experimental intrinsic pore model is refused).
     Gpu,
 }
 
@@ -246,14 +246,14 @@ fn pruned_terms(solver: &solver::Solver) -> Vec<PrunedTerm> {
 }
 
 /// Moves the solver to the backend asked for; returns its description for `run.json`.
-fn select_backend(backend: Backend, solver: &mut solver::Solver, config: &solver::SolverConfig) -> Result<String> {
+fn select_backend(backend: Backend, solver: &mut solver::Solver) -> Result<String> {
     match backend {
         Backend::Cpu => {
-            let _ = (solver, config);
+            let _ = solver;
             Ok("cpu".into())
         }
         #[cfg(feature = "gpu")]
-        Backend::Gpu => Ok(format!("gpu: {}", solver.use_gpu(config)?)),
+        Backend::Gpu => Ok(format!("gpu: {}", solver.use_gpu()?)),
         #[cfg(not(feature = "gpu"))]
         Backend::Gpu => bail!(
             "this loam was built without the GPU backend; rebuild it with \
@@ -306,9 +306,8 @@ pub fn run_scene(
     let radius = built.particle_radius;
     let name = built.name.clone();
     let bodies = built.bodies.clone();
-    let solver_config = built.config.clone();
     let mut runner = SceneRunner::new(built)?;
-    let backend = select_backend(opts.backend, &mut runner.solver, &solver_config)?;
+    let backend = select_backend(opts.backend, &mut runner.solver)?;
     let camera = preview::Camera::front(dlo, dhi, 800);
     let boundary_positions: Vec<Vec3> = runner.state.boundary.position.clone();
     let mut index: Vec<FrameEntry> = std::fs::read_to_string(out.join("frames.json"))

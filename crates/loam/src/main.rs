@@ -61,8 +61,8 @@ enum Cmd {
         /// Write the water surface mesh per frame (OBJ, splashsurf).
         #[arg(long)]
         surface: bool,
-        /// Where the physics runs: `cpu`, or `gpu` (a loam built with `--features gpu`;
-        /// water-only scenes so far).
+        /// Where the physics runs: `cpu`, or `gpu` (the whole step on the GPU; a loam built
+        /// with `--features gpu`).
         #[arg(long, default_value = "cpu", value_parser = ["cpu", "gpu"])]
         backend: String,
     },

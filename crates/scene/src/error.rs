@@ -8,12 +8,12 @@ use std::path::PathBuf;
 #[non_exhaustive]
 pub enum SceneError {
     /// The file could not be read.
-    #[error("{}: cannot read: {source}", path.display())]
+    #[error("{}: cannot read: {cause}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// The cause.
-        source: std::io::Error,
+        /// The cause (part of the message, not a `source()`, so it prints once).
+        cause: std::io::Error,
     },
     /// The TOML is malformed, a key is unknown or misspelt, a value has the wrong type or a
     /// field is missing.

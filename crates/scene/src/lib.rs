@@ -47,9 +47,9 @@ pub fn parse(text: &str, file: &Path) -> Result<SceneFile, SceneError> {
 
 /// Reads, parses and builds a scene file.
 pub fn load(file: &Path, overrides: Overrides) -> Result<(SceneFile, BuiltScene), SceneError> {
-    let text = std::fs::read_to_string(file).map_err(|source| SceneError::Io {
+    let text = std::fs::read_to_string(file).map_err(|cause| SceneError::Io {
         path: file.to_path_buf(),
-        source,
+        cause,
     })?;
     let scene = parse(&text, file)?;
     let built = build(&scene, file, overrides)?;

@@ -1,6 +1,6 @@
 //! Triangle meshes from OBJ files, with a generalized-winding-number inside test
-//! (Jacobson, Kavan & Sorkine-Hornung 2013): `w(x) = Σ_t Ω_t(x) / 4π`, the solid angles of the
-//! triangles seen from `x` (Van Oosterom & Strackee 1983). `w` is 1 inside and 0 outside a
+//! ([Jacobson 2013]): `w(x) = Σ_t Ω_t(x) / 4π`, the solid angles of the
+//! triangles seen from `x` ([Oosterom 1983]). `w` is 1 inside and 0 outside a
 //! closed mesh and degrades gracefully (≈ ½ across a hole) where the mesh has small holes.
 
 use loam_base::{Real, Vec3};

@@ -3,7 +3,7 @@
 //! The distance is exact for boxes, spheres and surfaces of revolution (cylinders, cone
 //! frusta, cups, chess pieces), a bound-preserving approximation for height fields and
 //! booleans, and for triangle meshes the distance to the nearest triangle signed by the
-//! generalized winding number (Jacobson et al. 2013), which stays right next to small holes.
+//! generalized winding number ([Jacobson 2013]), which stays right next to small holes.
 
 use crate::mesh::TriangleMesh;
 use loam_base::{Real, Vec3};

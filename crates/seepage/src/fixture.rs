@@ -94,7 +94,7 @@ impl Fixture {
         f.reset(&self.state);
         let ctx = self.ctx();
         term.accumulate(&ctx, &mut f).unwrap();
-        term.accumulate_implicit(&ctx, dt, &mut f).unwrap();
+        term.accumulate_implicit(&ctx, dt, &mut f).expect("the drag has an implicit part").unwrap();
         f
     }
 }

@@ -87,7 +87,7 @@ mod tests {
 
     #[test]
     fn reference_code_value_at_n_0_4() {
-        // validation-references §5.1: k = c_d n³/(1−n)² = 0.0889 m/s for c_d = 0.5, n = 0.4, and
+        // VALIDATION §5.1: k = c_d n³/(1−n)² = 0.0889 m/s for c_d = 0.5, n = 0.4, and
         // the drag per volume ρ0 g n²/k = ρ0 g (1−n)²/(c_d n).
         let (n, cd): (Real, Real) = (0.4, 0.5);
         let k = cd * n.powi(3) / (1.0 - n).powi(2);

@@ -183,10 +183,6 @@ impl Term for Drag {
         Ok(())
     }
 
-    fn has_implicit_part(&self) -> bool {
-        true
-    }
-
     fn bind_soil_bodies(&mut self, bodies: &[loam_base::SoilBody]) -> Result<(), ParamError> {
         if self.by_body.is_empty() {
             return Ok(());
@@ -207,11 +203,16 @@ impl Term for Drag {
         Ok(())
     }
 
-    fn accumulate_implicit(&self, ctx: &StepContext<'_>, dt: Real, forces: &mut Forces) -> Result<(), TermError> {
-        let (on_water, on_soil) = self.forces(ctx, dt)?;
-        forces.water.par_iter_mut().zip(&on_water).for_each(|(f, d)| *f += d);
-        forces.soil.par_iter_mut().zip(&on_soil).for_each(|(f, d)| *f += d);
-        Ok(())
+    fn accumulate_implicit(
+        &self,
+        ctx: &StepContext<'_>,
+        dt: Real,
+        forces: &mut Forces,
+    ) -> Option<Result<(), TermError>> {
+        Some(self.forces(ctx, dt).map(|(on_water, on_soil)| {
+            forces.water.par_iter_mut().zip(&on_water).for_each(|(f, d)| *f += d);
+            forces.soil.par_iter_mut().zip(&on_soil).for_each(|(f, d)| *f += d);
+        }))
     }
 }
 

@@ -3,10 +3,65 @@
 use loam_base::{ParamError, Real, Term, Vec3};
 use sph_core::{AkinciBoundaryParams, Water, WaterParams, WcsphParams};
 
+/// How a term runs on the GPU backend (`loam run --backend gpu`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GpuSupport {
+    /// Its WGSL twin runs on the device; the `gpu` crate registers its kernels
+    /// (`gpu::GPU_TERMS`, checked against this registry by a test).
+    Kernels,
+    /// CPU only: the GPU backend refuses a scene with this term, naming it.
+    CpuOnly,
+}
+
+/// A term's registry entry: its stable id and the backends that run it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TermEntry {
+    /// The stable id (`kind = "…"` in scene files).
+    pub id: &'static str,
+    /// Whether the GPU backend runs it.
+    pub gpu: GpuSupport,
+}
+
+/// The registry entries, one per [`TermConfig`] variant.
+mod entries {
+    use super::{GpuSupport::Kernels, TermEntry};
+    pub const WCSPH: TermEntry = TermEntry {
+        id: sph_core::Wcsph::ID,
+        gpu: Kernels,
+    };
+    pub const AKINCI_BOUNDARY: TermEntry = TermEntry {
+        id: sph_core::AkinciBoundary::ID,
+        gpu: Kernels,
+    };
+    pub const DEM_CONTACT: TermEntry = TermEntry {
+        id: dem_core::DemContact::ID,
+        gpu: Kernels,
+    };
+    pub const CAPILLARY_BRIDGE: TermEntry = TermEntry {
+        id: capillary::CapillaryBridge::ID,
+        gpu: Kernels,
+    };
+    pub const SEEPAGE_DRAG: TermEntry = TermEntry {
+        id: seepage::Drag::ID,
+        gpu: Kernels,
+    };
+    pub const SEEPAGE_BUOYANCY: TermEntry = TermEntry {
+        id: seepage::Buoyancy::ID,
+        gpu: Kernels,
+    };
+    pub const ADHESION: TermEntry = TermEntry {
+        id: adhesion::Adhesion::ID,
+        gpu: Kernels,
+    };
+}
+
 /// A physics term and its parameters, by stable id (`kind = "sph.wcsph"` in scene files).
 ///
-/// The closed enum is the one place where ids are wired to term crates: adding a term makes
-/// the compiler point at every `match` that has to learn about it.
+/// The term registry: a term is one variant here (with its `#[serde(rename)]` id), one entry in
+/// [`TermConfig::REGISTRY`] (its id and GPU support) and one arm in each of
+/// [`TermConfig::entry`] and [`TermConfig::build`]; the compiler points at the two `match`es, and
+/// the `registry_lists_every_variant` test fails when a variant is missing from the registry
+/// (see `docs/ARCHITECTURE.md`, "Adding a term").
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(tag = "kind")]
 pub enum TermConfig {
@@ -43,28 +98,39 @@ pub enum BuiltTerm {
 }
 
 impl TermConfig {
-    /// Every term id this build knows, in documentation order.
-    pub const IDS: &'static [&'static str] = &[
-        sph_core::Wcsph::ID,
-        sph_core::AkinciBoundary::ID,
-        dem_core::DemContact::ID,
-        capillary::CapillaryBridge::ID,
-        seepage::Drag::ID,
-        seepage::Buoyancy::ID,
-        adhesion::Adhesion::ID,
+    /// Every term this build knows, in documentation order.
+    pub const REGISTRY: &'static [TermEntry] = &[
+        entries::WCSPH,
+        entries::AKINCI_BOUNDARY,
+        entries::DEM_CONTACT,
+        entries::CAPILLARY_BRIDGE,
+        entries::SEEPAGE_DRAG,
+        entries::SEEPAGE_BUOYANCY,
+        entries::ADHESION,
     ];
+
+    /// The registry entry of this term.
+    pub fn entry(&self) -> TermEntry {
+        match self {
+            TermConfig::Wcsph(_) => entries::WCSPH,
+            TermConfig::AkinciBoundary(_) => entries::AKINCI_BOUNDARY,
+            TermConfig::DemContact(_) => entries::DEM_CONTACT,
+            TermConfig::CapillaryBridge(_) => entries::CAPILLARY_BRIDGE,
+            TermConfig::SeepageDrag(_) => entries::SEEPAGE_DRAG,
+            TermConfig::SeepageBuoyancy(_) => entries::SEEPAGE_BUOYANCY,
+            TermConfig::Adhesion(_) => entries::ADHESION,
+        }
+    }
+
+    /// The registry entry of a term id (`None`: a custom term added through
+    /// [`crate::SolverBuilder::term`]).
+    pub fn entry_of(id: &str) -> Option<TermEntry> {
+        Self::REGISTRY.iter().copied().find(|e| e.id == id)
+    }
 
     /// The stable id of this term.
     pub fn id(&self) -> &'static str {
-        match self {
-            TermConfig::Wcsph(_) => sph_core::Wcsph::ID,
-            TermConfig::AkinciBoundary(_) => sph_core::AkinciBoundary::ID,
-            TermConfig::DemContact(_) => dem_core::DemContact::ID,
-            TermConfig::CapillaryBridge(_) => capillary::CapillaryBridge::ID,
-            TermConfig::SeepageDrag(_) => seepage::Drag::ID,
-            TermConfig::SeepageBuoyancy(_) => seepage::Buoyancy::ID,
-            TermConfig::Adhesion(_) => adhesion::Adhesion::ID,
-        }
+        self.entry().id
     }
 
     /// Validates the parameters and builds the CPU term, or prunes it when it would do
@@ -249,6 +315,25 @@ mod tests {
         assert!(e.contains("fricton"), "{e}");
     }
 
+    /// serde's error for an unknown id lists every variant's id: each must be in the registry
+    /// (and each registry id must name a variant, so no registry entry is left dangling).
+    #[test]
+    fn registry_lists_every_variant() {
+        let e = serde_json::from_str::<TermConfig>(r#"{"kind":"no.such_term"}"#)
+            .unwrap_err()
+            .to_string();
+        let listed: Vec<&str> = e
+            .split("expected one of ")
+            .nth(1)
+            .expect("serde lists the variants")
+            .split(", ")
+            .map(|v| v.trim_matches(|c: char| c == '`' || c.is_whitespace()))
+            .map(|v| v.split('`').next().unwrap_or(v))
+            .collect();
+        let registered: Vec<&str> = TermConfig::REGISTRY.iter().map(|e| e.id).collect();
+        assert_eq!(listed, registered, "a TermConfig variant is missing from TermConfig::REGISTRY: {e}");
+    }
+
     #[test]
     fn ids_round_trip() {
         let all = [
@@ -268,7 +353,8 @@ mod tests {
                 optimum_saturation: 0.1,
             }),
         ];
-        assert_eq!(all.iter().map(|t| t.id()).collect::<Vec<_>>(), TermConfig::IDS);
+        let ids: Vec<&str> = TermConfig::REGISTRY.iter().map(|e| e.id).collect();
+        assert_eq!(all.iter().map(|t| t.id()).collect::<Vec<_>>(), ids);
         for t in all {
             let s = serde_json::to_string(&t).unwrap();
             assert!(s.contains(t.id()));

@@ -2,6 +2,9 @@
 
 use loam_base::{Group, ParamError, Real, TermError};
 
+// Causes are part of each message and never also exposed as `source()`, so `{e:#}` (anyhow's
+// chain) prints each cause once.
+
 /// Why the solver could not be built or could not take a step. Whenever a step fails, the state
 /// is left as it was before that step (the last good state).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -9,14 +12,18 @@ use loam_base::{Group, ParamError, Real, TermError};
 pub enum SolverError {
     /// A parameter is invalid.
     #[error("invalid parameter: {0}")]
-    Param(#[from] ParamError),
+    Param(ParamError),
+    /// The configuration contradicts itself (a term listed twice, a `by_body` entry naming no
+    /// soil body, a term that needs water in a scene without a water material).
+    #[error("invalid configuration: {0}")]
+    Config(String),
     /// A term failed.
-    #[error("term `{id}` failed: {source}")]
+    #[error("term `{id}` failed: {cause}")]
     Term {
         /// The term's id.
         id: &'static str,
         /// What went wrong.
-        source: TermError,
+        cause: TermError,
     },
     /// A non-finite value appeared.
     #[error(
@@ -68,11 +75,28 @@ pub enum SolverError {
         /// The active bound.
         bound: &'static str,
     },
-    /// The GPU backend cannot run this scene or failed (no adapter, a buffer over the
-    /// adapter's limits, a term not on the GPU yet).
+    /// The GPU backend cannot run this scene: a term without a GPU kernel, an option the
+    /// kernels do not have, a group of particles without the term that steps it there.
     #[error("GPU backend: {0}")]
-    Gpu(String),
+    GpuUnsupported(String),
+    /// The GPU failed (no adapter, a buffer over the adapter's limits, a wgpu error).
+    #[cfg(feature = "gpu")]
+    #[error("GPU backend: {0}")]
+    Gpu(gpu::GpuError),
     /// The initial state is unusable.
     #[error("invalid initial state: {0}")]
     State(String),
+}
+
+impl From<ParamError> for SolverError {
+    fn from(e: ParamError) -> Self {
+        SolverError::Param(e)
+    }
+}
+
+#[cfg(feature = "gpu")]
+impl From<gpu::GpuError> for SolverError {
+    fn from(e: gpu::GpuError) -> Self {
+        SolverError::Gpu(e)
+    }
 }

@@ -1,23 +1,78 @@
-//! The GPU backend (cargo feature `gpu`): the whole step runs on the GPU through the `gpu`
+//! The GPU backend (cargo feature `gpu`): the step's stages on the device through the `gpu`
 //! crate — neighbour search, density and pressure, the WCSPH and Akinci forces, DEM contact
 //! with its history, the capillary bridge, the coupling fields, buoyancy, adhesion, the
-//! relaxed seepage drag and the integration of both groups. The host keeps the run
-//! statistics, chooses each step from the maxima the GPU reduces with the CPU's own bound
-//! formulas (the soil's bounds depend on radii and masses only and are taken from the CPU
-//! terms at each upload), and holds the state between calls.
+//! relaxed seepage drag and the integration of both groups. The step core (`crate::solver`)
+//! keeps the statistics and the clock and chooses each step from the bounds this backend
+//! reports: the water's from the maxima the GPU reduces, with the CPU terms' own bound
+//! formulas; the soil's (static, [`loam_base::Term::bounds_are_static`]) from the CPU terms at
+//! each upload.
 //!
-//! Each [`Solver::advance_to`] uploads the state (so emitters and restored checkpoints are
-//! seen), steps on the device and downloads positions, velocities, angular velocities,
-//! density, pressure, the coupling fields and the saturation memory at the end. The contact
-//! history stays on the device between calls. The GPU computes in f32 (positions relative to a
-//! frame point near the water or the soil).
+//! Each advance call uploads the state (so emitters and restored checkpoints are seen), steps
+//! on the device and downloads positions, velocities, angular velocities, density, pressure,
+//! the coupling fields and the saturation memory at the end. The contact history stays on the
+//! device between calls. The GPU computes in f32 (positions relative to a frame point near the
+//! water or the soil).
 
-use crate::config::{SolverConfig, TermConfig};
+use crate::config::{GpuSupport, TermConfig};
 use crate::error::SolverError;
-use crate::solver::{Solver, StepReport, choose_step};
+use crate::solver::{StepBackend, StepCore, finite};
 use loam_base::term::TimeStepBound;
-use loam_base::{Forces, Group, Real, State, StepContext, Vec3};
+use loam_base::{Forces, Group, Real, State, StepContext, Term, Vec3};
 use std::time::Instant;
+
+/// The solver's own validated terms, taken by type for the GPU kernels.
+struct GpuTerms {
+    wcsph: Option<sph_core::Wcsph>,
+    walls: Option<sph_core::AkinciBoundary>,
+    contact: Option<dem_core::DemContact>,
+    bridge: Option<capillary::CapillaryBridge>,
+    drag: Option<seepage::Drag>,
+    buoyancy: bool,
+    adhesion: Option<adhesion::Adhesion>,
+}
+
+impl GpuTerms {
+    /// Every active term must be registered with GPU kernels ([`TermConfig::REGISTRY`]); a
+    /// CPU-only or custom term is refused by name.
+    fn from_core(core: &StepCore) -> Result<Self, SolverError> {
+        let refused: Vec<String> = core
+            .terms
+            .iter()
+            .filter_map(|t| match TermConfig::entry_of(t.id()) {
+                Some(e) if e.gpu == GpuSupport::Kernels => None,
+                Some(e) => Some(format!("`{}` (CPU only)", e.id)),
+                None => Some(format!("`{}` (a custom term)", t.id())),
+            })
+            .collect();
+        if !refused.is_empty() {
+            return Err(SolverError::GpuUnsupported(format!(
+                "no GPU kernel for {}; run this scene on the CPU backend",
+                refused.join(", ")
+            )));
+        }
+        fn typed<T: Clone + 'static>(terms: &[Box<dyn Term>]) -> Option<T> {
+            terms.iter().find_map(|t| t.as_any().downcast_ref::<T>().cloned())
+        }
+        let t = &core.terms;
+        Ok(GpuTerms {
+            wcsph: typed(t),
+            walls: typed(t),
+            contact: typed(t),
+            bridge: typed(t),
+            drag: typed(t),
+            buoyancy: typed::<seepage::Buoyancy>(t).is_some(),
+            adhesion: typed(t),
+        })
+    }
+
+    /// Whether a term reads the coupling fields (the bridge through Γ(S)).
+    fn coupled(&self) -> bool {
+        self.drag.is_some()
+            || self.buoyancy
+            || self.adhesion.is_some()
+            || self.bridge.as_ref().is_some_and(|b| b.is_saturation_dependent())
+    }
+}
 
 /// The device and the kernels of a solver on the GPU backend.
 pub(crate) struct GpuBackend {
@@ -25,337 +80,165 @@ pub(crate) struct GpuBackend {
     step: gpu::GpuStep,
     wcsph: Option<sph_core::Wcsph>,
     walls: Option<sph_core::AkinciBoundary>,
-    /// The soil terms' bounds for the uploaded grains (they depend on radii and masses only).
-    soil_bounds: Vec<TimeStepBound>,
+    /// The static bounds of the uploaded grains (see [`Term::bounds_are_static`]).
+    static_bounds: Vec<TimeStepBound>,
+    /// Whether the current step is timed on the device.
+    profiling: bool,
 }
 
-/// Terms the GPU backend runs: all of loam's (a custom term pushed with `Solver::push_term`
-/// is refused).
-const ON_GPU: &[&str] = TermConfig::IDS;
-
-/// Terms whose time-step bounds do not depend on the state's motion.
-const STATIC_BOUNDS: [&str; 2] = [dem_core::DemContact::ID, capillary::CapillaryBridge::ID];
-
-fn gpu_error(e: gpu::GpuError) -> SolverError {
-    SolverError::Gpu(e.to_string())
-}
-
-impl Solver {
-    /// Moves the step onto the GPU. Refused, with the reason, when no adapter exists, the scene
-    /// uses a term or option that is not on the GPU, or a custom term was pushed. Returns the
-    /// adapter's description.
-    pub fn use_gpu(&mut self, config: &SolverConfig) -> Result<String, SolverError> {
-        let active = self.term_ids();
-        let off_gpu: Vec<&str> = active.iter().copied().filter(|id| !ON_GPU.contains(id)).collect();
-        if !off_gpu.is_empty() {
-            return Err(SolverError::Gpu(format!(
-                "the GPU backend does not run {} (run this scene on the CPU backend)",
-                off_gpu.join(", ")
-            )));
-        }
-        if self.needs().coupling && self.coupling_params.pore_pressure == seepage::PorePressure::Intrinsic {
-            return Err(SolverError::Gpu(
-                "the intrinsic pore model (`[coupling] pore_pressure = \"intrinsic\"`) is not on the GPU \
-                 backend; run this scene on the CPU backend"
+impl GpuBackend {
+    /// The kernels of the core's terms on the first adapter, and the adapter's description.
+    /// Refused, with the reason, when a term or option has no GPU kernel.
+    pub(crate) fn new(core: &StepCore) -> Result<(Self, String), SolverError> {
+        let terms = GpuTerms::from_core(core)?;
+        if core.needs.coupling && core.coupling_params.pore_pressure == seepage::PorePressure::Intrinsic {
+            return Err(SolverError::GpuUnsupported(
+                "the intrinsic pore model (`[coupling] pore_pressure = \"intrinsic\"`) has no GPU kernel; \
+                 run this scene on the CPU backend"
                     .into(),
             ));
         }
-        let water = self.water;
-        let gravity = self.settings.gravity();
-        // The solver's own validated terms (per-body C_d bound, Γ(S) wired to the water).
-        fn typed<T: Clone + 'static>(terms: &[Box<dyn loam_base::Term>]) -> Option<T> {
-            terms.iter().find_map(|t| t.as_any().downcast_ref::<T>().cloned())
-        }
-        let terms = &self.terms;
-        let wcsph: Option<sph_core::Wcsph> = typed(terms);
-        let walls: Option<sph_core::AkinciBoundary> = typed(terms);
-        let contact: Option<dem_core::DemContact> = typed(terms);
-        let bridge: Option<capillary::CapillaryBridge> = typed(terms);
-        let drag: Option<seepage::Drag> = typed(terms);
-        let buoyancy = typed::<seepage::Buoyancy>(terms).is_some();
-        let adhesion: Option<adhesion::Adhesion> = typed(terms);
-        let known = [
-            wcsph.is_some(),
-            walls.is_some(),
-            contact.is_some(),
-            bridge.is_some(),
-            drag.is_some(),
-            buoyancy,
-            adhesion.is_some(),
-        ];
-        if known.iter().filter(|k| **k).count() != active.len() {
-            return Err(SolverError::Gpu(
-                "a term was added with `Solver::push_term`: the GPU backend runs only the terms it knows".into(),
-            ));
-        }
-        if wcsph.is_none() && walls.is_some() {
-            return Err(SolverError::Gpu(
+        if terms.wcsph.is_none() && terms.walls.is_some() {
+            return Err(SolverError::GpuUnsupported(
                 "the GPU backend runs `sph.akinci_boundary` only with `sph.wcsph`".into(),
             ));
         }
-        let gpu = gpu::Gpu::open().map_err(gpu_error)?;
-        let water_kernels = match (&wcsph, water) {
-            (Some(w), Some(material)) => Some(
-                gpu::GpuWater::new(
-                    &gpu,
-                    gpu::WaterStepConfig {
-                        water: material,
-                        viscosity: w.viscosity(),
-                        wall_friction: walls.as_ref().map_or(0.0, |w| w.friction()),
-                        gravity,
-                    },
-                )
-                .map_err(gpu_error)?,
-            ),
+        let gpu = gpu::Gpu::open()?;
+        let gravity = core.settings.gravity();
+        let water = match (&terms.wcsph, core.water) {
+            (Some(w), Some(material)) => Some(gpu::GpuWater::new(
+                &gpu,
+                gpu::WaterStepConfig {
+                    water: material,
+                    viscosity: w.viscosity(),
+                    wall_friction: terms.walls.as_ref().map_or(0.0, |w| w.friction()),
+                    gravity,
+                    reorder_interval: core.settings.reorder_interval,
+                },
+            )?),
             _ => None,
         };
-        let coupled = drag.is_some()
-            || buoyancy
-            || adhesion.is_some()
-            || bridge.as_ref().is_some_and(|b| b.is_saturation_dependent());
-        let coupling = match (coupled, water, &water_kernels) {
-            (true, Some(material), Some(_)) => Some(
-                gpu::GpuCoupling::new(
-                    &gpu,
-                    gpu::CouplingStepConfig {
-                        water: material,
-                        params: self.coupling_params.clone(),
-                        drag,
-                        buoyancy,
-                        adhesion,
-                        gravity,
-                    },
-                )
-                .map_err(gpu_error)?,
-            ),
+        let coupling = match (terms.coupled(), core.water, &water) {
+            (true, Some(material), Some(_)) => Some(gpu::GpuCoupling::new(
+                &gpu,
+                gpu::CouplingStepConfig {
+                    water: material,
+                    params: core.coupling_params.clone(),
+                    drag: terms.drag.clone(),
+                    buoyancy: terms.buoyancy,
+                    adhesion: terms.adhesion.clone(),
+                    gravity,
+                },
+            )?),
             (true, _, _) => {
-                return Err(SolverError::Gpu(
+                return Err(SolverError::GpuUnsupported(
                     "the GPU backend runs the water–soil coupling only with `sph.wcsph`".into(),
                 ));
             }
             _ => None,
         };
         // Grains move under gravity even where no soil term acts on them.
-        let soil_kernels = if config.soil.is_some() || contact.is_some() || bridge.is_some() || coupling.is_some() {
-            Some(
-                gpu::GpuSoil::new(
-                    &gpu,
-                    gpu::SoilStepConfig {
-                        contact,
-                        bridge,
-                        gravity,
-                    },
-                )
-                .map_err(gpu_error)?,
-            )
-        } else {
-            None
+        let has_soil = core.soil_material || terms.contact.is_some() || terms.bridge.is_some() || coupling.is_some();
+        let soil = match has_soil {
+            true => Some(gpu::GpuSoil::new(
+                &gpu,
+                gpu::SoilStepConfig {
+                    contact: terms.contact.clone(),
+                    bridge: terms.bridge.clone(),
+                    gravity,
+                },
+            )?),
+            false => None,
         };
         let description = gpu.adapter_description();
-        let water_walls = walls.is_some();
-        self.gpu = Some(Box::new(GpuBackend {
+        let water_walls = terms.walls.is_some();
+        let backend = GpuBackend {
             gpu,
             step: gpu::GpuStep {
-                water: water_kernels,
-                soil: soil_kernels,
+                water,
+                soil,
                 coupling,
                 water_walls,
             },
-            wcsph,
-            walls,
-            soil_bounds: Vec::new(),
-        }));
-        Ok(description)
-    }
-
-    /// True when the step runs on the GPU.
-    pub fn on_gpu(&self) -> bool {
-        self.gpu.is_some()
-    }
-
-    /// Steps on the GPU until `t_end` (or once, with `t_end = None`).
-    pub(crate) fn gpu_advance(&mut self, state: &mut State, t_end: Option<Real>) -> Result<StepReport, SolverError> {
-        let mut backend = self.gpu.take().expect("gpu_advance on the GPU backend");
-        let result = self.gpu_steps(&mut backend, state, t_end);
-        self.gpu = Some(backend);
-        result
-    }
-
-    fn gpu_upload(&mut self, b: &mut GpuBackend, state: &State) -> Result<(), SolverError> {
-        if !state.water.is_empty() && b.step.water.is_none() {
-            return Err(SolverError::Gpu(format!(
-                "the state has {} water particles but the scene has no `sph.wcsph`: the GPU backend \
-                 steps water only with it (run this scene on the CPU backend)",
-                state.water.len()
-            )));
-        }
-        if !state.soil.is_empty() && b.step.soil.is_none() {
-            return Err(SolverError::Gpu(format!(
-                "the state has {} grains but the scene has no soil material",
-                state.soil.len()
-            )));
-        }
-        b.step
-            .upload(&b.gpu, state, &self.saturation_memory)
-            .map_err(gpu_error)?;
-        b.soil_bounds.clear();
-        let ctx = StepContext::new(state, self.settings.gravity());
-        let mut forces = Forces::default();
-        forces.reset(state);
-        for term in self.terms.iter().filter(|t| STATIC_BOUNDS.contains(&t.id())) {
-            term.time_step_bounds(&ctx, &forces, &mut b.soil_bounds);
-        }
-        Ok(())
+            wcsph: terms.wcsph,
+            walls: terms.walls,
+            static_bounds: Vec::new(),
+            profiling: false,
+        };
+        Ok((backend, description))
     }
 
     /// Stages 1–3 on the device; returns the water's maxima (speed, acceleration) after
     /// checking that water and soil are finite.
-    fn gpu_forces(&self, b: &mut GpuBackend, state: &mut State) -> Result<(Real, Real), SolverError> {
-        let maxima = b.step.forces(&b.gpu).map_err(gpu_error)?;
+    fn device_forces(&mut self, core: &StepCore, state: &State) -> Result<(Real, Real), SolverError> {
+        let maxima = self.step.forces(&self.gpu)?;
         if maxima.water.is_some_and(|m| !m.finite) {
-            return Err(self.gpu_non_finite_water(b, state));
+            return Err(self.non_finite_water(core, state));
         }
         if !maxima.finite() {
-            return Err(self.gpu_non_finite_soil(b, state));
+            return Err(self.non_finite_soil(state));
         }
         if maxima.most_contacts > gpu::CONTACT_SLOTS {
-            return Err(gpu_error(gpu::GpuError::TooMany {
+            return Err(gpu::GpuError::TooMany {
                 what: "dem contact: contacts of one grain (history slots on the GPU)",
                 count: maxima.most_contacts.into(),
                 limit: gpu::CONTACT_SLOTS.into(),
-            }));
+            }
+            .into());
         }
         Ok(maxima.water.map_or((0.0, 0.0), |m| (m.max_speed, m.max_acceleration)))
     }
 
-    fn gpu_steps(
-        &mut self,
-        b: &mut GpuBackend,
-        state: &mut State,
-        t_end: Option<Real>,
-    ) -> Result<StepReport, SolverError> {
-        let t = Instant::now();
-        self.gpu_upload(b, state)?;
-        self.stats.add_stage("gpu_transfer", t.elapsed());
-        let mut report = StepReport {
-            dt: 0.0,
-            active_bound: "max_dt",
-            stability_limit: Real::INFINITY,
-        };
-        let result = loop {
-            let remaining = match t_end {
-                Some(end) if end - state.time <= 1e-12 * end.abs().max(1.0) => break Ok(report),
-                Some(end) => Some(end - state.time),
-                None => None,
-            };
-            // One step in GPU_PROFILE_EVERY is timed on the device (timestamp queries).
-            let profiled = state.step.is_multiple_of(crate::stats::GPU_PROFILE_EVERY) && b.gpu.start_profile();
-            // Stages 1–3 on the device.
-            let t = Instant::now();
-            let (max_speed, max_acceleration) = match self.gpu_forces(b, state) {
-                Ok(m) => m,
-                Err(e) => {
-                    let _ = b.gpu.take_profile();
-                    break Err(e);
-                }
-            };
-            self.stats.add_stage("gpu_step", t.elapsed());
-            // Stage 4 — the step from the CPU's bound formulas.
-            let t = Instant::now();
-            self.bounds.clear();
-            if let Some(w) = &b.wcsph {
-                w.bounds_for(max_speed, max_acceleration, &mut self.bounds);
-            }
-            if let Some(w) = &b.walls {
-                w.bounds(&mut self.bounds);
-            }
-            self.bounds.extend_from_slice(&b.soil_bounds);
-            let (dt, active, stability_limit) =
-                match choose_step(&self.settings, &self.bounds, &mut self.stats, state, remaining) {
-                    Ok(x) => x,
-                    Err(e) => break Err(e),
-                };
-            self.stats.add_stage("time_step", t.elapsed());
-            // Stage 4a–5 on the device: the contact history with the chosen step, the relaxed
-            // drag (eq. 12–13, ERRATA 16), symplectic Euler for both groups.
-            let t = Instant::now();
-            if let Err(e) = self.gpu_finish_step(b, dt) {
-                let _ = b.gpu.take_profile();
-                break Err(e);
-            }
-            self.stats.add_stage("integrate", t.elapsed());
-            if profiled {
-                match b.gpu.take_profile() {
-                    Ok(kernels) => {
-                        let grouped: Vec<(&str, f64)> =
-                            kernels.iter().map(|(l, t)| (gpu::kernel_group(l), *t)).collect();
-                        self.stats.add_gpu_profile(&grouped);
-                    }
-                    Err(e) => break Err(gpu_error(e)),
-                }
-            }
-            state.time += dt;
-            state.step += 1;
-            self.stats.record_dt(dt, active);
-            report = StepReport {
-                dt,
-                active_bound: active,
-                stability_limit,
-            };
-            if t_end.is_none() {
-                break Ok(report);
-            }
-        };
-        // The device holds the last good state (a failed step integrates nothing).
-        let t = Instant::now();
-        self.gpu_download(b, state)?;
-        self.stats.add_stage("gpu_transfer", t.elapsed());
-        result
+    /// Ends a device profile: its kernel times into the statistics (`Ok` and nothing recorded
+    /// when none was started).
+    fn end_profile(&mut self, core: &mut StepCore) -> Result<(), SolverError> {
+        if std::mem::take(&mut self.profiling) {
+            let kernels = self.gpu.take_profile()?;
+            let grouped: Vec<(&str, f64)> = kernels.iter().map(|k| (k.group, k.seconds)).collect();
+            core.stats.add_gpu_profile(&grouped);
+        }
+        Ok(())
     }
 
-    fn gpu_finish_step(&self, b: &mut GpuBackend, dt: Real) -> Result<(), SolverError> {
-        b.step.finish(&b.gpu, dt).map_err(gpu_error)
-    }
-
-    fn gpu_download(&mut self, b: &GpuBackend, state: &mut State) -> Result<(), SolverError> {
-        let g = &b.gpu;
-        if let Some(w) = b.step.water.as_ref() {
-            w.download(g, state).map_err(gpu_error)?;
-            let (density, pressure) = w.fluid_fields(g).map_err(gpu_error)?;
-            self.fields.density = density;
-            self.fields.pressure = pressure;
+    fn download(&mut self, core: &mut StepCore, state: &mut State) -> Result<(), SolverError> {
+        let g = &self.gpu;
+        if let Some(w) = self.step.water.as_ref() {
+            w.download(g, state)?;
+            let (density, pressure) = w.fluid_fields(g)?;
+            core.fields.density = density;
+            core.fields.pressure = pressure;
         }
-        if let Some(s) = b.step.soil.as_ref() {
-            s.download(g, state).map_err(gpu_error)?;
-            s.check_history(g).map_err(gpu_error)?;
+        if let Some(s) = self.step.soil.as_ref() {
+            s.download(g, state)?;
+            s.check_history(g)?;
         }
-        if let Some(c) = b.step.coupling.as_ref() {
-            let mut fields = c.read_fields(g).map_err(gpu_error)?;
-            if let Some(w) = b.step.water.as_ref() {
+        if let Some(c) = self.step.coupling.as_ref() {
+            let mut fields = c.read_fields(g)?;
+            if let Some(w) = self.step.water.as_ref() {
                 // The water's fields in the host's order (the device reorders its water).
                 for v in [
                     &mut fields.water_solid_fraction,
                     &mut fields.water_porosity,
                     &mut fields.water_displaced_fraction,
                 ] {
-                    *v = w.to_host_order(g, std::mem::take(v)).map_err(gpu_error)?;
+                    *v = w.to_host_order(g, std::mem::take(v))?;
                 }
             }
-            self.coupling = fields;
-            self.saturation_memory = c.saturation_memory(g).map_err(gpu_error)?;
+            core.coupling = fields;
+            core.saturation_memory = c.saturation_memory(g)?;
         }
         Ok(())
     }
 
     /// Names the first water particle whose velocity or acceleration is not finite.
-    fn gpu_non_finite_water(&self, b: &GpuBackend, state: &mut State) -> SolverError {
-        let w = b.step.water.as_ref().expect("water on the device");
+    fn non_finite_water(&self, core: &StepCore, state: &State) -> SolverError {
+        let w = self.step.water.as_ref().expect("water on the device");
         let mut probe = state.clone();
-        let forces = match w.download(&b.gpu, &mut probe).and_then(|_| w.forces(&b.gpu)) {
+        let forces = match w.download(&self.gpu, &mut probe).and_then(|_| w.forces(&self.gpu)) {
             Ok(f) => f,
-            Err(e) => return gpu_error(e),
+            Err(e) => return e.into(),
         };
-        let g = self.settings.gravity();
+        let g = core.settings.gravity();
         let p = &probe.water;
         let bad = (0..p.len()).find_map(|i| {
             let a = forces[i] / p.mass[i] + g;
@@ -367,16 +250,16 @@ impl Solver {
                 None
             }
         });
-        self.non_finite_error(state, Group::Water, &probe.water.id, bad)
+        non_finite_on_device(state, Group::Water, &probe.water.id, bad)
     }
 
     /// Names the first grain whose velocity, force or torque is not finite.
-    fn gpu_non_finite_soil(&self, b: &GpuBackend, state: &mut State) -> SolverError {
-        let s = b.step.soil.as_ref().expect("soil on the device");
+    fn non_finite_soil(&self, state: &State) -> SolverError {
+        let s = self.step.soil.as_ref().expect("soil on the device");
         let mut probe = state.clone();
-        let (forces, torques) = match s.download(&b.gpu, &mut probe).and_then(|_| s.read_forces(&b.gpu)) {
+        let (forces, torques) = match s.download(&self.gpu, &mut probe).and_then(|_| s.read_forces(&self.gpu)) {
             Ok(f) => f,
-            Err(e) => return gpu_error(e),
+            Err(e) => return e.into(),
         };
         let p = &probe.soil;
         let bad = (0..p.len()).find_map(|i| {
@@ -390,33 +273,117 @@ impl Solver {
                 None
             }
         });
-        self.non_finite_error(state, Group::Soil, &probe.soil.id, bad)
-    }
-
-    fn non_finite_error(
-        &self,
-        state: &State,
-        group: Group,
-        ids: &[u32],
-        bad: Option<(usize, &'static str, Vec3)>,
-    ) -> SolverError {
-        match bad {
-            Some((i, quantity, value)) => SolverError::NonFinite {
-                step: state.step,
-                time: state.time,
-                group,
-                particle_id: ids.get(i).copied().unwrap_or(i as u32),
-                quantity,
-                value: format!("{:?}", value.as_slice()),
-                term: "gpu step (the active terms on the device)",
-            },
-            None => SolverError::Gpu(format!(
-                "the GPU reduced a non-finite {group} maximum that the host cannot find"
-            )),
-        }
+        non_finite_on_device(state, Group::Soil, &probe.soil.id, bad)
     }
 }
 
-fn finite(v: &Vec3) -> bool {
-    v.iter().all(|c| c.is_finite())
+impl StepBackend for GpuBackend {
+    fn begin(&mut self, core: &mut StepCore, state: &State) -> Result<(), SolverError> {
+        let t = Instant::now();
+        if !state.water.is_empty() && self.step.water.is_none() {
+            return Err(SolverError::GpuUnsupported(format!(
+                "the state has {} water particles but the scene has no `sph.wcsph`: the GPU backend \
+                 steps water only with it (run this scene on the CPU backend)",
+                state.water.len()
+            )));
+        }
+        if !state.soil.is_empty() && self.step.soil.is_none() {
+            return Err(SolverError::GpuUnsupported(format!(
+                "the state has {} grains but the scene has no soil material",
+                state.soil.len()
+            )));
+        }
+        self.step.upload(&self.gpu, state, &core.saturation_memory)?;
+        self.static_bounds.clear();
+        let ctx = StepContext::new(state, core.settings.gravity());
+        let mut forces = Forces::default();
+        forces.reset(state);
+        for term in core.terms.iter().filter(|t| t.bounds_are_static()) {
+            term.time_step_bounds(&ctx, &forces, &mut self.static_bounds);
+        }
+        core.stats.add_stage("gpu_transfer", t.elapsed());
+        Ok(())
+    }
+
+    fn forces(&mut self, core: &mut StepCore, state: &mut State) -> Result<(), SolverError> {
+        // One step in GPU_PROFILE_EVERY is timed on the device (timestamp queries).
+        self.profiling = state.step.is_multiple_of(crate::stats::GPU_PROFILE_EVERY) && self.gpu.start_profile();
+        // Stages 0–3 on the device.
+        let t = Instant::now();
+        let (max_speed, max_acceleration) = self.device_forces(core, state)?;
+        core.stats.add_stage("gpu_step", t.elapsed());
+        // The bounds, from the CPU terms' formulas (timed with stage 4).
+        let t = Instant::now();
+        if let Some(w) = &self.wcsph {
+            w.bounds_for(max_speed, max_acceleration, &mut core.bounds);
+        }
+        if let Some(w) = &self.walls {
+            w.bounds(&mut core.bounds);
+        }
+        core.bounds.extend_from_slice(&self.static_bounds);
+        core.stats.add_stage("time_step", t.elapsed());
+        Ok(())
+    }
+
+    fn finish(&mut self, core: &mut StepCore, _state: &mut State, dt: Real) -> Result<(), SolverError> {
+        // Stages 4a–5 on the device: the contact history with the chosen step, the relaxed
+        // drag (eq. 12–13, ERRATA 16), symplectic Euler for both groups.
+        let t = Instant::now();
+        self.step.finish(&self.gpu, dt)?;
+        core.stats.add_stage("integrate", t.elapsed());
+        self.end_profile(core)
+    }
+
+    fn end(&mut self, core: &mut StepCore, state: &mut State) -> Result<(), SolverError> {
+        // A failed step leaves its profile open: dropped unrecorded.
+        if std::mem::take(&mut self.profiling) {
+            let _ = self.gpu.take_profile();
+        }
+        // The device holds the last good state (a failed step integrates nothing).
+        let t = Instant::now();
+        self.download(core, state)?;
+        core.stats.add_stage("gpu_transfer", t.elapsed());
+        Ok(())
+    }
+}
+
+/// The error for a non-finite value found on the device (`None`: the host cannot find it).
+fn non_finite_on_device(
+    state: &State,
+    group: Group,
+    ids: &[u32],
+    bad: Option<(usize, &'static str, Vec3)>,
+) -> SolverError {
+    match bad {
+        Some((i, quantity, value)) => SolverError::NonFinite {
+            step: state.step,
+            time: state.time,
+            group,
+            particle_id: ids.get(i).copied().unwrap_or(i as u32),
+            quantity,
+            value: format!("{:?}", value.as_slice()),
+            term: "gpu step (the active terms on the device)",
+        },
+        None => gpu::GpuError::Order("the GPU reduced a non-finite maximum that the host cannot find").into(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Each registry entry marked [`GpuSupport::Kernels`] has a GPU registration in the `gpu`
+    /// crate, and nothing else has: a new term is either GPU-mapped or declared CPU-only.
+    #[test]
+    fn the_registry_matches_the_gpu_registrations() {
+        let mut on_gpu: Vec<&str> = TermConfig::REGISTRY
+            .iter()
+            .filter(|e| e.gpu == GpuSupport::Kernels)
+            .map(|e| e.id)
+            .collect();
+        let mut registered: Vec<&str> = gpu::GPU_TERMS.to_vec();
+        on_gpu.sort_unstable();
+        registered.sort_unstable();
+        assert_eq!(on_gpu, registered);
+    }
 }

@@ -3,11 +3,14 @@
 //!
 //! * [`config`]: the closed [`TermConfig`] enum that wires the stable term ids to the term crates,
 //!   and the solver settings;
-//! * [`solver`]: the [`Solver`] and its step, written as labelled stages;
+//! * [`solver`]: the [`Solver`], the step core every backend shares (settings, statistics,
+//!   bounds, the interval loop, the saturation memory) and the backend interface;
+//! * `cpu_backend`: the step's stages on the CPU; `gpu_backend` (feature `gpu`): on the GPU;
 //! * [`geometry`]: particle sampling of boxes and tank walls;
 //! * [`stats`]: what a run reports (time per stage and per term, dt statistics, active bounds).
 
 pub mod config;
+mod cpu_backend;
 pub mod error;
 pub mod geometry;
 #[cfg(feature = "gpu")]
@@ -15,7 +18,8 @@ mod gpu_backend;
 pub mod solver;
 pub mod stats;
 
-pub use config::{BoundViolation, SolverConfig, SolverSettings, TermConfig};
+pub use config::{BoundViolation, GpuSupport, SolverConfig, SolverSettings, TermConfig, TermEntry};
+pub use cpu_backend::integrate;
 pub use error::SolverError;
-pub use solver::{Solver, StepReport};
+pub use solver::{Solver, SolverBuilder, StepReport};
 pub use stats::RunStats;

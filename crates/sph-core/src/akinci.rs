@@ -1,4 +1,4 @@
-//! Akinci et al. 2012 ("Versatile rigid-fluid coupling for incompressible SPH", ACM TOG 31(4))
+//! [Akinci 2012] ("Versatile rigid-fluid coupling for incompressible SPH", ACM TOG 31(4))
 //! boundary particles: volume from boundary neighbours, pressure and friction on water.
 //!
 //! * boundary volume (eq. 4): `V_b = 1 / Σ_b' W_bb'` (m³), over boundary neighbours including

@@ -1,6 +1,6 @@
-//! The density/pressure pre-pass: SPH density summation with Akinci et al. 2012 boundaries,
+//! The density/pressure pre-pass: SPH density summation with [Akinci 2012] boundaries,
 //!
-//! `ρ_i = Σ_j m_j W_ij + Σ_b Ψ_b W_ib`,  `Ψ_b = ρ0 V_b`  (Akinci et al. 2012, eq. 5),
+//! `ρ_i = Σ_j m_j W_ij + Σ_b Ψ_b W_ib`,  `Ψ_b = ρ0 V_b`  ([Akinci 2012], eq. 5),
 //!
 //! the sum over water neighbours `j` (including `i` itself) and boundary neighbours `b`, then the
 //! pressure from the Tait equation ([`crate::eos`]). kg/m³ and Pa.

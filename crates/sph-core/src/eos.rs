@@ -1,4 +1,4 @@
-//! Tait equation of state (Becker & Teschner 2007, eq. 7; Monaghan 1994):
+//! Tait equation of state ([Becker 2007], eq. 7; [Monaghan 1994]):
 //! `p = B ((ρ/ρ0)^γ − 1)` with `B = ρ0 c² / γ` (Pa), `γ = 7`.
 
 use loam_base::Real;

@@ -1,4 +1,4 @@
-//! The cubic spline kernel in its compact-support form (Monaghan 1992; the normalisation used
+//! The cubic spline kernel in its compact-support form ([Monaghan 1992]; the normalisation used
 //! by SPlisHSPlasH): with `q = r / R` and support radius `R`,
 //!
 //! `W(r) = 8/(π R³) · { 6q³ − 6q² + 1  for 0 ≤ q ≤ ½;  2(1 − q)³  for ½ < q ≤ 1;  0 otherwise }`
@@ -112,7 +112,7 @@ mod tests {
     #[test]
     fn moments_match_the_analytic_values() {
         // Reference: ∫W dV = 1 and ∫ x² W dV / R² = 3/40 with x one Cartesian component, i.e.
-        // ∫ r² W dV / (3 R²) (validation-references §2.1, tests/data/sph_kernel_moments.csv),
+        // ∫ r² W dV / (3 R²) (VALIDATION §2.1, tests/data/sph_kernel_moments.csv),
         // W(0) R³ = 8/π.
         for &support in &[0.01, 0.1, 4.0] {
             let k = CubicSpline::new(support);

@@ -1,5 +1,5 @@
-//! SPH water (paper §4.1 and §4.4): weakly compressible SPH after Becker & Teschner 2007 with
-//! Akinci et al. 2012 boundary particles.
+//! SPH water (paper §4.1 and §4.4): weakly compressible SPH after [Becker 2007] with
+//! [Akinci 2012] boundary particles.
 //!
 //! Layers, as in every loam term crate:
 //! * pure formulas: [`kernel`] (cubic spline, support radius 4 × particle radius),

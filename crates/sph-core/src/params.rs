@@ -13,7 +13,7 @@ pub struct WaterMaterial {
     /// Numerical speed of sound `c`, m/s. WCSPH keeps density errors near `(|v|/c)²`; choose
     /// at least 10× the largest expected flow speed (e.g. `10 √(2 g H)` for a dam break).
     pub speed_of_sound: Real,
-    /// Tait exponent `γ` (Becker & Teschner 2007: 7).
+    /// Tait exponent `γ` ([Becker 2007]: 7).
     #[serde(default = "default_exponent")]
     pub tait_exponent: i32,
     /// Factor in `[0, 1]` on negative pressure; 0 clamps tension (default).

@@ -1,9 +1,9 @@
-//! Time-step bounds for WCSPH (paper eq. 19 after Goswami & Batty 2014, plus the viscous bound).
+//! Time-step bounds for WCSPH (paper eq. 19 after [Goswami 2014], plus the viscous bound).
 //!
 //! * sound/CFL: `Δt ≤ λ_o r / (c_s + |v|_max)`, eq. 19's first term with the largest flow speed
 //!   added to the speed of sound (a CFL condition, so that fast jets are resolved too);
 //! * force: `Δt ≤ λ_f √(r m / F_max) = λ_f √(r / |a|_max)`, eq. 19's second term;
-//! * viscous: `Δt ≤ 0.125 ℓ² / ν` (Morris et al. 1997), `ν` the effective kinematic viscosity.
+//! * viscous: `Δt ≤ 0.125 ℓ² / ν` ([Morris 1997]), `ν` the effective kinematic viscosity.
 //!
 //! `r` is the particle radius (m), `ℓ` the smoothing length (m).
 

@@ -1,9 +1,9 @@
-//! Monaghan artificial viscosity in the form of Becker & Teschner 2007, eq. 11:
+//! Monaghan artificial viscosity in the form of [Becker 2007], eq. 11:
 //!
 //! `Π_ij = −ν (v_ij · x_ij) / (|x_ij|² + ε ℓ²)` when `v_ij · x_ij < 0`, else 0, with
 //! `ν = 2 α ℓ c / (ρ_i + ρ_j)`, `ℓ` the smoothing length (m), `c` the speed of sound (m/s),
 //! `ε = 0.01`. The acceleration is `a_i = −Σ_j m_j Π_ij ∇W_ij` (Π in m⁵/(kg s²)).
-//! The effective kinematic viscosity in 3D is `α ℓ c / 10` (Monaghan 2005).
+//! The effective kinematic viscosity in 3D is `α ℓ c / 10` ([Monaghan 2005]).
 
 use loam_base::Real;
 

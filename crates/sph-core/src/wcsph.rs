@@ -1,4 +1,4 @@
-//! The WCSPH term `"sph.wcsph"` (Becker & Teschner 2007): symmetric pressure force and Monaghan
+//! The WCSPH term `"sph.wcsph"` ([Becker 2007]): symmetric pressure force and Monaghan
 //! artificial viscosity between water particles,
 //!
 //! `F_i = −m_i Σ_j m_j (p_i/ρ_i² + p_j/ρ_j² + Π_ij) ∇W_ij`   (B&T 2007 eq. 6 and 11), N.

@@ -1,4 +1,4 @@
-//! The validation cases (see the design docs' validation references §1–2).
+//! The water validation cases (VALIDATION §1–2) and the case registry.
 
 use crate::setups::{self, GRAVITY, WaterInTank};
 use crate::{CaseResult, Curve, Level, Mode, details, interpolate, levels, reference};
@@ -300,7 +300,7 @@ fn hydrostatic(mode: Mode, irregular: bool) -> Result<CaseResult> {
         metric: "L2 error over ρgH of the time-averaged (t ∈ [1, 1.5] s) Shepard-interpolated pressure at probes more than one support radius from walls and surface; particle_l2_error is the same for each particle's own averaged pressure".into(),
         threshold: 0.05,
         threshold_reason: "Adami et al. 2012 recover hydrostatics to about 1 % in the bulk; Akinci-type walls under-predict \
-                           near-wall pressure by a few percent (validation references §2.2); 5 % at 16 particles per depth"
+                           near-wall pressure by a few percent (VALIDATION §2.2); 5 % at 16 particles per depth"
             .into(),
         levels: out,
         observed_order: None,
@@ -429,8 +429,8 @@ fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
         reference: reference_text.into(),
         metric: format!("mean relative error of the front x/a at the experiment's times 0 < T ≤ {t_end_dimless}"),
         threshold: 0.15,
-        threshold_reason: "inviscid particle methods run ahead of these experiments (gate removal, bed friction; validation \
-                           references §2.5): Koshizuka & Oka's own MPS computation in the same paper reaches Z = 3 at T = 2.28 where \
+        threshold_reason: "inviscid particle methods run ahead of these experiments (gate removal, bed friction; \
+                           VALIDATION §2.5): Koshizuka & Oka's own MPS computation in the same paper reaches Z = 3 at T = 2.28 where \
                            their experiment needs T = 2.72 (tests/data); 15 % mean over the record at 20 particles per column width"
             .into(),
         levels: out,
@@ -445,7 +445,7 @@ fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
 }
 
 // ---------------------------------------------------------------------------------------------
-// 3D dam break, Lobovsky et al. 2014
+// 3D dam break, [Lobovsky 2014]
 
 /// Shepard-interpolated value of a water field at `x` (0 where no water is near).
 fn probe_field(state: &State, field: &[f64], kernel: &CubicSpline, x: &Vec3) -> f64 {
@@ -592,7 +592,7 @@ fn lobovsky(mode: Mode) -> Result<CaseResult> {
         ),
         threshold: 0.25,
         threshold_reason: "impact peaks scatter strongly between repeats (Lobovsky ran ~100); VOF and SPH codes gate arrival and \
-                           impact pressure at 20 % on the SPHERIC/Kleefsman case (validation references §2.6); 25 % at 16 particles per column height"
+                           impact pressure at 20 % on the SPHERIC/Kleefsman case (VALIDATION §2.6); 25 % at 16 particles per column height"
             .into(),
         levels: out,
         observed_order: None,

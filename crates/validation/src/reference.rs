@@ -15,19 +15,19 @@ pub fn columns(csv: &str) -> Vec<Vec<f64>> {
     cols
 }
 
-/// Martin & Moyce 1952, n² = 2, a = 2.25 in: T = t√(2g/a), Z = x/a.
+/// [Martin 1952], n² = 2, a = 2.25 in: T = t√(2g/a), Z = x/a.
 pub const MARTIN_MOYCE_A225: &str =
     include_str!("../../../tests/data/dambreak2d_martin_moyce_1952_n2_a2.25in_front.csv");
-/// Martin & Moyce 1952, n² = 2, a = 1.125 in.
+/// [Martin 1952], n² = 2, a = 1.125 in.
 pub const MARTIN_MOYCE_A1125: &str =
     include_str!("../../../tests/data/dambreak2d_martin_moyce_1952_n2_a1.125in_front.csv");
-/// Koshizuka & Oka 1996 experiment: T = t√(2g/L), Z = x/L.
+/// [Koshizuka 1996] experiment: T = t√(2g/L), Z = x/L.
 pub const KOSHIZUKA_OKA_EXP: &str = include_str!("../../../tests/data/dambreak2d_koshizuka_oka_1996_exp_front.csv");
-/// Koshizuka & Oka 1996 MPS computation (same paper; numerical).
+/// [Koshizuka 1996] MPS computation (same paper; numerical).
 pub const KOSHIZUKA_OKA_MPS: &str = include_str!("../../../tests/data/dambreak2d_koshizuka_oka_1996_mps_front.csv");
-/// Lobovsky et al. 2014, H = 300 mm, far-wall sensor at z = 30 mm: t√(g/H), p/(ρgH).
+/// [Lobovsky 2014], H = 300 mm, far-wall sensor at z = 30 mm: t√(g/H), p/(ρgH).
 pub const LOBOVSKY_Z30: &str = include_str!("../../../tests/data/dambreak3d_lobovsky_2014_H300_exp_pressure_z30mm.csv");
-/// Lobovsky et al. 2014, sensor at z = 80 mm.
+/// [Lobovsky 2014], sensor at z = 80 mm.
 pub const LOBOVSKY_Z80: &str = include_str!("../../../tests/data/dambreak3d_lobovsky_2014_H300_exp_pressure_z80mm.csv");
 /// Exact kernel moments (analytic).
 pub const KERNEL_MOMENTS: &str = include_str!("../../../tests/data/sph_kernel_moments.csv");

@@ -1,4 +1,4 @@
-//! Seepage validation cases (validation references §5, §7.1): Archimedes on a held grain, a
+//! Seepage validation cases (VALIDATION §5, §7.1): Archimedes on a held grain, a
 //! saturated bed at rest, and Darcy flow through a frozen packing. Grains are *held* (their
 //! positions and velocities restored after every step), so only the water moves.
 
@@ -178,10 +178,10 @@ pub fn archimedes(mode: Mode) -> Result<CaseResult> {
     Ok(CaseResult {
         case: "seepage_archimedes".into(),
         title: "Buoyancy of held grains in a still tank (Archimedes)".into(),
-        reference: "Archimedes: F = ρ_w g V_k upwards (validation references §7.1)".into(),
+        reference: "Archimedes: F = ρ_w g V_k upwards (VALIDATION §7.1)".into(),
         metric: "max over the three bulk layers of |F_z / (ρ_w g V_k) − 1|, F_z averaged over the nine grains of a layer and over t ∈ [0.6, 1.0] s; the layer half a support below the surface is reported, not gated".into(),
         threshold: 0.05,
-        threshold_reason: "validation references §7.1 expect a few per cent in the bulk (kernel-sum error of ∇p)".into(),
+        threshold_reason: "VALIDATION §7.1 expects a few per cent in the bulk (kernel-sum error of ∇p)".into(),
         levels: out,
         observed_order: None,
         passed: false,
@@ -314,7 +314,7 @@ pub fn saturated_bed(mode: Mode) -> Result<CaseResult> {
     Ok(CaseResult {
         case: "seepage_saturated_bed_at_rest".into(),
         title: "Saturated grain bed at rest under free water (hydrostatic through the bed)".into(),
-        reference: "hydrostatic pore pressure p = ρ_w g (H − z) through the bed and above it, zero water velocity (validation references §5.1 test B)".into(),
+        reference: "hydrostatic pore pressure p = ρ_w g (H − z) through the bed and above it, zero water velocity (VALIDATION §5.1 test B)".into(),
         metric: "relative L2 error of the time-averaged pore pressure on the centre line (t ∈ [0.6, 1.0] s) against ρ g (H − z), / ρ g H; the bed-only error and the rms water speed in the bed are reported".into(),
         threshold: 0.03,
         threshold_reason: "the free-water hydrostatic case reaches 1.6 % at H/dx = 12; the bed adds the kernel error of the porosity at its top".into(),
@@ -680,7 +680,7 @@ pub fn porous_block(mode: Mode) -> Result<CaseResult> {
     Ok(CaseResult {
         case: "seepage_porous_block_settling".into(),
         title: "Porous block settling at the model's Darcy terminal velocity".into(),
-        reference: "the model's terminal velocity v_t = n (ρ_s/ρ_w − 1) C_d n/(1 − n)² (derived from eq. 12 × V_k, the buoyancy and the superficial pore model; validation references §7.2)".into(),
+        reference: "the model's terminal velocity v_t = n (ρ_s/ρ_w − 1) C_d n/(1 − n)² (derived from eq. 12 × V_k, the buoyancy and the superficial pore model; VALIDATION §7.2)".into(),
         metric: "|v_∞/v_t − 1|, v_∞ the bulk speed extrapolated from v(T) = v_∞ + a/T (least squares over the three thickest blocks up to the level; the first level shows its own |v/v_t − 1|), \
                  v the block's sinking speed averaged from 0.03 to 0.08 s after its release (≈ 7–20 relaxation times), the water settled for 0.3 s with the block held. \
                  Each block's own error and the face and middle layers' grain porosity are in the details".into(),

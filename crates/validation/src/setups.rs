@@ -65,7 +65,7 @@ impl WaterInTank {
     }
 }
 
-/// The 3D dam break of Lobovsky et al. 2014 (H = 300 mm): tank 1.61 × 0.15 m (0.6 m walls),
+/// The 3D dam break of [Lobovsky 2014] (H = 300 mm): tank 1.61 × 0.15 m (0.6 m walls),
 /// column 0.6 long × 0.15 wide × 0.3 m high against the left wall, sensors on the far wall.
 pub fn lobovsky_dam_break(spacing: Real) -> WaterInTank {
     let height = 0.3;
@@ -129,7 +129,7 @@ pub fn soil_state(positions: Vec<Vec3>, r: Real, material: &dem_core::SoilMateri
     }
 }
 
-/// The glass of Chung & Ooi 2011 test 1 (E = 48 GPa, ν = 0.2, ρ = 2800 kg/m³), elastic Hertz
+/// The glass of [Chung 2011] test 1 (E = 48 GPa, ν = 0.2, ρ = 2800 kg/m³), elastic Hertz
 /// contact (tests/data/dem_hertz_chung_ooi_analytic.csv).
 pub fn chung_ooi_glass() -> dem_core::SoilMaterial {
     dem_core::SoilMaterial {

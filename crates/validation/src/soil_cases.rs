@@ -1,4 +1,4 @@
-//! Soil validation cases (validation references §3–4): Hertz impact and restitution against
+//! Soil validation cases (VALIDATION §3–4): Hertz impact and restitution against
 //! the time step, friction on an incline, the Yade capillary regression values, and the
 //! paper's Example 1 funnels.
 
@@ -9,7 +9,7 @@ use dem_core::{ContactLaw, SoilMaterial, contact};
 use loam_base::{BoundarySet, Real, Vec3};
 use solver::Solver;
 
-/// Chung & Ooi 2011 test 1 (glass spheres, R = 10 mm, ±10 m/s): peak force and contact time
+/// [Chung 2011] test 1 (glass spheres, R = 10 mm, ±10 m/s): peak force and contact time
 /// of an elastic Hertz impact against the analytic values, as a function of Δt / t_c.
 pub fn hertz_impact(mode: Mode) -> Result<CaseResult> {
     let mat = setups::chung_ooi_glass();
@@ -52,7 +52,7 @@ pub fn hertz_impact(mode: Mode) -> Result<CaseResult> {
             .into(),
         metric: "max(|F_max/F_exact − 1|, |t_c/t_exact − 1|); F_max from the largest overlap, t_c between interpolated zero-overlap crossings".into(),
         threshold: 0.01,
-        threshold_reason: "Kratos' Chung–Ooi checker passes at 10 %; the validation references expect 0.1–1 % for \
+        threshold_reason: "Kratos' Chung–Ooi checker passes at 10 %; VALIDATION §3.1 quotes 0.1–1 % for \
                            Δt ≤ 0.05 t_c with a second-order integrator, so 1 % at t_c/Δt = 40"
             .into(),
         levels: out,
@@ -197,7 +197,7 @@ pub fn incline(mode: Mode) -> Result<CaseResult> {
     Ok(CaseResult {
         case: "dem_incline_friction".into(),
         title: "Grain on an incline: sticks below tan φ, slides above with g(sin α − tan φ cos α)".into(),
-        reference: "Coulomb sliding of a non-rotating body (analytic, validation references §3.3)".into(),
+        reference: "Coulomb sliding of a non-rotating body (analytic, VALIDATION §3.3)".into(),
         metric: "max(|a/a_exact − 1| at tan α = 1.6 tan φ, creep at tan α = 0.5 tan φ over 0.1 s / the slide distance \
                  in 0.1 s at a_exact × 1 %)"
             .into(),
@@ -372,8 +372,8 @@ const ROLLING_FRICTION: Real = 0.3;
 
 /// Angle of repose of a collapsed column of grains (a "lifted cylinder": the column stands on
 /// a rough floor with nothing around it) for γ_0 = 0, 0.08, 0.15 N/m. There is no closed form
-/// (validation references §3.4); the check is the trend: wet grains stand steeper (Hornbaker
-/// et al. 1997; Tegzes et al. 1999).
+/// (VALIDATION §3.4); the check is the trend: wet grains stand steeper (Hornbaker
+/// et al. 1997; [Tegzes 1999]).
 pub fn angle_of_repose(mode: Mode) -> Result<CaseResult> {
     let r = 0.002;
     let (radius, height) = (0.03, 0.06);
@@ -451,7 +451,7 @@ pub fn angle_of_repose(mode: Mode) -> Result<CaseResult> {
             .into(),
         reference: "trend: capillary bridges raise the static angle (Hornbaker et al. 1997, Tegzes et al. 1999; \
                     DIRT bench_liquid_bridge_cohesion gates +2°); dry frictional spheres without rolling resistance: \
-                    about 20° (validation references §3.4)"
+                    about 20° (VALIDATION §3.4)"
             .into(),
         metric: "2° / (rise of the angle from the previous soil) (levels are the three soils; dry = reference)".into(),
         threshold: 1.0,
@@ -515,8 +515,8 @@ fn percentile_98(mut v: Vec<f64>) -> f64 {
     v[((v.len() - 1) as f64 * 0.98) as usize]
 }
 
-/// Dry granular column collapse (axisymmetric): final runout against Lajeunesse et al. 2004 /
-/// Lube et al. 2004, ΔR/R0 = 1.24 a for a ≤ 1.7 and 1.6 √a above (a = H0/R0).
+/// Dry granular column collapse (axisymmetric): final runout against [Lajeunesse 2004] /
+/// [Lube 2004], ΔR/R0 = 1.24 a for a ≤ 1.7 and 1.6 √a above (a = H0/R0).
 pub fn column_collapse(mode: Mode) -> Result<CaseResult> {
     let (r, r0) = (0.002, 0.03);
     let mut out = Vec::new();
@@ -525,7 +525,7 @@ pub fn column_collapse(mode: Mode) -> Result<CaseResult> {
     for a in levels(mode, &[1.0, 2.0, 3.0], &[4.0]) {
         let h0 = a * r0;
         let law = if a <= 1.7 { 1.24 * a } else { 1.6 * a.sqrt() };
-        // flow duration ≈ 3 √(H0/g) (Lube et al. 2005); twice that and a margin to settle
+        // flow duration ≈ 3 √(H0/g) ([Lube 2005]); twice that and a margin to settle
         let t_end = 6.0 * (h0 / GRAVITY).sqrt() + 0.15;
         let (state, steps, wall) = collapsed_column(r, r0, h0, r0 * (1.0 + 1.5 * law) + 0.01, 0.0, t_end)?;
         let r_end = percentile_98(
@@ -562,12 +562,12 @@ pub fn column_collapse(mode: Mode) -> Result<CaseResult> {
         case: "dem_column_collapse".into(),
         title: "Dry granular column collapse: runout against the axisymmetric scaling law".into(),
         reference: "Lajeunesse, Mangeney-Castelnau & Vilotte 2004 and Lube et al. 2004 (experiments): ΔR/R0 = 1.24 a \
-                    (a ≤ 1.7), 1.6 a^½ (a > 1.7) (validation references §3.5)"
+                    (a ≤ 1.7), 1.6 a^½ (a > 1.7) (VALIDATION §3.5)"
             .into(),
         metric: "|ΔR/R0 (98th-percentile radius) / law − 1| (levels are aspect ratios; every level gated)".into(),
         threshold,
         threshold_reason: "DEM reproductions agree with the experimental laws to about 10–15 % (Staron & Hinch 2005; \
-                           validation references §3.5)"
+                           VALIDATION §3.5)"
             .into(),
         levels: out,
         observed_order: None,

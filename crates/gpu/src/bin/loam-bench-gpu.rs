@@ -13,7 +13,6 @@
 
 use gpu::{
     CouplingStepConfig, Gpu, GpuCoupling, GpuSoil, GpuStep, GpuWater, KERNEL_GROUPS, SoilStepConfig, WaterStepConfig,
-    kernel_group,
 };
 use loam_base::{BoundarySet, NeighborGrid, ParticleSet, Real, State, Vec3};
 use sph_core::WaterParams;
@@ -147,6 +146,7 @@ fn build_step(gpu: &Gpu, water: sph_core::Water, gravity: Vec3) -> Result<GpuSte
                     viscosity: 0.02,
                     wall_friction: 0.0,
                     gravity,
+                    reorder_interval: gpu::DEFAULT_REORDER_INTERVAL,
                 },
             )
             .map_err(e)?,
@@ -259,13 +259,11 @@ fn run() -> Result<(), String> {
             step.forces(&gpu).map_err(e)?;
             step.finish(&gpu, dt).map_err(e)?;
             let mut per_stage = vec![0.0; KERNEL_GROUPS.len()];
-            for (label, seconds) in gpu.take_profile().map_err(e)? {
-                let group = kernel_group(label);
-                let k = KERNEL_GROUPS
-                    .iter()
-                    .position(|g| *g == group)
-                    .unwrap_or(KERNEL_GROUPS.len() - 1);
-                per_stage[k] += seconds;
+            for kernel in gpu.take_profile().map_err(e)? {
+                // KERNEL_GROUPS lists every shared stage and every term of GPU_TERMS.
+                if let Some(k) = KERNEL_GROUPS.iter().position(|g| *g == kernel.group) {
+                    per_stage[k] += kernel.seconds;
+                }
             }
             profiles.push((particles, per_stage));
         }

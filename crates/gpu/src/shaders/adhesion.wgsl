@@ -1,5 +1,5 @@
 // Water–soil adhesion (twin of adhesion::term::Adhesion::accumulate; paper eq. 16–17,
-// ERRATA 14 and 20):
+// ERRATA 20 and 22):
 //   F_i = −m_i Σ_k Γ(S_k) m_k A(|x_ik|) x̂_ik                                  water_adhesion
 //   F_k = −Σ_j F_j V_k W_kj / Σ_k' V_k' W_jk'                                  grain_adhesion
 // A is the Akinci spline (adhesion::spline::adhesion_spline, 1/m³); Γ in m⁴ kg⁻¹ s⁻².

@@ -4,7 +4,7 @@
 //
 // For a pair with n̂ = x̂_ij, overlap δ = r_i + r_j − |x_ij| and v the contact-point velocity:
 //   F_n = max(0, F_elastic(δ) − c_n (v·n̂)),  F_t = cap(−k_t ξ − c_t v_t, |F_n| tan φ),
-//   τ_i = M_r − r_i n̂ × F_t,  M_r = cap(−k_r θ_r, μ_r R* F_n)   (Ai et al. 2011)
+//   τ_i = M_r − r_i n̂ × F_t,  M_r = cap(−k_r θ_r, μ_r R* F_n)   ([Ai 2011])
 // Each grain keeps its own copy of each contact's history (springs ξ, θ_r) as seen from
 // itself, in `slots` slots keyed by the partner's id (WALL | b for wall particle b); every
 // quantity flips sign exactly under i ↔ j, so the two copies of a pair stay exact opposites,
@@ -96,7 +96,7 @@ fn contact(d: vec3<f32>, r2: f32, v_rel: vec3<f32>, w_rel: vec3<f32>, ri: f32, r
         elastic = k_n * overlap;
         c_n = 2.0 * params.material.z * sqrt(m_eff * k_n);
     } else {
-        // hertz_stiffness, hertz_normal_force, hertz_damping (Tsuji et al. 1992)
+        // hertz_stiffness, hertz_normal_force, hertz_damping ([Tsuji 1992])
         let e_star = params.material.y;
         k_n = 2.0 * e_star * sqrt(r_eff * overlap);
         elastic = 4.0 / 3.0 * e_star * sqrt(r_eff) * overlap * sqrt(overlap);

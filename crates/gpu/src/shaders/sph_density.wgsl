@@ -1,7 +1,7 @@
 // SPH density summation with Akinci boundaries and the Tait pressure: the twin of
 // sph_core::density::update_fluid_fields (without the porosity of soil; kg/m³ and Pa).
 //
-//   ρ_i = Σ_j m_j W_ij + ρ0 Σ_b V_b W_ib   (Akinci et al. 2012, eq. 5),   p_i = B((ρ_i/ρ0)^γ − 1)
+//   ρ_i = Σ_j m_j W_ij + ρ0 Σ_b V_b W_ib   ([Akinci 2012], eq. 5),   p_i = B((ρ_i/ρ0)^γ − 1)
 
 // `kernel`: support radius R (m), normalisation 8/(π R³) (1/m³), rest density ρ0 (kg/m³),
 // Tait stiffness B (Pa); `eos`: factor on negative pressure, then the exponent γ, the number

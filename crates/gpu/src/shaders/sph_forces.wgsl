@@ -69,7 +69,7 @@ fn water_forces(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
         }
     // @end
 
-    // Akinci boundary pressure and friction (Akinci et al. 2012 eq. 10–13).
+    // Akinci boundary pressure and friction ([Akinci 2012] eq. 10–13).
     if (params.flags.x == 1u) {
         let rho0 = params.coef.z;
         // @neighbors wall k xi
