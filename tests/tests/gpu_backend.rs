@@ -24,7 +24,6 @@ fn dam_break_matches_the_cpu() {
         scale: None,
     };
     let (_, built) = source.build(overrides).unwrap();
-    let config = built.config.clone();
     let spacing = 2.0 * built.particle_radius;
     let mut cpu = SceneRunner::new(built.clone()).unwrap();
     let mut gpu = SceneRunner::new(built).unwrap();
@@ -183,7 +182,6 @@ fn coupled_scene_matches_the_cpu() {
         text: MIXTURE.to_owned(),
     };
     let (_, built) = source.build(Overrides::default()).unwrap();
-    let config = built.config.clone();
     let spacing = 2.0 * built.particle_radius;
     let mut cpu = SceneRunner::new(built.clone()).unwrap();
     let mut gpu = SceneRunner::new(built).unwrap();
@@ -275,7 +273,6 @@ fn intrinsic_pore_model_is_refused() {
     };
     let (_, mut built) = source.build(overrides).unwrap();
     built.config.coupling.pore_pressure = seepage::PorePressure::Intrinsic;
-    let config = built.config.clone();
     let mut runner = SceneRunner::new(built).unwrap();
     let err = runner.solver.use_gpu().unwrap_err().to_string();
     assert!(err.contains("intrinsic") && err.contains("CPU backend"), "{err}");
@@ -300,7 +297,6 @@ fn clay_funnel_matches_the_cpu() {
         scale: Some(0.1),
     };
     let (_, built) = source.build(overrides).unwrap();
-    let config = built.config.clone();
     let spacing = 2.0 * built.particle_radius;
     let mut cpu = SceneRunner::new(built.clone()).unwrap();
     let mut gpu = SceneRunner::new(built).unwrap();
@@ -410,7 +406,6 @@ fn grains_without_soil_terms_fall_on_the_gpu() {
         text,
     };
     let (_, built) = source.build(Overrides::default()).unwrap();
-    let config = built.config.clone();
     let mut runner = SceneRunner::new(built).unwrap();
     let z0: Vec<Real> = runner.state.soil.position.iter().map(|x| x.z).collect();
     runner.solver.use_gpu().unwrap();

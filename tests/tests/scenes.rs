@@ -135,6 +135,28 @@ fn broken_scenes_name_the_key_and_what_to_change() {
             &["bodies[0] (\"w\")", "no particles", "thinner than the particle spacing"],
         ),
         (
+            "bad-duplicate-term.toml",
+            &[
+                "terms[1].kind",
+                "`sph.wcsph` is listed twice",
+                "also terms[0]",
+                "line 13",
+            ],
+        ),
+        (
+            "bad-duplicate-body-name.toml",
+            &["bodies[1].name", "`w` is also bodies[0]'s", "unique", "line 18"],
+        ),
+        (
+            "bad-by-body-unknown.toml",
+            &[
+                "terms[1].by_body.dam-rigth",
+                "not a soil body",
+                "soil bodies: dam-right",
+                "line 16",
+            ],
+        ),
+        (
             "bad-too-big.toml",
             &["particle_radius", "GiB are available", "raise `particle_radius`"],
         ),

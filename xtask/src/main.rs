@@ -161,7 +161,10 @@ fn run_tidy(root: &Path) -> bool {
             for p in &problems {
                 eprintln!("tidy: {p}");
             }
-            eprintln!("xtask: tidy failed: {} citation(s) without a target in docs/", problems.len());
+            eprintln!(
+                "xtask: tidy failed: {} citation(s) without a target in docs/",
+                problems.len()
+            );
             false
         }
         Err(e) => {
@@ -176,12 +179,16 @@ const VULKAN_PACKAGES: [&str; 2] = ["mesa-vulkan-drivers", "libvulkan1"];
 
 /// True when a Vulkan driver is installed (an ICD manifest in the loader's search path).
 fn has_vulkan_driver() -> bool {
-    ["/usr/share/vulkan/icd.d", "/etc/vulkan/icd.d", "/usr/local/share/vulkan/icd.d"]
-        .iter()
-        .filter_map(|d| std::fs::read_dir(d).ok())
-        .flatten()
-        .filter_map(Result::ok)
-        .any(|e| e.file_name().to_string_lossy().ends_with(".json"))
+    [
+        "/usr/share/vulkan/icd.d",
+        "/etc/vulkan/icd.d",
+        "/usr/local/share/vulkan/icd.d",
+    ]
+    .iter()
+    .filter_map(|d| std::fs::read_dir(d).ok())
+    .flatten()
+    .filter_map(Result::ok)
+    .any(|e| e.file_name().to_string_lossy().ends_with(".json"))
 }
 
 /// Makes sure the GPU tests can run: installs Mesa's Vulkan driver when it is missing and
@@ -191,15 +198,25 @@ fn has_vulkan_driver() -> bool {
 fn prepare_gpu_tests() -> Result<Vec<(&'static str, &'static str)>, String> {
     if !has_vulkan_driver() {
         let install = format!("apt-get install -y {}", VULKAN_PACKAGES.join(" "));
-        let root = Command::new("id").arg("-u").output().is_ok_and(|o| o.stdout.starts_with(b"0\n"));
+        let root = Command::new("id")
+            .arg("-u")
+            .output()
+            .is_ok_and(|o| o.stdout.starts_with(b"0\n"));
         let apt = Path::new("/usr/bin/apt-get").exists();
         if !(root && apt) {
             return Err(format!(
                 "the GPU tests need a Vulkan driver (Mesa's lavapipe on a machine without a GPU): run `sudo {install}`"
             ));
         }
-        eprintln!("xtask: no Vulkan driver: installing {} (apt-get)", VULKAN_PACKAGES.join(" "));
-        let ok = Command::new("apt-get").arg("update").arg("-qq").status().is_ok_and(|s| s.success())
+        eprintln!(
+            "xtask: no Vulkan driver: installing {} (apt-get)",
+            VULKAN_PACKAGES.join(" ")
+        );
+        let ok = Command::new("apt-get")
+            .arg("update")
+            .arg("-qq")
+            .status()
+            .is_ok_and(|s| s.success())
             && Command::new("apt-get")
                 .args(["install", "-y", "-qq"])
                 .args(VULKAN_PACKAGES)
@@ -242,6 +259,8 @@ fn verify(root: &Path) -> bool {
         "--workspace",
         "--all-targets",
         "--release",
+        "--features",
+        "integration-tests/gpu",
         "--",
         "-D",
         "warnings",
@@ -249,7 +268,13 @@ fn verify(root: &Path) -> bool {
     steps.push(("clippy", clippy));
     let mut test = cargo(root);
     // Every crate's tests, and the GPU backend's whole-scene tests (`integration-tests/gpu`).
-    test.args(["test", "--workspace", "--release", "--features", "integration-tests/gpu"]);
+    test.args([
+        "test",
+        "--workspace",
+        "--release",
+        "--features",
+        "integration-tests/gpu",
+    ]);
     steps.push(("tests", test));
     // The default scene on the GPU backend (lavapipe in CI), briefly: the backend switch works.
     let smoke = root.join("target").join("gpu-smoke");

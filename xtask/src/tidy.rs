@@ -10,7 +10,16 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 /// Folders and top-level files searched for citations.
-const SEARCHED: &[&str] = &["crates", "tests", "benches", "xtask", "scenes", "docs", "README.md", "Cargo.toml"];
+const SEARCHED: &[&str] = &[
+    "crates",
+    "tests",
+    "benches",
+    "xtask",
+    "scenes",
+    "docs",
+    "README.md",
+    "Cargo.toml",
+];
 /// File endings searched.
 const ENDINGS: &[&str] = &[".rs", ".wgsl", ".toml", ".md"];
 
@@ -67,7 +76,9 @@ pub fn check(root: &Path, docs: &Path) -> Result<Vec<String>, String> {
     }
     let mut problems = Vec::new();
     for file in files {
-        let Ok(text) = std::fs::read_to_string(&file) else { continue };
+        let Ok(text) = std::fs::read_to_string(&file) else {
+            continue;
+        };
         let shown = file.strip_prefix(root).unwrap_or(&file).display().to_string();
         for (k, line) in text.lines().enumerate() {
             for missing in check_line(line, &defined) {
@@ -89,7 +100,9 @@ fn collect(path: &Path, out: &mut Vec<PathBuf>) {
     let mut entries: Vec<PathBuf> = entries.filter_map(|e| e.ok().map(|e| e.path())).collect();
     entries.sort();
     for p in entries {
-        if p.file_name().is_some_and(|n| n == "target" || n == "proptest-regressions") {
+        if p.file_name()
+            .is_some_and(|n| n == "target" || n == "proptest-regressions")
+        {
             continue;
         }
         collect(&p, out);
@@ -183,17 +196,13 @@ fn section_list(s: &str) -> Vec<String> {
         return out;
     }
     out.push(first);
-    loop {
-        if let Some(after) = rest.strip_prefix('–').or_else(|| rest.strip_prefix(", §")) {
-            let (id, r) = section_id(after);
-            if id.is_empty() {
-                break;
-            }
-            out.push(id);
-            rest = r;
-        } else {
+    while let Some(after) = rest.strip_prefix('–').or_else(|| rest.strip_prefix(", §")) {
+        let (id, r) = section_id(after);
+        if id.is_empty() {
             break;
         }
+        out.push(id);
+        rest = r;
     }
     out
 }
@@ -204,7 +213,9 @@ fn reference_keys(line: &str) -> Vec<String> {
     for (i, _) in line.match_indices('[') {
         let Some(len) = line[i + 1..].find(']') else { continue };
         let inner = &line[i + 1..i + 1 + len];
-        let Some((names, year)) = inner.rsplit_once(' ') else { continue };
+        let Some((names, year)) = inner.rsplit_once(' ') else {
+            continue;
+        };
         let year_ok = year.len() >= 4
             && year[..4].chars().all(|c| c.is_ascii_digit())
             && year[4..].chars().all(|c| c.is_ascii_lowercase());
@@ -249,7 +260,12 @@ mod tests {
         let problems = check(&root(), &docs).unwrap();
         std::fs::remove_dir_all(&docs).unwrap();
         assert!(!problems.is_empty());
-        assert!(problems.iter().all(|p| p.ends_with("ERRATA 16 is not in docs/ERRATA.md")), "{problems:?}");
+        assert!(
+            problems
+                .iter()
+                .all(|p| p.ends_with("ERRATA 16 is not in docs/ERRATA.md")),
+            "{problems:?}"
+        );
         assert!(problems.iter().any(|p| p.starts_with("crates/seepage/src/term.rs:")));
     }
 
@@ -261,9 +277,9 @@ mod tests {
         assert_eq!(section_list("5, §7.1): x"), vec!["5", "7.1"]);
         assert_eq!(section_list("3–4): x"), vec!["3", "4"]);
         assert_eq!(section_list("2.2."), vec!["2.2"]);
-        assert_eq!(reference_keys("see [Akinci 2012], [Di Felice 1994] and [`Solver`] or [0, 1]"), vec![
-            "Akinci 2012",
-            "Di Felice 1994"
-        ]);
+        assert_eq!(
+            reference_keys("see [Akinci 2012], [Di Felice 1994] and [`Solver`] or [0, 1]"),
+            vec!["Akinci 2012", "Di Felice 1994"]
+        );
     }
 }

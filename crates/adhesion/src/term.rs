@@ -100,16 +100,16 @@ impl Term for Adhesion {
         let f = ctx.coupling()?;
         let water_grid = ctx.water_grid()?;
         let soil_grid = ctx.soil_support_grid()?;
-        let h = self.kernel.support_radius();
+        let support_radius = self.kernel.support_radius();
         let gamma: Vec<Real> = f.soil_saturation.par_iter().map(|&s| self.coefficient(s)).collect();
         let on_water: Vec<Vec3> = (0..water.len())
             .into_par_iter()
             .map(|i| {
                 let mut acc = Vec3::zeros();
-                soil_grid.for_each_neighbor(&water.position[i], h, |k, d, r2| {
+                soil_grid.for_each_neighbor(&water.position[i], support_radius, |k, d, r2| {
                     let k = k as usize;
                     let r = r2.sqrt();
-                    let a = adhesion_spline(r, h);
+                    let a = adhesion_spline(r, support_radius);
                     if a > 0.0 {
                         // d = x_i − x_k: the force points along −x̂_ik, towards the grain.
                         acc -= d * (gamma[k] * soil.mass[k] * a / r);
@@ -121,7 +121,7 @@ impl Term for Adhesion {
         forces.soil.par_iter_mut().enumerate().for_each(|(k, fk)| {
             let vk = sphere_volume(soil.radius[k]);
             let mut acc = Vec3::zeros();
-            water_grid.for_each_neighbor(&soil.position[k], h, |j, _, r2| {
+            water_grid.for_each_neighbor(&soil.position[k], support_radius, |j, _, r2| {
                 let j = j as usize;
                 let solid = f.water_solid_fraction[j];
                 if solid > 0.0 {
@@ -172,9 +172,9 @@ mod tests {
     fn attractive_and_only_in_the_spline_support() {
         let x = Vec3::new(0.005, 0.005, 0.005);
         let probe = Fixture::new(vec![x], vec![Vec3::zeros()], vec![x], vec![Vec3::zeros()], 1e-3);
-        let h = probe.water.kernel.support_radius();
+        let support_radius = probe.water.kernel.support_radius();
         for q in [0.0, 0.3, 0.5, 0.6, 0.75, 0.9, 0.999, 1.2] {
-            let xw = x + Vec3::new(q * h, 0.0, 0.0);
+            let xw = x + Vec3::new(q * support_radius, 0.0, 0.0);
             let fx = Fixture::new(vec![xw], vec![Vec3::zeros()], vec![x], vec![Vec3::zeros()], 1e-3);
             let f = fx.forces_of(&table2(&fx), 1e-4);
             if q > 0.5 && q < 1.0 {

@@ -23,9 +23,9 @@ pub fn derjaguin_radius(r1: f64, r2: f64) -> f64 {
 
 /// `R φ²` (m) for gap `H` (m), radius `R` (m), volume `V` (m³); `H < 0` is treated as 0.
 pub fn filling_depth(gap: f64, radius: f64, volume: f64) -> f64 {
-    let h = gap.max(0.0);
+    let surface_gap = gap.max(0.0);
     let a = 2.0 * volume / (PI * radius);
-    a / (h + (h * h + a).sqrt())
+    a / (surface_gap + (surface_gap * surface_gap + a).sqrt())
 }
 
 /// Half-filling angle `φ` (rad), eq. 5 (`H < 0` as 0).
@@ -40,9 +40,9 @@ pub fn surface_energy(gap: f64, radius: f64, volume: f64, surface_tension: f64, 
 
 /// Surface term `f_sf` (N, ≤ 0 for θ < π/2), eq. 2 corrected.
 pub fn surface_force(gap: f64, radius: f64, volume: f64, surface_tension: f64, contact_angle: f64) -> f64 {
-    let h = gap.max(0.0);
-    let depth = filling_depth(h, radius, volume);
-    -2.0 * PI * surface_tension * radius * contact_angle.cos() / (1.0 + h / depth)
+    let surface_gap = gap.max(0.0);
+    let depth = filling_depth(surface_gap, radius, volume);
+    -2.0 * PI * surface_tension * radius * contact_angle.cos() / (1.0 + surface_gap / depth)
 }
 
 /// Meniscus term `f_men` (N), eq. 3.
@@ -56,13 +56,13 @@ pub fn meniscus_force(gap: f64, radius: f64, volume: f64, surface_tension: f64, 
 /// Evaluates `R φ²` once for both terms (the same expressions as [`surface_force`] and
 /// [`meniscus_force`], which the tests compare it with).
 pub fn bridge_force(gap: f64, radius: f64, volume: f64, surface_tension: f64, contact_angle: f64) -> f64 {
-    let h = gap.max(0.0);
-    let depth = filling_depth(h, radius, volume);
+    let surface_gap = gap.max(0.0);
+    let depth = filling_depth(surface_gap, radius, volume);
     let phi = (depth / radius).sqrt();
     -2.0 * PI
         * surface_tension
         * radius
-        * (contact_angle.cos() / (1.0 + h / depth) + phi.sin() * (phi + contact_angle).sin())
+        * (contact_angle.cos() / (1.0 + surface_gap / depth) + phi.sin() * (phi + contact_angle).sin())
 }
 
 #[cfg(test)]
@@ -93,29 +93,29 @@ mod tests {
     proptest! {
         /// f_sf = −dE/dH (central differences), ERRATA 2.
         #[test]
-        fn surface_force_is_minus_the_energy_gradient(h in 1e-7..1e-3f64, r in 1e-4..1e-2f64, vrel in 1e-6..1e-2f64, th in 0.0..1.2f64) {
+        fn surface_force_is_minus_the_energy_gradient(gap in 1e-7..1e-3f64, r in 1e-4..1e-2f64, vrel in 1e-6..1e-2f64, th in 0.0..1.2f64) {
             let v = vrel * r.powi(3);
             let g = 0.072;
-            let e = 1e-6 * h;
-            let de = (surface_energy(h + e, r, v, g, th) - surface_energy(h - e, r, v, g, th)) / (2.0 * e);
-            let f = surface_force(h, r, v, g, th);
+            let e = 1e-6 * gap;
+            let de = (surface_energy(gap + e, r, v, g, th) - surface_energy(gap - e, r, v, g, th)) / (2.0 * e);
+            let f = surface_force(gap, r, v, g, th);
             prop_assert!((f + de).abs() <= 1e-5 * f.abs().max(1e-300), "f {} vs -dE/dH {}", f, -de);
         }
 
         /// The fused total equals the sum of the two terms.
         #[test]
-        fn total_is_the_sum_of_the_terms(h in -1e-4..1e-3f64, r in 1e-4..1e-2f64, vrel in 1e-6..1e-2f64, th in 0.0..1.2f64) {
+        fn total_is_the_sum_of_the_terms(gap in -1e-4..1e-3f64, r in 1e-4..1e-2f64, vrel in 1e-6..1e-2f64, th in 0.0..1.2f64) {
             let v = vrel * r.powi(3);
-            let sum = surface_force(h, r, v, 0.072, th) + meniscus_force(h, r, v, 0.072, th);
-            prop_assert!((bridge_force(h, r, v, 0.072, th) - sum).abs() <= 1e-12 * sum.abs());
+            let sum = surface_force(gap, r, v, 0.072, th) + meniscus_force(gap, r, v, 0.072, th);
+            prop_assert!((bridge_force(gap, r, v, 0.072, th) - sum).abs() <= 1e-12 * sum.abs());
         }
 
         /// Attractive for wetting liquids and weakening with the gap.
         #[test]
-        fn attractive_and_decreasing(h in 0.0..1e-3f64, dh in 1e-9..1e-4f64, r in 1e-4..1e-2f64, vrel in 1e-6..1e-2f64, th in 0.0..1.2f64) {
+        fn attractive_and_decreasing(gap in 0.0..1e-3f64, dh in 1e-9..1e-4f64, r in 1e-4..1e-2f64, vrel in 1e-6..1e-2f64, th in 0.0..1.2f64) {
             let v = vrel * r.powi(3);
-            let f1 = bridge_force(h, r, v, 0.072, th);
-            let f2 = bridge_force(h + dh, r, v, 0.072, th);
+            let f1 = bridge_force(gap, r, v, 0.072, th);
+            let f2 = bridge_force(gap + dh, r, v, 0.072, th);
             prop_assert!(f1 < 0.0);
             prop_assert!(f2.abs() <= f1.abs() * (1.0 + 1e-12));
             prop_assert!(f1.is_finite());

@@ -268,8 +268,8 @@ mod tests {
         fn hertz_scaling_and_stiffness(d in 1e-7..1e-3f64, r in 1e-4..1e-2f64, e in 1e5..1e11f64) {
             let f = hertz_normal_force(d, r, e);
             prop_assert!((hertz_normal_force(4.0 * d, r, e) / f - 8.0).abs() < 1e-9);
-            let h = 1e-6 * d;
-            let k = (hertz_normal_force(d + h, r, e) - hertz_normal_force(d - h, r, e)) / (2.0 * h);
+            let fd_step = 1e-6 * d;
+            let k = (hertz_normal_force(d + fd_step, r, e) - hertz_normal_force(d - fd_step, r, e)) / (2.0 * fd_step);
             prop_assert!((k / hertz_stiffness(d, r, e) - 1.0).abs() < 1e-6);
         }
 

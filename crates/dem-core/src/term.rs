@@ -166,15 +166,15 @@ impl DemContact {
         let v_t = contact::tangential_velocity(v_rel, &n);
         let k_t = s.tangential_ratio * k_n;
         let c_t = c_n * s.tangential_ratio.sqrt();
-        let h = hist.copied().unwrap_or_default();
-        let spring = h.slide - n * h.slide.dot(&n);
+        let history = hist.copied().unwrap_or_default();
+        let spring = history.slide - n * history.slide.dot(&n);
         let tangential = contact::coulomb_cap(&(-spring * k_t - v_t * c_t), normal_force, s.tan_friction);
         // Rolling resistance ([Ai 2011], elastic–plastic spring): M_r = −k_r θ_r, capped at
         // μ_r R* F_n, with θ_r the accumulated relative rolling in the tangent plane.
         let (rolling_torque, rolling_velocity, k_r, limit) = if s.rolling_friction > 0.0 && s.rotation {
             let k_r = contact::rolling_stiffness(k_n, s.rolling_friction, r_eff);
             let limit = contact::rolling_torque_limit(s.rolling_friction, r_eff, normal_force);
-            let roll = h.roll - n * h.roll.dot(&n);
+            let roll = history.roll - n * history.roll.dot(&n);
             (
                 contact::coulomb_cap(&(-roll * k_r), limit, 1.0),
                 w_rel - n * w_rel.dot(&n),
@@ -201,7 +201,7 @@ impl DemContact {
     /// The history after a step `dt`: each spring projected on the tangent plane, advanced by
     /// its relative velocity × dt and shortened to its slip limit.
     fn advance_spring(&self, c: &Contact, hist: Option<&History>, dt: Real) -> History {
-        let h = hist.copied().unwrap_or_default();
+        let history = hist.copied().unwrap_or_default();
         let advance = |x: Vec3, rate: Vec3, k: Real, limit: Real| {
             let next = x - c.normal * x.dot(&c.normal) + rate * dt;
             let f = k * next.norm();
@@ -209,13 +209,13 @@ impl DemContact {
         };
         History {
             slide: advance(
-                h.slide,
+                history.slide,
                 c.tangential_velocity,
                 c.tangential_stiffness,
                 c.normal_force * self.soil.tan_friction,
             ),
             roll: if c.rolling_stiffness > 0.0 {
-                advance(h.roll, c.rolling_velocity, c.rolling_stiffness, c.rolling_limit)
+                advance(history.roll, c.rolling_velocity, c.rolling_stiffness, c.rolling_limit)
             } else {
                 Vec3::zeros()
             },

@@ -8,8 +8,8 @@
 //! step into a grid whose cell is the SPH support (the CPU's `soil_support_grid`).
 
 use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
+use crate::grid::{GpuGrid, GridKernels, padded_plan};
 use crate::step::group;
-use crate::grid::{BEZIER, GRID_COMMON, GpuGrid, GridKernels, SPH_KERNEL, padded_plan, shader};
 use crate::{GpuSoil, GpuWater};
 use bytemuck::{Pod, Zeroable};
 use loam_base::term::CouplingFields;
@@ -34,35 +34,85 @@ pub struct CouplingStepConfig {
     pub gravity: Vec3,
 }
 
+/// `Coupling` of `coupling_fields.wgsl` (the same fields in the same order).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct FieldsUniform {
-    kernel: [f32; 4],
-    flags: [u32; 4],
+pub(crate) struct FieldsUniform {
+    support_radius: f32,
+    kernel_at_zero: f32,
+    rest_density: f32,
+    min_porosity: f32,
+    water_count: u32,
+    grain_count: u32,
+    superficial: u32,
+    remember_wetness: u32,
 }
 
+/// `Drag` of `seepage_drag.wgsl`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct DragUniform {
-    kernel: [f32; 4],
-    flags: [u32; 4],
-    step: [f32; 4],
+pub(crate) struct DragUniform {
+    support_radius: f32,
+    kernel_at_zero: f32,
+    rest_density: f32,
+    /// γ_w = ρ_w g, N/m³.
+    unit_weight: f32,
+    water_count: u32,
+    grain_count: u32,
+    pad0: u32,
+    pad1: u32,
+    /// The chosen step, s.
+    dt: f32,
+    pad2: f32,
+    pad3: f32,
+    pad4: f32,
 }
 
+/// `Buoyancy` of `seepage_buoyancy.wgsl`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct BuoyancyUniform {
-    kernel: [f32; 4],
+pub(crate) struct BuoyancyUniform {
+    support_radius: f32,
+    kernel_at_zero: f32,
+    rest_density: f32,
+    pad0: f32,
+    /// m/s² (w unused).
     gravity: [f32; 4],
-    flags: [u32; 4],
+    water_count: u32,
+    grain_count: u32,
+    walls: u32,
+    superficial: u32,
 }
 
+/// `Adhesion` of `adhesion.wgsl`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct AdhesionUniform {
-    kernel: [f32; 4],
+pub(crate) struct AdhesionUniform {
+    support_radius: f32,
+    kernel_at_zero: f32,
+    rest_density: f32,
+    /// `0.007 / h^3.25` of the spline, m^-3.25.
+    spline_scale: f32,
+    /// Γ(S): (β_0, S_mc, β_mc, β_sat).
     curve: [f32; 4],
-    flags: [u32; 4],
+    water_count: u32,
+    grain_count: u32,
+    pad0: u32,
+    pad1: u32,
+}
+
+const _: () = assert!(std::mem::size_of::<FieldsUniform>() == 32);
+const _: () = assert!(std::mem::size_of::<DragUniform>() == 48);
+const _: () = assert!(std::mem::size_of::<BuoyancyUniform>() == 48);
+const _: () = assert!(std::mem::size_of::<AdhesionUniform>() == 48);
+
+/// What the explicit coupling forces read: the water and the grains on the device, the
+/// coupling's resident buffers and the soil grid at the SPH support.
+struct Inputs<'a> {
+    w: crate::water::WaterView<'a>,
+    s: crate::soil::SoilView<'a>,
+    r: &'a Resident,
+    grid: &'a GpuGrid,
 }
 
 /// The coupling kernels and the per-particle fields on the device.
@@ -127,11 +177,10 @@ impl GpuCoupling {
                 "the intrinsic pore model (`[coupling] pore_pressure = \"intrinsic\"`)".into(),
             ));
         }
-        let src = |s: &str| shader(&[GRID_COMMON, SPH_KERNEL, BEZIER, s]);
-        let fields = src(include_str!("shaders/coupling_fields.wgsl"));
-        let drag = src(include_str!("shaders/seepage_drag.wgsl"));
-        let buoyancy = src(include_str!("shaders/seepage_buoyancy.wgsl"));
-        let adhesion = src(include_str!("shaders/adhesion.wgsl"));
+        let fields = crate::sources::coupling_fields();
+        let drag = crate::sources::seepage_drag();
+        let buoyancy = crate::sources::seepage_buoyancy();
+        let adhesion = crate::sources::adhesion();
         Ok(GpuCoupling {
             grid_kernels: GridKernels::new(gpu)?,
             water_fields: gpu.pipeline("coupling: water fields", &fields, "water_fields")?,
@@ -190,14 +239,14 @@ impl GpuCoupling {
         Ok(())
     }
 
-    fn kernel_constants(&self) -> [f32; 4] {
+    /// The support radius (m), the kernel's value at 0 (m⁻³) and the rest density (kg/m³).
+    fn kernel_constants(&self) -> (f32, f32, f32) {
         let w = &self.config.water;
-        [
+        (
             w.kernel.support_radius() as f32,
             w.kernel.value_at_zero() as f32,
             w.rest_density as f32,
-            0.0,
-        ]
+        )
     }
 
     /// Bins the grains at the SPH support and computes the coupling fields (after
@@ -205,7 +254,7 @@ impl GpuCoupling {
     pub fn fields(&mut self, gpu: &Gpu, water: &GpuWater, soil: &GpuSoil) -> Result<(), GpuError> {
         let w = water.view()?;
         let s = soil.view()?;
-        let mut k = self.kernel_constants();
+        let (support_radius, kernel_at_zero, rest_density) = self.kernel_constants();
         let r = self.resident.as_mut().ok_or_else(no_state)?;
         if s.frame != r.frame || s.grains != r.grains {
             return Err(GpuError::Wgpu {
@@ -223,17 +272,17 @@ impl GpuCoupling {
             r.support_grid.take(),
         )?;
         let w_ = &self.config;
-        k[3] = w_.params.min_porosity as f32;
         let uniform = gpu.uniform(
             "coupling fields",
             &FieldsUniform {
-                kernel: k,
-                flags: [
-                    r.water as u32,
-                    r.grains as u32,
-                    u32::from(w_.params.pore_pressure == PorePressure::Superficial),
-                    u32::from(w_.params.remember_wetness),
-                ],
+                support_radius,
+                kernel_at_zero,
+                rest_density,
+                min_porosity: w_.params.min_porosity as f32,
+                water_count: r.water as u32,
+                grain_count: r.grains as u32,
+                superficial: u32::from(w_.params.pore_pressure == PorePressure::Superficial),
+                remember_wetness: u32::from(w_.params.remember_wetness),
             },
         );
         let water_bind = gpu.bind_at(
@@ -307,152 +356,192 @@ impl GpuCoupling {
         let r = self.resident.as_ref().ok_or_else(no_state)?;
         let grid = r.support_grid.as_ref().ok_or_else(no_state)?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        let (nw, ns) = (r.water as u64, r.grains as u64);
+        let on = Inputs { w, s, r, grid };
         if self.config.buoyancy {
-            let g = self.config.gravity;
-            let uniform = gpu.uniform(
-                "buoyancy",
-                &BuoyancyUniform {
-                    kernel: self.kernel_constants(),
-                    gravity: [g.x as f32, g.y as f32, g.z as f32, 0.0],
-                    flags: [
-                        r.water as u32,
-                        r.grains as u32,
-                        u32::from(w.walls.is_some()),
-                        u32::from(self.config.params.pore_pressure == PorePressure::Superficial),
-                    ],
-                },
-            );
-            let empty = &self.empty;
-            let (wu, ws, wp) = match w.walls {
-                Some(g) => (&g.uniform, &g.cell_start, &g.sorted_position),
-                None => (&empty.uniform, &empty.cell_start, &empty.sorted),
-            };
-            let water_grid = [
-                (1, &w.grid.uniform),
-                (2, &w.grid.cell_start),
-                (3, &w.grid.sorted_position),
-                (4, &w.grid.sorted_index),
-            ];
-            let mut gradient = vec![(0, &uniform)];
-            gradient.extend(water_grid);
-            gradient.extend([
-                (9, wu),
-                (10, ws),
-                (11, wp),
-                (12, w.position),
-                (13, &w.fields.density),
-                (14, &w.fields.pressure),
-                (15, &r.water_solid_fraction),
-                (19, &r.gradient),
-            ]);
-            let mut grains = vec![(0, &uniform)];
-            grains.extend(water_grid);
-            grains.extend([
-                (13, &w.fields.density),
-                (15, &r.water_solid_fraction),
-                (16, &r.water_porosity),
-                (17, s.position),
-                (18, &r.soil_wetted_fraction),
-                (19, &r.gradient),
-                (20, &r.per_grain),
-                (22, s.force),
-            ]);
-            let on_water = [
+            self.record_buoyancy(gpu, &mut encoder, &on)?;
+        }
+        if let Some(a) = &self.config.adhesion {
+            self.record_adhesion(gpu, &mut encoder, a, &on)?;
+        }
+        gpu.queue().submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// `seepage.buoyancy` (eq. 14–15, ERRATA 18): the pressure gradient at the water, its
+    /// average on the grains, and the reaction on the water.
+    fn record_buoyancy(&self, gpu: &Gpu, encoder: &mut wgpu::CommandEncoder, on: &Inputs<'_>) -> Result<(), GpuError> {
+        let (w, s, r, grid) = (&on.w, &on.s, on.r, on.grid);
+        let (nw, ns) = (r.water as u64, r.grains as u64);
+        let g = self.config.gravity;
+        let uniform = gpu.uniform("buoyancy", &{
+            let (support_radius, kernel_at_zero, rest_density) = self.kernel_constants();
+            BuoyancyUniform {
+                support_radius,
+                kernel_at_zero,
+                rest_density,
+                pad0: 0.0,
+                gravity: [g.x as f32, g.y as f32, g.z as f32, 0.0],
+                water_count: r.water as u32,
+                grain_count: r.grains as u32,
+                walls: u32::from(w.walls.is_some()),
+                superficial: u32::from(self.config.params.pore_pressure == PorePressure::Superficial),
+            }
+        });
+        let empty = &self.empty;
+        let (wu, ws, wp) = match w.walls {
+            Some(g) => (&g.uniform, &g.cell_start, &g.sorted_position),
+            None => (&empty.uniform, &empty.cell_start, &empty.sorted),
+        };
+        let water_grid = [
+            (1, &w.grid.uniform),
+            (2, &w.grid.cell_start),
+            (3, &w.grid.sorted_position),
+            (4, &w.grid.sorted_index),
+        ];
+        let mut gradient = vec![(0, &uniform)];
+        gradient.extend(water_grid);
+        gradient.extend([
+            (9, wu),
+            (10, ws),
+            (11, wp),
+            (12, w.position),
+            (13, &w.fields.density),
+            (14, &w.fields.pressure),
+            (15, &r.water_solid_fraction),
+            (19, &r.gradient),
+        ]);
+        let mut grains = vec![(0, &uniform)];
+        grains.extend(water_grid);
+        grains.extend([
+            (13, &w.fields.density),
+            (15, &r.water_solid_fraction),
+            (16, &r.water_porosity),
+            (17, s.position),
+            (18, &r.soil_wetted_fraction),
+            (19, &r.gradient),
+            (20, &r.per_grain),
+            (22, s.force),
+        ]);
+        let on_water = [
+            (0, &uniform),
+            (5, &grid.uniform),
+            (6, &grid.cell_start),
+            (7, &grid.sorted_position),
+            (8, &grid.sorted_index),
+            (12, w.position),
+            (13, &w.fields.density),
+            (20, &r.per_grain),
+            (21, w.force),
+            (23, &r.water_displaced_fraction),
+        ];
+        for (what, pipeline, bind, n) in [
+            (
+                "buoyancy: pressure gradient",
+                &self.pressure_gradient,
+                gpu.bind_at(&self.pressure_gradient, &gradient)?,
+                nw,
+            ),
+            (
+                "buoyancy: grains",
+                &self.grain_buoyancy,
+                gpu.bind_at(&self.grain_buoyancy, &grains)?,
+                ns,
+            ),
+            (
+                "buoyancy: water",
+                &self.water_buoyancy,
+                gpu.bind_at(&self.water_buoyancy, &on_water)?,
+                nw,
+            ),
+        ] {
+            gpu.dispatch(
+                encoder,
+                Kernel::new(seepage::Buoyancy::ID, what),
+                pipeline,
+                &bind,
+                n,
+                WORKGROUP_SIZE,
+            )?;
+        }
+        Ok(())
+    }
+
+    /// `adhesion.akinci` (eq. 16–17, ERRATA 20 and 22): the pull on the water and its reaction
+    /// on the grains.
+    fn record_adhesion(
+        &self,
+        gpu: &Gpu,
+        encoder: &mut wgpu::CommandEncoder,
+        a: &adhesion::Adhesion,
+        on: &Inputs<'_>,
+    ) -> Result<(), GpuError> {
+        let (w, s, r, grid) = (&on.w, &on.s, on.r, on.grid);
+        let (nw, ns) = (r.water as u64, r.grains as u64);
+        let c = a.curve();
+        let uniform = gpu.uniform("adhesion", &{
+            let (support_radius, kernel_at_zero, rest_density) = self.kernel_constants();
+            AdhesionUniform {
+                support_radius,
+                kernel_at_zero,
+                rest_density,
+                spline_scale: adhesion::spline::adhesion_spline_scale(self.config.water.kernel.support_radius()) as f32,
+                curve: [
+                    c.initial as f32,
+                    c.optimum_saturation as f32,
+                    c.optimum as f32,
+                    c.saturated as f32,
+                ],
+                water_count: r.water as u32,
+                grain_count: r.grains as u32,
+                pad0: 0,
+                pad1: 0,
+            }
+        });
+        let on_water = gpu.bind_at(
+            &self.water_adhesion,
+            &[
                 (0, &uniform),
                 (5, &grid.uniform),
                 (6, &grid.cell_start),
                 (7, &grid.sorted_position),
                 (8, &grid.sorted_index),
-                (12, w.position),
-                (13, &w.fields.density),
-                (20, &r.per_grain),
-                (21, w.force),
-                (23, &r.water_displaced_fraction),
-            ];
-            for (what, pipeline, bind, n) in [
-                (
-                    "buoyancy: pressure gradient",
-                    &self.pressure_gradient,
-                    gpu.bind_at(&self.pressure_gradient, &gradient)?,
-                    nw,
-                ),
-                (
-                    "buoyancy: grains",
-                    &self.grain_buoyancy,
-                    gpu.bind_at(&self.grain_buoyancy, &grains)?,
-                    ns,
-                ),
-                (
-                    "buoyancy: water",
-                    &self.water_buoyancy,
-                    gpu.bind_at(&self.water_buoyancy, &on_water)?,
-                    nw,
-                ),
-            ] {
-                gpu.dispatch(&mut encoder, Kernel::new(seepage::Buoyancy::ID, what), pipeline, &bind, n, WORKGROUP_SIZE)?;
-            }
-        }
-        if let Some(a) = &self.config.adhesion {
-            let c = a.curve();
-            let uniform = gpu.uniform(
-                "adhesion",
-                &AdhesionUniform {
-                    kernel: {
-                        let mut k = self.kernel_constants();
-                        k[3] =
-                            adhesion::spline::adhesion_spline_scale(self.config.water.kernel.support_radius()) as f32;
-                        k
-                    },
-                    curve: [
-                        c.initial as f32,
-                        c.optimum_saturation as f32,
-                        c.optimum as f32,
-                        c.saturated as f32,
-                    ],
-                    flags: [r.water as u32, r.grains as u32, 0, 0],
-                },
-            );
-            let on_water = gpu.bind_at(
-                &self.water_adhesion,
-                &[
-                    (0, &uniform),
-                    (5, &grid.uniform),
-                    (6, &grid.cell_start),
-                    (7, &grid.sorted_position),
-                    (8, &grid.sorted_index),
-                    (9, w.position),
-                    (11, s.velocity),
-                    (12, &r.soil_saturation),
-                    (14, &r.on_water),
-                    (15, w.force),
-                ],
-            )?;
-            let on_grains = gpu.bind_at(
-                &self.grain_adhesion,
-                &[
-                    (0, &uniform),
-                    (1, &w.grid.uniform),
-                    (2, &w.grid.cell_start),
-                    (3, &w.grid.sorted_position),
-                    (4, &w.grid.sorted_index),
-                    (10, s.position),
-                    (13, &r.water_solid_fraction),
-                    (14, &r.on_water),
-                    (16, s.force),
-                ],
-            )?;
-            gpu.dispatch(&mut encoder, Kernel::new(adhesion::Adhesion::ID, "adhesion: water"), &self.water_adhesion, &on_water, nw, WORKGROUP_SIZE)?;
-            gpu.dispatch(
-                &mut encoder,
-                Kernel::new(adhesion::Adhesion::ID, "adhesion: grains"),
-                &self.grain_adhesion,
-                &on_grains,
-                ns,
-                WORKGROUP_SIZE,
-            )?;
-        }
-        gpu.queue().submit([encoder.finish()]);
+                (9, w.position),
+                (11, s.velocity),
+                (12, &r.soil_saturation),
+                (14, &r.on_water),
+                (15, w.force),
+            ],
+        )?;
+        let on_grains = gpu.bind_at(
+            &self.grain_adhesion,
+            &[
+                (0, &uniform),
+                (1, &w.grid.uniform),
+                (2, &w.grid.cell_start),
+                (3, &w.grid.sorted_position),
+                (4, &w.grid.sorted_index),
+                (10, s.position),
+                (13, &r.water_solid_fraction),
+                (14, &r.on_water),
+                (16, s.force),
+            ],
+        )?;
+        gpu.dispatch(
+            encoder,
+            Kernel::new(adhesion::Adhesion::ID, "adhesion: water"),
+            &self.water_adhesion,
+            &on_water,
+            nw,
+            WORKGROUP_SIZE,
+        )?;
+        gpu.dispatch(
+            encoder,
+            Kernel::new(adhesion::Adhesion::ID, "adhesion: grains"),
+            &self.grain_adhesion,
+            &on_grains,
+            ns,
+            WORKGROUP_SIZE,
+        )?;
         Ok(())
     }
 
@@ -466,14 +555,22 @@ impl GpuCoupling {
         let s = soil.view()?;
         let r = self.resident.as_ref().ok_or_else(no_state)?;
         let grid = r.support_grid.as_ref().ok_or_else(no_state)?;
-        let mut k = self.kernel_constants();
-        k[3] = d.unit_weight() as f32;
+        let (support_radius, kernel_at_zero, rest_density) = self.kernel_constants();
         let uniform = gpu.uniform(
             "seepage drag",
             &DragUniform {
-                kernel: k,
-                flags: [r.water as u32, r.grains as u32, 0, 0],
-                step: [dt as f32, 0.0, 0.0, 0.0],
+                support_radius,
+                kernel_at_zero,
+                rest_density,
+                unit_weight: d.unit_weight() as f32,
+                water_count: r.water as u32,
+                grain_count: r.grains as u32,
+                pad0: 0,
+                pad1: 0,
+                dt: dt as f32,
+                pad2: 0.0,
+                pad3: 0.0,
+                pad4: 0.0,
             },
         );
         let water_grid = [
@@ -534,7 +631,14 @@ impl GpuCoupling {
             ("seepage drag: water", &self.water_drag, &on_water[..], nw),
         ] {
             let bind = gpu.bind_at(pipeline, entries)?;
-            gpu.dispatch(&mut encoder, Kernel::new(seepage::Drag::ID, what), pipeline, &bind, n, WORKGROUP_SIZE)?;
+            gpu.dispatch(
+                &mut encoder,
+                Kernel::new(seepage::Drag::ID, what),
+                pipeline,
+                &bind,
+                n,
+                WORKGROUP_SIZE,
+            )?;
         }
         gpu.queue().submit([encoder.finish()]);
         Ok(())

@@ -3,15 +3,15 @@
 //! on the GPU yet).
 
 use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
+use crate::grid::{GpuGrid, GridKernels, GridUniform, pack_positions};
 use crate::step::group;
-use crate::grid::{GRID_COMMON, GpuGrid, GridKernels, GridUniform, SPH_KERNEL, pack_positions, shader};
 use bytemuck::{Pod, Zeroable};
 use loam_base::{BoundarySet, NeighborGrid, ParticleSet, Real, Vec3};
 use sph_core::Water;
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct FluidUniform {
+pub(crate) struct FluidUniform {
     kernel: [f32; 4],
     eos: [f32; 4],
 }
@@ -47,7 +47,7 @@ impl GpuFluidFields {
 impl FluidFieldsKernel {
     /// Compiles the kernel.
     pub fn new(gpu: &Gpu) -> Result<Self, GpuError> {
-        let source = shader(&[GRID_COMMON, SPH_KERNEL, include_str!("shaders/sph_density.wgsl")]);
+        let source = crate::sources::sph_density();
         Ok(FluidFieldsKernel {
             pipeline: gpu.pipeline("sph density", &source, "update_fluid_fields")?,
         })
@@ -124,7 +124,14 @@ impl FluidFieldsKernel {
             ],
         )?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        gpu.dispatch(&mut encoder, Kernel::new(group::DENSITY, "sph density"), &self.pipeline, &bind, particles as u64, WORKGROUP_SIZE)?;
+        gpu.dispatch(
+            &mut encoder,
+            Kernel::new(group::DENSITY, "sph density"),
+            &self.pipeline,
+            &bind,
+            particles as u64,
+            WORKGROUP_SIZE,
+        )?;
         gpu.queue().submit([encoder.finish()]);
         Ok(GpuFluidFields {
             density,

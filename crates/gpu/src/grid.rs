@@ -29,7 +29,7 @@ pub(crate) const SPH_KERNEL: &str = include_str!("shaders/sph_kernel.wgsl");
 /// WGSL twin of `capillary::bezier::BezierCurve::value` (Γ(S) of the bridge and of adhesion).
 pub(crate) const BEZIER: &str = include_str!("shaders/bezier.wgsl");
 
-/// Joins WGSL sources and expands their neighbour loops. A line `// @neighbors G k x` opens a
+/// Joins WGSL sources behind the `WORKGROUP_SIZE` header and expands their neighbour loops. A line `// @neighbors G k x` opens a
 /// loop over the particles of grid `G` (the bindings `G_grid` and `G_cell_start`) in the
 /// 3 × 3 × 3 cells around the point `x`, with `k` the index into `G`'s cell-ordered arrays
 /// (`G_sorted`, `G_sorted_index`); the line `// @end` closes it. The scan is the twin of
@@ -39,7 +39,8 @@ pub(crate) const BEZIER: &str = include_str!("shaders/bezier.wgsl");
 /// `G_sorted_index` at those binding numbers (the rest of the line after `//` is a comment).
 /// Written once here instead of in every kernel (WGSL cannot pass storage arrays to functions).
 pub(crate) fn shader(parts: &[&str]) -> String {
-    let mut out = String::new();
+    // The header every assembled module starts with: the workgroup size of the Rust dispatches.
+    let mut out = format!("const WORKGROUP_SIZE: u32 = {}u;\n", crate::WORKGROUP_SIZE);
     for part in parts {
         for line in part.lines() {
             let t = line.trim_start();
@@ -98,7 +99,7 @@ impl GridUniform {
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct QueryUniform {
+pub(crate) struct QueryUniform {
     radius: f32,
     queries: u32,
     pad: [u32; 2],
@@ -106,7 +107,7 @@ struct QueryUniform {
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct ScanUniform {
+pub(crate) struct ScanUniform {
     len: u32,
     pad: [u32; 3],
 }
@@ -128,34 +129,21 @@ pub struct GridKernels {
 impl GridKernels {
     /// Compiles the grid kernels.
     pub fn new(gpu: &Gpu) -> Result<Self, GpuError> {
-        let with_common = |s: &str| shader(&[GRID_COMMON, SPH_KERNEL, s]);
-        let scan = include_str!("shaders/scan.wgsl");
+        let scan = crate::sources::SCAN;
         Ok(GridKernels {
-            bin: gpu.pipeline(
-                "grid: bin particles",
-                &with_common(include_str!("shaders/grid_bin.wgsl")),
-                "bin_particles",
-            )?,
+            bin: gpu.pipeline("grid: bin particles", &crate::sources::grid_bin(), "bin_particles")?,
             scan_blocks: gpu.pipeline("grid: scan blocks", scan, "scan_blocks")?,
             add_offsets: gpu.pipeline("grid: add block offsets", scan, "add_block_offsets")?,
-            scatter: gpu.pipeline(
-                "grid: scatter",
-                &with_common(include_str!("shaders/grid_scatter.wgsl")),
-                "scatter_particles",
-            )?,
-            sort: gpu.pipeline(
-                "grid: sort cells",
-                &with_common(include_str!("shaders/grid_sort.wgsl")),
-                "sort_cells",
-            )?,
+            scatter: gpu.pipeline("grid: scatter", &crate::sources::grid_scatter(), "scatter_particles")?,
+            sort: gpu.pipeline("grid: sort cells", &crate::sources::grid_sort(), "sort_cells")?,
             gather: gpu.pipeline(
                 "grid: gather positions",
-                &with_common(include_str!("shaders/grid_gather.wgsl")),
+                &crate::sources::grid_gather(),
                 "gather_positions",
             )?,
             count: gpu.pipeline(
                 "grid: count neighbours",
-                &with_common(include_str!("shaders/grid_count.wgsl")),
+                &crate::sources::grid_count(),
                 "count_neighbors",
             )?,
         })

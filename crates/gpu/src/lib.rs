@@ -41,6 +41,7 @@ pub mod coupling;
 pub mod density;
 pub mod grid;
 pub mod soil;
+mod sources;
 pub mod step;
 pub mod water;
 

@@ -12,8 +12,8 @@
 //! [`GpuError::TooMany`]), and [`GpuSoil::check_history`] reports it too.
 
 use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
+use crate::grid::{GpuGrid, GridKernels, pack_positions, padded_plan};
 use crate::step::group;
-use crate::grid::{BEZIER, GRID_COMMON, GpuGrid, GridKernels, SPH_KERNEL, pack_positions, padded_plan, shader};
 use bytemuck::{Pod, Zeroable};
 use capillary::CapillaryBridge;
 use dem_core::{ContactLaw, DemContact};
@@ -39,7 +39,7 @@ pub struct SoilStepConfig {
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct ContactUniform {
+pub(crate) struct ContactUniform {
     material: [f32; 4],
     friction: [f32; 4],
     flags: [u32; 4],
@@ -48,7 +48,7 @@ struct ContactUniform {
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct BridgeUniform {
+pub(crate) struct BridgeUniform {
     curve: [f32; 4],
     geometry: [f32; 4],
     flags: [u32; 4],
@@ -56,7 +56,7 @@ struct BridgeUniform {
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct IntegrateUniform {
+pub(crate) struct IntegrateUniform {
     gravity_dt: [f32; 4],
     count: [u32; 4],
 }
@@ -119,19 +119,14 @@ fn no_state() -> GpuError {
 impl GpuSoil {
     /// Compiles the kernels.
     pub fn new(gpu: &Gpu, config: SoilStepConfig) -> Result<Self, GpuError> {
-        let with_common = |s: &str| shader(&[GRID_COMMON, SPH_KERNEL, s]);
-        let contact = with_common(include_str!("shaders/dem_contact.wgsl"));
-        let integrate = with_common(include_str!("shaders/soil_integrate.wgsl"));
+        let contact = crate::sources::dem_contact();
+        let integrate = crate::sources::soil_integrate();
         Ok(GpuSoil {
             config,
             grid_kernels: GridKernels::new(gpu)?,
             contact_forces: gpu.pipeline("dem contact forces", &contact, "contact_forces")?,
             advance_history: gpu.pipeline("dem contact history", &contact, "advance_history")?,
-            bridge: gpu.pipeline(
-                "capillary bridge",
-                &shader(&[GRID_COMMON, BEZIER, include_str!("shaders/capillary_bridge.wgsl")]),
-                "bridge_forces",
-            )?,
+            bridge: gpu.pipeline("capillary bridge", &crate::sources::capillary_bridge(), "bridge_forces")?,
             integrate: gpu.pipeline("soil integrate", &integrate, "integrate_soil")?,
             maxima: gpu.pipeline("soil maxima", &integrate, "soil_maxima")?,
             empty: crate::density::EmptyGrid::new(gpu)?,
@@ -203,7 +198,7 @@ impl GpuSoil {
         } else {
             None
         };
-        if self.config.contact.is_some() && self.history.as_ref().is_none_or(|h| h.ids != soil.id) {
+        if self.config.contact.is_some() && self.history.as_ref().is_none_or(|history| history.ids != soil.id) {
             let slots = soil.len() as u64 * CONTACT_SLOTS as u64;
             let keys = vec![EMPTY; slots as usize];
             self.history = Some(History {
@@ -279,7 +274,7 @@ impl GpuSoil {
         grid: &GpuGrid,
         dt: Real,
     ) -> Result<Option<wgpu::BindGroup>, GpuError> {
-        let (Some(u), Some(h)) = (self.contact_uniform(r, dt), self.history.as_ref()) else {
+        let (Some(u), Some(history)) = (self.contact_uniform(r, dt), self.history.as_ref()) else {
             return Ok(None);
         };
         let uniform = gpu.uniform("dem contact", &u);
@@ -303,13 +298,13 @@ impl GpuSoil {
                 &r.position,
                 &r.velocity,
                 &r.spin,
-                &h.key,
-                &h.spring,
+                &history.key,
+                &history.spring,
                 &r.force,
                 &r.torque,
-                &h.next_key,
-                &h.next_spring,
-                &h.overflow,
+                &history.next_key,
+                &history.next_spring,
+                &history.overflow,
             ],
         )?))
     }
@@ -403,7 +398,14 @@ impl GpuSoil {
                     &r.force,
                 ],
             )?;
-            gpu.dispatch(&mut encoder, Kernel::new(capillary::CapillaryBridge::ID, "capillary bridge"), &self.bridge, &bind, n as u64, WORKGROUP_SIZE)?;
+            gpu.dispatch(
+                &mut encoder,
+                Kernel::new(capillary::CapillaryBridge::ID, "capillary bridge"),
+                &self.bridge,
+                &bind,
+                n as u64,
+                WORKGROUP_SIZE,
+            )?;
         }
         gpu.queue().submit([encoder.finish()]);
         r.grid = Some(grid);
@@ -520,7 +522,14 @@ impl GpuSoil {
                 (6, maxima),
             ],
         )?;
-        gpu.dispatch(encoder, Kernel::new(group::MAXIMA, "soil maxima"), &self.maxima, &bind, r.grains as u64, WORKGROUP_SIZE)?;
+        gpu.dispatch(
+            encoder,
+            Kernel::new(group::MAXIMA, "soil maxima"),
+            &self.maxima,
+            &bind,
+            r.grains as u64,
+            WORKGROUP_SIZE,
+        )?;
         if let Some(h) = &self.history {
             encoder.copy_buffer_to_buffer(&h.overflow, 0, maxima, 12, 4);
         }

@@ -3,8 +3,8 @@
 
 use crate::context::skip_test;
 use crate::{FluidPrePass, Gpu, GpuError, GpuGrid, GridKernels, pack_positions};
-use loam_base::term::FluidFields;
-use loam_base::{BoundarySet, NeighborGrid, ParticleSet, Real, Vec3};
+use loam_base::term::{FluidFields, Term};
+use loam_base::{BoundarySet, NeighborGrid, ParticleSet, Real, State, Vec3};
 use sph_core::WaterParams;
 use std::sync::OnceLock;
 
@@ -608,185 +608,170 @@ fn mixture(rng: &mut Rng) -> (loam_base::State, sph_core::Water) {
     )
 }
 
-/// The coupling on the GPU matches the CPU on the mixture above: the coupling fields (eq. 9–11,
-/// with saturation memory), buoyancy, adhesion and the relaxed drag (at a step where it is
-/// explicit and at one where the relaxation factor is well below 1), each term alone on both
-/// backends. Fields: fractions and saturations within 1e-5, the mean velocity within 1e-5 of
-/// the largest speed. Forces within 1e-5 of the largest force of the term (observed ≤ 2.4e-6
-/// on lavapipe).
-#[test]
-fn coupling_matches_cpu() {
-    use loam_base::term::{CouplingFields, Term};
-    use loam_base::{Forces, StepContext};
-    let Some(gpu) = gpu("coupling_matches_cpu") else {
-        return;
-    };
-    let mut rng = Rng(31);
-    let (state, water) = mixture(&mut rng);
-    let h = water.kernel.support_radius();
-    let gravity = Vec3::new(0.0, 0.0, -9.81);
-    let mut water_grid = NeighborGrid::new(h);
-    water_grid.rebuild(&state.water.position);
-    let mut soil_grid = NeighborGrid::new(h);
-    soil_grid.rebuild(&state.soil.position);
-    let mut wall_grid = NeighborGrid::new(h);
-    wall_grid.rebuild(&state.boundary.position);
-    let mut fluid = FluidFields::default();
-    sph_core::density::update_fluid_fields(
-        &water,
-        &state.water,
-        &water_grid,
-        Some((&state.boundary, &wall_grid)),
-        None,
-        &mut fluid,
-    );
-    let params = seepage::CouplingParams::default();
-    let memory0: Vec<Real> = (0..state.soil.len())
-        .map(|_| (0.5 * rng.next()) as f32 as Real)
-        .collect();
-    let mut memory = memory0.clone();
-    let mut cpu = CouplingFields::default();
-    seepage::update_coupling_fields(
-        &water.kernel,
-        water.rest_density,
-        &params,
-        &state,
-        &water_grid,
-        &soil_grid,
-        &mut memory,
-        &mut cpu,
-    );
-    let wet = cpu.soil_water_fraction.iter().filter(|&&a| a > 0.0).count();
-    let full = cpu.soil_wetted_fraction.iter().filter(|&&s| s >= 1.0).count();
-    assert!(
-        wet > full && full > 0 && wet < state.soil.len(),
-        "the mixture must have dry, wet and saturated grains"
-    );
-    let ctx = StepContext::new(&state, gravity)
-        .with_water_grid(&water_grid)
-        .with_boundary_grid(&wall_grid)
-        .with_fluid_fields(&fluid)
-        .with_coupling(&cpu, &soil_grid);
-    let cpu_term = |f: &dyn Fn(&mut Forces)| {
-        let mut forces = Forces::default();
-        forces.reset(&state);
-        f(&mut forces);
-        forces
-    };
-    let buoyancy = seepage::BuoyancyParams {}.validate(&water).unwrap();
-    let adhesion = adhesion::AdhesionParams {
-        beta_0: 1.0,
-        beta_mc: 1.2,
-        beta_sat: 0.3,
-        optimum_saturation: 0.1,
-    }
-    .validate(&water)
-    .unwrap();
-    let drag = seepage::DragParams {
-        drag_coefficient: 0.05,
-        by_body: Default::default(),
-    }
-    .validate(&water)
-    .unwrap();
+/// The coupling on the GPU against the CPU on the mixture above, one test per term (below): the
+/// coupling fields (eq. 9–11, with saturation memory), buoyancy, adhesion and the relaxed drag,
+/// each term alone on both backends (observed ≤ 2.4e-6 of the largest force on lavapipe).
+///
+/// The mixture of `mixture()` on both backends: the CPU's grids, fields and coupling fields,
+/// and the water and grains on the device (the coupling kernels are made per test).
+struct CouplingFixture {
+    gpu: &'static Gpu,
+    state: State,
+    water: sph_core::Water,
+    water_grid: NeighborGrid,
+    soil_grid: NeighborGrid,
+    wall_grid: NeighborGrid,
+    fluid: FluidFields,
+    params: seepage::CouplingParams,
+    /// The remembered saturation uploaded to the device, and the CPU's after its update.
+    memory0: Vec<Real>,
+    memory: Vec<Real>,
+    cpu: loam_base::term::CouplingFields,
+    gpu_water: crate::GpuWater,
+    gpu_soil: crate::GpuSoil,
+}
 
-    let mut gpu_water = crate::GpuWater::new(
-        gpu,
-        crate::WaterStepConfig {
-            water,
-            viscosity: 0.0,
-            wall_friction: 0.0,
-            gravity,
-            reorder_interval: crate::DEFAULT_REORDER_INTERVAL,
-        },
-    )
-    .unwrap();
-    let frame = Vec3::zeros();
-    gpu_water.upload_in_frame(gpu, &state, true, Some(frame)).unwrap();
-    gpu_water.prepare(gpu).unwrap();
-    let mut gpu_soil = crate::GpuSoil::new(
-        gpu,
-        crate::SoilStepConfig {
-            contact: None,
-            bridge: None,
-            gravity,
-        },
-    )
-    .unwrap();
-    gpu_soil.upload(gpu, &state, Some(frame)).unwrap();
-    let coupling_with = |buoyancy: bool, adhesion: Option<adhesion::Adhesion>, drag: Option<seepage::Drag>| {
-        let mut c = crate::GpuCoupling::new(
+/// Gravity of the fixture, m/s².
+fn gravity() -> Vec3 {
+    Vec3::new(0.0, 0.0, -9.81)
+}
+
+impl CouplingFixture {
+    fn new(gpu: &'static Gpu) -> Self {
+        let mut rng = Rng(31);
+        let (state, water) = mixture(&mut rng);
+        let support = water.kernel.support_radius();
+        let grid = |p: &[Vec3]| {
+            let mut g = NeighborGrid::new(support);
+            g.rebuild(p);
+            g
+        };
+        let (water_grid, soil_grid, wall_grid) = (
+            grid(&state.water.position),
+            grid(&state.soil.position),
+            grid(&state.boundary.position),
+        );
+        let mut fluid = FluidFields::default();
+        sph_core::density::update_fluid_fields(
+            &water,
+            &state.water,
+            &water_grid,
+            Some((&state.boundary, &wall_grid)),
+            None,
+            &mut fluid,
+        );
+        let params = seepage::CouplingParams::default();
+        let memory0: Vec<Real> = (0..state.soil.len())
+            .map(|_| (0.5 * rng.next()) as f32 as Real)
+            .collect();
+        let mut memory = memory0.clone();
+        let mut cpu = loam_base::term::CouplingFields::default();
+        seepage::update_coupling_fields(
+            &water.kernel,
+            water.rest_density,
+            &params,
+            &state,
+            &water_grid,
+            &soil_grid,
+            &mut memory,
+            &mut cpu,
+        );
+        let wet = cpu.soil_water_fraction.iter().filter(|&&a| a > 0.0).count();
+        let full = cpu.soil_wetted_fraction.iter().filter(|&&s| s >= 1.0).count();
+        assert!(
+            wet > full && full > 0 && wet < state.soil.len(),
+            "the mixture must have dry, wet and saturated grains"
+        );
+        let frame = Vec3::zeros();
+        let mut gpu_water = crate::GpuWater::new(
             gpu,
-            crate::CouplingStepConfig {
+            crate::WaterStepConfig {
                 water,
-                params: params.clone(),
-                drag,
-                buoyancy,
-                adhesion,
-                gravity,
+                viscosity: 0.0,
+                wall_friction: 0.0,
+                gravity: gravity(),
+                reorder_interval: crate::DEFAULT_REORDER_INTERVAL,
             },
         )
         .unwrap();
-        c.upload(gpu, &state, frame, &memory0).unwrap();
-        c.fields(gpu, &gpu_water, &gpu_soil).unwrap();
-        gpu_water.clear_forces(gpu).unwrap();
-        gpu_soil.clear_forces(gpu).unwrap();
+        gpu_water.upload_in_frame(gpu, &state, true, Some(frame)).unwrap();
+        gpu_water.prepare(gpu).unwrap();
+        let mut gpu_soil = crate::GpuSoil::new(
+            gpu,
+            crate::SoilStepConfig {
+                contact: None,
+                bridge: None,
+                gravity: gravity(),
+            },
+        )
+        .unwrap();
+        gpu_soil.upload(gpu, &state, Some(frame)).unwrap();
+        CouplingFixture {
+            gpu,
+            state,
+            water,
+            water_grid,
+            soil_grid,
+            wall_grid,
+            fluid,
+            params,
+            memory0,
+            memory,
+            cpu,
+            gpu_water,
+            gpu_soil,
+        }
+    }
+
+    /// The CPU step context with every coupling input.
+    fn ctx(&self) -> loam_base::StepContext<'_> {
+        loam_base::StepContext::new(&self.state, gravity())
+            .with_water_grid(&self.water_grid)
+            .with_boundary_grid(&self.wall_grid)
+            .with_fluid_fields(&self.fluid)
+            .with_coupling(&self.cpu, &self.soil_grid)
+    }
+
+    /// The coupling kernels of the given terms with their fields computed and the force
+    /// accumulators cleared.
+    fn coupling(
+        &self,
+        buoyancy: bool,
+        adhesion: Option<adhesion::Adhesion>,
+        drag: Option<seepage::Drag>,
+    ) -> crate::GpuCoupling {
+        let gpu = self.gpu;
+        let mut c = crate::GpuCoupling::new(
+            gpu,
+            crate::CouplingStepConfig {
+                water: self.water,
+                params: self.params.clone(),
+                drag,
+                buoyancy,
+                adhesion,
+                gravity: gravity(),
+            },
+        )
+        .unwrap();
+        c.upload(gpu, &self.state, Vec3::zeros(), &self.memory0).unwrap();
+        c.fields(gpu, &self.gpu_water, &self.gpu_soil).unwrap();
+        self.gpu_water.clear_forces(gpu).unwrap();
+        self.gpu_soil.clear_forces(gpu).unwrap();
         c
-    };
+    }
 
-    // The fields.
-    let c = coupling_with(false, None, None);
-    let g = c.read_fields(gpu).unwrap();
-    let close = |what: &str, a: &[Real], b: &[Real], tol: Real| {
-        assert_eq!(a.len(), b.len(), "{what}");
-        let worst = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, Real::max);
-        eprintln!("{what}: worst difference {worst:.1e}");
-        assert!(worst <= tol, "{what}: GPU and CPU differ by {worst:.2e}");
-    };
-    close(
-        "water solid fraction",
-        &g.water_solid_fraction,
-        &cpu.water_solid_fraction,
-        1e-5,
-    );
-    close("water porosity", &g.water_porosity, &cpu.water_porosity, 1e-5);
-    close(
-        "water displaced fraction",
-        &g.water_displaced_fraction,
-        &cpu.water_displaced_fraction,
-        1e-5,
-    );
-    close(
-        "soil water fraction",
-        &g.soil_water_fraction,
-        &cpu.soil_water_fraction,
-        1e-5,
-    );
-    close("soil porosity", &g.soil_porosity, &cpu.soil_porosity, 1e-5);
-    close("soil saturation", &g.soil_saturation, &cpu.soil_saturation, 1e-5);
-    close(
-        "soil wetted fraction",
-        &g.soil_wetted_fraction,
-        &cpu.soil_wetted_fraction,
-        1e-5,
-    );
-    close("saturation memory", &c.saturation_memory(gpu).unwrap(), &memory, 1e-5);
-    let top = state.water.velocity.iter().map(|v| v.norm()).fold(0.0, Real::max);
-    let dv = worst_relative(&g.soil_mean_water_velocity, &cpu.soil_mean_water_velocity)
-        * cpu
-            .soil_mean_water_velocity
-            .iter()
-            .map(|v| v.norm())
-            .fold(0.0, Real::max)
-        / top;
-    eprintln!("mean water velocity: worst difference {dv:.1e} of the largest speed");
-    assert!(
-        dv <= 1e-5,
-        "mean water velocity differs by {dv:.2e} of the largest speed"
-    );
+    /// The forces one CPU term adds alone.
+    fn cpu_forces(&self, f: impl Fn(&mut loam_base::Forces)) -> loam_base::Forces {
+        let mut forces = loam_base::Forces::default();
+        forces.reset(&self.state);
+        f(&mut forces);
+        forces
+    }
 
-    let compare = |what: &str, reference: &Forces, tol: Real| {
-        let (soil, _) = gpu_soil.read_forces(gpu).unwrap();
-        let water_f = gpu_water.forces(gpu).unwrap();
+    /// The device's forces against `reference`, within `tol` of the largest force.
+    fn assert_forces_match(&self, what: &str, reference: &loam_base::Forces, tol: Real) {
+        let (soil, _) = self.gpu_soil.read_forces(self.gpu).unwrap();
+        let water_f = self.gpu_water.forces(self.gpu).unwrap();
         let (ew, es) = (
             worst_relative(&water_f, &reference.water),
             worst_relative(&soil, &reference.soil),
@@ -800,23 +785,128 @@ fn coupling_matches_cpu() {
             ew <= tol && es <= tol,
             "{what}: GPU and CPU differ by {ew:.2e} (water) / {es:.2e} (soil)"
         );
+    }
+}
+
+/// Fields: fractions and saturations within 1e-5, the mean velocity within 1e-5 of the largest
+/// speed, the saturation memory within 1e-5.
+#[test]
+fn coupling_fields_match_cpu() {
+    let Some(gpu) = gpu("coupling_fields_match_cpu") else {
+        return;
     };
-    let c = coupling_with(true, None, None);
-    c.explicit_forces(gpu, &gpu_water, &gpu_soil).unwrap();
-    compare("buoyancy", &cpu_term(&|f| buoyancy.accumulate(&ctx, f).unwrap()), 1e-5);
-    let c = coupling_with(false, Some(adhesion.clone()), None);
-    c.explicit_forces(gpu, &gpu_water, &gpu_soil).unwrap();
-    compare("adhesion", &cpu_term(&|f| adhesion.accumulate(&ctx, f).unwrap()), 2e-5);
+    let f = CouplingFixture::new(gpu);
+    let c = f.coupling(false, None, None);
+    let g = c.read_fields(gpu).unwrap();
+    let cpu = &f.cpu;
+    let close = |what: &str, a: &[Real], b: &[Real]| {
+        assert_eq!(a.len(), b.len(), "{what}");
+        let worst = a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, Real::max);
+        eprintln!("{what}: worst difference {worst:.1e}");
+        assert!(worst <= 1e-5, "{what}: GPU and CPU differ by {worst:.2e}");
+    };
+    close(
+        "water solid fraction",
+        &g.water_solid_fraction,
+        &cpu.water_solid_fraction,
+    );
+    close("water porosity", &g.water_porosity, &cpu.water_porosity);
+    close(
+        "water displaced fraction",
+        &g.water_displaced_fraction,
+        &cpu.water_displaced_fraction,
+    );
+    close("soil water fraction", &g.soil_water_fraction, &cpu.soil_water_fraction);
+    close("soil porosity", &g.soil_porosity, &cpu.soil_porosity);
+    close("soil saturation", &g.soil_saturation, &cpu.soil_saturation);
+    close(
+        "soil wetted fraction",
+        &g.soil_wetted_fraction,
+        &cpu.soil_wetted_fraction,
+    );
+    close("saturation memory", &c.saturation_memory(gpu).unwrap(), &f.memory);
+    let top = f.state.water.velocity.iter().map(|v| v.norm()).fold(0.0, Real::max);
+    let largest = cpu
+        .soil_mean_water_velocity
+        .iter()
+        .map(|v| v.norm())
+        .fold(0.0, Real::max);
+    let dv = worst_relative(&g.soil_mean_water_velocity, &cpu.soil_mean_water_velocity) * largest / top;
+    eprintln!("mean water velocity: worst difference {dv:.1e} of the largest speed");
+    assert!(
+        dv <= 1e-5,
+        "mean water velocity differs by {dv:.2e} of the largest speed"
+    );
+}
+
+/// `seepage.buoyancy` alone on both backends, within 1e-5 of its largest force.
+#[test]
+fn buoyancy_matches_cpu() {
+    let Some(gpu) = gpu("buoyancy_matches_cpu") else {
+        return;
+    };
+    let f = CouplingFixture::new(gpu);
+    let buoyancy = seepage::BuoyancyParams {}.validate(&f.water).unwrap();
+    let c = f.coupling(true, None, None);
+    c.explicit_forces(gpu, &f.gpu_water, &f.gpu_soil).unwrap();
+    let ctx = f.ctx();
+    f.assert_forces_match(
+        "buoyancy",
+        &f.cpu_forces(|o| buoyancy.accumulate(&ctx, o).unwrap()),
+        1e-5,
+    );
+}
+
+/// `adhesion.akinci` with Γ(S) alone on both backends, within 2e-5 of its largest force.
+#[test]
+fn adhesion_matches_cpu() {
+    let Some(gpu) = gpu("adhesion_matches_cpu") else {
+        return;
+    };
+    let f = CouplingFixture::new(gpu);
+    let adhesion = adhesion::AdhesionParams {
+        beta_0: 1.0,
+        beta_mc: 1.2,
+        beta_sat: 0.3,
+        optimum_saturation: 0.1,
+    }
+    .validate(&f.water)
+    .unwrap();
+    let c = f.coupling(false, Some(adhesion.clone()), None);
+    c.explicit_forces(gpu, &f.gpu_water, &f.gpu_soil).unwrap();
+    let ctx = f.ctx();
+    f.assert_forces_match(
+        "adhesion",
+        &f.cpu_forces(|o| adhesion.accumulate(&ctx, o).unwrap()),
+        2e-5,
+    );
+}
+
+/// `seepage.drag` relaxed with the chosen step, at an explicit step (1e-5 s) and a stiff one
+/// (0.1 s, relaxation factor well below 1), within 1e-5 of its largest force.
+#[test]
+fn drag_matches_cpu() {
+    let Some(gpu) = gpu("drag_matches_cpu") else {
+        return;
+    };
+    let f = CouplingFixture::new(gpu);
+    let drag = seepage::DragParams {
+        drag_coefficient: 0.05,
+        by_body: Default::default(),
+    }
+    .validate(&f.water)
+    .unwrap();
+    let ctx = f.ctx();
     for dt in [1e-5, 0.1] {
-        let c = coupling_with(false, None, Some(drag.clone()));
-        c.drag(gpu, &gpu_water, &gpu_soil, dt).unwrap();
+        let c = f.coupling(false, None, Some(drag.clone()));
+        c.drag(gpu, &f.gpu_water, &f.gpu_soil, dt).unwrap();
         let (on_water, on_soil) = drag.forces(&ctx, dt).unwrap();
-        let reference = Forces {
+        let reference = loam_base::Forces {
             water: on_water,
             soil: on_soil,
             soil_torque: Vec::new(),
         };
-        compare(&format!("drag, Δt = {dt} s"), &reference, 1e-5);
+        f.assert_forces_match(&format!("drag, Δt = {dt} s"), &reference, 1e-5);
     }
 }
 

@@ -9,9 +9,9 @@
 //! which keeps the search exact (only slower) until the next upload re-plans.
 
 use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
-use crate::step::group;
 use crate::density::FluidPrePass;
-use crate::grid::{GRID_COMMON, GpuGrid, SPH_KERNEL, pack_positions, padded_plan, shader};
+use crate::grid::{GpuGrid, pack_positions, padded_plan};
+use crate::step::group;
 use bytemuck::{Pod, Zeroable};
 use loam_base::{NeighborGrid, Real, State, Vec3};
 use sph_core::Water;
@@ -34,7 +34,7 @@ pub struct WaterStepConfig {
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct ForcesUniform {
+pub(crate) struct ForcesUniform {
     kernel: [f32; 4],
     coef: [f32; 4],
     flags: [u32; 4],
@@ -42,13 +42,13 @@ struct ForcesUniform {
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct ReduceUniform {
+pub(crate) struct ReduceUniform {
     gravity: [f32; 4],
 }
 
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
-struct IntegrateUniform {
+pub(crate) struct IntegrateUniform {
     gravity_dt: [f32; 4],
     count: [u32; 4],
 }
@@ -118,30 +118,13 @@ pub(crate) struct WaterView<'a> {
 impl GpuWater {
     /// Compiles the kernels.
     pub fn new(gpu: &Gpu, config: WaterStepConfig) -> Result<Self, GpuError> {
-        let with_common = |s: &str| shader(&[GRID_COMMON, SPH_KERNEL, s]);
         Ok(GpuWater {
             config,
             prepass: FluidPrePass::new(gpu)?,
-            forces: gpu.pipeline(
-                "water forces",
-                &with_common(include_str!("shaders/sph_forces.wgsl")),
-                "water_forces",
-            )?,
-            reduce: gpu.pipeline(
-                "step maxima",
-                &with_common(include_str!("shaders/step_reduce.wgsl")),
-                "step_maxima",
-            )?,
-            integrate: gpu.pipeline(
-                "integrate",
-                &with_common(include_str!("shaders/integrate.wgsl")),
-                "integrate",
-            )?,
-            reorder: gpu.pipeline(
-                "water reorder",
-                &with_common(include_str!("shaders/water_reorder.wgsl")),
-                "reorder_water",
-            )?,
+            forces: gpu.pipeline("water forces", &crate::sources::sph_forces(), "water_forces")?,
+            reduce: gpu.pipeline("step maxima", &crate::sources::step_reduce(), "step_maxima")?,
+            integrate: gpu.pipeline("integrate", &crate::sources::integrate(), "integrate")?,
+            reorder: gpu.pipeline("water reorder", &crate::sources::water_reorder(), "reorder_water")?,
             empty: crate::density::EmptyGrid::new(gpu)?,
             resident: None,
         })
@@ -269,7 +252,14 @@ impl GpuWater {
                 ],
             )?;
             let mut encoder = gpu.device().create_command_encoder(&Default::default());
-            gpu.dispatch(&mut encoder, Kernel::new(group::REORDER, "water reorder"), &self.reorder, &bind, n as u64, WORKGROUP_SIZE)?;
+            gpu.dispatch(
+                &mut encoder,
+                Kernel::new(group::REORDER, "water reorder"),
+                &self.reorder,
+                &bind,
+                n as u64,
+                WORKGROUP_SIZE,
+            )?;
             gpu.queue().submit([encoder.finish()]);
             let [x, v, o] = &mut r.spare;
             std::mem::swap(&mut r.position, x);
@@ -333,7 +323,14 @@ impl GpuWater {
             ],
         )?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        gpu.dispatch(&mut encoder, Kernel::new(group::WATER_FORCES, "water forces"), &self.forces, &bind, n as u64, WORKGROUP_SIZE)?;
+        gpu.dispatch(
+            &mut encoder,
+            Kernel::new(group::WATER_FORCES, "water forces"),
+            &self.forces,
+            &bind,
+            n as u64,
+            WORKGROUP_SIZE,
+        )?;
         gpu.queue().submit([encoder.finish()]);
         r.fields = Some(fields);
         r.grid = Some(grid);

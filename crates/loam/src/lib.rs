@@ -277,22 +277,7 @@ pub fn run_scene(
     let wall = Instant::now();
     let (_, built) = opts.scene.build(opts.overrides())?;
     let out = &opts.out;
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
-    if resume.is_none() {
-        let existing = output::existing_frames(out);
-        if !existing.is_empty() {
-            bail!(
-                "{} already holds {} frame file(s); loam never overwrites a finished frame: choose another --out, remove them, or `loam resume {}`",
-                out.display(),
-                existing.len(),
-                out.display()
-            );
-        }
-        output::write_atomic(
-            &out.join("run-config.json"),
-            serde_json::to_string_pretty(opts)?.as_bytes(),
-        )?;
-    }
+    prepare_out_dir(opts, resume.is_some())?;
     let end_time = opts.until.unwrap_or(built.end_time);
     let fps = opts.fps.unwrap_or(built.fps);
     if !(end_time.is_finite() && end_time > 0.0) {
@@ -395,17 +380,7 @@ pub fn run_scene(
         if let Some(tc) = next_checkpoint
             && runner.state.time >= tc - 1e-9
         {
-            let c = Checkpoint {
-                time: runner.state.time,
-                step: runner.state.step,
-                frame: k as u64,
-                next_id: runner.next_id,
-                next_emission: runner.next_emission.clone(),
-                water: runner.state.water.clone(),
-                soil: runner.state.soil.clone(),
-                saturation: runner.solver.saturation_memory().to_vec(),
-            };
-            output::write_atomic(&out.join(checkpoint_name(k)), &c.to_bytes())?;
+            output::write_atomic(&out.join(checkpoint_name(k)), &capture(&runner, k).to_bytes())?;
             let every = opts.checkpoint_every.unwrap_or(Real::INFINITY);
             next_checkpoint = Some(tc + every * ((runner.state.time - tc) / every).floor().max(0.0) + every);
         }
@@ -424,6 +399,43 @@ pub fn run_scene(
     }
     finish(out, &mut summary, &runner, wall)?;
     Ok(summary)
+}
+
+/// Creates the output folder; for a new run, refuses one that holds frames and writes
+/// `run-config.json` (what `loam resume` needs).
+fn prepare_out_dir(opts: &RunOptions, resuming: bool) -> Result<()> {
+    let out = &opts.out;
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    if resuming {
+        return Ok(());
+    }
+    let existing = output::existing_frames(out);
+    if !existing.is_empty() {
+        bail!(
+            "{} already holds {} frame file(s); loam never overwrites a finished frame: choose another --out, remove them, or `loam resume {}`",
+            out.display(),
+            existing.len(),
+            out.display()
+        );
+    }
+    output::write_atomic(
+        &out.join("run-config.json"),
+        serde_json::to_string_pretty(opts)?.as_bytes(),
+    )
+}
+
+/// The checkpoint of the runner's state after frame `frame`.
+fn capture(runner: &SceneRunner, frame: usize) -> Checkpoint {
+    Checkpoint {
+        time: runner.state.time,
+        step: runner.state.step,
+        frame: frame as u64,
+        next_id: runner.next_id,
+        next_emission: runner.next_emission.clone(),
+        water: runner.state.water.clone(),
+        soil: runner.state.soil.clone(),
+        saturation: runner.solver.saturation_memory().to_vec(),
+    }
 }
 
 fn finish(out: &Path, s: &mut RunSummary, runner: &SceneRunner, wall: Instant) -> Result<()> {

@@ -507,102 +507,32 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
             format!("`wall_spacing` must be in [0.25, 1] (a fraction of 2r), got {wall_fraction}"),
         ));
     }
-    let has_water = scene.bodies.iter().any(|b| b.material == Material::Water) || !scene.emitters.is_empty();
-    if wall_fraction != 1.0 && has_water {
+    if wall_fraction != 1.0 && needs_water {
         return Err(ctx.err(
             "simulation.wall_spacing",
             "`wall_spacing` other than 1 is for soil-only scenes: Akinci boundaries must be sampled at the water spacing 2r",
         ));
     }
     let wall_spacing = wall_fraction * spacing;
-    let mut soil_positions = Vec::new();
-    let mut soil_velocities = Vec::new();
-    let mut water_positions = Vec::new();
-    let mut water_velocities = Vec::new();
-    let mut boundary = Vec::new();
-    let mut counts = Vec::new();
-    let mut soil_bodies = Vec::new();
-    for (i, (b, shape)) in scene.bodies.iter().zip(&shapes).enumerate() {
-        let pts = match b.material {
-            Material::Water => fill(shape, spacing),
-            Material::Soil => fill_soil(shape, spacing, i as u64),
-            Material::Boundary => sample_surface(shape, wall_spacing, b.water_side),
-        };
-        if pts.is_empty() {
-            return Err(ctx.err(
-                body_key(i, b),
-                format!("the body produced no particles: it is thinner than the particle spacing 2r = {spacing} m; lower `particle_radius` or enlarge it"),
-            ));
-        }
-        counts.push(BodyCount {
-            name: b.name.clone(),
-            material: b.material,
-            particles: pts.len(),
-        });
-        match b.material {
-            Material::Water => {
-                water_velocities.extend(std::iter::repeat_n(v3(b.velocity), pts.len()));
-                water_positions.extend(pts);
-            }
-            Material::Soil => {
-                soil_bodies.push(loam_base::SoilBody {
-                    name: b.name.clone(),
-                    first: soil_positions.len(),
-                    count: pts.len(),
-                });
-                soil_velocities.extend(std::iter::repeat_n(v3(b.velocity), pts.len()));
-                soil_positions.extend(pts);
-            }
-            Material::Boundary => boundary.extend(pts),
-        }
-    }
+    let sampled = sample_bodies(&ctx, scene, &shapes, spacing, wall_spacing)?;
 
     let emitters = scene
         .emitters
         .iter()
         .enumerate()
-        .map(|(i, e)| {
-            let key = format!("emitters[{i}] (\"{}\")", e.name);
-            let direction = unit(&ctx, &key, "direction", e.direction)?;
-            let r = positive(&ctx, &key, "radius", e.radius)?;
-            let speed = positive(&ctx, &key, "speed", e.speed)?;
-            let end = e.end.unwrap_or(sim.end_time);
-            if !(e.start >= 0.0 && end > e.start) {
-                return Err(ctx.err(key, format!("needs 0 ≤ start < end, got start {} and end {end}", e.start)));
-            }
-            let t1 = if direction.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() }.cross(&direction).normalize();
-            let t2 = direction.cross(&t1);
-            let n = (r / spacing).ceil() as i64;
-            let mut disc = Vec::new();
-            for j in -n..=n {
-                for k in -n..=n {
-                    let off = t1 * (j as Real * spacing) + t2 * (k as Real * spacing);
-                    if off.norm() <= r {
-                        disc.push(off);
-                    }
-                }
-            }
-            if disc.is_empty() {
-                return Err(ctx.err(key, format!("the nozzle radius {r} m holds no particle at spacing {spacing} m")));
-            }
-            let center = v3(e.center);
-            // Water settles 1.1 spacings from a wall layer (see `WallSampling::offset`); closer
-            // than that, the emitted water would be blasted off the wall.
-            let clearance = (WALL_OFFSET + 0.5) * spacing;
-            if let Some(b) = boundary.iter().find(|b| disc.iter().any(|o| (center + o - *b).norm() < clearance)) {
-                return Err(ctx.err(
-                    key,
-                    format!(
-                        "the nozzle overlaps a wall (boundary particle at {:?}); move `center` so that the nozzle disc is at least {clearance:.3e} m from the wall's particles, i.e. one spacing off the wall surface",
-                        b.as_slice()
-                    ),
-                ));
-            }
-            Ok(EmitterPlan { name: e.name.clone(), center, direction, disc, speed, start: e.start, end })
-        })
+        .map(|(i, e)| plan_emitter(&ctx, i, e, sim.end_time, spacing, &sampled.boundary))
         .collect::<Result<Vec<_>, _>>()?;
 
     let mass = water_material.map_or(0.0, |w| w.particle_mass());
+    let Sampled {
+        water_positions,
+        water_velocities,
+        soil_positions,
+        soil_velocities,
+        boundary,
+        counts,
+        soil_bodies,
+    } = sampled;
     let mut water_set = ParticleSet::at_rest(water_positions, mass, radius);
     water_set.velocity = water_velocities;
     // Soil grains have the scene's particle radius and the material's grain mass.
@@ -636,5 +566,145 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
         end_time: sim.end_time,
         fps: sim.fps,
         domain: (dlo, dhi),
+    })
+}
+
+/// The particles of every body, grouped by material.
+struct Sampled {
+    water_positions: Vec<Vec3>,
+    water_velocities: Vec<Vec3>,
+    soil_positions: Vec<Vec3>,
+    soil_velocities: Vec<Vec3>,
+    boundary: Vec<Vec3>,
+    counts: Vec<BodyCount>,
+    soil_bodies: Vec<loam_base::SoilBody>,
+}
+
+/// Samples every body's shape: water and soil filled at `spacing` (m), boundaries on their
+/// surface at `wall_spacing` (m). A body that yields no particle is an error naming it.
+fn sample_bodies(
+    ctx: &Ctx<'_>,
+    scene: &SceneFile,
+    shapes: &[Shape],
+    spacing: Real,
+    wall_spacing: Real,
+) -> Result<Sampled, SceneError> {
+    let mut soil_positions = Vec::new();
+    let mut soil_velocities = Vec::new();
+    let mut water_positions = Vec::new();
+    let mut water_velocities = Vec::new();
+    let mut boundary = Vec::new();
+    let mut counts = Vec::new();
+    let mut soil_bodies = Vec::new();
+    for (i, (b, shape)) in scene.bodies.iter().zip(shapes).enumerate() {
+        let pts = match b.material {
+            Material::Water => fill(shape, spacing),
+            Material::Soil => fill_soil(shape, spacing, i as u64),
+            Material::Boundary => sample_surface(shape, wall_spacing, b.water_side),
+        };
+        if pts.is_empty() {
+            return Err(ctx.err(
+                body_key(i, b),
+                format!("the body produced no particles: it is thinner than the particle spacing 2r = {spacing} m; lower `particle_radius` or enlarge it"),
+            ));
+        }
+        counts.push(BodyCount {
+            name: b.name.clone(),
+            material: b.material,
+            particles: pts.len(),
+        });
+        match b.material {
+            Material::Water => {
+                water_velocities.extend(std::iter::repeat_n(v3(b.velocity), pts.len()));
+                water_positions.extend(pts);
+            }
+            Material::Soil => {
+                soil_bodies.push(loam_base::SoilBody {
+                    name: b.name.clone(),
+                    first: soil_positions.len(),
+                    count: pts.len(),
+                });
+                soil_velocities.extend(std::iter::repeat_n(v3(b.velocity), pts.len()));
+                soil_positions.extend(pts);
+            }
+            Material::Boundary => boundary.extend(pts),
+        }
+    }
+    Ok(Sampled {
+        water_positions,
+        water_velocities,
+        soil_positions,
+        soil_velocities,
+        boundary,
+        counts,
+        soil_bodies,
+    })
+}
+
+/// Emitter `i`'s plan: its nozzle disc at the particle `spacing` (m), checked against the
+/// walls' particles and the scene's `end_time` (s).
+fn plan_emitter(
+    ctx: &Ctx<'_>,
+    i: usize,
+    e: &crate::format::Emitter,
+    end_time: Real,
+    spacing: Real,
+    boundary: &[Vec3],
+) -> Result<EmitterPlan, SceneError> {
+    let key = format!("emitters[{i}] (\"{}\")", e.name);
+    let direction = unit(ctx, &key, "direction", e.direction)?;
+    let r = positive(ctx, &key, "radius", e.radius)?;
+    let speed = positive(ctx, &key, "speed", e.speed)?;
+    let end = e.end.unwrap_or(end_time);
+    if !(e.start >= 0.0 && end > e.start) {
+        return Err(ctx.err(
+            key,
+            format!("needs 0 ≤ start < end, got start {} and end {end}", e.start),
+        ));
+    }
+    let t1 = if direction.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() }
+        .cross(&direction)
+        .normalize();
+    let t2 = direction.cross(&t1);
+    let n = (r / spacing).ceil() as i64;
+    let mut disc = Vec::new();
+    for j in -n..=n {
+        for k in -n..=n {
+            let off = t1 * (j as Real * spacing) + t2 * (k as Real * spacing);
+            if off.norm() <= r {
+                disc.push(off);
+            }
+        }
+    }
+    if disc.is_empty() {
+        return Err(ctx.err(
+            key,
+            format!("the nozzle radius {r} m holds no particle at spacing {spacing} m"),
+        ));
+    }
+    let center = v3(e.center);
+    // Water settles 1.1 spacings from a wall layer (see `WallSampling::offset`); closer
+    // than that, the emitted water would be blasted off the wall.
+    let clearance = (WALL_OFFSET + 0.5) * spacing;
+    if let Some(b) = boundary
+        .iter()
+        .find(|b| disc.iter().any(|o| (center + o - *b).norm() < clearance))
+    {
+        return Err(ctx.err(
+            key,
+            format!(
+                "the nozzle overlaps a wall (boundary particle at {:?}); move `center` so that the nozzle disc is at least {clearance:.3e} m from the wall's particles, i.e. one spacing off the wall surface",
+                b.as_slice()
+            ),
+        ));
+    }
+    Ok(EmitterPlan {
+        name: e.name.clone(),
+        center,
+        direction,
+        disc,
+        speed,
+        start: e.start,
+        end,
     })
 }

@@ -14,6 +14,7 @@ pub mod build;
 pub mod error;
 pub mod format;
 pub mod mesh;
+mod names;
 pub mod run;
 pub mod shape;
 
@@ -32,7 +33,7 @@ pub fn parse(text: &str, file: &Path) -> Result<SceneFile, SceneError> {
         message,
     };
     let de = toml::Deserializer::parse(text).map_err(|e| parse_error("(syntax)".into(), e.to_string()))?;
-    serde_path_to_error::deserialize(de).map_err(|e| {
+    let scene: SceneFile = serde_path_to_error::deserialize(de).map_err(|e| {
         let key = e.path().to_string();
         parse_error(
             if key.is_empty() || key == "." {
@@ -42,7 +43,9 @@ pub fn parse(text: &str, file: &Path) -> Result<SceneFile, SceneError> {
             },
             e.into_inner().to_string(),
         )
-    })
+    })?;
+    names::check(&scene, text, file)?;
+    Ok(scene)
 }
 
 /// Reads, parses and builds a scene file.

@@ -187,8 +187,8 @@ impl Shape {
         match self {
             Shape::Box { min, max, .. } => {
                 let c = (min + max) * 0.5;
-                let h = (max - min) * 0.5;
-                let q = (x - c).abs() - h;
+                let half_extent = (max - min) * 0.5;
+                let q = (x - c).abs() - half_extent;
                 let outside = q.sup(&Vec3::zeros()).norm();
                 outside + q.max().min(0.0)
             }
@@ -197,9 +197,9 @@ impl Shape {
                 base, axis, polygon, ..
             } => {
                 let d = x - base;
-                let h = d.dot(axis);
-                let r = (d - axis * h).norm();
-                polygon_distance(polygon, [r, h])
+                let along_axis = d.dot(axis);
+                let r = (d - axis * along_axis).norm();
+                polygon_distance(polygon, [r, along_axis])
             }
             Shape::Plane { point, normal, size } => {
                 // A thin square slab: distance to the square.
@@ -298,8 +298,8 @@ impl Shape {
                 height,
                 ..
             } => {
-                let h = (x - base).dot(axis);
-                (open_ends[0] && h < 0.0) || (open_ends[1] && h > *height)
+                let along_axis = (x - base).dot(axis);
+                (open_ends[0] && along_axis < 0.0) || (open_ends[1] && along_axis > *height)
             }
             _ => false,
         }
@@ -340,14 +340,14 @@ fn polygon_distance(polygon: &[[Real; 2]], p: [Real; 2]) -> Real {
 }
 
 /// Bilinear height at (x, y), clamped to the grid.
-fn heightfield_height(origin: &[Real; 2], size: &[Real; 2], h: &[Vec<Real>], x: Real, y: Real) -> Real {
-    let (ny, nx) = (h.len(), h[0].len());
+fn heightfield_height(origin: &[Real; 2], size: &[Real; 2], heights: &[Vec<Real>], x: Real, y: Real) -> Real {
+    let (ny, nx) = (heights.len(), heights[0].len());
     let fx = ((x - origin[0]) / size[0] * (nx - 1) as Real).clamp(0.0, (nx - 1) as Real);
     let fy = ((y - origin[1]) / size[1] * (ny - 1) as Real).clamp(0.0, (ny - 1) as Real);
     let (i, j) = ((fx.floor() as usize).min(nx - 2), (fy.floor() as usize).min(ny - 2));
     let (tx, ty) = (fx - i as Real, fy - j as Real);
-    let a = h[j][i] * (1.0 - tx) + h[j][i + 1] * tx;
-    let b = h[j + 1][i] * (1.0 - tx) + h[j + 1][i + 1] * tx;
+    let a = heights[j][i] * (1.0 - tx) + heights[j][i + 1] * tx;
+    let b = heights[j + 1][i] * (1.0 - tx) + heights[j + 1][i + 1] * tx;
     a * (1.0 - ty) + b * ty
 }
 

@@ -94,7 +94,9 @@ impl Fixture {
         f.reset(&self.state);
         let ctx = self.ctx();
         term.accumulate(&ctx, &mut f).unwrap();
-        term.accumulate_implicit(&ctx, dt, &mut f).expect("the drag has an implicit part").unwrap();
+        if let Some(implicit) = term.accumulate_implicit(&ctx, dt, &mut f) {
+            implicit.unwrap();
+        }
         f
     }
 }

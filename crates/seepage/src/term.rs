@@ -104,7 +104,7 @@ impl Drag {
         let f = ctx.coupling()?;
         let water_grid = ctx.water_grid()?;
         let soil_grid = ctx.soil_support_grid()?;
-        let h = self.kernel.support_radius();
+        let support_radius = self.kernel.support_radius();
         let beta: Vec<Real> = (0..soil.len())
             .into_par_iter()
             .map(|k| {
@@ -126,7 +126,7 @@ impl Drag {
             .into_par_iter()
             .map(|i| {
                 let mut rate = 0.0;
-                soil_grid.for_each_neighbor(&water.position[i], h, |k, _, r2| {
+                soil_grid.for_each_neighbor(&water.position[i], support_radius, |k, _, r2| {
                     let k = k as usize;
                     if beta[k] > 0.0 {
                         rate += beta[k] * share(i, k, r2);
@@ -142,7 +142,7 @@ impl Drag {
                     return Vec3::zeros();
                 }
                 let mut stiffest = 0.0;
-                water_grid.for_each_neighbor(&soil.position[k], h, |i, _, _| {
+                water_grid.for_each_neighbor(&soil.position[k], support_radius, |i, _, _| {
                     stiffest = Real::max(stiffest, water_rate[i as usize]);
                 });
                 let rate = beta[k] / soil.mass[k] + stiffest;
@@ -153,7 +153,7 @@ impl Drag {
             .into_par_iter()
             .map(|i| {
                 let mut acc = Vec3::zeros();
-                soil_grid.for_each_neighbor(&water.position[i], h, |k, _, r2| {
+                soil_grid.for_each_neighbor(&water.position[i], support_radius, |k, _, r2| {
                     let k = k as usize;
                     if beta[k] > 0.0 {
                         acc -= on_soil[k] * share(i, k, r2);
@@ -292,7 +292,7 @@ impl Term for Buoyancy {
         } else {
             Some((&ctx.state.boundary, ctx.boundary_grid()?))
         };
-        let h = self.kernel.support_radius();
+        let support_radius = self.kernel.support_radius();
         let (rho, p) = (&fluid.density, &fluid.pressure);
         // (∇p)_j of every water particle that has grains around it (Pa/m).
         let gradient: Vec<Vec3> = (0..water.len())
@@ -304,14 +304,14 @@ impl Term for Buoyancy {
                 let xj = &water.position[j];
                 let pj = p[j] / (rho[j] * rho[j]);
                 let mut acc = Vec3::zeros();
-                water_grid.for_each_neighbor(xj, h, |i, d, r2| {
+                water_grid.for_each_neighbor(xj, support_radius, |i, d, r2| {
                     let i = i as usize;
                     if r2 > 0.0 {
                         acc += self.kernel.gradient(&d, r2) * (water.mass[i] * (pj + p[i] / (rho[i] * rho[i])));
                     }
                 });
                 if let Some((b, grid)) = walls {
-                    grid.for_each_neighbor(xj, h, |w, d, r2| {
+                    grid.for_each_neighbor(xj, support_radius, |w, d, r2| {
                         acc += self.kernel.gradient(&d, r2) * (self.rest_density * b.volume[w as usize] * pj);
                     });
                 }
@@ -324,7 +324,7 @@ impl Term for Buoyancy {
             .into_par_iter()
             .map(|k| {
                 let (mut g, mut w, mut cap) = (Vec3::zeros(), 0.0, 0.0);
-                water_grid.for_each_neighbor(&soil.position[k], h, |j, _, r2| {
+                water_grid.for_each_neighbor(&soil.position[k], support_radius, |j, _, r2| {
                     let j = j as usize;
                     let wk = water.mass[j] / rho[j] * self.kernel.value(r2.sqrt());
                     g += gradient[j] * wk;
@@ -358,7 +358,7 @@ impl Term for Buoyancy {
         forces.water.par_iter_mut().enumerate().for_each(|(j, f)| {
             let vj = water.mass[j] / rho[j];
             let mut acc = Vec3::zeros();
-            soil_grid.for_each_neighbor(&water.position[j], h, |k, _, r2| {
+            soil_grid.for_each_neighbor(&water.position[j], support_radius, |k, _, r2| {
                 let (fk, norm) = &per_grain[k as usize];
                 if *norm > 0.0 {
                     acc -= fk * (vj * self.kernel.value(r2.sqrt()) / norm);
@@ -600,8 +600,8 @@ mod continuum_tests {
         fx.fluid.pressure = fx.state.water.position.iter().map(|x| rho_g * (side - x.z)).collect();
         let b = BuoyancyParams::default().validate(&fx.water).unwrap();
         let f = fx.forces_of(&b, 1e-4);
-        let h = fx.water.kernel.support_radius();
-        let inside = |x: &Vec3| (0..3).all(|a| x[a] > 1.5 * h && x[a] < side - 1.5 * h);
+        let support_radius = fx.water.kernel.support_radius();
+        let inside = |x: &Vec3| (0..3).all(|a| x[a] > 1.5 * support_radius && x[a] < side - 1.5 * support_radius);
         let (mut gs_sum, mut gn) = (0.0, 0);
         for (x, fk) in fx.state.soil.position.iter().zip(&f.soil) {
             if inside(x) {

@@ -331,7 +331,10 @@ mod tests {
             .map(|v| v.split('`').next().unwrap_or(v))
             .collect();
         let registered: Vec<&str> = TermConfig::REGISTRY.iter().map(|e| e.id).collect();
-        assert_eq!(listed, registered, "a TermConfig variant is missing from TermConfig::REGISTRY: {e}");
+        assert_eq!(
+            listed, registered,
+            "a TermConfig variant is missing from TermConfig::REGISTRY: {e}"
+        );
     }
 
     #[test]

@@ -111,7 +111,8 @@ impl CpuBackend {
     /// neighbours are close in memory ([Green 2010] §4). Terms with history are told.
     fn reorder(&mut self, core: &mut StepCore, state: &mut State) {
         let interval = core.settings.reorder_interval as u64;
-        if !(core.needs.water_neighbors && interval > 0 && state.step.is_multiple_of(interval) && state.water.len() > 1) {
+        if !(core.needs.water_neighbors && interval > 0 && state.step.is_multiple_of(interval) && state.water.len() > 1)
+        {
             return;
         }
         let t = Instant::now();
@@ -447,4 +448,3 @@ pub fn integrate(p: &mut ParticleSet, f: &[Vec3], g: Vec3, dt: Real) {
             *x += *v * dt;
         });
 }
-

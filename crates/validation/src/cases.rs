@@ -164,12 +164,7 @@ fn kernel_moments(mode: Mode) -> CaseResult {
                            a kernel with a wrong constant (e.g. the 1/(πh³) cubic of the authors' code, ∫W = 1/8) fails by 0.9"
             .into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
-        curves: None,
-        secondary_error: None,
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(3)
 }
@@ -303,12 +298,7 @@ fn hydrostatic(mode: Mode, irregular: bool) -> Result<CaseResult> {
                            near-wall pressure by a few percent (VALIDATION §2.2); 5 % at 16 particles per depth"
             .into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
-        curves: None,
-        secondary_error: None,
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(3))
 }
@@ -434,12 +424,9 @@ fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
                            their experiment needs T = 2.72 (tests/data); 15 % mean over the record at 20 particles per column width"
             .into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
         curves: Some(("T = t √(2g/a)".into(), "Z = x_front / a".into(), curves)),
         secondary_error: matches!(which, FrontCase::KoshizukaOka).then(|| "mean_rel_error_vs_koshizuka_oka_mps".to_owned()),
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(3))
 }
@@ -595,12 +582,8 @@ fn lobovsky(mode: Mode) -> Result<CaseResult> {
                            impact pressure at 20 % on the SPHERIC/Kleefsman case (VALIDATION §2.6); 25 % at 16 particles per column height"
             .into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
         curves: Some(("t √(g/H)".into(), "p / (ρ g H)".into(), curves)),
-        secondary_error: None,
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(3))
 }

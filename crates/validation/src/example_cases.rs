@@ -201,12 +201,8 @@ pub fn dam_breaking(mode: Mode) -> Result<CaseResult> {
         threshold: 0.9,
         threshold_reason: "the permeable dam must pass water through its body clearly earlier than the tight one".into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
         curves: Some(("t (s)".into(), "fraction".into(), curves)),
-        secondary_error: None,
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(2))
 }
@@ -334,12 +330,8 @@ fn shape_kept(
         threshold: 0.95,
         threshold_reason: "the first variant must keep clearly less of its shape than the last".into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
         curves: Some(("t (s)".into(), "fraction of grains in place".into(), curves)),
-        secondary_error: None,
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(1))
 }
@@ -447,12 +439,8 @@ pub fn valley(mode: Mode) -> Result<CaseResult> {
         threshold: 0.9,
         threshold_reason: "the tight dam must pass clearly less water than either permeable one".into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
         curves: Some(("t (s)".into(), "fraction".into(), curves)),
-        secondary_error: None,
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(1))
 }

@@ -71,8 +71,9 @@ pub struct Curve {
     pub reference: bool,
 }
 
-/// The outcome of one case.
-#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+/// The outcome of one case. A case fills what it measured and leaves the rest to
+/// `..CaseResult::default()`; [`CaseResult::finish`] computes the order, the gate and the verdict.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CaseResult {
     /// Stable case name (file names, filters).
     pub case: String,

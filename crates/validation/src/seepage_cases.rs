@@ -183,12 +183,8 @@ pub fn archimedes(mode: Mode) -> Result<CaseResult> {
         threshold: 0.05,
         threshold_reason: "VALIDATION §7.1 expects a few per cent in the bulk (kernel-sum error of ∇p)".into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
         curves: Some(("depth below the surface (m)".into(), "F_z / (ρ_w g V_k)".into(), curves)),
-        secondary_error: None,
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(2))
 }
@@ -319,12 +315,9 @@ pub fn saturated_bed(mode: Mode) -> Result<CaseResult> {
         threshold: 0.03,
         threshold_reason: "the free-water hydrostatic case reaches 1.6 % at H/dx = 12; the bed adds the kernel error of the porosity at its top".into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
         curves: Some(("z (m)".into(), "p / (ρ g) (m)".into(), curves)),
         secondary_error: Some("spurious_speed_over_sqrt_gH".into()),
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(2))
 }
@@ -481,12 +474,9 @@ pub fn darcy_column(mode: Mode) -> Result<CaseResult> {
         threshold: 0.1,
         threshold_reason: "the SPH porosity seen by the water differs from the lattice one by up to 5 % (drag ∝ (1−n)²/n: ≈ 10 %), and the column ends add partially wetted grains".into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
         curves: Some(("hydraulic gradient i".into(), "Darcy flux q (m/s)".into(), vec![curve, reference])),
         secondary_error: Some("rel_error_point".into()),
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(2))
 }
@@ -687,12 +677,9 @@ pub fn porous_block(mode: Mode) -> Result<CaseResult> {
         threshold: 0.1,
         threshold_reason: "the extrapolation in 1/T leaves the O(1/T²) face terms (the 4-to-8-layer pair extrapolates to −6.5 %, the three thickest to +2.5 %), and the SPH porosity the water sees differs from the lattice one by a few per cent (drag ∝ (1−n)²/n)".into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
         curves: Some(("t (s)".into(), "sinking speed (m/s)".into(), curves)),
         secondary_error: Some("rel_error_this_block".into()),
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(4))
 }

@@ -56,12 +56,8 @@ pub fn hertz_impact(mode: Mode) -> Result<CaseResult> {
                            Δt ≤ 0.05 t_c with a second-order integrator, so 1 % at t_c/Δt = 40"
             .into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
-        curves: None,
         secondary_error: Some("abs_error_restitution".into()),
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(3))
 }
@@ -133,12 +129,8 @@ pub fn restitution(mode: Mode) -> Result<CaseResult> {
                            hence not gated"
             .into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
-        curves: None,
         secondary_error: Some("hertz_max_rel_error".into()),
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(3))
 }
@@ -206,12 +198,7 @@ pub fn incline(mode: Mode) -> Result<CaseResult> {
                            resists sliding over them (e = 0.95 keeps that below a few per cent); 10 % as Kratos' DEM checks"
             .into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
-        curves: None,
-        secondary_error: None,
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(3))
 }
@@ -258,12 +245,7 @@ pub fn capillary_regression(_mode: Mode) -> Result<CaseResult> {
         threshold: 1e-6,
         threshold_reason: "the same closed form evaluated in double precision; Yade's own check uses 1e-4".into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
-        curves: None,
-        secondary_error: None,
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(n))
 }
@@ -355,12 +337,8 @@ pub fn soil_pouring(mode: Mode) -> Result<CaseResult> {
         threshold_reason:
             "a clogged funnel keeps most of its soil; 0.5 separates 'flows' from 'clogs' with margin both ways".into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
         curves: Some(("t, s".into(), "fraction of grains through the outlet".into(), curves)),
-        secondary_error: None,
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(usize::MAX);
     result.passed = result.passed && sand_ok && ratio <= 0.5;
@@ -458,12 +436,8 @@ pub fn angle_of_repose(mode: Mode) -> Result<CaseResult> {
         threshold_reason:
             "every step up in γ_0 must raise the angle by at least 2°, the size of the effect DIRT gates on".into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
         curves: Some(("r, m".into(), "pile surface height z, m".into(), curves)),
-        secondary_error: None,
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(3);
     result.passed = result.passed && all_rise;
@@ -570,12 +544,7 @@ pub fn column_collapse(mode: Mode) -> Result<CaseResult> {
                            VALIDATION §3.5)"
             .into(),
         levels: out,
-        observed_order: None,
-        passed: false,
-        threads: 1,
-        curves: None,
-        secondary_error: None,
-        gated_level: None,
+        ..CaseResult::default()
     }
     .finish(3);
     result.passed = result.passed && ok;

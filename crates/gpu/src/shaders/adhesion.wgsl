@@ -4,12 +4,17 @@
 //   F_k = −Σ_j F_j V_k W_kj / Σ_k' V_k' W_jk'                                  grain_adhesion
 // A is the Akinci spline (adhesion::spline::adhesion_spline, 1/m³); Γ in m⁴ kg⁻¹ s⁻².
 
-// kernel: support R (m), normalisation (1/m³), ρ0 (unused), 0.007/R^3.25 (m^-3.25); curve: β0, S_mc, β_mc, β_sat; flags: water
-// particles, grains.
+// The twin of `coupling::AdhesionUniform`: SI units (m, 1/m³, kg/m³, the spline scale in m^-3.25); Γ(S) as (β0, S_mc, β_mc, β_sat); counts.
 struct Adhesion {
-    kernel: vec4<f32>,
+    support_radius: f32,
+    kernel_at_zero: f32,
+    rest_density: f32,
+    spline_scale: f32,
     curve: vec4<f32>,
-    flags: vec4<u32>,
+    water_count: u32,
+    grain_count: u32,
+    pad0: u32,
+    pad1: u32,
 }
 
 const PI: f32 = 3.14159265358979;
@@ -37,14 +42,14 @@ fn adhesion_spline(r: f32, support_radius: f32, scale: f32) -> f32 {
     return 0.0;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn water_adhesion(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                   @builtin(local_invocation_index) lid: u32) {
-    let i = linear_index(wg, nwg, lid, 64u);
-    if (i >= params.flags.x) {
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (i >= params.water_count) {
         return;
     }
-    let support = params.kernel.x;
+    let support = params.support_radius;
     let p = water_position[i];
     var acc = vec3<f32>(0.0);
     // @neighbors soil m p.xyz
@@ -52,7 +57,7 @@ fn water_adhesion(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
         let r2 = dot(d, d);
         if (r2 < support * support) {
             let r = sqrt(r2);
-            let a = adhesion_spline(r, support, params.kernel.w);
+            let a = adhesion_spline(r, support, params.spline_scale);
             if (a > 0.0) {
                 let k = soil_sorted_index[m];
                 acc = acc - d * (bezier_value(params.curve, soil_saturation[k]) * soil_velocity[k].w * a / r);
@@ -64,14 +69,14 @@ fn water_adhesion(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
     water_force[i] = water_force[i] + vec4<f32>(f, 0.0);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn grain_adhesion(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                   @builtin(local_invocation_index) lid: u32) {
-    let k = linear_index(wg, nwg, lid, 64u);
-    if (k >= params.flags.y) {
+    let k = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (k >= params.grain_count) {
         return;
     }
-    let support = params.kernel.x;
+    let support = params.support_radius;
     let p = soil_position[k];
     let vk = 4.0 / 3.0 * PI * p.w * p.w * p.w;
     var acc = vec3<f32>(0.0);
@@ -82,7 +87,7 @@ fn grain_adhesion(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
             let j = water_sorted_index[m];
             let solid = water_solid_fraction[j];
             if (solid > 0.0) {
-                acc = acc - on_water[j].xyz * (vk * cubic_spline_value(sqrt(r2), support, params.kernel.y) / solid);
+                acc = acc - on_water[j].xyz * (vk * cubic_spline_value(sqrt(r2), support, params.kernel_at_zero) / solid);
             }
         }
     // @end

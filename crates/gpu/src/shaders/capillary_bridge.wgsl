@@ -57,10 +57,10 @@ fn saturation_of(i: u32) -> f32 {
     return 0.0;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn bridge_forces(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32) {
-    let i = linear_index(wg, nwg, lid, 64u);
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
     if (i >= params.flags.x) {
         return;
     }

@@ -8,11 +8,16 @@
 //   S_k = saturation(n_k A_k (superficial) or A_k, n_k), remembered as its maximum
 // A dry grain (A_k = 0): n_k from the soil alone, v̄_k = v_k, S_k = 0.
 
-// kernel: support R (m), normalisation (1/m³), ρ0 (kg/m³), n_min; flags: water particles,
-// grains, superficial (1) or intrinsic (0), remember wetness (0/1).
+// The twin of `coupling::FieldsUniform`: SI units (m, 1/m³, kg/m³); counts; 0/1 switches.
 struct Coupling {
-    kernel: vec4<f32>,
-    flags: vec4<u32>,
+    support_radius: f32,
+    kernel_at_zero: f32,
+    rest_density: f32,
+    min_porosity: f32,
+    water_count: u32,
+    grain_count: u32,
+    superficial: u32,
+    remember_wetness: u32,
 }
 
 const PI: f32 = 3.14159265358979;
@@ -56,43 +61,43 @@ fn saturation(water_fraction: f32, porosity: f32) -> f32 {
 
 // Σ_k V_k W(|x − x_k|) over the grains.
 fn solid_fraction_at(x: vec3<f32>) -> f32 {
-    let support = params.kernel.x;
+    let support = params.support_radius;
     var phi = 0.0;
     // @neighbors soil k x
         let q = soil_sorted[k];
         let d = x - q.xyz;
         let r2 = dot(d, d);
         if (r2 < support * support) {
-            phi = phi + grain_volume(q.w) * cubic_spline_value(sqrt(r2), support, params.kernel.y);
+            phi = phi + grain_volume(q.w) * cubic_spline_value(sqrt(r2), support, params.kernel_at_zero);
         }
     // @end
     return phi;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn water_fields(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
-    let i = linear_index(wg, nwg, lid, 64u);
-    if (i >= params.flags.x) {
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (i >= params.water_count) {
         return;
     }
     let phi = solid_fraction_at(water_position[i].xyz);
-    let n = porosity(phi, params.kernel.w);
+    let n = porosity(phi, params.min_porosity);
     water_solid_fraction[i] = phi;
     water_porosity[i] = n;
     water_displaced_fraction[i] = 1.0 - n;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn grain_fields(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
-    let k = linear_index(wg, nwg, lid, 64u);
-    if (k >= params.flags.y) {
+    let k = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (k >= params.grain_count) {
         return;
     }
-    let support = params.kernel.x;
-    let rho0 = params.kernel.z;
-    let n_min = params.kernel.w;
+    let support = params.support_radius;
+    let rho0 = params.rest_density;
+    let n_min = params.min_porosity;
     let xk = soil_position[k].xyz;
     var a = 0.0;
     var b = 0.0;
@@ -103,7 +108,7 @@ fn grain_fields(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
         let r2 = dot(d, d);
         if (r2 < support * support) {
             let j = water_sorted_index[m];
-            let w = q.w / rho0 * cubic_spline_value(sqrt(r2), support, params.kernel.y);
+            let w = q.w / rho0 * cubic_spline_value(sqrt(r2), support, params.kernel_at_zero);
             a = a + w;
             b = b + water_porosity[j] * w;
             c = c + water_velocity[j].xyz * w;
@@ -119,12 +124,12 @@ fn grain_fields(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) n
         v = soil_velocity[k].xyz;
     }
     var pore_water = a;
-    if (params.flags.z == 1u) {
+    if (params.superficial == 1u) {
         pore_water = a * n;
     }
     var s = saturation(pore_water, n);
     soil_wetted_fraction[k] = s;
-    if (params.flags.w == 1u) {
+    if (params.remember_wetness == 1u) {
         s = max(s, saturation_memory[k]);
         saturation_memory[k] = s;
     }

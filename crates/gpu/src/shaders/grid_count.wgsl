@@ -12,10 +12,10 @@ struct Query {
 @group(0) @binding(4) var<storage, read> query_position: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read_write> count: array<u32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn count_neighbors(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                    @builtin(local_invocation_index) lid: u32) {
-    let i = linear_index(wg, nwg, lid, 64u);
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
     if (i >= query.queries) {
         return;
     }

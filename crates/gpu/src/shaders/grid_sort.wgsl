@@ -5,10 +5,10 @@
 @group(0) @binding(1) var<storage, read> cell_start: array<u32>;
 @group(0) @binding(2) var<storage, read_write> sorted_index: array<u32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn sort_cells(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lid: u32) {
-    let c = linear_index(wg, nwg, lid, 64u);
+    let c = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
     if (c >= grid.dims.x * grid.dims.y * grid.dims.z) {
         return;
     }

@@ -5,12 +5,17 @@
 //   F_j = −Σ_k F_k V_j W_jk / Σ_i V_i W_ki  (+ the weight of the grain share m_j (1 − n_j)
 //   removed, superficial pore model)                                                water_buoyancy
 
-// kernel: support R (m), normalisation (1/m³), ρ0 (kg/m³); gravity xyz (m/s²); flags: water
-// particles, grains, walls (0/1), superficial (0/1).
+// The twin of `coupling::BuoyancyUniform`: SI units (m, 1/m³, kg/m³, gravity in m/s²); counts; 0/1 switches.
 struct Buoyancy {
-    kernel: vec4<f32>,
+    support_radius: f32,
+    kernel_at_zero: f32,
+    rest_density: f32,
+    pad0: f32,
     gravity: vec4<f32>,
-    flags: vec4<u32>,
+    water_count: u32,
+    grain_count: u32,
+    walls: u32,
+    superficial: u32,
 }
 
 const PI: f32 = 3.14159265358979;
@@ -33,18 +38,18 @@ const PI: f32 = 3.14159265358979;
 @group(0) @binding(22) var<storage, read_write> soil_force: array<vec4<f32>>;
 @group(0) @binding(23) var<storage, read> water_displaced_fraction: array<f32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn pressure_gradient(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                      @builtin(local_invocation_index) lid: u32) {
-    let j = linear_index(wg, nwg, lid, 64u);
-    if (j >= params.flags.x) {
+    let j = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (j >= params.water_count) {
         return;
     }
     if (water_solid_fraction[j] <= 0.0) {
         gradient[j] = vec4<f32>(0.0);
         return;
     }
-    let support = params.kernel.x;
+    let support = params.support_radius;
     let xj = water_position[j].xyz;
     let rho_j = density[j];
     let pj = pressure[j] / (rho_j * rho_j);
@@ -55,31 +60,31 @@ fn pressure_gradient(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgrou
         let r2 = dot(d, d);
         if (r2 > 0.0 && r2 < support * support) {
             let i = water_sorted_index[m];
-            acc = acc + cubic_spline_gradient(d, r2, support, params.kernel.y)
+            acc = acc + cubic_spline_gradient(d, r2, support, params.kernel_at_zero)
                 * (q.w * (pj + pressure[i] / (density[i] * density[i])));
         }
     // @end
-    if (params.flags.z == 1u) {
+    if (params.walls == 1u) {
         // @neighbors wall b xj
             let q = wall_sorted[b];
             let d = xj - q.xyz;
             let r2 = dot(d, d);
             if (r2 < support * support) {
-                acc = acc + cubic_spline_gradient(d, r2, support, params.kernel.y) * (params.kernel.z * q.w * pj);
+                acc = acc + cubic_spline_gradient(d, r2, support, params.kernel_at_zero) * (params.rest_density * q.w * pj);
             }
         // @end
     }
     gradient[j] = vec4<f32>(acc * rho_j, 0.0);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn grain_buoyancy(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                   @builtin(local_invocation_index) lid: u32) {
-    let k = linear_index(wg, nwg, lid, 64u);
-    if (k >= params.flags.y) {
+    let k = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (k >= params.grain_count) {
         return;
     }
-    let support = params.kernel.x;
+    let support = params.support_radius;
     let p = soil_position[k];
     var g = vec3<f32>(0.0);
     var w = 0.0;
@@ -90,7 +95,7 @@ fn grain_buoyancy(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
         let r2 = dot(d, d);
         if (r2 < support * support) {
             let j = water_sorted_index[m];
-            let wk = q.w / density[j] * cubic_spline_value(sqrt(r2), support, params.kernel.y);
+            let wk = q.w / density[j] * cubic_spline_value(sqrt(r2), support, params.kernel_at_zero);
             g = g + gradient[j].xyz * wk;
             w = w + wk;
             // the reaction capped at the clamped solid fraction (see the CPU twin)
@@ -112,14 +117,14 @@ fn grain_buoyancy(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
     }
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn water_buoyancy(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                   @builtin(local_invocation_index) lid: u32) {
-    let j = linear_index(wg, nwg, lid, 64u);
-    if (j >= params.flags.x) {
+    let j = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (j >= params.water_count) {
         return;
     }
-    let support = params.kernel.x;
+    let support = params.support_radius;
     let p = water_position[j];
     let vj = p.w / density[j];
     var acc = vec3<f32>(0.0);
@@ -129,11 +134,11 @@ fn water_buoyancy(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
         if (r2 < support * support) {
             let fk = per_grain[soil_sorted_index[m]];
             if (fk.w > 0.0) {
-                acc = acc - fk.xyz * (vj * cubic_spline_value(sqrt(r2), support, params.kernel.y) / fk.w);
+                acc = acc - fk.xyz * (vj * cubic_spline_value(sqrt(r2), support, params.kernel_at_zero) / fk.w);
             }
         }
     // @end
-    if (params.flags.w == 1u) {
+    if (params.superficial == 1u) {
         acc = acc - params.gravity.xyz * (p.w * water_displaced_fraction[j]);
     }
     water_force[j] = water_force[j] + vec4<f32>(acc, 0.0);

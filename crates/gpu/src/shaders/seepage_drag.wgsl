@@ -6,12 +6,20 @@
 //   F_i = −Σ_k F_k w_ik                                                       water_drag
 // Forces are added to the water's and the soil's accumulators (N).
 
-// kernel: support R (m), normalisation (1/m³), ρ0 (kg/m³), γ_w (N/m³); flags: water
-// particles, grains; step.x: Δt (s).
+// The twin of `coupling::DragUniform`: SI units (m, 1/m³, kg/m³, γ_w in N/m³, dt in s); counts.
 struct Drag {
-    kernel: vec4<f32>,
-    flags: vec4<u32>,
-    step: vec4<f32>,
+    support_radius: f32,
+    kernel_at_zero: f32,
+    rest_density: f32,
+    unit_weight: f32,
+    water_count: u32,
+    grain_count: u32,
+    pad0: u32,
+    pad1: u32,
+    dt: f32,
+    pad2: f32,
+    pad3: f32,
+    pad4: f32,
 }
 
 const PI: f32 = 3.14159265358979;
@@ -51,34 +59,34 @@ fn relaxation_factor(x: f32) -> f32 {
 // w_ik = V_i W_ik / A_k: the share of grain k's drag taken by water particle i (mass m_i) at
 // squared distance r2.
 fn share(mass_i: f32, r2: f32, k: u32) -> f32 {
-    let support = params.kernel.x;
-    return mass_i / params.kernel.z * cubic_spline_value(sqrt(r2), support, params.kernel.y) / soil_water_fraction[k];
+    let support = params.support_radius;
+    return mass_i / params.rest_density * cubic_spline_value(sqrt(r2), support, params.kernel_at_zero) / soil_water_fraction[k];
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn grain_beta(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lid: u32) {
-    let k = linear_index(wg, nwg, lid, 64u);
-    if (k >= params.flags.y) {
+    let k = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (k >= params.grain_count) {
         return;
     }
     var b = 0.0;
     if (soil_water_fraction[k] > 0.0) {
         let r = soil_position[k].w;
         b = soil_wetted_fraction[k]
-            * drag_coefficient(4.0 / 3.0 * PI * r * r * r, soil_porosity[k], params.kernel.w, grain_drag_coefficient[k]);
+            * drag_coefficient(4.0 / 3.0 * PI * r * r * r, soil_porosity[k], params.unit_weight, grain_drag_coefficient[k]);
     }
     beta[k] = b;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn water_drag_rate(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                    @builtin(local_invocation_index) lid: u32) {
-    let i = linear_index(wg, nwg, lid, 64u);
-    if (i >= params.flags.x) {
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (i >= params.water_count) {
         return;
     }
-    let support = params.kernel.x;
+    let support = params.support_radius;
     let p = water_position[i];
     var rate = 0.0;
     // @neighbors soil m p.xyz
@@ -92,11 +100,11 @@ fn water_drag_rate(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups
     water_rate[i] = rate / p.w;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn grain_drag(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lid: u32) {
-    let k = linear_index(wg, nwg, lid, 64u);
-    if (k >= params.flags.y) {
+    let k = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (k >= params.grain_count) {
         return;
     }
     let b = beta[k];
@@ -104,7 +112,7 @@ fn grain_drag(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
         on_soil[k] = vec4<f32>(0.0);
         return;
     }
-    let support = params.kernel.x;
+    let support = params.support_radius;
     let xk = soil_position[k].xyz;
     var stiffest = 0.0;
     // @neighbors water m xk
@@ -115,19 +123,19 @@ fn grain_drag(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
     // @end
     let v = soil_velocity[k];
     let rate = b / v.w + stiffest;
-    let f = (soil_mean_water_velocity[k].xyz - v.xyz) * (b * relaxation_factor(rate * params.step.x));
+    let f = (soil_mean_water_velocity[k].xyz - v.xyz) * (b * relaxation_factor(rate * params.dt));
     on_soil[k] = vec4<f32>(f, 0.0);
     soil_force[k] = soil_force[k] + vec4<f32>(f, 0.0);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn water_drag(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
               @builtin(local_invocation_index) lid: u32) {
-    let i = linear_index(wg, nwg, lid, 64u);
-    if (i >= params.flags.x) {
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (i >= params.water_count) {
         return;
     }
-    let support = params.kernel.x;
+    let support = params.support_radius;
     let p = water_position[i];
     var acc = vec3<f32>(0.0);
     // @neighbors soil m p.xyz

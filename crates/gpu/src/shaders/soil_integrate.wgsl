@@ -12,10 +12,10 @@ struct Integrate {
 @group(0) @binding(4) var<storage, read> force: array<vec4<f32>>;
 @group(0) @binding(5) var<storage, read> torque: array<vec4<f32>>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn integrate_soil(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                   @builtin(local_invocation_index) lid: u32) {
-    let i = linear_index(wg, nwg, lid, 64u);
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
     if (i >= params.count.x) {
         return;
     }
@@ -35,10 +35,10 @@ fn integrate_soil(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups)
 // f32 bits (NaN and ∞ above every finite value).
 @group(0) @binding(6) var<storage, read_write> maxima: array<atomic<u32>, 4>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn soil_maxima(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
-    let i = linear_index(wg, nwg, lid, 64u);
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
     if (i >= params.count.x) {
         return;
     }

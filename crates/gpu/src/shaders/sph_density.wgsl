@@ -62,10 +62,10 @@ fn kernel_sum_walls(x: vec3<f32>) -> f32 {
     return sum;
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn update_fluid_fields(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                        @builtin(local_invocation_index) lid: u32) {
-    let i = linear_index(wg, nwg, lid, 64u);
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
     if (i >= u32(fluid.eos.z)) {
         return;
     }

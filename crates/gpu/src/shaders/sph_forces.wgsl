@@ -34,10 +34,10 @@ fn monaghan_pi(v_dot_x: f32, r2: f32, smoothing_length: f32, speed_of_sound: f32
     return -nu * v_dot_x / (r2 + EPSILON * smoothing_length * smoothing_length);
 }
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn water_forces(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
-    let i = linear_index(wg, nwg, lid, 64u);
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
     if (i >= u32(params.coef.w)) {
         return;
     }

@@ -12,10 +12,10 @@ struct Reduce {
 @group(0) @binding(3) var<storage, read> force: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> maxima: array<atomic<u32>, 2>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn step_maxima(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
-    let i = linear_index(wg, nwg, lid, 64u);
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
     if (i >= u32(params.gravity.w)) {
         return;
     }

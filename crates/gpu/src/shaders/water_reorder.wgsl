@@ -15,10 +15,10 @@ struct Reorder {
 @group(0) @binding(6) var<storage, read_write> out_velocity: array<vec4<f32>>;
 @group(0) @binding(7) var<storage, read_write> out_order: array<u32>;
 
-@compute @workgroup_size(64)
+@compute @workgroup_size(WORKGROUP_SIZE)
 fn reorder_water(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32) {
-    let k = linear_index(wg, nwg, lid, 64u);
+    let k = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
     if (k >= params.count.x) {
         return;
     }
