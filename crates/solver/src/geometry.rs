@@ -1,5 +1,5 @@
 //! Particle sampling of simple shapes: lattice fill of boxes and sampling of tank walls.
-//! (Scene files with more shapes build on these; see the `loam` CLI.)
+//! (Scene files with more shapes build on these; see the `scene` crate, `shape.rs` and `build.rs`.)
 
 use loam_base::{Real, Vec3};
 

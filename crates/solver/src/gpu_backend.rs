@@ -386,4 +386,34 @@ mod tests {
         registered.sort_unstable();
         assert_eq!(on_gpu, registered);
     }
+
+    struct Custom;
+
+    impl Term for Custom {
+        fn id(&self) -> &'static str {
+            "test.custom"
+        }
+
+        fn needs(&self) -> loam_base::term::Needs {
+            loam_base::term::Needs::NONE
+        }
+
+        fn accumulate(&self, _: &StepContext<'_>, _: &mut Forces) -> Result<(), loam_base::TermError> {
+            Ok(())
+        }
+    }
+
+    /// A term without a GPU registration is refused by name before any adapter is opened.
+    #[test]
+    fn a_term_without_kernels_is_refused_by_name() {
+        let mut state = State::default();
+        let mut solver = crate::Solver::builder(&crate::SolverConfig::default())
+            .term(Box::new(Custom))
+            .build(&mut state)
+            .unwrap();
+        let e = solver.use_gpu().unwrap_err();
+        assert!(matches!(e, SolverError::GpuUnsupported(_)), "{e}");
+        assert!(e.to_string().contains("`test.custom` (a custom term)"), "{e}");
+        assert!(!solver.on_gpu());
+    }
 }

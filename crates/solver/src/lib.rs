@@ -3,7 +3,7 @@
 //!
 //! * [`config`]: the closed [`TermConfig`] enum that wires the stable term ids to the term crates,
 //!   and the solver settings;
-//! * [`solver`]: the [`Solver`], the step core every backend shares (settings, statistics,
+//! * `solver`: the [`Solver`], the step core every backend shares (settings, statistics,
 //!   bounds, the interval loop, the saturation memory) and the backend interface;
 //! * `cpu_backend`: the step's stages on the CPU; `gpu_backend` (feature `gpu`): on the GPU;
 //! * [`geometry`]: particle sampling of boxes and tank walls;
@@ -15,7 +15,7 @@ pub mod error;
 pub mod geometry;
 #[cfg(feature = "gpu")]
 mod gpu_backend;
-pub mod solver;
+mod solver;
 pub mod stats;
 
 pub use config::{BoundViolation, GpuSupport, SolverConfig, SolverSettings, TermConfig, TermEntry};
