@@ -457,48 +457,7 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
 
     // Shapes and domain checks first, then a memory check on an upper bound of the particle
     // count, then the sampling.
-    let mut shapes = Vec::with_capacity(scene.bodies.len());
-    let mut upper_bound = 0.0;
-    for (i, b) in scene.bodies.iter().enumerate() {
-        let key = body_key(i, b);
-        let shape = build_shape(&ctx, &format!("{key}.shape"), &b.shape, &dir)?;
-        let (lo, hi) = shape.bounds();
-        let tol = spacing;
-        if (0..3).any(|a| lo[a] < dlo[a] - tol || hi[a] > dhi[a] + tol) {
-            return Err(ctx.err(
-                key,
-                format!(
-                    "the body reaches outside the domain: its bounds are {:?} – {:?}, the domain is {:?} – {:?}; enlarge [simulation.domain] or move the body",
-                    lo.as_slice(),
-                    hi.as_slice(),
-                    sim.domain.min,
-                    sim.domain.max
-                ),
-            ));
-        }
-        let ext = hi - lo + Vec3::repeat(2.0 * spacing);
-        upper_bound += match b.material {
-            Material::Water | Material::Soil => ext.x * ext.y * ext.z / spacing.powi(3),
-            Material::Boundary => 2.0 * (ext.x * ext.y + ext.y * ext.z + ext.x * ext.z) / spacing.powi(2) * 2.0,
-        };
-        if !b.velocity.iter().all(|v| v.is_finite()) {
-            return Err(ctx.err(format!("{}.velocity", body_key(i, b)), "must be finite"));
-        }
-        shapes.push(shape);
-    }
-    if let Some(avail) = available_memory()
-        && upper_bound * BYTES_PER_PARTICLE > avail
-    {
-        return Err(ctx.err(
-            "simulation.particle_radius",
-            format!(
-                "the scene would need up to {:.0} particles (≈ {:.1} GiB) but {:.1} GiB are available; raise `particle_radius` or lower `--scale`",
-                upper_bound,
-                upper_bound * BYTES_PER_PARTICLE / 2f64.powi(30),
-                avail / 2f64.powi(30)
-            ),
-        ));
-    }
+    let shapes = build_shapes(&ctx, scene, &dir, spacing, (dlo, dhi))?;
 
     let wall_fraction = sim.wall_spacing;
     if !(wall_fraction.is_finite() && (0.25..=1.0).contains(&wall_fraction)) {
@@ -524,25 +483,16 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
         .collect::<Result<Vec<_>, _>>()?;
 
     let mass = water_material.map_or(0.0, |w| w.particle_mass());
-    let Sampled {
-        water_positions,
-        water_velocities,
-        soil_positions,
-        soil_velocities,
-        boundary,
-        counts,
-        soil_bodies,
-    } = sampled;
-    let mut water_set = ParticleSet::at_rest(water_positions, mass, radius);
-    water_set.velocity = water_velocities;
+    let mut water_set = ParticleSet::at_rest(sampled.water_positions, mass, radius);
+    water_set.velocity = sampled.water_velocities;
     // Soil grains have the scene's particle radius and the material's grain mass.
     let grain_mass = soil_material.as_ref().map_or(0.0, |s| s.grain_mass(radius));
-    let mut soil_set = ParticleSet::at_rest(soil_positions, grain_mass, radius);
-    soil_set.velocity = soil_velocities;
+    let mut soil_set = ParticleSet::at_rest(sampled.soil_positions, grain_mass, radius);
+    soil_set.velocity = sampled.soil_velocities;
     let state = State {
         water: water_set,
         soil: soil_set,
-        boundary: BoundarySet::new(boundary),
+        boundary: BoundarySet::new(sampled.boundary),
         ..State::default()
     };
     let name = scene.name.clone().unwrap_or_else(|| {
@@ -556,11 +506,11 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
             soil: scene.soil.clone(),
             terms: scene.terms.clone(),
             coupling: scene.coupling.clone(),
-            soil_bodies,
+            soil_bodies: sampled.soil_bodies,
             settings: scene.solver.clone(),
         },
         state,
-        bodies: counts,
+        bodies: sampled.counts,
         emitters,
         particle_radius: radius,
         end_time: sim.end_time,
@@ -707,4 +657,58 @@ fn plan_emitter(
         start: e.start,
         end,
     })
+}
+
+/// Every body's shape, checked against the domain `(lo, hi)` (m), with a memory check on an
+/// upper bound of the particle count at `spacing` (m).
+fn build_shapes(
+    ctx: &Ctx<'_>,
+    scene: &SceneFile,
+    dir: &Path,
+    spacing: Real,
+    (dlo, dhi): (Vec3, Vec3),
+) -> Result<Vec<Shape>, SceneError> {
+    let mut shapes = Vec::with_capacity(scene.bodies.len());
+    let mut upper_bound = 0.0;
+    for (i, b) in scene.bodies.iter().enumerate() {
+        let key = body_key(i, b);
+        let shape = build_shape(ctx, &format!("{key}.shape"), &b.shape, dir)?;
+        let (lo, hi) = shape.bounds();
+        let tol = spacing;
+        if (0..3).any(|a| lo[a] < dlo[a] - tol || hi[a] > dhi[a] + tol) {
+            return Err(ctx.err(
+                key,
+                format!(
+                    "the body reaches outside the domain: its bounds are {:?} – {:?}, the domain is {:?} – {:?}; enlarge [simulation.domain] or move the body",
+                    lo.as_slice(),
+                    hi.as_slice(),
+                    scene.simulation.domain.min,
+                    scene.simulation.domain.max
+                ),
+            ));
+        }
+        let ext = hi - lo + Vec3::repeat(2.0 * spacing);
+        upper_bound += match b.material {
+            Material::Water | Material::Soil => ext.x * ext.y * ext.z / spacing.powi(3),
+            Material::Boundary => 2.0 * (ext.x * ext.y + ext.y * ext.z + ext.x * ext.z) / spacing.powi(2) * 2.0,
+        };
+        if !b.velocity.iter().all(|v| v.is_finite()) {
+            return Err(ctx.err(format!("{}.velocity", body_key(i, b)), "must be finite"));
+        }
+        shapes.push(shape);
+    }
+    if let Some(avail) = available_memory()
+        && upper_bound * BYTES_PER_PARTICLE > avail
+    {
+        return Err(ctx.err(
+            "simulation.particle_radius",
+            format!(
+                "the scene would need up to {:.0} particles (≈ {:.1} GiB) but {:.1} GiB are available; raise `particle_radius` or lower `--scale`",
+                upper_bound,
+                upper_bound * BYTES_PER_PARTICLE / 2f64.powi(30),
+                avail / 2f64.powi(30)
+            ),
+        ));
+    }
+    Ok(shapes)
 }
