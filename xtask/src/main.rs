@@ -304,7 +304,7 @@ fn verify(root: &Path) -> bool {
     steps.push(("quick validation", validate_command(root, false)));
 
     let (mut passed, mut failed) = (0, 0);
-    let mut done = Vec::new();
+    let mut done = vec!["tidy".to_owned()];
     let mut failed_step = None;
     for (name, mut cmd) in steps {
         cmd.envs(gpu_env.iter().copied());
