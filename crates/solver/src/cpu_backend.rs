@@ -219,33 +219,24 @@ impl StepBackend for CpuBackend {
         let mut forces = std::mem::take(&mut self.forces);
         forces.reset(state);
         let ctx = self.context(parts!(core), state);
-        let mut times = Vec::with_capacity(core.terms.len());
         for term in &core.terms {
             let t = Instant::now();
-            term.accumulate(&ctx, &mut forces)
-                .map_err(|cause| SolverError::Term { id: term.id(), cause })?;
-            times.push((term.id(), t.elapsed()));
+            let done = term.accumulate(&ctx, &mut forces);
+            core.stats.add_term(term.id(), t.elapsed());
+            done.map_err(|cause| SolverError::Term { id: term.id(), cause })?;
         }
-        let forces_time = t_forces.elapsed();
+        core.stats.add_stage("forces", t_forces.elapsed());
         let checked = check_forces(&core.terms, &forces, &ctx, |t, c, f| t.accumulate(c, f));
-        // The bounds of this step (paper eq. 18–19, CFL, viscous), timed with stage 4.
-        let t_bounds = Instant::now();
-        let mut bounds = std::mem::take(&mut core.bounds);
         if checked.is_ok() {
+            // The bounds of this step (paper eq. 18–19, CFL, viscous), timed with stage 4.
+            let t = Instant::now();
             for term in &core.terms {
-                term.time_step_bounds(&ctx, &forces, &mut bounds);
+                term.time_step_bounds(&ctx, &forces, &mut core.bounds);
             }
+            core.stats.add_stage("time_step", t.elapsed());
         }
-        let bounds_time = t_bounds.elapsed();
-        core.bounds = bounds;
         self.forces = forces;
-        for (id, t) in times {
-            core.stats.add_term(id, t);
-        }
-        core.stats.add_stage("forces", forces_time);
-        checked?;
-        core.stats.add_stage("time_step", bounds_time);
-        Ok(())
+        checked
     }
 
     fn finish(&mut self, core: &mut StepCore, state: &mut State, dt: Real) -> Result<(), SolverError> {
@@ -285,29 +276,27 @@ impl CpuBackend {
         let t_implicit = Instant::now();
         let mut forces = std::mem::take(&mut self.forces);
         let ctx = self.context(parts!(core), state);
-        let mut times = Vec::new();
+        let mut any = false;
         let mut result = Ok(());
         for term in &core.terms {
             let t = Instant::now();
-            if let Some(r) = term.accumulate_implicit(&ctx, dt, &mut forces) {
-                times.push((term.id(), t.elapsed()));
-                if let Err(cause) = r {
-                    result = Err(SolverError::Term { id: term.id(), cause });
-                    break;
-                }
+            let Some(done) = term.accumulate_implicit(&ctx, dt, &mut forces) else {
+                continue;
+            };
+            core.stats.add_term(term.id(), t.elapsed());
+            any = true;
+            if let Err(cause) = done {
+                result = Err(SolverError::Term { id: term.id(), cause });
+                break;
             }
         }
-        if result.is_ok() && !times.is_empty() {
+        if any && result.is_ok() {
             result = check_forces(&core.terms, &forces, &ctx, |t, c, f| {
                 t.accumulate(c, f)?;
                 t.accumulate_implicit(c, dt, f).unwrap_or(Ok(()))
             });
         }
         self.forces = forces;
-        let any = !times.is_empty();
-        for (id, t) in times {
-            core.stats.add_term(id, t);
-        }
         if any {
             core.stats.add_stage("implicit_forces", t_implicit.elapsed());
         }
