@@ -136,6 +136,17 @@ fn validate_command(root: &Path, full: bool) -> Command {
     c
 }
 
+/// The features of every `verify` step: the GPU backend's whole-scene tests and the CLI's
+/// `--backend gpu`.
+const VERIFY_FEATURES: &str = "integration-tests/gpu,loam/gpu";
+
+/// A binary that `verify`'s build step made (`target/release/NAME`, or under
+/// `CARGO_TARGET_DIR`).
+fn release_binary(root: &Path, name: &str) -> std::path::PathBuf {
+    let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), Into::into);
+    target.join("release").join(name)
+}
+
 fn bench_gpu_command(root: &Path, args: &[String]) -> Command {
     let mut c = cargo(root);
     c.args([
@@ -260,48 +271,44 @@ fn verify(root: &Path) -> bool {
         "--all-targets",
         "--release",
         "--features",
-        "integration-tests/gpu",
-        "--",
-        "-D",
-        "warnings",
+        VERIFY_FEATURES,
     ]);
+    clippy.args(["--", "-D", "warnings"]);
     steps.push(("clippy", clippy));
-    let mut test = cargo(root);
-    // Every crate's tests, and the GPU backend's whole-scene tests (`integration-tests/gpu`).
-    test.args([
-        "test",
+    // One build for every later step: the test harnesses and the binaries with one feature set,
+    // so no step compiles the workspace again (`cargo run -p X` would resolve X's features on its
+    // own and rebuild wgpu and every crate above it; that cost a cold verify about 5 minutes).
+    let mut build = cargo(root);
+    build.args([
+        "build",
         "--workspace",
         "--release",
+        "--bins",
+        "--tests",
         "--features",
-        "integration-tests/gpu",
+        VERIFY_FEATURES,
     ]);
+    steps.push(("build", build));
+    let mut test = cargo(root);
+    // Every crate's tests, and the GPU backend's whole-scene tests (`integration-tests/gpu`).
+    test.args(["test", "--workspace", "--release", "--features", VERIFY_FEATURES]);
     steps.push(("tests", test));
     // The default scene on the GPU backend (lavapipe in CI), briefly: the backend switch works.
     let smoke = root.join("target").join("gpu-smoke");
     let _ = std::fs::remove_dir_all(&smoke);
-    let mut gpu_run = cargo(root);
-    gpu_run.args([
-        "run",
-        "--release",
-        "--quiet",
-        "-p",
-        "loam",
-        "--features",
-        "gpu",
-        "--",
-        "run",
-        "--backend",
-        "gpu",
-        "--until",
-        "0.05",
-        "--quiet",
-        "--out",
-    ]);
+    let mut gpu_run = Command::new(release_binary(root, "loam"));
+    gpu_run.current_dir(root);
+    gpu_run.args(["run", "--backend", "gpu", "--until", "0.05", "--quiet", "--out"]);
     gpu_run.arg(&smoke);
     steps.push(("gpu run (default scene, 0.05 s)", gpu_run));
-    let small = ["--sizes", "5000,20000", "--reps", "2"].map(String::from);
-    steps.push(("gpu bench (small)", bench_gpu_command(root, &small)));
-    steps.push(("quick validation", validate_command(root, false)));
+    let mut bench = Command::new(release_binary(root, "loam-bench-gpu"));
+    bench.current_dir(root);
+    bench.args(["--sizes", "5000,20000", "--reps", "2"]);
+    steps.push(("gpu bench (small)", bench));
+    let mut validate = Command::new(release_binary(root, "loam-validate"));
+    validate.current_dir(root);
+    validate.arg("--out").arg(root.join("target").join("validation"));
+    steps.push(("quick validation", validate));
 
     let (mut passed, mut failed) = (0, 0);
     let mut done = vec!["tidy".to_owned()];

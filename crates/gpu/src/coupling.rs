@@ -9,13 +9,20 @@
 
 use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
 use crate::grid::{GpuGrid, GridKernels, padded_plan};
-use crate::step::group;
+use crate::step::{StepTerms, group, has_term, term_of};
 use crate::{GpuSoil, GpuWater};
 use bytemuck::{Pod, Zeroable};
 use loam_base::term::CouplingFields;
 use loam_base::{NeighborGrid, Real, State, Vec3};
 use seepage::{CouplingParams, PorePressure};
 use sph_core::Water;
+
+crate::sources::shaders! {
+    coupling_fields => with_grid_and_curve { "Coupling" => FieldsUniform },
+    seepage_drag => with_grid_and_curve { "Drag" => DragUniform },
+    seepage_buoyancy => with_grid_and_curve { "Buoyancy" => BuoyancyUniform },
+    adhesion => with_grid_and_curve { "Adhesion" => AdhesionUniform },
+}
 
 /// The coupling terms on the device (each `None`/`false` when the scene does not use it).
 #[derive(Debug, Clone)]
@@ -32,6 +39,47 @@ pub struct CouplingStepConfig {
     pub adhesion: Option<adhesion::Adhesion>,
     /// Gravity, m/s².
     pub gravity: Vec3,
+}
+
+/// The terms these kernels run (the GPU registration of the coupling; see
+/// [`crate::GPU_TERMS`]).
+pub const TERMS: &[&str] = &[seepage::Drag::ID, seepage::Buoyancy::ID, adhesion::Adhesion::ID];
+
+impl CouplingStepConfig {
+    /// The coupling of a scene: whenever a term reads the coupling fields (the bridge through
+    /// Γ(S) too), else `None`. The intrinsic pore model is refused.
+    pub fn from_terms(t: &StepTerms<'_>) -> Result<Option<Self>, GpuError> {
+        let drag = term_of::<seepage::Drag>(t.terms);
+        let buoyancy = has_term::<seepage::Buoyancy>(t.terms);
+        let adhesion = term_of::<adhesion::Adhesion>(t.terms);
+        let wet_bridge = term_of::<capillary::CapillaryBridge>(t.terms).is_some_and(|b| b.is_saturation_dependent());
+        if !(drag.is_some() || buoyancy || adhesion.is_some() || wet_bridge) {
+            return Ok(None);
+        }
+        check_pore_model(t.coupling)?;
+        let Some(water) = t.water else {
+            return Err(GpuError::Unsupported("the water–soil coupling without water".into()));
+        };
+        Ok(Some(CouplingStepConfig {
+            water,
+            params: t.coupling.clone(),
+            drag,
+            buoyancy,
+            adhesion,
+            gravity: t.gravity,
+        }))
+    }
+}
+
+/// The intrinsic pore model is refused (its smoothed porosity in the equation of state is not
+/// on the GPU).
+fn check_pore_model(params: &CouplingParams) -> Result<(), GpuError> {
+    match params.pore_pressure {
+        PorePressure::Intrinsic => Err(GpuError::Unsupported(
+            "the intrinsic pore model (`[coupling] pore_pressure = \"intrinsic\"`)".into(),
+        )),
+        _ => Ok(()),
+    }
 }
 
 /// `Coupling` of `coupling_fields.wgsl` (the same fields in the same order).
@@ -172,15 +220,11 @@ impl GpuCoupling {
     /// Compiles the kernels. The intrinsic pore model is refused (its smoothed porosity in the
     /// equation of state is not on the GPU).
     pub fn new(gpu: &Gpu, config: CouplingStepConfig) -> Result<Self, GpuError> {
-        if config.params.pore_pressure == PorePressure::Intrinsic {
-            return Err(GpuError::Unsupported(
-                "the intrinsic pore model (`[coupling] pore_pressure = \"intrinsic\"`)".into(),
-            ));
-        }
-        let fields = crate::sources::coupling_fields();
-        let drag = crate::sources::seepage_drag();
-        let buoyancy = crate::sources::seepage_buoyancy();
-        let adhesion = crate::sources::adhesion();
+        check_pore_model(&config.params)?;
+        let fields = wgsl::coupling_fields();
+        let drag = wgsl::seepage_drag();
+        let buoyancy = wgsl::seepage_buoyancy();
+        let adhesion = wgsl::adhesion();
         Ok(GpuCoupling {
             grid_kernels: GridKernels::new(gpu)?,
             water_fields: gpu.pipeline("coupling: water fields", &fields, "water_fields")?,

@@ -9,6 +9,10 @@ use bytemuck::{Pod, Zeroable};
 use loam_base::{BoundarySet, NeighborGrid, ParticleSet, Real, Vec3};
 use sph_core::Water;
 
+crate::sources::shaders! {
+    sph_density => with_grid { "Fluid" => FluidUniform },
+}
+
 #[repr(C)]
 #[derive(Debug, Clone, Copy, Pod, Zeroable)]
 pub(crate) struct FluidUniform {
@@ -47,7 +51,7 @@ impl GpuFluidFields {
 impl FluidFieldsKernel {
     /// Compiles the kernel.
     pub fn new(gpu: &Gpu) -> Result<Self, GpuError> {
-        let source = crate::sources::sph_density();
+        let source = wgsl::sph_density();
         Ok(FluidFieldsKernel {
             pipeline: gpu.pipeline("sph density", &source, "update_fluid_fields")?,
         })

@@ -20,6 +20,14 @@ use crate::step::group;
 use bytemuck::{Pod, Zeroable};
 use loam_base::{NeighborGrid, Vec3};
 
+crate::sources::shaders! {
+    grid_bin => with_grid {},
+    grid_scatter => with_grid {},
+    grid_sort => with_grid {},
+    grid_gather => with_grid {},
+    grid_count => with_grid { "Query" => QueryUniform },
+}
+
 /// WGSL shared by the grid kernels and every kernel that queries a grid.
 pub(crate) const GRID_COMMON: &str = include_str!("shaders/grid_common.wgsl");
 
@@ -131,21 +139,13 @@ impl GridKernels {
     pub fn new(gpu: &Gpu) -> Result<Self, GpuError> {
         let scan = crate::sources::SCAN;
         Ok(GridKernels {
-            bin: gpu.pipeline("grid: bin particles", &crate::sources::grid_bin(), "bin_particles")?,
+            bin: gpu.pipeline("grid: bin particles", &wgsl::grid_bin(), "bin_particles")?,
             scan_blocks: gpu.pipeline("grid: scan blocks", scan, "scan_blocks")?,
             add_offsets: gpu.pipeline("grid: add block offsets", scan, "add_block_offsets")?,
-            scatter: gpu.pipeline("grid: scatter", &crate::sources::grid_scatter(), "scatter_particles")?,
-            sort: gpu.pipeline("grid: sort cells", &crate::sources::grid_sort(), "sort_cells")?,
-            gather: gpu.pipeline(
-                "grid: gather positions",
-                &crate::sources::grid_gather(),
-                "gather_positions",
-            )?,
-            count: gpu.pipeline(
-                "grid: count neighbours",
-                &crate::sources::grid_count(),
-                "count_neighbors",
-            )?,
+            scatter: gpu.pipeline("grid: scatter", &wgsl::grid_scatter(), "scatter_particles")?,
+            sort: gpu.pipeline("grid: sort cells", &wgsl::grid_sort(), "sort_cells")?,
+            gather: gpu.pipeline("grid: gather positions", &wgsl::grid_gather(), "gather_positions")?,
+            count: gpu.pipeline("grid: count neighbours", &wgsl::grid_count(), "count_neighbors")?,
         })
     }
 }

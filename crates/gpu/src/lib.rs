@@ -50,23 +50,15 @@ pub use coupling::{CouplingStepConfig, GpuCoupling};
 pub use density::{FluidFieldsKernel, FluidPrePass, GpuFluidFields};
 pub use grid::{GpuGrid, GridKernels, pack_positions};
 pub use soil::{CONTACT_SLOTS, GpuSoil, SoilStepConfig};
-pub use step::{CoupledMaxima, GpuStep, KERNEL_GROUPS, group};
+pub use step::{CoupledMaxima, GpuStep, StepPlan, StepTerms, group};
 pub use water::{DEFAULT_REORDER_INTERVAL, GpuWater, StepMaxima, WaterStepConfig};
 
-/// The GPU registration: the terms whose kernels this crate has. Each is dispatched by its
-/// host module (water: `sph.wcsph`, `sph.akinci_boundary`; soil: `dem.contact`,
-/// `capillary.bridge`; coupling: `seepage.*`, `adhesion.akinci`) with [`Kernel`]s that report
-/// under its id. The solver's term registry marks the same terms `GpuSupport::Kernels`
-/// (checked by a test in `solver`).
-pub const GPU_TERMS: &[&str] = &[
-    sph_core::Wcsph::ID,
-    sph_core::AkinciBoundary::ID,
-    dem_core::DemContact::ID,
-    capillary::CapillaryBridge::ID,
-    seepage::Drag::ID,
-    seepage::Buoyancy::ID,
-    adhesion::Adhesion::ID,
-];
+/// The GPU registration: the terms whose kernels this crate has, each list declared by its
+/// host module next to its pipelines ([`water::TERMS`], [`soil::TERMS`], [`coupling::TERMS`]);
+/// each host module takes its terms from the solver's by type and dispatches them with
+/// [`Kernel`]s that report under the term's id. The solver's term registry marks the same
+/// terms `GpuSupport::Kernels` (checked by a test in `solver`).
+pub const GPU_TERMS: [&[&str]; 3] = [water::TERMS, soil::TERMS, coupling::TERMS];
 
 #[cfg(test)]
 mod tests;

@@ -13,11 +13,17 @@
 
 use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
 use crate::grid::{GpuGrid, GridKernels, pack_positions, padded_plan};
-use crate::step::group;
+use crate::step::{StepTerms, group, term_of};
 use bytemuck::{Pod, Zeroable};
 use capillary::CapillaryBridge;
 use dem_core::{ContactLaw, DemContact};
 use loam_base::{NeighborGrid, Real, State, Vec3};
+
+crate::sources::shaders! {
+    dem_contact => with_grid { "Contact" => ContactUniform },
+    soil_integrate => with_grid { "Integrate" => IntegrateUniform },
+    capillary_bridge => with_curve { "Bridge" => BridgeUniform },
+}
 
 /// Contacts (grains and wall particles) whose history one grain keeps on the device. A dense
 /// packing of equal spheres has 12 neighbours; a grain in a sampled corner touches a few wall
@@ -35,6 +41,24 @@ pub struct SoilStepConfig {
     pub bridge: Option<CapillaryBridge>,
     /// Gravity, m/s².
     pub gravity: Vec3,
+}
+
+/// The terms these kernels run (the GPU registration of the soil; see [`crate::GPU_TERMS`]).
+pub const TERMS: &[&str] = &[DemContact::ID, CapillaryBridge::ID];
+
+impl SoilStepConfig {
+    /// The soil step of a scene: whenever grains move (a soil material, a soil term, or the
+    /// coupling, `coupled`), else `None`.
+    pub fn from_terms(t: &StepTerms<'_>, coupled: bool) -> Option<Self> {
+        let contact = term_of::<DemContact>(t.terms);
+        let bridge = term_of::<CapillaryBridge>(t.terms);
+        let moves = t.soil_material || contact.is_some() || bridge.is_some() || coupled;
+        moves.then_some(SoilStepConfig {
+            contact,
+            bridge,
+            gravity: t.gravity,
+        })
+    }
 }
 
 #[repr(C)]
@@ -119,14 +143,14 @@ fn no_state() -> GpuError {
 impl GpuSoil {
     /// Compiles the kernels.
     pub fn new(gpu: &Gpu, config: SoilStepConfig) -> Result<Self, GpuError> {
-        let contact = crate::sources::dem_contact();
-        let integrate = crate::sources::soil_integrate();
+        let contact = wgsl::dem_contact();
+        let integrate = wgsl::soil_integrate();
         Ok(GpuSoil {
             config,
             grid_kernels: GridKernels::new(gpu)?,
             contact_forces: gpu.pipeline("dem contact forces", &contact, "contact_forces")?,
             advance_history: gpu.pipeline("dem contact history", &contact, "advance_history")?,
-            bridge: gpu.pipeline("capillary bridge", &crate::sources::capillary_bridge(), "bridge_forces")?,
+            bridge: gpu.pipeline("capillary bridge", &wgsl::capillary_bridge(), "bridge_forces")?,
             integrate: gpu.pipeline("soil integrate", &integrate, "integrate_soil")?,
             maxima: gpu.pipeline("soil maxima", &integrate, "soil_maxima")?,
             empty: crate::density::EmptyGrid::new(gpu)?,

@@ -11,8 +11,10 @@
 //! The solver's GPU backend and `loam-bench-gpu` drive the device through this type.
 
 use crate::context::{Gpu, GpuError};
-use crate::{GpuCoupling, GpuSoil, GpuWater, StepMaxima};
-use loam_base::{Real, State, Vec3};
+use crate::{CouplingStepConfig, GpuCoupling, GpuSoil, GpuWater, SoilStepConfig, StepMaxima, WaterStepConfig};
+use loam_base::{Real, State, Term, Vec3};
+use seepage::CouplingParams;
+use sph_core::Water;
 
 /// The shared stages a kernel's time is reported under when it serves several terms
 /// (a term's own kernels report under its id; see [`crate::Kernel`]).
@@ -33,21 +35,88 @@ pub mod group {
     pub const INTEGRATE: &str = "integrate";
 }
 
-/// Every group a kernel reports under, in step order (for tables of device time).
-pub const KERNEL_GROUPS: [&str; 12] = [
-    group::REORDER,
-    group::NEIGHBOUR_SEARCH,
-    group::DENSITY,
-    group::WATER_FORCES,
-    group::COUPLING_FIELDS,
-    dem_core::DemContact::ID,
-    capillary::CapillaryBridge::ID,
-    seepage::Buoyancy::ID,
-    adhesion::Adhesion::ID,
-    group::MAXIMA,
-    seepage::Drag::ID,
-    group::INTEGRATE,
-];
+/// What the step's kernels are built from: the solver's validated terms and the scene's
+/// settings. Each host module takes its own terms from `terms` by type
+/// ([`WaterStepConfig::from_terms`], [`SoilStepConfig::from_terms`],
+/// [`CouplingStepConfig::from_terms`]), so the solver names none of them.
+#[derive(Clone, Copy)]
+pub struct StepTerms<'a> {
+    /// The active terms (only those of [`crate::GPU_TERMS`] have kernels).
+    pub terms: &'a [Box<dyn Term>],
+    /// The water material, when the scene has water.
+    pub water: Option<Water>,
+    /// Whether the scene has a soil material (grains then move under gravity even where no
+    /// soil term acts on them).
+    pub soil_material: bool,
+    /// `[coupling]` of the scene.
+    pub coupling: &'a CouplingParams,
+    /// Gravity, m/s².
+    pub gravity: Vec3,
+    /// `[solver] reorder_interval`.
+    pub reorder_interval: u32,
+}
+
+/// The first of `terms` of type `T` (a host module's own term, validated by the solver).
+pub(crate) fn term_of<T: Clone + 'static>(terms: &[Box<dyn Term>]) -> Option<T> {
+    terms.iter().find_map(|t| t.as_any().downcast_ref::<T>().cloned())
+}
+
+/// Whether `terms` has a term of type `T`.
+pub(crate) fn has_term<T: 'static>(terms: &[Box<dyn Term>]) -> bool {
+    terms.iter().any(|t| t.as_any().is::<T>())
+}
+
+/// The kernel configurations a scene needs, decided without an adapter ([`StepPlan::new`]),
+/// then compiled ([`StepPlan::build`]).
+#[derive(Debug, Clone)]
+pub struct StepPlan {
+    /// The water step, when the scene has water and `sph.wcsph`.
+    pub water: Option<WaterStepConfig>,
+    /// The soil step, when the scene has grains to move.
+    pub soil: Option<SoilStepConfig>,
+    /// The coupling, when a term reads the coupling fields.
+    pub coupling: Option<CouplingStepConfig>,
+    /// Whether the water sees its walls (`sph.akinci_boundary`).
+    pub water_walls: bool,
+}
+
+impl StepPlan {
+    /// Which host modules run, each with its terms. Refuses (with [`GpuError::Unsupported`])
+    /// the combinations the kernels do not have: walls or coupling without `sph.wcsph`, the
+    /// intrinsic pore model.
+    pub fn new(t: &StepTerms<'_>) -> Result<Self, GpuError> {
+        let water = WaterStepConfig::from_terms(t);
+        let water_walls = has_term::<sph_core::AkinciBoundary>(t.terms);
+        if water.is_none() && water_walls {
+            return Err(GpuError::Unsupported(
+                "`sph.akinci_boundary` without `sph.wcsph`".into(),
+            ));
+        }
+        let coupling = CouplingStepConfig::from_terms(t)?;
+        if coupling.is_some() && water.is_none() {
+            return Err(GpuError::Unsupported(
+                "the water–soil coupling without `sph.wcsph`".into(),
+            ));
+        }
+        let soil = SoilStepConfig::from_terms(t, coupling.is_some());
+        Ok(StepPlan {
+            water,
+            soil,
+            coupling,
+            water_walls,
+        })
+    }
+
+    /// Compiles the kernels of the plan on `gpu`.
+    pub fn build(self, gpu: &Gpu) -> Result<GpuStep, GpuError> {
+        Ok(GpuStep {
+            water: self.water.map(|c| GpuWater::new(gpu, c)).transpose()?,
+            soil: self.soil.map(|c| GpuSoil::new(gpu, c)).transpose()?,
+            coupling: self.coupling.map(|c| GpuCoupling::new(gpu, c)).transpose()?,
+            water_walls: self.water_walls,
+        })
+    }
+}
 
 /// The kernels of the active terms, each group's part `None` when the scene lacks it.
 #[derive(Debug, Default)]

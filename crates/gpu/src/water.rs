@@ -11,10 +11,17 @@
 use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
 use crate::density::FluidPrePass;
 use crate::grid::{GpuGrid, pack_positions, padded_plan};
-use crate::step::group;
+use crate::step::{StepTerms, group, term_of};
 use bytemuck::{Pod, Zeroable};
 use loam_base::{NeighborGrid, Real, State, Vec3};
 use sph_core::Water;
+
+crate::sources::shaders! {
+    sph_forces => with_grid { "Forces" => ForcesUniform },
+    step_reduce => with_grid { "Reduce" => ReduceUniform },
+    integrate => with_grid { "Integrate" => IntegrateUniform },
+    water_reorder => with_grid { "Reorder" => [u32; 4] },
+}
 
 /// What the water step needs from the scene: the material, the WCSPH and wall parameters.
 #[derive(Debug, Clone, Copy)]
@@ -30,6 +37,24 @@ pub struct WaterStepConfig {
     /// Steps between reorders of the water in cell order (`[solver] reorder_interval`; 0: never),
     /// counted by the state's step index as on the CPU.
     pub reorder_interval: u32,
+}
+
+/// The terms these kernels run (the GPU registration of the water; see [`crate::GPU_TERMS`]).
+pub const TERMS: &[&str] = &[sph_core::Wcsph::ID, sph_core::AkinciBoundary::ID];
+
+impl WaterStepConfig {
+    /// The water step of a scene: with water and `sph.wcsph`, else `None`.
+    pub fn from_terms(t: &StepTerms<'_>) -> Option<Self> {
+        let wcsph = term_of::<sph_core::Wcsph>(t.terms)?;
+        let walls = term_of::<sph_core::AkinciBoundary>(t.terms);
+        Some(WaterStepConfig {
+            water: t.water?,
+            viscosity: wcsph.viscosity(),
+            wall_friction: walls.map_or(0.0, |w| w.friction()),
+            gravity: t.gravity,
+            reorder_interval: t.reorder_interval,
+        })
+    }
 }
 
 #[repr(C)]
@@ -121,10 +146,10 @@ impl GpuWater {
         Ok(GpuWater {
             config,
             prepass: FluidPrePass::new(gpu)?,
-            forces: gpu.pipeline("water forces", &crate::sources::sph_forces(), "water_forces")?,
-            reduce: gpu.pipeline("step maxima", &crate::sources::step_reduce(), "step_maxima")?,
-            integrate: gpu.pipeline("integrate", &crate::sources::integrate(), "integrate")?,
-            reorder: gpu.pipeline("water reorder", &crate::sources::water_reorder(), "reorder_water")?,
+            forces: gpu.pipeline("water forces", &wgsl::sph_forces(), "water_forces")?,
+            reduce: gpu.pipeline("step maxima", &wgsl::step_reduce(), "step_maxima")?,
+            integrate: gpu.pipeline("integrate", &wgsl::integrate(), "integrate")?,
+            reorder: gpu.pipeline("water reorder", &wgsl::water_reorder(), "reorder_water")?,
             empty: crate::density::EmptyGrid::new(gpu)?,
             resident: None,
         })

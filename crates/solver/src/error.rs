@@ -97,6 +97,9 @@ impl From<ParamError> for SolverError {
 #[cfg(feature = "gpu")]
 impl From<gpu::GpuError> for SolverError {
     fn from(e: gpu::GpuError) -> Self {
-        SolverError::Gpu(e)
+        match e {
+            gpu::GpuError::Unsupported(_) => SolverError::GpuUnsupported(e.to_string()),
+            e => SolverError::Gpu(e),
+        }
     }
 }

@@ -17,61 +17,33 @@ use crate::config::{GpuSupport, TermConfig};
 use crate::error::SolverError;
 use crate::solver::{StepBackend, StepCore, finite};
 use loam_base::term::TimeStepBound;
-use loam_base::{Forces, Group, Real, State, StepContext, Term, Vec3};
+use loam_base::{Forces, Group, Real, State, StepContext, Vec3};
 use std::time::Instant;
 
-/// The solver's own validated terms, taken by type for the GPU kernels.
-struct GpuTerms {
-    wcsph: Option<sph_core::Wcsph>,
-    walls: Option<sph_core::AkinciBoundary>,
-    contact: Option<dem_core::DemContact>,
-    bridge: Option<capillary::CapillaryBridge>,
-    drag: Option<seepage::Drag>,
-    buoyancy: bool,
-    adhesion: Option<adhesion::Adhesion>,
+/// Every active term must be registered with GPU kernels ([`TermConfig::REGISTRY`]); a
+/// CPU-only or custom term is refused by name.
+fn refuse_terms_without_kernels(core: &StepCore) -> Result<(), SolverError> {
+    let refused: Vec<String> = core
+        .terms
+        .iter()
+        .filter_map(|t| match TermConfig::entry_of(t.id()) {
+            Some(e) if e.gpu == GpuSupport::Kernels => None,
+            Some(e) => Some(format!("`{}` (CPU only)", e.id)),
+            None => Some(format!("`{}` (a custom term)", t.id())),
+        })
+        .collect();
+    match refused.is_empty() {
+        true => Ok(()),
+        false => Err(SolverError::GpuUnsupported(format!(
+            "no GPU kernel for {}; run this scene on the CPU backend",
+            refused.join(", ")
+        ))),
+    }
 }
 
-impl GpuTerms {
-    /// Every active term must be registered with GPU kernels ([`TermConfig::REGISTRY`]); a
-    /// CPU-only or custom term is refused by name.
-    fn from_core(core: &StepCore) -> Result<Self, SolverError> {
-        let refused: Vec<String> = core
-            .terms
-            .iter()
-            .filter_map(|t| match TermConfig::entry_of(t.id()) {
-                Some(e) if e.gpu == GpuSupport::Kernels => None,
-                Some(e) => Some(format!("`{}` (CPU only)", e.id)),
-                None => Some(format!("`{}` (a custom term)", t.id())),
-            })
-            .collect();
-        if !refused.is_empty() {
-            return Err(SolverError::GpuUnsupported(format!(
-                "no GPU kernel for {}; run this scene on the CPU backend",
-                refused.join(", ")
-            )));
-        }
-        fn typed<T: Clone + 'static>(terms: &[Box<dyn Term>]) -> Option<T> {
-            terms.iter().find_map(|t| t.as_any().downcast_ref::<T>().cloned())
-        }
-        let t = &core.terms;
-        Ok(GpuTerms {
-            wcsph: typed(t),
-            walls: typed(t),
-            contact: typed(t),
-            bridge: typed(t),
-            drag: typed(t),
-            buoyancy: typed::<seepage::Buoyancy>(t).is_some(),
-            adhesion: typed(t),
-        })
-    }
-
-    /// Whether a term reads the coupling fields (the bridge through Γ(S)).
-    fn coupled(&self) -> bool {
-        self.drag.is_some()
-            || self.buoyancy
-            || self.adhesion.is_some()
-            || self.bridge.as_ref().is_some_and(|b| b.is_saturation_dependent())
-    }
+/// The first of the core's terms of type `T`.
+fn term_of<T: Clone + 'static>(core: &StepCore) -> Option<T> {
+    core.terms.iter().find_map(|t| t.as_any().downcast_ref::<T>().cloned())
 }
 
 /// The device and the kernels of a solver on the GPU backend.
@@ -90,78 +62,26 @@ impl GpuBackend {
     /// The kernels of the core's terms on the first adapter, and the adapter's description.
     /// Refused, with the reason, when a term or option has no GPU kernel.
     pub(crate) fn new(core: &StepCore) -> Result<(Self, String), SolverError> {
-        let terms = GpuTerms::from_core(core)?;
-        if core.needs.coupling && core.coupling_params.pore_pressure == seepage::PorePressure::Intrinsic {
-            return Err(SolverError::GpuUnsupported(
-                "the intrinsic pore model (`[coupling] pore_pressure = \"intrinsic\"`) has no GPU kernel; \
-                 run this scene on the CPU backend"
-                    .into(),
-            ));
-        }
-        if terms.wcsph.is_none() && terms.walls.is_some() {
-            return Err(SolverError::GpuUnsupported(
-                "the GPU backend runs `sph.akinci_boundary` only with `sph.wcsph`".into(),
-            ));
-        }
+        refuse_terms_without_kernels(core)?;
+        // Each host module of the `gpu` crate takes its own terms; the plan refuses, before any
+        // adapter is opened, what the kernels do not have.
+        let plan = gpu::StepPlan::new(&gpu::StepTerms {
+            terms: &core.terms,
+            water: core.water,
+            soil_material: core.soil_material,
+            coupling: &core.coupling_params,
+            gravity: core.settings.gravity(),
+            reorder_interval: core.settings.reorder_interval,
+        })?;
         let gpu = gpu::Gpu::open()?;
-        let gravity = core.settings.gravity();
-        let water = match (&terms.wcsph, core.water) {
-            (Some(w), Some(material)) => Some(gpu::GpuWater::new(
-                &gpu,
-                gpu::WaterStepConfig {
-                    water: material,
-                    viscosity: w.viscosity(),
-                    wall_friction: terms.walls.as_ref().map_or(0.0, |w| w.friction()),
-                    gravity,
-                    reorder_interval: core.settings.reorder_interval,
-                },
-            )?),
-            _ => None,
-        };
-        let coupling = match (terms.coupled(), core.water, &water) {
-            (true, Some(material), Some(_)) => Some(gpu::GpuCoupling::new(
-                &gpu,
-                gpu::CouplingStepConfig {
-                    water: material,
-                    params: core.coupling_params.clone(),
-                    drag: terms.drag.clone(),
-                    buoyancy: terms.buoyancy,
-                    adhesion: terms.adhesion.clone(),
-                    gravity,
-                },
-            )?),
-            (true, _, _) => {
-                return Err(SolverError::GpuUnsupported(
-                    "the GPU backend runs the water–soil coupling only with `sph.wcsph`".into(),
-                ));
-            }
-            _ => None,
-        };
-        // Grains move under gravity even where no soil term acts on them.
-        let has_soil = core.soil_material || terms.contact.is_some() || terms.bridge.is_some() || coupling.is_some();
-        let soil = match has_soil {
-            true => Some(gpu::GpuSoil::new(
-                &gpu,
-                gpu::SoilStepConfig {
-                    contact: terms.contact.clone(),
-                    bridge: terms.bridge.clone(),
-                    gravity,
-                },
-            )?),
-            false => None,
-        };
+        let step = plan.build(&gpu)?;
         let description = gpu.adapter_description();
-        let water_walls = terms.walls.is_some();
         let backend = GpuBackend {
             gpu,
-            step: gpu::GpuStep {
-                water,
-                soil,
-                coupling,
-                water_walls,
-            },
-            wcsph: terms.wcsph,
-            walls: terms.walls,
+            step,
+            // The water's bounds come from these terms' formulas with the device's maxima.
+            wcsph: term_of(core),
+            walls: term_of(core),
             static_bounds: Vec::new(),
             profiling: false,
         };
@@ -371,6 +291,7 @@ fn non_finite_on_device(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use loam_base::Term;
 
     /// Each registry entry marked [`GpuSupport::Kernels`] has a GPU registration in the `gpu`
     /// crate, and nothing else has: a new term is either GPU-mapped or declared CPU-only.
@@ -381,7 +302,7 @@ mod tests {
             .filter(|e| e.gpu == GpuSupport::Kernels)
             .map(|e| e.id)
             .collect();
-        let mut registered: Vec<&str> = gpu::GPU_TERMS.to_vec();
+        let mut registered: Vec<&str> = gpu::GPU_TERMS.concat();
         on_gpu.sort_unstable();
         registered.sort_unstable();
         assert_eq!(on_gpu, registered);

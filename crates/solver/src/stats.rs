@@ -24,7 +24,7 @@ pub struct RunStats {
     /// Wall time of each term's `accumulate`, s.
     pub term_seconds: BTreeMap<String, f64>,
     /// GPU backend, where the adapter has timestamp queries: device time of each kernel group
-    /// (the terms, and the shared stages, `gpu::KERNEL_GROUPS`), s, summed over the
+    /// (the terms, and the shared stages, `gpu::group`), s, summed over the
     /// `gpu_profiled_steps` steps timed (one in [`GPU_PROFILE_EVERY`]); not part of the wall time.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
     pub gpu_kernel_seconds: BTreeMap<String, f64>,

@@ -11,10 +11,8 @@
 //! lavapipe (Mesa's CPU Vulkan) the figures check that the benchmark runs; they are not GPU
 //! performance.
 
-use gpu::{
-    CouplingStepConfig, Gpu, GpuCoupling, GpuSoil, GpuStep, GpuWater, KERNEL_GROUPS, SoilStepConfig, WaterStepConfig,
-};
-use loam_base::{BoundarySet, NeighborGrid, ParticleSet, Real, State, Vec3};
+use gpu::{Gpu, GpuStep, StepPlan, StepTerms};
+use loam_base::{BoundarySet, NeighborGrid, ParticleSet, Real, State, Term, Vec3};
 use sph_core::WaterParams;
 use std::process::ExitCode;
 use std::time::Instant;
@@ -111,73 +109,52 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-fn build_step(gpu: &Gpu, water: sph_core::Water, gravity: Vec3) -> Result<GpuStep, String> {
-    let e = |e: gpu::GpuError| e.to_string();
-    let p = |e: loam_base::ParamError| e.to_string();
+/// Every GPU term, validated as the solver would, with Example 4's materials.
+fn terms(water: &sph_core::Water) -> Result<Vec<Box<dyn Term>>, loam_base::ParamError> {
     let material = dem_core::SoilMaterial {
         restitution: 0.3,
         rolling_friction: 0.1,
         ..Default::default()
     };
-    let soil = material.validate().map_err(p)?;
+    let soil = material.validate()?;
     let mut bridge = capillary::BridgeParams::dry(0.6);
     bridge.gamma_mc = Some(1.0);
     bridge.gamma_sat = Some(0.1);
     let drag = seepage::DragParams {
         drag_coefficient: 0.05,
         by_body: Default::default(),
-    }
-    .validate(&water)
-    .map_err(p)?;
+    };
     let adhesion = adhesion::AdhesionParams {
         beta_0: 1.0,
         beta_mc: 1.2,
         beta_sat: 0.3,
         optimum_saturation: 0.1,
-    }
-    .validate(&water)
-    .map_err(p)?;
-    Ok(GpuStep {
-        water: Some(
-            GpuWater::new(
-                gpu,
-                WaterStepConfig {
-                    water,
-                    viscosity: 0.02,
-                    wall_friction: 0.0,
-                    gravity,
-                    reorder_interval: gpu::DEFAULT_REORDER_INTERVAL,
-                },
-            )
-            .map_err(e)?,
-        ),
-        soil: Some(
-            GpuSoil::new(
-                gpu,
-                SoilStepConfig {
-                    contact: Some(dem_core::ContactParams::default().validate(&soil).map_err(p)?),
-                    bridge: Some(bridge.validate().map_err(p)?.with_saturation(true)),
-                    gravity,
-                },
-            )
-            .map_err(e)?,
-        ),
-        coupling: Some(
-            GpuCoupling::new(
-                gpu,
-                CouplingStepConfig {
-                    water,
-                    params: seepage::CouplingParams::default(),
-                    drag: Some(drag),
-                    buoyancy: true,
-                    adhesion: Some(adhesion),
-                    gravity,
-                },
-            )
-            .map_err(e)?,
-        ),
-        water_walls: true,
+    };
+    Ok(vec![
+        Box::new(sph_core::WcsphParams::default().validate(water)?),
+        Box::new(sph_core::AkinciBoundaryParams { friction: 0.0 }.validate(water)?),
+        Box::new(dem_core::ContactParams::default().validate(&soil)?),
+        Box::new(bridge.validate()?.with_saturation(true)),
+        Box::new(drag.validate(water)?),
+        Box::new(seepage::BuoyancyParams {}.validate(water)?),
+        Box::new(adhesion.validate(water)?),
+    ])
+}
+
+/// The step's kernels, planned from the terms as the solver's GPU backend plans them.
+fn build_step(gpu: &Gpu, water: sph_core::Water, gravity: Vec3) -> Result<GpuStep, String> {
+    let terms = terms(&water).map_err(|e| e.to_string())?;
+    let coupling = seepage::CouplingParams::default();
+    let plan = StepPlan::new(&StepTerms {
+        terms: &terms,
+        water: Some(water),
+        soil_material: true,
+        coupling: &coupling,
+        gravity,
+        reorder_interval: gpu::DEFAULT_REORDER_INTERVAL,
     })
+    .map_err(|e| e.to_string())?;
+    plan.build(gpu).map_err(|e| e.to_string())
 }
 
 fn run() -> Result<(), String> {
@@ -258,26 +235,23 @@ fn run() -> Result<(), String> {
         if gpu.start_profile() {
             step.forces(&gpu).map_err(e)?;
             step.finish(&gpu, dt).map_err(e)?;
-            let mut per_stage = vec![0.0; KERNEL_GROUPS.len()];
+            // Each group in the order of its first dispatch (the step's order).
+            let mut per_group: Vec<(&str, f64)> = Vec::new();
             for kernel in gpu.take_profile().map_err(e)? {
-                // KERNEL_GROUPS lists every shared stage and every term of GPU_TERMS.
-                if let Some(k) = KERNEL_GROUPS.iter().position(|g| *g == kernel.group) {
-                    per_stage[k] += kernel.seconds;
+                match per_group.iter_mut().find(|(g, _)| *g == kernel.group) {
+                    Some((_, t)) => *t += kernel.seconds,
+                    None => per_group.push((kernel.group, kernel.seconds)),
                 }
             }
-            profiles.push((particles, per_stage));
+            profiles.push((particles, per_group));
         }
     }
     println!("(ms per step, median of {reps}; wall-clock with the queue drained after each stage; dt = {dt} s)");
     if !profiles.is_empty() {
         println!("device time per kernel group, one step (timestamp queries), ms:");
-        for (n, per_stage) in profiles {
-            let total: f64 = per_stage.iter().sum();
-            let parts: Vec<String> = KERNEL_GROUPS
-                .iter()
-                .zip(&per_stage)
-                .map(|(g, t)| format!("{g} {:.3}", 1e3 * t))
-                .collect();
+        for (n, per_group) in profiles {
+            let total: f64 = per_group.iter().map(|(_, t)| t).sum();
+            let parts: Vec<String> = per_group.iter().map(|(g, t)| format!("{g} {:.3}", 1e3 * t)).collect();
             println!("{n:>9} particles: {}; total {:.3}", parts.join(", "), 1e3 * total);
         }
     }
