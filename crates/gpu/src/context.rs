@@ -339,13 +339,11 @@ impl Gpu {
     }
 
     /// The compute pipeline of `entry_point` in `source` (WGSL), its bind-group layout derived
-    /// from the shader. Shader errors are programming errors; they are returned, not panicked.
-    pub(crate) fn pipeline(
-        &self,
-        what: &'static str,
-        source: &str,
-        entry_point: &str,
-    ) -> Result<wgpu::ComputePipeline, GpuError> {
+    /// from the shader, with the shader's bindings by name (read with naga, so the numbers are
+    /// written once, in the WGSL). Shader errors are programming errors; they are returned, not
+    /// panicked.
+    pub(crate) fn pipeline(&self, what: &'static str, source: &str, entry_point: &str) -> Result<Pipeline, GpuError> {
+        let bindings = ShaderBindings::read(what, source, entry_point)?;
         let scope = self.device.push_error_scope(wgpu::ErrorFilter::Validation);
         let module = self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
             label: Some(what),
@@ -365,22 +363,28 @@ impl Gpu {
                 reason: e.to_string(),
             });
         }
-        Ok(pipeline)
+        Ok(Pipeline {
+            pipeline,
+            what,
+            bindings,
+        })
     }
 
-    /// A bind group for group 0 of `pipeline` with `buffers` at bindings 0, 1, 2, ….
+    /// A bind group for group 0 of `pipeline`, each buffer at the binding of its WGSL name.
+    /// Names the module declares but this entry point does not use are left out, so one list
+    /// serves every entry point of a module; a name the module lacks, or a binding the entry
+    /// point uses and the list lacks, is an error naming it.
     pub(crate) fn bind(
         &self,
-        pipeline: &wgpu::ComputePipeline,
-        buffers: &[&wgpu::Buffer],
+        pipeline: &Pipeline,
+        buffers: &[(&str, &wgpu::Buffer)],
     ) -> Result<wgpu::BindGroup, GpuError> {
-        let numbered: Vec<(u32, &wgpu::Buffer)> = buffers.iter().enumerate().map(|(i, b)| (i as u32, *b)).collect();
-        self.bind_at(pipeline, &numbered)
+        let numbered = pipeline.bindings.number(pipeline.what, buffers)?;
+        self.bind_numbered(pipeline, &numbered)
     }
 
-    /// A bind group for group 0 of `pipeline` with each buffer at its binding (for entry points
-    /// that use only some of their module's bindings).
-    pub(crate) fn bind_at(
+    /// A bind group for group 0 of `pipeline` with each buffer at its binding number.
+    fn bind_numbered(
         &self,
         pipeline: &wgpu::ComputePipeline,
         buffers: &[(u32, &wgpu::Buffer)],
@@ -520,5 +524,129 @@ impl Gpu {
         pass.set_bind_group(0, bind_group, &[]);
         pass.dispatch_workgroups(x, y, 1);
         Ok(())
+    }
+}
+
+/// A compute pipeline with its shader's bindings by name ([`Gpu::pipeline`]); it derefs to
+/// the wgpu pipeline.
+#[derive(Debug)]
+pub(crate) struct Pipeline {
+    pipeline: wgpu::ComputePipeline,
+    what: &'static str,
+    bindings: ShaderBindings,
+}
+
+impl std::ops::Deref for Pipeline {
+    type Target = wgpu::ComputePipeline;
+
+    fn deref(&self) -> &wgpu::ComputePipeline {
+        &self.pipeline
+    }
+}
+
+/// The group-0 bindings of a WGSL module, by name: all the module declares, and those one
+/// entry point uses (naga's reflection of the source, as wgpu derives the layout).
+#[derive(Debug, Clone, Default)]
+pub(crate) struct ShaderBindings {
+    /// `(name, binding)` of every group-0 variable of the module.
+    declared: Vec<(String, u32)>,
+    /// The bindings the entry point uses.
+    used: Vec<u32>,
+}
+
+impl ShaderBindings {
+    /// Reads the bindings of `entry_point` in `source`.
+    pub(crate) fn read(what: &'static str, source: &str, entry_point: &str) -> Result<Self, GpuError> {
+        let wrong = |reason: String| GpuError::Wgpu { what, reason };
+        let module = naga::front::wgsl::parse_str(source).map_err(|e| wrong(e.emit_to_string(source)))?;
+        let info = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
+            .validate(&module)
+            .map_err(|e| wrong(e.emit_to_string(source)))?;
+        let ep = module
+            .entry_points
+            .iter()
+            .position(|e| e.name == entry_point)
+            .ok_or_else(|| wrong(format!("no entry point `{entry_point}`")))?;
+        let uses = info.get_entry_point(ep);
+        let mut bindings = ShaderBindings::default();
+        for (handle, var) in module.global_variables.iter() {
+            let (Some(name), Some(b)) = (var.name.as_ref(), var.binding.as_ref()) else {
+                continue;
+            };
+            if b.group != 0 {
+                continue;
+            }
+            bindings.declared.push((name.clone(), b.binding));
+            if !uses[handle].is_empty() {
+                bindings.used.push(b.binding);
+            }
+        }
+        Ok(bindings)
+    }
+
+    /// The binding number of each named buffer that the entry point uses.
+    pub(crate) fn number<'a, B>(
+        &self,
+        what: &'static str,
+        buffers: &[(&str, &'a B)],
+    ) -> Result<Vec<(u32, &'a B)>, GpuError> {
+        let wrong = |reason: String| GpuError::Wgpu { what, reason };
+        let mut numbered = Vec::with_capacity(self.used.len());
+        for (name, buffer) in buffers {
+            let Some((_, b)) = self.declared.iter().find(|(n, _)| n == name) else {
+                return Err(wrong(format!("the shader has no binding `{name}`")));
+            };
+            if self.used.contains(b) {
+                numbered.push((*b, *buffer));
+            }
+        }
+        let missing: Vec<&str> = self
+            .declared
+            .iter()
+            .filter(|(_, b)| self.used.contains(b) && !numbered.iter().any(|(n, _)| n == b))
+            .map(|(n, _)| n.as_str())
+            .collect();
+        match missing.is_empty() {
+            true => Ok(numbered),
+            false => Err(wrong(format!("no buffer for the binding(s) {missing:?}"))),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ShaderBindings;
+
+    const TWO_ENTRIES: &str = "
+        @group(0) @binding(0) var<storage, read> a: array<f32>;
+        @group(0) @binding(3) var<storage, read_write> b: array<f32>;
+        @group(0) @binding(5) var<storage, read_write> c: array<f32>;
+        @compute @workgroup_size(64) fn first(@builtin(global_invocation_id) i: vec3<u32>) { b[i.x] = a[i.x]; }
+        @compute @workgroup_size(64) fn second(@builtin(global_invocation_id) i: vec3<u32>) { c[i.x] = 1.0; }
+    ";
+
+    /// Names resolve to the WGSL's binding numbers; a name the entry point does not use is left
+    /// out; a misspelt name or a used binding without a buffer is an error naming it. No
+    /// adapter needed (numbers stand in for the buffers).
+    #[test]
+    fn bindings_are_resolved_by_name_from_the_shader() {
+        let first = ShaderBindings::read("test", TWO_ENTRIES, "first").unwrap();
+        let second = ShaderBindings::read("test", TWO_ENTRIES, "second").unwrap();
+        assert_eq!(first.used, vec![0, 3]);
+        assert_eq!(second.used, vec![5]);
+        let (x, y, z) = (1u8, 2u8, 3u8);
+        let all = [("c", &z), ("b", &y), ("a", &x)];
+        let numbers = |b: &ShaderBindings, list: &[(&str, &u8)]| {
+            b.number("test", list)
+                .map(|v| v.into_iter().map(|(k, buf)| (k, *buf)).collect::<Vec<_>>())
+                .map_err(|e| e.to_string())
+        };
+        assert_eq!(numbers(&first, &all).unwrap(), vec![(3, 2), (0, 1)]);
+        assert_eq!(numbers(&second, &all).unwrap(), vec![(5, 3)]);
+        let misspelt = numbers(&first, &[("a", &x), ("bb", &y)]).unwrap_err();
+        assert!(misspelt.contains("no binding `bb`"), "{misspelt}");
+        let missing = numbers(&first, &[("a", &x)]).unwrap_err();
+        assert!(missing.contains("[\"b\"]"), "{missing}");
+        assert!(ShaderBindings::read("test", TWO_ENTRIES, "third").is_err());
     }
 }

@@ -7,7 +7,7 @@
 //! one frame) and add their forces to those accumulators. The grains are binned once more per
 //! step into a grid whose cell is the SPH support (the CPU's `soil_support_grid`).
 
-use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
+use crate::context::{Gpu, GpuError, Kernel, Pipeline, WORKGROUP_SIZE};
 use crate::grid::{GpuGrid, GridKernels, padded_plan};
 use crate::step::{StepTerms, group, has_term, term_of};
 use crate::{GpuSoil, GpuWater};
@@ -168,17 +168,17 @@ struct Inputs<'a> {
 pub struct GpuCoupling {
     config: CouplingStepConfig,
     grid_kernels: GridKernels,
-    water_fields: wgpu::ComputePipeline,
-    grain_fields: wgpu::ComputePipeline,
-    grain_beta: wgpu::ComputePipeline,
-    water_drag_rate: wgpu::ComputePipeline,
-    grain_drag: wgpu::ComputePipeline,
-    water_drag: wgpu::ComputePipeline,
-    pressure_gradient: wgpu::ComputePipeline,
-    grain_buoyancy: wgpu::ComputePipeline,
-    water_buoyancy: wgpu::ComputePipeline,
-    water_adhesion: wgpu::ComputePipeline,
-    grain_adhesion: wgpu::ComputePipeline,
+    water_fields: Pipeline,
+    grain_fields: Pipeline,
+    grain_beta: Pipeline,
+    water_drag_rate: Pipeline,
+    grain_drag: Pipeline,
+    water_drag: Pipeline,
+    pressure_gradient: Pipeline,
+    grain_buoyancy: Pipeline,
+    water_buoyancy: Pipeline,
+    water_adhesion: Pipeline,
+    grain_adhesion: Pipeline,
     empty: crate::density::EmptyGrid,
     resident: Option<Resident>,
 }
@@ -329,40 +329,40 @@ impl GpuCoupling {
                 remember_wetness: u32::from(w_.params.remember_wetness),
             },
         );
-        let water_bind = gpu.bind_at(
+        let water_bind = gpu.bind(
             &self.water_fields,
             &[
-                (0, &uniform),
-                (5, &grid.uniform),
-                (6, &grid.cell_start),
-                (7, &grid.sorted_position),
-                (9, w.position),
-                (13, &r.water_solid_fraction),
-                (14, &r.water_porosity),
-                (15, &r.water_displaced_fraction),
+                ("params", &uniform),
+                ("soil_grid", &grid.uniform),
+                ("soil_cell_start", &grid.cell_start),
+                ("soil_sorted", &grid.sorted_position),
+                ("water_position", w.position),
+                ("water_solid_fraction", &r.water_solid_fraction),
+                ("water_porosity", &r.water_porosity),
+                ("water_displaced_fraction", &r.water_displaced_fraction),
             ],
         )?;
-        let grain_bind = gpu.bind_at(
+        let grain_bind = gpu.bind(
             &self.grain_fields,
             &[
-                (0, &uniform),
-                (1, &w.grid.uniform),
-                (2, &w.grid.cell_start),
-                (3, &w.grid.sorted_position),
-                (4, &w.grid.sorted_index),
-                (5, &grid.uniform),
-                (6, &grid.cell_start),
-                (7, &grid.sorted_position),
-                (10, w.velocity),
-                (11, s.position),
-                (12, s.velocity),
-                (14, &r.water_porosity),
-                (16, &r.soil_water_fraction),
-                (17, &r.soil_porosity),
-                (18, &r.soil_mean_water_velocity),
-                (19, &r.soil_saturation),
-                (20, &r.soil_wetted_fraction),
-                (21, &r.saturation_memory),
+                ("params", &uniform),
+                ("water_grid", &w.grid.uniform),
+                ("water_cell_start", &w.grid.cell_start),
+                ("water_sorted", &w.grid.sorted_position),
+                ("water_sorted_index", &w.grid.sorted_index),
+                ("soil_grid", &grid.uniform),
+                ("soil_cell_start", &grid.cell_start),
+                ("soil_sorted", &grid.sorted_position),
+                ("water_velocity", w.velocity),
+                ("soil_position", s.position),
+                ("soil_velocity", s.velocity),
+                ("water_porosity", &r.water_porosity),
+                ("soil_water_fraction", &r.soil_water_fraction),
+                ("soil_porosity", &r.soil_porosity),
+                ("soil_mean_water_velocity", &r.soil_mean_water_velocity),
+                ("soil_saturation", &r.soil_saturation),
+                ("soil_wetted_fraction", &r.soil_wetted_fraction),
+                ("saturation_memory", &r.saturation_memory),
             ],
         )?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
@@ -437,64 +437,64 @@ impl GpuCoupling {
             None => (&empty.uniform, &empty.cell_start, &empty.sorted),
         };
         let water_grid = [
-            (1, &w.grid.uniform),
-            (2, &w.grid.cell_start),
-            (3, &w.grid.sorted_position),
-            (4, &w.grid.sorted_index),
+            ("water_grid", &w.grid.uniform),
+            ("water_cell_start", &w.grid.cell_start),
+            ("water_sorted", &w.grid.sorted_position),
+            ("water_sorted_index", &w.grid.sorted_index),
         ];
-        let mut gradient = vec![(0, &uniform)];
+        let mut gradient = vec![("params", &uniform)];
         gradient.extend(water_grid);
         gradient.extend([
-            (9, wu),
-            (10, ws),
-            (11, wp),
-            (12, w.position),
-            (13, &w.fields.density),
-            (14, &w.fields.pressure),
-            (15, &r.water_solid_fraction),
-            (19, &r.gradient),
+            ("wall_grid", wu),
+            ("wall_cell_start", ws),
+            ("wall_sorted", wp),
+            ("water_position", w.position),
+            ("density", &w.fields.density),
+            ("pressure", &w.fields.pressure),
+            ("water_solid_fraction", &r.water_solid_fraction),
+            ("gradient", &r.gradient),
         ]);
-        let mut grains = vec![(0, &uniform)];
+        let mut grains = vec![("params", &uniform)];
         grains.extend(water_grid);
         grains.extend([
-            (13, &w.fields.density),
-            (15, &r.water_solid_fraction),
-            (16, &r.water_porosity),
-            (17, s.position),
-            (18, &r.soil_wetted_fraction),
-            (19, &r.gradient),
-            (20, &r.per_grain),
-            (22, s.force),
+            ("density", &w.fields.density),
+            ("water_solid_fraction", &r.water_solid_fraction),
+            ("water_porosity", &r.water_porosity),
+            ("soil_position", s.position),
+            ("soil_wetted_fraction", &r.soil_wetted_fraction),
+            ("gradient", &r.gradient),
+            ("per_grain", &r.per_grain),
+            ("soil_force", s.force),
         ]);
         let on_water = [
-            (0, &uniform),
-            (5, &grid.uniform),
-            (6, &grid.cell_start),
-            (7, &grid.sorted_position),
-            (8, &grid.sorted_index),
-            (12, w.position),
-            (13, &w.fields.density),
-            (20, &r.per_grain),
-            (21, w.force),
-            (23, &r.water_displaced_fraction),
+            ("params", &uniform),
+            ("soil_grid", &grid.uniform),
+            ("soil_cell_start", &grid.cell_start),
+            ("soil_sorted", &grid.sorted_position),
+            ("soil_sorted_index", &grid.sorted_index),
+            ("water_position", w.position),
+            ("density", &w.fields.density),
+            ("per_grain", &r.per_grain),
+            ("water_force", w.force),
+            ("water_displaced_fraction", &r.water_displaced_fraction),
         ];
         for (what, pipeline, bind, n) in [
             (
                 "buoyancy: pressure gradient",
                 &self.pressure_gradient,
-                gpu.bind_at(&self.pressure_gradient, &gradient)?,
+                gpu.bind(&self.pressure_gradient, &gradient)?,
                 nw,
             ),
             (
                 "buoyancy: grains",
                 &self.grain_buoyancy,
-                gpu.bind_at(&self.grain_buoyancy, &grains)?,
+                gpu.bind(&self.grain_buoyancy, &grains)?,
                 ns,
             ),
             (
                 "buoyancy: water",
                 &self.water_buoyancy,
-                gpu.bind_at(&self.water_buoyancy, &on_water)?,
+                gpu.bind(&self.water_buoyancy, &on_water)?,
                 nw,
             ),
         ] {
@@ -541,33 +541,33 @@ impl GpuCoupling {
                 pad1: 0,
             }
         });
-        let on_water = gpu.bind_at(
+        let on_water = gpu.bind(
             &self.water_adhesion,
             &[
-                (0, &uniform),
-                (5, &grid.uniform),
-                (6, &grid.cell_start),
-                (7, &grid.sorted_position),
-                (8, &grid.sorted_index),
-                (9, w.position),
-                (11, s.velocity),
-                (12, &r.soil_saturation),
-                (14, &r.on_water),
-                (15, w.force),
+                ("params", &uniform),
+                ("soil_grid", &grid.uniform),
+                ("soil_cell_start", &grid.cell_start),
+                ("soil_sorted", &grid.sorted_position),
+                ("soil_sorted_index", &grid.sorted_index),
+                ("water_position", w.position),
+                ("soil_velocity", s.velocity),
+                ("soil_saturation", &r.soil_saturation),
+                ("on_water", &r.on_water),
+                ("water_force", w.force),
             ],
         )?;
-        let on_grains = gpu.bind_at(
+        let on_grains = gpu.bind(
             &self.grain_adhesion,
             &[
-                (0, &uniform),
-                (1, &w.grid.uniform),
-                (2, &w.grid.cell_start),
-                (3, &w.grid.sorted_position),
-                (4, &w.grid.sorted_index),
-                (10, s.position),
-                (13, &r.water_solid_fraction),
-                (14, &r.on_water),
-                (16, s.force),
+                ("params", &uniform),
+                ("water_grid", &w.grid.uniform),
+                ("water_cell_start", &w.grid.cell_start),
+                ("water_sorted", &w.grid.sorted_position),
+                ("water_sorted_index", &w.grid.sorted_index),
+                ("soil_position", s.position),
+                ("water_solid_fraction", &r.water_solid_fraction),
+                ("on_water", &r.on_water),
+                ("soil_force", s.force),
             ],
         )?;
         gpu.dispatch(
@@ -618,53 +618,53 @@ impl GpuCoupling {
             },
         );
         let water_grid = [
-            (1, &w.grid.uniform),
-            (2, &w.grid.cell_start),
-            (3, &w.grid.sorted_position),
-            (4, &w.grid.sorted_index),
+            ("water_grid", &w.grid.uniform),
+            ("water_cell_start", &w.grid.cell_start),
+            ("water_sorted", &w.grid.sorted_position),
+            ("water_sorted_index", &w.grid.sorted_index),
         ];
         let soil_grid = [
-            (5, &grid.uniform),
-            (6, &grid.cell_start),
-            (7, &grid.sorted_position),
-            (8, &grid.sorted_index),
+            ("soil_grid", &grid.uniform),
+            ("soil_cell_start", &grid.cell_start),
+            ("soil_sorted", &grid.sorted_position),
+            ("soil_sorted_index", &grid.sorted_index),
         ];
         let beta = [
-            (0, &uniform),
-            (10, s.position),
-            (12, &r.soil_porosity),
-            (13, &r.soil_water_fraction),
-            (14, &r.soil_wetted_fraction),
-            (16, &r.drag_coefficient),
-            (17, &r.beta),
+            ("params", &uniform),
+            ("soil_position", s.position),
+            ("soil_porosity", &r.soil_porosity),
+            ("soil_water_fraction", &r.soil_water_fraction),
+            ("soil_wetted_fraction", &r.soil_wetted_fraction),
+            ("grain_drag_coefficient", &r.drag_coefficient),
+            ("beta", &r.beta),
         ];
-        let mut rate = vec![(0, &uniform)];
+        let mut rate = vec![("params", &uniform)];
         rate.extend(soil_grid);
         rate.extend([
-            (9, w.position),
-            (13, &r.soil_water_fraction),
-            (17, &r.beta),
-            (18, &r.water_rate),
+            ("water_position", w.position),
+            ("soil_water_fraction", &r.soil_water_fraction),
+            ("beta", &r.beta),
+            ("water_rate", &r.water_rate),
         ]);
-        let mut grains = vec![(0, &uniform)];
+        let mut grains = vec![("params", &uniform)];
         grains.extend(water_grid);
         grains.extend([
-            (10, s.position),
-            (11, s.velocity),
-            (15, &r.soil_mean_water_velocity),
-            (17, &r.beta),
-            (18, &r.water_rate),
-            (19, &r.on_soil),
-            (21, s.force),
+            ("soil_position", s.position),
+            ("soil_velocity", s.velocity),
+            ("soil_mean_water_velocity", &r.soil_mean_water_velocity),
+            ("beta", &r.beta),
+            ("water_rate", &r.water_rate),
+            ("on_soil", &r.on_soil),
+            ("soil_force", s.force),
         ]);
-        let mut on_water = vec![(0, &uniform)];
+        let mut on_water = vec![("params", &uniform)];
         on_water.extend(soil_grid);
         on_water.extend([
-            (9, w.position),
-            (13, &r.soil_water_fraction),
-            (17, &r.beta),
-            (19, &r.on_soil),
-            (20, w.force),
+            ("water_position", w.position),
+            ("soil_water_fraction", &r.soil_water_fraction),
+            ("beta", &r.beta),
+            ("on_soil", &r.on_soil),
+            ("water_force", w.force),
         ]);
         let (nw, ns) = (r.water as u64, r.grains as u64);
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
@@ -674,7 +674,7 @@ impl GpuCoupling {
             ("seepage drag: grains", &self.grain_drag, &grains[..], ns),
             ("seepage drag: water", &self.water_drag, &on_water[..], nw),
         ] {
-            let bind = gpu.bind_at(pipeline, entries)?;
+            let bind = gpu.bind(pipeline, entries)?;
             gpu.dispatch(
                 &mut encoder,
                 Kernel::new(seepage::Drag::ID, what),

@@ -2,7 +2,7 @@
 //! [`sph_core::density::update_fluid_fields`] (water among walls; the porosity of soil is not
 //! on the GPU yet).
 
-use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
+use crate::context::{Gpu, GpuError, Kernel, Pipeline, WORKGROUP_SIZE};
 use crate::grid::{GpuGrid, GridKernels, GridUniform, pack_positions};
 use crate::step::group;
 use bytemuck::{Pod, Zeroable};
@@ -23,7 +23,7 @@ pub(crate) struct FluidUniform {
 /// The density/pressure pipeline, made once per device.
 #[derive(Debug)]
 pub struct FluidFieldsKernel {
-    pipeline: wgpu::ComputePipeline,
+    pipeline: Pipeline,
 }
 
 /// Density (kg/m³) and pressure (Pa) of every water particle, on the device.
@@ -115,16 +115,16 @@ impl FluidFieldsKernel {
         let bind = gpu.bind(
             &self.pipeline,
             &[
-                &uniform,
-                &water_grid.uniform,
-                &water_grid.cell_start,
-                &water_grid.sorted_position,
-                wall_uniform,
-                wall_start,
-                wall_sorted,
-                water_position,
-                &density,
-                &pressure,
+                ("fluid", &uniform),
+                ("water_grid", &water_grid.uniform),
+                ("water_cell_start", &water_grid.cell_start),
+                ("water_sorted", &water_grid.sorted_position),
+                ("wall_grid", wall_uniform),
+                ("wall_cell_start", wall_start),
+                ("wall_sorted", wall_sorted),
+                ("water_position", water_position),
+                ("density", &density),
+                ("pressure", &pressure),
             ],
         )?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());

@@ -15,7 +15,7 @@
 //! particle is still found by every query (the 3 × 3 × 3 scan is one cell wide on each side and
 //! the assignment is monotone in the position); only the CSR layout differs from the CPU's.
 
-use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
+use crate::context::{Gpu, GpuError, Kernel, Pipeline, WORKGROUP_SIZE};
 use crate::step::group;
 use bytemuck::{Pod, Zeroable};
 use loam_base::{NeighborGrid, Vec3};
@@ -125,13 +125,13 @@ const SCAN_BLOCK: u32 = 256;
 /// The grid pipelines, made once per device.
 #[derive(Debug)]
 pub struct GridKernels {
-    bin: wgpu::ComputePipeline,
-    scan_blocks: wgpu::ComputePipeline,
-    add_offsets: wgpu::ComputePipeline,
-    scatter: wgpu::ComputePipeline,
-    sort: wgpu::ComputePipeline,
-    gather: wgpu::ComputePipeline,
-    count: wgpu::ComputePipeline,
+    bin: Pipeline,
+    scan_blocks: Pipeline,
+    add_offsets: Pipeline,
+    scatter: Pipeline,
+    sort: Pipeline,
+    gather: Pipeline,
+    count: Pipeline,
 }
 
 impl GridKernels {
@@ -257,7 +257,15 @@ impl GpuGrid {
         let cell_of = gpu.storage("grid cell of each particle", 4 * particles as u64)?;
         let sorted_index = gpu.storage("grid sorted indices", 4 * particles as u64)?;
         let sorted_position = gpu.storage("grid sorted positions", 16 * particles as u64)?;
-        let bin = gpu.bind(&kernels.bin, &[&uniform, positions, &cell_of, &cell_start])?;
+        let bin = gpu.bind(
+            &kernels.bin,
+            &[
+                ("grid", &uniform),
+                ("position", positions),
+                ("cell_of", &cell_of),
+                ("counts", &cell_start),
+            ],
+        )?;
         // Exclusive scan of the counts (and a trailing 0) into the offsets, level by level.
         let mut scan = Vec::new();
         let mut sums_of_level: Vec<wgpu::Buffer> = Vec::new();
@@ -273,8 +281,14 @@ impl GpuGrid {
                 },
             );
             let data = sums_of_level.last().unwrap_or(&cell_start);
-            let scan_bind = gpu.bind(&kernels.scan_blocks, &[&u, data, &sums])?;
-            let add_bind = gpu.bind(&kernels.add_offsets, &[&u, data, &sums])?;
+            let scan_bind = gpu.bind(
+                &kernels.scan_blocks,
+                &[("scan", &u), ("data", data), ("block_sums", &sums)],
+            )?;
+            let add_bind = gpu.bind(
+                &kernels.add_offsets,
+                &[("scan", &u), ("data", data), ("block_sums", &sums)],
+            )?;
             scan.push((scan_bind, add_bind, len, blocks));
             sums_of_level.push(sums);
             if blocks <= 1 {
@@ -282,9 +296,32 @@ impl GpuGrid {
             }
             len = blocks;
         }
-        let scatter = gpu.bind(&kernels.scatter, &[&uniform, &cell_of, &cursor, &sorted_index])?;
-        let sort = gpu.bind(&kernels.sort, &[&uniform, &cell_start, &sorted_index])?;
-        let gather = gpu.bind(&kernels.gather, &[&uniform, positions, &sorted_index, &sorted_position])?;
+        let scatter = gpu.bind(
+            &kernels.scatter,
+            &[
+                ("grid", &uniform),
+                ("cell_of", &cell_of),
+                ("cursor", &cursor),
+                ("sorted_index", &sorted_index),
+            ],
+        )?;
+        let sort = gpu.bind(
+            &kernels.sort,
+            &[
+                ("grid", &uniform),
+                ("cell_start", &cell_start),
+                ("sorted_index", &sorted_index),
+            ],
+        )?;
+        let gather = gpu.bind(
+            &kernels.gather,
+            &[
+                ("grid", &uniform),
+                ("position", positions),
+                ("sorted_index", &sorted_index),
+                ("sorted_position", &sorted_position),
+            ],
+        )?;
         Ok(GpuGrid {
             uniform,
             cell_start,
@@ -413,12 +450,12 @@ impl GpuGrid {
         let bind = gpu.bind(
             &kernels.count,
             &[
-                &uniform,
-                &self.uniform,
-                &self.cell_start,
-                &self.sorted_position,
-                queries,
-                &count,
+                ("query", &uniform),
+                ("binned_grid", &self.uniform),
+                ("binned_cell_start", &self.cell_start),
+                ("binned_sorted", &self.sorted_position),
+                ("query_position", queries),
+                ("count", &count),
             ],
         )?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());

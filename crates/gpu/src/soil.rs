@@ -11,7 +11,7 @@
 //! step's maxima carry the count (`GpuStep::maxima`, so the solver stops at that step with
 //! [`GpuError::TooMany`]), and [`GpuSoil::check_history`] reports it too.
 
-use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
+use crate::context::{Gpu, GpuError, Kernel, Pipeline, WORKGROUP_SIZE};
 use crate::grid::{GpuGrid, GridKernels, pack_positions, padded_plan};
 use crate::step::{StepTerms, group, term_of};
 use bytemuck::{Pod, Zeroable};
@@ -90,11 +90,11 @@ pub(crate) struct IntegrateUniform {
 pub struct GpuSoil {
     config: SoilStepConfig,
     grid_kernels: GridKernels,
-    contact_forces: wgpu::ComputePipeline,
-    advance_history: wgpu::ComputePipeline,
-    bridge: wgpu::ComputePipeline,
-    integrate: wgpu::ComputePipeline,
-    maxima: wgpu::ComputePipeline,
+    contact_forces: Pipeline,
+    advance_history: Pipeline,
+    bridge: Pipeline,
+    integrate: Pipeline,
+    maxima: Pipeline,
     empty: crate::density::EmptyGrid,
     resident: Option<Resident>,
     history: Option<History>,
@@ -293,7 +293,7 @@ impl GpuSoil {
     fn contact_bind(
         &self,
         gpu: &Gpu,
-        pipeline: &wgpu::ComputePipeline,
+        pipeline: &Pipeline,
         r: &Resident,
         grid: &GpuGrid,
         dt: Real,
@@ -310,25 +310,25 @@ impl GpuSoil {
         Ok(Some(gpu.bind(
             pipeline,
             &[
-                &uniform,
-                &grid.uniform,
-                &grid.cell_start,
-                &grid.sorted_position,
-                &grid.sorted_index,
-                wu,
-                ws,
-                wp,
-                wi,
-                &r.position,
-                &r.velocity,
-                &r.spin,
-                &history.key,
-                &history.spring,
-                &r.force,
-                &r.torque,
-                &history.next_key,
-                &history.next_spring,
-                &history.overflow,
+                ("params", &uniform),
+                ("soil_grid", &grid.uniform),
+                ("soil_cell_start", &grid.cell_start),
+                ("soil_sorted", &grid.sorted_position),
+                ("soil_sorted_index", &grid.sorted_index),
+                ("wall_grid", wu),
+                ("wall_cell_start", ws),
+                ("wall_sorted", wp),
+                ("wall_sorted_index", wi),
+                ("position", &r.position),
+                ("velocity", &r.velocity),
+                ("spin", &r.spin),
+                ("history_key", &history.key),
+                ("history_spring", &history.spring),
+                ("force", &r.force),
+                ("torque", &r.torque),
+                ("next_key", &history.next_key),
+                ("next_spring", &history.next_spring),
+                ("overflow", &history.overflow),
             ],
         )?))
     }
@@ -409,17 +409,17 @@ impl GpuSoil {
             let bind = gpu.bind(
                 &self.bridge,
                 &[
-                    &uniform,
-                    &grid.uniform,
-                    &grid.cell_start,
-                    &grid.sorted_position,
-                    &grid.sorted_index,
-                    wu,
-                    ws,
-                    wp,
-                    &r.position,
-                    sat,
-                    &r.force,
+                    ("params", &uniform),
+                    ("soil_grid", &grid.uniform),
+                    ("soil_cell_start", &grid.cell_start),
+                    ("soil_sorted", &grid.sorted_position),
+                    ("soil_sorted_index", &grid.sorted_index),
+                    ("wall_grid", wu),
+                    ("wall_cell_start", ws),
+                    ("wall_sorted", wp),
+                    ("position", &r.position),
+                    ("saturation", sat),
+                    ("force", &r.force),
                 ],
             )?;
             gpu.dispatch(
@@ -498,7 +498,14 @@ impl GpuSoil {
         );
         let bind = gpu.bind(
             &self.integrate,
-            &[&uniform, &r.position, &r.velocity, &r.spin, &r.force, &r.torque],
+            &[
+                ("params", &uniform),
+                ("position", &r.position),
+                ("velocity", &r.velocity),
+                ("spin", &r.spin),
+                ("force", &r.force),
+                ("torque", &r.torque),
+            ],
         )?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
         gpu.dispatch(
@@ -535,15 +542,15 @@ impl GpuSoil {
         let r = self.resident.as_ref().ok_or_else(no_state)?;
         let (uniform, maxima) = &r.maxima;
         encoder.clear_buffer(maxima, 0, None);
-        let bind = gpu.bind_at(
+        let bind = gpu.bind(
             &self.maxima,
             &[
-                (0, uniform),
-                (1, &r.position),
-                (2, &r.velocity),
-                (4, &r.force),
-                (5, &r.torque),
-                (6, maxima),
+                ("params", uniform),
+                ("position", &r.position),
+                ("velocity", &r.velocity),
+                ("force", &r.force),
+                ("torque", &r.torque),
+                ("maxima", maxima),
             ],
         )?;
         gpu.dispatch(

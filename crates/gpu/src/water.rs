@@ -8,7 +8,7 @@
 //! particles' box padded by a margin; particles that leave it are clamped into the border cells,
 //! which keeps the search exact (only slower) until the next upload re-plans.
 
-use crate::context::{Gpu, GpuError, Kernel, WORKGROUP_SIZE};
+use crate::context::{Gpu, GpuError, Kernel, Pipeline, WORKGROUP_SIZE};
 use crate::density::FluidPrePass;
 use crate::grid::{GpuGrid, pack_positions, padded_plan};
 use crate::step::{StepTerms, group, term_of};
@@ -94,10 +94,10 @@ pub struct StepMaxima {
 pub struct GpuWater {
     config: WaterStepConfig,
     prepass: FluidPrePass,
-    forces: wgpu::ComputePipeline,
-    reduce: wgpu::ComputePipeline,
-    integrate: wgpu::ComputePipeline,
-    reorder: wgpu::ComputePipeline,
+    forces: Pipeline,
+    reduce: Pipeline,
+    integrate: Pipeline,
+    reorder: Pipeline,
     empty: crate::density::EmptyGrid,
     resident: Option<Resident>,
 }
@@ -266,14 +266,14 @@ impl GpuWater {
             let bind = gpu.bind(
                 &self.reorder,
                 &[
-                    &uniform,
-                    &previous.sorted_index,
-                    &r.position,
-                    &r.velocity,
-                    &r.order,
-                    &r.spare[0],
-                    &r.spare[1],
-                    &r.spare[2],
+                    ("params", &uniform),
+                    ("sorted_index", &previous.sorted_index),
+                    ("position", &r.position),
+                    ("velocity", &r.velocity),
+                    ("order", &r.order),
+                    ("out_position", &r.spare[0]),
+                    ("out_velocity", &r.spare[1]),
+                    ("out_order", &r.spare[2]),
                 ],
             )?;
             let mut encoder = gpu.device().create_command_encoder(&Default::default());
@@ -332,19 +332,19 @@ impl GpuWater {
         let bind = gpu.bind(
             &self.forces,
             &[
-                &uniform,
-                &grid.uniform,
-                &grid.cell_start,
-                &grid.sorted_position,
-                &grid.sorted_index,
-                wu,
-                ws,
-                wp,
-                &r.position,
-                &r.velocity,
-                &fields.density,
-                &fields.pressure,
-                &r.force,
+                ("params", &uniform),
+                ("water_grid", &grid.uniform),
+                ("water_cell_start", &grid.cell_start),
+                ("water_sorted", &grid.sorted_position),
+                ("water_sorted_index", &grid.sorted_index),
+                ("wall_grid", wu),
+                ("wall_cell_start", ws),
+                ("wall_sorted", wp),
+                ("position", &r.position),
+                ("velocity", &r.velocity),
+                ("density", &fields.density),
+                ("pressure", &fields.pressure),
+                ("force", &r.force),
             ],
         )?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
@@ -382,7 +382,16 @@ impl GpuWater {
         let r = self.resident()?;
         let (uniform, maxima) = &r.maxima;
         encoder.clear_buffer(maxima, 0, None);
-        let reduce_bind = gpu.bind(&self.reduce, &[uniform, &r.position, &r.velocity, &r.force, maxima])?;
+        let reduce_bind = gpu.bind(
+            &self.reduce,
+            &[
+                ("params", uniform),
+                ("position", &r.position),
+                ("velocity", &r.velocity),
+                ("force", &r.force),
+                ("maxima", maxima),
+            ],
+        )?;
         gpu.dispatch(
             encoder,
             Kernel::new(group::MAXIMA, "step maxima"),
@@ -447,7 +456,15 @@ impl GpuWater {
                 count: [r.particles as u32, 0, 0, 0],
             },
         );
-        let bind = gpu.bind(&self.integrate, &[&uniform, &r.position, &r.velocity, &r.force])?;
+        let bind = gpu.bind(
+            &self.integrate,
+            &[
+                ("params", &uniform),
+                ("position", &r.position),
+                ("velocity", &r.velocity),
+                ("force", &r.force),
+            ],
+        )?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
         gpu.dispatch(
             &mut encoder,
