@@ -8,7 +8,7 @@
 //! step into a grid whose cell is the SPH support (the CPU's `soil_support_grid`).
 
 use crate::context::{Gpu, GpuError, Kernel, Pipeline, WORKGROUP_SIZE};
-use crate::grid::{GpuGrid, GridKernels, padded_plan};
+use crate::grid::{GpuGrid, GridKernels, SOIL_GRID, WATER_GRID, padded_plan};
 use crate::step::{StepTerms, group, has_term, term_of};
 use crate::{GpuSoil, GpuWater};
 use bytemuck::{Pod, Zeroable};
@@ -329,42 +329,27 @@ impl GpuCoupling {
                 remember_wetness: u32::from(w_.params.remember_wetness),
             },
         );
-        let water_bind = gpu.bind(
-            &self.water_fields,
-            &[
-                ("params", &uniform),
-                ("soil_grid", &grid.uniform),
-                ("soil_cell_start", &grid.cell_start),
-                ("soil_sorted", &grid.sorted_position),
-                ("water_position", w.position),
-                ("water_solid_fraction", &r.water_solid_fraction),
-                ("water_porosity", &r.water_porosity),
-                ("water_displaced_fraction", &r.water_displaced_fraction),
-            ],
-        )?;
-        let grain_bind = gpu.bind(
-            &self.grain_fields,
-            &[
-                ("params", &uniform),
-                ("water_grid", &w.grid.uniform),
-                ("water_cell_start", &w.grid.cell_start),
-                ("water_sorted", &w.grid.sorted_position),
-                ("water_sorted_index", &w.grid.sorted_index),
-                ("soil_grid", &grid.uniform),
-                ("soil_cell_start", &grid.cell_start),
-                ("soil_sorted", &grid.sorted_position),
-                ("water_velocity", w.velocity),
-                ("soil_position", s.position),
-                ("soil_velocity", s.velocity),
-                ("water_porosity", &r.water_porosity),
-                ("soil_water_fraction", &r.soil_water_fraction),
-                ("soil_porosity", &r.soil_porosity),
-                ("soil_mean_water_velocity", &r.soil_mean_water_velocity),
-                ("soil_saturation", &r.soil_saturation),
-                ("soil_wetted_fraction", &r.soil_wetted_fraction),
-                ("saturation_memory", &r.saturation_memory),
-            ],
-        )?;
+        // One list for both entry points (each binds the names it uses).
+        let mut bindings = vec![
+            ("params", &uniform),
+            ("water_position", w.position),
+            ("water_velocity", w.velocity),
+            ("soil_position", s.position),
+            ("soil_velocity", s.velocity),
+            ("water_solid_fraction", &r.water_solid_fraction),
+            ("water_porosity", &r.water_porosity),
+            ("water_displaced_fraction", &r.water_displaced_fraction),
+            ("soil_water_fraction", &r.soil_water_fraction),
+            ("soil_porosity", &r.soil_porosity),
+            ("soil_mean_water_velocity", &r.soil_mean_water_velocity),
+            ("soil_saturation", &r.soil_saturation),
+            ("soil_wetted_fraction", &r.soil_wetted_fraction),
+            ("saturation_memory", &r.saturation_memory),
+        ];
+        bindings.extend(w.grid.named::<4>(WATER_GRID));
+        bindings.extend(grid.named::<3>(SOIL_GRID));
+        let water_bind = gpu.bind(&self.water_fields, &bindings)?;
+        let grain_bind = gpu.bind(&self.grain_fields, &bindings)?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
         gpu.dispatch(
             &mut encoder,
@@ -436,15 +421,9 @@ impl GpuCoupling {
             Some(g) => (&g.uniform, &g.cell_start, &g.sorted_position),
             None => (&empty.uniform, &empty.cell_start, &empty.sorted),
         };
-        let water_grid = [
-            ("water_grid", &w.grid.uniform),
-            ("water_cell_start", &w.grid.cell_start),
-            ("water_sorted", &w.grid.sorted_position),
-            ("water_sorted_index", &w.grid.sorted_index),
-        ];
-        let mut gradient = vec![("params", &uniform)];
-        gradient.extend(water_grid);
-        gradient.extend([
+        // One list for the three entry points (each binds the names it uses).
+        let mut bindings = vec![
+            ("params", &uniform),
             ("wall_grid", wu),
             ("wall_cell_start", ws),
             ("wall_sorted", wp),
@@ -452,52 +431,23 @@ impl GpuCoupling {
             ("density", &w.fields.density),
             ("pressure", &w.fields.pressure),
             ("water_solid_fraction", &r.water_solid_fraction),
-            ("gradient", &r.gradient),
-        ]);
-        let mut grains = vec![("params", &uniform)];
-        grains.extend(water_grid);
-        grains.extend([
-            ("density", &w.fields.density),
-            ("water_solid_fraction", &r.water_solid_fraction),
             ("water_porosity", &r.water_porosity),
+            ("water_displaced_fraction", &r.water_displaced_fraction),
             ("soil_position", s.position),
             ("soil_wetted_fraction", &r.soil_wetted_fraction),
             ("gradient", &r.gradient),
             ("per_grain", &r.per_grain),
-            ("soil_force", s.force),
-        ]);
-        let on_water = [
-            ("params", &uniform),
-            ("soil_grid", &grid.uniform),
-            ("soil_cell_start", &grid.cell_start),
-            ("soil_sorted", &grid.sorted_position),
-            ("soil_sorted_index", &grid.sorted_index),
-            ("water_position", w.position),
-            ("density", &w.fields.density),
-            ("per_grain", &r.per_grain),
             ("water_force", w.force),
-            ("water_displaced_fraction", &r.water_displaced_fraction),
+            ("soil_force", s.force),
         ];
-        for (what, pipeline, bind, n) in [
-            (
-                "buoyancy: pressure gradient",
-                &self.pressure_gradient,
-                gpu.bind(&self.pressure_gradient, &gradient)?,
-                nw,
-            ),
-            (
-                "buoyancy: grains",
-                &self.grain_buoyancy,
-                gpu.bind(&self.grain_buoyancy, &grains)?,
-                ns,
-            ),
-            (
-                "buoyancy: water",
-                &self.water_buoyancy,
-                gpu.bind(&self.water_buoyancy, &on_water)?,
-                nw,
-            ),
+        bindings.extend(w.grid.named::<4>(WATER_GRID));
+        bindings.extend(grid.named::<4>(SOIL_GRID));
+        for (what, pipeline, n) in [
+            ("buoyancy: pressure gradient", &self.pressure_gradient, nw),
+            ("buoyancy: grains", &self.grain_buoyancy, ns),
+            ("buoyancy: water", &self.water_buoyancy, nw),
         ] {
+            let bind = gpu.bind(pipeline, &bindings)?;
             gpu.dispatch(
                 encoder,
                 Kernel::new(seepage::Buoyancy::ID, what),
@@ -541,35 +491,22 @@ impl GpuCoupling {
                 pad1: 0,
             }
         });
-        let on_water = gpu.bind(
-            &self.water_adhesion,
-            &[
-                ("params", &uniform),
-                ("soil_grid", &grid.uniform),
-                ("soil_cell_start", &grid.cell_start),
-                ("soil_sorted", &grid.sorted_position),
-                ("soil_sorted_index", &grid.sorted_index),
-                ("water_position", w.position),
-                ("soil_velocity", s.velocity),
-                ("soil_saturation", &r.soil_saturation),
-                ("on_water", &r.on_water),
-                ("water_force", w.force),
-            ],
-        )?;
-        let on_grains = gpu.bind(
-            &self.grain_adhesion,
-            &[
-                ("params", &uniform),
-                ("water_grid", &w.grid.uniform),
-                ("water_cell_start", &w.grid.cell_start),
-                ("water_sorted", &w.grid.sorted_position),
-                ("water_sorted_index", &w.grid.sorted_index),
-                ("soil_position", s.position),
-                ("water_solid_fraction", &r.water_solid_fraction),
-                ("on_water", &r.on_water),
-                ("soil_force", s.force),
-            ],
-        )?;
+        // One list for both entry points (each binds the names it uses).
+        let mut bindings = vec![
+            ("params", &uniform),
+            ("water_position", w.position),
+            ("soil_position", s.position),
+            ("soil_velocity", s.velocity),
+            ("soil_saturation", &r.soil_saturation),
+            ("water_solid_fraction", &r.water_solid_fraction),
+            ("on_water", &r.on_water),
+            ("water_force", w.force),
+            ("soil_force", s.force),
+        ];
+        bindings.extend(w.grid.named::<4>(WATER_GRID));
+        bindings.extend(grid.named::<4>(SOIL_GRID));
+        let on_water = gpu.bind(&self.water_adhesion, &bindings)?;
+        let on_grains = gpu.bind(&self.grain_adhesion, &bindings)?;
         gpu.dispatch(
             encoder,
             Kernel::new(adhesion::Adhesion::ID, "adhesion: water"),
@@ -617,64 +554,34 @@ impl GpuCoupling {
                 pad4: 0.0,
             },
         );
-        let water_grid = [
-            ("water_grid", &w.grid.uniform),
-            ("water_cell_start", &w.grid.cell_start),
-            ("water_sorted", &w.grid.sorted_position),
-            ("water_sorted_index", &w.grid.sorted_index),
-        ];
-        let soil_grid = [
-            ("soil_grid", &grid.uniform),
-            ("soil_cell_start", &grid.cell_start),
-            ("soil_sorted", &grid.sorted_position),
-            ("soil_sorted_index", &grid.sorted_index),
-        ];
-        let beta = [
+        // One list for the four entry points (each binds the names it uses).
+        let mut bindings = vec![
             ("params", &uniform),
+            ("water_position", w.position),
             ("soil_position", s.position),
+            ("soil_velocity", s.velocity),
             ("soil_porosity", &r.soil_porosity),
             ("soil_water_fraction", &r.soil_water_fraction),
             ("soil_wetted_fraction", &r.soil_wetted_fraction),
+            ("soil_mean_water_velocity", &r.soil_mean_water_velocity),
             ("grain_drag_coefficient", &r.drag_coefficient),
             ("beta", &r.beta),
-        ];
-        let mut rate = vec![("params", &uniform)];
-        rate.extend(soil_grid);
-        rate.extend([
-            ("water_position", w.position),
-            ("soil_water_fraction", &r.soil_water_fraction),
-            ("beta", &r.beta),
             ("water_rate", &r.water_rate),
-        ]);
-        let mut grains = vec![("params", &uniform)];
-        grains.extend(water_grid);
-        grains.extend([
-            ("soil_position", s.position),
-            ("soil_velocity", s.velocity),
-            ("soil_mean_water_velocity", &r.soil_mean_water_velocity),
-            ("beta", &r.beta),
-            ("water_rate", &r.water_rate),
-            ("on_soil", &r.on_soil),
-            ("soil_force", s.force),
-        ]);
-        let mut on_water = vec![("params", &uniform)];
-        on_water.extend(soil_grid);
-        on_water.extend([
-            ("water_position", w.position),
-            ("soil_water_fraction", &r.soil_water_fraction),
-            ("beta", &r.beta),
             ("on_soil", &r.on_soil),
             ("water_force", w.force),
-        ]);
+            ("soil_force", s.force),
+        ];
+        bindings.extend(w.grid.named::<4>(WATER_GRID));
+        bindings.extend(grid.named::<4>(SOIL_GRID));
         let (nw, ns) = (r.water as u64, r.grains as u64);
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        for (what, pipeline, entries, n) in [
-            ("seepage drag: β", &self.grain_beta, &beta[..], ns),
-            ("seepage drag: water rate", &self.water_drag_rate, &rate[..], nw),
-            ("seepage drag: grains", &self.grain_drag, &grains[..], ns),
-            ("seepage drag: water", &self.water_drag, &on_water[..], nw),
+        for (what, pipeline, n) in [
+            ("seepage drag: β", &self.grain_beta, ns),
+            ("seepage drag: water rate", &self.water_drag_rate, nw),
+            ("seepage drag: grains", &self.grain_drag, ns),
+            ("seepage drag: water", &self.water_drag, nw),
         ] {
-            let bind = gpu.bind(pipeline, entries)?;
+            let bind = gpu.bind(pipeline, &bindings)?;
             gpu.dispatch(
                 &mut encoder,
                 Kernel::new(seepage::Drag::ID, what),

@@ -168,6 +168,25 @@ pub struct GpuGrid {
     passes: GridPasses,
 }
 
+impl GpuGrid {
+    /// This grid's buffers under the names of a `// @grid` line: the first `N` of `names`
+    /// (the `Grid` uniform, the cell starts, the sorted positions, the sorted indices).
+    pub(crate) fn named<const N: usize>(&self, names: [&'static str; 4]) -> [(&'static str, &wgpu::Buffer); N] {
+        let buffers = [
+            &self.uniform,
+            &self.cell_start,
+            &self.sorted_position,
+            &self.sorted_index,
+        ];
+        std::array::from_fn(|i| (names[i], buffers[i]))
+    }
+}
+
+/// The binding names of the water's grid in the coupling shaders (`// @grid water …`).
+pub(crate) const WATER_GRID: [&str; 4] = ["water_grid", "water_cell_start", "water_sorted", "water_sorted_index"];
+/// The binding names of the soil's grid (`// @grid soil …`).
+pub(crate) const SOIL_GRID: [&str; 4] = ["soil_grid", "soil_cell_start", "soil_sorted", "soil_sorted_index"];
+
 #[derive(Debug)]
 struct GridPasses {
     cursor: wgpu::Buffer,
