@@ -2,9 +2,10 @@
 //!
 //! * `cargo xtask tidy`: every `ERRATA N`, reference key and `VALIDATION §N` cited in the code
 //!   and the docs exists in `docs/` (`tidy.rs`); `verify` runs it first.
-//! * `cargo xtask verify`: rustfmt check, clippy with warnings denied, all tests, the quick
-//!   validation; a summary line and a closing `verify: N passed, M failed` line at the end.
-//!   This is the project's test command.
+//! * `cargo xtask verify`: rustfmt check, clippy with warnings denied, one build of the tests
+//!   and binaries (`VERIFY_FEATURES`), all tests, the quick validation (the binaries run from
+//!   `target/release/`); a summary line and a closing `verify: N passed, M failed` line at the
+//!   end. This is the project's test command.
 //! * `cargo xtask validate [--full]`: the validation cases; writes `target/validation/`.
 //! * `cargo xtask bench [--quick]`: the criterion benchmarks (`BENCH_QUICK=1` with `--quick`).
 //! * `cargo xtask bench-gpu [--sizes N,N,…] [--reps K]`: the coupled step on the GPU, ms per
