@@ -8,7 +8,7 @@
 //! step into a grid whose cell is the SPH support (the CPU's `soil_support_grid`).
 
 use crate::context::{Gpu, GpuError, Kernel, Pipeline, WORKGROUP_SIZE};
-use crate::grid::{GpuGrid, GridKernels, SOIL_GRID, WATER_GRID, padded_plan};
+use crate::grid::{GpuGrid, GridKernels, SOIL_GRID, WALL_GRID, WATER_GRID, padded_plan};
 use crate::step::{StepTerms, group, has_term, term_of};
 use crate::{GpuSoil, GpuWater};
 use bytemuck::{Pod, Zeroable};
@@ -416,17 +416,9 @@ impl GpuCoupling {
                 superficial: u32::from(self.config.params.pore_pressure == PorePressure::Superficial),
             }
         });
-        let empty = &self.empty;
-        let (wu, ws, wp) = match w.walls {
-            Some(g) => (&g.uniform, &g.cell_start, &g.sorted_position),
-            None => (&empty.uniform, &empty.cell_start, &empty.sorted),
-        };
         // One list for the three entry points (each binds the names it uses).
         let mut bindings = vec![
             ("params", &uniform),
-            ("wall_grid", wu),
-            ("wall_cell_start", ws),
-            ("wall_sorted", wp),
             ("water_position", w.position),
             ("density", &w.fields.density),
             ("pressure", &w.fields.pressure),
@@ -442,6 +434,7 @@ impl GpuCoupling {
         ];
         bindings.extend(w.grid.named::<4>(WATER_GRID));
         bindings.extend(grid.named::<4>(SOIL_GRID));
+        bindings.extend(self.empty.or_grid::<3>(w.walls, WALL_GRID));
         for (what, pipeline, n) in [
             ("buoyancy: pressure gradient", &self.pressure_gradient, nw),
             ("buoyancy: grains", &self.grain_buoyancy, ns),

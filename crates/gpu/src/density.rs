@@ -3,7 +3,7 @@
 //! on the GPU yet).
 
 use crate::context::{Gpu, GpuError, Kernel, Pipeline, WORKGROUP_SIZE};
-use crate::grid::{GpuGrid, GridKernels, GridUniform, pack_positions};
+use crate::grid::{GpuGrid, GridKernels, GridUniform, WALL_GRID, WATER_GRID, pack_positions};
 use crate::step::group;
 use bytemuck::{Pod, Zeroable};
 use loam_base::{BoundarySet, NeighborGrid, ParticleSet, Real, Vec3};
@@ -104,29 +104,24 @@ impl FluidFieldsKernel {
                 gpu.storage("pressure", 4 * particles as u64)?,
             ),
         };
+        // An empty wall grid only where there are no walls.
         let empty;
-        let (wall_uniform, wall_start, wall_sorted) = match walls {
-            Some(w) => (&w.uniform, &w.cell_start, &w.sorted_position),
+        let wall_bindings: [_; 3] = match walls {
+            Some(w) => w.named(WALL_GRID),
             None => {
                 empty = EmptyGrid::new(gpu)?;
-                (&empty.uniform, &empty.cell_start, &empty.sorted)
+                empty.or_grid(None, WALL_GRID)
             }
         };
-        let bind = gpu.bind(
-            &self.pipeline,
-            &[
-                ("fluid", &uniform),
-                ("water_grid", &water_grid.uniform),
-                ("water_cell_start", &water_grid.cell_start),
-                ("water_sorted", &water_grid.sorted_position),
-                ("wall_grid", wall_uniform),
-                ("wall_cell_start", wall_start),
-                ("wall_sorted", wall_sorted),
-                ("water_position", water_position),
-                ("density", &density),
-                ("pressure", &pressure),
-            ],
-        )?;
+        let mut bindings = vec![
+            ("fluid", &uniform),
+            ("water_position", water_position),
+            ("density", &density),
+            ("pressure", &pressure),
+        ];
+        bindings.extend(water_grid.named::<3>(WATER_GRID));
+        bindings.extend(wall_bindings);
+        let bind = gpu.bind(&self.pipeline, &bindings)?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
         gpu.dispatch(
             &mut encoder,
@@ -155,6 +150,22 @@ pub(crate) struct EmptyGrid {
 }
 
 impl EmptyGrid {
+    /// The buffers of `grid`, or this empty grid's where there is none, under the first `N` of
+    /// `names` (see [`GpuGrid::named`]).
+    pub(crate) fn or_grid<'a, const N: usize>(
+        &'a self,
+        grid: Option<&'a GpuGrid>,
+        names: [&'static str; 4],
+    ) -> [(&'static str, &'a wgpu::Buffer); N] {
+        match grid {
+            Some(g) => g.named(names),
+            None => {
+                let buffers = [&self.uniform, &self.cell_start, &self.sorted, &self.sorted_index];
+                std::array::from_fn(|i| (names[i], buffers[i]))
+            }
+        }
+    }
+
     pub(crate) fn new(gpu: &Gpu) -> Result<Self, GpuError> {
         Ok(EmptyGrid {
             uniform: gpu.uniform("empty grid", &GridUniform::zeroed_with_dims([1, 1, 1, 0])),

@@ -184,6 +184,8 @@ impl GpuGrid {
 
 /// The binding names of the water's grid in the coupling shaders (`// @grid water …`).
 pub(crate) const WATER_GRID: [&str; 4] = ["water_grid", "water_cell_start", "water_sorted", "water_sorted_index"];
+/// The binding names of the walls' grid (`// @grid wall …`).
+pub(crate) const WALL_GRID: [&str; 4] = ["wall_grid", "wall_cell_start", "wall_sorted", "wall_sorted_index"];
 /// The binding names of the soil's grid (`// @grid soil …`).
 pub(crate) const SOIL_GRID: [&str; 4] = ["soil_grid", "soil_cell_start", "soil_sorted", "soil_sorted_index"];
 

@@ -12,7 +12,7 @@
 //! [`GpuError::TooMany`]), and [`GpuSoil::check_history`] reports it too.
 
 use crate::context::{Gpu, GpuError, Kernel, Pipeline, WORKGROUP_SIZE};
-use crate::grid::{GpuGrid, GridKernels, pack_positions, padded_plan};
+use crate::grid::{GpuGrid, GridKernels, SOIL_GRID, WALL_GRID, pack_positions, padded_plan};
 use crate::step::{StepTerms, group, term_of};
 use bytemuck::{Pod, Zeroable};
 use capillary::CapillaryBridge;
@@ -302,35 +302,22 @@ impl GpuSoil {
             return Ok(None);
         };
         let uniform = gpu.uniform("dem contact", &u);
-        let empty = &self.empty;
-        let (wu, ws, wp, wi) = match &r.walls {
-            Some(w) => (&w.uniform, &w.cell_start, &w.sorted_position, &w.sorted_index),
-            None => (&empty.uniform, &empty.cell_start, &empty.sorted, &empty.sorted_index),
-        };
-        Ok(Some(gpu.bind(
-            pipeline,
-            &[
-                ("params", &uniform),
-                ("soil_grid", &grid.uniform),
-                ("soil_cell_start", &grid.cell_start),
-                ("soil_sorted", &grid.sorted_position),
-                ("soil_sorted_index", &grid.sorted_index),
-                ("wall_grid", wu),
-                ("wall_cell_start", ws),
-                ("wall_sorted", wp),
-                ("wall_sorted_index", wi),
-                ("position", &r.position),
-                ("velocity", &r.velocity),
-                ("spin", &r.spin),
-                ("history_key", &history.key),
-                ("history_spring", &history.spring),
-                ("force", &r.force),
-                ("torque", &r.torque),
-                ("next_key", &history.next_key),
-                ("next_spring", &history.next_spring),
-                ("overflow", &history.overflow),
-            ],
-        )?))
+        let mut bindings = vec![
+            ("params", &uniform),
+            ("position", &r.position),
+            ("velocity", &r.velocity),
+            ("spin", &r.spin),
+            ("history_key", &history.key),
+            ("history_spring", &history.spring),
+            ("force", &r.force),
+            ("torque", &r.torque),
+            ("next_key", &history.next_key),
+            ("next_spring", &history.next_spring),
+            ("overflow", &history.overflow),
+        ];
+        bindings.extend(grid.named::<4>(SOIL_GRID));
+        bindings.extend(self.empty.or_grid::<4>(r.walls.as_ref(), WALL_GRID));
+        Ok(Some(gpu.bind(pipeline, &bindings)?))
     }
 
     /// Bins the grains and computes the contact and bridge forces and torques of the current
@@ -400,28 +387,16 @@ impl GpuSoil {
                     ],
                 },
             );
-            let empty = &self.empty;
             let sat = saturation.unwrap_or(&r.zero_saturation);
-            let (wu, ws, wp) = match &r.walls {
-                Some(w) => (&w.uniform, &w.cell_start, &w.sorted_position),
-                None => (&empty.uniform, &empty.cell_start, &empty.sorted),
-            };
-            let bind = gpu.bind(
-                &self.bridge,
-                &[
-                    ("params", &uniform),
-                    ("soil_grid", &grid.uniform),
-                    ("soil_cell_start", &grid.cell_start),
-                    ("soil_sorted", &grid.sorted_position),
-                    ("soil_sorted_index", &grid.sorted_index),
-                    ("wall_grid", wu),
-                    ("wall_cell_start", ws),
-                    ("wall_sorted", wp),
-                    ("position", &r.position),
-                    ("saturation", sat),
-                    ("force", &r.force),
-                ],
-            )?;
+            let mut bindings = vec![
+                ("params", &uniform),
+                ("position", &r.position),
+                ("saturation", sat),
+                ("force", &r.force),
+            ];
+            bindings.extend(grid.named::<4>(SOIL_GRID));
+            bindings.extend(self.empty.or_grid::<3>(r.walls.as_ref(), WALL_GRID));
+            let bind = gpu.bind(&self.bridge, &bindings)?;
             gpu.dispatch(
                 &mut encoder,
                 Kernel::new(capillary::CapillaryBridge::ID, "capillary bridge"),

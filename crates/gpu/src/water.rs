@@ -10,7 +10,7 @@
 
 use crate::context::{Gpu, GpuError, Kernel, Pipeline, WORKGROUP_SIZE};
 use crate::density::FluidPrePass;
-use crate::grid::{GpuGrid, pack_positions, padded_plan};
+use crate::grid::{GpuGrid, WALL_GRID, WATER_GRID, pack_positions, padded_plan};
 use crate::step::{StepTerms, group, term_of};
 use bytemuck::{Pod, Zeroable};
 use loam_base::{NeighborGrid, Real, State, Vec3};
@@ -324,29 +324,17 @@ impl GpuWater {
                 flags: [u32::from(walls.is_some()), 0, 0, 0],
             },
         );
-        let empty = &self.empty;
-        let (wu, ws, wp) = match walls {
-            Some(w) => (&w.uniform, &w.cell_start, &w.sorted_position),
-            None => (&empty.uniform, &empty.cell_start, &empty.sorted),
-        };
-        let bind = gpu.bind(
-            &self.forces,
-            &[
-                ("params", &uniform),
-                ("water_grid", &grid.uniform),
-                ("water_cell_start", &grid.cell_start),
-                ("water_sorted", &grid.sorted_position),
-                ("water_sorted_index", &grid.sorted_index),
-                ("wall_grid", wu),
-                ("wall_cell_start", ws),
-                ("wall_sorted", wp),
-                ("position", &r.position),
-                ("velocity", &r.velocity),
-                ("density", &fields.density),
-                ("pressure", &fields.pressure),
-                ("force", &r.force),
-            ],
-        )?;
+        let mut bindings = vec![
+            ("params", &uniform),
+            ("position", &r.position),
+            ("velocity", &r.velocity),
+            ("density", &fields.density),
+            ("pressure", &fields.pressure),
+            ("force", &r.force),
+        ];
+        bindings.extend(grid.named::<4>(WATER_GRID));
+        bindings.extend(self.empty.or_grid::<3>(walls, WALL_GRID));
+        let bind = gpu.bind(&self.forces, &bindings)?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
         gpu.dispatch(
             &mut encoder,
