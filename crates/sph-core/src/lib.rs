@@ -6,7 +6,9 @@
 //!   [`eos`] (Tait equation), [`viscosity`] (Monaghan artificial viscosity),
 //!   [`time_step`] (paper eq. 19, CFL, viscous bound);
 //! * validated parameters: [`WaterMaterial`] and [`WaterParams`] → [`Water`], [`WcsphParams`], [`AkinciBoundaryParams`];
-//! * the loops: [`density`] (the density/pressure pre-pass), the term [`Wcsph`] (`"sph.wcsph"`,
+//! * the loops: [`density`] (the density/pressure pre-pass), [`dfsph`] (the constant-density and
+//!   divergence-free solves of [Bender 2017] on neighbour lists built once per step; the
+//!   `sph.dfsph` term that drives them in the step is not registered yet), the term [`Wcsph`] (`"sph.wcsph"`,
 //!   pressure and viscosity between water particles) and the term [`AkinciBoundary`]
 //!   (`"sph.akinci_boundary"`, pressure and friction from boundary particles).
 //!
@@ -14,6 +16,7 @@
 
 pub mod akinci;
 pub mod density;
+pub mod dfsph;
 pub mod eos;
 pub mod kernel;
 pub mod params;

@@ -1,0 +1,773 @@
+//! The two pressure solves of divergence-free SPH ([Bender 2015], [Bender 2017]) on neighbour
+//! lists built once per step and reused by every iteration, with [Akinci 2012] walls.
+//!
+//! With `α_i` the DFSPH factor ([Bender 2017] eq. 11, m⁵/kg; [`factor`]),
+//!
+//! * the **constant-density solve** ([Bender 2017] Algorithm 3) iterates, on the velocities `v*`
+//!   after the non-pressure forces, `ρ*_i = ρ_i + Δt Dρ_i/Dt(v*)`,
+//!   `κ_i = max(ρ*_i − ρ0, 0) α_i / Δt²` and `v*_i += Δt a_i(κ)` until the average compression
+//!   `⟨max(ρ*_i − ρ0, 0)⟩ / ρ0` is at most its tolerance (at least two iterations);
+//! * the **divergence-free solve** ([Bender 2017] Algorithm 2) iterates
+//!   `κ^v_i = max(Dρ_i/Dt, 0) α_i / Δt` and `v_i += Δt a_i(κ^v)` until
+//!   `⟨max(Dρ_i/Dt, 0)⟩ Δt / ρ0` is at most its tolerance (at least one iteration); a particle
+//!   with fewer than [`MIN_NEIGHBOURS_FOR_DIVERGENCE`] neighbours (at a free surface) is left out,
+//!
+//! where `Dρ_i/Dt = Σ_j m_j (v_i − v_j)·∇W_ij + Σ_b Ψ_b v_i·∇W_ib` (the SPH continuity equation, walls
+//! at rest; [`density_rate`]) and the pressure acceleration of a stiffness field `κ` (m²/s²) is
+//! `a_i = −Σ_j m_j (κ_i/ρ_i + κ_j/ρ_j) ∇W_ij − Σ_b Ψ_b (κ_i/ρ_i) ∇W_ib` ([Bender 2017] §3;
+//! the wall term mirrors the particle's own pressure as [Akinci 2012] eq. 10 does). Only
+//! compression is corrected (`max(…, 0)`): a free surface is not pulled together.
+//!
+//! Warm start ([Bender 2017]; the share of one half as in SPlisHSPlasH): each solve begins by applying, where the particle is
+//! compressed now, half of the stiffness it summed over its iterations in the previous step,
+//! rescaled to the new `Δt`. Units: SI.
+
+use crate::kernel::CubicSpline;
+use loam_base::{BoundarySet, NeighborGrid, Real, Vec3};
+use rayon::prelude::*;
+
+/// Particles with fewer water and wall neighbours than this are left out of the divergence
+/// solve, as SPlisHSPlasH does in 3D: their density estimate is deficient (a free surface), so
+/// a divergence there is not a compression.
+pub const MIN_NEIGHBOURS_FOR_DIVERGENCE: usize = 20;
+
+/// The warm start's share of the previous step's stiffness (SPlisHSPlasH's choice).
+const WARM_START_SHARE: Real = 0.5;
+
+/// One particle's water neighbours `(j, m_j ∇W_ij)` and wall neighbours `Ψ_b ∇W_ib`.
+type Row = (Vec<(u32, Vec3)>, Vec<Vec3>);
+
+/// Each water particle's neighbours within the support, with `m_j ∇W_ij` (kg/m⁴) for water and
+/// `Ψ_b ∇W_ib` (kg/m⁴, `Ψ_b = ρ0 V_b`) for walls, in compressed rows. Built once per step: the
+/// positions do not move during the solves.
+#[derive(Debug, Clone, Default)]
+pub struct Neighbourhoods {
+    water_start: Vec<usize>,
+    water: Vec<(u32, Vec3)>,
+    wall_start: Vec<usize>,
+    walls: Vec<Vec3>,
+}
+
+impl Neighbourhoods {
+    /// The neighbourhoods of `positions` (masses `mass`, kg) in `grid` (built on `positions`
+    /// with a cell of at least the support), and of the walls with `boundary` (volumes filled,
+    /// [`crate::akinci::boundary_volumes`]) in their grid; `rest_density` in kg/m³.
+    pub fn build(
+        kernel: &CubicSpline,
+        positions: &[Vec3],
+        mass: &[Real],
+        grid: &NeighborGrid,
+        boundary: Option<(&BoundarySet, &NeighborGrid)>,
+        rest_density: Real,
+    ) -> Self {
+        let support = kernel.support_radius();
+        let rows: Vec<Row> = positions
+            .par_iter()
+            .map(|x| {
+                let mut water = Vec::new();
+                grid.for_each_neighbor(x, support, |j, d, r2| {
+                    if r2 > 0.0 {
+                        water.push((j, kernel.gradient(&d, r2) * mass[j as usize]));
+                    }
+                });
+                let mut walls = Vec::new();
+                if let Some((b, wall_grid)) = boundary {
+                    wall_grid.for_each_neighbor(x, support, |k, d, r2| {
+                        walls.push(kernel.gradient(&d, r2) * (rest_density * b.volume[k as usize]));
+                    });
+                }
+                (water, walls)
+            })
+            .collect();
+        let mut out = Neighbourhoods::default();
+        out.water_start.push(0);
+        out.wall_start.push(0);
+        for (water, walls) in rows {
+            out.water.extend(water);
+            out.walls.extend(walls);
+            out.water_start.push(out.water.len());
+            out.wall_start.push(out.walls.len());
+        }
+        out
+    }
+
+    /// The number of particles.
+    pub fn len(&self) -> usize {
+        self.water_start.len().saturating_sub(1)
+    }
+
+    /// Whether there are no particles.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Particle `i`'s water neighbours `(j, m_j ∇W_ij)`.
+    pub fn water_of(&self, i: usize) -> &[(u32, Vec3)] {
+        &self.water[self.water_start[i]..self.water_start[i + 1]]
+    }
+
+    /// Particle `i`'s wall neighbours `Ψ_b ∇W_ib`.
+    pub fn walls_of(&self, i: usize) -> &[Vec3] {
+        &self.walls[self.wall_start[i]..self.wall_start[i + 1]]
+    }
+
+    /// Particle `i`'s neighbours, water and walls (itself not counted).
+    pub fn neighbour_count(&self, i: usize) -> usize {
+        self.water_of(i).len() + self.walls_of(i).len()
+    }
+}
+
+/// The DFSPH factor `α_i = ρ_i / (|Σ_j m_j∇W_ij + Σ_b Ψ_b∇W_ib|² + Σ_j |m_j∇W_ij|²)`
+/// ([Bender 2017] eq. 11 with [Akinci 2012] walls), m⁵/kg: the stiffness per density error of
+/// one Jacobi step. 0 for a particle without neighbours (nothing to push against).
+pub fn factor(density: Real, water: &[(u32, Vec3)], walls: &[Vec3]) -> Real {
+    let mut sum = Vec3::zeros();
+    let mut squares = 0.0;
+    for (_, g) in water {
+        sum += g;
+        squares += g.norm_squared();
+    }
+    for g in walls {
+        sum += g;
+    }
+    let denominator = sum.norm_squared() + squares;
+    if denominator > Real::EPSILON * density * density {
+        density / denominator
+    } else {
+        0.0
+    }
+}
+
+/// `Dρ_i/Dt = Σ_j m_j (v_i − v_j)·∇W_ij + Σ_b Ψ_b v_i·∇W_ib` (the continuity equation with walls
+/// at rest, [Bender 2017] §3), kg/(m³ s).
+pub fn density_rate(neighbours: &Neighbourhoods, i: usize, velocity: &[Vec3]) -> Real {
+    let vi = velocity[i];
+    let water: Real = neighbours
+        .water_of(i)
+        .iter()
+        .map(|(j, g)| (vi - velocity[*j as usize]).dot(g))
+        .sum();
+    let walls: Real = neighbours.walls_of(i).iter().map(|g| vi.dot(g)).sum();
+    water + walls
+}
+
+/// The pressure acceleration of the stiffness field `kappa` (m²/s²) on particle `i`,
+/// `a_i = −Σ_j m_j (κ_i/ρ_i + κ_j/ρ_j) ∇W_ij − Σ_b Ψ_b (κ_i/ρ_i) ∇W_ib` ([Bender 2017] §3), m/s².
+pub fn pressure_acceleration(neighbours: &Neighbourhoods, i: usize, kappa: &[Real], density: &[Real]) -> Vec3 {
+    let own = kappa[i] / density[i];
+    let mut a = Vec3::zeros();
+    for (j, g) in neighbours.water_of(i) {
+        let j = *j as usize;
+        a -= g * (own + kappa[j] / density[j]);
+    }
+    for g in neighbours.walls_of(i) {
+        a -= g * own;
+    }
+    a
+}
+
+/// Tolerances and iteration limits of the two solves.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolveSettings {
+    /// The largest average compression `⟨max(ρ*_i − ρ0, 0)⟩ / ρ0` the constant-density solve
+    /// accepts (dimensionless; 5e-4 is 0.05 %).
+    pub density_tolerance: Real,
+    /// The largest average `⟨max(Dρ_i/Dt, 0)⟩ Δt / ρ0` the divergence-free solve accepts
+    /// (dimensionless; 1e-3 is 0.1 %).
+    pub divergence_tolerance: Real,
+    /// Iterations of the constant-density solve at least (2 in [Bender 2017]).
+    pub min_density_iterations: u32,
+    /// Iterations of either solve at most; the solve reports when it stopped there.
+    pub max_iterations: u32,
+    /// Whether each solve starts from half its previous stiffness (the warm start).
+    pub warm_start: bool,
+}
+
+impl Default for SolveSettings {
+    fn default() -> Self {
+        SolveSettings {
+            density_tolerance: 5e-4,
+            divergence_tolerance: 1e-3,
+            min_density_iterations: 2,
+            max_iterations: 100,
+            warm_start: true,
+        }
+    }
+}
+
+/// How a solve ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SolveReport {
+    /// Iterations taken.
+    pub iterations: u32,
+    /// The error after the last iteration, in the units of its tolerance.
+    pub error: Real,
+    /// Whether the error reached the tolerance (false: stopped at `max_iterations`).
+    pub converged: bool,
+}
+
+/// The solves' memory between steps: the factors of the current step and the stiffness each
+/// solve summed in the last one (for the warm start), per particle.
+#[derive(Debug, Clone, Default)]
+pub struct PressureSolver {
+    factors: Vec<Real>,
+    /// `Σ κ Δt²` of the last constant-density solve, m².
+    density_stiffness: Vec<Real>,
+    /// `Σ κ^v Δt` of the last divergence-free solve, m²/s.
+    divergence_stiffness: Vec<Real>,
+}
+
+impl PressureSolver {
+    /// Computes this step's factors from the densities (kg/m³). Forgets the warm start when
+    /// the number of particles changed.
+    pub fn prepare(&mut self, neighbours: &Neighbourhoods, density: &[Real]) {
+        let n = neighbours.len();
+        self.factors = (0..n)
+            .into_par_iter()
+            .map(|i| factor(density[i], neighbours.water_of(i), neighbours.walls_of(i)))
+            .collect();
+        for memory in [&mut self.density_stiffness, &mut self.divergence_stiffness] {
+            if memory.len() != n {
+                *memory = vec![0.0; n];
+            }
+        }
+    }
+
+    /// The factors of [`PressureSolver::prepare`], m⁵/kg.
+    pub fn factors(&self) -> &[Real] {
+        &self.factors
+    }
+
+    /// The constant-density solve on the predicted velocities `velocity` (m/s) over the step
+    /// `dt` (s). [`PressureSolver::prepare`] must have been called for this step.
+    pub fn solve_density(
+        &mut self,
+        neighbours: &Neighbourhoods,
+        density: &[Real],
+        velocity: &mut [Vec3],
+        dt: Real,
+        rest_density: Real,
+        settings: &SolveSettings,
+    ) -> SolveReport {
+        let factors = &self.factors;
+        let source = |i: usize, v: &[Vec3]| {
+            let predicted = density[i] + dt * density_rate(neighbours, i, v);
+            (predicted - rest_density).max(0.0)
+        };
+        let stiffness = |i: usize, excess: Real| excess * factors[i] / (dt * dt);
+        iterate(
+            neighbours,
+            density,
+            velocity,
+            dt,
+            Solve {
+                source: &source,
+                stiffness: &stiffness,
+                error_scale: 1.0 / rest_density,
+                tolerance: settings.density_tolerance,
+                min_iterations: settings.min_density_iterations.max(1),
+                max_iterations: settings.max_iterations,
+                warm: settings.warm_start.then_some((&mut self.density_stiffness, dt * dt)),
+            },
+        )
+    }
+
+    /// The divergence-free solve on the velocities `velocity` (m/s) at the start of a step of
+    /// `dt` (s). [`PressureSolver::prepare`] must have been called for this step.
+    pub fn solve_divergence(
+        &mut self,
+        neighbours: &Neighbourhoods,
+        density: &[Real],
+        velocity: &mut [Vec3],
+        dt: Real,
+        rest_density: Real,
+        settings: &SolveSettings,
+    ) -> SolveReport {
+        let factors = &self.factors;
+        let source = |i: usize, v: &[Vec3]| {
+            if neighbours.neighbour_count(i) < MIN_NEIGHBOURS_FOR_DIVERGENCE {
+                return 0.0;
+            }
+            density_rate(neighbours, i, v).max(0.0)
+        };
+        let stiffness = |i: usize, rate: Real| rate * factors[i] / dt;
+        iterate(
+            neighbours,
+            density,
+            velocity,
+            dt,
+            Solve {
+                source: &source,
+                stiffness: &stiffness,
+                error_scale: dt / rest_density,
+                tolerance: settings.divergence_tolerance,
+                min_iterations: 1,
+                max_iterations: settings.max_iterations,
+                warm: settings.warm_start.then_some((&mut self.divergence_stiffness, dt)),
+            },
+        )
+    }
+}
+
+/// One of the two solves: its per-particle source (the clamped density excess or rate), the
+/// stiffness that source asks for, and how its error is measured.
+struct Solve<'a> {
+    source: &'a (dyn Fn(usize, &[Vec3]) -> Real + Sync),
+    stiffness: &'a (dyn Fn(usize, Real) -> Real + Sync),
+    /// The average source times this is the error.
+    error_scale: Real,
+    tolerance: Real,
+    min_iterations: u32,
+    max_iterations: u32,
+    /// The summed stiffness of the last step, as `κ × time_power` (so that it does not
+    /// depend on the step), and this step's `time_power`.
+    warm: Option<(&'a mut Vec<Real>, Real)>,
+}
+
+/// The Jacobi iterations shared by both solves ([Bender 2017] Algorithms 2 and 3).
+fn iterate(
+    neighbours: &Neighbourhoods,
+    density: &[Real],
+    velocity: &mut [Vec3],
+    dt: Real,
+    solve: Solve<'_>,
+) -> SolveReport {
+    let n = neighbours.len();
+    let Solve {
+        source,
+        stiffness,
+        error_scale,
+        tolerance,
+        min_iterations,
+        max_iterations,
+        mut warm,
+    } = solve;
+    let mut total = vec![0.0; n];
+    if let Some((memory, time_power)) = warm.as_mut() {
+        // Only where the particle is compressed now: a surface that has relaxed keeps no push.
+        let start: Vec<Real> = (0..n)
+            .into_par_iter()
+            .map(|i| match source(i, velocity) > 0.0 {
+                true => WARM_START_SHARE * memory[i] / *time_power,
+                false => 0.0,
+            })
+            .collect();
+        apply(neighbours, density, velocity, dt, &start);
+        total.copy_from_slice(&start);
+    }
+    let mut report = SolveReport {
+        iterations: 0,
+        error: Real::INFINITY,
+        converged: false,
+    };
+    if n == 0 {
+        report.error = 0.0;
+        report.converged = true;
+        return report;
+    }
+    loop {
+        let sources: Vec<Real> = (0..n).into_par_iter().map(|i| source(i, velocity)).collect();
+        report.error = sources.iter().sum::<Real>() / n as Real * error_scale;
+        let done = report.error <= tolerance;
+        if done && report.iterations >= min_iterations {
+            report.converged = true;
+            break;
+        }
+        if report.iterations >= max_iterations {
+            break;
+        }
+        let kappa: Vec<Real> = sources.iter().enumerate().map(|(i, s)| stiffness(i, *s)).collect();
+        apply(neighbours, density, velocity, dt, &kappa);
+        for (t, k) in total.iter_mut().zip(&kappa) {
+            *t += k;
+        }
+        report.iterations += 1;
+    }
+    if let Some((memory, time_power)) = warm {
+        for (m, t) in memory.iter_mut().zip(&total) {
+            *m = t * time_power;
+        }
+    }
+    report
+}
+
+/// `v_i += Δt a_i(κ)` for every particle.
+fn apply(neighbours: &Neighbourhoods, density: &[Real], velocity: &mut [Vec3], dt: Real, kappa: &[Real]) {
+    let dv: Vec<Vec3> = (0..neighbours.len())
+        .into_par_iter()
+        .map(|i| pressure_acceleration(neighbours, i, kappa, density) * dt)
+        .collect();
+    for (v, d) in velocity.iter_mut().zip(dv) {
+        *v += d;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::density::update_fluid_fields;
+    use crate::params::{Water, WaterParams};
+    use loam_base::ParticleSet;
+    use loam_base::term::FluidFields;
+    use proptest::prelude::*;
+
+    const RADIUS: Real = 0.01;
+
+    fn water() -> Water {
+        WaterParams::new(RADIUS, 20.0).validate().unwrap()
+    }
+
+    /// An `n³` lattice at `scale` times the rest spacing `2r`, jittered by `jitter` spacings.
+    fn block(n: usize, scale: Real, jitter: &[Vec3]) -> Vec<Vec3> {
+        let s = 2.0 * RADIUS * scale;
+        let mut out = Vec::new();
+        for k in 0..n {
+            for j in 0..n {
+                for i in 0..n {
+                    let d = jitter.get(out.len()).copied().unwrap_or_default() * s;
+                    out.push(Vec3::new(i as Real, j as Real, k as Real) * s + d);
+                }
+            }
+        }
+        out
+    }
+
+    /// A floor of wall particles under an `n × n` lattice (two layers, the rest spacing).
+    fn floor(n: usize) -> BoundarySet {
+        let s = 2.0 * RADIUS;
+        let mut walls = Vec::new();
+        for layer in 1..=2 {
+            for j in -3..(n as i64 + 3) {
+                for i in -3..(n as i64 + 3) {
+                    walls.push(Vec3::new(i as Real * s, j as Real * s, -(layer as Real) * s));
+                }
+            }
+        }
+        BoundarySet::new(walls)
+    }
+
+    /// A tank around an `n × n` base: the floor and four side walls `height` layers high, two
+    /// layers thick, at the rest spacing.
+    fn tank(n: usize, height: usize) -> BoundarySet {
+        let s = 2.0 * RADIUS;
+        let mut walls = floor(n).position;
+        let n = n as i64;
+        for k in -2..height as i64 {
+            for a in -2..n + 2 {
+                for layer in 1..=2 {
+                    let z = k as Real * s;
+                    let (lo, hi) = (-(layer as Real) * s, (n - 1 + layer) as Real * s);
+                    let a = a as Real * s;
+                    walls.extend([
+                        Vec3::new(lo, a, z),
+                        Vec3::new(hi, a, z),
+                        Vec3::new(a, lo, z),
+                        Vec3::new(a, hi, z),
+                    ]);
+                }
+            }
+        }
+        BoundarySet::new(walls)
+    }
+
+    struct Setup {
+        water: Water,
+        mass: Vec<Real>,
+        density: Vec<Real>,
+        neighbours: Neighbourhoods,
+    }
+
+    fn setup(positions: Vec<Vec3>, walls: Option<BoundarySet>) -> Setup {
+        let water = water();
+        let support = water.kernel.support_radius();
+        let set = ParticleSet::at_rest(positions, water.particle_mass(), RADIUS);
+        let mut grid = NeighborGrid::new(support);
+        grid.rebuild(&set.position);
+        let walls = walls.map(|mut b| {
+            let mut g = NeighborGrid::new(support);
+            g.rebuild(&b.position);
+            b.volume = crate::akinci::boundary_volumes(&water.kernel, &b.position, &g);
+            (b, g)
+        });
+        let boundary = walls.as_ref().map(|(b, g)| (b, g));
+        let mut fields = FluidFields::default();
+        update_fluid_fields(&water, &set, &grid, boundary, None, &mut fields);
+        let neighbours = Neighbourhoods::build(
+            &water.kernel,
+            &set.position,
+            &set.mass,
+            &grid,
+            boundary,
+            water.rest_density,
+        );
+        Setup {
+            water,
+            mass: set.mass,
+            density: fields.density,
+            neighbours,
+        }
+    }
+
+    /// The average compression the velocities `v` predict after `dt`, computed here from the
+    /// definition (not by the solver).
+    fn predicted_compression(s: &Setup, v: &[Vec3], dt: Real) -> Real {
+        let n = s.density.len();
+        let sum: Real = (0..n)
+            .map(|i| (s.density[i] + dt * density_rate(&s.neighbours, i, v) - s.water.rest_density).max(0.0))
+            .sum();
+        sum / n as Real / s.water.rest_density
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(24))]
+
+        /// A uniform translation neither compresses nor expands the water (no walls).
+        #[test]
+        fn a_translation_has_no_density_rate(
+            jitter in prop::collection::vec(prop::array::uniform3(-0.2f64..0.2), 125),
+            u in prop::array::uniform3(-3.0f64..3.0),
+        ) {
+            let jitter: Vec<Vec3> = jitter.iter().map(|a| Vec3::from(*a)).collect();
+            let s = setup(block(5, 1.0, &jitter), None);
+            let v = vec![Vec3::from(u); s.density.len()];
+            let speed = Vec3::from(u).norm().max(1e-3);
+            for i in 0..s.density.len() {
+                let rate = density_rate(&s.neighbours, i, &v);
+                prop_assert!(rate.abs() * RADIUS / speed <= 1e-9 * s.water.rest_density, "{rate}");
+            }
+        }
+
+        /// Pressure accelerations exchange momentum between particles and create none
+        /// (`Σ m_i a_i = 0` without walls), whatever the stiffness field.
+        #[test]
+        fn pressure_accelerations_conserve_momentum(
+            jitter in prop::collection::vec(prop::array::uniform3(-0.2f64..0.2), 125),
+            kappa in prop::collection::vec(0.0f64..5.0, 125),
+        ) {
+            let jitter: Vec<Vec3> = jitter.iter().map(|a| Vec3::from(*a)).collect();
+            let s = setup(block(5, 0.98, &jitter), None);
+            let (mut total, mut scale) = (Vec3::zeros(), 0.0);
+            for i in 0..s.density.len() {
+                let a = pressure_acceleration(&s.neighbours, i, &kappa, &s.density) * s.mass[i];
+                total += a;
+                scale += a.norm();
+            }
+            prop_assert!(total.norm() <= 1e-12 * scale.max(1e-30), "{} of {}", total.norm(), scale);
+        }
+    }
+
+    /// The factor is positive inside the water and 0 for a particle alone.
+    #[test]
+    fn factor_is_positive_inside_and_zero_alone() {
+        let s = setup(block(5, 1.0, &[]), None);
+        let centre = 62; // (2, 2, 2)
+        assert!(s.neighbours.neighbour_count(centre) > 20);
+        let alpha = factor(
+            s.density[centre],
+            s.neighbours.water_of(centre),
+            s.neighbours.walls_of(centre),
+        );
+        assert!(alpha > 0.0 && alpha.is_finite(), "{alpha}");
+        let alone = setup(vec![Vec3::zeros()], None);
+        assert_eq!(factor(alone.density[0], alone.neighbours.water_of(0), &[]), 0.0);
+    }
+
+    /// A block compressed to 97 % of the rest spacing at rest: the constant-density solve
+    /// finds velocities whose predicted compression after the step is within the tolerance
+    /// (measured here from the definition), starting from well above it.
+    #[test]
+    fn a_compressed_block_is_brought_to_the_rest_density() {
+        let s = setup(block(8, 0.97, &[]), None);
+        let dt = 1e-3;
+        let settings = SolveSettings::default();
+        let mut v = vec![Vec3::zeros(); s.density.len()];
+        let before = predicted_compression(&s, &v, dt);
+        assert!(before > 20.0 * settings.density_tolerance, "{before}");
+        let mut solver = PressureSolver::default();
+        solver.prepare(&s.neighbours, &s.density);
+        let report = solver.solve_density(&s.neighbours, &s.density, &mut v, dt, s.water.rest_density, &settings);
+        let after = predicted_compression(&s, &v, dt);
+        assert!(report.converged, "{report:?}");
+        assert!(after <= settings.density_tolerance, "{after} ({report:?})");
+        assert!((after - report.error).abs() <= 1e-12, "{after} vs {report:?}");
+        // The block is pushed apart: the outer particles move outwards.
+        let centre = Vec3::repeat(3.5 * 2.0 * RADIUS * 0.97);
+        let outward = block(8, 0.97, &[])
+            .iter()
+            .zip(&v)
+            .filter(|(x, _)| (*x - centre).norm() > 0.06)
+            .all(|(x, vi)| vi.dot(&(x - centre)) >= 0.0);
+        assert!(outward);
+    }
+
+    /// A converging flow in a block at the rest spacing: the divergence-free solve leaves an
+    /// average compression rate within its tolerance, from well above it.
+    #[test]
+    fn a_converging_flow_is_made_divergence_free() {
+        let s = setup(block(8, 1.0, &[]), None);
+        let dt = 1e-3;
+        let settings = SolveSettings::default();
+        let centre = Vec3::repeat(3.5 * 2.0 * RADIUS);
+        let positions = block(8, 1.0, &[]);
+        let mut v: Vec<Vec3> = positions.iter().map(|x| (centre - x) * 10.0).collect();
+        let rate = |v: &[Vec3]| -> Real {
+            let n = s.density.len();
+            let sum: Real = (0..n)
+                .filter(|&i| s.neighbours.neighbour_count(i) >= MIN_NEIGHBOURS_FOR_DIVERGENCE)
+                .map(|i| density_rate(&s.neighbours, i, v).max(0.0))
+                .sum();
+            sum / n as Real * dt / s.water.rest_density
+        };
+        assert!(rate(&v) > 5.0 * settings.divergence_tolerance, "{}", rate(&v));
+        let mut solver = PressureSolver::default();
+        solver.prepare(&s.neighbours, &s.density);
+        let report = solver.solve_divergence(&s.neighbours, &s.density, &mut v, dt, s.water.rest_density, &settings);
+        assert!(report.converged, "{report:?}");
+        assert!(rate(&v) <= settings.divergence_tolerance, "{} ({report:?})", rate(&v));
+    }
+
+    /// With a tolerance it cannot reach in the allowed iterations the solve stops there and
+    /// says so, with the (finite) error it reached.
+    #[test]
+    fn the_iteration_limit_is_reported() {
+        let s = setup(block(8, 0.97, &[]), None);
+        let settings = SolveSettings {
+            density_tolerance: 1e-12,
+            max_iterations: 3,
+            ..SolveSettings::default()
+        };
+        let mut v = vec![Vec3::zeros(); s.density.len()];
+        let mut solver = PressureSolver::default();
+        solver.prepare(&s.neighbours, &s.density);
+        let report = solver.solve_density(&s.neighbours, &s.density, &mut v, 1e-3, s.water.rest_density, &settings);
+        assert!(!report.converged);
+        assert_eq!(report.iterations, 3);
+        assert!(
+            report.error.is_finite() && report.error > settings.density_tolerance,
+            "{report:?}"
+        );
+    }
+
+    /// How a column settled: solver iterations over all steps (both solves), the largest
+    /// speed at the end (m/s), the lowest particle (m) and the largest average compression
+    /// after any step.
+    struct Settled {
+        iterations: u32,
+        max_speed: Real,
+        lowest: Real,
+        worst_compression: Real,
+    }
+
+    /// A 6 × 6 × 8 column on a floor under gravity for `steps` steps of `dt` with both solves,
+    /// symplectic Euler as in the step: divergence solve, `v += g dt`, density solve,
+    /// `x += v dt`.
+    fn settle(steps: usize, dt: Real, settings: &SolveSettings) -> Settled {
+        let water = water();
+        let support = water.kernel.support_radius();
+        let mut positions = block(6, 1.0, &[]);
+        positions.extend(
+            block(6, 1.0, &[])
+                .iter()
+                .take(72)
+                .map(|x| x + Vec3::new(0.0, 0.0, 12.0 * RADIUS)),
+        );
+        let mut set = ParticleSet::at_rest(positions, water.particle_mass(), RADIUS);
+        let mut walls = tank(6, 12);
+        let mut wall_grid = NeighborGrid::new(support);
+        wall_grid.rebuild(&walls.position);
+        walls.volume = crate::akinci::boundary_volumes(&water.kernel, &walls.position, &wall_grid);
+        let mut grid = NeighborGrid::new(support);
+        let mut fields = FluidFields::default();
+        let mut solver = PressureSolver::default();
+        let g = Vec3::new(0.0, 0.0, -9.81);
+        let mut out = Settled {
+            iterations: 0,
+            max_speed: 0.0,
+            lowest: Real::INFINITY,
+            worst_compression: 0.0,
+        };
+        for _ in 0..steps {
+            grid.rebuild(&set.position);
+            update_fluid_fields(&water, &set, &grid, Some((&walls, &wall_grid)), None, &mut fields);
+            let nh = Neighbourhoods::build(
+                &water.kernel,
+                &set.position,
+                &set.mass,
+                &grid,
+                Some((&walls, &wall_grid)),
+                water.rest_density,
+            );
+            solver.prepare(&nh, &fields.density);
+            let d = solver.solve_divergence(
+                &nh,
+                &fields.density,
+                &mut set.velocity,
+                dt,
+                water.rest_density,
+                settings,
+            );
+            for v in &mut set.velocity {
+                *v += g * dt;
+            }
+            let p = solver.solve_density(
+                &nh,
+                &fields.density,
+                &mut set.velocity,
+                dt,
+                water.rest_density,
+                settings,
+            );
+            out.iterations += d.iterations + p.iterations;
+            out.worst_compression = out.worst_compression.max(p.error);
+            for (x, v) in set.position.iter_mut().zip(&set.velocity) {
+                *x += v * dt;
+            }
+        }
+        out.max_speed = set.velocity.iter().map(|v| v.norm()).fold(0.0, Real::max);
+        out.lowest = set.position.iter().map(|x| x.z).fold(Real::INFINITY, Real::min);
+        out
+    }
+
+    /// A column in a tank settling under gravity for 0.2 s: every step ends within the
+    /// density tolerance, no particle reaches the floor's wall particles, and the warm start
+    /// saves iterations (observed: 349 against 456 over 100 steps).
+    #[test]
+    fn a_column_settles_in_a_tank_and_the_warm_start_saves_iterations() {
+        let run = |warm_start| {
+            let settings = SolveSettings {
+                warm_start,
+                ..SolveSettings::default()
+            };
+            let settled = settle(100, 2e-3, &settings);
+            assert!(settled.worst_compression <= settings.density_tolerance);
+            assert!(
+                settled.lowest > -2.0 * RADIUS,
+                "a particle reached the floor: {}",
+                settled.lowest
+            );
+            assert!(settled.max_speed < 1.0, "{} m/s", settled.max_speed);
+            settled.iterations
+        };
+        let (cold, warm) = (run(false), run(true));
+        assert!((warm as Real) < 0.9 * cold as Real, "warm {warm}, cold {cold}");
+    }
+
+    /// Water falling onto a floor for one step: the walls take part in the solve (without
+    /// them a uniform fall compresses nothing), which slows the bottom layer and leaves the
+    /// predicted compression within the tolerance.
+    #[test]
+    fn walls_push_back() {
+        let s = setup(block(6, 1.0, &[]), Some(floor(6)));
+        let dt = 2e-3;
+        let settings = SolveSettings::default();
+        let mut v = vec![Vec3::new(0.0, 0.0, -1.0); s.density.len()];
+        assert!(predicted_compression(&s, &v, dt) > 5.0 * settings.density_tolerance);
+        let mut solver = PressureSolver::default();
+        solver.prepare(&s.neighbours, &s.density);
+        let report = solver.solve_density(&s.neighbours, &s.density, &mut v, dt, s.water.rest_density, &settings);
+        assert!(report.converged, "{report:?}");
+        assert!(predicted_compression(&s, &v, dt) <= settings.density_tolerance);
+        let bottom = v[..36].iter().map(|vi| vi.z).sum::<Real>() / 36.0;
+        assert!(bottom > -0.95, "the bottom layer still falls at {bottom} m/s");
+    }
+}
