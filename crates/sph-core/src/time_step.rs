@@ -3,7 +3,10 @@
 //! * sound/CFL: `Δt ≤ λ_o r / (c_s + |v|_max)`, eq. 19's first term with the largest flow speed
 //!   added to the speed of sound (a CFL condition, so that fast jets are resolved too);
 //! * force: `Δt ≤ λ_f √(r m / F_max) = λ_f √(r / |a|_max)`, eq. 19's second term;
-//! * viscous: `Δt ≤ 0.125 ℓ² / ν` ([Morris 1997]), `ν` the effective kinematic viscosity.
+//! * viscous: `Δt ≤ 0.125 ℓ² / ν` ([Morris 1997]), `ν` the effective kinematic viscosity;
+//! * flow (incompressible water, [`crate::dfsph`]): `Δt ≤ λ 2r / |v|_max`, the CFL condition on
+//!   the particle diameter with no speed of sound ([Bender 2017]; SPlisHSPlasH's CFL condition has
+//!   this form, with its `λ` = 0.4 × its CFL factor).
 //!
 //! `r` is the particle radius (m), `ℓ` the smoothing length (m).
 
@@ -18,6 +21,16 @@ pub fn sound_bound(cfl_number: Real, particle_radius: Real, speed_of_sound: Real
 pub fn force_bound(force_number: Real, particle_radius: Real, max_acceleration: Real) -> Real {
     if max_acceleration > 0.0 {
         force_number * (particle_radius / max_acceleration).sqrt()
+    } else {
+        Real::INFINITY
+    }
+}
+
+/// The flow's CFL bound `λ 2r / |v|_max`, s (infinite for water at rest): a particle moves at
+/// most `λ` diameters in a step.
+pub fn flow_bound(cfl_number: Real, particle_radius: Real, max_speed: Real) -> Real {
+    if max_speed > 0.0 {
+        cfl_number * 2.0 * particle_radius / max_speed
     } else {
         Real::INFINITY
     }
@@ -46,8 +59,20 @@ mod tests {
         }
     }
 
+    proptest! {
+        /// The flow bound moves a particle `λ` diameters at the top speed, and is far longer
+        /// than the sound bound at the same speed (the point of an incompressible solver).
+        #[test]
+        fn the_flow_bound_is_a_fraction_of_a_diameter(r in 1e-4..1.0f64, v in 1e-3..100.0f64, c in 10.0..100.0f64) {
+            let dt = flow_bound(0.4, r, v);
+            prop_assert!((dt * v - 0.4 * 2.0 * r).abs() <= 1e-12 * r);
+            prop_assert!(dt > sound_bound(0.4, r, c, v));
+        }
+    }
+
     #[test]
     fn zero_acceleration_and_viscosity_do_not_bound() {
+        assert_eq!(flow_bound(0.4, 0.01, 0.0), Real::INFINITY);
         assert_eq!(force_bound(0.25, 0.01, 0.0), Real::INFINITY);
         assert_eq!(viscous_bound(0.01, 0.0), Real::INFINITY);
     }
