@@ -1,4 +1,5 @@
-//! Time-step bounds for WCSPH (paper eq. 19 after [Goswami 2014], plus the viscous bound).
+//! Time-step bounds for SPH water (paper eq. 19 after [Goswami 2014], the viscous bound, and the
+//! flow bound of incompressible water).
 //!
 //! * sound/CFL: `Δt ≤ λ_o r / (c_s + |v|_max)`, eq. 19's first term with the largest flow speed
 //!   added to the speed of sound (a CFL condition, so that fast jets are resolved too);
