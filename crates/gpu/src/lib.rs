@@ -50,7 +50,7 @@ pub use coupling::{CouplingStepConfig, GpuCoupling};
 pub use density::{FluidFieldsKernel, FluidPrePass, GpuFluidFields};
 pub use grid::{GpuGrid, GridKernels, pack_positions};
 pub use soil::{CONTACT_SLOTS, GpuSoil, SoilStepConfig};
-pub use step::{CoupledMaxima, GpuStep, StepPlan, StepTerms, group};
+pub use step::{CoupledMaxima, GpuStep, StepPlan, StepTerms, group, term_of};
 pub use water::{DEFAULT_REORDER_INTERVAL, GpuWater, StepMaxima, WaterStepConfig};
 
 /// The GPU registration: the terms whose kernels this crate has, each list declared by its

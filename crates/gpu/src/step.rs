@@ -57,7 +57,7 @@ pub struct StepTerms<'a> {
 }
 
 /// The first of `terms` of type `T` (a host module's own term, validated by the solver).
-pub(crate) fn term_of<T: Clone + 'static>(terms: &[Box<dyn Term>]) -> Option<T> {
+pub fn term_of<T: Clone + 'static>(terms: &[Box<dyn Term>]) -> Option<T> {
     terms.iter().find_map(|t| t.as_any().downcast_ref::<T>().cloned())
 }
 

@@ -41,11 +41,6 @@ fn refuse_terms_without_kernels(core: &StepCore) -> Result<(), SolverError> {
     }
 }
 
-/// The first of the core's terms of type `T`.
-fn term_of<T: Clone + 'static>(core: &StepCore) -> Option<T> {
-    core.terms.iter().find_map(|t| t.as_any().downcast_ref::<T>().cloned())
-}
-
 /// The device and the kernels of a solver on the GPU backend.
 pub(crate) struct GpuBackend {
     gpu: gpu::Gpu,
@@ -80,8 +75,8 @@ impl GpuBackend {
             gpu,
             step,
             // The water's bounds come from these terms' formulas with the device's maxima.
-            wcsph: term_of(core),
-            walls: term_of(core),
+            wcsph: gpu::term_of(&core.terms),
+            walls: gpu::term_of(&core.terms),
             static_bounds: Vec::new(),
             profiling: false,
         };

@@ -391,15 +391,12 @@ fn iterate(
     report
 }
 
-/// `v_i += Δt a_i(κ)` for every particle.
+/// `v_i += Δt a_i(κ)` for every particle (in place: the acceleration reads only `κ` and `ρ`).
 fn apply(neighbours: &Neighbourhoods, density: &[Real], velocity: &mut [Vec3], dt: Real, kappa: &[Real]) {
-    let dv: Vec<Vec3> = (0..neighbours.len())
-        .into_par_iter()
-        .map(|i| pressure_acceleration(neighbours, i, kappa, density) * dt)
-        .collect();
-    for (v, d) in velocity.iter_mut().zip(dv) {
-        *v += d;
-    }
+    velocity
+        .par_iter_mut()
+        .enumerate()
+        .for_each(|(i, v)| *v += pressure_acceleration(neighbours, i, kappa, density) * dt);
 }
 
 #[cfg(test)]
