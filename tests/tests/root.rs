@@ -2,6 +2,7 @@
 
 mod cli;
 mod coupling;
+mod dfsph;
 #[cfg(feature = "gpu")]
 mod gpu_backend;
 mod scenes;

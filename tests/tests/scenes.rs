@@ -144,6 +144,15 @@ fn broken_scenes_name_the_key_and_what_to_change() {
             ],
         ),
         (
+            "bad-two-water-solvers.toml",
+            &[
+                "terms[1].kind",
+                "two solvers, `sph.wcsph` (terms[0]) and `sph.dfsph`",
+                "a scene uses one",
+                "line 13",
+            ],
+        ),
+        (
             "bad-duplicate-body-name.toml",
             &["bodies[1].name", "`w` is also bodies[0]'s", "unique", "line 18"],
         ),

@@ -23,7 +23,9 @@ pub type Vec3 = nalgebra::Vector3<Real>;
 pub use error::ParamError;
 pub use grid::NeighborGrid;
 pub use particles::{BoundarySet, Forces, Group, ParticleSet, State};
-pub use term::{CouplingFields, Needs, SoilBody, StepContext, Term, TermError, TermId, TimeStepBound};
+pub use term::{
+    CouplingFields, Needs, Projection, SoilBody, SolveOutcome, StepContext, Term, TermError, TermId, TimeStepBound,
+};
 
 /// Volume of a sphere of radius `radius` (m): `4/3 π r³`, m³ (a soil grain's volume `V_k`).
 #[inline]

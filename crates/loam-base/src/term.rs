@@ -231,6 +231,21 @@ pub enum TermError {
     /// The term read an input it did not declare in [`Term::needs`].
     #[error("term input `{0}` was not prepared (missing from `Term::needs`)")]
     MissingInput(&'static str),
+    /// An iterative solve stopped at its iteration limit above its tolerance (and the term
+    /// was told to stop the run then).
+    #[error(
+        "the {solve} stopped at its limit of {iterations} iterations with error {error:.3e} (tolerance {tolerance:.3e})"
+    )]
+    NotConverged {
+        /// Which solve (`"constant-density solve"`, `"divergence-free solve"`).
+        solve: &'static str,
+        /// The iterations taken.
+        iterations: u32,
+        /// The error reached.
+        error: Real,
+        /// The tolerance asked for.
+        tolerance: Real,
+    },
 }
 
 /// Access to a term's concrete type (blanket-implemented), so that a backend that runs a
@@ -245,6 +260,52 @@ impl<T: std::any::Any> AsAny for T {
     fn as_any(&self) -> &dyn std::any::Any {
         self
     }
+}
+
+/// How one iterative pressure solve ended (for `run.json` and the checks).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct SolveOutcome {
+    /// Iterations taken.
+    pub iterations: u32,
+    /// The error after the last iteration, in the units of the solve's tolerance.
+    pub error: Real,
+    /// Whether the error reached the tolerance (false: stopped at the iteration limit).
+    pub converged: bool,
+}
+
+/// A pressure projection (incompressible SPH, DFSPH): instead of a pressure force computed
+/// from an equation of state, the term corrects the water velocities so that the density stays
+/// at rest. The step calls it in two stages of its own (see `docs/ARCHITECTURE.md`):
+///
+/// * **stage 2b**, after the density of stage 2 and before the forces: [`Projection::begin`]
+///   prepares the step's solve and makes the velocities divergence-free; the step's pressure
+///   field is then [`Projection::pressure`] (of the last solve);
+/// * **stage 4c**, after the implicit forces, with the chosen step: [`Projection::project`]
+///   adds the pressure force that brings the predicted density to rest, and the pressure field
+///   becomes this solve's.
+///
+/// A term is a projection by returning `Some` from [`Term::projection`]; the rest of the step
+/// treats it as any term (its [`Term::accumulate`] adds its non-pressure forces, e.g. viscosity).
+pub trait Projection {
+    /// Stage 2b: prepares this step's solve on the density of stage 2 (`ctx`'s fluid fields)
+    /// and corrects `velocity` (m/s, the water's, in the state's order) so that the density
+    /// does not change over a step of `previous_dt` (s).
+    fn begin(
+        &mut self,
+        ctx: &StepContext<'_>,
+        previous_dt: Real,
+        velocity: &mut [Vec3],
+    ) -> Result<SolveOutcome, TermError>;
+
+    /// The water pressure (Pa) of the last constant-density solve for the densities `density`
+    /// (kg/m³), into `out`: what the terms that read a pressure (buoyancy) see; 0 before the
+    /// first solve.
+    fn pressure(&self, density: &[Real], out: &mut [Real]);
+
+    /// Stage 4c: with the chosen step `dt` (s) and every other force of the step in `forces`,
+    /// adds to `forces.water` the pressure force (N) after which the density predicted at the
+    /// end of the step is at rest. Same rules as [`Term::accumulate`].
+    fn project(&mut self, ctx: &StepContext<'_>, dt: Real, forces: &mut Forces) -> Result<SolveOutcome, TermError>;
 }
 
 /// One physical contribution to the forces on particles.
@@ -298,6 +359,12 @@ pub trait Term: AsAny + Send + Sync {
     /// runs its own way provide them through that backend's registration.
     fn bounds_are_static(&self) -> bool {
         false
+    }
+
+    /// The term as a pressure projection ([`Projection`]), or `None` (the default): returning
+    /// `Some` is the one declaration of a projection. At most one active term may be one.
+    fn projection(&mut self) -> Option<&mut dyn Projection> {
+        None
     }
 
     /// Called once by the solver with the scene's soil bodies, for terms with per-body

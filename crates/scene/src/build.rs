@@ -447,8 +447,12 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
         .map(|s| s.validate().map_err(|e| ctx.err("soil", e.to_string())))
         .transpose()?;
     for (i, t) in scene.terms.iter().enumerate() {
-        t.build(water_material.as_ref(), soil_material.as_ref())
-            .map_err(|e| ctx.err(format!("terms[{i}] (\"{}\")", t.id()), e.to_string()))?;
+        t.build(
+            water_material.as_ref(),
+            soil_material.as_ref(),
+            scene.terms.iter().any(solver::TermConfig::is_projection),
+        )
+        .map_err(|e| ctx.err(format!("terms[{i}] (\"{}\")", t.id()), e.to_string()))?;
     }
     scene
         .coupling

@@ -1,6 +1,6 @@
 //! Checks of names that refer to each other within a scene, made where the text is at hand so
 //! that each error names the key and its line: a body name used twice, a term listed twice, a
-//! `by_body` entry that names no soil body.
+//! `by_body` entry that names no soil body, two water solvers.
 
 use crate::error::SceneError;
 use crate::format::{Material, SceneFile};
@@ -58,6 +58,23 @@ pub(crate) fn check(scene: &SceneFile, text: &str, file: &Path) -> Result<(), Sc
                 format!("terms[{k}].kind"),
                 format!(
                     "the term `{}` is listed twice (also terms[{j}]); list each term once",
+                    term.id()
+                ),
+            ));
+        }
+        let is_solver = |t: &TermConfig| matches!(t, TermConfig::Wcsph(_) | TermConfig::Dfsph(_));
+        if is_solver(term)
+            && let Some(j) = scene.terms[..k].iter().position(is_solver)
+        {
+            return Err(error(
+                file,
+                text,
+                "terms",
+                k,
+                format!("terms[{k}].kind"),
+                format!(
+                    "the water has two solvers, `{}` (terms[{j}]) and `{}`; a scene uses one:                      `sph.wcsph` (weakly compressible) or `sph.dfsph` (incompressible)",
+                    scene.terms[j].id(),
                     term.id()
                 ),
             ));

@@ -1,7 +1,7 @@
 //! Solver configuration: the water material, the active terms by stable id, and settings.
 
 use loam_base::{ParamError, Real, Term, Vec3};
-use sph_core::{AkinciBoundaryParams, Water, WaterParams, WcsphParams};
+use sph_core::{AkinciBoundaryParams, DfsphParams, Water, WaterParams, WcsphParams};
 
 /// How a term runs on the GPU backend (`loam run --backend gpu`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -24,10 +24,17 @@ pub struct TermEntry {
 
 /// The registry entries, one per [`TermConfig`] variant.
 mod entries {
-    use super::{GpuSupport::Kernels, TermEntry};
+    use super::{
+        GpuSupport::{CpuOnly, Kernels},
+        TermEntry,
+    };
     pub const WCSPH: TermEntry = TermEntry {
         id: sph_core::Wcsph::ID,
         gpu: Kernels,
+    };
+    pub const DFSPH: TermEntry = TermEntry {
+        id: sph_core::Dfsph::ID,
+        gpu: CpuOnly,
     };
     pub const AKINCI_BOUNDARY: TermEntry = TermEntry {
         id: sph_core::AkinciBoundary::ID,
@@ -68,6 +75,10 @@ pub enum TermConfig {
     /// `"sph.wcsph"`: pressure and artificial viscosity between water particles.
     #[serde(rename = "sph.wcsph")]
     Wcsph(WcsphParams),
+    /// `"sph.dfsph"`: incompressible water (the divergence-free and constant-density solves)
+    /// and laminar viscosity; the alternative to `"sph.wcsph"`.
+    #[serde(rename = "sph.dfsph")]
+    Dfsph(DfsphParams),
     /// `"sph.akinci_boundary"`: pressure and friction of boundary particles on water.
     #[serde(rename = "sph.akinci_boundary")]
     AkinciBoundary(AkinciBoundaryParams),
@@ -101,6 +112,7 @@ impl TermConfig {
     /// Every term this build knows, in documentation order.
     pub const REGISTRY: &'static [TermEntry] = &[
         entries::WCSPH,
+        entries::DFSPH,
         entries::AKINCI_BOUNDARY,
         entries::DEM_CONTACT,
         entries::CAPILLARY_BRIDGE,
@@ -113,6 +125,7 @@ impl TermConfig {
     pub fn entry(&self) -> TermEntry {
         match self {
             TermConfig::Wcsph(_) => entries::WCSPH,
+            TermConfig::Dfsph(_) => entries::DFSPH,
             TermConfig::AkinciBoundary(_) => entries::AKINCI_BOUNDARY,
             TermConfig::DemContact(_) => entries::DEM_CONTACT,
             TermConfig::CapillaryBridge(_) => entries::CAPILLARY_BRIDGE,
@@ -133,10 +146,22 @@ impl TermConfig {
         self.entry().id
     }
 
+    /// Whether this term is a pressure projection (incompressible water, `sph.dfsph`): the
+    /// other water terms then leave the pressure to it.
+    pub fn is_projection(&self) -> bool {
+        matches!(self, TermConfig::Dfsph(_))
+    }
+
     /// Validates the parameters and builds the CPU term, or prunes it when it would do
     /// nothing in this scene: a coupling term (seepage, adhesion) without both water and soil,
-    /// a capillary bridge or adhesion whose coefficients are all zero.
-    pub fn build(&self, water: Option<&Water>, soil: Option<&dem_core::Soil>) -> Result<BuiltTerm, ParamError> {
+    /// a capillary bridge or adhesion whose coefficients are all zero. `incompressible`: the
+    /// scene's water is `sph.dfsph` (the walls then add only their friction).
+    pub fn build(
+        &self,
+        water: Option<&Water>,
+        soil: Option<&dem_core::Soil>,
+        incompressible: bool,
+    ) -> Result<BuiltTerm, ParamError> {
         let need_water = || {
             water.ok_or_else(|| {
                 ParamError::Inconsistent(format!(
@@ -161,7 +186,11 @@ impl TermConfig {
         let active = |t: Box<dyn Term>| Ok(BuiltTerm::Active(t));
         match self {
             TermConfig::Wcsph(p) => active(Box::new(p.validate(need_water()?)?)),
-            TermConfig::AkinciBoundary(p) => active(Box::new(p.validate(need_water()?)?)),
+            TermConfig::Dfsph(p) => active(Box::new(p.validate(need_water()?)?)),
+            TermConfig::AkinciBoundary(p) => {
+                let walls = p.validate(need_water()?)?;
+                active(Box::new(if incompressible { walls.friction_only() } else { walls }))
+            }
             TermConfig::DemContact(p) => active(Box::new(p.validate(need_soil()?)?)),
             TermConfig::CapillaryBridge(p) => {
                 need_soil()?;
@@ -341,6 +370,7 @@ mod tests {
     fn ids_round_trip() {
         let all = [
             TermConfig::Wcsph(WcsphParams::default()),
+            TermConfig::Dfsph(DfsphParams::default()),
             TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 }),
             TermConfig::DemContact(dem_core::ContactParams::default()),
             TermConfig::CapillaryBridge(capillary::BridgeParams::dry(0.1)),
@@ -369,7 +399,8 @@ mod tests {
     fn inert_and_uncoupled_terms_are_pruned_with_a_reason() {
         let water = WaterParams::new(0.001, 20.0).validate().unwrap();
         let soil = dem_core::SoilMaterial::default().validate().unwrap();
-        let pruned = |t: TermConfig, w: Option<&Water>, s: Option<&dem_core::Soil>| match t.build(w, s).unwrap() {
+        let pruned = |t: TermConfig, w: Option<&Water>, s: Option<&dem_core::Soil>| match t.build(w, s, false).unwrap()
+        {
             BuiltTerm::Pruned(why) => Some(why),
             BuiltTerm::Active(_) => None,
         };
@@ -396,14 +427,14 @@ mod tests {
                 drag_coefficient: -1.0,
                 by_body: Default::default()
             })
-            .build(None, Some(&soil))
+            .build(None, Some(&soil), false)
             .is_err()
         );
     }
 
     #[test]
     fn water_terms_without_water_are_an_error() {
-        let e = match TermConfig::Wcsph(WcsphParams::default()).build(None, None) {
+        let e = match TermConfig::Wcsph(WcsphParams::default()).build(None, None, false) {
             Err(e) => e.to_string(),
             Ok(_) => panic!("built without water"),
         };

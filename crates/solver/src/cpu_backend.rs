@@ -70,6 +70,7 @@ impl CpuBackend {
         }
         if core.needs.fluid_density {
             self.update_density(core, state);
+            self.write_projection_pressure(core);
         }
     }
 
@@ -214,6 +215,10 @@ impl StepBackend for CpuBackend {
             }
         }
 
+        // Stage 2b — pressure projection, start of the step ([Bender 2017] Algorithm 2): the
+        // step's neighbour lists and factors, and the velocities made divergence-free.
+        self.begin_projection(core, state)?;
+
         // Stage 3 — forces: every active term adds its force, in scene order.
         let t_forces = Instant::now();
         let mut forces = std::mem::take(&mut self.forces);
@@ -254,6 +259,10 @@ impl StepBackend for CpuBackend {
         // (paper eq. 12–13, ERRATA 16), so it imposes no step bound.
         self.implicit_forces(core, state, dt)?;
 
+        // Stage 4c — pressure projection with the chosen step ([Bender 2017] Algorithm 3):
+        // v* = v + Δt (F/m + g), the constant-density solve on v*, its change as a force.
+        self.project(core, state, dt)?;
+
         // Stage 5 — symplectic Euler: v ← v + Δt (F/m + g), x ← x + Δt v. Checked before
         // anything is written, so a failed step leaves the previous state intact.
         let t = Instant::now();
@@ -271,6 +280,102 @@ impl StepBackend for CpuBackend {
 }
 
 impl CpuBackend {
+    /// Stage 2b: the projection's start of step; the corrected velocities are checked before
+    /// they are written, and the pressure field becomes the projection's.
+    fn begin_projection(&mut self, core: &mut StepCore, state: &mut State) -> Result<(), SolverError> {
+        let Some(k) = core.projection else { return Ok(()) };
+        let t = Instant::now();
+        let previous_dt = core.previous_dt();
+        let mut velocity = state.water.velocity.clone();
+        let id = core.terms[k].id();
+        let outcome = {
+            let ctx = self.context(parts!(core), state);
+            let projection = core.terms[k].projection().expect("the projection's index");
+            projection.begin(&ctx, previous_dt, &mut velocity)
+        };
+        let outcome = outcome.map_err(|cause| SolverError::Term { id, cause })?;
+        if let Some(i) = velocity.par_iter().position_first(|v| !finite(v)) {
+            return Err(non_finite(
+                state,
+                Group::Water,
+                i,
+                "velocity",
+                format!("{:?}", velocity[i].as_slice()),
+                id,
+            ));
+        }
+        state.water.velocity = velocity;
+        self.write_projection_pressure(core);
+        let stats = core.stats.projection.get_or_insert_with(Default::default);
+        if stats.divergence.record(&outcome) {
+            tracing::warn!(
+                term = id,
+                step = state.step,
+                error = outcome.error,
+                iterations = outcome.iterations,
+                "the divergence-free solve stopped at its iteration limit (counted in run.json)"
+            );
+        }
+        core.stats.add_stage("divergence_solve", t.elapsed());
+        Ok(())
+    }
+
+    /// The pressure field of the step: the projection's (of its last solve).
+    fn write_projection_pressure(&self, core: &mut StepCore) {
+        let Some(k) = core.projection else { return };
+        let mut pressure = std::mem::take(&mut core.fields.pressure);
+        pressure.resize(core.fields.density.len(), 0.0);
+        if let Some(projection) = core.terms[k].projection() {
+            projection.pressure(&core.fields.density, &mut pressure);
+        }
+        core.fields.pressure = pressure;
+    }
+
+    /// Stage 4c: the projection's pressure force with the chosen step, checked; the pressure
+    /// field becomes this solve's.
+    fn project(&mut self, core: &mut StepCore, state: &State, dt: Real) -> Result<(), SolverError> {
+        let Some(k) = core.projection else { return Ok(()) };
+        let t = Instant::now();
+        let id = core.terms[k].id();
+        let mut forces = std::mem::take(&mut self.forces);
+        let outcome = {
+            let ctx = self.context(parts!(core), state);
+            let projection = core.terms[k].projection().expect("the projection's index");
+            projection.project(&ctx, dt, &mut forces)
+        };
+        let bad = forces.water.par_iter().position_first(|f| !finite(f));
+        let result = match (outcome, bad) {
+            (Err(cause), _) => Err(SolverError::Term { id, cause }),
+            (Ok(_), Some(i)) => Err(non_finite(
+                state,
+                Group::Water,
+                i,
+                "force",
+                format!("{:?}", forces.water[i].as_slice()),
+                id,
+            )),
+            (Ok(outcome), None) => {
+                let stats = core.stats.projection.get_or_insert_with(Default::default);
+                if stats.density.record(&outcome) {
+                    tracing::warn!(
+                        term = id,
+                        step = state.step,
+                        error = outcome.error,
+                        iterations = outcome.iterations,
+                        "the constant-density solve stopped at its iteration limit (counted in run.json)"
+                    );
+                }
+                Ok(())
+            }
+        };
+        self.forces = forces;
+        if result.is_ok() {
+            self.write_projection_pressure(core);
+        }
+        core.stats.add_stage("density_solve", t.elapsed());
+        result
+    }
+
     /// Stage 4b: every term's implicit part ([`Term::accumulate_implicit`]), then the check.
     fn implicit_forces(&mut self, core: &mut StepCore, state: &State, dt: Real) -> Result<(), SolverError> {
         let t_implicit = Instant::now();

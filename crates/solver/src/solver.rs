@@ -10,11 +10,13 @@
 //! The stages of one step (each backend names its parts the same way, `docs/ARCHITECTURE.md`):
 //! 0. locality (Morton reorder of the water every `reorder_interval` steps, [Green 2010]);
 //! 1. neighbour search; 2a. coupling fields (eq. 9–11, ERRATA 8, 15); 2. density and Tait
-//!    pressure ([Akinci 2012] eq. 5, [Becker 2007]); 3. explicit forces of every term, and the
-//!    bounds; 4. the step; 4a. spring history; 4b. implicit forces (the relaxed drag, ERRATA 16);
-//!    5. symplectic Euler.
+//!    pressure ([Akinci 2012] eq. 5, [Becker 2007]); 2b. with a pressure projection (`sph.dfsph`),
+//!    the divergence-free solve ([Bender 2017] Algorithm 2); 3. explicit forces of every term, and
+//!    the bounds; 4. the step; 4a. spring history; 4b. implicit forces (the relaxed drag,
+//!    ERRATA 16); 4c. with a projection, the constant-density solve ([Bender 2017] Algorithm 3)
+//!    as the pressure force; 5. symplectic Euler.
 
-use crate::config::{BoundViolation, BuiltTerm, SolverConfig, SolverSettings};
+use crate::config::{BoundViolation, BuiltTerm, SolverConfig, SolverSettings, TermConfig};
 use crate::cpu_backend::CpuBackend;
 use crate::error::SolverError;
 use crate::stats::RunStats;
@@ -53,6 +55,19 @@ pub(crate) struct StepCore {
     /// The bounds of the current step, pushed by the backend's stage 3.
     pub(crate) bounds: Vec<TimeStepBound>,
     pub(crate) stats: RunStats,
+    /// The index in `terms` of the pressure projection (`sph.dfsph`), if the scene has one.
+    pub(crate) projection: Option<usize>,
+    /// The last step taken that was not shortened to land on an interval's end, s.
+    pub(crate) last_dt: Option<Real>,
+}
+
+impl StepCore {
+    /// The step the projection's divergence-free solve looks over at the start of a step: the
+    /// last full step, or before the first the largest (the fixed) step, s.
+    pub(crate) fn previous_dt(&self) -> Real {
+        self.last_dt
+            .unwrap_or(self.settings.fixed_dt.unwrap_or(self.settings.max_dt))
+    }
 }
 
 /// The stages a backend implements; the interval loop, the step choice and the clock are the
@@ -134,6 +149,9 @@ fn one_step<B: StepBackend + ?Sized>(
     state.time += dt;
     state.step += 1;
     core.stats.record_dt(dt, active);
+    if active != "end_of_interval" {
+        core.last_dt = Some(dt);
+    }
     Ok(StepReport {
         dt,
         active_bound: active,
@@ -166,11 +184,12 @@ impl<'c> SolverBuilder<'c> {
         let coupling_params = config.coupling.validate()?;
         let mut terms = Vec::with_capacity(config.terms.len() + self.extra.len());
         let mut pruned = Vec::new();
+        let incompressible = config.terms.iter().any(TermConfig::is_projection);
         for (k, t) in config.terms.iter().enumerate() {
             if config.terms[..k].iter().any(|u| u.id() == t.id()) {
                 return Err(SolverError::Config(format!("term `{}` is listed twice", t.id())));
             }
-            match t.build(water.as_ref(), soil.as_ref())? {
+            match t.build(water.as_ref(), soil.as_ref(), incompressible)? {
                 BuiltTerm::Active(term) => terms.push(term),
                 BuiltTerm::Pruned(why) => {
                     tracing::info!(term = t.id(), reason = %why, "term left out");
@@ -186,6 +205,7 @@ impl<'c> SolverBuilder<'c> {
             needs = needs.union(term.needs());
         }
         let needs = needs.closure();
+        let projection = check_projection(&mut terms, &config.terms, needs, &coupling_params)?;
         if water.is_none() && (needs.fluid_density || needs.coupling) {
             return Err(SolverError::Config(
                 "a term needs the water's density or the coupling fields, but the scene defines no water material"
@@ -208,12 +228,54 @@ impl<'c> SolverBuilder<'c> {
                 saturation_memory: Vec::new(),
                 bounds: Vec::new(),
                 stats: RunStats::default(),
+                projection,
+                last_dt: None,
             },
             cpu,
             #[cfg(feature = "gpu")]
             gpu: None,
         })
     }
+}
+
+/// The index of the scene's pressure projection, if any. A scene has at most one, not beside
+/// `sph.wcsph` (two water solvers), and not with the intrinsic pore model (its equation of
+/// state has no incompressible form).
+fn check_projection(
+    terms: &mut [Box<dyn Term>],
+    configured: &[TermConfig],
+    needs: Needs,
+    coupling: &seepage::CouplingParams,
+) -> Result<Option<usize>, SolverError> {
+    let projections: Vec<(usize, &'static str)> = terms
+        .iter_mut()
+        .enumerate()
+        .filter_map(|(k, t)| {
+            let id = t.id();
+            t.projection().map(|_| (k, id))
+        })
+        .collect();
+    let Some(&(index, first)) = projections.first() else {
+        return Ok(None);
+    };
+    if projections.len() > 1 {
+        let ids: Vec<&str> = projections.iter().map(|p| p.1).collect();
+        return Err(SolverError::Config(format!(
+            "the terms {ids:?} are all pressure projections; a scene uses one"
+        )));
+    }
+    if configured.iter().any(|t| matches!(t, TermConfig::Wcsph(_))) {
+        return Err(SolverError::Config(format!(
+            "the water has two solvers, `sph.wcsph` and `{first}`; a scene uses one"
+        )));
+    }
+    if needs.coupling && coupling.pore_pressure == seepage::PorePressure::Intrinsic {
+        return Err(SolverError::Config(format!(
+            "`{first}` does not support the intrinsic pore model (`coupling.pore_pressure = \"intrinsic\"`); \
+             use the superficial model or `sph.wcsph`"
+        )));
+    }
+    Ok(Some(index))
 }
 
 /// Composes the active terms and advances a [`State`].

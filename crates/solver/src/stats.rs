@@ -31,6 +31,59 @@ pub struct RunStats {
     /// Steps timed on the device (see `gpu_kernel_seconds`).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub gpu_profiled_steps: u64,
+    /// The pressure projection's solves (`sph.dfsph`), when the scene has one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub projection: Option<ProjectionStats>,
+}
+
+/// What the two solves of a pressure projection did over a run.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ProjectionStats {
+    /// The constant-density solve (stage 4c).
+    pub density: SolveStats,
+    /// The divergence-free solve (stage 2b; not run in the first step).
+    pub divergence: SolveStats,
+}
+
+/// One solve over a run.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SolveStats {
+    /// Solves run.
+    pub solves: u64,
+    /// Iterations over all of them.
+    pub iterations: u64,
+    /// The most iterations of one solve.
+    pub max_iterations: u32,
+    /// Solves that stopped at the iteration limit above the tolerance.
+    pub unconverged: u64,
+    /// The largest error a solve ended with (in the units of its tolerance).
+    pub max_error: f64,
+}
+
+impl SolveStats {
+    /// Mean iterations per solve.
+    pub fn mean_iterations(&self) -> f64 {
+        if self.solves == 0 {
+            0.0
+        } else {
+            self.iterations as f64 / self.solves as f64
+        }
+    }
+
+    /// Adds one solve; returns true when it is the first that did not converge.
+    pub(crate) fn record(&mut self, outcome: &loam_base::SolveOutcome) -> bool {
+        self.solves += 1;
+        self.iterations += outcome.iterations as u64;
+        self.max_iterations = self.max_iterations.max(outcome.iterations);
+        if outcome.error.is_finite() {
+            self.max_error = self.max_error.max(outcome.error);
+        }
+        if !outcome.converged {
+            self.unconverged += 1;
+            return self.unconverged == 1;
+        }
+        false
+    }
 }
 
 fn is_zero(n: &u64) -> bool {

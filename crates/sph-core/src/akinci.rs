@@ -42,6 +42,7 @@ impl AkinciBoundaryParams {
         Ok(AkinciBoundary {
             water: *water,
             friction: ParamError::non_negative("friction", self.friction)?,
+            wall_pressure: true,
         })
     }
 }
@@ -51,6 +52,9 @@ impl AkinciBoundaryParams {
 pub struct AkinciBoundary {
     water: Water,
     friction: Real,
+    /// Whether the term adds the walls' pressure (eq. 10); false when a pressure projection
+    /// (`sph.dfsph`) has the walls inside its solves.
+    wall_pressure: bool,
 }
 
 impl AkinciBoundary {
@@ -73,7 +77,7 @@ impl Term for AkinciBoundary {
 
     fn accumulate(&self, ctx: &StepContext<'_>, forces: &mut Forces) -> Result<(), TermError> {
         let boundary = &ctx.state.boundary;
-        if boundary.is_empty() {
+        if boundary.is_empty() || !(self.wall_pressure || self.friction > 0.0) {
             return Ok(());
         }
         let fields = ctx.fluid_fields()?;
@@ -86,7 +90,7 @@ impl Term for AkinciBoundary {
         forces.water.par_iter_mut().enumerate().for_each(|(i, f)| {
             let (xi, vi) = (&water.position[i], &water.velocity[i]);
             let (rho_i, p_i) = (fields.density[i], fields.pressure[i]);
-            let pressure_term = p_i / (rho_i * rho_i);
+            let pressure_term = if self.wall_pressure { p_i / (rho_i * rho_i) } else { 0.0 };
             let mut acc = Vec3::zeros();
             grid.for_each_neighbor(xi, support, |b, d, r2| {
                 let psi = rho0 * boundary.volume[b as usize];
@@ -108,6 +112,18 @@ impl Term for AkinciBoundary {
 }
 
 impl AkinciBoundary {
+    /// The term without the walls' pressure (eq. 10), only their friction: for incompressible
+    /// water (`sph.dfsph`), whose solves push the water off the walls themselves.
+    pub fn friction_only(mut self) -> Self {
+        self.wall_pressure = false;
+        self
+    }
+
+    /// Whether the term adds the walls' pressure (false with `sph.dfsph`).
+    pub fn adds_wall_pressure(&self) -> bool {
+        self.wall_pressure
+    }
+
     /// The wall friction `σ`.
     pub fn friction(&self) -> Real {
         self.friction

@@ -195,16 +195,9 @@ impl Default for SolveSettings {
     }
 }
 
-/// How a solve ended.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SolveReport {
-    /// Iterations taken.
-    pub iterations: u32,
-    /// The error after the last iteration, in the units of its tolerance.
-    pub error: Real,
-    /// Whether the error reached the tolerance (false: stopped at `max_iterations`).
-    pub converged: bool,
-}
+/// How a solve ended: iterations, the error reached (in the units of its tolerance) and
+/// whether it reached the tolerance.
+pub use loam_base::SolveOutcome as SolveReport;
 
 /// The solves' memory between steps: the factors of the current step and the stiffness each
 /// solve summed in the last one (for the warm start), per particle.
@@ -215,6 +208,8 @@ pub struct PressureSolver {
     density_stiffness: Vec<Real>,
     /// `Σ κ^v Δt` of the last divergence-free solve, m²/s.
     divergence_stiffness: Vec<Real>,
+    /// The step of the last constant-density solve, s (0 before the first).
+    density_dt: Real,
 }
 
 impl PressureSolver {
@@ -229,6 +224,31 @@ impl PressureSolver {
         for memory in [&mut self.density_stiffness, &mut self.divergence_stiffness] {
             if memory.len() != n {
                 *memory = vec![0.0; n];
+            }
+        }
+    }
+
+    /// The pressure of the last constant-density solve, `p_i = κ_i ρ_i` (Pa) with `κ_i` the
+    /// stiffness it summed over its iterations (m²/s²): the pressure
+    /// whose symmetric SPH gradient `−Σ_j m_j (p_i/ρ_i² + p_j/ρ_j²) ∇W_ij` is the solve's
+    /// acceleration ([Bender 2017] §3). 0 before the first solve.
+    pub fn pressure(&self, density: &[Real], out: &mut [Real]) {
+        let dt = self.density_dt;
+        for (i, p) in out.iter_mut().enumerate() {
+            let kappa = match self.density_stiffness.get(i) {
+                Some(m) if dt > 0.0 => m / (dt * dt),
+                _ => 0.0,
+            };
+            *p = kappa * density[i];
+        }
+    }
+
+    /// The particles were reordered, `new[i] = old[permutation[i]]`: the warm-start memory
+    /// follows them (the factors are recomputed each step).
+    pub fn permute(&mut self, permutation: &[u32]) {
+        for memory in [&mut self.density_stiffness, &mut self.divergence_stiffness] {
+            if memory.len() == permutation.len() {
+                *memory = permutation.iter().map(|&k| memory[k as usize]).collect();
             }
         }
     }
@@ -249,6 +269,7 @@ impl PressureSolver {
         rest_density: Real,
         settings: &SolveSettings,
     ) -> SolveReport {
+        self.density_dt = dt;
         let factors = &self.factors;
         let source = |i: usize, v: &[Vec3]| {
             let predicted = density[i] + dt * density_rate(neighbours, i, v);
@@ -267,7 +288,8 @@ impl PressureSolver {
                 tolerance: settings.density_tolerance,
                 min_iterations: settings.min_density_iterations.max(1),
                 max_iterations: settings.max_iterations,
-                warm: settings.warm_start.then_some((&mut self.density_stiffness, dt * dt)),
+                memory: (&mut self.density_stiffness, dt * dt),
+                warm_start: settings.warm_start,
             },
         )
     }
@@ -303,7 +325,8 @@ impl PressureSolver {
                 tolerance: settings.divergence_tolerance,
                 min_iterations: 1,
                 max_iterations: settings.max_iterations,
-                warm: settings.warm_start.then_some((&mut self.divergence_stiffness, dt)),
+                memory: (&mut self.divergence_stiffness, dt),
+                warm_start: settings.warm_start,
             },
         )
     }
@@ -320,8 +343,10 @@ struct Solve<'a> {
     min_iterations: u32,
     max_iterations: u32,
     /// The summed stiffness of the last step, as `κ × time_power` (so that it does not
-    /// depend on the step), and this step's `time_power`.
-    warm: Option<(&'a mut Vec<Real>, Real)>,
+    /// depend on the step), and this step's `time_power`; rewritten by every solve.
+    memory: (&'a mut Vec<Real>, Real),
+    /// Whether the solve starts from a share of the memory.
+    warm_start: bool,
 }
 
 /// The Jacobi iterations shared by both solves ([Bender 2017] Algorithms 2 and 3).
@@ -340,15 +365,16 @@ fn iterate(
         tolerance,
         min_iterations,
         max_iterations,
-        mut warm,
+        memory: (memory, time_power),
+        warm_start,
     } = solve;
     let mut total = vec![0.0; n];
-    if let Some((memory, time_power)) = warm.as_mut() {
+    if warm_start {
         // Only where the particle is compressed now: a surface that has relaxed keeps no push.
         let start: Vec<Real> = (0..n)
             .into_par_iter()
             .map(|i| match source(i, velocity) > 0.0 {
-                true => WARM_START_SHARE * memory[i] / *time_power,
+                true => WARM_START_SHARE * memory[i] / time_power,
                 false => 0.0,
             })
             .collect();
@@ -383,10 +409,8 @@ fn iterate(
         }
         report.iterations += 1;
     }
-    if let Some((memory, time_power)) = warm {
-        for (m, t) in memory.iter_mut().zip(&total) {
-            *m = t * time_power;
-        }
+    for (m, t) in memory.iter_mut().zip(&total) {
+        *m = t * time_power;
     }
     report
 }

@@ -1,6 +1,6 @@
 //! The water validation cases (VALIDATION §1–2) and the case registry.
 
-use crate::setups::{self, GRAVITY, WaterInTank};
+use crate::setups::{self, GRAVITY, WaterInTank, WaterSolver};
 use crate::{CaseResult, Curve, Level, Mode, details, interpolate, levels, reference};
 use anyhow::{Context, Result};
 use loam_base::{Real, State, Vec3};
@@ -196,6 +196,7 @@ fn hydrostatic(mode: Mode, irregular: bool) -> Result<CaseResult> {
             viscosity: 0.1,
             wall_friction: 0.0,
             walls,
+            solver: WaterSolver::Wcsph,
         };
         let (config, mut state) = setup.build();
         let mut solver = Solver::new(&config, &mut state).context("hydrostatic set-up")?;
@@ -360,6 +361,7 @@ fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
             viscosity: 0.02,
             wall_friction: 0.0,
             walls: WallSampling::open_tank(spacing),
+            solver: WaterSolver::Wcsph,
         };
         let (config, mut state) = setup.build();
         let mut solver = Solver::new(&config, &mut state).context("dam-break set-up")?;

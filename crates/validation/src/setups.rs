@@ -4,7 +4,7 @@
 use loam_base::{BoundarySet, ParticleSet, Real, State, Vec3};
 use solver::geometry::{self, WallSampling};
 use solver::{SolverConfig, SolverSettings, TermConfig};
-use sph_core::{AkinciBoundaryParams, WaterParams, WcsphParams};
+use sph_core::{AkinciBoundaryParams, DfsphParams, WaterParams, WcsphParams};
 
 /// Standard gravity, m/s².
 pub const GRAVITY: Real = 9.81;
@@ -28,6 +28,28 @@ pub struct WaterInTank {
     pub wall_friction: Real,
     /// Wall sampling (spacing, layers, jitter).
     pub walls: WallSampling,
+    /// The water solver.
+    pub solver: WaterSolver,
+}
+
+/// Which solver a set-up's water uses.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum WaterSolver {
+    /// `sph.wcsph`, with the set-up's `viscosity` as its `α` (default).
+    #[default]
+    Wcsph,
+    /// `sph.dfsph` with these parameters (the set-up's `viscosity` is not used).
+    Dfsph(DfsphParams),
+}
+
+impl WaterSolver {
+    /// The short name used in case labels: `"wcsph"` or `"dfsph"`.
+    pub fn label(&self) -> &'static str {
+        match self {
+            WaterSolver::Wcsph => "wcsph",
+            WaterSolver::Dfsph(_) => "dfsph",
+        }
+    }
 }
 
 impl WaterInTank {
@@ -46,10 +68,13 @@ impl WaterInTank {
             water: Some(water),
             soil: None,
             terms: vec![
-                TermConfig::Wcsph(WcsphParams {
-                    viscosity: self.viscosity,
-                    ..WcsphParams::default()
-                }),
+                match &self.solver {
+                    WaterSolver::Wcsph => TermConfig::Wcsph(WcsphParams {
+                        viscosity: self.viscosity,
+                        ..WcsphParams::default()
+                    }),
+                    WaterSolver::Dfsph(p) => TermConfig::Dfsph(p.clone()),
+                },
                 TermConfig::AkinciBoundary(AkinciBoundaryParams {
                     friction: self.wall_friction,
                 }),
@@ -78,6 +103,7 @@ pub fn lobovsky_dam_break(spacing: Real) -> WaterInTank {
         viscosity: 0.02,
         wall_friction: 0.0,
         walls: WallSampling::open_tank(spacing),
+        solver: WaterSolver::Wcsph,
     }
 }
 
@@ -96,6 +122,7 @@ pub fn benchmark_dam_break(particles: usize, particle_radius: Real) -> WaterInTa
         viscosity: 0.02,
         wall_friction: 0.0,
         walls: WallSampling::open_tank(spacing),
+        solver: WaterSolver::Wcsph,
     }
 }
 
