@@ -34,18 +34,28 @@ pub const MIN_NEIGHBOURS_FOR_DIVERGENCE: usize = 20;
 /// The warm start's share of the previous step's stiffness (SPlisHSPlasH's choice).
 const WARM_START_SHARE: Real = 0.5;
 
-/// One particle's water neighbours `(j, m_j ∇W_ij)` and wall neighbours `Ψ_b ∇W_ib`.
-type Row = (Vec<(u32, Vec3)>, Vec<Vec3>);
+/// Particles per chunk of [`Neighbourhoods`]: each chunk is filled by one task, into buffers
+/// kept from step to step.
+const CHUNK: usize = 512;
+
+/// The neighbour rows of [`CHUNK`] consecutive particles.
+#[derive(Debug, Clone, Default)]
+struct Chunk {
+    water_start: Vec<u32>,
+    water: Vec<(u32, Vec3)>,
+    /// `x_i − x_j` of each water entry, m (for the terms that need the offset, the viscosity).
+    water_offset: Vec<Vec3>,
+    wall_start: Vec<u32>,
+    walls: Vec<Vec3>,
+}
 
 /// Each water particle's neighbours within the support, with `m_j ∇W_ij` (kg/m⁴) for water and
-/// `Ψ_b ∇W_ib` (kg/m⁴, `Ψ_b = ρ0 V_b`) for walls, in compressed rows. Built once per step: the
-/// positions do not move during the solves.
+/// `Ψ_b ∇W_ib` (kg/m⁴, `Ψ_b = ρ0 V_b`) for walls, in compressed rows (by chunks of particles).
+/// Built once per step: the positions do not move during the solves.
 #[derive(Debug, Clone, Default)]
 pub struct Neighbourhoods {
-    water_start: Vec<usize>,
-    water: Vec<(u32, Vec3)>,
-    wall_start: Vec<usize>,
-    walls: Vec<Vec3>,
+    len: usize,
+    chunks: Vec<Chunk>,
 }
 
 impl Neighbourhoods {
@@ -60,55 +70,83 @@ impl Neighbourhoods {
         boundary: Option<(&BoundarySet, &NeighborGrid)>,
         rest_density: Real,
     ) -> Self {
-        let support = kernel.support_radius();
-        let rows: Vec<Row> = positions
-            .par_iter()
-            .map(|x| {
-                let mut water = Vec::new();
-                grid.for_each_neighbor(x, support, |j, d, r2| {
-                    if r2 > 0.0 {
-                        water.push((j, kernel.gradient(&d, r2) * mass[j as usize]));
-                    }
-                });
-                let mut walls = Vec::new();
-                if let Some((b, wall_grid)) = boundary {
-                    wall_grid.for_each_neighbor(x, support, |k, d, r2| {
-                        walls.push(kernel.gradient(&d, r2) * (rest_density * b.volume[k as usize]));
-                    });
-                }
-                (water, walls)
-            })
-            .collect();
         let mut out = Neighbourhoods::default();
-        out.water_start.push(0);
-        out.wall_start.push(0);
-        for (water, walls) in rows {
-            out.water.extend(water);
-            out.walls.extend(walls);
-            out.water_start.push(out.water.len());
-            out.wall_start.push(out.walls.len());
-        }
+        out.rebuild(kernel, positions, mass, grid, boundary, rest_density);
         out
+    }
+
+    /// [`Neighbourhoods::build`] into the buffers of the last step.
+    pub fn rebuild(
+        &mut self,
+        kernel: &CubicSpline,
+        positions: &[Vec3],
+        mass: &[Real],
+        grid: &NeighborGrid,
+        boundary: Option<(&BoundarySet, &NeighborGrid)>,
+        rest_density: Real,
+    ) {
+        let support = kernel.support_radius();
+        self.len = positions.len();
+        self.chunks.resize_with(positions.len().div_ceil(CHUNK), Chunk::default);
+        self.chunks
+            .par_iter_mut()
+            .zip(positions.par_chunks(CHUNK))
+            .for_each(|(chunk, xs)| {
+                chunk.water.clear();
+                chunk.water_offset.clear();
+                chunk.walls.clear();
+                chunk.water_start.clear();
+                chunk.wall_start.clear();
+                chunk.water_start.push(0);
+                chunk.wall_start.push(0);
+                for x in xs {
+                    grid.for_each_neighbor(x, support, |j, d, r2| {
+                        if r2 > 0.0 {
+                            chunk.water.push((j, kernel.gradient(&d, r2) * mass[j as usize]));
+                            chunk.water_offset.push(d);
+                        }
+                    });
+                    if let Some((b, wall_grid)) = boundary {
+                        wall_grid.for_each_neighbor(x, support, |k, d, r2| {
+                            chunk.walls.push(kernel.gradient(&d, r2) * (rest_density * b.volume[k as usize]));
+                        });
+                    }
+                    chunk.water_start.push(chunk.water.len() as u32);
+                    chunk.wall_start.push(chunk.walls.len() as u32);
+                }
+            });
     }
 
     /// The number of particles.
     pub fn len(&self) -> usize {
-        self.water_start.len().saturating_sub(1)
+        self.len
     }
 
     /// Whether there are no particles.
     pub fn is_empty(&self) -> bool {
-        self.len() == 0
+        self.len == 0
     }
 
     /// Particle `i`'s water neighbours `(j, m_j ∇W_ij)`.
+    #[inline]
     pub fn water_of(&self, i: usize) -> &[(u32, Vec3)] {
-        &self.water[self.water_start[i]..self.water_start[i + 1]]
+        let (c, k) = (&self.chunks[i / CHUNK], i % CHUNK);
+        &c.water[c.water_start[k] as usize..c.water_start[k + 1] as usize]
+    }
+
+    /// The offsets `x_i − x_j` (m) of particle `i`'s water neighbours, in the order of
+    /// [`Neighbourhoods::water_of`].
+    #[inline]
+    pub fn water_offsets_of(&self, i: usize) -> &[Vec3] {
+        let (c, k) = (&self.chunks[i / CHUNK], i % CHUNK);
+        &c.water_offset[c.water_start[k] as usize..c.water_start[k + 1] as usize]
     }
 
     /// Particle `i`'s wall neighbours `Ψ_b ∇W_ib`.
+    #[inline]
     pub fn walls_of(&self, i: usize) -> &[Vec3] {
-        &self.walls[self.wall_start[i]..self.wall_start[i + 1]]
+        let (c, k) = (&self.chunks[i / CHUNK], i % CHUNK);
+        &c.walls[c.wall_start[k] as usize..c.wall_start[k + 1] as usize]
     }
 
     /// Particle `i`'s neighbours, water and walls (itself not counted).
@@ -391,9 +429,19 @@ fn iterate(
         report.converged = true;
         return report;
     }
+    let mut kappa = vec![0.0; n];
     loop {
-        let sources: Vec<Real> = (0..n).into_par_iter().map(|i| source(i, velocity)).collect();
-        report.error = sources.iter().sum::<Real>() / n as Real * error_scale;
+        // The sources and the stiffness they ask for, in one pass; the error from their sum.
+        let sum: Real = kappa
+            .par_iter_mut()
+            .enumerate()
+            .map(|(i, k)| {
+                let s = source(i, velocity);
+                *k = stiffness(i, s);
+                s
+            })
+            .sum();
+        report.error = sum / n as Real * error_scale;
         let done = report.error <= tolerance;
         if done && report.iterations >= min_iterations {
             report.converged = true;
@@ -402,7 +450,6 @@ fn iterate(
         if report.iterations >= max_iterations {
             break;
         }
-        let kappa: Vec<Real> = sources.iter().enumerate().map(|(i, s)| stiffness(i, *s)).collect();
         apply(neighbours, density, velocity, dt, &kappa);
         for (t, k) in total.iter_mut().zip(&kappa) {
             *t += k;

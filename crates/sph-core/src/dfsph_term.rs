@@ -236,29 +236,29 @@ impl Term for Dfsph {
         }
     }
 
-    /// The laminar viscosity between water particles (the pressure comes from the solves).
+    /// The laminar viscosity between water particles (the pressure comes from the solves), on
+    /// the neighbour lists of stage 2b ([`Projection::begin`] must have run for this state).
     fn accumulate(&self, ctx: &StepContext<'_>, forces: &mut Forces) -> Result<(), TermError> {
         let nu = self.kinematic_viscosity;
         if nu == 0.0 {
             return Ok(());
         }
         let fields = ctx.fluid_fields()?;
-        let grid = ctx.water_grid()?;
         let water = &ctx.state.water;
-        let kernel = self.water.kernel;
-        let (support, ell) = (kernel.support_radius(), kernel.smoothing_length());
+        let lists = &self.neighbours;
+        if lists.len() != water.len() {
+            return Err(TermError::MissingInput("the neighbour lists of stage 2b (`Projection::begin`)"));
+        }
+        let ell = self.water.kernel.smoothing_length();
         forces.water.par_iter_mut().enumerate().for_each(|(i, f)| {
-            let (xi, vi, rho_i) = (&water.position[i], &water.velocity[i], fields.density[i]);
+            let (vi, rho_i) = (&water.velocity[i], fields.density[i]);
             let mut acc = Vec3::zeros();
-            grid.for_each_neighbor(xi, support, |j, d, r2| {
-                let j = j as usize;
-                if r2 <= 0.0 {
-                    return;
-                }
-                let v_dot_x = (vi - water.velocity[j]).dot(&d);
-                let chi = viscosity::laminar_chi(v_dot_x, r2, ell, nu, rho_i, fields.density[j]);
-                acc += kernel.gradient(&d, r2) * (water.mass[j] * chi);
-            });
+            for ((j, mass_gradient), d) in lists.water_of(i).iter().zip(lists.water_offsets_of(i)) {
+                let j = *j as usize;
+                let v_dot_x = (vi - water.velocity[j]).dot(d);
+                let chi = viscosity::laminar_chi(v_dot_x, d.norm_squared(), ell, nu, rho_i, fields.density[j]);
+                acc += mass_gradient * chi;
+            }
             *f += acc * water.mass[i];
         });
         Ok(())
@@ -299,7 +299,7 @@ impl Projection for Dfsph {
             Ok(grid) if !ctx.state.boundary.is_empty() => Some((&ctx.state.boundary, grid)),
             _ => None,
         };
-        self.neighbours = Neighbourhoods::build(
+        self.neighbours.rebuild(
             &self.water.kernel,
             &water.position,
             &water.mass,
@@ -387,6 +387,9 @@ mod tests {
             let ctx = StepContext::new(&state, Vec3::zeros()).with_water_grid(&grid).with_fluid_fields(&fields);
             let mut f = Forces::default();
             f.reset(&state);
+            let mut term = term;
+            let mut velocities = state.water.velocity.clone();
+            term.begin(&ctx, 0.0, &mut velocities).unwrap(); // the lists; no divergence solve with Δt = 0
             term.accumulate(&ctx, &mut f).unwrap();
             prop_assert_eq!(f.water[0], -f.water[1]);
             // The force on particle 1 opposes its velocity relative to particle 0 along the line.
