@@ -303,9 +303,18 @@ pub trait Projection {
     fn pressure(&self, density: &[Real], out: &mut [Real]);
 
     /// Stage 4c: with the chosen step `dt` (s) and every other force of the step in `forces`,
-    /// adds to `forces.water` the pressure force (N) after which the density predicted at the
-    /// end of the step is at rest. Same rules as [`Term::accumulate`].
-    fn project(&mut self, ctx: &StepContext<'_>, dt: Real, forces: &mut Forces) -> Result<SolveOutcome, TermError>;
+    /// adds to `forces.water` the pressure force (N) after which the density predicted over
+    /// `horizon` (s, ≥ `dt`) is at rest. `horizon` is the step the bounds allowed: a step
+    /// shortened to land on an interval's end (a frame) removes the compression at the rate of
+    /// a full step, not all of it within a sliver of time (which would ask for unbounded
+    /// velocities). Same rules as [`Term::accumulate`].
+    fn project(
+        &mut self,
+        ctx: &StepContext<'_>,
+        dt: Real,
+        horizon: Real,
+        forces: &mut Forces,
+    ) -> Result<SolveOutcome, TermError>;
 }
 
 /// One physical contribution to the forces on particles.

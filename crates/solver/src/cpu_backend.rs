@@ -341,7 +341,7 @@ impl CpuBackend {
         let outcome = {
             let ctx = self.context(parts!(core), state);
             let projection = core.terms[k].projection().expect("the projection's index");
-            projection.project(&ctx, dt, &mut forces)
+            projection.project(&ctx, dt, core.horizon.max(dt), &mut forces)
         };
         let bad = forces.water.par_iter().position_first(|f| !finite(f));
         let result = match (outcome, bad) {

@@ -57,13 +57,16 @@ pub(crate) struct StepCore {
     pub(crate) stats: RunStats,
     /// The index in `terms` of the pressure projection (`sph.dfsph`), if the scene has one.
     pub(crate) projection: Option<usize>,
-    /// The last step taken that was not shortened to land on an interval's end, s.
+    /// The horizon of the last step taken, s (see `horizon`).
     pub(crate) last_dt: Option<Real>,
+    /// The projection's horizon in the current step, s: the step, or at least half the step
+    /// the bounds allowed when it was shortened to land on an interval's end.
+    pub(crate) horizon: Real,
 }
 
 impl StepCore {
     /// The step the projection's divergence-free solve looks over at the start of a step: the
-    /// last full step, or before the first the largest (the fixed) step, s.
+    /// last step's horizon, or before the first the largest (the fixed) step, s.
     pub(crate) fn previous_dt(&self) -> Real {
         self.last_dt
             .unwrap_or(self.settings.fixed_dt.unwrap_or(self.settings.max_dt))
@@ -143,15 +146,28 @@ fn one_step<B: StepBackend + ?Sized>(
     // Stage 4 — time step: the minimum of every active bound (paper eq. 18–19, CFL, viscous,
     // ERRATA 21), the configured maximum, and the end of the requested interval.
     let t = Instant::now();
-    let (dt, active, stability_limit) = choose_step(&core.settings, &core.bounds, &mut core.stats, state, remaining)?;
+    let balance = core.projection.is_some();
+    let (dt, active, stability_limit) =
+        choose_step(&core.settings, &core.bounds, &mut core.stats, state, remaining, balance)?;
+    // The projection's horizon: the step itself, or, for a step shortened to land on an
+    // interval's end, at least half the step the bounds allowed (a sliver of a step would ask
+    // the constant-density solve for unbounded velocities).
+    core.horizon = match active {
+        "end_of_interval" => {
+            let allowed = core
+                .settings
+                .fixed_dt
+                .unwrap_or(stability_limit.min(core.settings.max_dt));
+            dt.max(0.5 * allowed)
+        }
+        _ => dt,
+    };
     core.stats.add_stage("time_step", t.elapsed());
     backend.finish(core, state, dt)?;
     state.time += dt;
     state.step += 1;
     core.stats.record_dt(dt, active);
-    if active != "end_of_interval" {
-        core.last_dt = Some(dt);
-    }
+    core.last_dt = Some(core.horizon);
     Ok(StepReport {
         dt,
         active_bound: active,
@@ -230,6 +246,7 @@ impl<'c> SolverBuilder<'c> {
                 stats: RunStats::default(),
                 projection,
                 last_dt: None,
+                horizon: 0.0,
             },
             cpu,
             #[cfg(feature = "gpu")]
@@ -418,13 +435,16 @@ impl Solver {
 
 /// Stage 4's choice: the minimum of the bounds in `bounds`, the configured maximum (or
 /// the fixed step, checked against them) and the end of the requested interval. Returns the
-/// step, the bound that set it and the smallest stability bound.
+/// step, the bound that set it and the smallest stability bound. With `balance` (a scene with
+/// a pressure projection), the last two steps before the interval's end share what remains
+/// (no sliver of a step: the constant-density solve over a sliver asks for large velocities).
 fn choose_step(
     settings: &SolverSettings,
     bounds: &[TimeStepBound],
     stats: &mut RunStats,
     state: &State,
     remaining: Option<Real>,
+    balance: bool,
 ) -> Result<(Real, &'static str, Real), SolverError> {
     let (mut stability_limit, mut limiting) = (Real::INFINITY, "max_dt");
     for b in bounds {
@@ -453,10 +473,12 @@ fn choose_step(
         None if stability_limit < settings.max_dt => (stability_limit, limiting),
         None => (settings.max_dt, "max_dt"),
     };
-    if let Some(rem) = remaining
-        && rem < dt
-    {
-        (dt, active) = (rem, "end_of_interval");
+    if let Some(rem) = remaining {
+        if rem < dt {
+            (dt, active) = (rem, "end_of_interval");
+        } else if balance && settings.fixed_dt.is_none() && rem < 2.0 * dt {
+            (dt, active) = (0.5 * rem, "end_of_interval");
+        }
     }
     if settings.fixed_dt.is_none() && dt < settings.min_dt && active != "end_of_interval" {
         return Err(SolverError::TimeStepCollapsed {

@@ -108,7 +108,9 @@ impl Neighbourhoods {
                     });
                     if let Some((b, wall_grid)) = boundary {
                         wall_grid.for_each_neighbor(x, support, |k, d, r2| {
-                            chunk.walls.push(kernel.gradient(&d, r2) * (rest_density * b.volume[k as usize]));
+                            chunk
+                                .walls
+                                .push(kernel.gradient(&d, r2) * (rest_density * b.volume[k as usize]));
                         });
                     }
                     chunk.water_start.push(chunk.water.len() as u32);

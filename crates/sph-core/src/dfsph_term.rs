@@ -247,7 +247,9 @@ impl Term for Dfsph {
         let water = &ctx.state.water;
         let lists = &self.neighbours;
         if lists.len() != water.len() {
-            return Err(TermError::MissingInput("the neighbour lists of stage 2b (`Projection::begin`)"));
+            return Err(TermError::MissingInput(
+                "the neighbour lists of stage 2b (`Projection::begin`)",
+            ));
         }
         let ell = self.water.kernel.smoothing_length();
         forces.water.par_iter_mut().enumerate().for_each(|(i, f)| {
@@ -329,7 +331,13 @@ impl Projection for Dfsph {
         self.solver.pressure(density, out);
     }
 
-    fn project(&mut self, ctx: &StepContext<'_>, dt: Real, forces: &mut Forces) -> Result<SolveOutcome, TermError> {
+    fn project(
+        &mut self,
+        ctx: &StepContext<'_>,
+        dt: Real,
+        horizon: Real,
+        forces: &mut Forces,
+    ) -> Result<SolveOutcome, TermError> {
         let fields = ctx.fluid_fields()?;
         let water = &ctx.state.water;
         let g = ctx.gravity;
@@ -342,7 +350,7 @@ impl Projection for Dfsph {
             &self.neighbours,
             &fields.density,
             &mut solved,
-            dt,
+            horizon.max(dt),
             self.water.rest_density,
             &self.settings,
         );

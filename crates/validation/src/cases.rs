@@ -16,6 +16,10 @@ pub const CASES: &[&str] = &[
     "dam_break_2d_martin_moyce",
     "dam_break_2d_koshizuka_oka",
     "dam_break_3d_lobovsky",
+    "hydrostatic_tank_dfsph",
+    "dam_break_2d_martin_moyce_dfsph",
+    "dam_break_2d_koshizuka_oka_dfsph",
+    "dam_break_3d_lobovsky_dfsph",
     "dem_hertz_impact_chung_ooi",
     "dem_restitution",
     "dem_incline_friction",
@@ -47,11 +51,15 @@ pub const FULL_ONLY: &[&str] = &[
 pub fn run(name: &str, mode: Mode) -> Result<CaseResult> {
     match name {
         "kernel_moments" => Ok(kernel_moments(mode)),
-        "hydrostatic_tank" => hydrostatic(mode, false),
-        "hydrostatic_tank_irregular_walls" => hydrostatic(mode, true),
-        "dam_break_2d_martin_moyce" => dam_break_front(mode, FrontCase::MartinMoyce),
-        "dam_break_2d_koshizuka_oka" => dam_break_front(mode, FrontCase::KoshizukaOka),
-        "dam_break_3d_lobovsky" => lobovsky(mode),
+        "hydrostatic_tank" => hydrostatic(mode, false, &WaterSolver::Wcsph),
+        "hydrostatic_tank_irregular_walls" => hydrostatic(mode, true, &WaterSolver::Wcsph),
+        "dam_break_2d_martin_moyce" => dam_break_front(mode, FrontCase::MartinMoyce, &WaterSolver::Wcsph),
+        "dam_break_2d_koshizuka_oka" => dam_break_front(mode, FrontCase::KoshizukaOka, &WaterSolver::Wcsph),
+        "dam_break_3d_lobovsky" => lobovsky(mode, &WaterSolver::Wcsph),
+        "hydrostatic_tank_dfsph" => hydrostatic(mode, false, &dfsph()),
+        "dam_break_2d_martin_moyce_dfsph" => dam_break_front(mode, FrontCase::MartinMoyce, &dfsph()),
+        "dam_break_2d_koshizuka_oka_dfsph" => dam_break_front(mode, FrontCase::KoshizukaOka, &dfsph()),
+        "dam_break_3d_lobovsky_dfsph" => lobovsky(mode, &dfsph()),
         "dem_hertz_impact_chung_ooi" => crate::soil_cases::hertz_impact(mode),
         "dem_restitution" => crate::soil_cases::restitution(mode),
         "dem_incline_friction" => crate::soil_cases::incline(mode),
@@ -68,6 +76,25 @@ pub fn run(name: &str, mode: Mode) -> Result<CaseResult> {
         "example_4_dam_breaking" => crate::example_cases::dam_breaking(mode),
         "example_5_valley_three_dams" => crate::example_cases::valley(mode),
         other => anyhow::bail!("unknown validation case `{other}`; cases: {}", CASES.join(", ")),
+    }
+}
+
+/// The incompressible solver of the `_dfsph` twins of the water cases: `sph.dfsph` with its
+/// defaults (the twin of a case is the case with this solver, every other setting the same).
+fn dfsph() -> WaterSolver {
+    WaterSolver::Dfsph(sph_core::DfsphParams::default())
+}
+
+/// A case's name and title with its solver: the WCSPH case keeps its name, the DFSPH twin
+/// gets `_dfsph` and "(sph.dfsph)"; and the case it is compared with in the plots.
+fn with_solver(case: &str, title: &str, solver: &WaterSolver) -> (String, String, Option<String>) {
+    match solver {
+        WaterSolver::Wcsph => (case.into(), title.into(), None),
+        WaterSolver::Dfsph(_) => (
+            format!("{case}_dfsph"),
+            format!("{title} (sph.dfsph)"),
+            Some(case.into()),
+        ),
     }
 }
 
@@ -172,7 +199,7 @@ fn kernel_moments(mode: Mode) -> CaseResult {
 // ---------------------------------------------------------------------------------------------
 // Hydrostatic tank
 
-fn hydrostatic(mode: Mode, irregular: bool) -> Result<CaseResult> {
+fn hydrostatic(mode: Mode, irregular: bool, water_solver: &WaterSolver) -> Result<CaseResult> {
     let depth = 0.4;
     let mut out = Vec::new();
     for n in levels(mode, &[8.0, 12.0, 16.0], &[24.0, 32.0]) {
@@ -196,7 +223,7 @@ fn hydrostatic(mode: Mode, irregular: bool) -> Result<CaseResult> {
             viscosity: 0.1,
             wall_friction: 0.0,
             walls,
-            solver: WaterSolver::Wcsph,
+            solver: water_solver.clone(),
         };
         let (config, mut state) = setup.build();
         let mut solver = Solver::new(&config, &mut state).context("hydrostatic set-up")?;
@@ -289,9 +316,11 @@ fn hydrostatic(mode: Mode, irregular: bool) -> Result<CaseResult> {
     } else {
         ("hydrostatic_tank", "Hydrostatic tank, regular walls")
     };
+    let (case, title, companion) = with_solver(case, title, water_solver);
     Ok(CaseResult {
-        case: case.into(),
-        title: title.into(),
+        case,
+        title,
+        companion,
         reference: "hydrostatic pressure p = ρ g (H − z) (analytic), H the fill depth".into(),
         metric: "L2 error over ρgH of the time-averaged (t ∈ [1, 1.5] s) Shepard-interpolated pressure at probes more than one support radius from walls and surface; particle_l2_error is the same for each particle's own averaged pressure".into(),
         threshold: 0.05,
@@ -313,7 +342,7 @@ enum FrontCase {
     KoshizukaOka,
 }
 
-fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
+fn dam_break_front(mode: Mode, which: FrontCase, water_solver: &WaterSolver) -> Result<CaseResult> {
     // Column width a, height ratio, tank length (in a), end time T, reference data.
     let (width, height_ratio, tank_len, t_end_dimless, data, case, title, reference_text) = match which {
         FrontCase::MartinMoyce => (
@@ -361,7 +390,7 @@ fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
             viscosity: 0.02,
             wall_friction: 0.0,
             walls: WallSampling::open_tank(spacing),
-            solver: WaterSolver::Wcsph,
+            solver: water_solver.clone(),
         };
         let (config, mut state) = setup.build();
         let mut solver = Solver::new(&config, &mut state).context("dam-break set-up")?;
@@ -415,9 +444,11 @@ fn dam_break_front(mode: Mode, which: FrontCase) -> Result<CaseResult> {
             },
         });
     }
+    let (case, title, companion) = with_solver(case, title, water_solver);
     Ok(CaseResult {
-        case: case.into(),
-        title: title.into(),
+        case,
+        title,
+        companion,
         reference: reference_text.into(),
         metric: format!("mean relative error of the front x/a at the experiment's times 0 < T ≤ {t_end_dimless}"),
         threshold: 0.15,
@@ -483,7 +514,7 @@ fn window_mean(t: &[f64], p: &[f64], lo: f64, hi: f64) -> f64 {
     v.iter().sum::<f64>() / v.len().max(1) as f64
 }
 
-fn lobovsky(mode: Mode) -> Result<CaseResult> {
+fn lobovsky(mode: Mode, water_solver: &WaterSolver) -> Result<CaseResult> {
     let height = 0.3;
     let time_scale = (GRAVITY / height).sqrt();
     let (t_end_dimless, arrival_level, window) = (5.5, 0.2, (3.3, 5.5));
@@ -513,7 +544,10 @@ fn lobovsky(mode: Mode) -> Result<CaseResult> {
     let mut out = Vec::new();
     for n in levels(mode, &[8.0, 12.0, 16.0], &[24.0, 32.0]) {
         let spacing = height / n;
-        let setup = setups::lobovsky_dam_break(spacing);
+        let setup = WaterInTank {
+            solver: water_solver.clone(),
+            ..setups::lobovsky_dam_break(spacing)
+        };
         let (config, mut state) = setup.build();
         let mut solver = Solver::new(&config, &mut state).context("Lobovsky set-up")?;
         let kernel = solver.water().expect("water").kernel;
@@ -566,9 +600,15 @@ fn lobovsky(mode: Mode) -> Result<CaseResult> {
             details: d,
         });
     }
+    let (case, title, companion) = with_solver(
+        "dam_break_3d_lobovsky",
+        "3D dam break, far-wall pressure vs Lobovsky et al. 2014 (H = 300 mm)",
+        water_solver,
+    );
     Ok(CaseResult {
-        case: "dam_break_3d_lobovsky".into(),
-        title: "3D dam break, far-wall pressure vs Lobovsky et al. 2014 (H = 300 mm)".into(),
+        case,
+        title,
+        companion,
         reference: format!(
             "Lobovsky et al. 2014 experiment, sensors z = 30 and 80 mm (tests/data); reference arrival t√(g/H) = {:.3}, {:.3}; plateau p/ρgH = {:.3}, {:.3}",
             refs[0].0, refs[1].0, refs[0].1, refs[1].1

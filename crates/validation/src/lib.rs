@@ -100,6 +100,11 @@ pub struct CaseResult {
     /// A detail key holding a second error of every level (e.g. against a numerical reference),
     /// drawn next to the gated error in the error-vs-time plot.
     pub secondary_error: Option<String>,
+    /// The case this one is the other solver's twin of (`dam_break_2d_martin_moyce` for
+    /// `dam_break_2d_martin_moyce_dfsph`): the error-vs-time plot draws both, and the report
+    /// lists them side by side.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub companion: Option<String>,
     /// Index of the level whose error is gated (set by [`CaseResult::finish`]).
     #[serde(default)]
     pub gated_level: Option<usize>,

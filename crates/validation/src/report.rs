@@ -47,7 +47,8 @@ pub fn write(dir: &Path, machine: &Machine, results: &[CaseResult]) -> Result<()
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     register_font();
     for r in results {
-        plot_error_vs_time(&dir.join(format!("{}.png", r.case)), r)?;
+        let companion = r.companion.as_ref().and_then(|c| results.iter().find(|o| &o.case == c));
+        plot_error_vs_time(&dir.join(format!("{}.png", r.case)), r, companion)?;
         if let Some((xl, yl, curves)) = &r.curves {
             plot_curves(&dir.join(format!("{}_curves.png", r.case)), &r.title, xl, yl, curves)?;
         }
@@ -112,6 +113,12 @@ fn markdown(machine: &Machine, results: &[CaseResult]) -> String {
     for r in results {
         let _ = writeln!(s, "\n## {}\n\n<a id=\"{}\"></a>{}\n", r.case, r.case, r.title);
         let _ = writeln!(s, "- Reference: {}", r.reference);
+        if let Some(c) = &r.companion {
+            let _ = writeln!(
+                s,
+                "- The same case with the other water solver: [{c}](#{c}); the plot draws both (error against wall time)"
+            );
+        }
         let _ = writeln!(s, "- Error: {}", r.metric);
         let _ = writeln!(
             s,
@@ -163,13 +170,20 @@ fn register_font() {
     let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
 }
 
-fn plot_error_vs_time(path: &Path, r: &CaseResult) -> Result<()> {
-    let pts: Vec<(f64, f64)> = r
-        .levels
+/// The (wall time, error) points of a case's levels that a log plot can show.
+fn work_precision(r: &CaseResult) -> Vec<(f64, f64)> {
+    r.levels
         .iter()
         .filter(|l| l.error > 0.0 && l.error.is_finite())
         .map(|l| (l.wall_seconds.max(1e-6), l.error))
-        .collect();
+        .collect()
+}
+
+/// Error against wall time of a case's levels; with `companion` (the other solver's twin of
+/// the case), both solvers' curves on the same axes (the work–precision plot).
+fn plot_error_vs_time(path: &Path, r: &CaseResult, companion: Option<&CaseResult>) -> Result<()> {
+    let pts = work_precision(r);
+    let other = companion.map(work_precision).unwrap_or_default();
     let secondary: Vec<(f64, f64)> = r
         .secondary_error
         .as_ref()
@@ -188,9 +202,10 @@ fn plot_error_vs_time(path: &Path, r: &CaseResult) -> Result<()> {
         .unwrap_or_default();
     let root = BitMapBackend::new(path, (800, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(plot_err)?;
-    let (xmin, xmax) = span(pts.iter().map(|p| p.0));
+    let (xmin, xmax) = span(pts.iter().chain(&other).map(|p| p.0));
     let (ymin, ymax) = span(
         pts.iter()
+            .chain(&other)
             .chain(&secondary)
             .map(|p| p.1)
             .chain(std::iter::once(r.threshold)),
@@ -210,14 +225,29 @@ fn plot_error_vs_time(path: &Path, r: &CaseResult) -> Result<()> {
         .x_label_formatter(&|v| format!("{v:.1e}"))
         .draw()
         .map_err(plot_err)?;
+    let label = match companion {
+        Some(_) => "loam sph.dfsph",
+        None => "loam",
+    };
     chart
         .draw_series(LineSeries::new(pts.clone(), BLUE.stroke_width(2)))
         .map_err(plot_err)?
-        .label("loam")
+        .label(label)
         .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLUE.stroke_width(2)));
     chart
         .draw_series(pts.iter().map(|p| Circle::new(*p, 5, BLUE.filled())))
         .map_err(plot_err)?;
+    if !other.is_empty() {
+        let green = RGBColor(0, 140, 60);
+        chart
+            .draw_series(LineSeries::new(other.clone(), green.stroke_width(2)))
+            .map_err(plot_err)?
+            .label("loam sph.wcsph")
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], green.stroke_width(2)));
+        chart
+            .draw_series(other.iter().map(|p| Circle::new(*p, 5, green.filled())))
+            .map_err(plot_err)?;
+    }
     if r.threshold > 0.0 {
         chart
             .draw_series(LineSeries::new(
