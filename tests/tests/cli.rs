@@ -101,8 +101,19 @@ fn outputs_are_complete_indexed_and_never_overwritten() {
     ] {
         assert!(run.get(key).is_some(), "run.json lacks {key}");
     }
-    assert!(run["stats"]["active_bound_counts"]["sph.cfl"].as_u64().unwrap() > 0);
-    assert!(run["stats"]["term_seconds"]["sph.wcsph"].as_f64().unwrap() > 0.0);
+    // Every step is counted under the bound that set it; the default scene's incompressible
+    // water reports its solves (iterations, convergence).
+    let counted: u64 = run["stats"]["active_bound_counts"]
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|v| v.as_u64().unwrap())
+        .sum();
+    assert_eq!(counted, run["stats"]["steps"].as_u64().unwrap());
+    assert!(run["stats"]["term_seconds"]["sph.dfsph"].as_f64().unwrap() > 0.0);
+    let density_solve = &run["stats"]["projection"]["density"];
+    assert!(density_solve["iterations"].as_u64().unwrap() >= 2 * density_solve["solves"].as_u64().unwrap());
+    assert_eq!(density_solve["unconverged"].as_u64(), Some(0));
     // The VTU header declares the particle count and its appended data has the right length.
     let vtu = std::fs::read(d.join("frame_00002.vtu")).unwrap();
     let head = String::from_utf8_lossy(&vtu[..vtu.len().min(2000)]).into_owned();

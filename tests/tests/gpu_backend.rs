@@ -18,7 +18,7 @@ fn dam_break_matches_the_cpu() {
         gpu::skip_test("dam_break_matches_the_cpu", &e);
         return;
     }
-    let source = SceneSource::resolve(Some("dam-break")).unwrap();
+    let source = SceneSource::resolve(Some("dam-break-wcsph")).unwrap();
     let overrides = Overrides {
         particle_radius: Some(0.025),
         scale: None,

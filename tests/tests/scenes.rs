@@ -40,7 +40,7 @@ fn bundled_scenes_check() {
                 ],
                 "sph.cfl",
             ),
-            n if (n.starts_with("dam-") && n != "dam-break")
+            n if (n.starts_with("dam-") && !n.starts_with("dam-break"))
                 || n.starts_with("chess-")
                 || n.starts_with("bunny-")
                 || n.starts_with("valley-") =>
@@ -58,6 +58,8 @@ fn bundled_scenes_check() {
                     "sph.cfl",
                 )
             }
+            // Water at rest: the incompressible solver's first step is its largest.
+            "dam-break" => (vec!["sph.dfsph", "sph.akinci_boundary"], "max_dt"),
             _ => (vec!["sph.wcsph", "sph.akinci_boundary"], "sph.cfl"),
         };
         assert_eq!(r.terms, terms, "{name}");

@@ -294,14 +294,24 @@ fn verify(root: &Path) -> bool {
     // Every crate's tests, and the GPU backend's whole-scene tests (`integration-tests/gpu`).
     test.args(["test", "--workspace", "--release", "--features", VERIFY_FEATURES]);
     steps.push(("tests", test));
-    // The default scene on the GPU backend (lavapipe in CI), briefly: the backend switch works.
+    // The default dam break on the GPU backend (lavapipe in CI), briefly, with WCSPH (the GPU
+    // has no `sph.dfsph` kernels yet): the backend switch works.
     let smoke = root.join("target").join("gpu-smoke");
     let _ = std::fs::remove_dir_all(&smoke);
     let mut gpu_run = Command::new(release_binary(root, "loam"));
     gpu_run.current_dir(root);
-    gpu_run.args(["run", "--backend", "gpu", "--until", "0.05", "--quiet", "--out"]);
+    gpu_run.args([
+        "run",
+        "dam-break-wcsph",
+        "--backend",
+        "gpu",
+        "--until",
+        "0.05",
+        "--quiet",
+        "--out",
+    ]);
     gpu_run.arg(&smoke);
-    steps.push(("gpu run (default scene, 0.05 s)", gpu_run));
+    steps.push(("gpu run (dam-break-wcsph, 0.05 s)", gpu_run));
     let mut bench = Command::new(release_binary(root, "loam-bench-gpu"));
     bench.current_dir(root);
     bench.args(["--sizes", "5000,20000", "--reps", "2"]);

@@ -297,6 +297,14 @@ pub trait Projection {
         velocity: &mut [Vec3],
     ) -> Result<SolveOutcome, TermError>;
 
+    /// What the projection carries from step to step (its warm start), as numbers for a
+    /// checkpoint: after [`Projection::restore_memory`] a resumed run continues bit for bit.
+    fn memory(&self) -> Vec<Real>;
+
+    /// Restores what [`Projection::memory`] gave; false, and nothing changed, when it does not
+    /// fit the current water.
+    fn restore_memory(&mut self, memory: &[Real]) -> bool;
+
     /// The water pressure (Pa) of the last constant-density solve for the densities `density`
     /// (kg/m³), into `out`: what the terms that read a pressure (buoyancy) see; 0 before the
     /// first solve.

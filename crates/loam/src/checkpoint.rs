@@ -5,7 +5,9 @@ use anyhow::{Context, Result, bail};
 use loam_base::{ParticleSet, Vec3};
 use std::path::Path;
 
-const MAGIC: &[u8; 8] = b"LOAMCKP4";
+const MAGIC: &[u8; 8] = b"LOAMCKP5";
+/// Version 4 (before the solver's step memory): read with none (a projection starts cold).
+const MAGIC_V4: &[u8; 8] = b"LOAMCKP4";
 /// Version 3 (before the remembered saturation): read with no saturation memory.
 const MAGIC_V3: &[u8; 8] = b"LOAMCKP3";
 /// Version 2 (before grain rotation): read with zero angular velocities.
@@ -30,6 +32,9 @@ pub struct Checkpoint {
     pub soil: ParticleSet,
     /// The saturation each grain remembers (wetness memory; empty without water–soil coupling).
     pub saturation: Vec<f64>,
+    /// The solver's step memory (`Solver::step_memory`: the pressure projection's warm start;
+    /// empty without one).
+    pub solver_memory: Vec<f64>,
 }
 
 fn put_set(out: &mut Vec<u8>, s: &ParticleSet) {
@@ -69,6 +74,15 @@ impl Reader<'_> {
     fn u32(&mut self) -> Result<u32> {
         Ok(u32::from_le_bytes(self.take(4)?.try_into()?))
     }
+    /// A count, then that many f64 (`what` names it in the error).
+    fn list(&mut self, what: &str, total: usize) -> Result<Vec<f64>> {
+        let n = self.u64()? as usize;
+        if n > total / 8 {
+            bail!("checkpoint is corrupt ({what} count {n})");
+        }
+        (0..n).map(|_| self.f64()).collect()
+    }
+
     fn f64(&mut self) -> Result<f64> {
         Ok(f64::from_bits(self.u64()?))
     }
@@ -114,9 +128,11 @@ impl Checkpoint {
         }
         put_set(&mut out, &self.water);
         put_set(&mut out, &self.soil);
-        out.extend_from_slice(&(self.saturation.len() as u64).to_le_bytes());
-        for s in &self.saturation {
-            out.extend_from_slice(&s.to_bits().to_le_bytes());
+        for list in [&self.saturation, &self.solver_memory] {
+            out.extend_from_slice(&(list.len() as u64).to_le_bytes());
+            for s in list {
+                out.extend_from_slice(&s.to_bits().to_le_bytes());
+            }
         }
         out
     }
@@ -124,7 +140,7 @@ impl Checkpoint {
     /// Reads a checkpoint file.
     pub fn read(path: &Path) -> Result<Self> {
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-        if bytes.len() < 8 || ![MAGIC, MAGIC_V3, MAGIC_V2].contains(&&bytes[..8].try_into()?) {
+        if bytes.len() < 8 || ![MAGIC, MAGIC_V4, MAGIC_V3, MAGIC_V2].contains(&&bytes[..8].try_into()?) {
             bail!("{} is not a loam checkpoint", path.display());
         }
         let mut r = Reader {
@@ -140,12 +156,14 @@ impl Checkpoint {
         let next_emission = (0..n).map(|_| r.f64()).collect::<Result<_>>()?;
         let water = r.set()?;
         let soil = r.set()?;
-        let saturation = if &bytes[..8] == MAGIC {
-            let n = r.u64()? as usize;
-            if n > bytes.len() / 8 {
-                bail!("checkpoint is corrupt (saturation count {n})");
-            }
-            (0..n).map(|_| r.f64()).collect::<Result<_>>()?
+        let version = &bytes[..8];
+        let saturation = if version == MAGIC || version == MAGIC_V4 {
+            r.list("saturation", bytes.len())?
+        } else {
+            Vec::new()
+        };
+        let solver_memory = if version == MAGIC {
+            r.list("solver memory", bytes.len())?
         } else {
             Vec::new()
         };
@@ -158,6 +176,7 @@ impl Checkpoint {
             water,
             soil,
             saturation,
+            solver_memory,
         })
     }
 }
@@ -186,6 +205,7 @@ mod tests {
             water,
             soil: ParticleSet::default(),
             saturation: vec![0.25, 1.0],
+            solver_memory: vec![1e-3, 2.0, 0.5, 0.25, 0.0, 1.0],
         };
         let dir = std::env::temp_dir().join(format!("loam-ckpt-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

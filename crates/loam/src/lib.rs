@@ -19,6 +19,7 @@ use std::time::Instant;
 /// Scenes shipped with loam (`scenes/*.toml`), by name.
 pub const BUNDLED: &[(&str, &str)] = &[
     ("dam-break", include_str!("../../../scenes/dam-break.toml")),
+    ("dam-break-wcsph", include_str!("../../../scenes/dam-break-wcsph.toml")),
     (
         "hydrostatic-tank",
         include_str!("../../../scenes/hydrostatic-tank.toml"),
@@ -312,6 +313,7 @@ pub fn run_scene(
             };
             // The remembered wetness first: restoring recomputes the coupling fields from it.
             runner.solver.set_saturation_memory(c.saturation);
+            runner.solver.restore_step_memory(&c.solver_memory)?;
             runner.restore(state, c.next_emission, c.next_id);
             index.retain(|e| e.frame <= c.frame as usize);
             (c.frame as usize + 1, Some(t))
@@ -380,7 +382,7 @@ pub fn run_scene(
         if let Some(tc) = next_checkpoint
             && runner.state.time >= tc - 1e-9
         {
-            output::write_atomic(&out.join(checkpoint_name(k)), &capture(&runner, k).to_bytes())?;
+            output::write_atomic(&out.join(checkpoint_name(k)), &capture(&mut runner, k).to_bytes())?;
             let every = opts.checkpoint_every.unwrap_or(Real::INFINITY);
             next_checkpoint = Some(tc + every * ((runner.state.time - tc) / every).floor().max(0.0) + every);
         }
@@ -425,7 +427,7 @@ fn prepare_out_dir(opts: &RunOptions, resuming: bool) -> Result<()> {
 }
 
 /// The checkpoint of the runner's state after frame `frame`.
-fn capture(runner: &SceneRunner, frame: usize) -> Checkpoint {
+fn capture(runner: &mut SceneRunner, frame: usize) -> Checkpoint {
     Checkpoint {
         time: runner.state.time,
         step: runner.state.step,
@@ -435,6 +437,7 @@ fn capture(runner: &SceneRunner, frame: usize) -> Checkpoint {
         water: runner.state.water.clone(),
         soil: runner.state.soil.clone(),
         saturation: runner.solver.saturation_memory().to_vec(),
+        solver_memory: runner.solver.step_memory(),
     }
 }
 
@@ -544,6 +547,19 @@ pub struct CheckReport {
     pub initial_dt: Real,
     /// The bound that sets it.
     pub initial_bound: &'static str,
+    /// The water's speed while it flows that the expected step assumes, `√(2 g H)` with `H`
+    /// the height of the water (m/s; 0 without water).
+    pub expected_speed: Real,
+    /// The expected step while the scene flows, s: the smallest of the water's bounds at
+    /// `expected_speed`, the soil's static bounds and `max_dt`.
+    pub expected_dt: Real,
+    /// The bound that sets it.
+    pub expected_bound: &'static str,
+    /// Wall time of one step, measured over the trial steps on this machine, s.
+    pub seconds_per_step: f64,
+    /// Estimated wall time per simulated second at the expected step, s
+    /// (`seconds_per_step / expected_dt`).
+    pub wall_seconds_per_simulated_second: f64,
     /// Estimated peak memory, bytes.
     pub memory_bytes: f64,
     /// Memory available now, bytes.
@@ -579,17 +595,57 @@ pub fn check_scene(source: &SceneSource, overrides: Overrides) -> Result<CheckRe
         pruned_terms: Vec::new(),
         initial_dt: 0.0,
         initial_bound: "",
+        expected_speed: 0.0,
+        expected_dt: 0.0,
+        expected_bound: "",
+        seconds_per_step: 0.0,
+        wall_seconds_per_simulated_second: 0.0,
         memory_bytes,
         available_bytes,
         end_time: built.end_time,
     };
     let mut runner = SceneRunner::new(built)?;
     let step = runner.solver.step(&mut runner.state)?;
+    let (expected_speed, expected_dt, expected_bound) = expected_step(&runner);
+    // The wall time of a step: a few trial steps on this machine (a step's cost hardly depends
+    // on the flow; its length does, hence the expected step above).
+    let trial = std::time::Instant::now();
+    let trial_steps = 3;
+    for _ in 0..trial_steps {
+        runner.solver.step(&mut runner.state)?;
+    }
+    let seconds_per_step = trial.elapsed().as_secs_f64() / trial_steps as f64;
     Ok(CheckReport {
         terms: runner.solver.term_ids(),
         pruned_terms: pruned_terms(&runner.solver),
         initial_dt: step.dt,
         initial_bound: step.active_bound,
+        expected_speed,
+        expected_dt,
+        expected_bound,
+        seconds_per_step,
+        wall_seconds_per_simulated_second: seconds_per_step / expected_dt,
         ..report
     })
+}
+
+/// The speed `√(2 g H)` of water falling the height `H` of the scene's water (m/s), and the
+/// step the solver's bounds allow at it (with the soil's static bounds and `max_dt`).
+fn expected_step(runner: &SceneRunner) -> (Real, Real, &'static str) {
+    let water = &runner.state.water.position;
+    let height =
+        water.iter().map(|x| x.z).fold(Real::MIN, Real::max) - water.iter().map(|x| x.z).fold(Real::MAX, Real::min);
+    let g = runner.solver.settings().gravity().norm();
+    let speed = if water.is_empty() {
+        0.0
+    } else {
+        (2.0 * g * height.max(0.0)).sqrt()
+    };
+    let mut best = (runner.solver.settings().max_dt, "max_dt");
+    for b in runner.solver.expected_bounds(&runner.state, speed) {
+        if b.max_dt < best.0 {
+            best = (b.max_dt, b.name);
+        }
+    }
+    (speed, best.0, best.1)
 }

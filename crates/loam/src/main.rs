@@ -285,6 +285,16 @@ fn run(cli: Cli) -> Result<()> {
                 r.initial_dt, r.initial_bound
             );
             println!(
+                "  expected time step while it flows: {:.3e} s, limited by {} (water at √(2gH) = {:.2} m/s)",
+                r.expected_dt, r.expected_bound, r.expected_speed
+            );
+            println!(
+                "  estimated wall time: {:.1} s per simulated second ({:.1} ms per step on this machine), about {:.0} s to the end time",
+                r.wall_seconds_per_simulated_second,
+                1e3 * r.seconds_per_step,
+                r.wall_seconds_per_simulated_second * r.end_time
+            );
+            println!(
                 "  memory estimate: {:.1} MiB{}",
                 r.memory_bytes / 2f64.powi(20),
                 r.available_bytes

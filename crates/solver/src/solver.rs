@@ -340,6 +340,39 @@ impl Solver {
         &self.core.saturation_memory
     }
 
+    /// What the step carries from one step to the next besides the state and the saturation
+    /// memory (the last step's horizon and the pressure projection's warm start), as numbers
+    /// for a checkpoint; empty without a projection.
+    pub fn step_memory(&mut self) -> Vec<Real> {
+        let Some(k) = self.core.projection else {
+            return Vec::new();
+        };
+        let mut out = vec![self.core.last_dt.unwrap_or(-1.0)];
+        if let Some(p) = self.core.terms[k].projection() {
+            out.extend(p.memory());
+        }
+        out
+    }
+
+    /// Restores [`Solver::step_memory`] (from a checkpoint). An empty memory leaves the step as
+    /// new; one that does not fit the scene is an error.
+    pub fn restore_step_memory(&mut self, memory: &[Real]) -> Result<(), SolverError> {
+        let Some((last, rest)) = memory.split_first() else {
+            return Ok(());
+        };
+        let fits = match self.core.projection {
+            Some(k) => self.core.terms[k].projection().is_some_and(|p| p.restore_memory(rest)),
+            None => false,
+        };
+        if !fits {
+            return Err(SolverError::State(
+                "the checkpoint's solver memory does not fit this scene's pressure projection".into(),
+            ));
+        }
+        self.core.last_dt = (*last > 0.0).then_some(*last);
+        Ok(())
+    }
+
     /// Restores the remembered saturation (from a checkpoint), before the next coupling update.
     pub fn set_saturation_memory(&mut self, memory: Vec<Real>) {
         self.core.saturation_memory = memory;
@@ -412,6 +445,31 @@ impl Solver {
             return advance_with(&mut self.core, gpu.as_mut(), state, t_end);
         }
         advance_with(&mut self.core, &mut self.cpu, state, t_end)
+    }
+
+    /// The water's step bounds (its solver's and its walls') for water moving at `speed` (m/s)
+    /// with gravity as its acceleration, and the bounds of the terms whose bounds are static
+    /// (the soil's contact time, the capillary stiffness) for `state`: what `loam check`
+    /// reports as the expected step of a scene while it flows. Empty without such terms.
+    pub fn expected_bounds(&self, state: &State, speed: Real) -> Vec<TimeStepBound> {
+        let g = self.core.settings.gravity();
+        let ctx = loam_base::StepContext::new(state, g);
+        let mut forces = Forces::default();
+        forces.reset(state);
+        let mut out = Vec::new();
+        for term in &self.core.terms {
+            let any = term.as_any();
+            if let Some(w) = any.downcast_ref::<sph_core::Wcsph>() {
+                w.bounds_for(speed, g.norm(), &mut out);
+            } else if let Some(d) = any.downcast_ref::<sph_core::Dfsph>() {
+                d.bounds_for(speed, g.norm(), &mut out);
+            } else if let Some(a) = any.downcast_ref::<sph_core::AkinciBoundary>() {
+                a.bounds(&mut out);
+            } else if term.bounds_are_static() {
+                term.time_step_bounds(&ctx, &forces, &mut out);
+            }
+        }
+        out
     }
 
     /// Moves the step onto the GPU. Refused, with the reason, when no adapter exists or the

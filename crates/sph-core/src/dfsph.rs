@@ -283,6 +283,28 @@ impl PressureSolver {
         }
     }
 
+    /// The memory between steps, `[Δt of the last density solve, n, the n density and the n
+    /// divergence stiffness sums]` (for checkpoints).
+    pub fn memory(&self) -> Vec<Real> {
+        let mut out = vec![self.density_dt, self.density_stiffness.len() as Real];
+        out.extend_from_slice(&self.density_stiffness);
+        out.extend_from_slice(&self.divergence_stiffness);
+        out
+    }
+
+    /// Restores [`PressureSolver::memory`]; false, and nothing changed, when it is malformed.
+    pub fn restore(&mut self, memory: &[Real]) -> bool {
+        let [dt, n, rest @ ..] = memory else { return false };
+        let n = *n as usize;
+        if rest.len() != 2 * n || !(dt.is_finite() && *dt >= 0.0) {
+            return false;
+        }
+        self.density_dt = *dt;
+        self.density_stiffness = rest[..n].to_vec();
+        self.divergence_stiffness = rest[n..].to_vec();
+        true
+    }
+
     /// The particles were reordered, `new[i] = old[permutation[i]]`: the warm-start memory
     /// follows them (the factors are recomputed each step).
     pub fn permute(&mut self, permutation: &[u32]) {

@@ -327,6 +327,14 @@ impl Projection for Dfsph {
         self.checked("divergence-free solve", outcome, self.settings.divergence_tolerance)
     }
 
+    fn memory(&self) -> Vec<Real> {
+        self.solver.memory()
+    }
+
+    fn restore_memory(&mut self, memory: &[Real]) -> bool {
+        self.solver.restore(memory)
+    }
+
     fn pressure(&self, density: &[Real], out: &mut [Real]) {
         self.solver.pressure(density, out);
     }
