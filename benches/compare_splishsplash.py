@@ -1,6 +1,13 @@
 #!/usr/bin/env python3
 """loam vs SPlisHSPlasH, WCSPH dam break, one script, same machine, same settings.
 
+Corrected in issue 13: SPlisHSPlasH 2.19 reads the WCSPH stiffness and exponent from
+`Configuration.WCSPH` and the viscosity from `Materials[].{"Standard viscosity"}`; placed in
+`Materials` (as before) they were ignored without a word and it ran with its default stiffness.
+The settings are now set there and read back after start-up (printed with the results), its
+fluid block starts 2 r from its walls (it blows up water placed on them), and each run reports
+its mean density deviation at the end beside its timing, so that both are seen to be sane.
+
 Both codes run the same 3D dam break (benches/src/lib.rs: column a × a × 2a in an open tank
 4a × a × 2.5a, a sized for the requested particle count), particle radius 0.025 m, fixed step
 5e-4 s, WCSPH with exponent 7 and Akinci 2012 boundaries, the same thread count. Each code is
@@ -35,30 +42,43 @@ def splishsplash_child(particles, steps, warm, workdir):
         f.write(BOX_OBJ)
     speed_of_sound = 20.0 * (9.81 * 2 * a) ** 0.5
     stiffness = 1000.0 * speed_of_sound ** 2 / 7.0  # Tait B = rho0 c^2 / gamma, as loam's
+    wcsph = {"stiffness": stiffness, "exponent": 7}
     scene = {
         "Configuration": {
             "particleRadius": RADIUS, "timeStepSize": DT, "cflMethod": 0, "simulationMethod": 0,
             "gravitation": [0, 0, -9.81], "boundaryHandlingMethod": 0, "stopAt": (warm + steps + 0.5) * DT,
             "enableVTKExport": False, "enablePartioExport": False, "enableStateExport": False,
             "enableRigidBodyExport": False, "dataExportFPS": 0, "numberOfStepsPerRenderUpdate": 1,
+            "WCSPH": wcsph, **wcsph,
         },
-        "Materials": [{"id": "Fluid", "density0": 1000, "stiffness": stiffness, "exponent": 7,
-                        "viscosityMethod": 1, "viscosity": 0.01}],
+        "Materials": [{"id": "Fluid", "density0": 1000, "viscosityMethod": 1, "viscosity": 0.01,
+                        "Standard viscosity": {"viscosity": 0.01}}],
         "RigidBodies": [{"geometryFile": "box.obj", "translation": [0, 0, 0], "scale": [4 * a, a, 2.5 * a],
                           "isDynamic": False, "isWall": True, "inverted": True, "mapInvert": True,
                           "color": [0.1, 0.4, 0.6, 1.0], "samplingMode": 0}],
-        "FluidBlocks": [{"denseMode": 0, "start": [0, 0, 0], "end": [a, a, 2 * a], "id": "Fluid"}],
+        "FluidBlocks": [{"denseMode": 0, "start": [2 * RADIUS, 2 * RADIUS, 2 * RADIUS],
+                         "end": [a, a - 2 * RADIUS, 2 * a], "id": "Fluid"}],
     }
     path = os.path.join(workdir, "scene.json")
     with open(path, "w") as f:
         json.dump(scene, f)
     base = sph.Exec.SimulatorBase()
     base.init(["SPlisHSPlasH", "--no-gui", "--no-cache", "--output-dir", workdir, path], "bench")
-    stamps, count = [], []
+    stamps, count, read_back = [], [], {}
     def on_step():
         stamps.append(time.perf_counter())
+        sim = sph.Simulation.getCurrent()
         if not count:
-            count.append(sph.Simulation.getCurrent().getFluidModel(0).numActiveParticles())
+            count.append(sim.getFluidModel(0).numActiveParticles())
+            ts = sim.getTimeStep()
+            read_back.update(method=sim.getValueInt(sph.Simulation.SIMULATION_METHOD),
+                             stiffness=ts.getValueFloat(sph.TimeStepWCSPH.STIFFNESS),
+                             exponent=ts.getValueFloat(sph.TimeStepWCSPH.EXPONENT))
+        if len(stamps) == warm + steps + 1:
+            fm = sim.getFluidModel(0)
+            n = fm.numActiveParticles()
+            read_back["mean_density_deviation"] = float(
+                sum(max(float(fm.getDensity(i)) / 1000.0 - 1.0, 0.0) for i in range(n)) / n)
     base.setTimeStepCB(on_step)
     base.run()  # headless: runs to the scene's stopAt with the fixed step
     timed = stamps[warm:warm + steps + 1]
@@ -67,7 +87,7 @@ def splishsplash_child(particles, steps, warm, workdir):
     n = count[0]
     print(json.dumps({"code": "SPlisHSPlasH 2.19 (pysplishsplash)", "water_particles": n, "steps": n_steps,
                       "wall_s": wall, "ms_per_step": wall / n_steps * 1e3,
-                      "particle_steps_per_s": n * n_steps / wall}))
+                      "particle_steps_per_s": n * n_steps / wall, "read_back": read_back}, default=float))
 
 def run_splishsplash(particles, steps, warm, threads):
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), LD_PRELOAD=GLDISPATCH)
@@ -97,14 +117,17 @@ def main():
     subprocess.run(["cargo", "build", "--release", "-q", "-p", "benches", "--bin", "loam-bench-step"], cwd=ROOT, check=True)
     cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?")
     print(f"machine: {cpu}, {os.cpu_count()} cores; threads {args.threads}; radius {RADIUS} m; dt {DT} s; {args.steps} steps after 10 warm-up steps")
-    print("| code | water particles | ms/step | M particle-steps/s | loam/SPlisHSPlasH |")
-    print("|---|---|---|---|---|")
+    print("| code | water particles | ms/step | M particle-steps/s | loam/SPlisHSPlasH | mean density deviation |")
+    print("|---|---|---|---|---|---|")
     for size in args.sizes:
         s = run_splishsplash(size, args.steps, 10, args.threads)
         l = run_loam(size, args.steps, args.threads)
-        print(f"| {s['code']} | {s['water_particles']} | {s['ms_per_step']:.1f} | {s['particle_steps_per_s']/1e6:.3f} | |")
+        print(f"| {s['code']} | {s['water_particles']} | {s['ms_per_step']:.1f} | {s['particle_steps_per_s']/1e6:.3f} | | "
+              f"{100 * s['read_back'].get('mean_density_deviation', float('nan')):.3f} % |")
         ratio = l['particle_steps_per_s'] / s['particle_steps_per_s']
-        print(f"| loam | {l['water_particles']} | {l['ms_per_step']:.1f} | {l['particle_steps_per_s']/1e6:.3f} | {ratio:.2f}× |")
+        print(f"| loam | {l['water_particles']} | {l['ms_per_step']:.1f} | {l['particle_steps_per_s']/1e6:.3f} | {ratio:.2f}× | "
+              f"{100 * l.get('mean_density_deviation', float('nan')):.3f} % |")
+        print(f"|   SPlisHSPlasH read back: {json.dumps(s['read_back'], default=float)} | | | | | |")
         sys.stdout.flush()
 
 if __name__ == "__main__":

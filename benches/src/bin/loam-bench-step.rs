@@ -23,6 +23,8 @@ fn main() {
     let stages = benches::ms_per_step(&s.stage_seconds, &base.stage_seconds, steps);
     let terms = benches::ms_per_step(&s.term_seconds, &base.term_seconds, steps);
     let rss = benches::peak_rss_bytes();
+    let rho = &solver.fluid_fields().density;
+    let deviation = rho.iter().map(|r| (r / 1000.0 - 1.0).max(0.0)).sum::<f64>() / rho.len().max(1) as f64;
     println!(
         "{}",
         serde_json::json!({
@@ -39,6 +41,7 @@ fn main() {
             "stage_ms_per_step": stages,
             "term_ms_per_step": terms,
             "peak_rss_bytes": rss,
+            "mean_density_deviation": deviation,
             "peak_rss_bytes_per_water_particle": rss.map(|r| r as f64 / state.water.len() as f64),
         })
     );

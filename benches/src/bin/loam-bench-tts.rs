@@ -1,0 +1,81 @@
+//! `loam-bench-tts wcsph|dfsph PARTICLE_RADIUS [T_END]`: the time-to-solution benchmark's loam
+//! side. Runs the dam break of issue 13 (a 0.4 × 0.4 × 0.6 m column against the wall of an open
+//! 1.6 × 0.4 × 1.3 m tank, Akinci walls) to `T_END` (default 0.3 s) with the chosen water solver
+//! and prints one JSON line: water particles, steps, the wall time of the physics loop, the
+//! front (largest x of the water plus half a spacing), its error against Martin & Moyce
+//! (n² = 2, a = 2.25 in, the nearest measured column; this one has n² = 1.5) at
+//! `T = t √(2g/a)`, and the mean positive density deviation `⟨max(ρ/ρ0 − 1, 0)⟩` at the end.
+//! `benches/time_to_solution.py` runs it beside SPlisHSPlasH.
+
+use loam_base::Vec3;
+use solver::Solver;
+use solver::geometry::WallSampling;
+use validation::setups::{WaterInTank, WaterSolver};
+
+/// Column width `a` (m) and height (m).
+const WIDTH: f64 = 0.4;
+const HEIGHT: f64 = 0.6;
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let usage = "usage: loam-bench-tts wcsph|dfsph PARTICLE_RADIUS [T_END]";
+    let (Some(which), Some(radius)) = (args.first(), args.get(1).and_then(|r| r.parse::<f64>().ok())) else {
+        eprintln!("{usage}");
+        std::process::exit(2);
+    };
+    let t_end: f64 = args.get(2).and_then(|t| t.parse().ok()).unwrap_or(0.3);
+    let water_solver = match which.as_str() {
+        "wcsph" => WaterSolver::Wcsph,
+        "dfsph" => WaterSolver::Dfsph(sph_core::DfsphParams::default()),
+        _ => {
+            eprintln!("{usage}");
+            std::process::exit(2);
+        }
+    };
+    let spacing = 2.0 * radius;
+    let (config, mut state) = WaterInTank {
+        tank: Vec3::new(1.6, WIDTH, 1.3),
+        water_lo: Vec3::zeros(),
+        water_hi: Vec3::new(WIDTH, WIDTH, HEIGHT),
+        spacing,
+        speed_of_sound: 48.5, // 20 √(g H): the bundled scene's (WCSPH only)
+        viscosity: 0.02,
+        wall_friction: 0.0,
+        walls: WallSampling::open_tank(spacing),
+        solver: water_solver,
+    }
+    .build();
+    let mut solver = Solver::new(&config, &mut state).unwrap_or_else(|e| {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    });
+    if let Err(e) = solver.advance_to(&mut state, t_end) {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+    let front = state.water.position.iter().map(|x| x.x).fold(f64::MIN, f64::max) + 0.5 * spacing;
+    let time_scale = (2.0 * 9.81 / WIDTH).sqrt();
+    let mm = validation::reference::columns(validation::reference::MARTIN_MOYCE_A225);
+    let reference = validation::interpolate(&mm[0], &mm[1], t_end * time_scale).map(|z| z * WIDTH);
+    let rho = &solver.fluid_fields().density;
+    let deviation = rho.iter().map(|r| (r / 1000.0 - 1.0).max(0.0)).sum::<f64>() / rho.len().max(1) as f64;
+    let stats = solver.stats();
+    println!(
+        "{}",
+        serde_json::json!({
+            "code": format!("loam {}", solver.term_ids()[0]),
+            "water_particles": state.water.len(),
+            "particle_radius": radius,
+            "threads": rayon::current_num_threads(),
+            "t_end": t_end,
+            "steps": stats.steps,
+            "dt_mean": stats.dt_mean(),
+            "wall_s": stats.physics_seconds(),
+            "front_m": front,
+            "reference_front_m": reference,
+            "front_error": reference.map(|r| (front - r) / r),
+            "mean_density_deviation": deviation,
+            "projection": stats.projection,
+        })
+    );
+}
