@@ -31,6 +31,10 @@ pub const CASES: &[&str] = &[
     "seepage_saturated_bed_at_rest",
     "seepage_darcy_column",
     "seepage_porous_block_settling",
+    "seepage_archimedes_dfsph",
+    "seepage_saturated_bed_at_rest_dfsph",
+    "seepage_darcy_column_dfsph",
+    "seepage_porous_block_settling_dfsph",
     "example_2_chess_flood",
     "example_3_bunny",
     "example_4_dam_breaking",
@@ -42,6 +46,7 @@ pub const CASES: &[&str] = &[
 /// settling case needs four blocks up to 16 layers thick for its extrapolation (12 min).
 pub const FULL_ONLY: &[&str] = &[
     "seepage_porous_block_settling",
+    "seepage_porous_block_settling_dfsph",
     "example_2_chess_flood",
     "example_3_bunny",
     "example_5_valley_three_dams",
@@ -67,10 +72,14 @@ pub fn run(name: &str, mode: Mode) -> Result<CaseResult> {
         "soil_pouring_example_1" => crate::soil_cases::soil_pouring(mode),
         "dem_angle_of_repose_capillary" => crate::soil_cases::angle_of_repose(mode),
         "dem_column_collapse" => crate::soil_cases::column_collapse(mode),
-        "seepage_archimedes" => crate::seepage_cases::archimedes(mode),
-        "seepage_saturated_bed_at_rest" => crate::seepage_cases::saturated_bed(mode),
-        "seepage_darcy_column" => crate::seepage_cases::darcy_column(mode),
-        "seepage_porous_block_settling" => crate::seepage_cases::porous_block(mode),
+        "seepage_archimedes" => crate::seepage_cases::archimedes(mode, &WaterSolver::Wcsph),
+        "seepage_saturated_bed_at_rest" => crate::seepage_cases::saturated_bed(mode, &WaterSolver::Wcsph),
+        "seepage_darcy_column" => crate::seepage_cases::darcy_column(mode, &WaterSolver::Wcsph),
+        "seepage_porous_block_settling" => crate::seepage_cases::porous_block(mode, &WaterSolver::Wcsph),
+        "seepage_archimedes_dfsph" => crate::seepage_cases::archimedes(mode, &dfsph()),
+        "seepage_saturated_bed_at_rest_dfsph" => crate::seepage_cases::saturated_bed(mode, &dfsph()),
+        "seepage_darcy_column_dfsph" => crate::seepage_cases::darcy_column(mode, &dfsph()),
+        "seepage_porous_block_settling_dfsph" => crate::seepage_cases::porous_block(mode, &dfsph()),
         "example_2_chess_flood" => crate::example_cases::chess_flood(mode),
         "example_3_bunny" => crate::example_cases::bunny(mode),
         "example_4_dam_breaking" => crate::example_cases::dam_breaking(mode),
@@ -87,7 +96,7 @@ fn dfsph() -> WaterSolver {
 
 /// A case's name and title with its solver: the WCSPH case keeps its name, the DFSPH twin
 /// gets `_dfsph` and "(sph.dfsph)"; and the case it is compared with in the plots.
-fn with_solver(case: &str, title: &str, solver: &WaterSolver) -> (String, String, Option<String>) {
+pub(crate) fn with_solver(case: &str, title: &str, solver: &WaterSolver) -> (String, String, Option<String>) {
     match solver {
         WaterSolver::Wcsph => (case.into(), title.into(), None),
         WaterSolver::Dfsph(_) => (

@@ -3,7 +3,8 @@
 //! positions and velocities restored after every step), so only the water moves.
 
 use crate::cases::shepard;
-use crate::setups::GRAVITY;
+use crate::cases::with_solver;
+use crate::setups::{GRAVITY, WaterSolver};
 use crate::{CaseResult, Curve, Level, Mode, details, levels};
 use anyhow::{Context, Result};
 use loam_base::{BoundarySet, ParticleSet, Real, State, Vec3, sphere_volume};
@@ -25,9 +26,11 @@ fn lattice_porosity() -> Real {
 }
 
 /// Water of particle radius `r` in `regions` (box, lattice spacing), grains of radius `r` at
-/// `grains`, walls, and the configuration with `terms` (after `sph.wcsph` and
-/// `sph.akinci_boundary`).
+/// `grains`, walls, and the configuration with `terms` (after the water solver — `sph.wcsph`
+/// with α = 0.1, or `sph.dfsph` — and `sph.akinci_boundary`).
+#[allow(clippy::too_many_arguments)]
 fn mixture(
+    water_solver: &WaterSolver,
     r: Real,
     speed_of_sound: Real,
     regions: &[(Vec3, Vec3, Real)],
@@ -52,11 +55,15 @@ fn mixture(
         boundary: BoundarySet::new(walls),
         ..State::default()
     };
-    let mut all = vec![
-        TermConfig::Wcsph(WcsphParams {
+    let solver_term = match water_solver {
+        WaterSolver::Wcsph => TermConfig::Wcsph(WcsphParams {
             viscosity: 0.1,
             ..WcsphParams::default()
         }),
+        WaterSolver::Dfsph(p) => TermConfig::Dfsph(p.clone()),
+    };
+    let mut all = vec![
+        solver_term,
         TermConfig::AkinciBoundary(AkinciBoundaryParams { friction: 0.0 }),
     ];
     all.extend(terms);
@@ -99,7 +106,7 @@ fn run_held(
 // ---------------------------------------------------------------------------------------------
 
 /// §7.1: grains held at several depths in a hydrostatic tank feel `ρ_w g V_k` upwards.
-pub fn archimedes(mode: Mode) -> Result<CaseResult> {
+pub fn archimedes(mode: Mode, water_solver: &WaterSolver) -> Result<CaseResult> {
     let depth = 0.4;
     let mut out = Vec::new();
     let mut curves = Vec::new();
@@ -120,6 +127,7 @@ pub fn archimedes(mode: Mode) -> Result<CaseResult> {
             WallSampling::open_tank(spacing),
         );
         let (cfg, mut state) = mixture(
+            water_solver,
             r,
             10.0 * (2.0 * GRAVITY * depth).sqrt(),
             &[(Vec3::zeros(), Vec3::repeat(depth), spacing)],
@@ -175,9 +183,15 @@ pub fn archimedes(mode: Mode) -> Result<CaseResult> {
         y: vec![1.0, 1.0],
         reference: true,
     });
+    let (case, title, companion) = with_solver(
+        "seepage_archimedes",
+        "Buoyancy of held grains in a still tank (Archimedes)",
+        water_solver,
+    );
     Ok(CaseResult {
-        case: "seepage_archimedes".into(),
-        title: "Buoyancy of held grains in a still tank (Archimedes)".into(),
+        case,
+        title,
+        companion,
         reference: "Archimedes: F = ρ_w g V_k upwards (VALIDATION §7.1)".into(),
         metric: "max over the three bulk layers of |F_z / (ρ_w g V_k) − 1|, F_z averaged over the nine grains of a layer and over t ∈ [0.6, 1.0] s; the layer half a support below the surface is reported, not gated".into(),
         threshold: 0.05,
@@ -192,7 +206,7 @@ pub fn archimedes(mode: Mode) -> Result<CaseResult> {
 // ---------------------------------------------------------------------------------------------
 
 /// §5.1 test B: a frozen grain bed under a free water layer at rest stays hydrostatic.
-pub fn saturated_bed(mode: Mode) -> Result<CaseResult> {
+pub fn saturated_bed(mode: Mode, water_solver: &WaterSolver) -> Result<CaseResult> {
     let depth = 0.4;
     let bed_top = 0.4 * depth;
     let n0 = lattice_porosity();
@@ -222,6 +236,7 @@ pub fn saturated_bed(mode: Mode) -> Result<CaseResult> {
         // Water fills the tank and the bed at its free-water spacing (the default superficial
         // pore model: water overlaps the grains).
         let (cfg, mut state) = mixture(
+            water_solver,
             r,
             10.0 * (2.0 * GRAVITY * depth).sqrt(),
             &[(Vec3::zeros(), Vec3::repeat(depth), spacing)],
@@ -307,9 +322,15 @@ pub fn saturated_bed(mode: Mode) -> Result<CaseResult> {
         y: vec![depth, 0.0],
         reference: true,
     });
+    let (case, title, companion) = with_solver(
+        "seepage_saturated_bed_at_rest",
+        "Saturated grain bed at rest under free water (hydrostatic through the bed)",
+        water_solver,
+    );
     Ok(CaseResult {
-        case: "seepage_saturated_bed_at_rest".into(),
-        title: "Saturated grain bed at rest under free water (hydrostatic through the bed)".into(),
+        case,
+        title,
+        companion,
         reference: "hydrostatic pore pressure p = ρ_w g (H − z) through the bed and above it, zero water velocity (VALIDATION §5.1 test B)".into(),
         metric: "relative L2 error of the time-averaged pore pressure on the centre line (t ∈ [0.6, 1.0] s) against ρ g (H − z), / ρ g H; the bed-only error and the rms water speed in the bed are reported".into(),
         threshold: 0.03,
@@ -326,7 +347,7 @@ pub fn saturated_bed(mode: Mode) -> Result<CaseResult> {
 
 /// §5.1 test A: water driven through a frozen packing by a hydraulic gradient `i` (gravity
 /// `i g_n` in a tube filled with grains): Darcy's law `q = K i` with the model's conductivity.
-pub fn darcy_column(mode: Mode) -> Result<CaseResult> {
+pub fn darcy_column(mode: Mode, water_solver: &WaterSolver) -> Result<CaseResult> {
     let r = 0.001;
     let spacing = 2.0 * r;
     let cd = 0.05;
@@ -374,6 +395,7 @@ pub fn darcy_column(mode: Mode) -> Result<CaseResult> {
         );
         let g = i * STANDARD_GRAVITY;
         let (cfg, mut state) = mixture(
+            water_solver,
             r,
             10.0,
             &[(Vec3::zeros(), Vec3::new(width, width, column), in_bed)],
@@ -464,9 +486,15 @@ pub fn darcy_column(mode: Mode) -> Result<CaseResult> {
         x: xs,
         reference: true,
     };
+    let (case, title, companion) = with_solver(
+        "seepage_darcy_column",
+        "Darcy flow through a frozen grain packing (flux against hydraulic gradient)",
+        water_solver,
+    );
     Ok(CaseResult {
-        case: "seepage_darcy_column".into(),
-        title: "Darcy flow through a frozen grain packing (flux against hydraulic gradient)".into(),
+        case,
+        title,
+        companion,
         reference: "Darcy's law q = K i with the model's conductivity K = C_d n³/(1 − n)³ (derived from eq. 12 × V_k at the lattice porosity n = 0.548, C_d = 0.05 m/s; seepage::formulas)".into(),
         metric: "|K_fit/K − 1|, K_fit the slope of the least-squares line through (i, q) over all gradients (every level shows it); \
                  q = n × mean water speed in the middle half of the column over the last 40 % of 0.18 s (from 3.6 relaxation times ρ_0 C_d n/(γ_w (1−n)³) = 30 ms on). \
@@ -497,7 +525,7 @@ pub fn darcy_column(mode: Mode) -> Result<CaseResult> {
 /// block, so a block of T layers sinks faster by a face term ∝ 1/T. The case measures blocks of
 /// 4, 8, 12 and 16 layers and extrapolates `v(T) = v_∞ + a/T` (least squares over the three
 /// thickest blocks up to each level) to the bulk value, which is compared with `v_t`.
-pub fn porous_block(mode: Mode) -> Result<CaseResult> {
+pub fn porous_block(mode: Mode, water_solver: &WaterSolver) -> Result<CaseResult> {
     let r = 0.001;
     let spacing = 2.0 * r;
     let cd = 0.01;
@@ -543,6 +571,7 @@ pub fn porous_block(mode: Mode) -> Result<CaseResult> {
             WallSampling::open_tank(spacing),
         );
         let (cfg, mut state) = mixture(
+            water_solver,
             r,
             10.0,
             &[(Vec3::zeros(), Vec3::new(width, width, height), spacing)],
@@ -667,9 +696,15 @@ pub fn porous_block(mode: Mode) -> Result<CaseResult> {
         y: vec![v_expected, v_expected],
         reference: true,
     });
+    let (case, title, companion) = with_solver(
+        "seepage_porous_block_settling",
+        "Porous block settling at the model's Darcy terminal velocity",
+        water_solver,
+    );
     Ok(CaseResult {
-        case: "seepage_porous_block_settling".into(),
-        title: "Porous block settling at the model's Darcy terminal velocity".into(),
+        case,
+        title,
+        companion,
         reference: "the model's terminal velocity v_t = n (ρ_s/ρ_w − 1) C_d n/(1 − n)² (derived from eq. 12 × V_k, the buoyancy and the superficial pore model; VALIDATION §7.2)".into(),
         metric: "|v_∞/v_t − 1|, v_∞ the bulk speed extrapolated from v(T) = v_∞ + a/T (least squares over the three thickest blocks up to the level; the first level shows its own |v/v_t − 1|), \
                  v the block's sinking speed averaged from 0.03 to 0.08 s after its release (≈ 7–20 relaxation times), the water settled for 0.3 s with the block held. \
