@@ -7,7 +7,7 @@ The dam break of issue 13: a 0.4 x 0.4 x 0.6 m water column against the wall of 
 particle radii given (about 20k, 100k and 400k water particles: 8.33, 4.87 and 3.07 mm). For each
 run: water particles, steps, wall time (loam: its physics loop; SPlisHSPlasH: the time-step
 callbacks' time stamps, so the volume sampling at start-up is not counted), the front (largest x
-of the water plus half a spacing) and its error against Martin & Moyce 1952 (n^2 = 2, a = 2.25 in,
+of the water plus half a spacing; the same rule for both codes) and its error against Martin & Moyce 1952 (n^2 = 2, a = 2.25 in,
 the nearest measured column; this one has n^2 = 1.5) at T = t sqrt(2 g / a), and the mean positive
 density deviation <max(rho/rho0 - 1, 0)> at the end.
 
@@ -16,7 +16,7 @@ SPlisHSPlasH's settings are set where version 2.19 reads them and **read back af
 maxErrorV 0.1 %, CFL factor 0.5 (its CFL is 0.4 x factor x diameter / vmax, i.e. loam's
 cfl_number 0.2), max step 5 ms, standard viscosity 1e-3 m^2/s (loam's default). Its fluid block
 starts 2 r from the walls (SPlisHSPlasH blows up water placed on its walls), so its column is
-slightly smaller than loam's.
+slightly smaller than loam's; loam also runs that inset block (`--inset`) for equal columns.
 
 Usage: python3 benches/time_to_solution.py [--threads 2] [--t-end 0.3] [--skip-wcsph-above N]
        [RADIUS ...]
@@ -126,10 +126,11 @@ def run_splishsplash(radius, t_end, threads):
     r["front_error"] = (r["front_m"] - ref) / ref if ref else None
     return r
 
-def run_loam(solver, radius, t_end, threads):
+def run_loam(solver, radius, t_end, threads, inset=False):
     env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
     exe = os.path.join(ROOT, "target", "release", "loam-bench-tts")
-    out = subprocess.run([exe, solver, str(radius), str(t_end)], env=env, capture_output=True, text=True)
+    args = [exe, solver, str(radius), str(t_end)] + (["--inset"] if inset else [])
+    out = subprocess.run(args, env=env, capture_output=True, text=True)
     if out.returncode != 0:
         raise SystemExit(f"loam {solver} failed: {out.stderr[-2000:]}")
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -158,7 +159,8 @@ def main():
     print("| code | water particles | steps | mean dt s | wall s | front m (vs M&M) | mean density deviation |")
     print("|---|---|---|---|---|---|---|")
     for radius in args.radii:
-        runs = [run_splishsplash(radius, args.t_end, args.threads), run_loam("dfsph", radius, args.t_end, args.threads)]
+        runs = [run_splishsplash(radius, args.t_end, args.threads), run_loam("dfsph", radius, args.t_end, args.threads),
+                run_loam("dfsph", radius, args.t_end, args.threads, inset=True)]
         if radius >= args.skip_wcsph_below:
             runs.append(run_loam("wcsph", radius, args.t_end, args.threads))
         for r in runs:

@@ -1,10 +1,12 @@
-//! `loam-bench-tts wcsph|dfsph PARTICLE_RADIUS [T_END]`: the time-to-solution benchmark's loam
+//! `loam-bench-tts wcsph|dfsph PARTICLE_RADIUS [T_END] [--inset]`: the time-to-solution benchmark's loam
 //! side. Runs the dam break of issue 13 (a 0.4 × 0.4 × 0.6 m column against the wall of an open
 //! 1.6 × 0.4 × 1.3 m tank, Akinci walls) to `T_END` (default 0.3 s) with the chosen water solver
 //! and prints one JSON line: water particles, steps, the wall time of the physics loop, the
 //! front (largest x of the water plus half a spacing), its error against Martin & Moyce
 //! (n² = 2, a = 2.25 in, the nearest measured column; this one has n² = 1.5) at
 //! `T = t √(2g/a)`, and the mean positive density deviation `⟨max(ρ/ρ0 − 1, 0)⟩` at the end.
+//! With `--inset` the water block is SPlisHSPlasH's: from 2 r off the back wall, the floor and
+//! one side wall (`[2r, 0.4] × [2r, 0.4 − 2r] × [2r, 0.6]`), for equal columns.
 //! `benches/time_to_solution.py` runs it beside SPlisHSPlasH.
 
 use loam_base::Vec3;
@@ -18,12 +20,13 @@ const HEIGHT: f64 = 0.6;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let usage = "usage: loam-bench-tts wcsph|dfsph PARTICLE_RADIUS [T_END]";
+    let usage = "usage: loam-bench-tts wcsph|dfsph PARTICLE_RADIUS [T_END] [--inset]";
     let (Some(which), Some(radius)) = (args.first(), args.get(1).and_then(|r| r.parse::<f64>().ok())) else {
         eprintln!("{usage}");
         std::process::exit(2);
     };
     let t_end: f64 = args.get(2).and_then(|t| t.parse().ok()).unwrap_or(0.3);
+    let inset = args.iter().any(|a| a == "--inset");
     let water_solver = match which.as_str() {
         "wcsph" => WaterSolver::Wcsph,
         "dfsph" => WaterSolver::Dfsph(sph_core::DfsphParams::default()),
@@ -33,10 +36,11 @@ fn main() {
         }
     };
     let spacing = 2.0 * radius;
+    let gap = if inset { spacing } else { 0.0 };
     let (config, mut state) = WaterInTank {
         tank: Vec3::new(1.6, WIDTH, 1.3),
-        water_lo: Vec3::zeros(),
-        water_hi: Vec3::new(WIDTH, WIDTH, HEIGHT),
+        water_lo: Vec3::repeat(gap),
+        water_hi: Vec3::new(WIDTH, WIDTH - gap, HEIGHT),
         spacing,
         speed_of_sound: 48.5, // 20 √(g H): the bundled scene's (WCSPH only)
         viscosity: 0.02,
@@ -63,7 +67,7 @@ fn main() {
     println!(
         "{}",
         serde_json::json!({
-            "code": format!("loam {}", solver.term_ids()[0]),
+            "code": format!("loam {}{}", solver.term_ids()[0], if inset { " (inset block)" } else { "" }),
             "water_particles": state.water.len(),
             "particle_radius": radius,
             "threads": rayon::current_num_threads(),
