@@ -307,15 +307,7 @@ impl CpuBackend {
         state.water.velocity = velocity;
         self.write_projection_pressure(core);
         let stats = core.stats.projection.get_or_insert_with(Default::default);
-        if stats.divergence.record(&outcome) {
-            tracing::warn!(
-                term = id,
-                step = state.step,
-                error = outcome.error,
-                iterations = outcome.iterations,
-                "the divergence-free solve stopped at its iteration limit (counted in run.json)"
-            );
-        }
+        record_solve(&mut stats.divergence, &outcome, id, state.step, "divergence-free");
         core.stats.add_stage("divergence_solve", t.elapsed());
         Ok(())
     }
@@ -356,15 +348,7 @@ impl CpuBackend {
             )),
             (Ok(outcome), None) => {
                 let stats = core.stats.projection.get_or_insert_with(Default::default);
-                if stats.density.record(&outcome) {
-                    tracing::warn!(
-                        term = id,
-                        step = state.step,
-                        error = outcome.error,
-                        iterations = outcome.iterations,
-                        "the constant-density solve stopped at its iteration limit (counted in run.json)"
-                    );
-                }
+                record_solve(&mut stats.density, &outcome, id, state.step, "constant-density");
                 Ok(())
             }
         };
@@ -406,6 +390,26 @@ impl CpuBackend {
             core.stats.add_stage("implicit_forces", t_implicit.elapsed());
         }
         result
+    }
+}
+
+/// Counts one solve of a projection in the run statistics; the first that stopped at its
+/// iteration limit is also logged (the rest are only counted, in `run.json`).
+fn record_solve(
+    stats: &mut crate::stats::SolveStats,
+    outcome: &loam_base::SolveOutcome,
+    id: &str,
+    step: u64,
+    solve: &str,
+) {
+    if stats.record(outcome) {
+        tracing::warn!(
+            term = id,
+            step,
+            error = outcome.error,
+            iterations = outcome.iterations,
+            "the {solve} solve stopped at its iteration limit (counted in run.json)"
+        );
     }
 }
 

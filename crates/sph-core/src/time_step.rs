@@ -11,7 +11,8 @@
 //!
 //! `r` is the particle radius (m), `ℓ` the smoothing length (m).
 
-use loam_base::Real;
+use loam_base::{Forces, Real, StepContext};
+use rayon::prelude::*;
 
 /// Eq. 19 first term with the flow speed: `λ_o r / (c + v_max)`, s.
 pub fn sound_bound(cfl_number: Real, particle_radius: Real, speed_of_sound: Real, max_speed: Real) -> Real {
@@ -44,6 +45,19 @@ pub fn viscous_bound(smoothing_length: Real, kinematic_viscosity: Real) -> Real 
     } else {
         Real::INFINITY
     }
+}
+
+/// The largest water speed `|v|` (m/s) and acceleration `|F/m + g|` (m/s²) of a step, with
+/// the step's total `forces`: what the speed and force bounds of both water solvers take.
+pub fn water_maxima(ctx: &StepContext<'_>, forces: &Forces) -> (Real, Real) {
+    let water = &ctx.state.water;
+    let (max_speed2, max_accel2) = water
+        .velocity
+        .par_iter()
+        .zip(forces.water.par_iter().zip(water.mass.par_iter()))
+        .map(|(v, (f, m))| (v.norm_squared(), (f / *m + ctx.gravity).norm_squared()))
+        .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)));
+    (max_speed2.sqrt(), max_accel2.sqrt())
 }
 
 #[cfg(test)]

@@ -149,14 +149,8 @@ impl Term for Wcsph {
     }
 
     fn time_step_bounds(&self, ctx: &StepContext<'_>, forces: &Forces, out: &mut Vec<TimeStepBound>) {
-        let water = &ctx.state.water;
-        let (max_speed2, max_accel2) = water
-            .velocity
-            .par_iter()
-            .zip(forces.water.par_iter().zip(water.mass.par_iter()))
-            .map(|(v, (f, m))| (v.norm_squared(), (f / *m + ctx.gravity).norm_squared()))
-            .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)));
-        self.bounds_for(max_speed2.sqrt(), max_accel2.sqrt(), out);
+        let (max_speed, max_acceleration) = crate::time_step::water_maxima(ctx, forces);
+        self.bounds_for(max_speed, max_acceleration, out);
     }
 }
 
