@@ -18,8 +18,15 @@ cfl_number 0.2), max step 5 ms, standard viscosity 1e-3 m^2/s (loam's default). 
 starts 2 r from the walls (SPlisHSPlasH blows up water placed on its walls), so its column is
 slightly smaller than loam's; loam also runs that inset block (`--inset`) for equal columns.
 
+With --example4 [COMMIT]: Example 4 instead (the bundled `dam-seepage-erosion` at preview size,
+to its end time 1.2 s) with this checkout's loam and with loam at COMMIT (default ec1736f, the
+WCSPH-only loam, built once in the git worktree target/tts-COMMIT), one after the other: steps,
+wall time, and beside them each commit's own validation case `example_4_dam_breaking` (quick),
+whose eroded fraction, water past the dam and seepage-front times show both runs are sane.
+
 Usage: python3 benches/time_to_solution.py [--threads 2] [--t-end 0.3] [--skip-wcsph-above N]
        [RADIUS ...]
+       python3 benches/time_to_solution.py --example4 [COMMIT] [--threads 2]
 Needs: pip install pysplishsplash==2.19.0; on Debian 12 the wheel needs
 LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libGLdispatch.so.0 (package libglvnd0), which this script
 sets for its SPlisHSPlasH child process.
@@ -141,7 +148,60 @@ def row(r):
             f"{r['wall_s']:.1f} | {r['front_m']:.3f} ({'–' if err is None else f'{100 * err:+.1f} %'}) | "
             f"{100 * r['mean_density_deviation']:.3f} % |")
 
+def build_at(commit):
+    """This checkout's target/release, or loam at `commit` built in a worktree of its own."""
+    if commit is None:
+        subprocess.run(["cargo", "build", "--release", "-q", "-p", "loam", "-p", "validation"], cwd=ROOT, check=True)
+        return ROOT, os.path.join(ROOT, "target", "release")
+    tree = os.path.join(ROOT, "target", f"tts-{commit}")
+    if not os.path.isdir(tree):
+        subprocess.run(["git", "worktree", "add", "--detach", tree, commit], cwd=ROOT, check=True)
+    subprocess.run(["cargo", "build", "--release", "-q", "-p", "loam", "-p", "validation"], cwd=tree, check=True)
+    return tree, os.path.join(tree, "target", "release")
+
+def run_example4(label, tree, bin_dir, threads):
+    env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
+    with tempfile.TemporaryDirectory() as tmp:
+        out = subprocess.run([os.path.join(bin_dir, "loam"), "run", os.path.join(tree, "scenes", "dam-seepage-erosion.toml"),
+                              "--quiet", "--threads", str(threads), "--out", os.path.join(tmp, "run")],
+                             env=env, capture_output=True, text=True)
+        if out.returncode != 0:
+            raise SystemExit(f"{label}: loam run failed: {out.stderr[-2000:]}")
+        run = json.load(open(os.path.join(tmp, "run", "run.json")))
+        val = subprocess.run([os.path.join(bin_dir, "loam-validate"), "--out", os.path.join(tmp, "val"),
+                              "example_4_dam_breaking"], cwd=tree, env=env, capture_output=True, text=True)
+        if val.returncode != 0:
+            raise SystemExit(f"{label}: validation failed: {val.stdout[-2000:]} {val.stderr[-2000:]}")
+        case = json.load(open(os.path.join(tmp, "val", "report.json")))["cases"][0]
+    stats = run["stats"]
+    physics = sum(stats["stage_seconds"].values())
+    sanity = "; ".join(f"{l['label']}: eroded {l['details']['eroded_fraction_at_end']:.2f}, past the dam "
+                       f"{l['details']['water_past_the_dam_at_end']:.3f}, front at toe {l['details']['seepage_front_reaches_toe_s']:.2f} s"
+                       for l in case["levels"])
+    print(f"| {label} | {', '.join(run['terms'][:1])} | {run['water_particles']} | {stats['steps']} | "
+          f"{stats.get('soil_substeps', 0) or stats['steps']} | {run['wall_time_s']:.1f} | {physics:.1f} | "
+          f"{'pass' if case['passed'] else 'FAIL'} {case['levels'][0]['error']:.3f}; {sanity} |")
+    sys.stdout.flush()
+    return run["wall_time_s"]
+
+def example4(commit, threads):
+    here, then = build_at(None), build_at(commit)
+    cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?")
+    print(f"machine: {cpu}, {os.cpu_count()} cores; {threads} threads each; dam-seepage-erosion at preview size to 1.2 s")
+    print("| loam | water solver | water particles at end | water steps | soil steps | wall s | physics s | "
+          "example_4_dam_breaking (quick): gate (permeable/tight front time < 0.9) and both dams |")
+    print("|---|---|---|---|---|---|---|---|")
+    new = run_example4("this checkout", *here, threads)
+    old = run_example4(commit, *then, threads)
+    print(f"this checkout reaches 1.2 s {old / new:.1f}x sooner than {commit}")
+
 def main():
+    if len(sys.argv) > 1 and sys.argv[1] == "--example4":
+        rest = sys.argv[2:]
+        commit = rest[0] if rest and not rest[0].startswith("--") else "ec1736f"
+        threads = int(rest[rest.index("--threads") + 1]) if "--threads" in rest else 2
+        example4(commit, threads)
+        return
     if len(sys.argv) > 1 and sys.argv[1] == "--child":
         splishsplash_child(float(sys.argv[2]), float(sys.argv[3]), sys.argv[4])
         return

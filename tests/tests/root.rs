@@ -7,5 +7,6 @@ mod dfsph;
 mod gpu_backend;
 mod scenes;
 mod soil;
+mod soil_substeps;
 mod solver_core;
 mod stability;

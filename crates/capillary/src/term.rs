@@ -317,6 +317,10 @@ impl Term for CapillaryBridge {
         true
     }
 
+    fn soil_only(&self) -> bool {
+        true
+    }
+
     fn time_step_bounds(&self, ctx: &StepContext<'_>, _forces: &Forces, out: &mut Vec<TimeStepBound>) {
         let soil = &ctx.state.soil;
         let gamma = self.max_coefficient();

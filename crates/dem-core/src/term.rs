@@ -372,6 +372,10 @@ impl Term for DemContact {
         true
     }
 
+    fn soil_only(&self) -> bool {
+        true
+    }
+
     fn time_step_bounds(&self, ctx: &StepContext<'_>, _forces: &Forces, out: &mut Vec<TimeStepBound>) {
         let soil = &ctx.state.soil;
         let Some(r_min) = soil.radius.iter().copied().reduce(Real::min) else {

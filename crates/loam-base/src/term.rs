@@ -325,6 +325,25 @@ pub trait Projection {
     ) -> Result<SolveOutcome, TermError>;
 }
 
+/// A stiff water–soil coupling (the seepage drag) relaxed over the soil's sub-steps.
+///
+/// When grains take `k` sub-steps in one water step (`[solver] max_soil_substeps`), the
+/// coupling is built once from the step's start ([`Term::relaxation`]) and the solver calls
+/// [`Relaxation::sub_step`] in each sub-step with the grains' current velocities: the force on
+/// each grain is relaxed exactly over the sub-step, and its reaction changes the water's
+/// velocity as the coupling sees it (not the water's state, which steps once). At the end,
+/// [`Relaxation::water_reaction`] gives the water the sum of the reactions, so the momentum
+/// the grains gained is the momentum the water lost, to round-off.
+pub trait Relaxation: Send {
+    /// Adds to `on_soil` the coupling force (N) on every grain over a sub-step of `dt` (s),
+    /// for the grains' velocities `soil_velocity` (m/s), and remembers its reaction.
+    fn sub_step(&mut self, soil_velocity: &[Vec3], dt: Real, on_soil: &mut [Vec3]);
+
+    /// Adds to `on_water` the reactions of every sub-step as the constant force (N) over the
+    /// water step `dt` (s) that gives each water particle the same change of momentum.
+    fn water_reaction(&self, dt: Real, on_water: &mut [Vec3]);
+}
+
 /// One physical contribution to the forces on particles.
 pub trait Term: AsAny + Send + Sync {
     /// Stable id (see [`TermId`]).
@@ -366,6 +385,23 @@ pub trait Term: AsAny + Send + Sync {
         _dt: Real,
         _forces: &mut Forces,
     ) -> Option<Result<(), TermError>> {
+        None
+    }
+
+    /// True when the term's forces act on grains only (between grains, and from the walls on
+    /// grains) and read no water state besides the coupling fields' saturation: the DEM
+    /// contact and the capillary bridge. Such a term is evaluated in every soil sub-step, and
+    /// its bounds set the soil's step, not the water's. The default, `false`, keeps a term in
+    /// the water's step.
+    fn soil_only(&self) -> bool {
+        false
+    }
+
+    /// The term's implicit part ([`Term::accumulate_implicit`]) as a [`Relaxation`] over soil
+    /// sub-steps, built from the state at the start of the water step; `None` (the default)
+    /// for a term without one. An implicit term without a relaxation is applied once over the
+    /// water step, its force on the grains held over the sub-steps.
+    fn relaxation(&self, _ctx: &StepContext<'_>) -> Option<Result<Box<dyn Relaxation>, TermError>> {
         None
     }
 

@@ -551,10 +551,15 @@ pub struct CheckReport {
     /// the height of the water (m/s; 0 without water).
     pub expected_speed: Real,
     /// The expected step while the scene flows, s: the smallest of the water's bounds at
-    /// `expected_speed`, the soil's static bounds and `max_dt`.
+    /// `expected_speed`, the soil's static bounds (or, when the grains take sub-steps,
+    /// `max_soil_substeps` of them) and `max_dt`.
     pub expected_dt: Real,
     /// The bound that sets it.
     pub expected_bound: &'static str,
+    /// The grains' sub-steps in each expected step (1: they step with the water).
+    pub expected_soil_substeps: u32,
+    /// The soil bound that sets the sub-steps, when there are more than one.
+    pub expected_soil_bound: Option<&'static str>,
     /// Wall time of one step, measured over the trial steps on this machine, s.
     pub seconds_per_step: f64,
     /// Estimated wall time per simulated second at the expected step, s
@@ -598,6 +603,8 @@ pub fn check_scene(source: &SceneSource, overrides: Overrides) -> Result<CheckRe
         expected_speed: 0.0,
         expected_dt: 0.0,
         expected_bound: "",
+        expected_soil_substeps: 1,
+        expected_soil_bound: None,
         seconds_per_step: 0.0,
         wall_seconds_per_simulated_second: 0.0,
         memory_bytes,
@@ -606,7 +613,7 @@ pub fn check_scene(source: &SceneSource, overrides: Overrides) -> Result<CheckRe
     };
     let mut runner = SceneRunner::new(built)?;
     let step = runner.solver.step(&mut runner.state)?;
-    let (expected_speed, expected_dt, expected_bound) = expected_step(&runner);
+    let (expected_speed, expected) = expected_step(&runner);
     // The wall time of a step: a few trial steps on this machine (a step's cost hardly depends
     // on the flow; its length does, hence the expected step above).
     let trial = std::time::Instant::now();
@@ -621,17 +628,20 @@ pub fn check_scene(source: &SceneSource, overrides: Overrides) -> Result<CheckRe
         initial_dt: step.dt,
         initial_bound: step.active_bound,
         expected_speed,
-        expected_dt,
-        expected_bound,
+        expected_dt: expected.dt,
+        expected_bound: expected.bound,
+        expected_soil_substeps: expected.soil_substeps,
+        expected_soil_bound: expected.soil_bound,
         seconds_per_step,
-        wall_seconds_per_simulated_second: seconds_per_step / expected_dt,
+        wall_seconds_per_simulated_second: seconds_per_step / expected.dt,
         ..report
     })
 }
 
 /// The speed `√(2 g H)` of water falling the height `H` of the scene's water (m/s), and the
-/// step the solver's bounds allow at it (with the soil's static bounds and `max_dt`).
-fn expected_step(runner: &SceneRunner) -> (Real, Real, &'static str) {
+/// step the solver's bounds allow at it (with the soil's static bounds, its sub-steps and
+/// `max_dt`).
+fn expected_step(runner: &SceneRunner) -> (Real, solver::ExpectedStep) {
     let water = &runner.state.water.position;
     let height =
         water.iter().map(|x| x.z).fold(Real::MIN, Real::max) - water.iter().map(|x| x.z).fold(Real::MAX, Real::min);
@@ -641,11 +651,5 @@ fn expected_step(runner: &SceneRunner) -> (Real, Real, &'static str) {
     } else {
         (2.0 * g * height.max(0.0)).sqrt()
     };
-    let mut best = (runner.solver.settings().max_dt, "max_dt");
-    for b in runner.solver.expected_bounds(&runner.state, speed) {
-        if b.max_dt < best.0 {
-            best = (b.max_dt, b.name);
-        }
-    }
-    (speed, best.0, best.1)
+    (speed, runner.solver.expected_step(&runner.state, speed))
 }

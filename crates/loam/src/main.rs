@@ -150,6 +150,21 @@ fn print_summary(s: &RunSummary, out: &std::path::Path) {
         s.last_frame + 1,
         out.display()
     );
+    if s.stats.soil_substeps > s.stats.steps {
+        let bounds: Vec<String> = s
+            .stats
+            .soil_active_bound_counts
+            .iter()
+            .map(|(b, n)| format!("{b} {n}"))
+            .collect();
+        println!(
+            "loam: soil sub-steps: {} in all, {:.1} per step, up to {} (steps by the bound that set the grains' step: {})",
+            s.stats.soil_substeps,
+            s.stats.soil_substeps as f64 / s.stats.steps.max(1) as f64,
+            s.stats.soil_substeps_max,
+            bounds.join(", ")
+        );
+    }
     let total = s.stats.physics_seconds().max(1e-12);
     let shares: Vec<String> = s
         .terms
@@ -288,6 +303,13 @@ fn run(cli: Cli) -> Result<()> {
                 "  expected time step while it flows: {:.3e} s, limited by {} (water at √(2gH) = {:.2} m/s)",
                 r.expected_dt, r.expected_bound, r.expected_speed
             );
+            if let Some(bound) = r.expected_soil_bound {
+                println!(
+                    "  soil sub-steps: {} per step ({:.3e} s each), limited by {bound}",
+                    r.expected_soil_substeps,
+                    r.expected_dt / f64::from(r.expected_soil_substeps)
+                );
+            }
             println!(
                 "  estimated wall time: {:.1} s per simulated second ({:.1} ms per step on this machine), about {:.0} s to the end time",
                 r.wall_seconds_per_simulated_second,

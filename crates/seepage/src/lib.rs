@@ -32,4 +32,4 @@ pub mod formulas;
 pub mod term;
 
 pub use fields::{CouplingParams, PorePressure, update_coupling_fields};
-pub use term::{Buoyancy, BuoyancyParams, Drag, DragParams};
+pub use term::{Buoyancy, BuoyancyParams, Drag, DragParams, DragRelaxation};

@@ -94,15 +94,18 @@ impl Drag {
         }
     }
 
-    /// The drag on every grain and its reaction on every water particle for a step `dt` (s):
-    /// `(on water, on soil)`, N.
-    pub fn forces(&self, ctx: &StepContext<'_>, dt: Real) -> Result<(Vec<Vec3>, Vec<Vec3>), TermError> {
+    /// `w_ik = V_i W_ik / A_k`: the share of grain `k`'s drag taken by a water particle of mass
+    /// `water_mass` (kg) at squared distance `r2` (m²), for the water fraction `A_k` around it.
+    #[inline]
+    fn share(&self, water_mass: Real, r2: Real, water_fraction: Real) -> Real {
+        water_mass / self.rest_density * self.kernel.value(r2.sqrt()) / water_fraction
+    }
+
+    /// `β_k` of every grain and `Λ_i`, the total drag rate on every water particle (1/s), for
+    /// the state of `ctx`.
+    fn rates(&self, ctx: &StepContext<'_>) -> Result<(Vec<Real>, Vec<Real>), TermError> {
         let (water, soil) = (&ctx.state.water, &ctx.state.soil);
-        if water.is_empty() || soil.is_empty() {
-            return Ok((vec![Vec3::zeros(); water.len()], vec![Vec3::zeros(); soil.len()]));
-        }
         let f = ctx.coupling()?;
-        let water_grid = ctx.water_grid()?;
         let soil_grid = ctx.soil_support_grid()?;
         let support_radius = self.kernel.support_radius();
         let beta: Vec<Real> = (0..soil.len())
@@ -117,11 +120,6 @@ impl Drag {
                 )
             })
             .collect();
-        // w_ik = V_i W_ik / A_k, the share of grain k's drag taken by water particle i.
-        let share = |i: usize, k: usize, r2: Real| {
-            water.mass[i] / self.rest_density * self.kernel.value(r2.sqrt()) / f.soil_water_fraction[k]
-        };
-        // Λ_i: the total drag rate on water particle i (1/s).
         let water_rate: Vec<Real> = (0..water.len())
             .into_par_iter()
             .map(|i| {
@@ -129,26 +127,53 @@ impl Drag {
                 soil_grid.for_each_neighbor(&water.position[i], support_radius, |k, _, r2| {
                     let k = k as usize;
                     if beta[k] > 0.0 {
-                        rate += beta[k] * share(i, k, r2);
+                        rate += beta[k] * self.share(water.mass[i], r2, f.soil_water_fraction[k]);
                     }
                 });
                 rate / water.mass[i]
             })
             .collect();
+        Ok((beta, water_rate))
+    }
+
+    /// `λ_k = β_k / m_k + max_{i∈N(k)} Λ_i` of grain `k` (1/s): the rate its relative velocity
+    /// relaxes at, counting the stiffest water particle it drags on.
+    fn grain_rate(
+        &self,
+        ctx: &StepContext<'_>,
+        k: usize,
+        beta: &[Real],
+        water_rate: &[Real],
+    ) -> Result<Real, TermError> {
+        let mut stiffest = 0.0;
+        ctx.water_grid()?
+            .for_each_neighbor(&ctx.state.soil.position[k], self.kernel.support_radius(), |i, _, _| {
+                stiffest = Real::max(stiffest, water_rate[i as usize]);
+            });
+        Ok(beta[k] / ctx.state.soil.mass[k] + stiffest)
+    }
+
+    /// The drag on every grain and its reaction on every water particle for a step `dt` (s):
+    /// `(on water, on soil)`, N.
+    pub fn forces(&self, ctx: &StepContext<'_>, dt: Real) -> Result<(Vec<Vec3>, Vec<Vec3>), TermError> {
+        let (water, soil) = (&ctx.state.water, &ctx.state.soil);
+        if water.is_empty() || soil.is_empty() {
+            return Ok((vec![Vec3::zeros(); water.len()], vec![Vec3::zeros(); soil.len()]));
+        }
+        let f = ctx.coupling()?;
+        let soil_grid = ctx.soil_support_grid()?;
+        let support_radius = self.kernel.support_radius();
+        let (beta, water_rate) = self.rates(ctx)?;
         let on_soil: Vec<Vec3> = (0..soil.len())
             .into_par_iter()
             .map(|k| {
                 if beta[k] == 0.0 {
-                    return Vec3::zeros();
+                    return Ok(Vec3::zeros());
                 }
-                let mut stiffest = 0.0;
-                water_grid.for_each_neighbor(&soil.position[k], support_radius, |i, _, _| {
-                    stiffest = Real::max(stiffest, water_rate[i as usize]);
-                });
-                let rate = beta[k] / soil.mass[k] + stiffest;
-                beta[k] * relaxation_factor(rate * dt) * (f.soil_mean_water_velocity[k] - soil.velocity[k])
+                let rate = self.grain_rate(ctx, k, &beta, &water_rate)?;
+                Ok(beta[k] * relaxation_factor(rate * dt) * (f.soil_mean_water_velocity[k] - soil.velocity[k]))
             })
-            .collect();
+            .collect::<Result<_, TermError>>()?;
         let on_water: Vec<Vec3> = (0..water.len())
             .into_par_iter()
             .map(|i| {
@@ -156,13 +181,178 @@ impl Drag {
                 soil_grid.for_each_neighbor(&water.position[i], support_radius, |k, _, r2| {
                     let k = k as usize;
                     if beta[k] > 0.0 {
-                        acc -= on_soil[k] * share(i, k, r2);
+                        acc -= on_soil[k] * self.share(water.mass[i], r2, f.soil_water_fraction[k]);
                     }
                 });
                 acc
             })
             .collect();
         Ok((on_water, on_soil))
+    }
+
+    /// The drag of one water step as a [`Relaxation`] over soil sub-steps, from the state of
+    /// `ctx` (the step's start): `β_k`, `λ_k`, `v̄_k` and the pair shares `w_ik` are held; in
+    /// each sub-step the grain's drag is relaxed exactly (the factor `φ(λ_k Δt_s)`) towards the
+    /// mean water velocity as changed by the reactions of the earlier sub-steps.
+    pub fn relax(&self, ctx: &StepContext<'_>) -> Result<DragRelaxation, TermError> {
+        let (water, soil) = (&ctx.state.water, &ctx.state.soil);
+        let mut relax = DragRelaxation {
+            water_mass: water.mass.clone(),
+            water_velocity_change: vec![Vec3::zeros(); water.len()],
+            ..DragRelaxation::default()
+        };
+        if water.is_empty() || soil.is_empty() {
+            relax.grain_pairs = PairLists::empty(soil.len());
+            relax.water_pairs = PairLists::empty(water.len());
+            relax.beta = vec![0.0; soil.len()];
+            relax.rate = vec![0.0; soil.len()];
+            relax.mean_water_velocity = vec![Vec3::zeros(); soil.len()];
+            relax.drag = vec![Vec3::zeros(); soil.len()];
+            return Ok(relax);
+        }
+        let f = ctx.coupling()?;
+        let (water_grid, soil_grid) = (ctx.water_grid()?, ctx.soil_support_grid()?);
+        let support_radius = self.kernel.support_radius();
+        let (beta, water_rate) = self.rates(ctx)?;
+        relax.rate = (0..soil.len())
+            .into_par_iter()
+            .map(|k| {
+                if beta[k] == 0.0 {
+                    Ok(0.0)
+                } else {
+                    self.grain_rate(ctx, k, &beta, &water_rate)
+                }
+            })
+            .collect::<Result<_, TermError>>()?;
+        relax.grain_pairs = PairLists::build(soil.len(), |k, out| {
+            if beta[k] > 0.0 {
+                water_grid.for_each_neighbor(&soil.position[k], support_radius, |i, _, r2| {
+                    let i = i as usize;
+                    out.push((i as u32, self.share(water.mass[i], r2, f.soil_water_fraction[k])));
+                });
+            }
+        });
+        relax.water_pairs = PairLists::build(water.len(), |i, out| {
+            soil_grid.for_each_neighbor(&water.position[i], support_radius, |k, _, r2| {
+                let k = k as usize;
+                if beta[k] > 0.0 {
+                    out.push((k as u32, self.share(water.mass[i], r2, f.soil_water_fraction[k])));
+                }
+            });
+        });
+        relax.mean_water_velocity = f.soil_mean_water_velocity.clone();
+        relax.drag = vec![Vec3::zeros(); soil.len()];
+        relax.beta = beta;
+        Ok(relax)
+    }
+}
+
+/// Lists of `(index, share)` pairs, one list per particle, in one buffer (CSR).
+#[derive(Debug, Clone, Default, PartialEq)]
+struct PairLists {
+    /// The pairs of particle `p` are `pairs[offsets[p]..offsets[p + 1]]`.
+    offsets: Vec<usize>,
+    pairs: Vec<(u32, Real)>,
+}
+
+impl PairLists {
+    fn empty(n: usize) -> Self {
+        PairLists {
+            offsets: vec![0; n + 1],
+            pairs: Vec::new(),
+        }
+    }
+
+    /// The lists of `n` particles, `fill(p, out)` pushing the pairs of particle `p`.
+    fn build(n: usize, fill: impl Fn(usize, &mut Vec<(u32, Real)>) + Sync) -> Self {
+        let lists: Vec<Vec<(u32, Real)>> = (0..n)
+            .into_par_iter()
+            .map(|p| {
+                let mut out = Vec::new();
+                fill(p, &mut out);
+                out
+            })
+            .collect();
+        let mut offsets = Vec::with_capacity(n + 1);
+        offsets.push(0);
+        for l in &lists {
+            offsets.push(offsets.last().copied().unwrap_or(0) + l.len());
+        }
+        PairLists {
+            offsets,
+            pairs: lists.concat(),
+        }
+    }
+
+    fn of(&self, p: usize) -> &[(u32, Real)] {
+        &self.pairs[self.offsets[p]..self.offsets[p + 1]]
+    }
+}
+
+/// The seepage drag of one water step relaxed over the soil's sub-steps ([`Drag::relax`]).
+///
+/// In a sub-step of `Δt_s` the drag on grain `k` is `β_k φ(λ_k Δt_s) (v̄_k + Σ_i w_ik δv_i − v_k)`
+/// (the step's exact relaxation, [`relaxation_factor`], over the sub-step), where `δv_i` is the
+/// velocity change the reactions of the earlier sub-steps gave water particle `i`:
+/// `δv_i ← δv_i − Δt_s Σ_k w_ik F_k / m_i` (eq. 13). With one sub-step this is
+/// [`Drag::forces`]; with more, the water's reaction over the water step `Δt_w` is
+/// `m_i δv_i / Δt_w`, so `Σ_i m_i δv_i = −Σ_sub-steps Δt_s Σ_k F_k`: the momentum is exchanged.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct DragRelaxation {
+    /// `β_k`, N s/m.
+    beta: Vec<Real>,
+    /// `λ_k`, 1/s.
+    rate: Vec<Real>,
+    /// `v̄_k` at the step's start, m/s.
+    mean_water_velocity: Vec<Vec3>,
+    /// Per grain: the water particles `i` around it with `w_ik`.
+    grain_pairs: PairLists,
+    /// Per water particle: the grains `k` it shares the drag of, with `w_ik`.
+    water_pairs: PairLists,
+    /// `m_i`, kg.
+    water_mass: Vec<Real>,
+    /// `δv_i`, m/s.
+    water_velocity_change: Vec<Vec3>,
+    /// The drag on each grain in the last sub-step, N.
+    drag: Vec<Vec3>,
+}
+
+impl loam_base::Relaxation for DragRelaxation {
+    fn sub_step(&mut self, soil_velocity: &[Vec3], dt: Real, on_soil: &mut [Vec3]) {
+        let (beta, rate, mean) = (&self.beta, &self.rate, &self.mean_water_velocity);
+        let (grain_pairs, dv) = (&self.grain_pairs, &self.water_velocity_change);
+        self.drag.par_iter_mut().enumerate().for_each(|(k, d)| {
+            *d = if beta[k] == 0.0 {
+                Vec3::zeros()
+            } else {
+                let water_velocity = grain_pairs
+                    .of(k)
+                    .iter()
+                    .fold(mean[k], |v, &(i, w)| v + dv[i as usize] * w);
+                beta[k] * relaxation_factor(rate[k] * dt) * (water_velocity - soil_velocity[k])
+            };
+        });
+        on_soil.par_iter_mut().zip(&self.drag).for_each(|(f, d)| *f += d);
+        let (water_pairs, drag, mass) = (&self.water_pairs, &self.drag, &self.water_mass);
+        self.water_velocity_change
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(i, dv)| {
+                let reaction = water_pairs
+                    .of(i)
+                    .iter()
+                    .fold(Vec3::zeros(), |a, &(k, w)| a - drag[k as usize] * w);
+                *dv += reaction * (dt / mass[i]);
+            });
+    }
+
+    fn water_reaction(&self, dt: Real, on_water: &mut [Vec3]) {
+        let mass = &self.water_mass;
+        on_water
+            .par_iter_mut()
+            .zip(&self.water_velocity_change)
+            .enumerate()
+            .for_each(|(i, (f, dv))| *f += dv * (mass[i] / dt));
     }
 }
 
@@ -201,6 +391,10 @@ impl Term for Drag {
             }
         }
         Ok(())
+    }
+
+    fn relaxation(&self, ctx: &StepContext<'_>) -> Option<Result<Box<dyn loam_base::Relaxation>, TermError>> {
+        Some(self.relax(ctx).map(|r| Box::new(r) as Box<dyn loam_base::Relaxation>))
     }
 
     fn accumulate_implicit(
@@ -428,6 +622,63 @@ mod tests {
             let fx = Fixture::new(wp, vec![u; n], sp, vec![u; ns], 1e-3);
             let f = fx.forces_of(&drag(0.05), 1e-4);
             prop_assert!(f.soil.iter().chain(&f.water).all(|x| x.norm() <= 1e-12 * u.norm().max(1.0)));
+        }
+
+        /// One sub-step of the drag's relaxation is the drag of the step ([`Drag::forces`]), on
+        /// the grains and, through `water_reaction`, on the water.
+        #[test]
+        fn one_relaxation_substep_is_the_drag((wp, wv, sp, sv) in arb_mixture(), cd in 1e-3..1.0f64, dt in 1e-6..1e-2f64) {
+            let fx = Fixture::new(wp, wv, sp, sv, 1e-4);
+            let term = drag(cd);
+            let (on_water, on_soil) = term.forces(&fx.ctx(), dt).unwrap();
+            let mut relax = term.relax(&fx.ctx()).unwrap();
+            let mut soil = vec![Vec3::zeros(); on_soil.len()];
+            loam_base::Relaxation::sub_step(&mut relax, &fx.state.soil.velocity, dt, &mut soil);
+            let mut water = vec![Vec3::zeros(); on_water.len()];
+            loam_base::Relaxation::water_reaction(&relax, dt, &mut water);
+            let tol = 1e-12 * (scale(&on_water) + scale(&on_soil));
+            for (a, b) in soil.iter().zip(&on_soil).chain(water.iter().zip(&on_water)) {
+                prop_assert!((a - b).norm() <= tol, "{a:?} vs {b:?}");
+            }
+        }
+
+        /// Over any number of sub-steps, with the grains moving under the drag alone, the
+        /// momentum the grains gain is the momentum the water loses (to round-off), and the
+        /// relative motion is damped, not reversed into growth: the kinetic energy of grains
+        /// and water does not increase.
+        #[test]
+        fn relaxation_substeps_exchange_momentum(
+            (wp, wv, sp, sv) in arb_mixture(),
+            cd in 1e-3..1.0f64,
+            dt in 1e-5..1e-2f64,
+            substeps in 1usize..40,
+        ) {
+            let fx = Fixture::new(wp, wv, sp, sv, 1e-4);
+            let mut relax = drag(cd).relax(&fx.ctx()).unwrap();
+            let (water, soil) = (&fx.state.water, &fx.state.soil);
+            let mut v = soil.velocity.clone();
+            let h = dt / substeps as Real;
+            let mut impulse = Vec3::zeros();
+            for _ in 0..substeps {
+                let mut f = vec![Vec3::zeros(); v.len()];
+                loam_base::Relaxation::sub_step(&mut relax, &v, h, &mut f);
+                for k in 0..v.len() {
+                    v[k] += f[k] * (h / soil.mass[k]);
+                    impulse += f[k] * h;
+                }
+            }
+            let mut on_water = vec![Vec3::zeros(); water.len()];
+            loam_base::Relaxation::water_reaction(&relax, dt, &mut on_water);
+            let water_impulse = sum(&on_water) * dt;
+            let size = impulse.norm() + water_impulse.norm() + 1e-300;
+            prop_assert!((impulse + water_impulse).norm() <= 1e-11 * size.max(scale(&on_water) * dt), "{impulse:?} vs {water_impulse:?}");
+            let energy = |sv: &[Vec3], wv: &dyn Fn(usize) -> Vec3| {
+                (0..sv.len()).map(|k| 0.5 * soil.mass[k] * sv[k].norm_squared()).sum::<Real>()
+                    + (0..water.len()).map(|i| 0.5 * water.mass[i] * wv(i).norm_squared()).sum::<Real>()
+            };
+            let before = energy(&soil.velocity, &|i| water.velocity[i]);
+            let after = energy(&v, &|i| water.velocity[i] + on_water[i] * (dt / water.mass[i]));
+            prop_assert!(after <= before * (1.0 + 1e-9) + 1e-300, "kinetic energy {before} -> {after}");
         }
 
         /// Buoyancy pair forces are exactly opposite: the sums cancel to round-off, once the

@@ -252,6 +252,12 @@ pub struct SolverSettings {
     pub bound_violation: BoundViolation,
     /// Steps between reorderings of the particles along a Morton curve (0: never).
     pub reorder_interval: u32,
+    /// The most sub-steps the grains may take in one water step (1: none). When the soil's
+    /// bounds (`dem.rayleigh`, `dem.contact_time`, `capillary.stiffness`) are below the
+    /// water's step, the grains take `k = ⌈Δt_water / Δt_soil⌉` sub-steps, at most this many
+    /// (the water's step is shortened to `max_soil_substeps` soil steps beyond that). CPU
+    /// backend, adaptive steps (not with `fixed_dt`), scenes with water and grains.
+    pub max_soil_substeps: u32,
 }
 
 impl Default for SolverSettings {
@@ -263,6 +269,7 @@ impl Default for SolverSettings {
             fixed_dt: None,
             bound_violation: BoundViolation::Error,
             reorder_interval: 25,
+            max_soil_substeps: 32,
         }
     }
 }
@@ -291,6 +298,11 @@ impl SolverSettings {
         }
         if let Some(dt) = self.fixed_dt {
             ParamError::positive("fixed_dt", dt)?;
+        }
+        if self.max_soil_substeps == 0 {
+            return Err(ParamError::Inconsistent(
+                "`max_soil_substeps` must be at least 1 (1: the grains step with the water)".into(),
+            ));
         }
         Ok(())
     }

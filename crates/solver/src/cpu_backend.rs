@@ -236,7 +236,12 @@ impl StepBackend for CpuBackend {
             // The bounds of this step (paper eq. 18–19, CFL, viscous), timed with stage 4.
             let t = Instant::now();
             for term in &core.terms {
-                term.time_step_bounds(&ctx, &forces, &mut core.bounds);
+                let out = if core.soil_substeps_enabled && term.soil_only() {
+                    &mut core.soil_bounds
+                } else {
+                    &mut core.bounds
+                };
+                term.time_step_bounds(&ctx, &forces, out);
             }
             core.stats.add_stage("time_step", t.elapsed());
         }
@@ -245,6 +250,9 @@ impl StepBackend for CpuBackend {
     }
 
     fn finish(&mut self, core: &mut StepCore, state: &mut State, dt: Real) -> Result<(), SolverError> {
+        if core.soil_substeps > 1 {
+            return self.finish_with_soil_substeps(core, state, dt);
+        }
         // Stage 4a — terms with history (tangential springs) advance it with the chosen step.
         let t = Instant::now();
         {
@@ -546,3 +554,7 @@ pub fn integrate(p: &mut ParticleSet, f: &[Vec3], g: Vec3, dt: Real) {
             *x += *v * dt;
         });
 }
+
+// After `parts!`, which the sub-steps use.
+#[path = "cpu_substeps.rs"]
+mod substeps;

@@ -21,5 +21,5 @@ pub mod stats;
 pub use config::{BoundViolation, GpuSupport, SolverConfig, SolverSettings, TermConfig, TermEntry};
 pub use cpu_backend::integrate;
 pub use error::SolverError;
-pub use solver::{Solver, SolverBuilder, StepReport};
+pub use solver::{ExpectedStep, Solver, SolverBuilder, StepReport};
 pub use stats::RunStats;

@@ -25,6 +25,19 @@ use loam_base::{Forces, Group, Real, State, Term, TimeStepBound, Vec3, term::Nee
 use sph_core::Water;
 use std::time::Instant;
 
+/// The step a scene is expected to take while it flows ([`Solver::expected_step`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ExpectedStep {
+    /// The water's step (the step), s.
+    pub dt: Real,
+    /// The bound that sets it.
+    pub bound: &'static str,
+    /// The grains' sub-steps in it (1: they step with the water).
+    pub soil_substeps: u32,
+    /// The soil bound that sets the sub-steps, when there are more than one.
+    pub soil_bound: Option<&'static str>,
+}
+
 /// What one step did.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepReport {
@@ -34,6 +47,8 @@ pub struct StepReport {
     pub active_bound: &'static str,
     /// The smallest stability bound of this step, s.
     pub stability_limit: Real,
+    /// The sub-steps the grains took in this step (1: they stepped with the water).
+    pub soil_substeps: u32,
 }
 
 /// What every backend shares: the settings, the validated terms and what they need, the
@@ -52,8 +67,17 @@ pub(crate) struct StepCore {
     pub(crate) coupling: CouplingFields,
     /// The largest saturation each grain has had (wetness memory), by soil index.
     pub(crate) saturation_memory: Vec<Real>,
-    /// The bounds of the current step, pushed by the backend's stage 3.
+    /// The bounds of the current step, pushed by the backend's stage 3 (the water's and the
+    /// couplings', and the soil's too when the grains step with the water).
     pub(crate) bounds: Vec<TimeStepBound>,
+    /// The soil's own bounds of the current step (of the [`Term::soil_only`] terms), pushed by
+    /// the backend's stage 3 when the grains may take sub-steps (`soil_substeps_enabled`).
+    pub(crate) soil_bounds: Vec<TimeStepBound>,
+    /// Whether the grains may take sub-steps in this scene: more than one allowed, adaptive
+    /// steps, water and grains, soil-only terms beside the others, the CPU backend.
+    pub(crate) soil_substeps_enabled: bool,
+    /// The grains' sub-steps in the current step (set by the core at stage 4).
+    pub(crate) soil_substeps: u32,
     pub(crate) stats: RunStats,
     /// The index in `terms` of the pressure projection (`sph.dfsph`), if the scene has one.
     pub(crate) projection: Option<usize>,
@@ -115,6 +139,7 @@ fn advance_with<B: StepBackend + ?Sized>(
         dt: 0.0,
         active_bound: "max_dt",
         stability_limit: Real::INFINITY,
+        soil_substeps: 1,
     };
     let result = loop {
         let remaining = match t_end {
@@ -142,13 +167,26 @@ fn one_step<B: StepBackend + ?Sized>(
     remaining: Option<Real>,
 ) -> Result<StepReport, SolverError> {
     core.bounds.clear();
+    core.soil_bounds.clear();
     backend.forces(core, state)?;
     // Stage 4 — time step: the minimum of every active bound (paper eq. 18–19, CFL, viscous,
-    // ERRATA 21), the configured maximum, and the end of the requested interval.
+    // ERRATA 21), the configured maximum, and the end of the requested interval; with soil
+    // sub-steps, the water's bounds and `max_soil_substeps` soil steps, and the grains' k.
     let t = Instant::now();
     let balance = core.projection.is_some();
-    let (dt, active, stability_limit) =
+    let soil = soil_limit(&core.soil_bounds);
+    if let Some(b) = soil {
+        core.bounds.push(TimeStepBound {
+            name: b.name,
+            max_dt: b.max_dt * Real::from(core.settings.max_soil_substeps),
+        });
+    }
+    let (dt, active, mut stability_limit) =
         choose_step(&core.settings, &core.bounds, &mut core.stats, state, remaining, balance)?;
+    core.soil_substeps = match soil {
+        Some(b) => soil_substeps(&core.settings, b, dt, state)?,
+        None => 1,
+    };
     // The projection's horizon: the step itself, or, for a step shortened to land on an
     // interval's end, at least half the step the bounds allowed (a sliver of a step would ask
     // the constant-density solve for unbounded velocities).
@@ -167,11 +205,17 @@ fn one_step<B: StepBackend + ?Sized>(
     state.time += dt;
     state.step += 1;
     core.stats.record_dt(dt, active);
+    if let Some(b) = soil {
+        let soil_active = if core.soil_substeps > 1 { b.name } else { active };
+        core.stats.record_soil_substeps(core.soil_substeps, soil_active);
+        stability_limit = stability_limit.min(b.max_dt);
+    }
     core.last_dt = Some(core.horizon);
     Ok(StepReport {
         dt,
         active_bound: active,
         stability_limit,
+        soil_substeps: core.soil_substeps,
     })
 }
 
@@ -229,6 +273,12 @@ impl<'c> SolverBuilder<'c> {
             ));
         }
         validate_state(state)?;
+        let soil_substeps_enabled = config.settings.max_soil_substeps > 1
+            && config.settings.fixed_dt.is_none()
+            && !state.water.is_empty()
+            && !state.soil.is_empty()
+            && terms.iter().any(|t| t.soil_only())
+            && terms.iter().any(|t| !t.soil_only());
         let cpu = CpuBackend::new(water.as_ref(), &terms, needs, state);
         Ok(Solver {
             core: StepCore {
@@ -243,6 +293,9 @@ impl<'c> SolverBuilder<'c> {
                 coupling: CouplingFields::default(),
                 saturation_memory: Vec::new(),
                 bounds: Vec::new(),
+                soil_bounds: Vec::new(),
+                soil_substeps_enabled,
+                soil_substeps: 1,
                 stats: RunStats::default(),
                 projection,
                 last_dt: None,
@@ -452,24 +505,73 @@ impl Solver {
     /// (the soil's contact time, the capillary stiffness) for `state`: what `loam check`
     /// reports as the expected step of a scene while it flows. Empty without such terms.
     pub fn expected_bounds(&self, state: &State, speed: Real) -> Vec<TimeStepBound> {
+        let (water, soil) = self.expected_bounds_split(state, speed, false);
+        water.into_iter().chain(soil).collect()
+    }
+
+    /// The step [`Solver::expected_bounds`] allow, as the step core would take it: the water's
+    /// step (at most `max_dt`, and `max_soil_substeps` soil steps when the grains take
+    /// sub-steps) and the grains' sub-steps in it.
+    pub fn expected_step(&self, state: &State, speed: Real) -> ExpectedStep {
+        let (water, soil) = self.expected_bounds_split(state, speed, self.core.soil_substeps_enabled);
+        let settings = &self.core.settings;
+        let mut best = TimeStepBound {
+            name: "max_dt",
+            max_dt: settings.fixed_dt.unwrap_or(settings.max_dt),
+        };
+        let soil = soil_limit(&soil);
+        let cap = soil.map(|b| TimeStepBound {
+            name: b.name,
+            max_dt: b.max_dt * Real::from(settings.max_soil_substeps),
+        });
+        for b in water.iter().chain(&cap) {
+            if settings.fixed_dt.is_none() && b.max_dt < best.max_dt {
+                best = *b;
+            }
+        }
+        let soil_substeps = soil.map_or(1, |b| {
+            let k = (best.max_dt / b.max_dt * (1.0 - 1e-12)).ceil().max(1.0);
+            (k as u32).min(settings.max_soil_substeps)
+        });
+        ExpectedStep {
+            dt: best.max_dt,
+            bound: best.name,
+            soil_substeps,
+            soil_bound: soil.filter(|_| soil_substeps > 1).map(|b| b.name),
+        }
+    }
+
+    /// The expected bounds as `(the water's and the couplings', the soil's own)`; with `split`
+    /// false, all in the first.
+    fn expected_bounds_split(
+        &self,
+        state: &State,
+        speed: Real,
+        split: bool,
+    ) -> (Vec<TimeStepBound>, Vec<TimeStepBound>) {
         let g = self.core.settings.gravity();
         let ctx = loam_base::StepContext::new(state, g);
         let mut forces = Forces::default();
         forces.reset(state);
-        let mut out = Vec::new();
+        let (mut water, mut soil) = (Vec::new(), Vec::new());
         for term in &self.core.terms {
+            let out = if split && term.soil_only() {
+                &mut soil
+            } else {
+                &mut water
+            };
             let any = term.as_any();
             if let Some(w) = any.downcast_ref::<sph_core::Wcsph>() {
-                w.bounds_for(speed, g.norm(), &mut out);
+                w.bounds_for(speed, g.norm(), out);
             } else if let Some(d) = any.downcast_ref::<sph_core::Dfsph>() {
-                d.bounds_for(speed, g.norm(), &mut out);
+                d.bounds_for(speed, g.norm(), out);
             } else if let Some(a) = any.downcast_ref::<sph_core::AkinciBoundary>() {
-                a.bounds(&mut out);
+                a.bounds(out);
             } else if term.bounds_are_static() {
-                term.time_step_bounds(&ctx, &forces, &mut out);
+                term.time_step_bounds(&ctx, &forces, out);
             }
         }
-        out
+        (water, soil)
     }
 
     /// Moves the step onto the GPU. Refused, with the reason, when no adapter exists or the
@@ -479,6 +581,8 @@ impl Solver {
     pub fn use_gpu(&mut self) -> Result<String, SolverError> {
         let (backend, description) = crate::gpu_backend::GpuBackend::new(&self.core)?;
         self.gpu = Some(Box::new(backend));
+        // The GPU's step has no soil sub-steps yet: its grains step with the water.
+        self.core.soil_substeps_enabled = false;
         Ok(description)
     }
 
@@ -547,6 +651,32 @@ fn choose_step(
         });
     }
     Ok((dt, active, stability_limit))
+}
+
+/// The smallest of the soil's own bounds, if the grains may take sub-steps this step.
+fn soil_limit(bounds: &[TimeStepBound]) -> Option<TimeStepBound> {
+    bounds
+        .iter()
+        .copied()
+        .reduce(|a, b| if b.max_dt < a.max_dt { b } else { a })
+}
+
+/// The grains' sub-steps in a water step `dt` (s) under the soil's bound `soil`:
+/// `k = ⌈dt / Δt_soil⌉` (at most `max_soil_substeps`, which the water's step already obeys).
+/// A soil step below `min_dt` is the collapse of the step, named by the soil's bound.
+fn soil_substeps(settings: &SolverSettings, soil: TimeStepBound, dt: Real, state: &State) -> Result<u32, SolverError> {
+    if soil.max_dt < settings.min_dt {
+        return Err(SolverError::TimeStepCollapsed {
+            step: state.step,
+            time: state.time,
+            dt: soil.max_dt,
+            bound: soil.name,
+        });
+    }
+    let ratio = dt / soil.max_dt;
+    // Round-off of a step that is exactly a whole number of soil steps does not add one.
+    let k = (ratio * (1.0 - 1e-12)).ceil().max(1.0);
+    Ok((k as u32).min(settings.max_soil_substeps))
 }
 
 pub(crate) fn non_finite(

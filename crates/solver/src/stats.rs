@@ -31,6 +31,18 @@ pub struct RunStats {
     /// Steps timed on the device (see `gpu_kernel_seconds`).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub gpu_profiled_steps: u64,
+    /// Sub-steps the grains took, over every step, when they may take them
+    /// (`[solver] max_soil_substeps`; equal to `steps` when the water's step never exceeded
+    /// the soil's bounds); 0 when the grains always step with the water.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub soil_substeps: u64,
+    /// The most sub-steps in one step.
+    #[serde(default, skip_serializing_if = "is_zero_u32")]
+    pub soil_substeps_max: u32,
+    /// How many steps each bound set the grains' step (by bound name: a soil bound when they
+    /// took sub-steps, else the water's active bound).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub soil_active_bound_counts: BTreeMap<String, u64>,
     /// The pressure projection's solves (`sph.dfsph`), when the scene has one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub projection: Option<ProjectionStats>,
@@ -90,6 +102,10 @@ fn is_zero(n: &u64) -> bool {
     *n == 0
 }
 
+fn is_zero_u32(n: &u32) -> bool {
+    *n == 0
+}
+
 /// The GPU backend times one step in this many on the device.
 pub const GPU_PROFILE_EVERY: u64 = 50;
 
@@ -117,6 +133,12 @@ impl RunStats {
         self.steps += 1;
         self.dt_sum += dt;
         *self.active_bound_counts.entry(bound.to_owned()).or_default() += 1;
+    }
+
+    pub(crate) fn record_soil_substeps(&mut self, substeps: u32, bound: &str) {
+        self.soil_substeps += u64::from(substeps);
+        self.soil_substeps_max = self.soil_substeps_max.max(substeps);
+        *self.soil_active_bound_counts.entry(bound.to_owned()).or_default() += 1;
     }
 
     pub(crate) fn add_stage(&mut self, stage: &str, d: Duration) {

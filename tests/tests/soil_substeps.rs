@@ -1,0 +1,131 @@
+//! Soil sub-steps (`[solver] max_soil_substeps`): grains take several steps of their own in
+//! one water step when their bounds are below the water's. Momentum is exchanged, not
+//! created; one sub-step per step is the plain step to the bit; the sub-stepped grains follow
+//! the grains of a run where everything takes the soil's step.
+
+use integration_tests::{soil_momentum, water_momentum};
+use loam_base::{State, Vec3};
+use solver::{Solver, SolverConfig, TermConfig};
+
+/// Water and grains mixed in a free cube (no walls), zero gravity: the water streams along x
+/// through grains that drift along −y. `incompressible`: `sph.dfsph` instead of `sph.wcsph`.
+fn mixture(incompressible: bool, max_soil_substeps: u32) -> (SolverConfig, State) {
+    let (mut cfg, mut state) = validation::setups::benchmark_coupled(3000, 0.001);
+    state.boundary = Default::default();
+    cfg.settings.gravity = [0.0; 3];
+    cfg.settings.max_soil_substeps = max_soil_substeps;
+    cfg.coupling.min_porosity = 0.05;
+    cfg.terms.retain(|t| !matches!(t, TermConfig::AkinciBoundary(_)));
+    if incompressible {
+        for t in cfg.terms.iter_mut() {
+            if matches!(t, TermConfig::Wcsph(_)) {
+                *t = TermConfig::Dfsph(sph_core::DfsphParams::default());
+            }
+        }
+    }
+    for (i, v) in state.water.velocity.iter_mut().enumerate() {
+        *v = Vec3::new(0.3, 0.0, 0.05 * ((i % 7) as f64 - 3.0));
+    }
+    for v in state.soil.velocity.iter_mut() {
+        *v = Vec3::new(0.0, -0.2, 0.0);
+    }
+    (cfg, state)
+}
+
+fn run(cfg: &SolverConfig, mut state: State, t_end: f64) -> (State, solver::RunStats) {
+    let mut solver = Solver::new(cfg, &mut state).unwrap();
+    solver.advance_to(&mut state, t_end).unwrap();
+    (state, solver.stats().clone())
+}
+
+#[test]
+fn substeps_exchange_momentum_without_creating_it() {
+    let (cfg, mut state) = mixture(true, 32);
+    let mut solver = Solver::new(&cfg, &mut state).unwrap();
+    let p0 = water_momentum(&state) + soil_momentum(&state);
+    let soil0 = soil_momentum(&state);
+    for _ in 0..15 {
+        solver.step(&mut state).unwrap();
+    }
+    let stats = solver.stats();
+    assert!(
+        stats.soil_substeps_max > 1 && stats.soil_substeps > stats.steps,
+        "no sub-steps were taken: {stats:?}"
+    );
+    let p1 = water_momentum(&state) + soil_momentum(&state);
+    let scale = water_momentum(&state).norm() + soil_momentum(&state).norm();
+    assert!(
+        (p1 - p0).norm() < 1e-9 * scale,
+        "momentum drift {:?} of {scale}",
+        p1 - p0
+    );
+    // The drag did exchange some: the grains were pulled along the water (+x).
+    let soil1 = soil_momentum(&state);
+    assert!(soil1.x > soil0.x + 1e-3 * scale, "{soil0:?} → {soil1:?}");
+    // The soil's own bound set the sub-steps, and run.json's figures add up.
+    assert!(
+        stats
+            .soil_active_bound_counts
+            .keys()
+            .any(|b| b.starts_with("dem.") || b.starts_with("capillary.")),
+        "{:?}",
+        stats.soil_active_bound_counts
+    );
+    assert_eq!(stats.soil_active_bound_counts.values().sum::<u64>(), stats.steps);
+    assert!(stats.stage_seconds.contains_key("soil_substeps"));
+}
+
+/// Where the water's step is below the soil's bounds (WCSPH, bound by a high speed of
+/// sound), sub-steps allowed or not give the same run, to the bit.
+#[test]
+fn one_substep_is_the_plain_step_to_the_bit() {
+    let soften = |(mut cfg, state): (SolverConfig, State)| {
+        // A stiffer equation of state: the speed of sound sets a step below the soil's bounds.
+        if let Some(water) = cfg.water.as_mut() {
+            water.material.speed_of_sound *= 4.0;
+        }
+        (cfg, state)
+    };
+    let (with, state) = soften(mixture(false, 32));
+    let (without, _) = soften(mixture(false, 1));
+    let (a, stats) = run(&with, state.clone(), 2e-3);
+    let (b, plain) = run(&without, state, 2e-3);
+    assert!(stats.steps > 10);
+    assert_eq!(stats.soil_substeps, stats.steps, "k > 1 somewhere: {stats:?}");
+    assert_eq!(plain.soil_substeps, 0);
+    assert_eq!(stats.steps, plain.steps);
+    for (x, y) in a
+        .soil
+        .position
+        .iter()
+        .chain(&a.water.position)
+        .zip(b.soil.position.iter().chain(&b.water.position))
+    {
+        assert_eq!(x, y);
+    }
+}
+
+/// The grains sub-stepped in DFSPH water's long steps follow the grains of the same run with
+/// every step at the soil's bound (max_soil_substeps = 1): the drag drives them towards the
+/// water's velocity at the same rate.
+#[test]
+fn substepped_grains_follow_the_small_step_run() {
+    let (sub, state) = mixture(true, 32);
+    let (plain, _) = mixture(true, 1);
+    let t_end = 0.02;
+    let (a, stats) = run(&sub, state.clone(), t_end);
+    let (b, small) = run(&plain, state.clone(), t_end);
+    assert!(
+        stats.soil_substeps_max > 1 && small.steps > 2 * stats.steps,
+        "{stats:?} vs {small:?}"
+    );
+    let mean = |s: &State| soil_momentum(s) / s.soil.mass.iter().sum::<f64>();
+    let (va, vb, v0) = (mean(&a), mean(&b), mean(&state));
+    // Both moved the grains well away from their start; they agree to 1 % of that (measured:
+    // 0.26 %, with up to 14 sub-steps, 41 water steps against 536 steps).
+    assert!((vb - v0).norm() > 0.05, "{v0:?} → {vb:?}");
+    assert!(
+        (va - vb).norm() < 0.01 * (vb - v0).norm(),
+        "sub-steps {va:?}, small steps {vb:?}, start {v0:?}"
+    );
+}
