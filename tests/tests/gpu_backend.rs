@@ -272,6 +272,12 @@ fn intrinsic_pore_model_is_refused() {
         scale: Some(0.05),
     };
     let (_, mut built) = source.build(overrides).unwrap();
+    // The intrinsic model is a WCSPH one (`sph.dfsph` refuses it itself).
+    for t in built.config.terms.iter_mut() {
+        if matches!(t, solver::TermConfig::Dfsph(_)) {
+            *t = solver::TermConfig::Wcsph(Default::default());
+        }
+    }
     built.config.coupling.pore_pressure = seepage::PorePressure::Intrinsic;
     let mut runner = SceneRunner::new(built).unwrap();
     let err = runner.solver.use_gpu().unwrap_err().to_string();

@@ -40,6 +40,19 @@ fn bundled_scenes_check() {
                 ],
                 "sph.cfl",
             ),
+            // Example 4: incompressible water at rest, grains in sub-steps: `max_dt` first.
+            "dam-seepage-erosion" | "dam-overtopping" => (
+                vec![
+                    "sph.dfsph",
+                    "sph.akinci_boundary",
+                    "dem.contact",
+                    "capillary.bridge",
+                    "seepage.drag",
+                    "seepage.buoyancy",
+                    "adhesion.akinci",
+                ],
+                "max_dt",
+            ),
             n if (n.starts_with("dam-") && !n.starts_with("dam-break"))
                 || n.starts_with("chess-")
                 || n.starts_with("bunny-")
