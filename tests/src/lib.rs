@@ -63,3 +63,18 @@ pub fn soil_momentum(state: &State) -> Vec3 {
         .map(|(v, m)| v * *m)
         .sum()
 }
+
+/// Checks that water and soil together kept the momentum `before` (kg m/s) to 1e-9 of their
+/// momenta in `state`, and that the coupling did exchange some: the grains were pulled along the
+/// water (+x, as the coupled mixtures stream) from their momentum `soil_before`.
+pub fn assert_momentum_exchanged(before: Vec3, soil_before: Vec3, state: &State) {
+    let after = water_momentum(state) + soil_momentum(state);
+    let scale = water_momentum(state).norm() + soil_momentum(state).norm();
+    assert!(
+        (after - before).norm() < 1e-9 * scale,
+        "momentum drift {:?} of {scale}",
+        after - before
+    );
+    let soil = soil_momentum(state);
+    assert!(soil.x > soil_before.x + 1e-3 * scale, "{soil_before:?} → {soil:?}");
+}

@@ -1,7 +1,7 @@
 //! Water and soil together, through the solver: momentum is exchanged, not created, by the
 //! coupling terms; pruned terms are reported; wetness is remembered; the stiff drag stays stable.
 
-use integration_tests::{soil_momentum, water_momentum};
+use integration_tests::{assert_momentum_exchanged, soil_momentum, water_momentum};
 use loam_base::{ParticleSet, State, Vec3};
 use solver::{Solver, TermConfig};
 
@@ -36,16 +36,7 @@ fn coupling_exchanges_momentum_without_creating_it() {
     for _ in 0..40 {
         solver.step(&mut state).unwrap();
     }
-    let p1 = total_momentum(&state);
-    let scale = water_momentum(&state).norm() + soil_momentum(&state).norm();
-    assert!(
-        (p1 - p0).norm() < 1e-9 * scale,
-        "momentum drift {:?} of {scale}",
-        p1 - p0
-    );
-    // …and the drag did exchange some: the grains were pulled along the water (+x).
-    let soil1 = soil_momentum(&state);
-    assert!(soil1.x > soil0.x + 1e-3 * scale, "{soil0:?} → {soil1:?}");
+    assert_momentum_exchanged(p0, soil0, &state);
     // Every coupling term ran and took time.
     for id in [
         "seepage.drag",

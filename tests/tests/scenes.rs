@@ -26,50 +26,34 @@ fn bundled_scenes_check() {
         assert!(r.bodies.iter().all(|b| b.particles > 0), "{name}");
         // Each scene runs exactly the terms it names; the first step is bounded by its
         // fastest physics (sound in water, contact duration for grains).
+        // Every coupled scene's terms, with its water solver.
+        let coupled = |water: &'static str| {
+            vec![
+                water,
+                "sph.akinci_boundary",
+                "dem.contact",
+                "capillary.bridge",
+                "seepage.drag",
+                "seepage.buoyancy",
+                "adhesion.akinci",
+            ]
+        };
         let (terms, bound) = match *name {
             "soil-pouring-sand" => (vec!["dem.contact"], "dem.contact_time"),
             n if n.starts_with("soil-pouring") => (vec!["dem.contact", "capillary.bridge"], "dem.contact_time"),
-            n if n.ends_with("no-adhesion") => (
-                vec![
-                    "sph.wcsph",
-                    "sph.akinci_boundary",
-                    "dem.contact",
-                    "capillary.bridge",
-                    "seepage.drag",
-                    "seepage.buoyancy",
-                ],
-                "sph.cfl",
-            ),
+            n if n.ends_with("no-adhesion") => {
+                let mut terms = coupled("sph.wcsph");
+                terms.retain(|t| *t != "adhesion.akinci");
+                (terms, "sph.cfl")
+            }
             // Example 4: incompressible water at rest, grains in sub-steps: `max_dt` first.
-            "dam-seepage-erosion" | "dam-overtopping" => (
-                vec![
-                    "sph.dfsph",
-                    "sph.akinci_boundary",
-                    "dem.contact",
-                    "capillary.bridge",
-                    "seepage.drag",
-                    "seepage.buoyancy",
-                    "adhesion.akinci",
-                ],
-                "max_dt",
-            ),
+            "dam-seepage-erosion" | "dam-overtopping" => (coupled("sph.dfsph"), "max_dt"),
             n if (n.starts_with("dam-") && !n.starts_with("dam-break"))
                 || n.starts_with("chess-")
                 || n.starts_with("bunny-")
                 || n.starts_with("valley-") =>
             {
-                (
-                    vec![
-                        "sph.wcsph",
-                        "sph.akinci_boundary",
-                        "dem.contact",
-                        "capillary.bridge",
-                        "seepage.drag",
-                        "seepage.buoyancy",
-                        "adhesion.akinci",
-                    ],
-                    "sph.cfl",
-                )
+                (coupled("sph.wcsph"), "sph.cfl")
             }
             // Water at rest: the incompressible solver's first step is its largest.
             "dam-break" => (vec!["sph.dfsph", "sph.akinci_boundary"], "max_dt"),

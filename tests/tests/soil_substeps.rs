@@ -3,7 +3,7 @@
 //! created; one sub-step per step is the plain step to the bit; the sub-stepped grains follow
 //! the grains of a run where everything takes the soil's step.
 
-use integration_tests::{soil_momentum, water_momentum};
+use integration_tests::{assert_momentum_exchanged, soil_momentum, water_momentum};
 use loam_base::{State, Vec3};
 use solver::{Solver, SolverConfig, TermConfig};
 
@@ -52,16 +52,7 @@ fn substeps_exchange_momentum_without_creating_it() {
         stats.soil_substeps_max > 1 && stats.soil_substeps > stats.steps,
         "no sub-steps were taken: {stats:?}"
     );
-    let p1 = water_momentum(&state) + soil_momentum(&state);
-    let scale = water_momentum(&state).norm() + soil_momentum(&state).norm();
-    assert!(
-        (p1 - p0).norm() < 1e-9 * scale,
-        "momentum drift {:?} of {scale}",
-        p1 - p0
-    );
-    // The drag did exchange some: the grains were pulled along the water (+x).
-    let soil1 = soil_momentum(&state);
-    assert!(soil1.x > soil0.x + 1e-3 * scale, "{soil0:?} → {soil1:?}");
+    assert_momentum_exchanged(p0, soil0, &state);
     // The soil's own bound set the sub-steps, and run.json's figures add up.
     assert!(
         stats
