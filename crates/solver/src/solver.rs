@@ -176,10 +176,7 @@ fn one_step<B: StepBackend + ?Sized>(
     let balance = core.projection.is_some();
     let soil = soil_limit(&core.soil_bounds);
     if let Some(b) = soil {
-        core.bounds.push(TimeStepBound {
-            name: b.name,
-            max_dt: b.max_dt * Real::from(core.settings.max_soil_substeps),
-        });
+        core.bounds.push(soil_cap(&core.settings, b));
     }
     let (dt, active, mut stability_limit) =
         choose_step(&core.settings, &core.bounds, &mut core.stats, state, remaining, balance)?;
@@ -520,19 +517,13 @@ impl Solver {
             max_dt: settings.fixed_dt.unwrap_or(settings.max_dt),
         };
         let soil = soil_limit(&soil);
-        let cap = soil.map(|b| TimeStepBound {
-            name: b.name,
-            max_dt: b.max_dt * Real::from(settings.max_soil_substeps),
-        });
+        let cap = soil.map(|b| soil_cap(settings, b));
         for b in water.iter().chain(&cap) {
             if settings.fixed_dt.is_none() && b.max_dt < best.max_dt {
                 best = *b;
             }
         }
-        let soil_substeps = soil.map_or(1, |b| {
-            let k = (best.max_dt / b.max_dt * (1.0 - 1e-12)).ceil().max(1.0);
-            (k as u32).min(settings.max_soil_substeps)
-        });
+        let soil_substeps = soil.map_or(1, |b| substeps_in(settings, best.max_dt, b.max_dt));
         ExpectedStep {
             dt: best.max_dt,
             bound: best.name,
@@ -673,10 +664,22 @@ fn soil_substeps(settings: &SolverSettings, soil: TimeStepBound, dt: Real, state
             bound: soil.name,
         });
     }
-    let ratio = dt / soil.max_dt;
-    // Round-off of a step that is exactly a whole number of soil steps does not add one.
-    let k = (ratio * (1.0 - 1e-12)).ceil().max(1.0);
-    Ok((k as u32).min(settings.max_soil_substeps))
+    Ok(substeps_in(settings, dt, soil.max_dt))
+}
+
+/// `k = ⌈dt / soil_dt⌉`, at least 1 and at most `max_soil_substeps`; round-off of a step that
+/// is exactly a whole number of soil steps does not add one.
+fn substeps_in(settings: &SolverSettings, dt: Real, soil_dt: Real) -> u32 {
+    let k = (dt / soil_dt * (1.0 - 1e-12)).ceil().max(1.0);
+    (k as u32).min(settings.max_soil_substeps)
+}
+
+/// The water step's cap from the soil's bound: `max_soil_substeps` soil steps.
+fn soil_cap(settings: &SolverSettings, soil: TimeStepBound) -> TimeStepBound {
+    TimeStepBound {
+        name: soil.name,
+        max_dt: soil.max_dt * Real::from(settings.max_soil_substeps),
+    }
 }
 
 pub(crate) fn non_finite(
