@@ -17,6 +17,10 @@
 //!   adhesion (`shaders/adhesion.wgsl`) and the exactly relaxed seepage drag
 //!   (`shaders/seepage_drag.wgsl`). Not on the GPU: the experimental intrinsic pore model
 //!   (refused with [`GpuError::Unsupported`]).
+//! * the pressure solves of `sph.dfsph` ([`dfsph::GpuPressureSolver`]: factors, the
+//!   divergence-free and constant-density solves with warm start, convergence checked every
+//!   few iterations; `shaders/dfsph.wgsl`), tested against the CPU's; not yet driven by
+//!   [`step::GpuStep`], which refuses `sph.dfsph`.
 //!
 //! Each WGSL function is the twin of a Rust formula, with the same name stem and arguments,
 //! and its comment names the twin (`cubic_spline_value` ↔ `sph_core::CubicSpline::value`,
@@ -39,6 +43,7 @@
 pub mod context;
 pub mod coupling;
 pub mod density;
+pub mod dfsph;
 pub mod grid;
 pub mod soil;
 mod sources;
@@ -48,6 +53,7 @@ pub mod water;
 pub use context::{Gpu, GpuError, Kernel, ProfiledKernel, REQUIRE_GPU_VAR, WORKGROUP_SIZE, skip_test};
 pub use coupling::{CouplingStepConfig, GpuCoupling};
 pub use density::{FluidFieldsKernel, FluidPrePass, GpuFluidFields};
+pub use dfsph::{DeviceWater, DfsphKernels, GpuPressureSolver, PressureSolve};
 pub use grid::{GpuGrid, GridKernels, pack_positions};
 pub use soil::{CONTACT_SLOTS, GpuSoil, SoilStepConfig};
 pub use step::{CoupledMaxima, GpuStep, StepPlan, StepTerms, group, term_of};

@@ -79,6 +79,7 @@ fn all() -> Vec<Assembled> {
     for module in [
         crate::grid::wgsl::all(),
         crate::density::wgsl::all(),
+        crate::dfsph::wgsl::all(),
         crate::water::wgsl::all(),
         crate::soil::wgsl::all(),
         crate::coupling::wgsl::all(),

@@ -964,3 +964,239 @@ fn contact_slots_overflow_is_an_error() {
         }
     }
 }
+
+/// The DFSPH solves' inputs on both sides: a jittered block on a floor against a wall, squeezed
+/// by `squeeze` (so that the constant-density solve has work), with random velocities.
+struct DfsphCase {
+    water: sph_core::Water,
+    set: ParticleSet,
+    boundary: BoundarySet,
+    density: Vec<Real>,
+    lists: sph_core::dfsph::Neighbourhoods,
+}
+
+fn dfsph_case(squeeze: Real, speed: Real, rng: &mut Rng) -> DfsphCase {
+    let r = 0.01;
+    let (mut set, boundary) = water_on_floor(r, 12, 0.3, rng);
+    for (x, v) in set.position.iter_mut().zip(set.velocity.iter_mut()) {
+        *x *= squeeze;
+        *v = Vec3::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.8) * speed;
+    }
+    let water = WaterParams::new(r, 20.0).validate().unwrap();
+    let support = water.kernel.support_radius();
+    let (mut grid, mut bgrid) = (NeighborGrid::new(support), NeighborGrid::new(support));
+    grid.rebuild(&set.position);
+    bgrid.rebuild(&boundary.position);
+    let mut fields = FluidFields::default();
+    sph_core::density::update_fluid_fields(&water, &set, &grid, Some((&boundary, &bgrid)), None, &mut fields);
+    let lists = sph_core::dfsph::Neighbourhoods::build(
+        &water.kernel,
+        &set.position,
+        &set.mass,
+        &grid,
+        Some((&boundary, &bgrid)),
+        water.rest_density,
+    );
+    DfsphCase {
+        water,
+        set,
+        boundary,
+        density: fields.density,
+        lists,
+    }
+}
+
+/// The case's water on the device: positions with masses, velocities, densities and both grids.
+struct DfsphOnDevice {
+    position: wgpu::Buffer,
+    velocity: wgpu::Buffer,
+    density: wgpu::Buffer,
+    grid: GpuGrid,
+    walls: GpuGrid,
+}
+
+impl DfsphOnDevice {
+    fn new(gpu: &Gpu, case: &DfsphCase) -> Self {
+        let kernels = GridKernels::new(gpu).unwrap();
+        let support = case.water.kernel.support_radius();
+        let mut plan = NeighborGrid::new(support);
+        plan.plan(&case.set.position);
+        let frame = plan.origin();
+        let position = gpu
+            .upload_positions("water", &pack_positions(&case.set.position, &case.set.mass, frame))
+            .unwrap();
+        let grid = GpuGrid::build(gpu, &kernels, &position, case.set.len(), &plan, frame).unwrap();
+        let mut wall_plan = NeighborGrid::new(support);
+        wall_plan.plan(&case.boundary.position);
+        let wall_position = gpu
+            .upload_positions("walls", &pack_positions(&case.boundary.position, &case.boundary.volume, frame))
+            .unwrap();
+        let walls = GpuGrid::build(gpu, &kernels, &wall_position, case.boundary.len(), &wall_plan, frame).unwrap();
+        let velocity: Vec<[f32; 4]> = case
+            .set
+            .velocity
+            .iter()
+            .map(|v| [v.x as f32, v.y as f32, v.z as f32, 0.0])
+            .collect();
+        let density: Vec<f32> = case.density.iter().map(|d| *d as f32).collect();
+        DfsphOnDevice {
+            position,
+            velocity: gpu.upload("velocity", &velocity).unwrap(),
+            density: gpu.upload("density", &density).unwrap(),
+            grid,
+            walls,
+        }
+    }
+
+    fn view<'a>(&'a self, case: &'a DfsphCase) -> crate::DeviceWater<'a> {
+        crate::DeviceWater {
+            water: &case.water,
+            position: &self.position,
+            velocity: &self.velocity,
+            density: &self.density,
+            particles: case.set.len(),
+            grid: &self.grid,
+            walls: Some(&self.walls),
+        }
+    }
+
+    fn velocities(&self, gpu: &Gpu, n: usize) -> Vec<Vec3> {
+        let v: Vec<[f32; 4]> = gpu.read_back("velocity", &self.velocity, n).unwrap();
+        v.iter()
+            .map(|v| Vec3::new(v[0].into(), v[1].into(), v[2].into()))
+            .collect()
+    }
+}
+
+/// The DFSPH factors and both solves with their warm starts on the GPU match
+/// `sph_core::dfsph::PressureSolver` on the same input, two steps in a row (the second warm
+/// started from the first), with a fixed number of iterations so that both take the same
+/// ones: factors within 1e-5 relative, the velocities' changes within 1e-3 of the largest
+/// change (f32 sums over ~40 neighbours, iterated), the errors within 1e-3 relative, the
+/// warm-start memories within 1e-3 of their largest value.
+#[test]
+fn dfsph_solves_match_cpu() {
+    use crate::{DfsphKernels, GpuPressureSolver, PressureSolve};
+    use sph_core::dfsph::{PressureSolver, SolveSettings};
+    let Some(gpu) = gpu("dfsph_solves_match_cpu") else {
+        return;
+    };
+    let case = dfsph_case(0.99, 0.3, &mut Rng(21));
+    let n = case.set.len();
+    let settings = SolveSettings {
+        density_tolerance: 0.0,
+        divergence_tolerance: 0.0,
+        min_density_iterations: 6,
+        max_iterations: 6,
+        warm_start: true,
+    };
+    let (dt, rho0) = (1e-3, case.water.rest_density);
+    let device = DfsphOnDevice::new(gpu, &case);
+    let kernels = DfsphKernels::new(gpu).unwrap();
+    let mut on_gpu = GpuPressureSolver::new(1);
+    on_gpu.prepare(gpu, &kernels, &device.view(&case)).unwrap();
+    let mut cpu = PressureSolver::default();
+    cpu.prepare(&case.lists, &case.density);
+    let worst_factor = cpu
+        .factors()
+        .iter()
+        .zip(on_gpu.factors(gpu).unwrap())
+        .map(|(c, g)| (c - g).abs() / c.abs().max(1e-30))
+        .fold(0.0, Real::max);
+    assert!(worst_factor <= 1e-5, "factors: worst relative difference {worst_factor:.1e}");
+    let mut velocity = case.set.velocity.clone();
+    for step in 0..2 {
+        let before = velocity.clone();
+        let cpu_div = cpu.solve_divergence(&case.lists, &case.density, &mut velocity, dt, rho0, &settings);
+        let cpu_den = cpu.solve_density(&case.lists, &case.density, &mut velocity, dt, rho0, &settings);
+        let view = device.view(&case);
+        let gpu_div = on_gpu
+            .solve(gpu, &kernels, &view, PressureSolve::Divergence, dt, &settings)
+            .unwrap();
+        let gpu_den = on_gpu.solve(gpu, &kernels, &view, PressureSolve::Density, dt, &settings).unwrap();
+        for (what, c, g) in [("divergence", cpu_div, gpu_div), ("density", cpu_den, gpu_den)] {
+            assert_eq!(c.iterations, g.iterations, "step {step}, {what} solve: iterations");
+            let rel = (c.error - g.error).abs() / c.error.max(1e-30);
+            assert!(rel <= 1e-3, "step {step}, {what} solve: error {} on the GPU, {} on the CPU", g.error, c.error);
+        }
+        let gv = device.velocities(gpu, n);
+        let change = velocity.iter().zip(&before).map(|(v, b)| (v - b).norm()).fold(0.0, Real::max);
+        let worst = gv.iter().zip(&velocity).map(|(g, c)| (g - c).norm()).fold(0.0, Real::max);
+        assert!(change > 1e-3, "step {step}: the solves changed the velocities by {change:.1e} m/s only");
+        assert!(
+            worst <= 1e-3 * change,
+            "step {step}: velocities differ by {worst:.2e} m/s, the solves changed them by {change:.2e} m/s"
+        );
+        let pressure = {
+            let mut p = vec![0.0; n];
+            cpu.pressure(&case.density, &mut p);
+            p
+        };
+        let gpu_pressure = on_gpu.pressure(gpu, &case.density).unwrap();
+        let top = pressure.iter().fold(0.0, |a: Real, p| a.max(p.abs()));
+        let worst_p = pressure.iter().zip(&gpu_pressure).map(|(c, g)| (c - g).abs()).fold(0.0, Real::max);
+        assert!(top > 0.0 && worst_p <= 1e-3 * top, "step {step}: pressure differs by {worst_p:.2e} Pa of {top:.2e} Pa");
+        eprintln!(
+            "step {step}: {n} particles, iterations {}/{}, worst velocity difference {:.1e} of the change, pressure {:.1e} of its largest",
+            gpu_div.iterations,
+            gpu_den.iterations,
+            worst / change,
+            worst_p / top
+        );
+    }
+}
+
+/// With their tolerances the solves stop where the CPU's do when they check every iteration,
+/// and within the checking interval after it when they check every 4: converged, at most 3
+/// iterations more than the CPU, and with an error at most the CPU's.
+#[test]
+fn dfsph_convergence_is_checked_every_few_iterations() {
+    use crate::{DfsphKernels, GpuPressureSolver, PressureSolve};
+    use sph_core::dfsph::{PressureSolver, SolveSettings};
+    let Some(gpu) = gpu("dfsph_convergence_is_checked_every_few_iterations") else {
+        return;
+    };
+    let case = dfsph_case(0.985, 0.5, &mut Rng(5));
+    let settings = SolveSettings::default();
+    let (dt, rho0) = (2e-3, case.water.rest_density);
+    let mut cpu = PressureSolver::default();
+    cpu.prepare(&case.lists, &case.density);
+    let mut velocity = case.set.velocity.clone();
+    let cpu_div = cpu.solve_divergence(&case.lists, &case.density, &mut velocity, dt, rho0, &settings);
+    let cpu_den = cpu.solve_density(&case.lists, &case.density, &mut velocity, dt, rho0, &settings);
+    assert!(cpu_den.converged && cpu_den.iterations >= 4, "the case must take a few iterations: {cpu_den:?}");
+    let kernels = DfsphKernels::new(gpu).unwrap();
+    for check_every in [1, 4] {
+        let device = DfsphOnDevice::new(gpu, &case);
+        let view = device.view(&case);
+        let mut on_gpu = GpuPressureSolver::new(check_every);
+        on_gpu.prepare(gpu, &kernels, &view).unwrap();
+        let div = on_gpu
+            .solve(gpu, &kernels, &view, PressureSolve::Divergence, dt, &settings)
+            .unwrap();
+        let den = on_gpu.solve(gpu, &kernels, &view, PressureSolve::Density, dt, &settings).unwrap();
+        for (what, c, g) in [("divergence", cpu_div, div), ("density", cpu_den, den)] {
+            assert!(g.converged, "check every {check_every}, {what}: {g:?} (CPU {c:?})");
+            if check_every == 1 {
+                assert!(
+                    g.iterations.abs_diff(c.iterations) <= 1,
+                    "{what}: {} iterations on the GPU, {} on the CPU",
+                    g.iterations,
+                    c.iterations
+                );
+            } else {
+                assert!(
+                    g.iterations >= c.iterations.saturating_sub(1) && g.iterations <= c.iterations + check_every - 1,
+                    "{what}, check every {check_every}: {} iterations on the GPU, {} on the CPU",
+                    g.iterations,
+                    c.iterations
+                );
+                assert!(g.error <= c.error * 1.01 + 1e-12, "{what}: error {} on the GPU, {} on the CPU", g.error, c.error);
+            }
+        }
+        eprintln!(
+            "check every {check_every}: divergence {} iterations (CPU {}), density {} (CPU {}), density error {:.2e} (CPU {:.2e})",
+            div.iterations, cpu_div.iterations, den.iterations, cpu_den.iterations, den.error, cpu_den.error
+        );
+    }
+}

@@ -32,7 +32,7 @@ use rayon::prelude::*;
 pub const MIN_NEIGHBOURS_FOR_DIVERGENCE: usize = 20;
 
 /// The warm start's share of the previous step's stiffness (SPlisHSPlasH's choice).
-const WARM_START_SHARE: Real = 0.5;
+pub const WARM_START_SHARE: Real = 0.5;
 
 /// Particles per chunk of [`Neighbourhoods`]: each chunk is filled by one task, into buffers
 /// kept from step to step.

@@ -1,0 +1,352 @@
+//! The two pressure solves of `sph.dfsph` on the GPU (`shaders/dfsph.wgsl`): the twins of
+//! [`sph_core::dfsph::PressureSolver`] — the factors, the divergence-free solve and the
+//! constant-density solve with their warm starts ([Bender 2017] Algorithms 2 and 3, [Akinci 2012]
+//! walls) — on water already on the device (positions with their masses, velocities,
+//! densities, the water grid and the wall grid).
+//!
+//! **Convergence without a read-back per iteration.** Each iteration's `stiffness` pass writes
+//! one partial sum of the sources per workgroup; the host reads those back (one small copy and
+//! one wait) only every [`GpuPressureSolver::check_every`] iterations from the minimum on, and
+//! at the iteration limit, and queues the iterations in between without waiting. With
+//! `check_every = 1` the solve stops where the CPU's does; with `k` it takes at most `k − 1`
+//! iterations more, each of which only lowers the error further. Not yet driven by the GPU
+//! step ([`crate::GpuStep`] still refuses `sph.dfsph`, see `solver`'s GPU backend).
+
+use crate::context::{Gpu, GpuError, Kernel, Pipeline, WORKGROUP_SIZE};
+use crate::density::EmptyGrid;
+use crate::grid::{GpuGrid, WALL_GRID, WATER_GRID};
+use bytemuck::{Pod, Zeroable};
+use loam_base::{Real, SolveOutcome};
+use sph_core::Water;
+use sph_core::dfsph::{MIN_NEIGHBOURS_FOR_DIVERGENCE, SolveSettings, WARM_START_SHARE};
+
+crate::sources::shaders! {
+    dfsph => with_grid { "Dfsph" => DfsphUniform },
+}
+
+/// The stage the solves' kernels report under (the term's id).
+const GROUP: &str = sph_core::Dfsph::ID;
+
+#[repr(C)]
+#[derive(Debug, Clone, Copy, Pod, Zeroable)]
+pub(crate) struct DfsphUniform {
+    kernel: [f32; 4],
+    solve: [f32; 4],
+    flags: [u32; 4],
+}
+
+/// Which of the two solves.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PressureSolve {
+    /// The constant-density solve on the predicted velocities ([Bender 2017] Algorithm 3).
+    Density,
+    /// The divergence-free solve on the velocities at the start of the step (Algorithm 2).
+    Divergence,
+}
+
+/// The water the solves act on, on the device.
+#[derive(Debug, Clone, Copy)]
+pub struct DeviceWater<'a> {
+    /// The material (kernel, rest density).
+    pub water: &'a Water,
+    /// `vec4<f32>` per particle: xyz the position in the grid's frame, w the mass (kg).
+    pub position: &'a wgpu::Buffer,
+    /// `vec4<f32>` per particle: xyz the velocity (m/s), changed in place by the solves.
+    pub velocity: &'a wgpu::Buffer,
+    /// `f32` per particle: the density (kg/m³) of this step.
+    pub density: &'a wgpu::Buffer,
+    /// The number of water particles.
+    pub particles: usize,
+    /// The water grid, built on `position`.
+    pub grid: &'a GpuGrid,
+    /// The wall grid (payload: volume, m³), if there are walls.
+    pub walls: Option<&'a GpuGrid>,
+}
+
+/// The solves' pipelines, made once per device.
+#[derive(Debug)]
+pub struct DfsphKernels {
+    factors: Pipeline,
+    stiffness: Pipeline,
+    warm_start: Pipeline,
+    apply: Pipeline,
+    finish: Pipeline,
+    empty: EmptyGrid,
+}
+
+impl DfsphKernels {
+    /// Compiles the kernels.
+    pub fn new(gpu: &Gpu) -> Result<Self, GpuError> {
+        let source = wgsl::dfsph();
+        let pipeline = |entry| gpu.pipeline("sph.dfsph", &source, entry);
+        Ok(DfsphKernels {
+            factors: pipeline("factors")?,
+            stiffness: pipeline("stiffness")?,
+            warm_start: pipeline("warm_start")?,
+            apply: pipeline("apply")?,
+            finish: pipeline("finish")?,
+            empty: EmptyGrid::new(gpu)?,
+        })
+    }
+}
+
+/// The solves' buffers from step to step: the factors and neighbour counts of this step, the
+/// stiffness of the iteration and its sum, and each solve's memory for the warm start (the
+/// twin of [`sph_core::dfsph::PressureSolver`]'s fields).
+#[derive(Debug)]
+pub struct GpuPressureSolver {
+    /// Iterations between two convergence checks (at least 1).
+    pub check_every: u32,
+    particles: usize,
+    buffers: Option<Buffers>,
+    /// The step of the last constant-density solve, s (0 before the first).
+    density_dt: Real,
+}
+
+#[derive(Debug)]
+struct Buffers {
+    factor: wgpu::Buffer,
+    neighbour_count: wgpu::Buffer,
+    kappa: wgpu::Buffer,
+    total: wgpu::Buffer,
+    /// `Σ κ Δt²` of the last constant-density solve, m².
+    density_memory: wgpu::Buffer,
+    /// `Σ κ^v Δt` of the last divergence-free solve, m²/s.
+    divergence_memory: wgpu::Buffer,
+    /// One partial sum of the sources per workgroup of `stiffness`.
+    partial: wgpu::Buffer,
+    workgroups: usize,
+}
+
+impl GpuPressureSolver {
+    /// A solver that checks convergence every `check_every` iterations (0 is taken as 1).
+    pub fn new(check_every: u32) -> Self {
+        GpuPressureSolver {
+            check_every: check_every.max(1),
+            particles: 0,
+            buffers: None,
+            density_dt: 0.0,
+        }
+    }
+
+    /// Computes this step's factors and neighbour counts (twin of `PressureSolver::prepare`);
+    /// forgets the warm start when the number of particles changed.
+    pub fn prepare(&mut self, gpu: &Gpu, kernels: &DfsphKernels, w: &DeviceWater<'_>) -> Result<(), GpuError> {
+        if w.particles >= 1 << 24 {
+            // The particle count travels as an f32 in the uniform (exact below 2²⁴).
+            return Err(GpuError::TooMany {
+                what: "sph.dfsph: water particles",
+                count: w.particles as u64,
+                limit: 1 << 24,
+            });
+        }
+        if self.buffers.is_none() || self.particles != w.particles {
+            self.buffers = Some(Buffers::new(gpu, w.particles)?);
+            self.particles = w.particles;
+        }
+        let uniform = gpu.uniform("sph.dfsph factors", &uniform(w, 0.0, 1.0, 0.0, PressureSolve::Density));
+        let bind = self.bind(gpu, kernels, &kernels.factors, w, &uniform, PressureSolve::Density)?;
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        gpu.dispatch(
+            &mut encoder,
+            Kernel::new(GROUP, "sph.dfsph factors"),
+            &kernels.factors,
+            &bind,
+            w.particles as u64,
+            WORKGROUP_SIZE,
+        )?;
+        gpu.queue().submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// One solve over the step `dt` (s) with `settings` (twin of
+    /// `PressureSolver::{solve_density, solve_divergence}`); [`GpuPressureSolver::prepare`]
+    /// must have run for this step. The error is the one of the last check.
+    pub fn solve(
+        &mut self,
+        gpu: &Gpu,
+        kernels: &DfsphKernels,
+        w: &DeviceWater<'_>,
+        which: PressureSolve,
+        dt: Real,
+        settings: &SolveSettings,
+    ) -> Result<SolveOutcome, GpuError> {
+        if w.particles == 0 {
+            return Ok(SolveOutcome {
+                iterations: 0,
+                error: 0.0,
+                converged: true,
+            });
+        }
+        let (time_power, scale, tolerance, min_iterations) = match which {
+            PressureSolve::Density => {
+                self.density_dt = dt;
+                let min = settings.min_density_iterations.max(1);
+                (dt * dt, 1.0 / w.water.rest_density, settings.density_tolerance, min)
+            }
+            PressureSolve::Divergence => (dt, dt / w.water.rest_density, settings.divergence_tolerance, 1),
+        };
+        let share = if settings.warm_start { WARM_START_SHARE } else { 0.0 };
+        let uniform = gpu.uniform("sph.dfsph solve", &uniform(w, dt, time_power, share, which));
+        let bind = |p: &Pipeline| self.bind(gpu, kernels, p, w, &uniform, which);
+        let (warm, stiffness, apply, finish) = (
+            bind(&kernels.warm_start)?,
+            bind(&kernels.stiffness)?,
+            bind(&kernels.apply)?,
+            bind(&kernels.finish)?,
+        );
+        let items = w.particles as u64;
+        let pass = |encoder: &mut wgpu::CommandEncoder, pipeline: &Pipeline, group: &wgpu::BindGroup, label| {
+            gpu.dispatch(encoder, Kernel::new(GROUP, label), pipeline, group, items, WORKGROUP_SIZE)
+        };
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        pass(&mut encoder, &kernels.warm_start, &warm, "sph.dfsph warm start")?;
+        pass(&mut encoder, &kernels.apply, &apply, "sph.dfsph apply")?;
+        let mut outcome = SolveOutcome {
+            iterations: 0,
+            error: Real::INFINITY,
+            converged: false,
+        };
+        loop {
+            pass(&mut encoder, &kernels.stiffness, &stiffness, "sph.dfsph stiffness")?;
+            let it = outcome.iterations;
+            let check = it >= settings.max_iterations || (it >= min_iterations && (it - min_iterations) % self.check_every == 0);
+            if check {
+                gpu.queue().submit([std::mem::replace(
+                    &mut encoder,
+                    gpu.device().create_command_encoder(&Default::default()),
+                )
+                .finish()]);
+                outcome.error = self.source_sum(gpu)? / w.particles as Real * scale;
+                if outcome.error <= tolerance && it >= min_iterations {
+                    outcome.converged = true;
+                    break;
+                }
+                if it >= settings.max_iterations {
+                    break;
+                }
+            }
+            pass(&mut encoder, &kernels.apply, &apply, "sph.dfsph apply")?;
+            outcome.iterations += 1;
+        }
+        pass(&mut encoder, &kernels.finish, &finish, "sph.dfsph finish")?;
+        gpu.queue().submit([encoder.finish()]);
+        Ok(outcome)
+    }
+
+    /// The factors of this step, m⁵/kg.
+    pub fn factors(&self, gpu: &Gpu) -> Result<Vec<Real>, GpuError> {
+        self.read(gpu, "sph.dfsph factors", |b| &b.factor)
+    }
+
+    /// The memory of `which` for the next step's warm start: `Σκ Δt²` (m², density) or
+    /// `Σκ^v Δt` (m²/s, divergence).
+    pub fn memory(&self, gpu: &Gpu, which: PressureSolve) -> Result<Vec<Real>, GpuError> {
+        self.read(gpu, "sph.dfsph memory", |b| match which {
+            PressureSolve::Density => &b.density_memory,
+            PressureSolve::Divergence => &b.divergence_memory,
+        })
+    }
+
+    /// The pressure of the last constant-density solve, `p_i = κ_i ρ_i` (Pa; twin of
+    /// `PressureSolver::pressure`), for the densities `density` (kg/m³).
+    pub fn pressure(&self, gpu: &Gpu, density: &[Real]) -> Result<Vec<Real>, GpuError> {
+        let dt = self.density_dt;
+        let memory = self.memory(gpu, PressureSolve::Density)?;
+        Ok(memory
+            .iter()
+            .zip(density)
+            .map(|(m, rho)| if dt > 0.0 { m / (dt * dt) * rho } else { 0.0 })
+            .collect())
+    }
+
+    fn read(
+        &self,
+        gpu: &Gpu,
+        what: &'static str,
+        pick: impl Fn(&Buffers) -> &wgpu::Buffer,
+    ) -> Result<Vec<Real>, GpuError> {
+        let Some(b) = &self.buffers else { return Ok(Vec::new()) };
+        let values: Vec<f32> = gpu.read_back(what, pick(b), self.particles)?;
+        Ok(values.into_iter().map(Real::from).collect())
+    }
+
+    /// The sum of the last `stiffness` pass's sources (the partial sums added in f64).
+    fn source_sum(&self, gpu: &Gpu) -> Result<Real, GpuError> {
+        let Some(b) = &self.buffers else { return Ok(0.0) };
+        let partial: Vec<f32> = gpu.read_back("sph.dfsph error", &b.partial, b.workgroups)?;
+        Ok(partial.into_iter().map(Real::from).sum())
+    }
+
+    fn bind(
+        &self,
+        gpu: &Gpu,
+        kernels: &DfsphKernels,
+        pipeline: &Pipeline,
+        w: &DeviceWater<'_>,
+        uniform: &wgpu::Buffer,
+        which: PressureSolve,
+    ) -> Result<wgpu::BindGroup, GpuError> {
+        let b = self.buffers.as_ref().ok_or(GpuError::Wgpu {
+            what: "sph.dfsph",
+            reason: "a solve before `prepare`".into(),
+        })?;
+        let memory = match which {
+            PressureSolve::Density => &b.density_memory,
+            PressureSolve::Divergence => &b.divergence_memory,
+        };
+        let mut bindings = vec![
+            ("params", uniform),
+            ("position", w.position),
+            ("velocity", w.velocity),
+            ("density", w.density),
+            ("factor", &b.factor),
+            ("neighbour_count", &b.neighbour_count),
+            ("kappa", &b.kappa),
+            ("total", &b.total),
+            ("memory", memory),
+            ("partial", &b.partial),
+        ];
+        bindings.extend(w.grid.named::<4>(WATER_GRID));
+        bindings.extend(kernels.empty.or_grid::<3>(w.walls, WALL_GRID));
+        gpu.bind(pipeline, &bindings)
+    }
+}
+
+impl Buffers {
+    fn new(gpu: &Gpu, particles: usize) -> Result<Self, GpuError> {
+        let (x, y) = gpu.workgroups("sph.dfsph", particles as u64, WORKGROUP_SIZE)?;
+        let workgroups = x as usize * y as usize;
+        let per_particle = |what| gpu.storage(what, 4 * particles as u64);
+        Ok(Buffers {
+            factor: per_particle("sph.dfsph factors")?,
+            neighbour_count: per_particle("sph.dfsph neighbour counts")?,
+            kappa: per_particle("sph.dfsph stiffness")?,
+            total: per_particle("sph.dfsph summed stiffness")?,
+            density_memory: per_particle("sph.dfsph density memory")?,
+            divergence_memory: per_particle("sph.dfsph divergence memory")?,
+            partial: gpu.storage("sph.dfsph partial sums", 4 * workgroups as u64)?,
+            workgroups,
+        })
+    }
+}
+
+/// The solves' uniform: the kernel, the step and the solve.
+fn uniform(w: &DeviceWater<'_>, dt: Real, time_power: Real, share: Real, which: PressureSolve) -> DfsphUniform {
+    let kernel = w.water.kernel;
+    DfsphUniform {
+        kernel: [
+            kernel.support_radius() as f32,
+            kernel.value_at_zero() as f32,
+            w.water.rest_density as f32,
+            w.particles as f32,
+        ],
+        solve: [dt as f32, time_power as f32, share as f32, 0.0],
+        flags: [
+            u32::from(w.walls.is_some_and(|g| !g.is_empty())),
+            MIN_NEIGHBOURS_FOR_DIVERGENCE as u32,
+            u32::from(which == PressureSolve::Divergence),
+            0,
+        ],
+    }
+}

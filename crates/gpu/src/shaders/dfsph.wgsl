@@ -1,0 +1,233 @@
+// The two pressure solves of divergence-free SPH ([Bender 2017] Algorithms 2 and 3) with
+// [Akinci 2012] walls: the twins of sph_core::dfsph (`factor`, `density_rate`,
+// `pressure_acceleration`, `PressureSolver::{solve_density, solve_divergence}`). The CPU builds
+// neighbour lists once per step; here each pass walks the grid (the positions do not move
+// during the solves, so both see the same neighbours).
+//
+//   α_i = ρ_i / (|Σ_j m_j∇W_ij + Σ_b Ψ_b∇W_ib|² + Σ_j |m_j∇W_ij|²)       m⁵/kg (eq. 11)
+//   Dρ_i/Dt = Σ_j m_j (v_i − v_j)·∇W_ij + Σ_b Ψ_b v_i·∇W_ib             kg/(m³ s)
+//   a_i = −Σ_j m_j (κ_i/ρ_i + κ_j/ρ_j) ∇W_ij − Σ_b Ψ_b (κ_i/ρ_i) ∇W_ib  m/s²
+//
+// with Ψ_b = ρ0 V_b. The host runs `factors` once per step, then per solve `warm_start` (κ from
+// the memory where the particle is compressed now, or 0) and `apply`, and per iteration
+// `stiffness` (sources, κ and one partial sum of the sources per workgroup) and `apply`
+// (v += Δt a(κ), Σκ += κ); `finish` stores Σκ × time_power as the next step's memory.
+
+// `kernel`: support R (m), normalisation 8/(π R³) (1/m³), rest density ρ0 (kg/m³), the number
+// of water particles (as float); `solve`: Δt (s), time_power (Δt² for the density solve, Δt for
+// the divergence solve), the warm start's share (0: none); `flags`: 1 with walls, the neighbour
+// count below which the divergence solve leaves a particle out, the solve (0: density, 1:
+// divergence).
+struct Dfsph {
+    kernel: vec4<f32>,
+    solve: vec4<f32>,
+    flags: vec4<u32>,
+}
+
+@group(0) @binding(0) var<uniform> params: Dfsph;
+// @grid water 1 2 3 4
+// @grid wall 5 6 7
+@group(0) @binding(8) var<storage, read> position: array<vec4<f32>>;
+@group(0) @binding(9) var<storage, read_write> velocity: array<vec4<f32>>;
+@group(0) @binding(10) var<storage, read> density: array<f32>;
+@group(0) @binding(11) var<storage, read_write> factor: array<f32>;
+@group(0) @binding(12) var<storage, read_write> neighbour_count: array<u32>;
+@group(0) @binding(13) var<storage, read_write> kappa: array<f32>;
+@group(0) @binding(14) var<storage, read_write> total: array<f32>;
+@group(0) @binding(15) var<storage, read_write> memory: array<f32>;
+@group(0) @binding(16) var<storage, read_write> partial: array<f32>;
+
+var<workgroup> sums: array<f32, WORKGROUP_SIZE>;
+
+fn particles() -> u32 {
+    return u32(params.kernel.w);
+}
+
+// Twin of sph_core::dfsph::factor (and the neighbour count of Neighbourhoods::neighbour_count).
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn factors(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+           @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (i >= particles()) {
+        return;
+    }
+    let support = params.kernel.x;
+    let norm = params.kernel.y;
+    let xi = position[i].xyz;
+    var sum = vec3<f32>(0.0);
+    var squares = 0.0;
+    var count = 0u;
+    // @neighbors water k xi
+        let pj = water_sorted[k];
+        let d = xi - pj.xyz;
+        let r2 = dot(d, d);
+        if (r2 > 0.0 && r2 < support * support) {
+            let g = cubic_spline_gradient(d, r2, support, norm) * pj.w;
+            sum = sum + g;
+            squares = squares + dot(g, g);
+            count = count + 1u;
+        }
+    // @end
+    if (params.flags.x == 1u) {
+        // @neighbors wall k xi
+            let pb = wall_sorted[k];
+            let d = xi - pb.xyz;
+            let r2 = dot(d, d);
+            if (r2 < support * support) {
+                sum = sum + cubic_spline_gradient(d, r2, support, norm) * (params.kernel.z * pb.w);
+                count = count + 1u;
+            }
+        // @end
+    }
+    let rho = density[i];
+    let denominator = dot(sum, sum) + squares;
+    // Real::EPSILON of the twin, in f32's own.
+    if (denominator > 1.1920929e-7 * rho * rho) {
+        factor[i] = rho / denominator;
+    } else {
+        factor[i] = 0.0;
+    }
+    neighbour_count[i] = count;
+}
+
+// Twin of sph_core::dfsph::density_rate.
+fn density_rate(i: u32) -> f32 {
+    let support = params.kernel.x;
+    let norm = params.kernel.y;
+    let xi = position[i].xyz;
+    let vi = velocity[i].xyz;
+    var rate = 0.0;
+    // @neighbors water k xi
+        let pj = water_sorted[k];
+        let d = xi - pj.xyz;
+        let r2 = dot(d, d);
+        if (r2 > 0.0 && r2 < support * support) {
+            let j = water_sorted_index[k];
+            rate = rate + dot(vi - velocity[j].xyz, cubic_spline_gradient(d, r2, support, norm) * pj.w);
+        }
+    // @end
+    if (params.flags.x == 1u) {
+        // @neighbors wall k xi
+            let pb = wall_sorted[k];
+            let d = xi - pb.xyz;
+            let r2 = dot(d, d);
+            if (r2 < support * support) {
+                rate = rate + dot(vi, cubic_spline_gradient(d, r2, support, norm) * (params.kernel.z * pb.w));
+            }
+        // @end
+    }
+    return rate;
+}
+
+// The source of the solve at particle i: the clamped predicted density excess (kg/m³) of the
+// constant-density solve, or the clamped density rate (kg/(m³ s)) of the divergence-free solve
+// (0 for a particle with too few neighbours). The closures `source` of the twins.
+fn source(i: u32) -> f32 {
+    let rate = density_rate(i);
+    if (params.flags.z == 0u) {
+        return max(density[i] + params.solve.x * rate - params.kernel.z, 0.0);
+    }
+    if (neighbour_count[i] < params.flags.y) {
+        return 0.0;
+    }
+    return max(rate, 0.0);
+}
+
+// κ_i = s_i α_i / Δt² (density) or s_i α_i / Δt (divergence): the closures `stiffness`.
+fn stiffness_of(i: u32, s: f32) -> f32 {
+    let dt = params.solve.x;
+    if (params.flags.z == 0u) {
+        return s * factor[i] / (dt * dt);
+    }
+    return s * factor[i] / dt;
+}
+
+// One Jacobi iteration's stiffness, and Σ s over this workgroup into `partial` (the error is
+// the host's sum of these over the particle count, times its scale).
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn stiffness(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+             @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    var s = 0.0;
+    if (i < particles()) {
+        s = source(i);
+        kappa[i] = stiffness_of(i, s);
+    }
+    sums[lid] = s;
+    workgroupBarrier();
+    for (var stride = WORKGROUP_SIZE / 2u; stride > 0u; stride = stride / 2u) {
+        if (lid < stride) {
+            sums[lid] = sums[lid] + sums[lid + stride];
+        }
+        workgroupBarrier();
+    }
+    if (lid == 0u) {
+        partial[wg.x + wg.y * nwg.x] = sums[0];
+    }
+}
+
+// The warm start of the twin's `iterate`: κ_i = share × memory_i / time_power where the source
+// is positive now, else 0 (and 0 everywhere with share 0); the solve's Σκ starts at 0 (the
+// `apply` that follows adds this κ).
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn warm_start(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+              @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (i >= particles()) {
+        return;
+    }
+    var k = 0.0;
+    if (params.solve.z > 0.0 && source(i) > 0.0) {
+        k = params.solve.z * memory[i] / params.solve.y;
+    }
+    kappa[i] = k;
+    total[i] = 0.0;
+}
+
+// Twin of the twin's `apply`: v_i += Δt a_i(κ) (sph_core::dfsph::pressure_acceleration), and
+// Σκ_i += κ_i.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn apply(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+         @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (i >= particles()) {
+        return;
+    }
+    let support = params.kernel.x;
+    let norm = params.kernel.y;
+    let xi = position[i].xyz;
+    let own = kappa[i] / density[i];
+    var a = vec3<f32>(0.0);
+    // @neighbors water k xi
+        let pj = water_sorted[k];
+        let d = xi - pj.xyz;
+        let r2 = dot(d, d);
+        if (r2 > 0.0 && r2 < support * support) {
+            let j = water_sorted_index[k];
+            a = a - cubic_spline_gradient(d, r2, support, norm) * (pj.w * (own + kappa[j] / density[j]));
+        }
+    // @end
+    if (params.flags.x == 1u) {
+        // @neighbors wall k xi
+            let pb = wall_sorted[k];
+            let d = xi - pb.xyz;
+            let r2 = dot(d, d);
+            if (r2 < support * support) {
+                a = a - cubic_spline_gradient(d, r2, support, norm) * (params.kernel.z * pb.w * own);
+            }
+        // @end
+    }
+    velocity[i] = vec4<f32>(velocity[i].xyz + a * params.solve.x, velocity[i].w);
+    total[i] = total[i] + kappa[i];
+}
+
+// The memory of the solve for the next step's warm start: Σκ × time_power.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn finish(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+          @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (i >= particles()) {
+        return;
+    }
+    memory[i] = total[i] * params.solve.y;
+}
