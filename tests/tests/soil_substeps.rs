@@ -120,3 +120,17 @@ fn substepped_grains_follow_the_small_step_run() {
         "sub-steps {va:?}, small steps {vb:?}, start {v0:?}"
     );
 }
+
+/// A scene whose water comes later (poured by an emitter, as in the chess and bunny scenes)
+/// has no water at its start: the grains take sub-steps from the first step on, with the
+/// water step set by `max_soil_substeps` soil steps.
+#[test]
+fn grains_take_substeps_before_the_water_arrives() {
+    let (cfg, mut state) = mixture(true, 32);
+    state.water = Default::default();
+    let mut solver = Solver::new(&cfg, &mut state).unwrap();
+    let report = solver.step(&mut state).unwrap();
+    assert!(report.soil_substeps > 1, "no sub-steps without water: {report:?}");
+    let stats = solver.stats();
+    assert_eq!(stats.soil_substeps, u64::from(report.soil_substeps));
+}

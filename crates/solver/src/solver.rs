@@ -74,7 +74,8 @@ pub(crate) struct StepCore {
     /// the backend's stage 3 when the grains may take sub-steps (`soil_substeps_enabled`).
     pub(crate) soil_bounds: Vec<TimeStepBound>,
     /// Whether the grains may take sub-steps in this scene: more than one allowed, adaptive
-    /// steps, water and grains, soil-only terms beside the others, the CPU backend.
+    /// steps, a water material (the water may come later, from an emitter) and grains, soil-only
+    /// terms beside the others, the CPU backend.
     pub(crate) soil_substeps_enabled: bool,
     /// The grains' sub-steps in the current step (set by the core at stage 4).
     pub(crate) soil_substeps: u32,
@@ -272,7 +273,7 @@ impl<'c> SolverBuilder<'c> {
         validate_state(state)?;
         let soil_substeps_enabled = config.settings.max_soil_substeps > 1
             && config.settings.fixed_dt.is_none()
-            && !state.water.is_empty()
+            && water.is_some()
             && !state.soil.is_empty()
             && terms.iter().any(|t| t.soil_only())
             && terms.iter().any(|t| !t.soil_only());

@@ -1,9 +1,14 @@
-//! `loam-bench-gpu [--sizes N,N,…] [--reps K]`: times the coupled step on the GPU — every
+//! `loam-bench-gpu [--dfsph] [--sizes N,N,…] [--reps K]`: times the coupled step on the GPU — every
 //! term of the paper at once (WCSPH, Akinci walls, DEM contact with rotation, the capillary
 //! bridge with Γ(S), the coupling fields, seepage drag and buoyancy, adhesion, integration) —
 //! on a saturated soil bed half covered by water in an open tank of about N particles (half
 //! water, half grains, Example 4's materials), and prints ms per step for each stage (median
 //! of K steps) and the particle-steps per second.
+//!
+//! With `--dfsph` it times instead the pressure solves of `sph.dfsph` (factors, the
+//! divergence-free and the constant-density solve with their warm starts) on a water block of
+//! about N/2 particles falling at 0.3 m/s onto the tank's floor, for each convergence-check
+//! interval 1, 2, 4 and 8: ms per step (median of K), iterations, and ms per iteration.
 //!
 //! Stage times are wall-clock with the queue drained after each stage, so they include the
 //! submission and synchronisation cost. Where the adapter has timestamp queries, one more
@@ -27,10 +32,21 @@ fn main() -> ExitCode {
     }
 }
 
-fn parse_args() -> Result<(Vec<usize>, usize), String> {
-    let (mut sizes, mut reps) = (vec![100_000, 500_000, 1_800_000], 5);
+/// What to time: the sizes, the repetitions, and whether the DFSPH solves instead of the step.
+struct Args {
+    sizes: Vec<usize>,
+    reps: usize,
+    dfsph: bool,
+}
+
+fn parse_args() -> Result<Args, String> {
+    let (mut sizes, mut reps, mut dfsph) = (vec![100_000, 500_000, 1_800_000], 5, false);
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
+        if a == "--dfsph" {
+            dfsph = true;
+            continue;
+        }
         let value = args.next().ok_or_else(|| format!("{a} needs a value"))?;
         match a.as_str() {
             "--sizes" => {
@@ -40,13 +56,13 @@ fn parse_args() -> Result<(Vec<usize>, usize), String> {
                     .collect::<Result<_, _>>()?;
             }
             "--reps" => reps = value.parse().map_err(|e| format!("--reps {value}: {e}"))?,
-            other => return Err(format!("unknown argument {other} (usage: --sizes N,N,… --reps K)")),
+            other => return Err(format!("unknown argument {other} (usage: [--dfsph] --sizes N,N,… --reps K)")),
         }
     }
     if sizes.contains(&0) || reps == 0 {
         return Err("sizes and repetitions must be positive".into());
     }
-    Ok((sizes, reps))
+    Ok(Args { sizes, reps, dfsph })
 }
 
 /// Grain radius = water particle radius, m.
@@ -158,12 +174,15 @@ fn build_step(gpu: &Gpu, water: sph_core::Water, gravity: Vec3) -> Result<GpuSte
 }
 
 fn run() -> Result<(), String> {
-    let (sizes, reps) = parse_args()?;
+    let Args { sizes, reps, dfsph } = parse_args()?;
     let e = |e: gpu::GpuError| e.to_string();
     let gpu = Gpu::open().map_err(e)?;
     println!("adapter: {}", gpu.adapter_description());
     println!("timestamp queries: {}", if gpu.has_timestamps() { "yes" } else { "no" });
     let water = WaterParams::new(RADIUS, 15.0).validate().map_err(|e| e.to_string())?;
+    if dfsph {
+        return dfsph_solves(&gpu, &water, &sizes, reps).map_err(e);
+    }
     let gravity = Vec3::new(0.0, 0.0, -9.81);
     let mut step = build_step(&gpu, water, gravity)?;
     let dt = 1e-5;
@@ -255,5 +274,77 @@ fn run() -> Result<(), String> {
             println!("{n:>9} particles: {}; total {:.3}", parts.join(", "), 1e3 * total);
         }
     }
+    Ok(())
+}
+
+/// The `--dfsph` benchmark: the pressure solves on the water of [`tank`] falling at 0.3 m/s,
+/// for each convergence-check interval.
+fn dfsph_solves(gpu: &Gpu, water: &sph_core::Water, sizes: &[usize], reps: usize) -> Result<(), gpu::GpuError> {
+    use gpu::{DeviceWater, DfsphKernels, FluidPrePass, GpuGrid, GpuPressureSolver, PressureSolve, pack_positions};
+    let (prepass, kernels) = (FluidPrePass::new(gpu)?, DfsphKernels::new(gpu)?);
+    let settings = sph_core::dfsph::SolveSettings::default();
+    let dt = 2e-3;
+    println!("sph.dfsph solves, dt = {dt} s, default tolerances (0.05 % density, 0.1 % divergence)");
+    println!(
+        "{:>9} {:>6} {:>10} {:>10} {:>10} {:>12}",
+        "water", "check", "ms/step", "div iters", "dens iters", "ms/iteration"
+    );
+    for &n in sizes {
+        let state = tank(n, water, 2700.0);
+        let support = water.kernel.support_radius();
+        let plan = |x: &[Vec3]| {
+            let mut p = NeighborGrid::new(support);
+            p.plan(x);
+            p
+        };
+        let water_plan = plan(&state.water.position);
+        let frame = water_plan.origin();
+        let position = gpu.upload_positions("water", &pack_positions(&state.water.position, &state.water.mass, frame))?;
+        let grid = GpuGrid::build(gpu, prepass.grid_kernels(), &position, state.water.len(), &water_plan, frame)?;
+        let walls = pack_positions(&state.boundary.position, &state.boundary.volume, frame);
+        let wall_position = gpu.upload_positions("walls", &walls)?;
+        let wall_plan = plan(&state.boundary.position);
+        let wall_grid = GpuGrid::build(gpu, prepass.grid_kernels(), &wall_position, walls.len(), &wall_plan, frame)?;
+        let fields = prepass
+            .density_kernel()
+            .run(gpu, water, &position, state.water.len(), &grid, Some(&wall_grid), None)?;
+        let falling = vec![[0.0f32, 0.0, -0.3, 0.0]; state.water.len()];
+        for check_every in [1, 2, 4, 8] {
+            let mut solver = GpuPressureSolver::new(check_every);
+            let (mut times, mut iterations) = (Vec::new(), (0, 0));
+            for rep in 0..reps + 1 {
+                // A fresh velocity buffer (vec4 per particle, as positions are packed).
+                let velocity = gpu.upload_positions("velocities", &falling)?;
+                let w = DeviceWater {
+                    water,
+                    position: &position,
+                    velocity: &velocity,
+                    density: &fields.density,
+                    particles: state.water.len(),
+                    grid: &grid,
+                    walls: Some(&wall_grid),
+                };
+                gpu.wait("upload")?;
+                let t = Instant::now();
+                solver.prepare(gpu, &kernels, &w)?;
+                let div = solver.solve(gpu, &kernels, &w, PressureSolve::Divergence, dt, &settings)?;
+                let den = solver.solve(gpu, &kernels, &w, PressureSolve::Density, dt, &settings)?;
+                gpu.wait("sph.dfsph")?;
+                if rep > 0 {
+                    times.push(t.elapsed().as_secs_f64());
+                    iterations = (div.iterations, den.iterations);
+                }
+            }
+            let ms = 1e3 * median(times);
+            let per_iteration = ms / f64::from((iterations.0 + iterations.1).max(1));
+            println!(
+                "{:>9} {check_every:>6} {ms:>10.2} {:>10} {:>10} {per_iteration:>12.3}",
+                state.water.len(),
+                iterations.0,
+                iterations.1
+            );
+        }
+    }
+    println!("(median of {reps}; the warm start carries over between repetitions, as between steps)");
     Ok(())
 }
