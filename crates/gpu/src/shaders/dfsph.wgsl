@@ -43,6 +43,31 @@ fn particles() -> u32 {
     return u32(params.kernel.w);
 }
 
+// `m_j ∇W_ij` of the water particle at `k` of the cell-ordered arrays for a particle at `xi`
+// (xyz), and w = 1 where it is a neighbour (within the support, not the particle itself).
+fn water_term(xi: vec3<f32>, k: u32) -> vec4<f32> {
+    let support = params.kernel.x;
+    let pj = water_sorted[k];
+    let d = xi - pj.xyz;
+    let r2 = dot(d, d);
+    if (r2 > 0.0 && r2 < support * support) {
+        return vec4<f32>(cubic_spline_gradient(d, r2, support, params.kernel.y) * pj.w, 1.0);
+    }
+    return vec4<f32>(0.0);
+}
+
+// `Ψ_b ∇W_ib` (Ψ_b = ρ0 V_b) of the wall particle at `k`, and w = 1 within the support.
+fn wall_term(xi: vec3<f32>, k: u32) -> vec4<f32> {
+    let support = params.kernel.x;
+    let pb = wall_sorted[k];
+    let d = xi - pb.xyz;
+    let r2 = dot(d, d);
+    if (r2 < support * support) {
+        return vec4<f32>(cubic_spline_gradient(d, r2, support, params.kernel.y) * (params.kernel.z * pb.w), 1.0);
+    }
+    return vec4<f32>(0.0);
+}
+
 // Twin of sph_core::dfsph::factor (and the neighbour count of Neighbourhoods::neighbour_count).
 @compute @workgroup_size(WORKGROUP_SIZE)
 fn factors(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
@@ -51,32 +76,21 @@ fn factors(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: v
     if (i >= particles()) {
         return;
     }
-    let support = params.kernel.x;
-    let norm = params.kernel.y;
     let xi = position[i].xyz;
     var sum = vec3<f32>(0.0);
     var squares = 0.0;
     var count = 0u;
     // @neighbors water k xi
-        let pj = water_sorted[k];
-        let d = xi - pj.xyz;
-        let r2 = dot(d, d);
-        if (r2 > 0.0 && r2 < support * support) {
-            let g = cubic_spline_gradient(d, r2, support, norm) * pj.w;
-            sum = sum + g;
-            squares = squares + dot(g, g);
-            count = count + 1u;
-        }
+        let g = water_term(xi, k);
+        sum = sum + g.xyz;
+        squares = squares + dot(g.xyz, g.xyz);
+        count = count + u32(g.w);
     // @end
     if (params.flags.x == 1u) {
         // @neighbors wall k xi
-            let pb = wall_sorted[k];
-            let d = xi - pb.xyz;
-            let r2 = dot(d, d);
-            if (r2 < support * support) {
-                sum = sum + cubic_spline_gradient(d, r2, support, norm) * (params.kernel.z * pb.w);
-                count = count + 1u;
-            }
+            let g = wall_term(xi, k);
+            sum = sum + g.xyz;
+            count = count + u32(g.w);
         // @end
     }
     let rho = density[i];
@@ -92,28 +106,18 @@ fn factors(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: v
 
 // Twin of sph_core::dfsph::density_rate.
 fn density_rate(i: u32) -> f32 {
-    let support = params.kernel.x;
-    let norm = params.kernel.y;
     let xi = position[i].xyz;
     let vi = velocity[i].xyz;
     var rate = 0.0;
     // @neighbors water k xi
-        let pj = water_sorted[k];
-        let d = xi - pj.xyz;
-        let r2 = dot(d, d);
-        if (r2 > 0.0 && r2 < support * support) {
-            let j = water_sorted_index[k];
-            rate = rate + dot(vi - velocity[j].xyz, cubic_spline_gradient(d, r2, support, norm) * pj.w);
+        let g = water_term(xi, k);
+        if (g.w > 0.0) {
+            rate = rate + dot(vi - velocity[water_sorted_index[k]].xyz, g.xyz);
         }
     // @end
     if (params.flags.x == 1u) {
         // @neighbors wall k xi
-            let pb = wall_sorted[k];
-            let d = xi - pb.xyz;
-            let r2 = dot(d, d);
-            if (r2 < support * support) {
-                rate = rate + dot(vi, cubic_spline_gradient(d, r2, support, norm) * (params.kernel.z * pb.w));
-            }
+            rate = rate + dot(vi, wall_term(xi, k).xyz);
         // @end
     }
     return rate;
@@ -193,28 +197,19 @@ fn apply(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec
     if (i >= particles()) {
         return;
     }
-    let support = params.kernel.x;
-    let norm = params.kernel.y;
     let xi = position[i].xyz;
     let own = kappa[i] / density[i];
     var a = vec3<f32>(0.0);
     // @neighbors water k xi
-        let pj = water_sorted[k];
-        let d = xi - pj.xyz;
-        let r2 = dot(d, d);
-        if (r2 > 0.0 && r2 < support * support) {
+        let g = water_term(xi, k);
+        if (g.w > 0.0) {
             let j = water_sorted_index[k];
-            a = a - cubic_spline_gradient(d, r2, support, norm) * (pj.w * (own + kappa[j] / density[j]));
+            a = a - g.xyz * (own + kappa[j] / density[j]);
         }
     // @end
     if (params.flags.x == 1u) {
         // @neighbors wall k xi
-            let pb = wall_sorted[k];
-            let d = xi - pb.xyz;
-            let r2 = dot(d, d);
-            if (r2 < support * support) {
-                a = a - cubic_spline_gradient(d, r2, support, norm) * (params.kernel.z * pb.w * own);
-            }
+            a = a - wall_term(xi, k).xyz * own;
         // @end
     }
     velocity[i] = vec4<f32>(velocity[i].xyz + a * params.solve.x, velocity[i].w);
