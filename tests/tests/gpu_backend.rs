@@ -82,6 +82,81 @@ fn dam_break_matches_the_cpu() {
     assert!(rho_dev < 1e-3, "densities differ by {rho_dev:.1e}");
 }
 
+/// The default dam break with incompressible water (`sph.dfsph`) on both backends to 0.1 s:
+/// the GPU runs both pressure solves with f32 sums and reads their convergence back every
+/// `gpu::DFSPH_CHECK_EVERY` iterations, so it may iterate a little further than the CPU; the
+/// steps come from the flow on both. Observed on lavapipe: 50 / 50 steps and 100 / 100
+/// density-solve iterations, positions 4.3e-3 of the spacing apart, velocities 2.3e-2 of the top
+/// speed (one particle at the splash front), mean densities within 1.4e-5, the top pressure
+/// within 1.5 %; the bounds are about five times those. A missing term, a wrong sign or a
+/// solve that does not act shows as differences of order one (the column falls freely
+/// without the solves).
+#[test]
+fn dfsph_dam_break_matches_the_cpu() {
+    if let Err(e) = gpu::Gpu::open() {
+        gpu::skip_test("dfsph_dam_break_matches_the_cpu", &e);
+        return;
+    }
+    let source = SceneSource::resolve(Some("dam-break")).unwrap();
+    let overrides = Overrides {
+        particle_radius: Some(0.025),
+        scale: None,
+    };
+    let (_, built) = source.build(overrides).unwrap();
+    let spacing = 2.0 * built.particle_radius;
+    let mut cpu = SceneRunner::new(built.clone()).unwrap();
+    let mut gpu = SceneRunner::new(built).unwrap();
+    let adapter = gpu.solver.use_gpu().unwrap();
+    let t_end = 0.1;
+    cpu.advance_to(t_end).unwrap();
+    gpu.advance_to(t_end).unwrap();
+    let (dx, dv) = deviation(&cpu.state.water, &gpu.state.water);
+    let max_speed = cpu.state.water.velocity.iter().map(|v| v.norm()).fold(0.0, Real::max);
+    let (sa, sb) = (cpu.solver.stats(), gpu.solver.stats());
+    let (pa, pb) = (sa.projection.as_ref().unwrap(), sb.projection.as_ref().unwrap());
+    let mean_density = |r: &SceneRunner| {
+        let d = &r.solver.fluid_fields().density;
+        d.iter().sum::<Real>() / d.len() as Real
+    };
+    let (rho_a, rho_b) = (mean_density(&cpu), mean_density(&gpu));
+    let top_pressure = |r: &SceneRunner| r.solver.fluid_fields().pressure.iter().copied().fold(0.0, Real::max);
+    let (p_a, p_b) = (top_pressure(&cpu), top_pressure(&gpu));
+    eprintln!(
+        "GPU ({adapter}) vs CPU after {t_end} s: {} / {} steps, density iterations {} / {}, \
+         max position difference {:.2e} spacing, velocity {:.2e} of the top speed {max_speed:.3} m/s, \
+         mean density {rho_b:.3} / {rho_a:.3}, top pressure {p_b:.0} / {p_a:.0} Pa",
+        sb.steps,
+        sa.steps,
+        pb.density.iterations,
+        pa.density.iterations,
+        dx / spacing,
+        dv / max_speed
+    );
+    assert!((cpu.state.time - gpu.state.time).abs() < 1e-12);
+    assert!(sb.steps.abs_diff(sa.steps) <= sa.steps / 10 + 1, "{} vs {} steps", sb.steps, sa.steps);
+    assert_eq!(pb.density.solves, sb.steps, "one constant-density solve per step on the GPU");
+    assert!(dx < 2e-2 * spacing, "positions differ by {:.2e} spacing", dx / spacing);
+    assert!(dv < 1e-1 * max_speed, "velocities differ by {:.2e} of the top speed", dv / max_speed);
+    assert!((rho_a - rho_b).abs() < 1e-4 * rho_a, "mean densities {rho_b} vs {rho_a}");
+    assert!((p_a - p_b).abs() < 0.1 * p_a, "top pressures {p_b} vs {p_a} Pa");
+}
+
+/// `sph.dfsph` with the water–soil coupling is refused on the GPU before any adapter is
+/// looked for, naming both and the CPU backend.
+#[test]
+fn dfsph_with_the_coupling_is_refused_on_the_gpu() {
+    let source = SceneSource::resolve(Some("dam-seepage-erosion")).unwrap();
+    let overrides = Overrides {
+        particle_radius: None,
+        scale: Some(0.05),
+    };
+    let (_, built) = source.build(overrides).unwrap();
+    let mut runner = SceneRunner::new(built).unwrap();
+    let err = runner.solver.use_gpu().unwrap_err().to_string();
+    assert!(err.contains("sph.dfsph") && err.contains("coupling"), "{err}");
+    assert!(!runner.solver.on_gpu());
+}
+
 /// Largest distance between the positions of two runs, by particle id (the CPU reorders its
 /// water), and the largest velocity difference.
 fn deviation(a: &loam_base::ParticleSet, b: &loam_base::ParticleSet) -> (Real, Real) {

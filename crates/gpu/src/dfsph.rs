@@ -16,7 +16,7 @@ use crate::context::{Gpu, GpuError, Kernel, Pipeline, WORKGROUP_SIZE};
 use crate::density::EmptyGrid;
 use crate::grid::{GpuGrid, WALL_GRID, WATER_GRID};
 use bytemuck::{Pod, Zeroable};
-use loam_base::{Real, SolveOutcome};
+use loam_base::{Real, SolveOutcome, Vec3};
 use sph_core::Water;
 use sph_core::dfsph::{MIN_NEIGHBOURS_FOR_DIVERGENCE, SolveSettings, WARM_START_SHARE};
 
@@ -33,6 +33,7 @@ pub(crate) struct DfsphUniform {
     kernel: [f32; 4],
     solve: [f32; 4],
     flags: [u32; 4],
+    gravity: [f32; 4],
 }
 
 /// Which of the two solves.
@@ -71,6 +72,10 @@ pub struct DfsphKernels {
     warm_start: Pipeline,
     apply: Pipeline,
     finish: Pipeline,
+    predict: Pipeline,
+    correct: Pipeline,
+    pressure_field: Pipeline,
+    permute: Pipeline,
     empty: EmptyGrid,
 }
 
@@ -85,6 +90,10 @@ impl DfsphKernels {
             warm_start: pipeline("warm_start")?,
             apply: pipeline("apply")?,
             finish: pipeline("finish")?,
+            predict: pipeline("predict")?,
+            correct: pipeline("correct")?,
+            pressure_field: pipeline("pressure_field")?,
+            permute: pipeline("permute")?,
             empty: EmptyGrid::new(gpu)?,
         })
     }
@@ -210,7 +219,7 @@ impl GpuPressureSolver {
         loop {
             pass(&mut encoder, &kernels.stiffness, &stiffness, "sph.dfsph stiffness")?;
             let it = outcome.iterations;
-            let check = it >= settings.max_iterations || (it >= min_iterations && (it - min_iterations) % self.check_every == 0);
+            let check = it >= settings.max_iterations || (it >= min_iterations && (it - min_iterations).is_multiple_of(self.check_every));
             if check {
                 gpu.queue().submit([std::mem::replace(
                     &mut encoder,
@@ -260,6 +269,109 @@ impl GpuPressureSolver {
             .collect())
     }
 
+    /// The constant-density solve of a step (twin of `Projection::project` of `sph.dfsph`):
+    /// `v* = v + Δt (F/m + g)` into `predicted` from the velocities of `w`, the solve on it over
+    /// `horizon` (s, at least `dt`), and `force` (N, `vec4<f32>` per particle) replaced by the
+    /// force that takes each particle to its solved `v*` in the step `dt`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn project(
+        &mut self,
+        gpu: &Gpu,
+        kernels: &DfsphKernels,
+        w: &DeviceWater<'_>,
+        predicted: &wgpu::Buffer,
+        force: &wgpu::Buffer,
+        gravity: Vec3,
+        dt: Real,
+        horizon: Real,
+        settings: &SolveSettings,
+    ) -> Result<SolveOutcome, GpuError> {
+        let mut u = uniform(w, dt, 1.0, 0.0, PressureSolve::Density);
+        u.gravity = [gravity.x as f32, gravity.y as f32, gravity.z as f32, dt as f32];
+        let uniform = gpu.uniform("sph.dfsph step", &u);
+        let on_predicted = DeviceWater {
+            velocity: predicted,
+            ..*w
+        };
+        let extra = [("water_velocity", w.velocity), ("force", force)];
+        self.dispatch_one(gpu, kernels, &kernels.predict, &on_predicted, &uniform, &extra, "sph.dfsph predict")?;
+        let outcome = self.solve(gpu, kernels, &on_predicted, PressureSolve::Density, horizon.max(dt), settings)?;
+        self.dispatch_one(gpu, kernels, &kernels.correct, &on_predicted, &uniform, &extra, "sph.dfsph correct")?;
+        Ok(outcome)
+    }
+
+    /// Writes `p_i = κ_i ρ_i` of the last constant-density solve into `pressure` (Pa, `f32` per
+    /// particle; 0 before the first solve), with the densities of `w`.
+    pub fn write_pressure(
+        &self,
+        gpu: &Gpu,
+        kernels: &DfsphKernels,
+        w: &DeviceWater<'_>,
+        pressure: &wgpu::Buffer,
+    ) -> Result<(), GpuError> {
+        let dt = self.density_dt;
+        let time_power = if dt > 0.0 { dt * dt } else { Real::INFINITY };
+        let uniform = gpu.uniform("sph.dfsph pressure", &uniform(w, dt, time_power, 0.0, PressureSolve::Density));
+        let extra = [("pressure", pressure)];
+        self.dispatch_one(gpu, kernels, &kernels.pressure_field, w, &uniform, &extra, "sph.dfsph pressure")
+    }
+
+    /// The water was reordered on the device, `new[k] = old[sorted_index[k]]`: both memories
+    /// follow (twin of `PressureSolver::permute`).
+    pub fn permute(&mut self, gpu: &Gpu, kernels: &DfsphKernels, sorted_index: &wgpu::Buffer) -> Result<(), GpuError> {
+        let Some(b) = &self.buffers else { return Ok(()) };
+        let particles = self.particles;
+        let mut u = DfsphUniform::zeroed();
+        u.kernel[3] = particles as f32;
+        let uniform = gpu.uniform("sph.dfsph permute", &u);
+        for which in [PressureSolve::Density, PressureSolve::Divergence] {
+            let memory = match which {
+                PressureSolve::Density => &b.density_memory,
+                PressureSolve::Divergence => &b.divergence_memory,
+            };
+            let bind = gpu.bind(
+                &kernels.permute,
+                &[
+                    ("params", &uniform),
+                    ("water_sorted_index", sorted_index),
+                    ("memory", memory),
+                    ("kappa", &b.kappa),
+                ],
+            )?;
+            let mut encoder = gpu.device().create_command_encoder(&Default::default());
+            gpu.dispatch(
+                &mut encoder,
+                Kernel::new(GROUP, "sph.dfsph permute"),
+                &kernels.permute,
+                &bind,
+                particles as u64,
+                WORKGROUP_SIZE,
+            )?;
+            encoder.copy_buffer_to_buffer(&b.kappa, 0, memory, 0, 4 * particles as u64);
+            gpu.queue().submit([encoder.finish()]);
+        }
+        Ok(())
+    }
+
+    /// One dispatch of `pipeline` over the particles of `w`, submitted.
+    #[allow(clippy::too_many_arguments)]
+    fn dispatch_one(
+        &self,
+        gpu: &Gpu,
+        kernels: &DfsphKernels,
+        pipeline: &Pipeline,
+        w: &DeviceWater<'_>,
+        uniform: &wgpu::Buffer,
+        extra: &[(&'static str, &wgpu::Buffer)],
+        label: &'static str,
+    ) -> Result<(), GpuError> {
+        let bind = self.bind_with(gpu, kernels, pipeline, w, uniform, PressureSolve::Density, extra)?;
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        gpu.dispatch(&mut encoder, Kernel::new(GROUP, label), pipeline, &bind, w.particles as u64, WORKGROUP_SIZE)?;
+        gpu.queue().submit([encoder.finish()]);
+        Ok(())
+    }
+
     fn read(
         &self,
         gpu: &Gpu,
@@ -287,6 +399,21 @@ impl GpuPressureSolver {
         uniform: &wgpu::Buffer,
         which: PressureSolve,
     ) -> Result<wgpu::BindGroup, GpuError> {
+        self.bind_with(gpu, kernels, pipeline, w, uniform, which, &[])
+    }
+
+    /// [`GpuPressureSolver::bind`] with the buffers of the step's entry points (`extra`).
+    #[allow(clippy::too_many_arguments)]
+    fn bind_with(
+        &self,
+        gpu: &Gpu,
+        kernels: &DfsphKernels,
+        pipeline: &Pipeline,
+        w: &DeviceWater<'_>,
+        uniform: &wgpu::Buffer,
+        which: PressureSolve,
+        extra: &[(&'static str, &wgpu::Buffer)],
+    ) -> Result<wgpu::BindGroup, GpuError> {
         let b = self.buffers.as_ref().ok_or(GpuError::Wgpu {
             what: "sph.dfsph",
             reason: "a solve before `prepare`".into(),
@@ -309,6 +436,7 @@ impl GpuPressureSolver {
         ];
         bindings.extend(w.grid.named::<4>(WATER_GRID));
         bindings.extend(kernels.empty.or_grid::<3>(w.walls, WALL_GRID));
+        bindings.extend_from_slice(extra);
         gpu.bind(pipeline, &bindings)
     }
 }
@@ -348,5 +476,6 @@ fn uniform(w: &DeviceWater<'_>, dt: Real, time_power: Real, share: Real, which: 
             u32::from(which == PressureSolve::Divergence),
             0,
         ],
+        gravity: [0.0; 4],
     }
 }

@@ -70,7 +70,7 @@ pub(crate) fn has_term<T: 'static>(terms: &[Box<dyn Term>]) -> bool {
 /// then compiled ([`StepPlan::build`]).
 #[derive(Debug, Clone)]
 pub struct StepPlan {
-    /// The water step, when the scene has water and `sph.wcsph`.
+    /// The water step, when the scene has water and `sph.wcsph` or `sph.dfsph`.
     pub water: Option<WaterStepConfig>,
     /// The soil step, when the scene has grains to move.
     pub soil: Option<SoilStepConfig>,
@@ -82,20 +82,26 @@ pub struct StepPlan {
 
 impl StepPlan {
     /// Which host modules run, each with its terms. Refuses (with [`GpuError::Unsupported`])
-    /// the combinations the kernels do not have: walls or coupling without `sph.wcsph`, the
-    /// intrinsic pore model.
+    /// the combinations the kernels do not have: walls or coupling without `sph.wcsph` or
+    /// `sph.dfsph`, `sph.dfsph` with the coupling, the intrinsic pore model.
     pub fn new(t: &StepTerms<'_>) -> Result<Self, GpuError> {
         let water = WaterStepConfig::from_terms(t);
         let water_walls = has_term::<sph_core::AkinciBoundary>(t.terms);
         if water.is_none() && water_walls {
             return Err(GpuError::Unsupported(
-                "`sph.akinci_boundary` without `sph.wcsph`".into(),
+                "`sph.akinci_boundary` without `sph.wcsph` or `sph.dfsph`".into(),
             ));
         }
         let coupling = CouplingStepConfig::from_terms(t)?;
         if coupling.is_some() && water.is_none() {
             return Err(GpuError::Unsupported(
                 "the water–soil coupling without `sph.wcsph`".into(),
+            ));
+        }
+        if coupling.is_some() && water.is_some_and(|w| w.dfsph.is_some()) {
+            return Err(GpuError::Unsupported(
+                "`sph.dfsph` with the water–soil coupling (on the GPU, DFSPH water runs without                  grains in it for now)"
+                    .into(),
             ));
         }
         let soil = SoilStepConfig::from_terms(t, coupling.is_some());
@@ -121,7 +127,7 @@ impl StepPlan {
 /// The kernels of the active terms, each group's part `None` when the scene lacks it.
 #[derive(Debug, Default)]
 pub struct GpuStep {
-    /// The water (`sph.wcsph`, `sph.akinci_boundary`).
+    /// The water (`sph.wcsph` or `sph.dfsph`, `sph.akinci_boundary`).
     pub water: Option<GpuWater>,
     /// The soil (`dem.contact`, `capillary.bridge`; present whenever grains are coupled).
     pub soil: Option<GpuSoil>,
@@ -252,6 +258,15 @@ impl GpuStep {
         }
     }
 
+    /// Stage 4c with `sph.dfsph`: the constant-density solve over `horizon` (s) for the step
+    /// `dt` (s), after the implicit parts; `None` without it.
+    pub fn project(&mut self, gpu: &Gpu, dt: Real, horizon: Real) -> Result<Option<loam_base::SolveOutcome>, GpuError> {
+        match self.water.as_mut() {
+            Some(w) => w.project(gpu, dt, horizon),
+            None => Ok(None),
+        }
+    }
+
     /// Stage 5: symplectic Euler for both groups.
     pub fn integrate(&mut self, gpu: &Gpu, dt: Real) -> Result<(), GpuError> {
         if let Some(w) = self.water.as_mut() {
@@ -263,9 +278,10 @@ impl GpuStep {
         Ok(())
     }
 
-    /// Stages 4–5.
+    /// Stages 4–5 (the projection's horizon the step itself).
     pub fn finish(&mut self, gpu: &Gpu, dt: Real) -> Result<(), GpuError> {
         self.implicit(gpu, dt)?;
+        self.project(gpu, dt, dt)?;
         self.integrate(gpu, dt)
     }
 }

@@ -324,6 +324,7 @@ fn water_forces_match_cpu() {
             crate::WaterStepConfig {
                 water,
                 viscosity: wcsph.viscosity(),
+                dfsph: None,
                 wall_friction: friction,
                 gravity,
                 reorder_interval: crate::DEFAULT_REORDER_INTERVAL,
@@ -688,6 +689,7 @@ impl CouplingFixture {
             crate::WaterStepConfig {
                 water,
                 viscosity: 0.0,
+                dfsph: None,
                 wall_friction: 0.0,
                 gravity: gravity(),
                 reorder_interval: crate::DEFAULT_REORDER_INTERVAL,
@@ -1186,7 +1188,7 @@ fn dfsph_convergence_is_checked_every_few_iterations() {
                 );
             } else {
                 assert!(
-                    g.iterations >= c.iterations.saturating_sub(1) && g.iterations <= c.iterations + check_every - 1,
+                    g.iterations >= c.iterations.saturating_sub(1) && g.iterations < c.iterations + check_every,
                     "{what}, check every {check_every}: {} iterations on the GPU, {} on the CPU",
                     g.iterations,
                     c.iterations

@@ -1,6 +1,7 @@
 //! The water step on the GPU: neighbour search, density and pressure, WCSPH and Akinci forces,
 //! the time-step maxima and symplectic Euler, with the state kept on the device between
-//! uploads. Twins: the CPU solver's stages 1–5 for the terms `sph.wcsph` and
+//! uploads. Twins: the CPU solver's stages 1–5 for the terms `sph.wcsph` or `sph.dfsph` (its
+//! divergence-free solve at stage 2b and constant-density solve at 4c, [`crate::dfsph`]) and
 //! `sph.akinci_boundary` (`solver::Solver::step`).
 //!
 //! The host chooses the step from the maxima the GPU reduces (so the bounds are the CPU's own
@@ -10,10 +11,11 @@
 
 use crate::context::{Gpu, GpuError, Kernel, Pipeline, WORKGROUP_SIZE};
 use crate::density::FluidPrePass;
+use crate::dfsph::{DeviceWater, DfsphKernels, GpuPressureSolver, PressureSolve};
 use crate::grid::{GpuGrid, WALL_GRID, WATER_GRID, pack_positions, padded_plan};
 use crate::step::{StepTerms, group, term_of};
 use bytemuck::{Pod, Zeroable};
-use loam_base::{NeighborGrid, Real, State, Vec3};
+use loam_base::{NeighborGrid, Real, SolveOutcome, State, Vec3};
 use sph_core::Water;
 
 crate::sources::shaders! {
@@ -23,13 +25,16 @@ crate::sources::shaders! {
     water_reorder => with_grid { "Reorder" => [u32; 4] },
 }
 
-/// What the water step needs from the scene: the material, the WCSPH and wall parameters.
+/// What the water step needs from the scene: the material, the WCSPH or DFSPH and the wall
+/// parameters.
 #[derive(Debug, Clone, Copy)]
 pub struct WaterStepConfig {
     /// The water material (kernel, equation of state).
     pub water: Water,
-    /// Artificial viscosity `α` of `sph.wcsph`.
+    /// Artificial viscosity `α` of `sph.wcsph` (with `dfsph`: its kinematic viscosity, m²/s).
     pub viscosity: Real,
+    /// `sph.dfsph` instead of `sph.wcsph`: its solves.
+    pub dfsph: Option<DfsphStepConfig>,
     /// Friction `σ` of `sph.akinci_boundary` (its viscosity acts with `α = σ/2`).
     pub wall_friction: Real,
     /// Gravity, m/s².
@@ -39,17 +44,46 @@ pub struct WaterStepConfig {
     pub reorder_interval: u32,
 }
 
+/// The solves of `sph.dfsph` in the water step.
+#[derive(Debug, Clone, Copy)]
+pub struct DfsphStepConfig {
+    /// Tolerances and iteration limits.
+    pub settings: sph_core::dfsph::SolveSettings,
+    /// Whether the divergence-free solve runs at the start of each step.
+    pub divergence_solve: bool,
+    /// Iterations between two convergence read-backs ([`GpuPressureSolver::check_every`]).
+    pub check_every: u32,
+}
+
+/// The iterations between two convergence read-backs of the GPU's DFSPH solves: one read-back
+/// costs a queue round trip, an iteration more only lowers the error (`loam-bench-gpu --dfsph`).
+pub const DFSPH_CHECK_EVERY: u32 = 2;
+
 /// The terms these kernels run (the GPU registration of the water; see [`crate::GPU_TERMS`]).
-pub const TERMS: &[&str] = &[sph_core::Wcsph::ID, sph_core::AkinciBoundary::ID];
+pub const TERMS: &[&str] = &[sph_core::Wcsph::ID, sph_core::Dfsph::ID, sph_core::AkinciBoundary::ID];
 
 impl WaterStepConfig {
-    /// The water step of a scene: with water and `sph.wcsph`, else `None`.
+    /// The water step of a scene: with water and `sph.wcsph` or `sph.dfsph`, else `None`.
     pub fn from_terms(t: &StepTerms<'_>) -> Option<Self> {
-        let wcsph = term_of::<sph_core::Wcsph>(t.terms)?;
+        let wcsph = term_of::<sph_core::Wcsph>(t.terms);
+        let dfsph = term_of::<sph_core::Dfsph>(t.terms);
+        let (viscosity, dfsph) = match (wcsph, dfsph) {
+            (Some(w), _) => (w.viscosity(), None),
+            (None, Some(d)) => (
+                d.kinematic_viscosity(),
+                Some(DfsphStepConfig {
+                    settings: *d.solve_settings(),
+                    divergence_solve: d.divergence_solve(),
+                    check_every: DFSPH_CHECK_EVERY,
+                }),
+            ),
+            (None, None) => return None,
+        };
         let walls = term_of::<sph_core::AkinciBoundary>(t.terms);
         Some(WaterStepConfig {
             water: t.water?,
-            viscosity: wcsph.viscosity(),
+            viscosity,
+            dfsph,
             wall_friction: walls.map_or(0.0, |w| w.friction()),
             gravity: t.gravity,
             reorder_interval: t.reorder_interval,
@@ -100,6 +134,19 @@ pub struct GpuWater {
     reorder: Pipeline,
     empty: crate::density::EmptyGrid,
     resident: Option<Resident>,
+    dfsph: Option<DfsphState>,
+}
+
+/// The DFSPH solves of the water step and what they keep between steps.
+#[derive(Debug)]
+struct DfsphState {
+    config: DfsphStepConfig,
+    kernels: DfsphKernels,
+    solver: GpuPressureSolver,
+    /// The step the divergence-free solve looks over: the last step's horizon, s.
+    previous_dt: Real,
+    /// The outcome of this step's divergence-free solve.
+    divergence: Option<SolveOutcome>,
 }
 
 /// The CPU solver's default `reorder_interval`, for callers that drive the kernels themselves
@@ -121,7 +168,8 @@ struct Resident {
     grid: Option<GpuGrid>,
     /// Host index of each device particle (the device reorders its water for locality).
     order: wgpu::Buffer,
-    /// Buffers the reorder writes into (position, velocity, order), then swapped in.
+    /// Buffers the reorder writes into (position, velocity, order), then swapped in; the
+    /// second also holds the DFSPH solve's predicted velocities.
     spare: [wgpu::Buffer; 3],
     /// The step index of the state on the device (the uploaded state's, then counted).
     steps: u64,
@@ -152,7 +200,30 @@ impl GpuWater {
             reorder: gpu.pipeline("water reorder", &wgsl::water_reorder(), "reorder_water")?,
             empty: crate::density::EmptyGrid::new(gpu)?,
             resident: None,
+            dfsph: match config.dfsph {
+                Some(c) => Some(DfsphState {
+                    config: c,
+                    kernels: DfsphKernels::new(gpu)?,
+                    solver: GpuPressureSolver::new(c.check_every),
+                    previous_dt: 0.0,
+                    divergence: None,
+                }),
+                None => None,
+            },
         })
+    }
+
+    /// The step the DFSPH divergence-free solve looks over at the next step, s (the solver's
+    /// `previous_dt` at each upload; then each step's horizon).
+    pub fn set_previous_dt(&mut self, dt: Real) {
+        if let Some(d) = self.dfsph.as_mut() {
+            d.previous_dt = dt;
+        }
+    }
+
+    /// The outcome of this step's DFSPH divergence-free solve (`None` without `sph.dfsph`).
+    pub fn divergence_outcome(&self) -> Option<SolveOutcome> {
+        self.dfsph.as_ref().and_then(|d| d.divergence)
     }
 
     /// Uploads the water of `state`, and its walls with `with_walls` (wall volumes must be
@@ -290,6 +361,9 @@ impl GpuWater {
             std::mem::swap(&mut r.position, x);
             std::mem::swap(&mut r.velocity, v);
             std::mem::swap(&mut r.order, o);
+            if let Some(d) = self.dfsph.as_mut() {
+                d.solver.permute(gpu, &d.kernels, &previous.sorted_index)?;
+            }
         }
         let grid = GpuGrid::rebuild(
             gpu,
@@ -305,6 +379,29 @@ impl GpuWater {
             self.prepass
                 .density_kernel()
                 .run(gpu, &cfg.water, &r.position, n, &grid, walls, r.fields.take())?;
+        if let Some(d) = self.dfsph.as_mut() {
+            // Stage 2b — the factors and the divergence-free solve ([Bender 2017] Algorithm 2).
+            let w = DeviceWater {
+                water: &cfg.water,
+                position: &r.position,
+                velocity: &r.velocity,
+                density: &fields.density,
+                particles: n,
+                grid: &grid,
+                walls,
+            };
+            d.solver.prepare(gpu, &d.kernels, &w)?;
+            d.divergence = Some(if d.config.divergence_solve && d.previous_dt > 0.0 {
+                d.solver
+                    .solve(gpu, &d.kernels, &w, PressureSolve::Divergence, d.previous_dt, &d.config.settings)?
+            } else {
+                SolveOutcome {
+                    iterations: 0,
+                    error: 0.0,
+                    converged: true,
+                }
+            });
+        }
         let kernel = cfg.water.kernel;
         let uniform = gpu.uniform(
             "water forces",
@@ -321,7 +418,7 @@ impl GpuWater {
                     cfg.water.rest_density as f32,
                     n as f32,
                 ],
-                flags: [u32::from(walls.is_some()), 0, 0, 0],
+                flags: [u32::from(walls.is_some()), u32::from(cfg.dfsph.is_some()), 0, 0],
             },
         );
         let mut bindings = vec![
@@ -430,6 +527,46 @@ impl GpuWater {
     /// The water's material.
     pub fn material(&self) -> &Water {
         &self.config.water
+    }
+
+    /// Stage 4c with `sph.dfsph`: the constant-density solve over `horizon` (s, at least
+    /// `dt`) on the velocities the step `dt` would reach, its result turned into the water's
+    /// forces, and the pressure field `κρ` of the solve. `None` without `sph.dfsph`.
+    pub fn project(&mut self, gpu: &Gpu, dt: Real, horizon: Real) -> Result<Option<SolveOutcome>, GpuError> {
+        let Some(d) = self.dfsph.as_mut() else { return Ok(None) };
+        let r = self.resident.as_ref().ok_or(GpuError::Wgpu {
+            what: "water step",
+            reason: "no state uploaded".into(),
+        })?;
+        let (Some(grid), Some(fields)) = (r.grid.as_ref(), r.fields.as_ref()) else {
+            return Err(GpuError::Wgpu {
+                what: "water step",
+                reason: "the water grid and density are not computed yet".into(),
+            });
+        };
+        let w = DeviceWater {
+            water: &self.config.water,
+            position: &r.position,
+            velocity: &r.velocity,
+            density: &fields.density,
+            particles: r.particles,
+            grid,
+            walls: r.walls.as_ref().map(|(_, g)| g),
+        };
+        let outcome = d.solver.project(
+            gpu,
+            &d.kernels,
+            &w,
+            &r.spare[1],
+            &r.force,
+            self.config.gravity,
+            dt,
+            horizon,
+            &d.config.settings,
+        )?;
+        d.solver.write_pressure(gpu, &d.kernels, &w, &fields.pressure)?;
+        d.previous_dt = horizon.max(dt);
+        Ok(Some(outcome))
     }
 
     /// Symplectic Euler with the step `dt` (s) and the forces of the last

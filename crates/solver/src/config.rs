@@ -25,7 +25,7 @@ pub struct TermEntry {
 /// The registry entries, one per [`TermConfig`] variant.
 mod entries {
     use super::{
-        GpuSupport::{CpuOnly, Kernels},
+        GpuSupport::Kernels,
         TermEntry,
     };
     pub const WCSPH: TermEntry = TermEntry {
@@ -34,7 +34,7 @@ mod entries {
     };
     pub const DFSPH: TermEntry = TermEntry {
         id: sph_core::Dfsph::ID,
-        gpu: CpuOnly,
+        gpu: Kernels,
     };
     pub const AKINCI_BOUNDARY: TermEntry = TermEntry {
         id: sph_core::AkinciBoundary::ID,

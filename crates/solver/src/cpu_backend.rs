@@ -403,7 +403,7 @@ impl CpuBackend {
 
 /// Counts one solve of a projection in the run statistics; the first that stopped at its
 /// iteration limit is also logged (the rest are only counted, in `run.json`).
-fn record_solve(
+pub(crate) fn record_solve(
     stats: &mut crate::stats::SolveStats,
     outcome: &loam_base::SolveOutcome,
     id: &str,

@@ -1,5 +1,7 @@
 //! The GPU backend (cargo feature `gpu`): the step's stages on the device through the `gpu`
-//! crate — neighbour search, density and pressure, the WCSPH and Akinci forces, DEM contact
+//! crate — neighbour search, density and pressure, the WCSPH and Akinci forces (or `sph.dfsph`:
+//! its divergence-free solve at stage 2b, laminar viscosity, constant-density solve at 4c, the
+//! outcomes recorded and checked as on the CPU), DEM contact
 //! with its history, the capillary bridge, the coupling fields, buoyancy, adhesion, the
 //! relaxed seepage drag and the integration of both groups. The step core (`crate::solver`)
 //! keeps the statistics and the clock and chooses each step from the bounds this backend
@@ -46,6 +48,7 @@ pub(crate) struct GpuBackend {
     gpu: gpu::Gpu,
     step: gpu::GpuStep,
     wcsph: Option<sph_core::Wcsph>,
+    dfsph: Option<sph_core::Dfsph>,
     walls: Option<sph_core::AkinciBoundary>,
     /// The static bounds of the uploaded grains (see [`Term::bounds_are_static`]).
     static_bounds: Vec<TimeStepBound>,
@@ -76,6 +79,7 @@ impl GpuBackend {
             step,
             // The water's bounds come from these terms' formulas with the device's maxima.
             wcsph: gpu::term_of(&core.terms),
+            dfsph: gpu::term_of(&core.terms),
             walls: gpu::term_of(&core.terms),
             static_bounds: Vec::new(),
             profiling: false,
@@ -145,6 +149,25 @@ impl GpuBackend {
         Ok(())
     }
 
+    /// Counts a DFSPH solve's outcome in the statistics, or stops the run with the term's
+    /// error (iteration limit with `on_iteration_limit = "stop"`).
+    fn record(
+        &self,
+        core: &mut StepCore,
+        state: &State,
+        checked: Result<loam_base::SolveOutcome, loam_base::TermError>,
+        density: bool,
+    ) -> Result<(), SolverError> {
+        let id = sph_core::Dfsph::ID;
+        let outcome = checked.map_err(|cause| SolverError::Term { id, cause })?;
+        let stats = core.stats.projection.get_or_insert_with(Default::default);
+        match density {
+            true => crate::cpu_backend::record_solve(&mut stats.density, &outcome, id, state.step, "constant-density"),
+            false => crate::cpu_backend::record_solve(&mut stats.divergence, &outcome, id, state.step, "divergence-free"),
+        }
+        Ok(())
+    }
+
     /// Names the first water particle whose velocity or acceleration is not finite.
     fn non_finite_water(&self, core: &StepCore, state: &State) -> SolverError {
         let w = self.step.water.as_ref().expect("water on the device");
@@ -197,8 +220,8 @@ impl StepBackend for GpuBackend {
         let t = Instant::now();
         if !state.water.is_empty() && self.step.water.is_none() {
             return Err(SolverError::GpuUnsupported(format!(
-                "the state has {} water particles but the scene has no `sph.wcsph`: the GPU backend \
-                 steps water only with it (run this scene on the CPU backend)",
+                "the state has {} water particles but the scene has no `sph.wcsph` or `sph.dfsph`: \
+                 the GPU backend steps water only with them (run this scene on the CPU backend)",
                 state.water.len()
             )));
         }
@@ -209,6 +232,9 @@ impl StepBackend for GpuBackend {
             )));
         }
         self.step.upload(&self.gpu, state, &core.saturation_memory)?;
+        if let Some(w) = self.step.water.as_mut() {
+            w.set_previous_dt(core.previous_dt());
+        }
         self.static_bounds.clear();
         let ctx = StepContext::new(state, core.settings.gravity());
         let mut forces = Forces::default();
@@ -227,10 +253,16 @@ impl StepBackend for GpuBackend {
         let t = Instant::now();
         let (max_speed, max_acceleration) = self.device_forces(core, state)?;
         core.stats.add_stage("gpu_step", t.elapsed());
+        if let (Some(d), Some(outcome)) = (&self.dfsph, self.step.water.as_ref().and_then(|w| w.divergence_outcome())) {
+            self.record(core, state, d.checked_divergence(outcome), false)?;
+        }
         // The bounds, from the CPU terms' formulas (timed with stage 4).
         let t = Instant::now();
         if let Some(w) = &self.wcsph {
             w.bounds_for(max_speed, max_acceleration, &mut core.bounds);
+        }
+        if let Some(d) = &self.dfsph {
+            d.bounds_for(max_speed, max_acceleration, &mut core.bounds);
         }
         if let Some(w) = &self.walls {
             w.bounds(&mut core.bounds);
@@ -240,11 +272,17 @@ impl StepBackend for GpuBackend {
         Ok(())
     }
 
-    fn finish(&mut self, core: &mut StepCore, _state: &mut State, dt: Real) -> Result<(), SolverError> {
+    fn finish(&mut self, core: &mut StepCore, state: &mut State, dt: Real) -> Result<(), SolverError> {
         // Stages 4a–5 on the device: the contact history with the chosen step, the relaxed
-        // drag (eq. 12–13, ERRATA 16), symplectic Euler for both groups.
+        // drag (eq. 12–13, ERRATA 16), the constant-density solve with `sph.dfsph` ([Bender
+        // 2017] Algorithm 3), symplectic Euler for both groups.
         let t = Instant::now();
-        self.step.finish(&self.gpu, dt)?;
+        self.step.implicit(&self.gpu, dt)?;
+        let projected = self.step.project(&self.gpu, dt, core.horizon.max(dt))?;
+        if let (Some(d), Some(outcome)) = (&self.dfsph, projected) {
+            self.record(core, state, d.checked_density(outcome), true)?;
+        }
+        self.step.integrate(&self.gpu, dt)?;
         core.stats.add_stage("integrate", t.elapsed());
         self.end_profile(core)
     }

@@ -208,6 +208,22 @@ impl Dfsph {
         });
     }
 
+    /// Whether the divergence-free solve runs at the start of each step.
+    pub fn divergence_solve(&self) -> bool {
+        self.divergence_solve
+    }
+
+    /// The outcome of the divergence-free solve as the run goes on (for a backend that runs
+    /// the solves itself, the GPU's): see [`Dfsph::checked`].
+    pub fn checked_divergence(&self, outcome: SolveOutcome) -> Result<SolveOutcome, TermError> {
+        self.checked("divergence-free solve", outcome, self.settings.divergence_tolerance)
+    }
+
+    /// The outcome of the constant-density solve as the run goes on: see [`Dfsph::checked`].
+    pub fn checked_density(&self, outcome: SolveOutcome) -> Result<SolveOutcome, TermError> {
+        self.checked("constant-density solve", outcome, self.settings.density_tolerance)
+    }
+
     /// The outcome as the run goes on: `Ok` unless the solve stopped above its tolerance and
     /// the term was told to stop then.
     fn checked(&self, solve: &'static str, outcome: SolveOutcome, tolerance: Real) -> Result<SolveOutcome, TermError> {
@@ -318,7 +334,7 @@ impl Projection for Dfsph {
                 &self.settings,
             );
         }
-        self.checked("divergence-free solve", outcome, self.settings.divergence_tolerance)
+        self.checked_divergence(outcome)
     }
 
     fn memory(&self) -> Vec<Real> {
@@ -361,7 +377,7 @@ impl Projection for Dfsph {
             .par_iter_mut()
             .enumerate()
             .for_each(|(i, f)| *f += (solved[i] - predicted[i]) * (water.mass[i] / dt));
-        self.checked("constant-density solve", outcome, self.settings.density_tolerance)
+        self.checked_density(outcome)
     }
 }
 

@@ -17,11 +17,12 @@
 // of water particles (as float); `solve`: Δt (s), time_power (Δt² for the density solve, Δt for
 // the divergence solve), the warm start's share (0: none); `flags`: 1 with walls, the neighbour
 // count below which the divergence solve leaves a particle out, the solve (0: density, 1:
-// divergence).
+// divergence); `gravity`: g (m/s²) and the water's step Δt_w (s) of `predict` and `correct`.
 struct Dfsph {
     kernel: vec4<f32>,
     solve: vec4<f32>,
     flags: vec4<u32>,
+    gravity: vec4<f32>,
 }
 
 @group(0) @binding(0) var<uniform> params: Dfsph;
@@ -36,6 +37,9 @@ struct Dfsph {
 @group(0) @binding(14) var<storage, read_write> total: array<f32>;
 @group(0) @binding(15) var<storage, read_write> memory: array<f32>;
 @group(0) @binding(16) var<storage, read_write> partial: array<f32>;
+@group(0) @binding(17) var<storage, read> water_velocity: array<vec4<f32>>;
+@group(0) @binding(18) var<storage, read_write> force: array<vec4<f32>>;
+@group(0) @binding(19) var<storage, read_write> pressure: array<f32>;
 
 var<workgroup> sums: array<f32, WORKGROUP_SIZE>;
 
@@ -225,4 +229,53 @@ fn finish(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: ve
         return;
     }
     memory[i] = total[i] * params.solve.y;
+}
+
+// v* = v + Δt_w (F/m + g) into `velocity` (the solve's own buffer) from the state's velocity.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn predict(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+           @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (i >= particles()) {
+        return;
+    }
+    let dt = params.gravity.w;
+    let a = force[i].xyz / position[i].w + params.gravity.xyz;
+    velocity[i] = vec4<f32>(water_velocity[i].xyz + a * dt, 0.0);
+}
+
+// F = m (v* − v)/Δt_w − m g: the force with which symplectic Euler reaches the solved v*.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn correct(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+           @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (i >= particles()) {
+        return;
+    }
+    let m = position[i].w;
+    let dv = velocity[i].xyz - water_velocity[i].xyz;
+    force[i] = vec4<f32>(m * dv / params.gravity.w - m * params.gravity.xyz, 0.0);
+}
+
+// p_i = κ_i ρ_i with κ_i = memory_i / time_power (Pa): the pressure of the last density solve.
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn pressure_field(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                  @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (i >= particles()) {
+        return;
+    }
+    pressure[i] = memory[i] / params.solve.y * density[i];
+}
+
+// The water reordered, new[k] = old[sorted_index[k]]: `kappa` receives the memory in the new
+// order (the host copies it back).
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn permute(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+           @builtin(local_invocation_index) lid: u32) {
+    let k = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (k >= particles()) {
+        return;
+    }
+    kappa[k] = memory[water_sorted_index[k]];
 }
