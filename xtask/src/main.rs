@@ -294,15 +294,15 @@ fn verify(root: &Path) -> bool {
     // Every crate's tests, and the GPU backend's whole-scene tests (`integration-tests/gpu`).
     test.args(["test", "--workspace", "--release", "--features", VERIFY_FEATURES]);
     steps.push(("tests", test));
-    // The default dam break on the GPU backend (lavapipe in CI), briefly, with WCSPH (the GPU
-    // has no `sph.dfsph` kernels yet): the backend switch works.
+    // The default dam break (DFSPH) on the GPU backend (lavapipe in CI), briefly: the backend
+    // switch works.
     let smoke = root.join("target").join("gpu-smoke");
     let _ = std::fs::remove_dir_all(&smoke);
     let mut gpu_run = Command::new(release_binary(root, "loam"));
     gpu_run.current_dir(root);
     gpu_run.args([
         "run",
-        "dam-break-wcsph",
+        "dam-break",
         "--backend",
         "gpu",
         "--until",
@@ -311,11 +311,15 @@ fn verify(root: &Path) -> bool {
         "--out",
     ]);
     gpu_run.arg(&smoke);
-    steps.push(("gpu run (dam-break-wcsph, 0.05 s)", gpu_run));
+    steps.push(("gpu run (dam-break, 0.05 s)", gpu_run));
     let mut bench = Command::new(release_binary(root, "loam-bench-gpu"));
     bench.current_dir(root);
     bench.args(["--sizes", "5000,20000", "--reps", "2"]);
     steps.push(("gpu bench (small)", bench));
+    let mut dfsph_bench = Command::new(release_binary(root, "loam-bench-gpu"));
+    dfsph_bench.current_dir(root);
+    dfsph_bench.args(["--dfsph", "--sizes", "5000", "--reps", "1"]);
+    steps.push(("gpu bench (DFSPH solves, small)", dfsph_bench));
     let mut validate = Command::new(release_binary(root, "loam-validate"));
     validate.current_dir(root);
     validate.arg("--out").arg(root.join("target").join("validation"));

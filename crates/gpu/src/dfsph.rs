@@ -9,8 +9,9 @@
 //! one wait) only every [`GpuPressureSolver::check_every`] iterations from the minimum on, and
 //! at the iteration limit, and queues the iterations in between without waiting. With
 //! `check_every = 1` the solve stops where the CPU's does; with `k` it takes at most `k − 1`
-//! iterations more, each of which only lowers the error further. Not yet driven by the GPU
-//! step ([`crate::GpuStep`] still refuses `sph.dfsph`, see `solver`'s GPU backend).
+//! iterations more, each of which only lowers the error further. The water step
+//! ([`crate::GpuWater`]) runs them at stages 2b and 4c for scenes without grains in the water
+//! ([`crate::StepPlan`] refuses `sph.dfsph` with the coupling).
 
 use crate::context::{Gpu, GpuError, Kernel, Pipeline, WORKGROUP_SIZE};
 use crate::density::EmptyGrid;

@@ -19,8 +19,8 @@
 //!   (refused with [`GpuError::Unsupported`]).
 //! * the pressure solves of `sph.dfsph` ([`dfsph::GpuPressureSolver`]: factors, the
 //!   divergence-free and constant-density solves with warm start, convergence checked every
-//!   few iterations; `shaders/dfsph.wgsl`), tested against the CPU's; not yet driven by
-//!   [`step::GpuStep`], which refuses `sph.dfsph`.
+//!   few iterations; `shaders/dfsph.wgsl`), tested against the CPU's, in the water step with
+//!   the laminar viscosity (not yet with the water–soil coupling, which is refused).
 //!
 //! Each WGSL function is the twin of a Rust formula, with the same name stem and arguments,
 //! and its comment names the twin (`cubic_spline_value` ↔ `sph_core::CubicSpline::value`,

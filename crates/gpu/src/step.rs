@@ -27,6 +27,8 @@ pub mod group {
     pub const DENSITY: &str = "density";
     /// Stage 3: the WCSPH and Akinci wall forces, one kernel for both terms.
     pub const WATER_FORCES: &str = "sph.wcsph + sph.akinci_boundary";
+    /// Stage 3 with `sph.dfsph`: its laminar viscosity and the walls' friction, one kernel.
+    pub const DFSPH_WATER_FORCES: &str = "sph.dfsph viscosity + sph.akinci_boundary";
     /// Stage 2a: porosities, mean water velocity, saturation.
     pub const COUPLING_FIELDS: &str = "coupling fields";
     /// The maxima of the time-step bounds.

@@ -435,7 +435,13 @@ impl GpuWater {
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
         gpu.dispatch(
             &mut encoder,
-            Kernel::new(group::WATER_FORCES, "water forces"),
+            Kernel::new(
+                match cfg.dfsph {
+                    Some(_) => group::DFSPH_WATER_FORCES,
+                    None => group::WATER_FORCES,
+                },
+                "water forces",
+            ),
             &self.forces,
             &bind,
             n as u64,
