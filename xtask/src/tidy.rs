@@ -216,9 +216,13 @@ fn reference_keys(line: &str) -> Vec<String> {
         let Some((names, year)) = inner.rsplit_once(' ') else {
             continue;
         };
-        let year_ok = year.len() >= 4
-            && year[..4].chars().all(|c| c.is_ascii_digit())
-            && year[4..].chars().all(|c| c.is_ascii_lowercase());
+        // By `get`: the text after the space may start with a multi-byte character (`N,…`).
+        let year_ok = match (year.get(..4), year.get(4..)) {
+            (Some(digits), Some(suffix)) => {
+                digits.chars().all(|c| c.is_ascii_digit()) && suffix.chars().all(|c| c.is_ascii_lowercase())
+            }
+            _ => false,
+        };
         let names_ok = !names.is_empty()
             && names
                 .split(' ')
@@ -281,5 +285,7 @@ mod tests {
             reference_keys("see [Akinci 2012], [Di Felice 1994] and [`Solver`] or [0, 1]"),
             vec!["Akinci 2012", "Di Felice 1994"]
         );
+        // Usage text in brackets with a multi-byte character where a year would start.
+        assert!(reference_keys("loam-bench-gpu [--sizes N,…] [--reps K]").is_empty());
     }
 }
