@@ -133,11 +133,26 @@ fn dfsph_dam_break_matches_the_cpu() {
         dv / max_speed
     );
     assert!((cpu.state.time - gpu.state.time).abs() < 1e-12);
-    assert!(sb.steps.abs_diff(sa.steps) <= sa.steps / 10 + 1, "{} vs {} steps", sb.steps, sa.steps);
-    assert_eq!(pb.density.solves, sb.steps, "one constant-density solve per step on the GPU");
+    assert!(
+        sb.steps.abs_diff(sa.steps) <= sa.steps / 10 + 1,
+        "{} vs {} steps",
+        sb.steps,
+        sa.steps
+    );
+    assert_eq!(
+        pb.density.solves, sb.steps,
+        "one constant-density solve per step on the GPU"
+    );
     assert!(dx < 2e-2 * spacing, "positions differ by {:.2e} spacing", dx / spacing);
-    assert!(dv < 1e-1 * max_speed, "velocities differ by {:.2e} of the top speed", dv / max_speed);
-    assert!((rho_a - rho_b).abs() < 1e-4 * rho_a, "mean densities {rho_b} vs {rho_a}");
+    assert!(
+        dv < 1e-1 * max_speed,
+        "velocities differ by {:.2e} of the top speed",
+        dv / max_speed
+    );
+    assert!(
+        (rho_a - rho_b).abs() < 1e-4 * rho_a,
+        "mean densities {rho_b} vs {rho_a}"
+    );
     assert!((p_a - p_b).abs() < 0.1 * p_a, "top pressures {p_b} vs {p_a} Pa");
 }
 

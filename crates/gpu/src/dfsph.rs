@@ -207,7 +207,14 @@ impl GpuPressureSolver {
         );
         let items = w.particles as u64;
         let pass = |encoder: &mut wgpu::CommandEncoder, pipeline: &Pipeline, group: &wgpu::BindGroup, label| {
-            gpu.dispatch(encoder, Kernel::new(GROUP, label), pipeline, group, items, WORKGROUP_SIZE)
+            gpu.dispatch(
+                encoder,
+                Kernel::new(GROUP, label),
+                pipeline,
+                group,
+                items,
+                WORKGROUP_SIZE,
+            )
         };
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
         pass(&mut encoder, &kernels.warm_start, &warm, "sph.dfsph warm start")?;
@@ -220,7 +227,8 @@ impl GpuPressureSolver {
         loop {
             pass(&mut encoder, &kernels.stiffness, &stiffness, "sph.dfsph stiffness")?;
             let it = outcome.iterations;
-            let check = it >= settings.max_iterations || (it >= min_iterations && (it - min_iterations).is_multiple_of(self.check_every));
+            let check = it >= settings.max_iterations
+                || (it >= min_iterations && (it - min_iterations).is_multiple_of(self.check_every));
             if check {
                 gpu.queue().submit([std::mem::replace(
                     &mut encoder,
@@ -295,9 +303,32 @@ impl GpuPressureSolver {
             ..*w
         };
         let extra = [("water_velocity", w.velocity), ("force", force)];
-        self.dispatch_one(gpu, kernels, &kernels.predict, &on_predicted, &uniform, &extra, "sph.dfsph predict")?;
-        let outcome = self.solve(gpu, kernels, &on_predicted, PressureSolve::Density, horizon.max(dt), settings)?;
-        self.dispatch_one(gpu, kernels, &kernels.correct, &on_predicted, &uniform, &extra, "sph.dfsph correct")?;
+        self.dispatch_one(
+            gpu,
+            kernels,
+            &kernels.predict,
+            &on_predicted,
+            &uniform,
+            &extra,
+            "sph.dfsph predict",
+        )?;
+        let outcome = self.solve(
+            gpu,
+            kernels,
+            &on_predicted,
+            PressureSolve::Density,
+            horizon.max(dt),
+            settings,
+        )?;
+        self.dispatch_one(
+            gpu,
+            kernels,
+            &kernels.correct,
+            &on_predicted,
+            &uniform,
+            &extra,
+            "sph.dfsph correct",
+        )?;
         Ok(outcome)
     }
 
@@ -312,9 +343,20 @@ impl GpuPressureSolver {
     ) -> Result<(), GpuError> {
         let dt = self.density_dt;
         let time_power = if dt > 0.0 { dt * dt } else { Real::INFINITY };
-        let uniform = gpu.uniform("sph.dfsph pressure", &uniform(w, dt, time_power, 0.0, PressureSolve::Density));
+        let uniform = gpu.uniform(
+            "sph.dfsph pressure",
+            &uniform(w, dt, time_power, 0.0, PressureSolve::Density),
+        );
         let extra = [("pressure", pressure)];
-        self.dispatch_one(gpu, kernels, &kernels.pressure_field, w, &uniform, &extra, "sph.dfsph pressure")
+        self.dispatch_one(
+            gpu,
+            kernels,
+            &kernels.pressure_field,
+            w,
+            &uniform,
+            &extra,
+            "sph.dfsph pressure",
+        )
     }
 
     /// The water was reordered on the device, `new[k] = old[sorted_index[k]]`: both memories
@@ -368,7 +410,14 @@ impl GpuPressureSolver {
     ) -> Result<(), GpuError> {
         let bind = self.bind_with(gpu, kernels, pipeline, w, uniform, PressureSolve::Density, extra)?;
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        gpu.dispatch(&mut encoder, Kernel::new(GROUP, label), pipeline, &bind, w.particles as u64, WORKGROUP_SIZE)?;
+        gpu.dispatch(
+            &mut encoder,
+            Kernel::new(GROUP, label),
+            pipeline,
+            &bind,
+            w.particles as u64,
+            WORKGROUP_SIZE,
+        )?;
         gpu.queue().submit([encoder.finish()]);
         Ok(())
     }

@@ -1031,7 +1031,10 @@ impl DfsphOnDevice {
         let mut wall_plan = NeighborGrid::new(support);
         wall_plan.plan(&case.boundary.position);
         let wall_position = gpu
-            .upload_positions("walls", &pack_positions(&case.boundary.position, &case.boundary.volume, frame))
+            .upload_positions(
+                "walls",
+                &pack_positions(&case.boundary.position, &case.boundary.volume, frame),
+            )
             .unwrap();
         let walls = GpuGrid::build(gpu, &kernels, &wall_position, case.boundary.len(), &wall_plan, frame).unwrap();
         let velocity: Vec<[f32; 4]> = case
@@ -1105,7 +1108,10 @@ fn dfsph_solves_match_cpu() {
         .zip(on_gpu.factors(gpu).unwrap())
         .map(|(c, g)| (c - g).abs() / c.abs().max(1e-30))
         .fold(0.0, Real::max);
-    assert!(worst_factor <= 1e-5, "factors: worst relative difference {worst_factor:.1e}");
+    assert!(
+        worst_factor <= 1e-5,
+        "factors: worst relative difference {worst_factor:.1e}"
+    );
     let mut velocity = case.set.velocity.clone();
     for step in 0..2 {
         let before = velocity.clone();
@@ -1115,16 +1121,34 @@ fn dfsph_solves_match_cpu() {
         let gpu_div = on_gpu
             .solve(gpu, &kernels, &view, PressureSolve::Divergence, dt, &settings)
             .unwrap();
-        let gpu_den = on_gpu.solve(gpu, &kernels, &view, PressureSolve::Density, dt, &settings).unwrap();
+        let gpu_den = on_gpu
+            .solve(gpu, &kernels, &view, PressureSolve::Density, dt, &settings)
+            .unwrap();
         for (what, c, g) in [("divergence", cpu_div, gpu_div), ("density", cpu_den, gpu_den)] {
             assert_eq!(c.iterations, g.iterations, "step {step}, {what} solve: iterations");
             let rel = (c.error - g.error).abs() / c.error.max(1e-30);
-            assert!(rel <= 1e-3, "step {step}, {what} solve: error {} on the GPU, {} on the CPU", g.error, c.error);
+            assert!(
+                rel <= 1e-3,
+                "step {step}, {what} solve: error {} on the GPU, {} on the CPU",
+                g.error,
+                c.error
+            );
         }
         let gv = device.velocities(gpu, n);
-        let change = velocity.iter().zip(&before).map(|(v, b)| (v - b).norm()).fold(0.0, Real::max);
-        let worst = gv.iter().zip(&velocity).map(|(g, c)| (g - c).norm()).fold(0.0, Real::max);
-        assert!(change > 1e-3, "step {step}: the solves changed the velocities by {change:.1e} m/s only");
+        let change = velocity
+            .iter()
+            .zip(&before)
+            .map(|(v, b)| (v - b).norm())
+            .fold(0.0, Real::max);
+        let worst = gv
+            .iter()
+            .zip(&velocity)
+            .map(|(g, c)| (g - c).norm())
+            .fold(0.0, Real::max);
+        assert!(
+            change > 1e-3,
+            "step {step}: the solves changed the velocities by {change:.1e} m/s only"
+        );
         assert!(
             worst <= 1e-3 * change,
             "step {step}: velocities differ by {worst:.2e} m/s, the solves changed them by {change:.2e} m/s"
@@ -1136,8 +1160,15 @@ fn dfsph_solves_match_cpu() {
         };
         let gpu_pressure = on_gpu.pressure(gpu, &case.density).unwrap();
         let top = pressure.iter().fold(0.0, |a: Real, p| a.max(p.abs()));
-        let worst_p = pressure.iter().zip(&gpu_pressure).map(|(c, g)| (c - g).abs()).fold(0.0, Real::max);
-        assert!(top > 0.0 && worst_p <= 1e-3 * top, "step {step}: pressure differs by {worst_p:.2e} Pa of {top:.2e} Pa");
+        let worst_p = pressure
+            .iter()
+            .zip(&gpu_pressure)
+            .map(|(c, g)| (c - g).abs())
+            .fold(0.0, Real::max);
+        assert!(
+            top > 0.0 && worst_p <= 1e-3 * top,
+            "step {step}: pressure differs by {worst_p:.2e} Pa of {top:.2e} Pa"
+        );
         eprintln!(
             "step {step}: {n} particles, iterations {}/{}, worst velocity difference {:.1e} of the change, pressure {:.1e} of its largest",
             gpu_div.iterations,
@@ -1166,7 +1197,10 @@ fn dfsph_convergence_is_checked_every_few_iterations() {
     let mut velocity = case.set.velocity.clone();
     let cpu_div = cpu.solve_divergence(&case.lists, &case.density, &mut velocity, dt, rho0, &settings);
     let cpu_den = cpu.solve_density(&case.lists, &case.density, &mut velocity, dt, rho0, &settings);
-    assert!(cpu_den.converged && cpu_den.iterations >= 4, "the case must take a few iterations: {cpu_den:?}");
+    assert!(
+        cpu_den.converged && cpu_den.iterations >= 4,
+        "the case must take a few iterations: {cpu_den:?}"
+    );
     let kernels = DfsphKernels::new(gpu).unwrap();
     for check_every in [1, 4] {
         let device = DfsphOnDevice::new(gpu, &case);
@@ -1176,7 +1210,9 @@ fn dfsph_convergence_is_checked_every_few_iterations() {
         let div = on_gpu
             .solve(gpu, &kernels, &view, PressureSolve::Divergence, dt, &settings)
             .unwrap();
-        let den = on_gpu.solve(gpu, &kernels, &view, PressureSolve::Density, dt, &settings).unwrap();
+        let den = on_gpu
+            .solve(gpu, &kernels, &view, PressureSolve::Density, dt, &settings)
+            .unwrap();
         for (what, c, g) in [("divergence", cpu_div, div), ("density", cpu_den, den)] {
             assert!(g.converged, "check every {check_every}, {what}: {g:?} (CPU {c:?})");
             if check_every == 1 {
@@ -1193,7 +1229,12 @@ fn dfsph_convergence_is_checked_every_few_iterations() {
                     g.iterations,
                     c.iterations
                 );
-                assert!(g.error <= c.error * 1.01 + 1e-12, "{what}: error {} on the GPU, {} on the CPU", g.error, c.error);
+                assert!(
+                    g.error <= c.error * 1.01 + 1e-12,
+                    "{what}: error {} on the GPU, {} on the CPU",
+                    g.error,
+                    c.error
+                );
             }
         }
         eprintln!(

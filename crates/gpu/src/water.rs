@@ -392,8 +392,14 @@ impl GpuWater {
             };
             d.solver.prepare(gpu, &d.kernels, &w)?;
             d.divergence = Some(if d.config.divergence_solve && d.previous_dt > 0.0 {
-                d.solver
-                    .solve(gpu, &d.kernels, &w, PressureSolve::Divergence, d.previous_dt, &d.config.settings)?
+                d.solver.solve(
+                    gpu,
+                    &d.kernels,
+                    &w,
+                    PressureSolve::Divergence,
+                    d.previous_dt,
+                    &d.config.settings,
+                )?
             } else {
                 SolveOutcome {
                     iterations: 0,

@@ -24,10 +24,7 @@ pub struct TermEntry {
 
 /// The registry entries, one per [`TermConfig`] variant.
 mod entries {
-    use super::{
-        GpuSupport::Kernels,
-        TermEntry,
-    };
+    use super::{GpuSupport::Kernels, TermEntry};
     pub const WCSPH: TermEntry = TermEntry {
         id: sph_core::Wcsph::ID,
         gpu: Kernels,

@@ -163,7 +163,9 @@ impl GpuBackend {
         let stats = core.stats.projection.get_or_insert_with(Default::default);
         match density {
             true => crate::cpu_backend::record_solve(&mut stats.density, &outcome, id, state.step, "constant-density"),
-            false => crate::cpu_backend::record_solve(&mut stats.divergence, &outcome, id, state.step, "divergence-free"),
+            false => {
+                crate::cpu_backend::record_solve(&mut stats.divergence, &outcome, id, state.step, "divergence-free")
+            }
         }
         Ok(())
     }
@@ -253,7 +255,10 @@ impl StepBackend for GpuBackend {
         let t = Instant::now();
         let (max_speed, max_acceleration) = self.device_forces(core, state)?;
         core.stats.add_stage("gpu_step", t.elapsed());
-        if let (Some(d), Some(outcome)) = (&self.dfsph, self.step.water.as_ref().and_then(|w| w.divergence_outcome())) {
+        if let (Some(d), Some(outcome)) = (
+            &self.dfsph,
+            self.step.water.as_ref().and_then(|w| w.divergence_outcome()),
+        ) {
             self.record(core, state, d.checked_divergence(outcome), false)?;
         }
         // The bounds, from the CPU terms' formulas (timed with stage 4).

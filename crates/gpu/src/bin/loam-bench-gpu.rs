@@ -56,7 +56,11 @@ fn parse_args() -> Result<Args, String> {
                     .collect::<Result<_, _>>()?;
             }
             "--reps" => reps = value.parse().map_err(|e| format!("--reps {value}: {e}"))?,
-            other => return Err(format!("unknown argument {other} (usage: [--dfsph] --sizes N,N,… --reps K)")),
+            other => {
+                return Err(format!(
+                    "unknown argument {other} (usage: [--dfsph] --sizes N,N,… --reps K)"
+                ));
+            }
         }
     }
     if sizes.contains(&0) || reps == 0 {
@@ -299,15 +303,33 @@ fn dfsph_solves(gpu: &Gpu, water: &sph_core::Water, sizes: &[usize], reps: usize
         };
         let water_plan = plan(&state.water.position);
         let frame = water_plan.origin();
-        let position = gpu.upload_positions("water", &pack_positions(&state.water.position, &state.water.mass, frame))?;
-        let grid = GpuGrid::build(gpu, prepass.grid_kernels(), &position, state.water.len(), &water_plan, frame)?;
+        let position = gpu.upload_positions(
+            "water",
+            &pack_positions(&state.water.position, &state.water.mass, frame),
+        )?;
+        let grid = GpuGrid::build(
+            gpu,
+            prepass.grid_kernels(),
+            &position,
+            state.water.len(),
+            &water_plan,
+            frame,
+        )?;
         let walls = pack_positions(&state.boundary.position, &state.boundary.volume, frame);
         let wall_position = gpu.upload_positions("walls", &walls)?;
         let wall_plan = plan(&state.boundary.position);
-        let wall_grid = GpuGrid::build(gpu, prepass.grid_kernels(), &wall_position, walls.len(), &wall_plan, frame)?;
-        let fields = prepass
-            .density_kernel()
-            .run(gpu, water, &position, state.water.len(), &grid, Some(&wall_grid), None)?;
+        let wall_grid = GpuGrid::build(
+            gpu,
+            prepass.grid_kernels(),
+            &wall_position,
+            walls.len(),
+            &wall_plan,
+            frame,
+        )?;
+        let fields =
+            prepass
+                .density_kernel()
+                .run(gpu, water, &position, state.water.len(), &grid, Some(&wall_grid), None)?;
         let falling = vec![[0.0f32, 0.0, -0.3, 0.0]; state.water.len()];
         for check_every in [1, 2, 4, 8] {
             let mut solver = GpuPressureSolver::new(check_every);
