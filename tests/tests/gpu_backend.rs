@@ -6,21 +6,22 @@ use loam::SceneSource;
 use loam_base::Real;
 use scene::{Overrides, SceneRunner};
 
-/// Both backends take the same steps and stay close: the GPU computes in f32, so each step
-/// carries ~1e-7 relative rounding, which the stiff equation of state (γ = 7, c = 20 m/s)
-/// turns into pressure noise and the flow amplifies over the 246 steps. Observed on lavapipe:
-/// positions 7.5e-5 of the spacing apart, velocities 1.1e-3 of the top speed (a particle at a
-/// wall), densities 6.7e-5; the bounds are about ten times those. A missing neighbour or a
-/// wrong term shows as differences of order one.
-#[test]
-fn dam_break_matches_the_cpu() {
+/// A bundled scene at `particle_radius` (m) run to `t_end` (s) on the CPU and on the GPU:
+/// both runners, the adapter and the spacing (m); `None`, the test skipped with a message,
+/// without an adapter.
+fn on_both_backends(
+    test: &str,
+    scene: &str,
+    particle_radius: Real,
+    t_end: Real,
+) -> Option<(SceneRunner, SceneRunner, String, Real)> {
     if let Err(e) = gpu::Gpu::open() {
-        gpu::skip_test("dam_break_matches_the_cpu", &e);
-        return;
+        gpu::skip_test(test, &e);
+        return None;
     }
-    let source = SceneSource::resolve(Some("dam-break-wcsph")).unwrap();
+    let source = SceneSource::resolve(Some(scene)).unwrap();
     let overrides = Overrides {
-        particle_radius: Some(0.025),
+        particle_radius: Some(particle_radius),
         scale: None,
     };
     let (_, built) = source.build(overrides).unwrap();
@@ -29,9 +30,25 @@ fn dam_break_matches_the_cpu() {
     let mut gpu = SceneRunner::new(built).unwrap();
     let adapter = gpu.solver.use_gpu().unwrap();
     assert!(gpu.solver.on_gpu());
-    let t_end = 0.05;
     cpu.advance_to(t_end).unwrap();
     gpu.advance_to(t_end).unwrap();
+    Some((cpu, gpu, adapter, spacing))
+}
+
+/// Both backends take the same steps and stay close: the GPU computes in f32, so each step
+/// carries ~1e-7 relative rounding, which the stiff equation of state (γ = 7, c = 20 m/s)
+/// turns into pressure noise and the flow amplifies over the 246 steps. Observed on lavapipe:
+/// positions 7.5e-5 of the spacing apart, velocities 1.1e-3 of the top speed (a particle at a
+/// wall), densities 6.7e-5; the bounds are about ten times those. A missing neighbour or a
+/// wrong term shows as differences of order one.
+#[test]
+fn dam_break_matches_the_cpu() {
+    let t_end = 0.05;
+    let Some((cpu, gpu, adapter, spacing)) =
+        on_both_backends("dam_break_matches_the_cpu", "dam-break-wcsph", 0.025, t_end)
+    else {
+        return;
+    };
     let (a, b) = (&cpu.state, &gpu.state);
     assert_eq!(a.water.len(), b.water.len());
     // The CPU reorders its water along a Morton curve every few steps; compare by particle id.
@@ -93,23 +110,12 @@ fn dam_break_matches_the_cpu() {
 /// without the solves).
 #[test]
 fn dfsph_dam_break_matches_the_cpu() {
-    if let Err(e) = gpu::Gpu::open() {
-        gpu::skip_test("dfsph_dam_break_matches_the_cpu", &e);
-        return;
-    }
-    let source = SceneSource::resolve(Some("dam-break")).unwrap();
-    let overrides = Overrides {
-        particle_radius: Some(0.025),
-        scale: None,
-    };
-    let (_, built) = source.build(overrides).unwrap();
-    let spacing = 2.0 * built.particle_radius;
-    let mut cpu = SceneRunner::new(built.clone()).unwrap();
-    let mut gpu = SceneRunner::new(built).unwrap();
-    let adapter = gpu.solver.use_gpu().unwrap();
     let t_end = 0.1;
-    cpu.advance_to(t_end).unwrap();
-    gpu.advance_to(t_end).unwrap();
+    let Some((cpu, gpu, adapter, spacing)) =
+        on_both_backends("dfsph_dam_break_matches_the_cpu", "dam-break", 0.025, t_end)
+    else {
+        return;
+    };
     let (dx, dv) = deviation(&cpu.state.water, &gpu.state.water);
     let max_speed = cpu.state.water.velocity.iter().map(|v| v.norm()).fold(0.0, Real::max);
     let (sa, sb) = (cpu.solver.stats(), gpu.solver.stats());
