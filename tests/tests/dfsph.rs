@@ -164,21 +164,6 @@ fn the_intrinsic_pore_model_is_refused_with_dfsph() {
     assert!(e.contains("intrinsic") && e.contains("sph.dfsph"), "{e}");
 }
 
-/// The GPU backend has no DFSPH kernels yet: it refuses the scene, naming the term, before it
-/// opens an adapter.
-#[cfg(feature = "gpu")]
-#[test]
-fn the_gpu_backend_refuses_dfsph_by_name() {
-    let r = 0.01;
-    let config = dfsph_config(r, DfsphParams::default());
-    let mut state = water_state(vec![Vec3::zeros()], r);
-    let mut solver = Solver::new(&config, &mut state).unwrap();
-    match solver.use_gpu() {
-        Err(SolverError::GpuUnsupported(why)) => assert!(why.contains("sph.dfsph"), "{why}"),
-        other => panic!("expected a refusal, got {other:?}"),
-    }
-}
-
 /// A 20 m column of water (0.2 m particles) falling into its tank: the pressure at the bottom
 /// (~2 bar) needs no speed of sound; the run stays finite, no particle leaves through the floor,
 /// the density stays within a percent, and the pressure of its bottom fifth, averaged over the

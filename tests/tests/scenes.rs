@@ -41,19 +41,19 @@ fn bundled_scenes_check() {
         let (terms, bound) = match *name {
             "soil-pouring-sand" => (vec!["dem.contact"], "dem.contact_time"),
             n if n.starts_with("soil-pouring") => (vec!["dem.contact", "capillary.bridge"], "dem.contact_time"),
+            // Examples 2–5: incompressible water at rest (or still to come from an emitter),
+            // grains in sub-steps: `max_dt` first.
             n if n.ends_with("no-adhesion") => {
-                let mut terms = coupled("sph.wcsph");
+                let mut terms = coupled("sph.dfsph");
                 terms.retain(|t| *t != "adhesion.akinci");
-                (terms, "sph.cfl")
+                (terms, "max_dt")
             }
-            // Example 4: incompressible water at rest, grains in sub-steps: `max_dt` first.
-            "dam-seepage-erosion" | "dam-overtopping" => (coupled("sph.dfsph"), "max_dt"),
             n if (n.starts_with("dam-") && !n.starts_with("dam-break"))
                 || n.starts_with("chess-")
                 || n.starts_with("bunny-")
                 || n.starts_with("valley-") =>
             {
-                (coupled("sph.wcsph"), "sph.cfl")
+                (coupled("sph.dfsph"), "max_dt")
             }
             // Water at rest: the incompressible solver's first step is its largest.
             "dam-break" => (vec!["sph.dfsph", "sph.akinci_boundary"], "max_dt"),
