@@ -260,10 +260,7 @@ impl GpuPressureSolver {
     /// The memory of `which` for the next step's warm start: `Σκ Δt²` (m², density) or
     /// `Σκ^v Δt` (m²/s, divergence).
     pub fn memory(&self, gpu: &Gpu, which: PressureSolve) -> Result<Vec<Real>, GpuError> {
-        self.read(gpu, "sph.dfsph memory", |b| match which {
-            PressureSolve::Density => &b.density_memory,
-            PressureSolve::Divergence => &b.divergence_memory,
-        })
+        self.read(gpu, "sph.dfsph memory", |b| b.memory(which))
     }
 
     /// The pressure of the last constant-density solve, `p_i = κ_i ρ_i` (Pa; twin of
@@ -368,10 +365,7 @@ impl GpuPressureSolver {
         u.kernel[3] = particles as f32;
         let uniform = gpu.uniform("sph.dfsph permute", &u);
         for which in [PressureSolve::Density, PressureSolve::Divergence] {
-            let memory = match which {
-                PressureSolve::Density => &b.density_memory,
-                PressureSolve::Divergence => &b.divergence_memory,
-            };
+            let memory = b.memory(which);
             let bind = gpu.bind(
                 &kernels.permute,
                 &[
@@ -468,10 +462,7 @@ impl GpuPressureSolver {
             what: "sph.dfsph",
             reason: "a solve before `prepare`".into(),
         })?;
-        let memory = match which {
-            PressureSolve::Density => &b.density_memory,
-            PressureSolve::Divergence => &b.divergence_memory,
-        };
+        let memory = b.memory(which);
         let mut bindings = vec![
             ("params", uniform),
             ("position", w.position),
@@ -492,6 +483,14 @@ impl GpuPressureSolver {
 }
 
 impl Buffers {
+    /// The warm-start memory of `which`.
+    fn memory(&self, which: PressureSolve) -> &wgpu::Buffer {
+        match which {
+            PressureSolve::Density => &self.density_memory,
+            PressureSolve::Divergence => &self.divergence_memory,
+        }
+    }
+
     fn new(gpu: &Gpu, particles: usize) -> Result<Self, GpuError> {
         let (x, y) = gpu.workgroups("sph.dfsph", particles as u64, WORKGROUP_SIZE)?;
         let workgroups = x as usize * y as usize;

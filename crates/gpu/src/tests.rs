@@ -364,6 +364,95 @@ fn water_forces_match_cpu() {
     }
 }
 
+/// The water-forces kernel in its `sph.dfsph` mode (laminar viscosity between water
+/// particles, the walls' friction only; the pressure comes from the solves) matches
+/// `Dfsph::accumulate` + `AkinciBoundary::friction_only` on the CPU, for jittered water with
+/// random velocities against walls, within 1e-5 of the largest force. No divergence solve runs
+/// (no previous step), so the forces are those of the uploaded velocities.
+#[test]
+fn dfsph_water_forces_match_cpu() {
+    use loam_base::term::Projection;
+    use loam_base::{Forces, StepContext};
+    let Some(gpu) = gpu("dfsph_water_forces_match_cpu") else {
+        return;
+    };
+    let mut rng = Rng(17);
+    for (r, n, friction, nu) in [(0.01, 16, 0.5, 1e-3), (0.002, 12, 0.0, 1.8e-4)] {
+        let (mut set, boundary) = water_on_floor(r, n, 0.4, &mut rng);
+        for v in &mut set.velocity {
+            *v = Vec3::new(rng.next() - 0.5, rng.next() - 0.5, rng.next() - 0.5) * 2.0;
+        }
+        let water = WaterParams::new(r, 20.0).validate().unwrap();
+        let mut dfsph = sph_core::DfsphParams {
+            viscosity: nu,
+            ..Default::default()
+        }
+        .validate(&water)
+        .unwrap();
+        let walls = sph_core::AkinciBoundaryParams { friction }
+            .validate(&water)
+            .unwrap()
+            .friction_only();
+        let state = State {
+            water: set,
+            boundary,
+            ..State::default()
+        };
+        let support = water.kernel.support_radius();
+        let (mut grid, mut bgrid) = (NeighborGrid::new(support), NeighborGrid::new(support));
+        grid.rebuild(&state.water.position);
+        bgrid.rebuild(&state.boundary.position);
+        let mut fields = FluidFields::default();
+        let walls_of = Some((&state.boundary, &bgrid));
+        sph_core::density::update_fluid_fields(&water, &state.water, &grid, walls_of, None, &mut fields);
+        let gravity = Vec3::new(0.0, 0.0, -9.81);
+        let ctx = StepContext::new(&state, gravity)
+            .with_water_grid(&grid)
+            .with_boundary_grid(&bgrid)
+            .with_fluid_fields(&fields);
+        let mut velocity = state.water.velocity.clone();
+        dfsph.begin(&ctx, 0.0, &mut velocity).unwrap(); // the lists; no solve without a previous step
+        let mut cpu = Forces::default();
+        cpu.reset(&state);
+        dfsph.accumulate(&ctx, &mut cpu).unwrap();
+        walls.accumulate(&ctx, &mut cpu).unwrap();
+        let mut stepper = crate::GpuWater::new(
+            gpu,
+            crate::WaterStepConfig {
+                water,
+                viscosity: nu,
+                dfsph: Some(crate::water::DfsphStepConfig {
+                    settings: *dfsph.solve_settings(),
+                    divergence_solve: true,
+                    check_every: 1,
+                }),
+                wall_friction: friction,
+                gravity,
+                reorder_interval: crate::DEFAULT_REORDER_INTERVAL,
+            },
+        )
+        .unwrap();
+        stepper.upload(gpu, &state, true).unwrap();
+        stepper.forces_and_maxima(gpu).unwrap();
+        assert_eq!(stepper.divergence_outcome().map(|o| o.iterations), Some(0));
+        let f = stepper.forces(gpu).unwrap();
+        let scale = cpu.water.iter().map(|x| x.norm()).fold(0.0, Real::max);
+        let worst = f
+            .iter()
+            .zip(&cpu.water)
+            .map(|(a, b)| (a - b).norm() / scale)
+            .fold(0.0, Real::max);
+        assert!(
+            scale > 0.0 && worst <= 1e-5,
+            "r = {r}: force differs by {worst:.2e} of the largest force"
+        );
+        eprintln!(
+            "r = {r}: {} water, DFSPH viscosity and friction within {worst:.1e} of the largest",
+            f.len()
+        );
+    }
+}
+
 /// A jittered cubic pack of `n³` grains of radius about `r` (±10 %) at spacing `2r(1 − squeeze)`
 /// on a sampled floor and one side wall, with random velocities and spins; positions and
 /// walls rounded to f32 (frame at the origin), so both backends see the same input.

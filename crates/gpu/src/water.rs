@@ -137,10 +137,10 @@ pub struct GpuWater {
     dfsph: Option<DfsphState>,
 }
 
-/// The DFSPH solves of the water step and what they keep between steps.
+/// The DFSPH solves of the water step (configured by [`WaterStepConfig::dfsph`]) and what
+/// they keep between steps.
 #[derive(Debug)]
 struct DfsphState {
-    config: DfsphStepConfig,
     kernels: DfsphKernels,
     solver: GpuPressureSolver,
     /// The step the divergence-free solve looks over: the last step's horizon, s.
@@ -202,7 +202,6 @@ impl GpuWater {
             resident: None,
             dfsph: match config.dfsph {
                 Some(c) => Some(DfsphState {
-                    config: c,
                     kernels: DfsphKernels::new(gpu)?,
                     solver: GpuPressureSolver::new(c.check_every),
                     previous_dt: 0.0,
@@ -379,7 +378,7 @@ impl GpuWater {
             self.prepass
                 .density_kernel()
                 .run(gpu, &cfg.water, &r.position, n, &grid, walls, r.fields.take())?;
-        if let Some(d) = self.dfsph.as_mut() {
+        if let (Some(d), Some(dc)) = (self.dfsph.as_mut(), cfg.dfsph) {
             // Stage 2b — the factors and the divergence-free solve ([Bender 2017] Algorithm 2).
             let w = DeviceWater {
                 water: &cfg.water,
@@ -391,14 +390,14 @@ impl GpuWater {
                 walls,
             };
             d.solver.prepare(gpu, &d.kernels, &w)?;
-            d.divergence = Some(if d.config.divergence_solve && d.previous_dt > 0.0 {
+            d.divergence = Some(if dc.divergence_solve && d.previous_dt > 0.0 {
                 d.solver.solve(
                     gpu,
                     &d.kernels,
                     &w,
                     PressureSolve::Divergence,
                     d.previous_dt,
-                    &d.config.settings,
+                    &dc.settings,
                 )?
             } else {
                 SolveOutcome {
@@ -545,7 +544,9 @@ impl GpuWater {
     /// `dt`) on the velocities the step `dt` would reach, its result turned into the water's
     /// forces, and the pressure field `κρ` of the solve. `None` without `sph.dfsph`.
     pub fn project(&mut self, gpu: &Gpu, dt: Real, horizon: Real) -> Result<Option<SolveOutcome>, GpuError> {
-        let Some(d) = self.dfsph.as_mut() else { return Ok(None) };
+        let (Some(d), Some(dc)) = (self.dfsph.as_mut(), self.config.dfsph) else {
+            return Ok(None);
+        };
         let r = self.resident.as_ref().ok_or(GpuError::Wgpu {
             what: "water step",
             reason: "no state uploaded".into(),
@@ -574,7 +575,7 @@ impl GpuWater {
             self.config.gravity,
             dt,
             horizon,
-            &d.config.settings,
+            &dc.settings,
         )?;
         d.solver.write_pressure(gpu, &d.kernels, &w, &fields.pressure)?;
         d.previous_dt = horizon.max(dt);

@@ -8,7 +8,8 @@
 //! With `--dfsph` it times instead the pressure solves of `sph.dfsph` (factors, the
 //! divergence-free and the constant-density solve with their warm starts) on a water block of
 //! about N/2 particles falling at 0.3 m/s onto the tank's floor, for each convergence-check
-//! interval 1, 2, 4 and 8: ms per step (median of K), iterations, and ms per iteration.
+//! interval 1, 2, 4 and 8: ms per step (median of K), iterations, ms per iteration, and the
+//! errors both solves reached (against their tolerances: the run is sane).
 //!
 //! Stage times are wall-clock with the queue drained after each stage, so they include the
 //! submission and synchronisation cost. Where the adapter has timestamp queries, one more
@@ -290,8 +291,8 @@ fn dfsph_solves(gpu: &Gpu, water: &sph_core::Water, sizes: &[usize], reps: usize
     let dt = 2e-3;
     println!("sph.dfsph solves, dt = {dt} s, default tolerances (0.05 % density, 0.1 % divergence)");
     println!(
-        "{:>9} {:>6} {:>10} {:>10} {:>10} {:>12}",
-        "water", "check", "ms/step", "div iters", "dens iters", "ms/iteration"
+        "{:>9} {:>6} {:>10} {:>10} {:>10} {:>12} {:>10} {:>10}",
+        "water", "check", "ms/step", "div iters", "dens iters", "ms/iteration", "div error", "dens error"
     );
     for &n in sizes {
         let state = tank(n, water, 2700.0);
@@ -333,7 +334,7 @@ fn dfsph_solves(gpu: &Gpu, water: &sph_core::Water, sizes: &[usize], reps: usize
         let falling = vec![[0.0f32, 0.0, -0.3, 0.0]; state.water.len()];
         for check_every in [1, 2, 4, 8] {
             let mut solver = GpuPressureSolver::new(check_every);
-            let (mut times, mut iterations) = (Vec::new(), (0, 0));
+            let (mut times, mut last) = (Vec::new(), None);
             for rep in 0..reps + 1 {
                 // A fresh velocity buffer (vec4 per particle, as positions are packed).
                 let velocity = gpu.upload_positions("velocities", &falling)?;
@@ -354,16 +355,23 @@ fn dfsph_solves(gpu: &Gpu, water: &sph_core::Water, sizes: &[usize], reps: usize
                 gpu.wait("sph.dfsph")?;
                 if rep > 0 {
                     times.push(t.elapsed().as_secs_f64());
-                    iterations = (div.iterations, den.iterations);
+                    last = Some((div, den));
                 }
             }
             let ms = 1e3 * median(times);
-            let per_iteration = ms / f64::from((iterations.0 + iterations.1).max(1));
+            let (div, den) = last.expect("at least one timed repetition");
+            if !(div.converged && den.converged) {
+                eprintln!("check every {check_every}: a solve stopped at its iteration limit ({div:?}, {den:?})");
+            }
+            let per_iteration = ms / f64::from((div.iterations + den.iterations).max(1));
+            // The errors the solves reached (tolerances 1e-3 and 5e-4): the run is sane.
             println!(
-                "{:>9} {check_every:>6} {ms:>10.2} {:>10} {:>10} {per_iteration:>12.3}",
+                "{:>9} {check_every:>6} {ms:>10.2} {:>10} {:>10} {per_iteration:>12.3} {:>10.2e} {:>10.2e}",
                 state.water.len(),
-                iterations.0,
-                iterations.1
+                div.iterations,
+                den.iterations,
+                div.error,
+                den.error
             );
         }
     }
