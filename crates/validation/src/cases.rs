@@ -16,10 +16,13 @@ pub const CASES: &[&str] = &[
     "dam_break_2d_martin_moyce",
     "dam_break_2d_koshizuka_oka",
     "dam_break_3d_lobovsky",
+    "dam_break_2d_trixi_h400",
     "hydrostatic_tank_dfsph",
+    "hydrostatic_tank_irregular_walls_dfsph",
     "dam_break_2d_martin_moyce_dfsph",
     "dam_break_2d_koshizuka_oka_dfsph",
     "dam_break_3d_lobovsky_dfsph",
+    "dam_break_2d_trixi_h400_dfsph",
     "dem_hertz_impact_chung_ooi",
     "dem_restitution",
     "dem_incline_friction",
@@ -61,10 +64,13 @@ pub fn run(name: &str, mode: Mode) -> Result<CaseResult> {
         "dam_break_2d_martin_moyce" => dam_break_front(mode, FrontCase::MartinMoyce, &WaterSolver::Wcsph),
         "dam_break_2d_koshizuka_oka" => dam_break_front(mode, FrontCase::KoshizukaOka, &WaterSolver::Wcsph),
         "dam_break_3d_lobovsky" => lobovsky(mode, &WaterSolver::Wcsph),
+        "dam_break_2d_trixi_h400" => dam_break_trixi(mode, &WaterSolver::Wcsph),
         "hydrostatic_tank_dfsph" => hydrostatic(mode, false, &dfsph()),
+        "hydrostatic_tank_irregular_walls_dfsph" => hydrostatic(mode, true, &dfsph()),
         "dam_break_2d_martin_moyce_dfsph" => dam_break_front(mode, FrontCase::MartinMoyce, &dfsph()),
         "dam_break_2d_koshizuka_oka_dfsph" => dam_break_front(mode, FrontCase::KoshizukaOka, &dfsph()),
         "dam_break_3d_lobovsky_dfsph" => lobovsky(mode, &dfsph()),
+        "dam_break_2d_trixi_h400_dfsph" => dam_break_trixi(mode, &dfsph()),
         "dem_hertz_impact_chung_ooi" => crate::soil_cases::hertz_impact(mode),
         "dem_restitution" => crate::soil_cases::restitution(mode),
         "dem_incline_friction" => crate::soil_cases::incline(mode),
@@ -345,6 +351,25 @@ fn hydrostatic(mode: Mode, irregular: bool, water_solver: &WaterSolver) -> Resul
 // ---------------------------------------------------------------------------------------------
 // Dam break fronts (quasi-2D slab)
 
+/// The delay `δ` (in the case's dimensionless time, 0 to 0.8 by 0.01) that brings a front
+/// `Z(T − δ)` closest to the experiment's, and the mean relative error with it: a diagnostic of
+/// how much of the error a later release explains (the experiments' gates take tens of
+/// milliseconds to clear the column; loam releases it at once). Reported, not gated.
+fn best_release_delay(ts: &[f64], zs: &[f64], t_ref: &[f64], z_ref: &[f64], t_end: f64) -> (f64, f64) {
+    (0..=80)
+        .map(|k| {
+            let delay = 0.01 * k as f64;
+            let e: Vec<f64> = t_ref
+                .iter()
+                .zip(z_ref)
+                .filter(|(t, _)| **t > 0.0 && **t <= t_end)
+                .map(|(t, z)| interpolate(ts, zs, (t - delay).max(0.0)).map_or(f64::INFINITY, |f| (f - z).abs() / z))
+                .collect();
+            (delay, e.iter().sum::<f64>() / e.len().max(1) as f64)
+        })
+        .fold((0.0, f64::INFINITY), |best, c| if c.1 < best.1 { c } else { best })
+}
+
 #[derive(Debug, Clone, Copy)]
 enum FrontCase {
     MartinMoyce,
@@ -386,6 +411,7 @@ fn dam_break_front(mode: Mode, which: FrontCase, water_solver: &WaterSolver) -> 
         y: z_ref.clone(),
         reference: true,
     }];
+    let mut coarser: Option<(Vec<f64>, Vec<f64>)> = None;
     for n in levels(mode, &[10.0, 15.0, 20.0], &[30.0, 40.0]) {
         let spacing = width / n;
         let height = height_ratio * width;
@@ -417,6 +443,7 @@ fn dam_break_front(mode: Mode, which: FrontCase, water_solver: &WaterSolver) -> 
             .filter_map(|(t, z)| interpolate(&ts, &zs, *t).map(|zs| (zs - z).abs() / z))
             .collect();
         let error = errors.iter().sum::<f64>() / errors.len().max(1) as f64;
+        let (delay, delayed_error) = best_release_delay(&ts, &zs, t_ref, z_ref, t_end_dimless);
         // The MPS computation of Koshizuka & Oka (same paper) as a numerical cross-check.
         let mps_error = matches!(which, FrontCase::KoshizukaOka).then(|| {
             let mps = reference::columns(reference::KOSHIZUKA_OKA_MPS);
@@ -428,6 +455,18 @@ fn dam_break_front(mode: Mode, which: FrontCase, water_solver: &WaterSolver) -> 
                 .collect();
             e.iter().sum::<f64>() / e.len().max(1) as f64
         });
+        // Self-convergence: how far this level's front moved from the coarser level's, at the
+        // experiment's times (it shrinks while the error against the experiment does not).
+        let change = coarser.as_ref().map(|(tc, zc)| {
+            let e: Vec<f64> = t_ref
+                .iter()
+                .zip(z_ref)
+                .filter(|(t, _)| **t > 0.0 && **t <= t_end_dimless)
+                .filter_map(|(t, z)| Some((interpolate(&ts, &zs, *t)? - interpolate(tc, zc, *t)?).abs() / z))
+                .collect();
+            e.iter().sum::<f64>() / e.len().max(1) as f64
+        });
+        coarser = Some((ts.clone(), zs.clone()));
         curves.push(Curve {
             label: format!("loam a/dx = {n}"),
             x: ts,
@@ -448,6 +487,14 @@ fn dam_break_front(mode: Mode, which: FrontCase, water_solver: &WaterSolver) -> 
                 ]);
                 if let Some(e) = mps_error {
                     d.insert("mean_rel_error_vs_koshizuka_oka_mps".into(), serde_json::json!(e));
+                }
+                d.insert("fitted_release_delay_T".into(), serde_json::json!(delay));
+                d.insert(
+                    "mean_rel_error_with_fitted_delay".into(),
+                    serde_json::json!(delayed_error),
+                );
+                if let Some(c) = change {
+                    d.insert("mean_rel_change_from_coarser_level".into(), serde_json::json!(c));
                 }
                 d
             },
@@ -471,6 +518,189 @@ fn dam_break_front(mode: Mode, which: FrontCase, water_solver: &WaterSolver) -> 
         ..CaseResult::default()
     }
     .finish(3))
+}
+
+// ---------------------------------------------------------------------------------------------
+// Quasi-2D dam break against a converged SPH reference (TrixiParticles, Δx = H/400)
+
+/// Heights of the centres of the far-wall sensors P1–P4 of [Marrone 2011] over the water
+/// height `H` (6, 30, 60 and 160 mm at H = 0.6 m; tests/data/SOURCES.md).
+const TRIXI_SENSORS: [f64; 4] = [6.0 / 600.0, 30.0 / 600.0, 60.0 / 600.0, 160.0 / 600.0];
+
+/// Mean of `y` over `|x − at| ≤ half_width` (a moving average that removes the acoustic ringing
+/// of a weakly compressible run, period 2H/c ≈ 0.1 in t√(g/H), from a pressure record).
+fn moving_mean(x: &[f64], y: &[f64], at: f64, half_width: f64) -> Option<f64> {
+    let lo = x.partition_point(|&v| v < at - half_width);
+    let hi = x.partition_point(|&v| v <= at + half_width);
+    (hi > lo).then(|| y[lo..hi].iter().sum::<f64>() / (hi - lo) as f64)
+}
+
+/// The effective kinematic viscosity of the reference run, m²/s: Monaghan's `α h c0 / (2(d+2))`
+/// in 2D with its α = 0.01, h = 2Δx = 3 mm, c0 = 48.5 m/s.
+const TRIXI_EFFECTIVE_VISCOSITY: f64 = 0.01 * 0.003 * 48.5 / 8.0;
+
+/// The solver of a level: WCSPH keeps loam's α = 0.02 (ν = α ℓ c / 10 → 0 with the spacing);
+/// DFSPH gets the reference's effective viscosity in place of its default 1e-3 m²/s, which
+/// holds back the thin tongue ahead of the front (measured at H/dx = 10, 15, 20: the mean
+/// front error 0.043, 0.038, 0.040 with 1e-3 — no convergence — against 0.038, 0.033, 0.023).
+fn with_reference_viscosity(water_solver: &WaterSolver) -> WaterSolver {
+    match water_solver {
+        WaterSolver::Dfsph(p) => WaterSolver::Dfsph(sph_core::DfsphParams {
+            viscosity: TRIXI_EFFECTIVE_VISCOSITY,
+            ..p.clone()
+        }),
+        other => other.clone(),
+    }
+}
+
+/// The same dam break as TrixiParticles' validation case (H = 0.6 m, column 2H × H against
+/// the left wall, tank 5.366H long) as a slab four spacings thick between frictionless walls,
+/// against that code's converged run (Δx = H/400, 10–27× finer than these levels). Both
+/// solvers converge to the same flow: the front while it crosses the tank (the gated error)
+/// and the far-wall pressure after the impact (the secondary error, each with its order).
+fn dam_break_trixi(mode: Mode, water_solver: &WaterSolver) -> Result<CaseResult> {
+    let height = 0.6;
+    let (width, tank_len) = (2.0 * height, 5.366 * height);
+    let time_scale = (GRAVITY / height).sqrt(); // T = t √(g/H)
+    let rho_g_h = 1000.0 * GRAVITY * height;
+    // The front before it reaches the far wall (T ≈ 2.4); the pressures after the impact's
+    // peak and before the plunging jet lands (T ≈ 6.4), sensors P2–P4 (P1, 6 mm above the
+    // floor, is below the first water particle at every level and is only reported).
+    let (front_until, pressure_window, average_half_width) = (2.2, (3.0, 6.0), 0.125);
+    let cols = reference::columns(reference::TRIXI_H400);
+    let t_ref: Vec<f64> = cols[0].iter().map(|t| t * time_scale).collect();
+    // The reference's front is its largest particle centre; its surface is half its spacing on.
+    let front_ref: Vec<f64> = cols[1].iter().map(|x| (x + 0.5 * height / 400.0) / height).collect();
+    let p_ref: Vec<Vec<f64>> = cols[2..6]
+        .iter()
+        .map(|p| p.iter().map(|p| p / rho_g_h).collect())
+        .collect();
+    let mut curves = vec![Curve {
+        label: "TrixiParticles H/400".into(),
+        x: t_ref.clone(),
+        y: front_ref.clone(),
+        reference: true,
+    }];
+    curves.push(Curve {
+        label: "TrixiParticles H/400, P4 / (ρgH)".into(),
+        x: t_ref.clone(),
+        y: p_ref[3].clone(),
+        reference: true,
+    });
+    let t_end = (pressure_window.1 + average_half_width) / time_scale;
+    let mut out = Vec::new();
+    for n in levels(mode, &[10.0, 15.0, 20.0], &[30.0, 40.0]) {
+        let spacing = height / n;
+        let thickness = 4.0 * spacing;
+        let setup = WaterInTank {
+            tank: Vec3::new(tank_len, thickness, 2.0 * height),
+            water_lo: Vec3::zeros(),
+            water_hi: Vec3::new(width, thickness, height),
+            spacing,
+            speed_of_sound: 20.0 * (GRAVITY * height).sqrt(),
+            viscosity: 0.02,
+            wall_friction: 0.0,
+            walls: WallSampling::open_tank(spacing),
+            solver: with_reference_viscosity(water_solver),
+        };
+        let (config, mut state) = setup.build();
+        let mut solver = Solver::new(&config, &mut state).context("dam-break set-up")?;
+        let kernel = solver.water().expect("water").kernel;
+        let (mut ts, mut fronts, mut pressures) = (Vec::new(), Vec::new(), vec![Vec::new(); TRIXI_SENSORS.len()]);
+        let (steps, wall) = simulate(&mut solver, &mut state, t_end, 0.0025, |s, solver| {
+            let front = s.water.position.iter().map(|x| x.x).fold(f64::MIN, f64::max) + 0.5 * spacing;
+            ts.push(s.time * time_scale);
+            fronts.push(front / height);
+            for (k, z) in TRIXI_SENSORS.iter().enumerate() {
+                let x = Vec3::new(tank_len - 0.5 * spacing, 0.5 * thickness, z * height);
+                pressures[k].push(probe_field(s, &solver.fluid_fields().pressure, &kernel, &x) / rho_g_h);
+            }
+        })?;
+        let front_errors: Vec<f64> = t_ref
+            .iter()
+            .zip(&front_ref)
+            .filter(|(t, _)| **t > 0.0 && **t <= front_until)
+            .filter_map(|(t, x)| interpolate(&ts, &fronts, *t).map(|f| (f - x).abs()))
+            .collect();
+        let error = front_errors.iter().sum::<f64>() / front_errors.len().max(1) as f64;
+        let sensor_errors: Vec<f64> = (0..TRIXI_SENSORS.len())
+            .map(|k| {
+                let e: Vec<f64> = t_ref
+                    .iter()
+                    .filter(|t| **t >= pressure_window.0 && **t <= pressure_window.1)
+                    .filter_map(|t| {
+                        let ours = moving_mean(&ts, &pressures[k], *t, average_half_width)?;
+                        let theirs = moving_mean(&t_ref, &p_ref[k], *t, average_half_width)?;
+                        Some((ours - theirs).abs())
+                    })
+                    .collect();
+                e.iter().sum::<f64>() / e.len().max(1) as f64
+            })
+            .collect();
+        let pressure_error = sensor_errors[1..].iter().sum::<f64>() / (sensor_errors.len() - 1) as f64;
+        curves.push(Curve {
+            label: format!("loam H/dx = {n}"),
+            x: ts.clone(),
+            y: fronts,
+            reference: false,
+        });
+        curves.push(Curve {
+            label: format!("loam H/dx = {n}, P4 / (ρgH)"),
+            x: ts,
+            y: pressures[3].clone(),
+            reference: false,
+        });
+        let mut d = details(&[
+            ("water_particles", state.water.len() as f64),
+            ("front_samples", front_errors.len() as f64),
+            ("pressure_error_P2_P4", pressure_error),
+        ]);
+        for (k, e) in sensor_errors.iter().enumerate() {
+            d.insert(format!("pressure_error_P{}", k + 1), serde_json::json!(e));
+        }
+        out.push(Level {
+            label: format!("H/dx = {n}"),
+            spacing,
+            particles: state.water.len() + state.boundary.len(),
+            steps,
+            wall_seconds: wall,
+            error,
+            details: d,
+        });
+    }
+    let (case, title, companion) = with_solver(
+        "dam_break_2d_trixi_h400",
+        "Dam break (quasi-2D, H = 0.6 m, column 2H), front and far-wall pressure vs TrixiParticles' converged WCSPH (Δx = H/400)",
+        water_solver,
+    );
+    let mut result = CaseResult {
+        case,
+        title,
+        companion,
+        reference: "TrixiParticles.jl's own WCSPH run of Marrone et al. 2011's dam break at Δx = H/400 (numerical, \
+                    an independent code; tests/data)"
+            .into(),
+        metric: format!(
+            "mean |x_front − x_ref| / H at the reference's samples 0 < t√(g/H) ≤ {front_until} (front: the largest x of \
+             the water plus half a spacing, as the reference's); pressure_error_P2_P4: mean over P2–P4 and \
+             {} ≤ t√(g/H) ≤ {} of |p̄ − p̄_ref| / (ρgH), p̄ the mean over ±{average_half_width} in t√(g/H)",
+            pressure_window.0, pressure_window.1
+        ),
+        threshold: 0.05,
+        threshold_reason: "the front converges to the reference's until the tongue ahead of it thins below two spacings \
+                           (T ≈ 1.4 at H/dx = 20); from then on the tip trails a run 20× finer by up to 0.1H, and a slab four \
+                           spacings thick between frictionless walls adds its own lag (eight spacings: 0.021 instead of 0.031 \
+                           at H/dx = 10, VALIDATION §2.8); 5 % of H mean over the crossing at 20 particles per H, and a positive observed order"
+            .into(),
+        levels: out,
+        curves: Some(("T = t √(g/H)".into(), "x_front / H; p / (ρgH) at P4".into(), curves)),
+        secondary_error: Some("pressure_error_P2_P4".into()),
+        ..CaseResult::default()
+    }
+    .finish(3);
+    // Against a converged reference the front must also converge: a positive observed order.
+    result.passed &= result.observed_order.is_some_and(|o| o > 0.0);
+    Ok(result)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -637,4 +867,34 @@ fn lobovsky(mode: Mode, water_solver: &WaterSolver) -> Result<CaseResult> {
         ..CaseResult::default()
     }
     .finish(3))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_front_released_later_is_found_with_its_delay() {
+        // An "experiment" that is the front Z = 1 + T² started 0.3 later.
+        let ts: Vec<f64> = (0..=300).map(|k| 0.01 * k as f64).collect();
+        let zs: Vec<f64> = ts.iter().map(|t| 1.0 + t * t).collect();
+        let t_ref: Vec<f64> = (1..=10).map(|k| 0.3 * k as f64).collect();
+        let z_ref: Vec<f64> = t_ref.iter().map(|t| 1.0 + (t - 0.3f64).max(0.0).powi(2)).collect();
+        let (delay, error) = best_release_delay(&ts, &zs, &t_ref, &z_ref, 3.0);
+        assert!((delay - 0.3).abs() < 1e-9, "delay {delay}");
+        assert!(error < 1e-4, "error {error}");
+    }
+
+    #[test]
+    fn moving_mean_removes_a_fast_oscillation() {
+        let x: Vec<f64> = (0..=1000).map(|k| 0.001 * k as f64).collect();
+        let y: Vec<f64> = x
+            .iter()
+            .map(|t| 2.0 + (2.0 * std::f64::consts::PI * t / 0.05).sin())
+            .collect();
+        // ±0.05 spans two whole periods.
+        let m = moving_mean(&x, &y, 0.5, 0.05).unwrap();
+        assert!((m - 2.0).abs() < 0.03, "{m}");
+        assert_eq!(moving_mean(&x, &y, 5.0, 0.05), None);
+    }
 }

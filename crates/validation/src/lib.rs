@@ -100,6 +100,9 @@ pub struct CaseResult {
     /// A detail key holding a second error of every level (e.g. against a numerical reference),
     /// drawn next to the gated error in the error-vs-time plot.
     pub secondary_error: Option<String>,
+    /// The observed order of the secondary error (set by [`CaseResult::finish`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub secondary_order: Option<f64>,
     /// The case this one is the other solver's twin of (`dam_break_2d_martin_moyce` for
     /// `dam_break_2d_martin_moyce_dfsph`): the error-vs-time plot draws both, and the report
     /// lists them side by side.
@@ -115,6 +118,17 @@ impl CaseResult {
     /// levels that a quick run has (the threshold applies to the last of them).
     pub fn finish(mut self, quick_levels: usize) -> Self {
         self.observed_order = observed_order(&self.levels);
+        self.secondary_order = self.secondary_error.as_ref().and_then(|key| {
+            let levels: Vec<Level> = self
+                .levels
+                .iter()
+                .filter_map(|l| {
+                    let error = l.details.get(key)?.as_f64()?;
+                    Some(Level { error, ..l.clone() })
+                })
+                .collect();
+            observed_order(&levels)
+        });
         let index = quick_levels.min(self.levels.len()).saturating_sub(1);
         self.gated_level = (!self.levels.is_empty()).then_some(index);
         let gate = self.levels.get(index);

@@ -29,6 +29,9 @@ pub const KOSHIZUKA_OKA_MPS: &str = include_str!("../../../tests/data/dambreak2d
 pub const LOBOVSKY_Z30: &str = include_str!("../../../tests/data/dambreak3d_lobovsky_2014_H300_exp_pressure_z30mm.csv");
 /// [Lobovsky 2014], sensor at z = 80 mm.
 pub const LOBOVSKY_Z80: &str = include_str!("../../../tests/data/dambreak3d_lobovsky_2014_H300_exp_pressure_z80mm.csv");
+/// TrixiParticles' own WCSPH run at Δx = H/400 of the quasi-2D dam break of [Marrone 2011]
+/// (H = 0.6 m): t (s), the largest x of the fluid (m), far-wall pressures P1–P4 (Pa).
+pub const TRIXI_H400: &str = include_str!("../../../tests/data/dambreak2d_trixiparticles_wcsph_H400_reference.csv");
 /// Exact kernel moments (analytic).
 pub const KERNEL_MOMENTS: &str = include_str!("../../../tests/data/sph_kernel_moments.csv");
 

@@ -127,9 +127,13 @@ fn markdown(machine: &Machine, results: &[CaseResult]) -> String {
         );
         let _ = writeln!(
             s,
-            "- Observed order (slope of log error vs log spacing): {}\n",
+            "- Observed order (slope of log error vs log spacing): {}",
             r.observed_order.map_or("–".into(), |o| format!("{o:.2}"))
         );
+        if let (Some(key), Some(order)) = (&r.secondary_error, r.secondary_order) {
+            let _ = writeln!(s, "- Observed order of `{key}` (drawn in grey in the plot): {order:.2}");
+        }
+        let _ = writeln!(s);
         let _ = writeln!(
             s,
             "| level | spacing | particles | steps | wall s | error | details |\n|---|---|---|---|---|---|---|"
@@ -170,6 +174,21 @@ fn register_font() {
     let _ = plotters::style::register_font("sans-serif", FontStyle::Normal, dejavu::sans::regular());
 }
 
+/// The (wall time, secondary error) points of a case's levels that a log plot can show.
+fn secondary_points(r: &CaseResult) -> Vec<(f64, f64)> {
+    let Some(key) = &r.secondary_error else {
+        return Vec::new();
+    };
+    r.levels
+        .iter()
+        .filter_map(|l| {
+            let error = l.details.get(key)?.as_f64()?;
+            Some((l.wall_seconds.max(1e-6), error))
+        })
+        .filter(|p| p.1 > 0.0 && p.1.is_finite())
+        .collect()
+}
+
 /// The (wall time, error) points of a case's levels that a log plot can show.
 fn work_precision(r: &CaseResult) -> Vec<(f64, f64)> {
     r.levels
@@ -184,22 +203,8 @@ fn work_precision(r: &CaseResult) -> Vec<(f64, f64)> {
 fn plot_error_vs_time(path: &Path, r: &CaseResult, companion: Option<&CaseResult>) -> Result<()> {
     let pts = work_precision(r);
     let other = companion.map(work_precision).unwrap_or_default();
-    let secondary: Vec<(f64, f64)> = r
-        .secondary_error
-        .as_ref()
-        .map(|key| {
-            r.levels
-                .iter()
-                .filter_map(|l| {
-                    l.details
-                        .get(key)
-                        .and_then(|v| v.as_f64())
-                        .map(|e| (l.wall_seconds.max(1e-6), e))
-                })
-                .filter(|p| p.1 > 0.0 && p.1.is_finite())
-                .collect()
-        })
-        .unwrap_or_default();
+    let secondary = secondary_points(r);
+    let other_secondary = companion.map(secondary_points).unwrap_or_default();
     let root = BitMapBackend::new(path, (800, 560)).into_drawing_area();
     root.fill(&WHITE).map_err(plot_err)?;
     let (xmin, xmax) = span(pts.iter().chain(&other).map(|p| p.0));
@@ -207,6 +212,7 @@ fn plot_error_vs_time(path: &Path, r: &CaseResult, companion: Option<&CaseResult
         pts.iter()
             .chain(&other)
             .chain(&secondary)
+            .chain(&other_secondary)
             .map(|p| p.1)
             .chain(std::iter::once(r.threshold)),
     );
@@ -246,6 +252,27 @@ fn plot_error_vs_time(path: &Path, r: &CaseResult, companion: Option<&CaseResult
             .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], green.stroke_width(2)));
         chart
             .draw_series(other.iter().map(|p| Circle::new(*p, 5, green.filled())))
+            .map_err(plot_err)?;
+    }
+    let key = r.secondary_error.as_deref().unwrap_or("");
+    for (points, colour, solver) in [
+        (
+            &secondary,
+            RGBColor(110, 110, 110),
+            if companion.is_some() { " (sph.dfsph)" } else { "" },
+        ),
+        (&other_secondary, RGBColor(120, 200, 150), " (sph.wcsph)"),
+    ] {
+        if points.is_empty() {
+            continue;
+        }
+        chart
+            .draw_series(LineSeries::new(points.clone(), colour.stroke_width(1)))
+            .map_err(plot_err)?
+            .label(format!("{key}{solver}"))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], colour));
+        chart
+            .draw_series(points.iter().map(|p| TriangleMarker::new(*p, 5, colour.filled())))
             .map_err(plot_err)?;
     }
     if r.threshold > 0.0 {
