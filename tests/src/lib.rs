@@ -78,3 +78,28 @@ pub fn assert_momentum_exchanged(before: Vec3, soil_before: Vec3, state: &State)
     let soil = soil_momentum(state);
     assert!(soil.x > soil_before.x + 1e-3 * scale, "{soil_before:?} → {soil:?}");
 }
+
+/// Water and grains mixed in a free cube (no walls), zero gravity: the water streams along x
+/// through grains that drift along −y. `incompressible`: `sph.dfsph` instead of `sph.wcsph`.
+pub fn substep_mixture(incompressible: bool, max_soil_substeps: u32) -> (SolverConfig, State) {
+    let (mut cfg, mut state) = validation::setups::benchmark_coupled(3000, 0.001);
+    state.boundary = Default::default();
+    cfg.settings.gravity = [0.0; 3];
+    cfg.settings.max_soil_substeps = max_soil_substeps;
+    cfg.coupling.min_porosity = 0.05;
+    cfg.terms.retain(|t| !matches!(t, TermConfig::AkinciBoundary(_)));
+    if incompressible {
+        for t in cfg.terms.iter_mut() {
+            if matches!(t, TermConfig::Wcsph(_)) {
+                *t = TermConfig::Dfsph(sph_core::DfsphParams::default());
+            }
+        }
+    }
+    for (i, v) in state.water.velocity.iter_mut().enumerate() {
+        *v = Vec3::new(0.3, 0.0, 0.05 * ((i % 7) as f64 - 3.0));
+    }
+    for v in state.soil.velocity.iter_mut() {
+        *v = Vec3::new(0.0, -0.2, 0.0);
+    }
+    (cfg, state)
+}

@@ -162,6 +162,106 @@ fn dfsph_dam_break_matches_the_cpu() {
     assert!((p_a - p_b).abs() < 0.1 * p_a, "top pressures {p_b} vs {p_a} Pa");
 }
 
+/// The DFSPH warm start across advance calls and checkpoints on the GPU. Each advance call
+/// uploads the state again in the host's order, while the device keeps its water in cell order
+/// after a reorder (every 25 steps); the warm start travels through the term's memory in the
+/// host's order, which `loam run` also writes into checkpoints. The default dam break at
+/// r = 25 mm with a density tolerance of 1e-5 (so the iterations depend on where a solve
+/// starts), in frames of 0.01 s: after 0.05 s (25 steps, one reorder) the GPU's step memory
+/// has the CPU's layout and, particle by particle (by id), its values to what the solves'
+/// tolerance leaves (observed: L2 difference 0.22 of the CPU's; one particle off, 0.99); a
+/// second GPU solver given that memory with the state at 0.05 s takes the iterations of the
+/// uninterrupted run over the next frame (observed 42 / 42), one without it more (observed 44:
+/// its first solve starts cold).
+#[test]
+fn dfsph_warm_start_survives_uploads_and_checkpoints() {
+    if let Err(e) = gpu::Gpu::open() {
+        gpu::skip_test("dfsph_warm_start_survives_uploads_and_checkpoints", &e);
+        return;
+    }
+    let source = SceneSource::resolve(Some("dam-break")).unwrap();
+    let overrides = Overrides {
+        particle_radius: Some(0.025),
+        scale: None,
+    };
+    let (_, mut built) = source.build(overrides).unwrap();
+    for t in built.config.terms.iter_mut() {
+        if let solver::TermConfig::Dfsph(p) = t {
+            p.density_tolerance = 1e-5;
+        }
+    }
+    let on_gpu = || {
+        let mut r = SceneRunner::new(built.clone()).unwrap();
+        r.solver.use_gpu().unwrap();
+        r
+    };
+    let mut cpu = SceneRunner::new(built.clone()).unwrap();
+    let mut gpu = on_gpu();
+    for frame in 1..=5 {
+        cpu.advance_to(0.01 * frame as Real).unwrap();
+        gpu.advance_to(0.01 * frame as Real).unwrap();
+    }
+    let (memory_cpu, memory_gpu) = (cpu.solver.step_memory(), gpu.solver.step_memory());
+    assert_eq!(
+        memory_gpu.len(),
+        memory_cpu.len(),
+        "the GPU's step memory has another layout"
+    );
+    let n = gpu.state.water.len();
+    assert_eq!(memory_gpu[2] as usize, n);
+    // Each in its state's order (the CPU reorders its water too): compared by particle id.
+    let by_id = |memory: &[Real], ids: &[u32]| {
+        let mut v: Vec<(u32, Real)> = ids.iter().copied().zip(memory[3..3 + n].iter().copied()).collect();
+        v.sort_by_key(|p| p.0);
+        v
+    };
+    let (a, b) = (
+        by_id(&memory_cpu, &cpu.state.water.id),
+        by_id(&memory_gpu, &gpu.state.water.id),
+    );
+    let norm = |v: &mut dyn Iterator<Item = Real>| v.map(|x| x * x).sum::<Real>().sqrt();
+    let largest = norm(&mut a.iter().map(|x| x.1));
+    let difference = norm(&mut a.iter().zip(&b).map(|(x, y)| x.1 - y.1));
+    // The same against the GPU's memory one particle off: what a wrong order would give.
+    let shifted = norm(&mut a.iter().zip(b.iter().cycle().skip(1)).map(|(x, y)| x.1 - y.1));
+    // The resumed runs: the state at 0.05 s with and without the step memory.
+    let iterations = |r: &SceneRunner| r.solver.stats().projection.as_ref().map_or(0, |p| p.density.iterations);
+    let resume = |memory: Option<&[Real]>| {
+        let mut r = on_gpu();
+        if let Some(m) = memory {
+            r.solver.restore_step_memory(m).unwrap();
+        }
+        r.restore(gpu.state.clone(), gpu.next_emission.clone(), gpu.next_id);
+        r.advance_to(0.06).unwrap();
+        iterations(&r)
+    };
+    let (warm, cold) = (resume(Some(&memory_gpu)), resume(None));
+    let before = iterations(&gpu);
+    gpu.advance_to(0.06).unwrap();
+    let uninterrupted = iterations(&gpu) - before;
+    eprintln!(
+        "DFSPH step memory after 0.05 s on the GPU against the CPU: the difference {:.2e} of the CPU's (L2; one \
+         particle off: {:.2e}); iterations over the next frame: uninterrupted {uninterrupted}, resumed with the \
+         memory {warm}, without it {cold}",
+        difference / largest,
+        shifted / largest
+    );
+    // Each solve stops at its tolerance, so the stiffnesses agree to a fraction; a wrong order
+    // is as far off as a shifted one.
+    assert!(
+        difference < 0.4 * largest && shifted > 2.0 * difference,
+        "step memories differ by {difference:e} of {largest:e} (shifted: {shifted:e})"
+    );
+    assert!(
+        warm <= uninterrupted + 1,
+        "resumed with the memory: {warm} against {uninterrupted} iterations"
+    );
+    assert!(
+        cold > warm,
+        "the warm start saves nothing here ({cold} / {warm}): the test cannot tell"
+    );
+}
+
 /// `sph.dfsph` with the water–soil coupling is refused on the GPU before any adapter is
 /// looked for, naming both and the CPU backend.
 #[test]
@@ -524,4 +624,100 @@ fn grains_without_soil_terms_fall_on_the_gpu() {
         .fold(0.0, Real::max);
     assert!(!z0.is_empty());
     assert!(worst < 1e-2, "grains fell {worst:.2e} off ½ g t²");
+}
+
+/// Soil sub-steps on the GPU against the CPU's: WCSPH water streaming along x through grains
+/// drifting along −y (`integration_tests::substep_mixture`: contact, the bridge with Γ(S),
+/// drag, buoyancy and adhesion, no gravity; grains 25× stiffer, so each water step has up to
+/// 8 sub-steps), on both backends from the same state. The same steps and sub-steps; after
+/// 1 ms (19 water steps) positions within 1e-4 spacing, as close as f32 allows (observed on
+/// lavapipe: 1.2e-5 / 3.6e-5 for water / soil); after 4 ms (76 steps, 605 sub-steps) the stiff
+/// contacts have amplified the rounding (observed 2.3e-5 / 6.3e-4 spacing, soil velocities 3.4e-2
+/// of the top speed — the plain step without sub-steps, 536 steps, differs as much: 8.4e-4
+/// spacing and 5.8e-2); the momentum exchanged, not created, to f32's rounding (observed 2.7e-8
+/// of the total). Checked by breaking the GPU's sub-steps: without the held forces the soil's
+/// 1 ms positions differ by 7.6e-3 spacing, without the water's velocity change between
+/// sub-steps the water's by 2.9e-3.
+#[test]
+fn soil_substeps_match_the_cpu() {
+    if let Err(e) = gpu::Gpu::open() {
+        gpu::skip_test("soil_substeps_match_the_cpu", &e);
+        return;
+    }
+    let (mut cfg, state) = integration_tests::substep_mixture(false, 32);
+    if let Some(soil) = cfg.soil.as_mut() {
+        soil.youngs_modulus *= 25.0;
+    }
+    let spacing = 2.0 * state.water.radius[0];
+    let (t_short, t_end) = (1e-3, 4e-3);
+    let start = |on_gpu: bool| {
+        let mut s = state.clone();
+        let mut solver = solver::Solver::new(&cfg, &mut s).unwrap();
+        if on_gpu {
+            solver.use_gpu().unwrap();
+        }
+        (solver, s)
+    };
+    let ((mut cpu, mut a), (mut gpu, mut b)) = (start(false), start(true));
+    cpu.advance_to(&mut a, t_short).unwrap();
+    gpu.advance_to(&mut b, t_short).unwrap();
+    let (w_short, _) = deviation(&a.water, &b.water);
+    let (s_short, _) = deviation(&a.soil, &b.soil);
+    cpu.advance_to(&mut a, t_end).unwrap();
+    gpu.advance_to(&mut b, t_end).unwrap();
+    let (sa, sb) = (cpu.stats(), gpu.stats());
+    let (dx_w, dv_w) = deviation(&a.water, &b.water);
+    let (dx_s, dv_s) = deviation(&a.soil, &b.soil);
+    let top_w = a.water.velocity.iter().map(|v| v.norm()).fold(0.0, Real::max);
+    let top_s = a.soil.velocity.iter().map(|v| v.norm()).fold(0.0, Real::max);
+    use integration_tests::{soil_momentum, water_momentum};
+    let total = |s: &loam_base::State| water_momentum(s) + soil_momentum(s);
+    let drift = (total(&b) - total(&state)).norm();
+    let scale = water_momentum(&b).norm() + soil_momentum(&b).norm();
+    let soil_change = (soil_momentum(&b) - soil_momentum(&state)).norm();
+    eprintln!(
+        "GPU vs CPU, {} water + {} grains with soil sub-steps: {} / {} steps, {} / {} sub-steps (at most {}); \
+         after {t_short} s positions {:.2e} / {:.2e} spacing (water / soil); after {t_end} s positions {:.2e} / \
+         {:.2e} spacing, velocities {:.2e} of {top_w:.3} m/s / {:.2e} of {top_s:.3} m/s; momentum drift \
+         {drift:.2e} of {scale:.3e} (the soil's change {soil_change:.3e})",
+        a.water.len(),
+        a.soil.len(),
+        sb.steps,
+        sa.steps,
+        sb.soil_substeps,
+        sa.soil_substeps,
+        sb.soil_substeps_max,
+        w_short / spacing,
+        s_short / spacing,
+        dx_w / spacing,
+        dx_s / spacing,
+        dv_w / top_w,
+        dv_s / top_s,
+    );
+    assert!(sa.soil_substeps_max > 4 && sa.soil_substeps > 4 * sa.steps, "{sa:?}");
+    assert_eq!((sb.steps, sb.soil_substeps), (sa.steps, sa.soil_substeps));
+    assert!(sb.stage_seconds.contains_key("soil_substeps"));
+    assert!(
+        w_short < 1e-4 * spacing && s_short < 1e-4 * spacing,
+        "after {t_short} s positions differ by {:.2e} (water) / {:.2e} (soil) spacing",
+        w_short / spacing,
+        s_short / spacing
+    );
+    assert!(
+        dx_w < 1e-2 * spacing && dx_s < 1e-2 * spacing,
+        "positions differ by {:.2e} (water) / {:.2e} (soil) spacing",
+        dx_w / spacing,
+        dx_s / spacing
+    );
+    assert!(
+        dv_w < 2e-2 * top_w && dv_s < 0.3 * top_s,
+        "velocities differ by {:.2e} / {:.2e} of the top speeds",
+        dv_w / top_w,
+        dv_s / top_s
+    );
+    assert!(
+        soil_change > 1e-2 * scale,
+        "the drag did not act: {soil_change:e} of {scale:e}"
+    );
+    assert!(drift < 1e-6 * scale, "momentum drift {drift:e} of {scale:e}");
 }

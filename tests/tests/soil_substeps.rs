@@ -3,34 +3,9 @@
 //! created; one sub-step per step is the plain step to the bit; the sub-stepped grains follow
 //! the grains of a run where everything takes the soil's step.
 
-use integration_tests::{assert_momentum_exchanged, soil_momentum, water_momentum};
-use loam_base::{State, Vec3};
-use solver::{Solver, SolverConfig, TermConfig};
-
-/// Water and grains mixed in a free cube (no walls), zero gravity: the water streams along x
-/// through grains that drift along −y. `incompressible`: `sph.dfsph` instead of `sph.wcsph`.
-fn mixture(incompressible: bool, max_soil_substeps: u32) -> (SolverConfig, State) {
-    let (mut cfg, mut state) = validation::setups::benchmark_coupled(3000, 0.001);
-    state.boundary = Default::default();
-    cfg.settings.gravity = [0.0; 3];
-    cfg.settings.max_soil_substeps = max_soil_substeps;
-    cfg.coupling.min_porosity = 0.05;
-    cfg.terms.retain(|t| !matches!(t, TermConfig::AkinciBoundary(_)));
-    if incompressible {
-        for t in cfg.terms.iter_mut() {
-            if matches!(t, TermConfig::Wcsph(_)) {
-                *t = TermConfig::Dfsph(sph_core::DfsphParams::default());
-            }
-        }
-    }
-    for (i, v) in state.water.velocity.iter_mut().enumerate() {
-        *v = Vec3::new(0.3, 0.0, 0.05 * ((i % 7) as f64 - 3.0));
-    }
-    for v in state.soil.velocity.iter_mut() {
-        *v = Vec3::new(0.0, -0.2, 0.0);
-    }
-    (cfg, state)
-}
+use integration_tests::{assert_momentum_exchanged, soil_momentum, substep_mixture as mixture, water_momentum};
+use loam_base::State;
+use solver::{Solver, SolverConfig};
 
 fn run(cfg: &SolverConfig, mut state: State, t_end: f64) -> (State, solver::RunStats) {
     let mut solver = Solver::new(cfg, &mut state).unwrap();

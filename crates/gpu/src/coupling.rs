@@ -109,9 +109,10 @@ pub(crate) struct DragUniform {
     grain_count: u32,
     pad0: u32,
     pad1: u32,
-    /// The chosen step, s.
+    /// The chosen step (or soil sub-step), s.
     dt: f32,
-    pad2: f32,
+    /// The water's step, s (the reaction after soil sub-steps).
+    water_dt: f32,
     pad3: f32,
     pad4: f32,
 }
@@ -154,6 +155,13 @@ const _: () = assert!(std::mem::size_of::<DragUniform>() == 48);
 const _: () = assert!(std::mem::size_of::<BuoyancyUniform>() == 48);
 const _: () = assert!(std::mem::size_of::<AdhesionUniform>() == 48);
 
+/// Which particles a pass runs over.
+#[derive(Debug, Clone, Copy)]
+enum Over {
+    Water,
+    Grains,
+}
+
 /// What the explicit coupling forces read: the water and the grains on the device, the
 /// coupling's resident buffers and the soil grid at the SPH support.
 struct Inputs<'a> {
@@ -174,6 +182,9 @@ pub struct GpuCoupling {
     water_drag_rate: Pipeline,
     grain_drag: Pipeline,
     water_drag: Pipeline,
+    grain_drag_substep: Pipeline,
+    water_drag_substep: Pipeline,
+    water_drag_reaction: Pipeline,
     pressure_gradient: Pipeline,
     grain_buoyancy: Pipeline,
     water_buoyancy: Pipeline,
@@ -205,6 +216,10 @@ struct Resident {
     gradient: wgpu::Buffer,
     per_grain: wgpu::Buffer,
     on_water: wgpu::Buffer,
+    /// The grains' positions at the step's start, held over soil sub-steps (vec4, w: radius).
+    soil_start_position: wgpu::Buffer,
+    /// `δv_i` of the drag over soil sub-steps, m/s (vec4).
+    water_velocity_change: wgpu::Buffer,
     /// The grains binned at the SPH support, from the last [`GpuCoupling::fields`].
     support_grid: Option<GpuGrid>,
 }
@@ -233,6 +248,9 @@ impl GpuCoupling {
             water_drag_rate: gpu.pipeline("seepage drag: water rate", &drag, "water_drag_rate")?,
             grain_drag: gpu.pipeline("seepage drag: grains", &drag, "grain_drag")?,
             water_drag: gpu.pipeline("seepage drag: water", &drag, "water_drag")?,
+            grain_drag_substep: gpu.pipeline("seepage drag: grains (sub-step)", &drag, "grain_drag_substep")?,
+            water_drag_substep: gpu.pipeline("seepage drag: water (sub-step)", &drag, "water_drag_substep")?,
+            water_drag_reaction: gpu.pipeline("seepage drag: water reaction", &drag, "water_drag_reaction")?,
             pressure_gradient: gpu.pipeline("buoyancy: pressure gradient", &buoyancy, "pressure_gradient")?,
             grain_buoyancy: gpu.pipeline("buoyancy: grains", &buoyancy, "grain_buoyancy")?,
             water_buoyancy: gpu.pipeline("buoyancy: water", &buoyancy, "water_buoyancy")?,
@@ -278,6 +296,8 @@ impl GpuCoupling {
             gradient: v("pressure gradient", nw)?,
             per_grain: v("buoyancy per grain", ns)?,
             on_water: v("adhesion on water", nw)?,
+            soil_start_position: v("grains at the step's start", ns)?,
+            water_velocity_change: v("drag: water velocity change", nw)?,
             support_grid: None,
         });
         Ok(())
@@ -522,6 +542,74 @@ impl GpuCoupling {
     /// Adds the seepage drag relaxed over the step `dt` (s) to both accumulators (after
     /// [`GpuCoupling::fields`]).
     pub fn drag(&self, gpu: &Gpu, water: &GpuWater, soil: &GpuSoil, dt: Real) -> Result<(), GpuError> {
+        let passes = [
+            ("seepage drag: β", &self.grain_beta, Over::Grains),
+            ("seepage drag: water rate", &self.water_drag_rate, Over::Water),
+            ("seepage drag: grains", &self.grain_drag, Over::Grains),
+            ("seepage drag: water", &self.water_drag, Over::Water),
+        ];
+        self.drag_passes(gpu, water, soil, &passes, [dt, dt], false)
+    }
+
+    /// Soil sub-steps, first part: `β_k` and `Λ_i` of the step's start, the grains' positions
+    /// kept (the pairs `w_ik` are held over the sub-steps) and the water's velocity changes
+    /// zeroed (twin of `seepage::Drag::relax`).
+    pub fn begin_drag_substeps(&self, gpu: &Gpu, water: &GpuWater, soil: &GpuSoil) -> Result<(), GpuError> {
+        if self.config.drag.is_none() {
+            return Ok(());
+        }
+        let r = self.resident.as_ref().ok_or_else(no_state)?;
+        let s = soil.view()?;
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        encoder.copy_buffer_to_buffer(s.position, 0, &r.soil_start_position, 0, 16 * r.grains as u64);
+        encoder.clear_buffer(&r.water_velocity_change, 0, None);
+        gpu.queue().submit([encoder.finish()]);
+        let passes = [
+            ("seepage drag: β", &self.grain_beta, Over::Grains),
+            ("seepage drag: water rate", &self.water_drag_rate, Over::Water),
+        ];
+        self.drag_passes(gpu, water, soil, &passes, [0.0, 0.0], true)
+    }
+
+    /// One soil sub-step of `sub_dt` (s): the drag on the grains relaxed over it towards the
+    /// mean water velocity changed by the earlier sub-steps, and the water's velocity change
+    /// (twin of `DragRelaxation::sub_step`).
+    pub fn drag_substep(&self, gpu: &Gpu, water: &GpuWater, soil: &GpuSoil, sub_dt: Real) -> Result<(), GpuError> {
+        let passes = [
+            (
+                "seepage drag: grains (sub-step)",
+                &self.grain_drag_substep,
+                Over::Grains,
+            ),
+            ("seepage drag: water (sub-step)", &self.water_drag_substep, Over::Water),
+        ];
+        self.drag_passes(gpu, water, soil, &passes, [sub_dt, 0.0], true)
+    }
+
+    /// Soil sub-steps, last part: the water's reaction over its step `water_dt` (s), the sum
+    /// of the sub-steps' (twin of `DragRelaxation::water_reaction`).
+    pub fn end_drag_substeps(
+        &self,
+        gpu: &Gpu,
+        water: &GpuWater,
+        soil: &GpuSoil,
+        water_dt: Real,
+    ) -> Result<(), GpuError> {
+        let passes = [("seepage drag: water reaction", &self.water_drag_reaction, Over::Water)];
+        self.drag_passes(gpu, water, soil, &passes, [0.0, water_dt], true)
+    }
+
+    /// Runs drag `passes` with `[dt, water_dt]` (s); `held` binds the grains' positions kept at
+    /// the step's start in place of the current ones.
+    fn drag_passes(
+        &self,
+        gpu: &Gpu,
+        water: &GpuWater,
+        soil: &GpuSoil,
+        passes: &[(&'static str, &Pipeline, Over)],
+        [dt, water_dt]: [Real; 2],
+        held: bool,
+    ) -> Result<(), GpuError> {
         let Some(d) = &self.config.drag else {
             return Ok(());
         };
@@ -542,16 +630,16 @@ impl GpuCoupling {
                 pad0: 0,
                 pad1: 0,
                 dt: dt as f32,
-                pad2: 0.0,
+                water_dt: water_dt as f32,
                 pad3: 0.0,
                 pad4: 0.0,
             },
         );
-        // One list for the four entry points (each binds the names it uses).
+        // One list for every entry point (each binds the names it uses).
         let mut bindings = vec![
             ("params", &uniform),
             ("water_position", w.position),
-            ("soil_position", s.position),
+            ("soil_position", if held { &r.soil_start_position } else { s.position }),
             ("soil_velocity", s.velocity),
             ("soil_porosity", &r.soil_porosity),
             ("soil_water_fraction", &r.soil_water_fraction),
@@ -563,24 +651,23 @@ impl GpuCoupling {
             ("on_soil", &r.on_soil),
             ("water_force", w.force),
             ("soil_force", s.force),
+            ("water_velocity_change", &r.water_velocity_change),
         ];
         bindings.extend(w.grid.named::<4>(WATER_GRID));
         bindings.extend(grid.named::<4>(SOIL_GRID));
-        let (nw, ns) = (r.water as u64, r.grains as u64);
         let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        for (what, pipeline, n) in [
-            ("seepage drag: β", &self.grain_beta, ns),
-            ("seepage drag: water rate", &self.water_drag_rate, nw),
-            ("seepage drag: grains", &self.grain_drag, ns),
-            ("seepage drag: water", &self.water_drag, nw),
-        ] {
+        for (what, pipeline, over) in passes {
+            let n = match over {
+                Over::Water => r.water,
+                Over::Grains => r.grains,
+            };
             let bind = gpu.bind(pipeline, &bindings)?;
             gpu.dispatch(
                 &mut encoder,
                 Kernel::new(seepage::Drag::ID, what),
                 pipeline,
                 &bind,
-                n,
+                n as u64,
                 WORKGROUP_SIZE,
             )?;
         }

@@ -263,6 +263,48 @@ impl GpuPressureSolver {
         self.read(gpu, "sph.dfsph memory", |b| b.memory(which))
     }
 
+    /// The warm-start memory in the CPU solver's layout (`[Δt, n, Σκ Δt² × n, Σκ^v Δt × n]`,
+    /// [`sph_core::dfsph::PressureSolver::memory`]; empty before the first solve), the device's
+    /// order undone with `to_host` (a device array into the host's order).
+    pub fn memory_for_host(
+        &self,
+        gpu: &Gpu,
+        to_host: impl Fn(Vec<Real>) -> Result<Vec<Real>, GpuError>,
+    ) -> Result<Vec<Real>, GpuError> {
+        if self.buffers.is_none() || self.density_dt <= 0.0 {
+            return Ok(Vec::new());
+        }
+        let density = to_host(self.memory(gpu, PressureSolve::Density)?)?;
+        let divergence = to_host(self.memory(gpu, PressureSolve::Divergence)?)?;
+        let mut out = vec![self.density_dt, density.len() as Real];
+        out.extend(density);
+        out.extend(divergence);
+        Ok(out)
+    }
+
+    /// Restores [`GpuPressureSolver::memory_for_host`]'s layout for `particles` particles in
+    /// the host's order (the device's right after an upload); `false`, and the solves start
+    /// cold, when it is empty or for another number of particles.
+    pub fn restore_memory(&mut self, gpu: &Gpu, memory: &[Real], particles: usize) -> Result<bool, GpuError> {
+        let [dt, n, rest @ ..] = memory else { return Ok(false) };
+        if *n as usize != particles || rest.len() != 2 * particles || !(dt.is_finite() && *dt > 0.0) {
+            return Ok(false);
+        }
+        if self.buffers.is_none() || self.particles != particles {
+            self.buffers = Some(Buffers::new(gpu, particles)?);
+            self.particles = particles;
+        }
+        let b = self.buffers.as_ref().expect("made above");
+        let f32s = |v: &[Real]| v.iter().map(|&x| x as f32).collect::<Vec<f32>>();
+        let (density, divergence) = rest.split_at(particles);
+        gpu.queue()
+            .write_buffer(&b.density_memory, 0, bytemuck::cast_slice(&f32s(density)));
+        gpu.queue()
+            .write_buffer(&b.divergence_memory, 0, bytemuck::cast_slice(&f32s(divergence)));
+        self.density_dt = *dt;
+        Ok(true)
+    }
+
     /// The pressure of the last constant-density solve, `p_i = κ_i ρ_i` (Pa; twin of
     /// `PressureSolver::pressure`), for the densities `density` (kg/m³).
     pub fn pressure(&self, gpu: &Gpu, density: &[Real]) -> Result<Vec<Real>, GpuError> {

@@ -95,6 +95,7 @@ pub struct GpuSoil {
     bridge: Pipeline,
     integrate: Pipeline,
     maxima: Pipeline,
+    add_held_forces: Pipeline,
     empty: crate::density::EmptyGrid,
     resident: Option<Resident>,
     history: Option<History>,
@@ -121,6 +122,22 @@ struct Resident {
     maxima: (wgpu::Buffer, wgpu::Buffer),
     /// The soil grid of the last [`GpuSoil::forces`].
     grid: Option<GpuGrid>,
+    /// What soil sub-steps keep from the step's start ([`GpuSoil::keep_own_forces`]).
+    kept: Option<Kept>,
+}
+
+/// The step's start kept for soil sub-steps: the grains' own (contact, bridge) forces and
+/// torques, the totals with the water's terms, and the grains' state (restored when a
+/// sub-step fails, so a failed step moves nothing). vec4 each, one per grain.
+#[derive(Debug)]
+struct Kept {
+    own_force: wgpu::Buffer,
+    own_torque: wgpu::Buffer,
+    total_force: wgpu::Buffer,
+    total_torque: wgpu::Buffer,
+    position: wgpu::Buffer,
+    velocity: wgpu::Buffer,
+    spin: wgpu::Buffer,
 }
 
 #[derive(Debug)]
@@ -153,6 +170,7 @@ impl GpuSoil {
             bridge: gpu.pipeline("capillary bridge", &wgsl::capillary_bridge(), "bridge_forces")?,
             integrate: gpu.pipeline("soil integrate", &integrate, "integrate_soil")?,
             maxima: gpu.pipeline("soil maxima", &integrate, "soil_maxima")?,
+            add_held_forces: gpu.pipeline("soil sub-steps: held forces", &integrate, "add_held_forces")?,
             empty: crate::density::EmptyGrid::new(gpu)?,
             resident: None,
             history: None,
@@ -260,6 +278,7 @@ impl GpuSoil {
                 )
             },
             grid: None,
+            kept: None,
         });
         Ok(frame)
     }
@@ -458,6 +477,112 @@ impl GpuSoil {
             });
         }
         Ok(())
+    }
+
+    /// Soil sub-steps: keeps the grains' own forces and torques (after [`GpuSoil::forces`],
+    /// before the water's terms add theirs).
+    pub fn keep_own_forces(&mut self, gpu: &Gpu) -> Result<(), GpuError> {
+        let r = self.resident.as_mut().ok_or_else(no_state)?;
+        let bytes = 16 * r.grains as u64;
+        if r.kept.is_none() {
+            let b = |what| gpu.storage(what, bytes);
+            r.kept = Some(Kept {
+                own_force: b("soil sub-steps: own forces")?,
+                own_torque: b("soil sub-steps: own torques")?,
+                total_force: b("soil sub-steps: total forces")?,
+                total_torque: b("soil sub-steps: total torques")?,
+                position: b("soil sub-steps: start positions")?,
+                velocity: b("soil sub-steps: start velocities")?,
+                spin: b("soil sub-steps: start angular velocities")?,
+            });
+        }
+        let k = r.kept.as_ref().expect("made above");
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        encoder.copy_buffer_to_buffer(&r.force, 0, &k.own_force, 0, bytes);
+        encoder.copy_buffer_to_buffer(&r.torque, 0, &k.own_torque, 0, bytes);
+        gpu.queue().submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// Soil sub-steps: keeps the total forces and torques (every term's) and the grains' state
+    /// of the step's start (after [`GpuSoil::keep_own_forces`] and the water's terms).
+    pub fn keep_step_start(&self, gpu: &Gpu) -> Result<(), GpuError> {
+        let (r, k) = self.kept()?;
+        let bytes = 16 * r.grains as u64;
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        for (from, to) in [
+            (&r.force, &k.total_force),
+            (&r.torque, &k.total_torque),
+            (&r.position, &k.position),
+            (&r.velocity, &k.velocity),
+            (&r.spin, &k.spin),
+        ] {
+            encoder.copy_buffer_to_buffer(from, 0, to, 0, bytes);
+        }
+        gpu.queue().submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// Soil sub-steps: adds the water's terms' forces of the step's start, held, to the
+    /// accumulators (after a sub-step's [`GpuSoil::forces`]).
+    pub fn add_held_forces(&self, gpu: &Gpu) -> Result<(), GpuError> {
+        let (r, k) = self.kept()?;
+        let uniform = gpu.uniform(
+            "soil sub-steps: held forces",
+            &IntegrateUniform {
+                gravity_dt: [0.0; 4],
+                count: [r.grains as u32, 0, 0, 0],
+            },
+        );
+        let bind = gpu.bind(
+            &self.add_held_forces,
+            &[
+                ("params", &uniform),
+                ("accumulated_force", &r.force),
+                ("accumulated_torque", &r.torque),
+                ("own_force", &k.own_force),
+                ("own_torque", &k.own_torque),
+                ("total_force", &k.total_force),
+                ("total_torque", &k.total_torque),
+            ],
+        )?;
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        gpu.dispatch(
+            &mut encoder,
+            Kernel::new(group::SOIL_SUBSTEPS, "soil sub-steps: held forces"),
+            &self.add_held_forces,
+            &bind,
+            r.grains as u64,
+            WORKGROUP_SIZE,
+        )?;
+        gpu.queue().submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// Soil sub-steps: puts the grains back in their state of the step's start (a sub-step
+    /// failed; the step moves nothing).
+    pub fn restore_step_start(&self, gpu: &Gpu) -> Result<(), GpuError> {
+        let (r, k) = self.kept()?;
+        let bytes = 16 * r.grains as u64;
+        let mut encoder = gpu.device().create_command_encoder(&Default::default());
+        for (from, to) in [
+            (&k.position, &r.position),
+            (&k.velocity, &r.velocity),
+            (&k.spin, &r.spin),
+        ] {
+            encoder.copy_buffer_to_buffer(from, 0, to, 0, bytes);
+        }
+        gpu.queue().submit([encoder.finish()]);
+        Ok(())
+    }
+
+    fn kept(&self) -> Result<(&Resident, &Kept), GpuError> {
+        let r = self.resident.as_ref().ok_or_else(no_state)?;
+        let k = r.kept.as_ref().ok_or(GpuError::Wgpu {
+            what: "soil sub-steps",
+            reason: "the step's own forces were not kept".into(),
+        })?;
+        Ok((r, k))
     }
 
     /// Symplectic Euler with rotation over the step `dt` (s), with the forces on the device.

@@ -6,6 +6,7 @@
 //!     ([`GpuCoupling::explicit_forces`]); the maxima for the time-step bounds;
 //! 4.  (the host chooses `dt`) the contact history ([`GpuSoil::advance_history`]) and the
 //!     relaxed drag ([`GpuCoupling::drag`]);
+//! 4s. with soil sub-steps, the grains' `k` steps in the water's ([`GpuStep::finish_soil_substeps`]);
 //! 5.  symplectic Euler for both groups.
 //!
 //! The solver's GPU backend and `loam-bench-gpu` drive the device through this type.
@@ -35,6 +36,8 @@ pub mod group {
     pub const MAXIMA: &str = "maxima";
     /// Stage 5: symplectic Euler.
     pub const INTEGRATE: &str = "integrate";
+    /// Stage 4s: the soil's sub-steps' own bookkeeping (the held forces).
+    pub const SOIL_SUBSTEPS: &str = "soil sub-steps";
 }
 
 /// What the step's kernels are built from: the solver's validated terms and the scene's
@@ -122,6 +125,7 @@ impl StepPlan {
             soil: self.soil.map(|c| GpuSoil::new(gpu, c)).transpose()?,
             coupling: self.coupling.map(|c| GpuCoupling::new(gpu, c)).transpose()?,
             water_walls: self.water_walls,
+            soil_substeps: false,
         })
     }
 }
@@ -137,6 +141,9 @@ pub struct GpuStep {
     pub coupling: Option<GpuCoupling>,
     /// Whether the water sees its walls (`sph.akinci_boundary`).
     pub water_walls: bool,
+    /// Whether the grains may take sub-steps ([`GpuStep::enable_soil_substeps`]): the step's
+    /// start is then kept at stage 3.
+    pub(crate) soil_substeps: bool,
 }
 
 /// The maxima of one step's state, for the time-step bounds and the finiteness check.
@@ -175,13 +182,66 @@ impl GpuStep {
         Ok(())
     }
 
+    /// Lets the grains take sub-steps in the water's step ([`GpuStep::finish_soil_substeps`]).
+    pub fn enable_soil_substeps(&mut self) {
+        self.soil_substeps = true;
+    }
+
     /// Stages 1–3: every explicit force of the current state, and the maxima.
     pub fn forces(&mut self, gpu: &Gpu) -> Result<CoupledMaxima, GpuError> {
         self.prepare_water(gpu)?;
         self.coupling_fields(gpu)?;
         self.soil_forces(gpu)?;
+        let keep = self.soil_substeps && self.water.is_some();
+        if let (true, Some(s)) = (keep, self.soil.as_mut()) {
+            s.keep_own_forces(gpu)?;
+        }
         self.coupling_forces(gpu)?;
+        if let (true, Some(s)) = (keep, self.soil.as_ref()) {
+            s.keep_step_start(gpu)?;
+        }
         self.maxima(gpu)
+    }
+
+    /// Stages 4a–4s with `substeps` soil sub-steps in the water's step `dt` (s), twin of the
+    /// CPU's `solver::cpu_substeps`: the drag's rates and pairs from the step's start, then per
+    /// sub-step of `Δt_s = dt / substeps` the grains' own forces at their current positions
+    /// (the first from stage 3) with the water's terms' forces held, the contact history, the
+    /// drag relaxed over `Δt_s`, symplectic Euler over `Δt_s`; then the water's reaction, the
+    /// sum of the sub-steps'. Returns the soil's maxima after the last sub-step (where one is
+    /// not finite, [`GpuSoil::restore_step_start`] puts the grains back).
+    pub fn finish_soil_substeps(&mut self, gpu: &Gpu, dt: Real, substeps: u32) -> Result<[Real; 3], GpuError> {
+        let (Some(w), Some(s)) = (self.water.as_ref(), self.soil.as_mut()) else {
+            return Err(GpuError::Order("soil sub-steps without water and grains on the device"));
+        };
+        let sub_dt = dt / Real::from(substeps.max(1));
+        let saturation = self.coupling.as_ref().and_then(|c| c.saturation());
+        if let Some(c) = self.coupling.as_ref() {
+            c.begin_drag_substeps(gpu, w, s)?;
+        }
+        for j in 0..substeps {
+            if j > 0 {
+                s.forces(gpu, saturation)?;
+                s.add_held_forces(gpu)?;
+            }
+            s.advance_history(gpu, sub_dt)?;
+            if let Some(c) = self.coupling.as_ref() {
+                c.drag_substep(gpu, w, s, sub_dt)?;
+            }
+            s.integrate(gpu, sub_dt)?;
+        }
+        if let Some(c) = self.coupling.as_ref() {
+            c.end_drag_substeps(gpu, w, s, dt)?;
+        }
+        s.maxima(gpu)
+    }
+
+    /// Stage 5 for the water alone (after [`GpuStep::finish_soil_substeps`] moved the grains).
+    pub fn integrate_water(&mut self, gpu: &Gpu, dt: Real) -> Result<(), GpuError> {
+        match self.water.as_mut() {
+            Some(w) => w.integrate(gpu, dt),
+            None => Ok(()),
+        }
     }
 
     /// Stages 1–2 (water grid, density, WCSPH and wall forces).

@@ -212,6 +212,26 @@ impl GpuWater {
         })
     }
 
+    /// `sph.dfsph`'s warm-start memory in the host's order and the CPU solver's layout, for
+    /// the solver's term (checkpoints, the next upload); empty without it or before its first
+    /// solve.
+    pub fn dfsph_memory(&self, gpu: &Gpu) -> Result<Vec<Real>, GpuError> {
+        match self.dfsph.as_ref() {
+            Some(d) => d.solver.memory_for_host(gpu, |device| self.to_host_order(gpu, device)),
+            None => Ok(Vec::new()),
+        }
+    }
+
+    /// Restores [`GpuWater::dfsph_memory`] after an upload (the device's water is then in the
+    /// host's order); `false` where it does not fit the uploaded water (the solves start cold).
+    pub fn restore_dfsph_memory(&mut self, gpu: &Gpu, memory: &[Real]) -> Result<bool, GpuError> {
+        let particles = self.resident()?.particles;
+        match self.dfsph.as_mut() {
+            Some(d) => d.solver.restore_memory(gpu, memory, particles),
+            None => Ok(false),
+        }
+    }
+
     /// The step the DFSPH divergence-free solve looks over at the next step, s (the solver's
     /// `previous_dt` at each upload; then each step's horizon).
     pub fn set_previous_dt(&mut self, dt: Real) {

@@ -252,7 +252,7 @@ pub struct SolverSettings {
     /// The most sub-steps the grains may take in one water step (1: none). When the soil's
     /// bounds (`dem.rayleigh`, `dem.contact_time`, `capillary.stiffness`) are below the
     /// water's step, the grains take `k = ⌈Δt_water / Δt_soil⌉` sub-steps, at most this many
-    /// (the water's step is shortened to `max_soil_substeps` soil steps beyond that). CPU
+    /// (the water's step is shortened to `max_soil_substeps` soil steps beyond that). Either
     /// backend, adaptive steps (not with `fixed_dt`), scenes with water and grains.
     pub max_soil_substeps: u32,
 }

@@ -3,7 +3,8 @@
 //! its divergence-free solve at stage 2b, laminar viscosity, constant-density solve at 4c, the
 //! outcomes recorded and checked as on the CPU), DEM contact
 //! with its history, the capillary bridge, the coupling fields, buoyancy, adhesion, the
-//! relaxed seepage drag and the integration of both groups. The step core (`crate::solver`)
+//! relaxed seepage drag and the integration of both groups, with the grains' sub-steps in the
+//! water's step when their bounds are below it (stage 4s, the twin of `cpu_substeps`). The step core (`crate::solver`)
 //! keeps the statistics and the clock and chooses each step from the bounds this backend
 //! reports: the water's from the maxima the GPU reduces, with the CPU terms' own bound
 //! formulas; the soil's (static, [`loam_base::Term::bounds_are_static`]) from the CPU terms at
@@ -52,6 +53,9 @@ pub(crate) struct GpuBackend {
     walls: Option<sph_core::AkinciBoundary>,
     /// The static bounds of the uploaded grains (see [`Term::bounds_are_static`]).
     static_bounds: Vec<TimeStepBound>,
+    /// The same of the soil-only terms when the grains may take sub-steps (the step core
+    /// chooses their count from these).
+    static_soil_bounds: Vec<TimeStepBound>,
     /// Whether the current step is timed on the device.
     profiling: bool,
 }
@@ -72,7 +76,10 @@ impl GpuBackend {
             reorder_interval: core.settings.reorder_interval,
         })?;
         let gpu = gpu::Gpu::open()?;
-        let step = plan.build(&gpu)?;
+        let mut step = plan.build(&gpu)?;
+        if core.soil_substeps_enabled {
+            step.enable_soil_substeps();
+        }
         let description = gpu.adapter_description();
         let backend = GpuBackend {
             gpu,
@@ -82,6 +89,7 @@ impl GpuBackend {
             dfsph: gpu::term_of(&core.terms),
             walls: gpu::term_of(&core.terms),
             static_bounds: Vec::new(),
+            static_soil_bounds: Vec::new(),
             profiling: false,
         };
         Ok((backend, description))
@@ -126,6 +134,13 @@ impl GpuBackend {
             let (density, pressure) = w.fluid_fields(g)?;
             core.fields.density = density;
             core.fields.pressure = pressure;
+            let memory = w.dfsph_memory(g)?;
+            let term = core.projection.and_then(|k| core.terms[k].projection());
+            if let Some(p) = term.filter(|_| !memory.is_empty())
+                && !p.restore_memory(&memory)
+            {
+                return Err(gpu::GpuError::Order("the GPU's DFSPH memory does not fit its term").into());
+            }
         }
         if let Some(s) = self.step.soil.as_ref() {
             s.download(g, state)?;
@@ -168,6 +183,22 @@ impl GpuBackend {
             }
         }
         Ok(())
+    }
+
+    /// Stage 4s: the grains' `core.soil_substeps` sub-steps in the water step `dt` (s) on the
+    /// device; a non-finite grain stops the run by name with the grains put back.
+    fn soil_substeps(&mut self, core: &mut StepCore, state: &State, dt: Real) -> Result<(), SolverError> {
+        let t = Instant::now();
+        let maxima = self.step.finish_soil_substeps(&self.gpu, dt, core.soil_substeps)?;
+        core.stats.add_stage("soil_substeps", t.elapsed());
+        if maxima.iter().all(|m| m.is_finite()) {
+            return Ok(());
+        }
+        let error = self.non_finite_soil(state);
+        if let Some(s) = self.step.soil.as_ref() {
+            s.restore_step_start(&self.gpu)?;
+        }
+        Err(error)
     }
 
     /// Names the first water particle whose velocity or acceleration is not finite.
@@ -236,13 +267,23 @@ impl StepBackend for GpuBackend {
         self.step.upload(&self.gpu, state, &core.saturation_memory)?;
         if let Some(w) = self.step.water.as_mut() {
             w.set_previous_dt(core.previous_dt());
+            // The DFSPH warm start, kept in the term in the host's order between calls (and
+            // in checkpoints): the uploaded water is in that order.
+            if let Some(p) = core.projection.and_then(|k| core.terms[k].projection()) {
+                w.restore_dfsph_memory(&self.gpu, &p.memory())?;
+            }
         }
         self.static_bounds.clear();
+        self.static_soil_bounds.clear();
         let ctx = StepContext::new(state, core.settings.gravity());
         let mut forces = Forces::default();
         forces.reset(state);
         for term in core.terms.iter().filter(|t| t.bounds_are_static()) {
-            term.time_step_bounds(&ctx, &forces, &mut self.static_bounds);
+            let out = match core.soil_substeps_enabled && term.soil_only() {
+                true => &mut self.static_soil_bounds,
+                false => &mut self.static_bounds,
+            };
+            term.time_step_bounds(&ctx, &forces, out);
         }
         core.stats.add_stage("gpu_transfer", t.elapsed());
         Ok(())
@@ -273,6 +314,7 @@ impl StepBackend for GpuBackend {
             w.bounds(&mut core.bounds);
         }
         core.bounds.extend_from_slice(&self.static_bounds);
+        core.soil_bounds.extend_from_slice(&self.static_soil_bounds);
         core.stats.add_stage("time_step", t.elapsed());
         Ok(())
     }
@@ -281,13 +323,23 @@ impl StepBackend for GpuBackend {
         // Stages 4a–5 on the device: the contact history with the chosen step, the relaxed
         // drag (eq. 12–13, ERRATA 16), the constant-density solve with `sph.dfsph` ([Bender
         // 2017] Algorithm 3), symplectic Euler for both groups.
+        // With soil sub-steps the grains move first (stage 4s, `solver::cpu_substeps`' twin).
+        let substeps = core.soil_substeps > 1;
+        if substeps {
+            self.soil_substeps(core, state, dt)?;
+        }
         let t = Instant::now();
-        self.step.implicit(&self.gpu, dt)?;
+        if !substeps {
+            self.step.implicit(&self.gpu, dt)?;
+        }
         let projected = self.step.project(&self.gpu, dt, core.horizon.max(dt))?;
         if let (Some(d), Some(outcome)) = (&self.dfsph, projected) {
             self.record(core, state, d.checked_density(outcome), true)?;
         }
-        self.step.integrate(&self.gpu, dt)?;
+        match substeps {
+            true => self.step.integrate_water(&self.gpu, dt)?,
+            false => self.step.integrate(&self.gpu, dt)?,
+        }
         core.stats.add_stage("integrate", t.elapsed());
         self.end_profile(core)
     }

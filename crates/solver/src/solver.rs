@@ -573,8 +573,6 @@ impl Solver {
     pub fn use_gpu(&mut self) -> Result<String, SolverError> {
         let (backend, description) = crate::gpu_backend::GpuBackend::new(&self.core)?;
         self.gpu = Some(Box::new(backend));
-        // The GPU's step has no soil sub-steps yet: its grains step with the water.
-        self.core.soil_substeps_enabled = false;
         Ok(description)
     }
 

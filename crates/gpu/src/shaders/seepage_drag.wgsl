@@ -5,6 +5,13 @@
 //   F_k = β_k φ(λ_k Δt) (v̄_k − v_k),  λ_k = β_k / m_k + max_{i∈N(k)} Λ_i        grain_drag
 //   F_i = −Σ_k F_k w_ik                                                       water_drag
 // Forces are added to the water's and the soil's accumulators (N).
+//
+// With soil sub-steps (twin of seepage::term::DragRelaxation), β_k, Λ_i and the pairs w_ik are
+// held from the step's start (`soil_position` is then the grains' positions at the start), and
+// in each sub-step of Δt_s:
+//   F_k = β_k φ(λ_k Δt_s) (v̄_k + Σ_i w_ik δv_i − v_k)                          grain_drag_substep
+//   δv_i ← δv_i − Δt_s Σ_k w_ik F_k / m_i                                      water_drag_substep
+// and at the end the water's reaction over the water step Δt_w: F_i = m_i δv_i / Δt_w  water_drag_reaction
 
 // The twin of `coupling::DragUniform`: SI units (m, 1/m³, kg/m³, γ_w in N/m³, dt in s); counts.
 struct Drag {
@@ -17,7 +24,7 @@ struct Drag {
     pad0: u32,
     pad1: u32,
     dt: f32,
-    pad2: f32,
+    water_dt: f32,
     pad3: f32,
     pad4: f32,
 }
@@ -40,6 +47,7 @@ const PI: f32 = 3.14159265358979;
 @group(0) @binding(19) var<storage, read_write> on_soil: array<vec4<f32>>;
 @group(0) @binding(20) var<storage, read_write> water_force: array<vec4<f32>>;
 @group(0) @binding(21) var<storage, read_write> soil_force: array<vec4<f32>>;
+@group(0) @binding(22) var<storage, read_write> water_velocity_change: array<vec4<f32>>;
 
 // Twin of seepage::formulas::drag_coefficient: V_k γ_w (1 − n)² / (C_d n), N s/m.
 fn drag_coefficient(grain_volume: f32, porosity: f32, unit_weight: f32, drag_coefficient: f32) -> f32 {
@@ -112,17 +120,8 @@ fn grain_drag(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
         on_soil[k] = vec4<f32>(0.0);
         return;
     }
-    let support = params.support_radius;
-    let xk = soil_position[k].xyz;
-    var stiffest = 0.0;
-    // @neighbors water m xk
-        let d = xk - water_sorted[m].xyz;
-        if (dot(d, d) < support * support) {
-            stiffest = max(stiffest, water_rate[water_sorted_index[m]]);
-        }
-    // @end
     let v = soil_velocity[k];
-    let rate = b / v.w + stiffest;
+    let rate = grain_rate(k, soil_position[k].xyz, v.w);
     let f = (soil_mean_water_velocity[k].xyz - v.xyz) * (b * relaxation_factor(rate * params.dt));
     on_soil[k] = vec4<f32>(f, 0.0);
     soil_force[k] = soil_force[k] + vec4<f32>(f, 0.0);
@@ -147,4 +146,79 @@ fn water_drag(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
         }
     // @end
     water_force[i] = water_force[i] + vec4<f32>(acc, 0.0);
+}
+
+// λ_k = β_k / m_k + max_{i∈N(k)} Λ_i of grain k at `xk` with mass `mass` (twin of Drag::grain_rate).
+fn grain_rate(k: u32, xk: vec3<f32>, mass: f32) -> f32 {
+    let support = params.support_radius;
+    var stiffest = 0.0;
+    // @neighbors water m xk
+        let d = xk - water_sorted[m].xyz;
+        if (dot(d, d) < support * support) {
+            stiffest = max(stiffest, water_rate[water_sorted_index[m]]);
+        }
+    // @end
+    return beta[k] / mass + stiffest;
+}
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn grain_drag_substep(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                      @builtin(local_invocation_index) lid: u32) {
+    let k = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (k >= params.grain_count) {
+        return;
+    }
+    let b = beta[k];
+    if (b == 0.0) {
+        on_soil[k] = vec4<f32>(0.0);
+        return;
+    }
+    let support = params.support_radius;
+    let xk = soil_position[k].xyz;
+    // The mean water velocity as changed by the reactions of the earlier sub-steps.
+    var water_velocity = soil_mean_water_velocity[k].xyz;
+    // @neighbors water m xk
+        let d = xk - water_sorted[m].xyz;
+        let r2 = dot(d, d);
+        if (r2 < support * support) {
+            let i = water_sorted_index[m];
+            water_velocity = water_velocity + water_velocity_change[i].xyz * share(water_position[i].w, r2, k);
+        }
+    // @end
+    let v = soil_velocity[k];
+    let f = (water_velocity - v.xyz) * (b * relaxation_factor(grain_rate(k, xk, v.w) * params.dt));
+    on_soil[k] = vec4<f32>(f, 0.0);
+    soil_force[k] = soil_force[k] + vec4<f32>(f, 0.0);
+}
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn water_drag_substep(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                      @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (i >= params.water_count) {
+        return;
+    }
+    let support = params.support_radius;
+    let p = water_position[i];
+    var acc = vec3<f32>(0.0);
+    // @neighbors soil m p.xyz
+        let d = p.xyz - soil_sorted[m].xyz;
+        let r2 = dot(d, d);
+        let k = soil_sorted_index[m];
+        if (r2 < support * support && beta[k] > 0.0) {
+            acc = acc - on_soil[k].xyz * share(p.w, r2, k);
+        }
+    // @end
+    water_velocity_change[i] = water_velocity_change[i] + vec4<f32>(acc * (params.dt / p.w), 0.0);
+}
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn water_drag_reaction(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                       @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (i >= params.water_count) {
+        return;
+    }
+    let reaction = water_velocity_change[i].xyz * (water_position[i].w / params.water_dt);
+    water_force[i] = water_force[i] + vec4<f32>(reaction, 0.0);
 }

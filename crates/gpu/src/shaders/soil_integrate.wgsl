@@ -50,3 +50,24 @@ fn soil_maxima(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nw
     atomicMax(&maxima[1], as_ordered(dot(a, a)));
     atomicMax(&maxima[2], as_ordered(dot(spin_rate, spin_rate)));
 }
+
+// Soil sub-steps (twin of the CPU's stage 4s, `solver::cpu_substeps`): the forces of the
+// water's terms on the grains (buoyancy, adhesion), held over the water step, added to a
+// sub-step's own contact and bridge forces: F += F_total − F_own of the step's start.
+@group(0) @binding(7) var<storage, read_write> accumulated_force: array<vec4<f32>>;
+@group(0) @binding(8) var<storage, read_write> accumulated_torque: array<vec4<f32>>;
+@group(0) @binding(9) var<storage, read> own_force: array<vec4<f32>>;
+@group(0) @binding(10) var<storage, read> own_torque: array<vec4<f32>>;
+@group(0) @binding(11) var<storage, read> total_force: array<vec4<f32>>;
+@group(0) @binding(12) var<storage, read> total_torque: array<vec4<f32>>;
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn add_held_forces(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                   @builtin(local_invocation_index) lid: u32) {
+    let i = linear_index(wg, nwg, lid, WORKGROUP_SIZE);
+    if (i >= params.count.x) {
+        return;
+    }
+    accumulated_force[i] = accumulated_force[i] + (total_force[i] - own_force[i]);
+    accumulated_torque[i] = accumulated_torque[i] + (total_torque[i] - own_torque[i]);
+}
