@@ -262,20 +262,172 @@ fn dfsph_warm_start_survives_uploads_and_checkpoints() {
     );
 }
 
-/// `sph.dfsph` with the water–soil coupling is refused on the GPU before any adapter is
-/// looked for, naming both and the CPU backend.
+/// How close the GPU's run of a scene is to the CPU's, beside how close the CPU's run from the
+/// state rounded to f32 (the GPU's positions) is to it: a DFSPH solve stops at its tolerance,
+/// so a rounding difference changes where it stops, and a scene is that sensitive on the CPU
+/// alone. Positions after `t_short` (s) and the centres of mass after `t_end` (s), in spacings:
+/// `[gpu water, gpu soil, rounded water, rounded soil]` each, and both runs' statistics.
+struct AgainstRounding {
+    short: [Real; 4],
+    centres: [Real; 4],
+    cpu: solver::RunStats,
+    gpu: solver::RunStats,
+    sizes: (usize, usize),
+}
+
+fn against_rounding(built: scene::BuiltScene, t_short: Real, t_end: Real) -> AgainstRounding {
+    let spacing = 2.0 * built.particle_radius;
+    let mut cpu = SceneRunner::new(built.clone()).unwrap();
+    let mut gpu = SceneRunner::new(built.clone()).unwrap();
+    gpu.solver.use_gpu().unwrap();
+    let mut rounded = SceneRunner::new(built).unwrap();
+    for x in rounded
+        .state
+        .water
+        .position
+        .iter_mut()
+        .chain(rounded.state.soil.position.iter_mut())
+    {
+        *x = x.map(|c| c as f32 as Real);
+    }
+    for runner in [&mut cpu, &mut gpu, &mut rounded] {
+        runner.advance_to(t_short).unwrap();
+    }
+    let apart = |r: &SceneRunner| {
+        let (w, _) = deviation(&cpu.state.water, &r.state.water);
+        let (s, _) = deviation(&cpu.state.soil, &r.state.soil);
+        [w / spacing, s / spacing]
+    };
+    let (g, r) = (apart(&gpu), apart(&rounded));
+    let short = [g[0], g[1], r[0], r[1]];
+    for runner in [&mut cpu, &mut gpu, &mut rounded] {
+        runner.advance_to(t_end).unwrap();
+    }
+    let centre = |p: &loam_base::ParticleSet| {
+        p.position
+            .iter()
+            .zip(&p.mass)
+            .map(|(x, m)| x * *m)
+            .sum::<loam_base::Vec3>()
+            / p.mass.iter().sum::<Real>()
+    };
+    let centres_apart = |r: &SceneRunner| {
+        [
+            (centre(&cpu.state.water) - centre(&r.state.water)).norm() / spacing,
+            (centre(&cpu.state.soil) - centre(&r.state.soil)).norm() / spacing,
+        ]
+    };
+    let (g, r) = (centres_apart(&gpu), centres_apart(&rounded));
+    AgainstRounding {
+        short,
+        centres: [g[0], g[1], r[0], r[1]],
+        cpu: cpu.solver.stats().clone(),
+        gpu: gpu.solver.stats().clone(),
+        sizes: (cpu.state.water.len(), cpu.state.soil.len()),
+    }
+}
+
+impl AgainstRounding {
+    /// Prints the figures and checks them: the GPU within three times the rounded CPU's
+    /// distance (plus `floor` spacings) at both times, the same steps, sub-steps (2 %) and
+    /// density-solve iterations (10 %).
+    fn check(&self, what: &str, floor: Real) {
+        let [gw, gs, rw, rs] = self.short;
+        let [cw, cs, qw, qs] = self.centres;
+        let (sa, sb) = (&self.cpu, &self.gpu);
+        let iterations = |s: &solver::RunStats| s.projection.as_ref().map_or(0, |p| p.density.iterations);
+        eprintln!(
+            "GPU vs CPU, {what}, {} water + {} grains: positions {gw:.2e} / {gs:.2e} spacing (water / soil), the CPU \
+             from f32-rounded positions {rw:.2e} / {rs:.2e}; at the end {} / {} steps, {} / {} sub-steps, density \
+             iterations {} / {}, centres of mass {cw:.2e} / {cs:.2e} spacing apart, the rounded CPU's {qw:.2e} / {qs:.2e}",
+            self.sizes.0,
+            self.sizes.1,
+            sb.steps,
+            sa.steps,
+            sb.soil_substeps,
+            sa.soil_substeps,
+            iterations(sb),
+            iterations(sa),
+        );
+        assert!(self.sizes.0 > 300 && self.sizes.1 > 200, "{:?}", self.sizes);
+        assert!(
+            gw <= 3.0 * rw + floor && gs <= 3.0 * rs + floor,
+            "positions {gw:.2e} / {gs:.2e} spacing apart against the rounded CPU's {rw:.2e} / {rs:.2e}"
+        );
+        assert!(
+            cw <= 3.0 * qw + floor && cs <= 3.0 * qs + floor,
+            "centres of mass {cw:.2e} / {cs:.2e} spacing apart, the rounded CPU's {qw:.2e} / {qs:.2e}"
+        );
+        assert!(
+            sb.steps.abs_diff(sa.steps) <= sa.steps / 50 + 1,
+            "{} vs {} steps",
+            sb.steps,
+            sa.steps
+        );
+        assert!(
+            sb.soil_substeps.abs_diff(sa.soil_substeps) <= sa.soil_substeps / 50 + 1,
+            "{} vs {} sub-steps",
+            sb.soil_substeps,
+            sa.soil_substeps
+        );
+        assert!(
+            iterations(sb).abs_diff(iterations(sa)) <= iterations(sa) / 10 + 2,
+            "{} vs {} density iterations",
+            iterations(sb),
+            iterations(sa)
+        );
+    }
+}
+
+/// [`MIXTURE`] (water over and in a bed of grains in a tank, every coupling term) with
+/// `sph.dfsph` in place of `sph.wcsph`: the grains feel the buoyancy of the solve's pressure
+/// from the first step. Observed on lavapipe: after 0.01 s positions 3.2e-4 / 4.1e-4 spacing
+/// (water / soil), the rounded CPU 2.0e-4 / 4.2e-4; after 0.05 s 50 / 50 steps, 700 / 700
+/// sub-steps, 112 / 109 density iterations, centres of mass 4.5e-4 / 4.7e-4 spacing apart, the
+/// rounded CPU's 3.4e-4 / 8.2e-4. Checked by breaking the GPU: with buoyancy reading the
+/// equation of state's pressure in place of the solve's, the grains are 7.5e-2 spacing off
+/// after 0.01 s.
 #[test]
-fn dfsph_with_the_coupling_is_refused_on_the_gpu() {
+fn dfsph_coupled_scene_matches_the_cpu() {
+    if let Err(e) = gpu::Gpu::open() {
+        gpu::skip_test("dfsph_coupled_scene_matches_the_cpu", &e);
+        return;
+    }
+    let text = MIXTURE.replace("kind = \"sph.wcsph\"\nviscosity = 0.02", "kind = \"sph.dfsph\"");
+    assert_ne!(text, MIXTURE);
+    let source = SceneSource {
+        path: std::path::PathBuf::from("gpu-parity-mixture-dfsph.toml"),
+        text,
+    };
+    let (_, built) = source.build(Overrides::default()).unwrap();
+    against_rounding(built, 0.01, 0.05).check("the mixture with sph.dfsph", 1e-4);
+}
+
+/// Example 4 (`dam-seepage-erosion`: `sph.dfsph` water against a permeable dam of sand with
+/// the capillary bridge, seepage drag, buoyancy, adhesion and soil sub-steps) at half its size.
+/// Observed on lavapipe: after 0.02 s positions 1.5e-3 / 5.2e-4 spacing (water / soil), the
+/// rounded CPU 1.9e-3 / 4.4e-4; after 0.1 s 106 / 106 steps, 792 / 792 sub-steps, 212 / 212
+/// density iterations, centres of mass 4.9e-4 / 8.1e-4 spacing apart, the rounded CPU's
+/// 1.2e-3 / 5.6e-4.
+#[test]
+fn dfsph_example_4_matches_the_cpu() {
+    if let Err(e) = gpu::Gpu::open() {
+        gpu::skip_test("dfsph_example_4_matches_the_cpu", &e);
+        return;
+    }
     let source = SceneSource::resolve(Some("dam-seepage-erosion")).unwrap();
     let overrides = Overrides {
         particle_radius: None,
-        scale: Some(0.05),
+        scale: Some(0.5),
     };
     let (_, built) = source.build(overrides).unwrap();
-    let mut runner = SceneRunner::new(built).unwrap();
-    let err = runner.solver.use_gpu().unwrap_err().to_string();
-    assert!(err.contains("sph.dfsph") && err.contains("coupling"), "{err}");
-    assert!(!runner.solver.on_gpu());
+    let report = against_rounding(built, 0.02, 0.1);
+    assert!(
+        report.cpu.soil_substeps > report.cpu.steps,
+        "no sub-steps: {:?}",
+        report.cpu
+    );
+    report.check("Example 4 at half size", 1e-4);
 }
 
 /// Largest distance between the positions of two runs, by particle id (the CPU reorders its

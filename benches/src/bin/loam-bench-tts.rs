@@ -4,7 +4,8 @@
 //! and prints one JSON line: water particles, steps, the wall time of the physics loop, the
 //! front (largest x of the water plus half a spacing), its error against Martin & Moyce
 //! (n² = 2, a = 2.25 in, the nearest measured column; this one has n² = 1.5) at
-//! `T = t √(2g/a)`, and the mean positive density deviation `⟨max(ρ/ρ0 − 1, 0)⟩` at the end.
+//! `T = t √(2g/a)`, the mean positive density deviation `⟨max(ρ/ρ0 − 1, 0)⟩` at the end, and
+//! where the time went (the stages' and the terms' seconds).
 //! With `--inset` the water block is SPlisHSPlasH's: from 2 r off the back wall, the floor and
 //! one side wall (`[2r, 0.4] × [2r, 0.4 − 2r] × [2r, 0.6]`), for equal columns.
 //! `benches/time_to_solution.py` runs it beside SPlisHSPlasH.
@@ -80,6 +81,8 @@ fn main() {
             "front_error": reference.map(|r| (front - r) / r),
             "mean_density_deviation": deviation,
             "projection": stats.projection,
+            "stage_seconds": stats.stage_seconds,
+            "term_seconds": stats.term_seconds,
         })
     );
 }

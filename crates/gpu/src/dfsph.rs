@@ -10,8 +10,8 @@
 //! at the iteration limit, and queues the iterations in between without waiting. With
 //! `check_every = 1` the solve stops where the CPU's does; with `k` it takes at most `k − 1`
 //! iterations more, each of which only lowers the error further. The water step
-//! ([`crate::GpuWater`]) runs them at stages 2b and 4c for scenes without grains in the water
-//! ([`crate::StepPlan`] refuses `sph.dfsph` with the coupling).
+//! ([`crate::GpuWater`]) runs them at stages 2b and 4c, with or without grains in the water
+//! (the coupling terms read the pressure field the solve leaves at 2b, `κρ`, as on the CPU).
 
 use crate::context::{Gpu, GpuError, Kernel, Pipeline, WORKGROUP_SIZE};
 use crate::density::EmptyGrid;

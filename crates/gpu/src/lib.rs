@@ -20,7 +20,8 @@
 //! * the pressure solves of `sph.dfsph` ([`dfsph::GpuPressureSolver`]: factors, the
 //!   divergence-free and constant-density solves with warm start, convergence checked every
 //!   few iterations; `shaders/dfsph.wgsl`), tested against the CPU's, in the water step with
-//!   the laminar viscosity (not yet with the water–soil coupling, which is refused).
+//!   the laminar viscosity, with the water–soil coupling;
+//! * the grains' sub-steps in the water's step ([`GpuStep::finish_soil_substeps`]).
 //!
 //! Each WGSL function is the twin of a Rust formula, with the same name stem and arguments,
 //! and its comment names the twin (`cubic_spline_value` ↔ `sph_core::CubicSpline::value`,

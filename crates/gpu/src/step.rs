@@ -88,7 +88,7 @@ pub struct StepPlan {
 impl StepPlan {
     /// Which host modules run, each with its terms. Refuses (with [`GpuError::Unsupported`])
     /// the combinations the kernels do not have: walls or coupling without `sph.wcsph` or
-    /// `sph.dfsph`, `sph.dfsph` with the coupling, the intrinsic pore model.
+    /// `sph.dfsph`, the intrinsic pore model.
     pub fn new(t: &StepTerms<'_>) -> Result<Self, GpuError> {
         let water = WaterStepConfig::from_terms(t);
         let water_walls = has_term::<sph_core::AkinciBoundary>(t.terms);
@@ -100,13 +100,7 @@ impl StepPlan {
         let coupling = CouplingStepConfig::from_terms(t)?;
         if coupling.is_some() && water.is_none() {
             return Err(GpuError::Unsupported(
-                "the water–soil coupling without `sph.wcsph`".into(),
-            ));
-        }
-        if coupling.is_some() && water.is_some_and(|w| w.dfsph.is_some()) {
-            return Err(GpuError::Unsupported(
-                "`sph.dfsph` with the water–soil coupling (on the GPU, DFSPH water runs without                  grains in it for now)"
-                    .into(),
+                "the water–soil coupling without `sph.wcsph` or `sph.dfsph`".into(),
             ));
         }
         let soil = SoilStepConfig::from_terms(t, coupling.is_some());
@@ -189,8 +183,15 @@ impl GpuStep {
 
     /// Stages 1–3: every explicit force of the current state, and the maxima.
     pub fn forces(&mut self, gpu: &Gpu) -> Result<CoupledMaxima, GpuError> {
-        self.prepare_water(gpu)?;
+        // The CPU's order: the coupling fields from the velocities before the divergence-free
+        // solve of `sph.dfsph` (stage 2b), then the water's forces.
+        if let Some(w) = self.water.as_mut() {
+            w.prepare_density(gpu)?;
+        }
         self.coupling_fields(gpu)?;
+        if let Some(w) = self.water.as_mut() {
+            w.prepare_forces(gpu)?;
+        }
         self.soil_forces(gpu)?;
         let keep = self.soil_substeps && self.water.is_some();
         if let (true, Some(s)) = (keep, self.soil.as_mut()) {

@@ -338,8 +338,16 @@ impl GpuWater {
     }
 
     /// Neighbour search, density and pressure, and the WCSPH and wall forces of the current
-    /// state into the force accumulators (overwritten).
+    /// state into the force accumulators (overwritten): [`GpuWater::prepare_density`], then
+    /// [`GpuWater::prepare_forces`].
     pub fn prepare(&mut self, gpu: &Gpu) -> Result<(), GpuError> {
+        self.prepare_density(gpu)?;
+        self.prepare_forces(gpu)
+    }
+
+    /// Stages 0–2: the reorder (every `reorder_interval` steps), the water grid, density and
+    /// Tait pressure.
+    pub fn prepare_density(&mut self, gpu: &Gpu) -> Result<(), GpuError> {
         let cfg = self.config;
         let r = self.resident.as_mut().ok_or(GpuError::Wgpu {
             what: "water step",
@@ -398,6 +406,28 @@ impl GpuWater {
             self.prepass
                 .density_kernel()
                 .run(gpu, &cfg.water, &r.position, n, &grid, walls, r.fields.take())?;
+        r.fields = Some(fields);
+        r.grid = Some(grid);
+        Ok(())
+    }
+
+    /// Stage 2b with `sph.dfsph` (its factors and divergence-free solve; the pressure field
+    /// becomes the last constant-density solve's, `κρ`, as on the CPU), then the water forces
+    /// of stage 3 into the force accumulators (overwritten), after [`GpuWater::prepare_density`].
+    pub fn prepare_forces(&mut self, gpu: &Gpu) -> Result<(), GpuError> {
+        let cfg = self.config;
+        let r = self.resident.as_mut().ok_or(GpuError::Wgpu {
+            what: "water step",
+            reason: "no state uploaded".into(),
+        })?;
+        let n = r.particles;
+        let (Some(grid), Some(fields)) = (r.grid.as_ref(), r.fields.as_ref()) else {
+            return Err(GpuError::Wgpu {
+                what: "water step",
+                reason: "the water grid and density are not computed yet".into(),
+            });
+        };
+        let walls = r.walls.as_ref().map(|(_, g)| g);
         if let (Some(d), Some(dc)) = (self.dfsph.as_mut(), cfg.dfsph) {
             // Stage 2b — the factors and the divergence-free solve ([Bender 2017] Algorithm 2).
             let w = DeviceWater {
@@ -406,7 +436,7 @@ impl GpuWater {
                 velocity: &r.velocity,
                 density: &fields.density,
                 particles: n,
-                grid: &grid,
+                grid,
                 walls,
             };
             d.solver.prepare(gpu, &d.kernels, &w)?;
@@ -426,6 +456,8 @@ impl GpuWater {
                     converged: true,
                 }
             });
+            // The pressure the coupling terms read at stage 3 (buoyancy's ∇p).
+            d.solver.write_pressure(gpu, &d.kernels, &w, &fields.pressure)?;
         }
         let kernel = cfg.water.kernel;
         let uniform = gpu.uniform(
@@ -473,8 +505,6 @@ impl GpuWater {
             WORKGROUP_SIZE,
         )?;
         gpu.queue().submit([encoder.finish()]);
-        r.fields = Some(fields);
-        r.grid = Some(grid);
         Ok(())
     }
 
