@@ -273,6 +273,10 @@ pub struct SolveOutcome {
     pub converged: bool,
 }
 
+/// Per water particle, the density summation's kernel sums over the water `Σ_j m_j W_ij`
+/// (kg/m³, itself included) and over the walls `Σ_b V_b W_ib` (dimensionless).
+pub type KernelSums<'a> = (&'a [Real], &'a [Real]);
+
 /// A pressure projection (incompressible SPH, DFSPH): instead of a pressure force computed
 /// from an equation of state, the term corrects the water velocities so that the density stays
 /// at rest. The step calls it in two stages of its own (see `docs/ARCHITECTURE.md`):
@@ -287,6 +291,16 @@ pub struct SolveOutcome {
 /// A term is a projection by returning `Some` from [`Term::projection`]; the rest of the step
 /// treats it as any term (its [`Term::accumulate`] adds its non-pressure forces, e.g. viscosity).
 pub trait Projection {
+    /// Stage 2, for a projection that keeps neighbour lists: builds this step's lists on
+    /// `ctx`'s water and wall grids and returns, per water particle, the density summation's
+    /// kernel sums `Σ_j m_j W_ij` (kg/m³, itself included) and `Σ_b V_b W_ib` (dimensionless),
+    /// from which the step core computes the density without a second pass over the grid.
+    /// `None` (the default): the core sums the density itself and [`Projection::begin`]
+    /// prepares what it needs.
+    fn neighbourhoods(&mut self, _ctx: &StepContext<'_>) -> Result<Option<KernelSums<'_>>, TermError> {
+        Ok(None)
+    }
+
     /// Stage 2b: prepares this step's solve on the density of stage 2 (`ctx`'s fluid fields)
     /// and corrects `velocity` (m/s, the water's, in the state's order) so that the density
     /// does not change over a step of `previous_dt` (s).

@@ -69,7 +69,9 @@ impl CpuBackend {
             self.update_coupling(core, state);
         }
         if core.needs.fluid_density {
-            self.update_density(core, state);
+            // The plain summation: the projection's lists are built by the step that uses them.
+            self.update_density(core, state, false)
+                .expect("the density summation without the projection's lists does not fail");
             self.write_projection_pressure(core);
         }
     }
@@ -91,13 +93,39 @@ impl CpuBackend {
 
     /// Density summation and EOS on the current water grid (with the intrinsic density `ρ/n`
     /// among grains when the coupling fields are computed and the pore model is intrinsic).
-    fn update_density(&self, core: &mut StepCore, state: &State) {
-        let Some(water) = core.water.as_ref() else { return };
+    /// With `from_projection_lists` and a projection that keeps neighbour lists (`sph.dfsph`),
+    /// the lists of the step are built here and the density comes from their kernel sums: one
+    /// pass over the grid for both, the same arithmetic as the plain summation.
+    fn update_density(
+        &self,
+        core: &mut StepCore,
+        state: &State,
+        from_projection_lists: bool,
+    ) -> Result<(), SolverError> {
+        let Some(water) = core.water.as_ref() else {
+            return Ok(());
+        };
         let boundary = self.boundary_grid.as_ref().map(|g| (&state.boundary, g));
         let porosity = (core.needs.coupling
             && core.coupling_params.pore_pressure == seepage::PorePressure::Intrinsic
             && !state.soil.is_empty())
         .then_some(core.coupling.water_porosity_smoothed.as_slice());
+        if let (true, Some(k)) = (from_projection_lists, core.projection) {
+            let mut ctx = StepContext::new(state, core.settings.gravity()).with_water_grid(&self.water_grid);
+            if let Some(g) = &self.boundary_grid {
+                ctx = ctx.with_boundary_grid(g);
+            }
+            let term = &mut core.terms[k];
+            let id = term.id();
+            let projection = term.projection().expect("the projection's index");
+            let sums = projection
+                .neighbourhoods(&ctx)
+                .map_err(|cause| SolverError::Term { id, cause })?;
+            if let Some((water_sums, wall_sums)) = sums {
+                sph_core::density::fluid_fields_from_sums(water, water_sums, wall_sums, porosity, &mut core.fields);
+                return Ok(());
+            }
+        }
         sph_core::density::update_fluid_fields(
             water,
             &state.water,
@@ -106,6 +134,7 @@ impl CpuBackend {
             porosity,
             &mut core.fields,
         );
+        Ok(())
     }
 
     /// Stage 0 — locality: every `reorder_interval` steps, the water in Morton order so that
@@ -204,10 +233,10 @@ impl StepBackend for CpuBackend {
         }
 
         // Stage 2 — density summation with Akinci boundaries ([Akinci 2012] eq. 5) and Tait
-        // pressure ([Becker 2007] eq. 7).
+        // pressure ([Becker 2007] eq. 7); with `sph.dfsph`, from its neighbour lists, built here.
         if needs.fluid_density {
             let t = Instant::now();
-            self.update_density(core, state);
+            self.update_density(core, state, true)?;
             core.stats.add_stage("density", t.elapsed());
             let density = &core.fields.density;
             if let Some(i) = density.par_iter().position_first(|d| !d.is_finite()) {

@@ -41,27 +41,58 @@ pub fn update_fluid_fields(
             water_grid.for_each_neighbor(xi, support, |j, _, r2| {
                 sum += particles.mass[j as usize] * kernel.value(r2.sqrt());
             });
-            let mut wall: Real = 0.0;
+            let mut volume_sum: Real = 0.0;
             if let Some((b, grid)) = boundary {
-                let mut sum_b: Real = 0.0;
                 grid.for_each_neighbor(xi, support, |k, _, r2| {
-                    sum_b += b.volume[k as usize] * kernel.value(r2.sqrt());
+                    volume_sum += b.volume[k as usize] * kernel.value(r2.sqrt());
                 });
-                wall = water.rest_density * sum_b;
             }
-            match porosity {
-                // Walls stand for water at its intrinsic density: ρ̃ = ρ_water / n + ρ_wall, and
-                // the superficial density the momentum terms see is n ρ̃.
-                Some(n) => {
-                    let intrinsic = sum / n[i] + wall;
-                    *rho = n[i] * intrinsic;
-                    *p = water.pressure(intrinsic);
-                }
-                None => {
-                    *rho = sum + wall;
-                    *p = water.pressure(sum + wall);
-                }
-            }
+            (*rho, *p) = density_and_pressure(water, sum, volume_sum, porosity.map(|n| n[i]));
+        });
+}
+
+/// The density (kg/m³) and pressure (Pa) of one water particle from its kernel sums: over the
+/// water `Σ_j m_j W_ij` (kg/m³, itself included) and over the walls `Σ_b V_b W_ib`
+/// (dimensionless), `ρ = Σ_j m_j W_ij + ρ0 Σ_b V_b W_ib` ([Akinci 2012] eq. 5) and the Tait
+/// pressure of it. With the water porosity `n_i`, the density is the superficial `n_i ρ̃` of
+/// the intrinsic `ρ̃ = Σ_j m_j W_ij / n_i + ρ_wall` (walls stand for water at its intrinsic
+/// density), and the pressure is that of `ρ̃` (ERRATA 19).
+pub fn density_and_pressure(
+    water: &Water,
+    water_sum: Real,
+    wall_volume_sum: Real,
+    porosity: Option<Real>,
+) -> (Real, Real) {
+    let wall = water.rest_density * wall_volume_sum;
+    match porosity {
+        Some(n) => {
+            let intrinsic = water_sum / n + wall;
+            (n * intrinsic, water.pressure(intrinsic))
+        }
+        None => (water_sum + wall, water.pressure(water_sum + wall)),
+    }
+}
+
+/// [`update_fluid_fields`] from kernel sums computed elsewhere (the neighbour lists of a
+/// pressure projection, [`crate::dfsph::Neighbourhoods`]), with the same arithmetic: `fields`
+/// gets [`density_and_pressure`] of each particle's sums.
+pub fn fluid_fields_from_sums(
+    water: &Water,
+    water_sums: &[Real],
+    wall_volume_sums: &[Real],
+    porosity: Option<&[Real]>,
+    fields: &mut FluidFields,
+) {
+    let n = water_sums.len();
+    fields.density.resize(n, 0.0);
+    fields.pressure.resize(n, 0.0);
+    fields
+        .density
+        .par_iter_mut()
+        .zip(fields.pressure.par_iter_mut())
+        .enumerate()
+        .for_each(|(i, (rho, p))| {
+            (*rho, *p) = density_and_pressure(water, water_sums[i], wall_volume_sums[i], porosity.map(|n| n[i]));
         });
 }
 

@@ -38,24 +38,53 @@ pub const WARM_START_SHARE: Real = 0.5;
 /// kept from step to step.
 const CHUNK: usize = 512;
 
+/// One water neighbour `j` of a particle `i`: its index and `F_ij = m_j W'(r_ij) / r_ij`
+/// (kg/m⁵), so that `m_j ∇W_ij = F_ij (x_i − x_j)` ([`Neighbourhoods::mass_gradients`]).
+///
+/// The lists are read twice per solve iteration: at 8 bytes an entry (instead of 32 for an
+/// index and a gradient vector in f64) the iterations stream a quarter of the memory, and the
+/// offset comes from the positions, which stay in cache. `F_ij` is computed in f64 and rounded
+/// once to f32 (relative error 6e-8, far below the solves' tolerances); every sum is
+/// accumulated in f64. `F_ij = F_ji` to the bit for equal masses (the same `r²`), so the pair
+/// gradients stay exactly antisymmetric and the pressure accelerations exchange momentum
+/// without creating any.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct WaterNeighbour {
+    /// The neighbour's index among the water particles.
+    pub index: u32,
+    /// `F_ij = m_j W'(r_ij) / r_ij`, kg/m⁵.
+    gradient_factor: f32,
+}
+
 /// The neighbour rows of [`CHUNK`] consecutive particles.
 #[derive(Debug, Clone, Default)]
 struct Chunk {
     water_start: Vec<u32>,
-    water: Vec<(u32, Vec3)>,
-    /// `x_i − x_j` of each water entry, m (for the terms that need the offset, the viscosity).
-    water_offset: Vec<Vec3>,
-    wall_start: Vec<u32>,
-    walls: Vec<Vec3>,
+    water: Vec<WaterNeighbour>,
 }
 
-/// Each water particle's neighbours within the support, with `m_j ∇W_ij` (kg/m⁴) for water and
-/// `Ψ_b ∇W_ib` (kg/m⁴, `Ψ_b = ρ0 V_b`) for walls, in compressed rows (by chunks of particles).
-/// Built once per step: the positions do not move during the solves.
+/// Each water particle's water neighbours within the support with `m_j ∇W_ij` (kg/m⁴), in
+/// compressed rows (by chunks of particles), and its walls' `Σ_b Ψ_b ∇W_ib` (kg/m⁴,
+/// `Ψ_b = ρ0 V_b`). Built once per step: the positions do not move during the solves.
+///
+/// The build also sums, per particle, the kernel over the same pairs in the same order as the
+/// density summation does (`Σ_j m_j W_ij`, itself included, and `Σ_b V_b W_ib`), so that the
+/// step's density comes from this one pass over the grid ([`crate::density::fluid_fields_from_sums`]).
 #[derive(Debug, Clone, Default)]
 pub struct Neighbourhoods {
     len: usize,
     chunks: Vec<Chunk>,
+    /// The positions the lists were built on, m.
+    positions: Vec<Vec3>,
+    /// `Σ_j m_j W_ij` of each particle, kg/m³.
+    water_kernel_sums: Vec<Real>,
+    /// `Σ_b V_b W_ib` of each particle (dimensionless).
+    wall_kernel_sums: Vec<Real>,
+    /// `Σ_b Ψ_b ∇W_ib` of each particle, kg/m⁴: the walls are at rest and every sum over them
+    /// in the solves is linear in the gradient, so the sum is all they need.
+    wall_gradient_sums: Vec<Vec3>,
+    /// The number of wall neighbours of each particle.
+    wall_counts: Vec<u32>,
 }
 
 impl Neighbourhoods {
@@ -86,37 +115,63 @@ impl Neighbourhoods {
         rest_density: Real,
     ) {
         let support = kernel.support_radius();
-        self.len = positions.len();
-        self.chunks.resize_with(positions.len().div_ceil(CHUNK), Chunk::default);
+        let n = positions.len();
+        self.len = n;
+        self.positions.clear();
+        self.positions.extend_from_slice(positions);
+        self.chunks.resize_with(n.div_ceil(CHUNK), Chunk::default);
+        self.water_kernel_sums.resize(n, 0.0);
+        self.wall_kernel_sums.resize(n, 0.0);
+        self.wall_gradient_sums.resize(n, Vec3::zeros());
+        self.wall_counts.resize(n, 0);
         self.chunks
             .par_iter_mut()
             .zip(positions.par_chunks(CHUNK))
-            .for_each(|(chunk, xs)| {
-                chunk.water.clear();
-                chunk.water_offset.clear();
-                chunk.walls.clear();
-                chunk.water_start.clear();
-                chunk.wall_start.clear();
-                chunk.water_start.push(0);
-                chunk.wall_start.push(0);
-                for x in xs {
-                    grid.for_each_neighbor(x, support, |j, d, r2| {
-                        if r2 > 0.0 {
-                            chunk.water.push((j, kernel.gradient(&d, r2) * mass[j as usize]));
-                            chunk.water_offset.push(d);
-                        }
-                    });
-                    if let Some((b, wall_grid)) = boundary {
-                        wall_grid.for_each_neighbor(x, support, |k, d, r2| {
-                            chunk
-                                .walls
-                                .push(kernel.gradient(&d, r2) * (rest_density * b.volume[k as usize]));
+            .zip(self.water_kernel_sums.par_chunks_mut(CHUNK))
+            .zip(self.wall_kernel_sums.par_chunks_mut(CHUNK))
+            .zip(self.wall_gradient_sums.par_chunks_mut(CHUNK))
+            .zip(self.wall_counts.par_chunks_mut(CHUNK))
+            .for_each(
+                |(((((chunk, xs), water_sums), wall_sums), wall_gradients), wall_counts)| {
+                    chunk.water.clear();
+                    chunk.water_start.clear();
+                    chunk.water_start.push(0);
+                    let walls = wall_sums.iter_mut().zip(wall_gradients).zip(wall_counts);
+                    for ((x, water_sum), ((wall_sum, wall_gradient), wall_count)) in
+                        xs.iter().zip(water_sums).zip(walls)
+                    {
+                        let mut sum: Real = 0.0;
+                        grid.for_each_neighbor(x, support, |j, _, r2| {
+                            let (m, r) = (mass[j as usize], r2.sqrt());
+                            sum += m * kernel.value(r);
+                            if r2 > 0.0 {
+                                chunk.water.push(WaterNeighbour {
+                                    index: j,
+                                    gradient_factor: (m * kernel.derivative(r) / r) as f32,
+                                });
+                            }
                         });
+                        *water_sum = sum;
+                        let (mut volume_sum, mut gradient_sum, mut count): (Real, Vec3, u32) = (0.0, Vec3::zeros(), 0);
+                        if let Some((b, wall_grid)) = boundary {
+                            wall_grid.for_each_neighbor(x, support, |k, d, r2| {
+                                let volume = b.volume[k as usize];
+                                volume_sum += volume * kernel.value(r2.sqrt());
+                                gradient_sum += kernel.gradient(&d, r2) * (rest_density * volume);
+                                count += 1;
+                            });
+                        }
+                        (*wall_sum, *wall_gradient, *wall_count) = (volume_sum, gradient_sum, count);
+                        chunk.water_start.push(chunk.water.len() as u32);
                     }
-                    chunk.water_start.push(chunk.water.len() as u32);
-                    chunk.wall_start.push(chunk.walls.len() as u32);
-                }
-            });
+                },
+            );
+    }
+
+    /// Per particle, `Σ_j m_j W_ij` (kg/m³, itself included) and `Σ_b V_b W_ib` of the last
+    /// build: the density summation's sums, bit for bit.
+    pub fn kernel_sums(&self) -> (&[Real], &[Real]) {
+        (&self.water_kernel_sums, &self.wall_kernel_sums)
     }
 
     /// The number of particles.
@@ -129,46 +184,45 @@ impl Neighbourhoods {
         self.len == 0
     }
 
-    /// Particle `i`'s water neighbours `(j, m_j ∇W_ij)`.
+    /// Particle `i`'s water neighbours.
     #[inline]
-    pub fn water_of(&self, i: usize) -> &[(u32, Vec3)] {
+    pub fn water_of(&self, i: usize) -> &[WaterNeighbour] {
         let (c, k) = (&self.chunks[i / CHUNK], i % CHUNK);
         &c.water[c.water_start[k] as usize..c.water_start[k + 1] as usize]
     }
 
-    /// The offsets `x_i − x_j` (m) of particle `i`'s water neighbours, in the order of
-    /// [`Neighbourhoods::water_of`].
+    /// Particle `i`'s water neighbours `j` with `m_j ∇W_ij` (kg/m⁴).
     #[inline]
-    pub fn water_offsets_of(&self, i: usize) -> &[Vec3] {
-        let (c, k) = (&self.chunks[i / CHUNK], i % CHUNK);
-        &c.water_offset[c.water_start[k] as usize..c.water_start[k + 1] as usize]
+    pub fn mass_gradients(&self, i: usize) -> impl Iterator<Item = (usize, Vec3)> + '_ {
+        let xi = self.positions[i];
+        self.water_of(i).iter().map(move |n| {
+            let j = n.index as usize;
+            (j, (xi - self.positions[j]) * n.gradient_factor as Real)
+        })
     }
 
-    /// Particle `i`'s wall neighbours `Ψ_b ∇W_ib`.
+    /// `Σ_b Ψ_b ∇W_ib` of particle `i`'s wall neighbours, kg/m⁴.
     #[inline]
-    pub fn walls_of(&self, i: usize) -> &[Vec3] {
-        let (c, k) = (&self.chunks[i / CHUNK], i % CHUNK);
-        &c.walls[c.wall_start[k] as usize..c.wall_start[k + 1] as usize]
+    pub fn wall_gradient_sum(&self, i: usize) -> Vec3 {
+        self.wall_gradient_sums[i]
     }
 
     /// Particle `i`'s neighbours, water and walls (itself not counted).
     pub fn neighbour_count(&self, i: usize) -> usize {
-        self.water_of(i).len() + self.walls_of(i).len()
+        self.water_of(i).len() + self.wall_counts[i] as usize
     }
 }
 
 /// The DFSPH factor `α_i = ρ_i / (|Σ_j m_j∇W_ij + Σ_b Ψ_b∇W_ib|² + Σ_j |m_j∇W_ij|²)`
 /// ([Bender 2017] eq. 11 with [Akinci 2012] walls), m⁵/kg: the stiffness per density error of
-/// one Jacobi step. 0 for a particle without neighbours (nothing to push against).
-pub fn factor(density: Real, water: &[(u32, Vec3)], walls: &[Vec3]) -> Real {
-    let mut sum = Vec3::zeros();
+/// one Jacobi step, from the water neighbours' `m_j∇W_ij` and the walls' `Σ_b Ψ_b∇W_ib`
+/// (kg/m⁴). 0 for a particle without neighbours (nothing to push against).
+pub fn factor(density: Real, water: impl Iterator<Item = Vec3>, wall_gradient_sum: &Vec3) -> Real {
+    let mut sum = *wall_gradient_sum;
     let mut squares = 0.0;
-    for (_, g) in water {
+    for g in water {
         sum += g;
         squares += g.norm_squared();
-    }
-    for g in walls {
-        sum += g;
     }
     let denominator = sum.norm_squared() + squares;
     if denominator > Real::EPSILON * density * density {
@@ -183,27 +237,23 @@ pub fn factor(density: Real, water: &[(u32, Vec3)], walls: &[Vec3]) -> Real {
 pub fn density_rate(neighbours: &Neighbourhoods, i: usize, velocity: &[Vec3]) -> Real {
     let vi = velocity[i];
     let water: Real = neighbours
-        .water_of(i)
-        .iter()
-        .map(|(j, g)| (vi - velocity[*j as usize]).dot(g))
+        .mass_gradients(i)
+        .map(|(j, g)| (vi - velocity[j]).dot(&g))
         .sum();
-    let walls: Real = neighbours.walls_of(i).iter().map(|g| vi.dot(g)).sum();
+    let walls = vi.dot(&neighbours.wall_gradient_sum(i));
     water + walls
 }
 
-/// The pressure acceleration of the stiffness field `kappa` (m²/s²) on particle `i`,
+/// The pressure acceleration of a stiffness field `κ` (m²/s²) on particle `i`, given as
+/// `kappa_over_density[j] = κ_j/ρ_j` (m⁵/(kg s²); one division per particle, not per pair),
 /// `a_i = −Σ_j m_j (κ_i/ρ_i + κ_j/ρ_j) ∇W_ij − Σ_b Ψ_b (κ_i/ρ_i) ∇W_ib` ([Bender 2017] §3), m/s².
-pub fn pressure_acceleration(neighbours: &Neighbourhoods, i: usize, kappa: &[Real], density: &[Real]) -> Vec3 {
-    let own = kappa[i] / density[i];
+pub fn pressure_acceleration(neighbours: &Neighbourhoods, i: usize, kappa_over_density: &[Real]) -> Vec3 {
+    let own = kappa_over_density[i];
     let mut a = Vec3::zeros();
-    for (j, g) in neighbours.water_of(i) {
-        let j = *j as usize;
-        a -= g * (own + kappa[j] / density[j]);
+    for (j, g) in neighbours.mass_gradients(i) {
+        a -= g * (own + kappa_over_density[j]);
     }
-    for g in neighbours.walls_of(i) {
-        a -= g * own;
-    }
-    a
+    a - neighbours.wall_gradient_sum(i) * own
 }
 
 /// Tolerances and iteration limits of the two solves.
@@ -259,7 +309,10 @@ impl PressureSolver {
         let n = neighbours.len();
         self.factors = (0..n)
             .into_par_iter()
-            .map(|i| factor(density[i], neighbours.water_of(i), neighbours.walls_of(i)))
+            .map(|i| {
+                let water = neighbours.mass_gradients(i).map(|(_, g)| g);
+                factor(density[i], water, &neighbours.wall_gradient_sum(i))
+            })
             .collect();
         for memory in [&mut self.density_stiffness, &mut self.divergence_stiffness] {
             if memory.len() != n {
@@ -440,7 +493,8 @@ fn iterate(
                 false => 0.0,
             })
             .collect();
-        apply(neighbours, density, velocity, dt, &start);
+        let start_over_density: Vec<Real> = start.iter().zip(density).map(|(k, rho)| k / rho).collect();
+        apply(neighbours, velocity, dt, &start_over_density);
         total.copy_from_slice(&start);
     }
     let mut report = SolveReport {
@@ -454,14 +508,17 @@ fn iterate(
         return report;
     }
     let mut kappa = vec![0.0; n];
+    let mut kappa_over_density = vec![0.0; n];
     loop {
         // The sources and the stiffness they ask for, in one pass; the error from their sum.
         let sum: Real = kappa
             .par_iter_mut()
+            .zip(kappa_over_density.par_iter_mut())
             .enumerate()
-            .map(|(i, k)| {
+            .map(|(i, (k, k_rho))| {
                 let s = source(i, velocity);
                 *k = stiffness(i, s);
+                *k_rho = *k / density[i];
                 s
             })
             .sum();
@@ -474,7 +531,7 @@ fn iterate(
         if report.iterations >= max_iterations {
             break;
         }
-        apply(neighbours, density, velocity, dt, &kappa);
+        apply(neighbours, velocity, dt, &kappa_over_density);
         for (t, k) in total.iter_mut().zip(&kappa) {
             *t += k;
         }
@@ -486,12 +543,13 @@ fn iterate(
     report
 }
 
-/// `v_i += Δt a_i(κ)` for every particle (in place: the acceleration reads only `κ` and `ρ`).
-fn apply(neighbours: &Neighbourhoods, density: &[Real], velocity: &mut [Vec3], dt: Real, kappa: &[Real]) {
+/// `v_i += Δt a_i(κ)` for every particle, with `kappa_over_density` = `κ_j/ρ_j` (in place: the
+/// acceleration reads only `κ/ρ`).
+fn apply(neighbours: &Neighbourhoods, velocity: &mut [Vec3], dt: Real, kappa_over_density: &[Real]) {
     velocity
         .par_iter_mut()
         .enumerate()
-        .for_each(|(i, v)| *v += pressure_acceleration(neighbours, i, kappa, density) * dt);
+        .for_each(|(i, v)| *v += pressure_acceleration(neighbours, i, kappa_over_density) * dt);
 }
 
 #[cfg(test)]
@@ -638,13 +696,50 @@ mod tests {
         ) {
             let jitter: Vec<Vec3> = jitter.iter().map(|a| Vec3::from(*a)).collect();
             let s = setup(block(5, 0.98, &jitter), None);
+            let kappa_over_density: Vec<Real> = kappa.iter().zip(&s.density).map(|(k, rho)| k / rho).collect();
             let (mut total, mut scale) = (Vec3::zeros(), 0.0);
             for i in 0..s.density.len() {
-                let a = pressure_acceleration(&s.neighbours, i, &kappa, &s.density) * s.mass[i];
+                let a = pressure_acceleration(&s.neighbours, i, &kappa_over_density) * s.mass[i];
                 total += a;
                 scale += a.norm();
             }
             prop_assert!(total.norm() <= 1e-12 * scale.max(1e-30), "{} of {}", total.norm(), scale);
+        }
+    }
+
+    /// The density from the lists' kernel sums is the density summation's, bit for bit, with
+    /// walls and with a water porosity (the pore model's superficial density).
+    #[test]
+    fn density_from_the_lists_is_the_summation() {
+        let jitter: Vec<Vec3> = (0..216)
+            .map(|k| {
+                let t = k as Real;
+                Vec3::new((t * 0.37).sin(), (t * 0.71).cos(), (t * 1.13).sin()) * 0.15
+            })
+            .collect();
+        let positions = block(6, 0.99, &jitter);
+        let porosity: Vec<Real> = (0..positions.len())
+            .map(|k| 0.4 + 0.5 * ((k % 7) as Real / 7.0))
+            .collect();
+        let s = setup(positions.clone(), Some(floor(6)));
+        let water = s.water;
+        let support = water.kernel.support_radius();
+        let set = ParticleSet::at_rest(positions, water.particle_mass(), RADIUS);
+        let mut grid = NeighborGrid::new(support);
+        grid.rebuild(&set.position);
+        let mut walls = floor(6);
+        let mut wall_grid = NeighborGrid::new(support);
+        wall_grid.rebuild(&walls.position);
+        walls.volume = crate::akinci::boundary_volumes(&water.kernel, &walls.position, &wall_grid);
+        for porosity in [None, Some(porosity.as_slice())] {
+            let mut summed = FluidFields::default();
+            update_fluid_fields(&water, &set, &grid, Some((&walls, &wall_grid)), porosity, &mut summed);
+            let (water_sums, wall_sums) = s.neighbours.kernel_sums();
+            let mut from_lists = FluidFields::default();
+            crate::density::fluid_fields_from_sums(&water, water_sums, wall_sums, porosity, &mut from_lists);
+            assert_eq!(summed.density, from_lists.density);
+            assert_eq!(summed.pressure, from_lists.pressure);
+            assert!(wall_sums.iter().any(|&w| w > 0.1), "the floor is seen");
         }
     }
 
@@ -656,12 +751,13 @@ mod tests {
         assert!(s.neighbours.neighbour_count(centre) > 20);
         let alpha = factor(
             s.density[centre],
-            s.neighbours.water_of(centre),
-            s.neighbours.walls_of(centre),
+            s.neighbours.mass_gradients(centre).map(|(_, g)| g),
+            &s.neighbours.wall_gradient_sum(centre),
         );
         assert!(alpha > 0.0 && alpha.is_finite(), "{alpha}");
         let alone = setup(vec![Vec3::zeros()], None);
-        assert_eq!(factor(alone.density[0], alone.neighbours.water_of(0), &[]), 0.0);
+        let water = alone.neighbours.mass_gradients(0).map(|(_, g)| g);
+        assert_eq!(factor(alone.density[0], water, &Vec3::zeros()), 0.0);
     }
 
     /// A block compressed to 97 % of the rest spacing at rest: the constant-density solve

@@ -6,8 +6,10 @@
 //! not an equation of state but the result of two solves ([`crate::dfsph`]), which the step
 //! runs in stages of their own ([`Projection`]):
 //!
-//! * **stage 2b** (after the density, before the forces): the neighbour lists of the step are
-//!   built once, the factors `α_i` computed, and the divergence-free solve makes
+//! * **stage 2** (the density): the neighbour lists of the step are built once, and the density
+//!   summation's kernel sums come out of the same pass ([`Projection::neighbourhoods`]);
+//! * **stage 2b** (after the density, before the forces): the factors `α_i` are computed, and
+//!   the divergence-free solve makes
 //!   `Dρ/Dt = 0` on the velocities at the start of the step ([Bender 2017] Algorithm 2);
 //! * **stage 3**: this term's force is the laminar viscosity between water particles
 //!   ([`viscosity::laminar_chi`]), `F_i = m_i Σ_j m_j χ_ij ∇W_ij` (N);
@@ -24,8 +26,8 @@ use crate::dfsph::{Neighbourhoods, PressureSolver, SolveSettings};
 use crate::params::Water;
 use crate::{time_step, viscosity};
 use loam_base::{
-    Forces, Group, ParamError, Projection, Real, SolveOutcome, StepContext, Term, TermError, TermId, TimeStepBound,
-    Vec3, term::Needs,
+    Forces, Group, KernelSums, ParamError, Projection, Real, SolveOutcome, StepContext, Term, TermError, TermId,
+    TimeStepBound, Vec3, term::Needs,
 };
 use rayon::prelude::*;
 
@@ -151,6 +153,7 @@ impl DfsphParams {
             divergence_solve: self.divergence_solve,
             on_iteration_limit: self.on_iteration_limit,
             neighbours: Neighbourhoods::default(),
+            lists_are_current: false,
             solver: PressureSolver::default(),
         })
     }
@@ -166,8 +169,12 @@ pub struct Dfsph {
     settings: SolveSettings,
     divergence_solve: bool,
     on_iteration_limit: OnIterationLimit,
-    /// This step's neighbour lists (stage 2b), reused by both solves.
+    /// This step's neighbour lists (stage 2, or 2b when the core did not ask for them), reused
+    /// by both solves.
     neighbours: Neighbourhoods,
+    /// Whether `neighbours` were built in this step's stage 2 ([`Projection::neighbourhoods`]),
+    /// so that stage 2b does not build them again.
+    lists_are_current: bool,
     solver: PressureSolver,
 }
 
@@ -271,9 +278,9 @@ impl Term for Dfsph {
         forces.water.par_iter_mut().enumerate().for_each(|(i, f)| {
             let (vi, rho_i) = (&water.velocity[i], fields.density[i]);
             let mut acc = Vec3::zeros();
-            for ((j, mass_gradient), d) in lists.water_of(i).iter().zip(lists.water_offsets_of(i)) {
-                let j = *j as usize;
-                let v_dot_x = (vi - water.velocity[j]).dot(d);
+            for (j, mass_gradient) in lists.mass_gradients(i) {
+                let d = water.position[i] - water.position[j];
+                let v_dot_x = (vi - water.velocity[j]).dot(&d);
                 let chi = viscosity::laminar_chi(v_dot_x, d.norm_squared(), ell, nu, rho_i, fields.density[j]);
                 acc += mass_gradient * chi;
             }
@@ -298,14 +305,9 @@ impl Term for Dfsph {
     }
 }
 
-impl Projection for Dfsph {
-    fn begin(
-        &mut self,
-        ctx: &StepContext<'_>,
-        previous_dt: Real,
-        velocity: &mut [Vec3],
-    ) -> Result<SolveOutcome, TermError> {
-        let fields = ctx.fluid_fields()?;
+impl Dfsph {
+    /// Builds the step's neighbour lists on `ctx`'s grids.
+    fn build_lists(&mut self, ctx: &StepContext<'_>) -> Result<(), TermError> {
         let water = &ctx.state.water;
         let boundary = match ctx.boundary_grid() {
             Ok(grid) if !ctx.state.boundary.is_empty() => Some((&ctx.state.boundary, grid)),
@@ -319,6 +321,27 @@ impl Projection for Dfsph {
             boundary,
             self.water.rest_density,
         );
+        Ok(())
+    }
+}
+
+impl Projection for Dfsph {
+    fn neighbourhoods(&mut self, ctx: &StepContext<'_>) -> Result<Option<KernelSums<'_>>, TermError> {
+        self.build_lists(ctx)?;
+        self.lists_are_current = true;
+        Ok(Some(self.neighbours.kernel_sums()))
+    }
+
+    fn begin(
+        &mut self,
+        ctx: &StepContext<'_>,
+        previous_dt: Real,
+        velocity: &mut [Vec3],
+    ) -> Result<SolveOutcome, TermError> {
+        let fields = ctx.fluid_fields()?;
+        if !std::mem::take(&mut self.lists_are_current) || self.neighbours.len() != ctx.state.water.len() {
+            self.build_lists(ctx)?;
+        }
         self.solver.prepare(&self.neighbours, &fields.density);
         let mut outcome = SolveOutcome {
             converged: true,
