@@ -38,22 +38,35 @@ pub const WARM_START_SHARE: Real = 0.5;
 /// kept from step to step.
 const CHUNK: usize = 512;
 
-/// One water neighbour `j` of a particle `i`: its index and `F_ij = m_j W'(r_ij) / r_ij`
-/// (kg/m⁵), so that `m_j ∇W_ij = F_ij (x_i − x_j)` ([`Neighbourhoods::mass_gradients`]).
-///
-/// The lists are read twice per solve iteration: at 8 bytes an entry (instead of 32 for an
-/// index and a gradient vector in f64) the iterations stream a quarter of the memory, and the
-/// offset comes from the positions, which stay in cache. `F_ij` is computed in f64 and rounded
-/// once to f32 (relative error 6e-8, far below the solves' tolerances); every sum is
-/// accumulated in f64. `F_ij = F_ji` to the bit for equal masses (the same `r²`), so the pair
-/// gradients stay exactly antisymmetric and the pressure accelerations exchange momentum
-/// without creating any.
+/// A stored `m_j ∇W_ij` (kg/m⁴), in f32: the lists are read twice per solve
+/// iteration, and at 16 bytes a water entry (index and gradient) instead of 32 the iterations
+/// move half the memory. The gradient is computed in f64 and rounded once (relative error
+/// 6e-8, far below the solves' tolerances); every sum over it is accumulated in f64. Rounding is
+/// odd-symmetric, so the stored pair gradients stay exactly antisymmetric and the pressure
+/// accelerations still exchange momentum without creating any.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct StoredGradient([f32; 3]);
+
+impl StoredGradient {
+    fn new(gradient: &Vec3) -> Self {
+        StoredGradient([gradient.x as f32, gradient.y as f32, gradient.z as f32])
+    }
+
+    /// The gradient in f64, kg/m⁴.
+    #[inline]
+    pub fn get(&self) -> Vec3 {
+        let [x, y, z] = self.0;
+        Vec3::new(x as Real, y as Real, z as Real)
+    }
+}
+
+/// One water neighbour `j` of a particle: its index and `m_j ∇W_ij` (kg/m⁴).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub struct WaterNeighbour {
     /// The neighbour's index among the water particles.
     pub index: u32,
-    /// `F_ij = m_j W'(r_ij) / r_ij`, kg/m⁵.
-    gradient_factor: f32,
+    /// `m_j ∇W_ij`, kg/m⁴.
+    pub mass_gradient: StoredGradient,
 }
 
 /// The neighbour rows of [`CHUNK`] consecutive particles.
@@ -74,8 +87,6 @@ struct Chunk {
 pub struct Neighbourhoods {
     len: usize,
     chunks: Vec<Chunk>,
-    /// The positions the lists were built on, m.
-    positions: Vec<Vec3>,
     /// `Σ_j m_j W_ij` of each particle, kg/m³.
     water_kernel_sums: Vec<Real>,
     /// `Σ_b V_b W_ib` of each particle (dimensionless).
@@ -117,8 +128,6 @@ impl Neighbourhoods {
         let support = kernel.support_radius();
         let n = positions.len();
         self.len = n;
-        self.positions.clear();
-        self.positions.extend_from_slice(positions);
         self.chunks.resize_with(n.div_ceil(CHUNK), Chunk::default);
         self.water_kernel_sums.resize(n, 0.0);
         self.wall_kernel_sums.resize(n, 0.0);
@@ -141,13 +150,13 @@ impl Neighbourhoods {
                         xs.iter().zip(water_sums).zip(walls)
                     {
                         let mut sum: Real = 0.0;
-                        grid.for_each_neighbor(x, support, |j, _, r2| {
-                            let (m, r) = (mass[j as usize], r2.sqrt());
-                            sum += m * kernel.value(r);
+                        grid.for_each_neighbor(x, support, |j, d, r2| {
+                            let m = mass[j as usize];
+                            sum += m * kernel.value(r2.sqrt());
                             if r2 > 0.0 {
                                 chunk.water.push(WaterNeighbour {
                                     index: j,
-                                    gradient_factor: (m * kernel.derivative(r) / r) as f32,
+                                    mass_gradient: StoredGradient::new(&(kernel.gradient(&d, r2) * m)),
                                 });
                             }
                         });
@@ -184,21 +193,12 @@ impl Neighbourhoods {
         self.len == 0
     }
 
-    /// Particle `i`'s water neighbours.
+    /// Particle `i`'s water neighbours `j` with `m_j ∇W_ij` (its offsets `x_i − x_j` are the
+    /// positions' difference, bit for bit the grid's).
     #[inline]
     pub fn water_of(&self, i: usize) -> &[WaterNeighbour] {
         let (c, k) = (&self.chunks[i / CHUNK], i % CHUNK);
         &c.water[c.water_start[k] as usize..c.water_start[k + 1] as usize]
-    }
-
-    /// Particle `i`'s water neighbours `j` with `m_j ∇W_ij` (kg/m⁴).
-    #[inline]
-    pub fn mass_gradients(&self, i: usize) -> impl Iterator<Item = (usize, Vec3)> + '_ {
-        let xi = self.positions[i];
-        self.water_of(i).iter().map(move |n| {
-            let j = n.index as usize;
-            (j, (xi - self.positions[j]) * n.gradient_factor as Real)
-        })
     }
 
     /// `Σ_b Ψ_b ∇W_ib` of particle `i`'s wall neighbours, kg/m⁴.
@@ -215,12 +215,13 @@ impl Neighbourhoods {
 
 /// The DFSPH factor `α_i = ρ_i / (|Σ_j m_j∇W_ij + Σ_b Ψ_b∇W_ib|² + Σ_j |m_j∇W_ij|²)`
 /// ([Bender 2017] eq. 11 with [Akinci 2012] walls), m⁵/kg: the stiffness per density error of
-/// one Jacobi step, from the water neighbours' `m_j∇W_ij` and the walls' `Σ_b Ψ_b∇W_ib`
-/// (kg/m⁴). 0 for a particle without neighbours (nothing to push against).
-pub fn factor(density: Real, water: impl Iterator<Item = Vec3>, wall_gradient_sum: &Vec3) -> Real {
+/// one Jacobi step, from the water neighbours and the walls' `Σ_b Ψ_b∇W_ib` (kg/m⁴). 0 for a
+/// particle without neighbours (nothing to push against).
+pub fn factor(density: Real, water: &[WaterNeighbour], wall_gradient_sum: &Vec3) -> Real {
     let mut sum = *wall_gradient_sum;
     let mut squares = 0.0;
-    for g in water {
+    for n in water {
+        let g = n.mass_gradient.get();
         sum += g;
         squares += g.norm_squared();
     }
@@ -237,8 +238,9 @@ pub fn factor(density: Real, water: impl Iterator<Item = Vec3>, wall_gradient_su
 pub fn density_rate(neighbours: &Neighbourhoods, i: usize, velocity: &[Vec3]) -> Real {
     let vi = velocity[i];
     let water: Real = neighbours
-        .mass_gradients(i)
-        .map(|(j, g)| (vi - velocity[j]).dot(&g))
+        .water_of(i)
+        .iter()
+        .map(|n| (vi - velocity[n.index as usize]).dot(&n.mass_gradient.get()))
         .sum();
     let walls = vi.dot(&neighbours.wall_gradient_sum(i));
     water + walls
@@ -250,8 +252,8 @@ pub fn density_rate(neighbours: &Neighbourhoods, i: usize, velocity: &[Vec3]) ->
 pub fn pressure_acceleration(neighbours: &Neighbourhoods, i: usize, kappa_over_density: &[Real]) -> Vec3 {
     let own = kappa_over_density[i];
     let mut a = Vec3::zeros();
-    for (j, g) in neighbours.mass_gradients(i) {
-        a -= g * (own + kappa_over_density[j]);
+    for n in neighbours.water_of(i) {
+        a -= n.mass_gradient.get() * (own + kappa_over_density[n.index as usize]);
     }
     a - neighbours.wall_gradient_sum(i) * own
 }
@@ -309,10 +311,7 @@ impl PressureSolver {
         let n = neighbours.len();
         self.factors = (0..n)
             .into_par_iter()
-            .map(|i| {
-                let water = neighbours.mass_gradients(i).map(|(_, g)| g);
-                factor(density[i], water, &neighbours.wall_gradient_sum(i))
-            })
+            .map(|i| factor(density[i], neighbours.water_of(i), &neighbours.wall_gradient_sum(i)))
             .collect();
         for memory in [&mut self.density_stiffness, &mut self.divergence_stiffness] {
             if memory.len() != n {
@@ -751,13 +750,15 @@ mod tests {
         assert!(s.neighbours.neighbour_count(centre) > 20);
         let alpha = factor(
             s.density[centre],
-            s.neighbours.mass_gradients(centre).map(|(_, g)| g),
+            s.neighbours.water_of(centre),
             &s.neighbours.wall_gradient_sum(centre),
         );
         assert!(alpha > 0.0 && alpha.is_finite(), "{alpha}");
         let alone = setup(vec![Vec3::zeros()], None);
-        let water = alone.neighbours.mass_gradients(0).map(|(_, g)| g);
-        assert_eq!(factor(alone.density[0], water, &Vec3::zeros()), 0.0);
+        assert_eq!(
+            factor(alone.density[0], alone.neighbours.water_of(0), &Vec3::zeros()),
+            0.0
+        );
     }
 
     /// A block compressed to 97 % of the rest spacing at rest: the constant-density solve

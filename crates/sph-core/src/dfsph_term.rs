@@ -278,11 +278,12 @@ impl Term for Dfsph {
         forces.water.par_iter_mut().enumerate().for_each(|(i, f)| {
             let (vi, rho_i) = (&water.velocity[i], fields.density[i]);
             let mut acc = Vec3::zeros();
-            for (j, mass_gradient) in lists.mass_gradients(i) {
+            for n in lists.water_of(i) {
+                let j = n.index as usize;
                 let d = water.position[i] - water.position[j];
                 let v_dot_x = (vi - water.velocity[j]).dot(&d);
                 let chi = viscosity::laminar_chi(v_dot_x, d.norm_squared(), ell, nu, rho_i, fields.density[j]);
-                acc += mass_gradient * chi;
+                acc += n.mass_gradient.get() * chi;
             }
             *f += acc * water.mass[i];
         });
