@@ -70,8 +70,7 @@ impl CpuBackend {
         }
         if core.needs.fluid_density {
             // The plain summation: the projection's lists are built by the step that uses them.
-            self.update_density(core, state, false)
-                .expect("the density summation without the projection's lists does not fail");
+            self.update_density(core, state);
             self.write_projection_pressure(core);
         }
     }
@@ -93,39 +92,10 @@ impl CpuBackend {
 
     /// Density summation and EOS on the current water grid (with the intrinsic density `ρ/n`
     /// among grains when the coupling fields are computed and the pore model is intrinsic).
-    /// With `from_projection_lists` and a projection that keeps neighbour lists (`sph.dfsph`),
-    /// the lists of the step are built here and the density comes from their kernel sums: one
-    /// pass over the grid for both, the same arithmetic as the plain summation.
-    fn update_density(
-        &self,
-        core: &mut StepCore,
-        state: &State,
-        from_projection_lists: bool,
-    ) -> Result<(), SolverError> {
-        let Some(water) = core.water.as_ref() else {
-            return Ok(());
-        };
+    fn update_density(&self, core: &mut StepCore, state: &State) {
+        let Some(water) = core.water.as_ref() else { return };
         let boundary = self.boundary_grid.as_ref().map(|g| (&state.boundary, g));
-        let porosity = (core.needs.coupling
-            && core.coupling_params.pore_pressure == seepage::PorePressure::Intrinsic
-            && !state.soil.is_empty())
-        .then_some(core.coupling.water_porosity_smoothed.as_slice());
-        if let (true, Some(k)) = (from_projection_lists, core.projection) {
-            let mut ctx = StepContext::new(state, core.settings.gravity()).with_water_grid(&self.water_grid);
-            if let Some(g) = &self.boundary_grid {
-                ctx = ctx.with_boundary_grid(g);
-            }
-            let term = &mut core.terms[k];
-            let id = term.id();
-            let projection = term.projection().expect("the projection's index");
-            let sums = projection
-                .neighbourhoods(&ctx)
-                .map_err(|cause| SolverError::Term { id, cause })?;
-            if let Some((water_sums, wall_sums)) = sums {
-                sph_core::density::fluid_fields_from_sums(water, water_sums, wall_sums, porosity, &mut core.fields);
-                return Ok(());
-            }
-        }
+        let porosity = intrinsic_porosity(core.needs, &core.coupling_params, &core.coupling, state);
         sph_core::density::update_fluid_fields(
             water,
             &state.water,
@@ -134,7 +104,33 @@ impl CpuBackend {
             porosity,
             &mut core.fields,
         );
-        Ok(())
+    }
+
+    /// The density of [`CpuBackend::update_density`] from the neighbour lists of a projection
+    /// that keeps them (`sph.dfsph`), built here: one pass over the grid for both, the same
+    /// arithmetic as the plain summation. False, and nothing done, without such a projection.
+    fn update_density_from_lists(&self, core: &mut StepCore, state: &State) -> Result<bool, SolverError> {
+        let (Some(water), Some(k)) = (core.water.as_ref(), core.projection) else {
+            return Ok(false);
+        };
+        let mut ctx = StepContext::new(state, core.settings.gravity()).with_water_grid(&self.water_grid);
+        if let Some(g) = &self.boundary_grid {
+            ctx = ctx.with_boundary_grid(g);
+        }
+        let term = &mut core.terms[k];
+        let id = term.id();
+        let Some(projection) = term.projection() else {
+            return Ok(false);
+        };
+        let sums = projection
+            .neighbourhoods(&ctx)
+            .map_err(|cause| SolverError::Term { id, cause })?;
+        let Some((water_sums, wall_sums)) = sums else {
+            return Ok(false);
+        };
+        let porosity = intrinsic_porosity(core.needs, &core.coupling_params, &core.coupling, state);
+        sph_core::density::fluid_fields_from_sums(water, water_sums, wall_sums, porosity, &mut core.fields);
+        Ok(true)
     }
 
     /// Stage 0 — locality: every `reorder_interval` steps, the water in Morton order so that
@@ -197,6 +193,18 @@ impl CpuBackend {
     }
 }
 
+/// The water porosity `n_i` the density summation divides by: only with the coupling, grains
+/// and the intrinsic pore model (seepage eq. 10, ERRATA 19); `None` otherwise.
+fn intrinsic_porosity<'a>(
+    needs: Needs,
+    params: &seepage::CouplingParams,
+    coupling: &'a CouplingFields,
+    state: &State,
+) -> Option<&'a [Real]> {
+    (needs.coupling && params.pore_pressure == seepage::PorePressure::Intrinsic && !state.soil.is_empty())
+        .then_some(coupling.water_porosity_smoothed.as_slice())
+}
+
 /// The parts of the [`StepCore`] a step context reads (borrowed apart from the terms, which
 /// stage 4a borrows mutably).
 #[derive(Clone, Copy)]
@@ -236,7 +244,9 @@ impl StepBackend for CpuBackend {
         // pressure ([Becker 2007] eq. 7); with `sph.dfsph`, from its neighbour lists, built here.
         if needs.fluid_density {
             let t = Instant::now();
-            self.update_density(core, state, true)?;
+            if !self.update_density_from_lists(core, state)? {
+                self.update_density(core, state);
+            }
             core.stats.add_stage("density", t.elapsed());
             let density = &core.fields.density;
             if let Some(i) = density.par_iter().position_first(|d| !d.is_finite()) {
