@@ -50,6 +50,10 @@ fn main() {
         solver: water_solver,
     }
     .build();
+    let mut config = config;
+    if let Some(n) = std::env::var("LOAM_TTS_REORDER").ok().and_then(|v| v.parse().ok()) {
+        config.settings.reorder_interval = n;
+    }
     let mut solver = Solver::new(&config, &mut state).unwrap_or_else(|e| {
         eprintln!("error: {e:#}");
         std::process::exit(1);
@@ -75,6 +79,8 @@ fn main() {
             "t_end": t_end,
             "steps": stats.steps,
             "dt_mean": stats.dt_mean(),
+            "dt_min": stats.dt_min,
+            "active_bounds": stats.active_bound_counts,
             "wall_s": stats.physics_seconds(),
             "front_m": front,
             "reference_front_m": reference,

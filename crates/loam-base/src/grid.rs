@@ -198,27 +198,85 @@ impl NeighborGrid {
             "neighbour query radius {radius} m exceeds the grid's cell size {} m",
             self.cell_size
         );
-        if self.sorted_index.is_empty() {
-            return;
-        }
-        let [nx, ny, nz] = self.dims;
-        let [cx, cy, cz] = cell_coords(x, &self.origin, 1.0 / self.binning_cell, &self.dims);
         let radius2 = radius * radius;
-        let (x_lo, x_hi) = (cx.saturating_sub(1), (cx + 1).min(nx - 1));
-        for iz in cz.saturating_sub(1)..=(cz + 1).min(nz - 1) {
-            for iy in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
-                let row = nx * (iy + ny * iz);
-                let start = self.cell_start[row + x_lo] as usize;
-                let end = self.cell_start[row + x_hi + 1] as usize;
-                for k in start..end {
-                    let d = x - self.sorted_position[k];
-                    let r2 = d.norm_squared();
-                    if r2 < radius2 {
-                        visit(self.sorted_index[k], d, r2);
-                    }
+        for (start, end) in self.row_ranges(x) {
+            for k in start..end {
+                let d = x - self.sorted_position[k];
+                let r2 = d.norm_squared();
+                if r2 < radius2 {
+                    visit(self.sorted_index[k], d, r2);
                 }
             }
         }
+    }
+
+    /// Appends the candidates `first..stop` within `√radius2` of `x` to `batch`, in order,
+    /// without a branch per candidate (about one candidate in seven is a neighbour: a branch
+    /// on it is mispredicted often). `batch.len + (stop − first)` must not exceed the capacity.
+    #[inline]
+    fn append_to_batch(&self, x: &Vec3, radius2: Real, first: usize, stop: usize, batch: &mut NeighbourBatch) {
+        const MASK: usize = NeighbourBatch::CAPACITY - 1;
+        let mut count = batch.len;
+        for (p, &j) in self.sorted_position[first..stop].iter().zip(&self.sorted_index[first..stop]) {
+            let d = x - p;
+            let r2 = d.norm_squared();
+            let m = count & MASK;
+            (batch.index[m], batch.dx[m], batch.dy[m], batch.dz[m], batch.r2[m]) = (j, d.x, d.y, d.z, r2);
+            count += (r2 < radius2) as usize;
+        }
+        batch.len = count;
+    }
+
+    /// Calls `visit` with the neighbours of `x` within `radius` in batches, in the order of
+    /// [`NeighborGrid::for_each_neighbor`] (offsets `x − x_j` and their squared lengths), for
+    /// loops that evaluate a kernel on many pairs at once. Faster than it where the visit is
+    /// cheap: the candidates are tested without branches. `batch` is scratch (kept by the
+    /// caller from query to query: it is large).
+    #[inline]
+    pub fn for_each_neighbour_batch<F: FnMut(&NeighbourBatch)>(
+        &self,
+        x: &Vec3,
+        radius: Real,
+        batch: &mut NeighbourBatch,
+        mut visit: F,
+    ) {
+        assert!(
+            radius <= self.cell_size * (1.0 + 1e-12),
+            "neighbour query radius {radius} m exceeds the grid's cell size {} m",
+            self.cell_size
+        );
+        let radius2 = radius * radius;
+        batch.len = 0;
+        for (start, end) in self.row_ranges(x) {
+            let mut first = start;
+            while first < end {
+                if batch.len + NeighbourBatch::CAPACITY / 4 > NeighbourBatch::CAPACITY {
+                    visit(batch);
+                    batch.len = 0;
+                }
+                let stop = (first + NeighbourBatch::CAPACITY - batch.len).min(end);
+                self.append_to_batch(x, radius2, first, stop, batch);
+                first = stop;
+            }
+        }
+        if batch.len > 0 {
+            visit(batch);
+        }
+    }
+
+    /// The ranges of sorted particles in the 3 × 3 rows of cells around `x`'s (clamped) cell,
+    /// each row three cells in x (fewer at the grid's border); none in an empty grid.
+    #[inline]
+    fn row_ranges(&self, x: &Vec3) -> impl Iterator<Item = (usize, usize)> + '_ {
+        let [nx, ny, nz] = self.dims;
+        let [cx, cy, cz] = cell_coords(x, &self.origin, 1.0 / self.binning_cell, &self.dims);
+        let (x_lo, x_hi) = (cx.saturating_sub(1), (cx + 1).min(nx - 1));
+        let (y_range, z_range) = (cy.saturating_sub(1)..=(cy + 1).min(ny - 1), cz.saturating_sub(1)..=(cz + 1).min(nz - 1));
+        let empty = self.sorted_index.is_empty();
+        z_range
+            .filter(move |_| !empty)
+            .flat_map(move |iz| y_range.clone().map(move |iy| nx * (iy + ny * iz)))
+            .map(move |row| (self.cell_start[row + x_lo] as usize, self.cell_start[row + x_hi + 1] as usize))
     }
 
     /// Indices of the particles within `radius` of `x`, sorted (for tests and one-off queries).
@@ -244,6 +302,42 @@ impl NeighborGrid {
             .collect();
         keyed.par_sort_unstable();
         keyed.into_iter().map(|(_, i)| i).collect()
+    }
+}
+
+/// Up to [`NeighbourBatch::CAPACITY`] neighbours of a query point in structure-of-arrays form:
+/// the first `len` entries are valid.
+#[derive(Debug, Clone, Copy)]
+pub struct NeighbourBatch {
+    /// Their indices.
+    pub index: [u32; Self::CAPACITY],
+    /// The offsets `x − x_j`, m, by component.
+    pub dx: [Real; Self::CAPACITY],
+    /// See `dx`.
+    pub dy: [Real; Self::CAPACITY],
+    /// See `dx`.
+    pub dz: [Real; Self::CAPACITY],
+    /// `|x − x_j|²`, m².
+    pub r2: [Real; Self::CAPACITY],
+    /// How many entries are valid.
+    pub len: usize,
+}
+
+impl NeighbourBatch {
+    /// Candidates per batch (a power of two).
+    pub const CAPACITY: usize = 64;
+}
+
+impl Default for NeighbourBatch {
+    fn default() -> Self {
+        NeighbourBatch {
+            index: [0; Self::CAPACITY],
+            dx: [0.0; Self::CAPACITY],
+            dy: [0.0; Self::CAPACITY],
+            dz: [0.0; Self::CAPACITY],
+            r2: [0.0; Self::CAPACITY],
+            len: 0,
+        }
     }
 }
 
@@ -343,6 +437,26 @@ mod tests {
             for x in points.iter().take(40).chain(std::iter::once(&probe)) {
                 prop_assert_eq!(grid.neighbors_within(x, cell), brute(&points, x, cell));
                 prop_assert_eq!(grid.neighbors_within(x, 0.5 * cell), brute(&points, x, 0.5 * cell));
+            }
+        }
+
+        /// The batched query visits what the plain one does, in the same order, with the same
+        /// offsets (dense clusters make rows longer than a batch).
+        #[test]
+        fn batches_are_the_plain_query(points in arb_points(), cell in 0.05..2.0f64) {
+            let mut grid = NeighborGrid::new(cell);
+            grid.rebuild(&points);
+            let mut batch = NeighbourBatch::default();
+            for x in points.iter().take(40) {
+                let mut plain = Vec::new();
+                grid.for_each_neighbor(x, cell, |j, d, r2| plain.push((j, d, r2)));
+                let mut batched = Vec::new();
+                grid.for_each_neighbour_batch(x, cell, &mut batch, |b| {
+                    for m in 0..b.len {
+                        batched.push((b.index[m], Vec3::new(b.dx[m], b.dy[m], b.dz[m]), b.r2[m]));
+                    }
+                });
+                prop_assert_eq!(&plain, &batched);
             }
         }
 

@@ -23,6 +23,7 @@
 //! rescaled to the new `Δt`. Units: SI.
 
 use crate::kernel::CubicSpline;
+use loam_base::grid::NeighbourBatch;
 use loam_base::{BoundarySet, NeighborGrid, Real, Vec3};
 use rayon::prelude::*;
 
@@ -69,6 +70,41 @@ pub struct WaterNeighbour {
     pub mass_gradient: StoredGradient,
 }
 
+/// The kernel values and gradients of a [`NeighbourBatch`], by component: evaluated in one
+/// loop over the batch ([`CubicSpline::value_and_gradient`] for each pair, bit for bit), which
+/// the compiler can vectorise.
+#[derive(Debug, Clone, Copy)]
+struct KernelBatch {
+    value: [Real; NeighbourBatch::CAPACITY],
+    gradient_x: [Real; NeighbourBatch::CAPACITY],
+    gradient_y: [Real; NeighbourBatch::CAPACITY],
+    gradient_z: [Real; NeighbourBatch::CAPACITY],
+}
+
+impl Default for KernelBatch {
+    fn default() -> Self {
+        let zeros = [0.0; NeighbourBatch::CAPACITY];
+        KernelBatch { value: zeros, gradient_x: zeros, gradient_y: zeros, gradient_z: zeros }
+    }
+}
+
+impl KernelBatch {
+    #[inline]
+    fn evaluate(&mut self, kernel: &CubicSpline, batch: &NeighbourBatch) {
+        for m in 0..batch.len.next_multiple_of(4).min(NeighbourBatch::CAPACITY) {
+            let d = Vec3::new(batch.dx[m], batch.dy[m], batch.dz[m]);
+            let (value, gradient) = kernel.value_and_gradient(&d, batch.r2[m]);
+            self.value[m] = value;
+            (self.gradient_x[m], self.gradient_y[m], self.gradient_z[m]) = (gradient.x, gradient.y, gradient.z);
+        }
+    }
+
+    #[inline]
+    fn gradient(&self, m: usize) -> Vec3 {
+        Vec3::new(self.gradient_x[m], self.gradient_y[m], self.gradient_z[m])
+    }
+}
+
 /// The neighbour rows of [`CHUNK`] consecutive particles.
 #[derive(Debug, Clone, Default)]
 struct Chunk {
@@ -96,6 +132,35 @@ pub struct Neighbourhoods {
     wall_gradient_sums: Vec<Vec3>,
     /// The number of wall neighbours of each particle.
     wall_counts: Vec<u32>,
+    /// The water sums of each particle's DFSPH factor, from the stored gradients.
+    factor_sums: Vec<FactorSums>,
+}
+
+/// The water neighbours' part of a DFSPH factor's denominator ([`factor`]): `Σ_j m_j∇W_ij` and
+/// `Σ_j |m_j∇W_ij|²` (kg/m⁴, kg²/m⁸), summed in the list's order from the stored gradients.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct FactorSums {
+    gradient_sum: Vec3,
+    square_sum: Real,
+}
+
+impl FactorSums {
+    #[inline]
+    fn add(&mut self, mass_gradient: &Vec3) {
+        self.gradient_sum += mass_gradient;
+        self.square_sum += mass_gradient.norm_squared();
+    }
+
+    /// The factor `α_i` (m⁵/kg) of a particle of density `density` (kg/m³) whose walls give
+    /// `wall_gradient_sum` (kg/m⁴): [`factor`]'s formula.
+    pub fn factor(&self, density: Real, wall_gradient_sum: &Vec3) -> Real {
+        let denominator = (self.gradient_sum + wall_gradient_sum).norm_squared() + self.square_sum;
+        if denominator > Real::EPSILON * density * density {
+            density / denominator
+        } else {
+            0.0
+        }
+    }
 }
 
 impl Neighbourhoods {
@@ -133,6 +198,7 @@ impl Neighbourhoods {
         self.wall_kernel_sums.resize(n, 0.0);
         self.wall_gradient_sums.resize(n, Vec3::zeros());
         self.wall_counts.resize(n, 0);
+        self.factor_sums.resize(n, FactorSums::default());
         self.chunks
             .par_iter_mut()
             .zip(positions.par_chunks(CHUNK))
@@ -140,37 +206,47 @@ impl Neighbourhoods {
             .zip(self.wall_kernel_sums.par_chunks_mut(CHUNK))
             .zip(self.wall_gradient_sums.par_chunks_mut(CHUNK))
             .zip(self.wall_counts.par_chunks_mut(CHUNK))
+            .zip(self.factor_sums.par_chunks_mut(CHUNK))
             .for_each(
-                |(((((chunk, xs), water_sums), wall_sums), wall_gradients), wall_counts)| {
+                |((((((chunk, xs), water_sums), wall_sums), wall_gradients), wall_counts), factor_sums)| {
                     chunk.water.clear();
                     chunk.water_start.clear();
                     chunk.water_start.push(0);
+                    let (mut batch, mut kernels) = (NeighbourBatch::default(), KernelBatch::default());
                     let walls = wall_sums.iter_mut().zip(wall_gradients).zip(wall_counts);
-                    for ((x, water_sum), ((wall_sum, wall_gradient), wall_count)) in
-                        xs.iter().zip(water_sums).zip(walls)
+                    for (((x, water_sum), ((wall_sum, wall_gradient), wall_count)), factor_out) in
+                        xs.iter().zip(water_sums).zip(walls).zip(factor_sums)
                     {
                         let mut sum: Real = 0.0;
-                        grid.for_each_neighbor(x, support, |j, d, r2| {
-                            let m = mass[j as usize];
-                            sum += m * kernel.value(r2.sqrt());
-                            if r2 > 0.0 {
-                                chunk.water.push(WaterNeighbour {
-                                    index: j,
-                                    mass_gradient: StoredGradient::new(&(kernel.gradient(&d, r2) * m)),
-                                });
+                        let mut factor_sums = FactorSums::default();
+                        grid.for_each_neighbour_batch(x, support, &mut batch, |batch| {
+                            kernels.evaluate(kernel, batch);
+                            for m in 0..batch.len {
+                                let j = batch.index[m];
+                                let mass_j = mass[j as usize];
+                                sum += mass_j * kernels.value[m];
+                                if batch.r2[m] > 0.0 {
+                                    let mass_gradient = StoredGradient::new(&(kernels.gradient(m) * mass_j));
+                                    factor_sums.add(&mass_gradient.get());
+                                    chunk.water.push(WaterNeighbour { index: j, mass_gradient });
+                                }
                             }
                         });
                         *water_sum = sum;
                         let (mut volume_sum, mut gradient_sum, mut count): (Real, Vec3, u32) = (0.0, Vec3::zeros(), 0);
                         if let Some((b, wall_grid)) = boundary {
-                            wall_grid.for_each_neighbor(x, support, |k, d, r2| {
-                                let volume = b.volume[k as usize];
-                                volume_sum += volume * kernel.value(r2.sqrt());
-                                gradient_sum += kernel.gradient(&d, r2) * (rest_density * volume);
-                                count += 1;
+                            wall_grid.for_each_neighbour_batch(x, support, &mut batch, |batch| {
+                                kernels.evaluate(kernel, batch);
+                                for m in 0..batch.len {
+                                    let volume = b.volume[batch.index[m] as usize];
+                                    volume_sum += volume * kernels.value[m];
+                                    gradient_sum += kernels.gradient(m) * (rest_density * volume);
+                                }
+                                count += batch.len as u32;
                             });
                         }
                         (*wall_sum, *wall_gradient, *wall_count) = (volume_sum, gradient_sum, count);
+                        *factor_out = factor_sums;
                         chunk.water_start.push(chunk.water.len() as u32);
                     }
                 },
@@ -201,6 +277,13 @@ impl Neighbourhoods {
         &c.water[c.water_start[k] as usize..c.water_start[k + 1] as usize]
     }
 
+    /// Particle `i`'s DFSPH factor `α_i` (m⁵/kg) at density `density` (kg/m³): [`factor`] from
+    /// the sums of the build, bit for bit, without another pass over the lists.
+    #[inline]
+    pub fn factor(&self, i: usize, density: Real) -> Real {
+        self.factor_sums[i].factor(density, &self.wall_gradient_sums[i])
+    }
+
     /// `Σ_b Ψ_b ∇W_ib` of particle `i`'s wall neighbours, kg/m⁴.
     #[inline]
     pub fn wall_gradient_sum(&self, i: usize) -> Vec3 {
@@ -218,19 +301,11 @@ impl Neighbourhoods {
 /// one Jacobi step, from the water neighbours and the walls' `Σ_b Ψ_b∇W_ib` (kg/m⁴). 0 for a
 /// particle without neighbours (nothing to push against).
 pub fn factor(density: Real, water: &[WaterNeighbour], wall_gradient_sum: &Vec3) -> Real {
-    let mut sum = *wall_gradient_sum;
-    let mut squares = 0.0;
+    let mut sums = FactorSums::default();
     for n in water {
-        let g = n.mass_gradient.get();
-        sum += g;
-        squares += g.norm_squared();
+        sums.add(&n.mass_gradient.get());
     }
-    let denominator = sum.norm_squared() + squares;
-    if denominator > Real::EPSILON * density * density {
-        density / denominator
-    } else {
-        0.0
-    }
+    sums.factor(density, wall_gradient_sum)
 }
 
 /// `Dρ_i/Dt = Σ_j m_j (v_i − v_j)·∇W_ij + Σ_b Ψ_b v_i·∇W_ib` (the continuity equation with walls
@@ -311,7 +386,7 @@ impl PressureSolver {
         let n = neighbours.len();
         self.factors = (0..n)
             .into_par_iter()
-            .map(|i| factor(density[i], neighbours.water_of(i), &neighbours.wall_gradient_sum(i)))
+            .map(|i| neighbours.factor(i, density[i]))
             .collect();
         for memory in [&mut self.density_stiffness, &mut self.divergence_stiffness] {
             if memory.len() != n {
@@ -739,6 +814,12 @@ mod tests {
             assert_eq!(summed.density, from_lists.density);
             assert_eq!(summed.pressure, from_lists.pressure);
             assert!(wall_sums.iter().any(|&w| w > 0.1), "the floor is seen");
+        }
+        // The factors kept from the build are the formula's over the stored lists, bit for bit.
+        for i in 0..s.neighbours.len() {
+            let n = &s.neighbours;
+            let rho = s.density[i];
+            assert_eq!(n.factor(i, rho), factor(rho, n.water_of(i), &n.wall_gradient_sum(i)), "particle {i}");
         }
     }
 

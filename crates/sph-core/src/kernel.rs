@@ -53,7 +53,12 @@ impl CubicSpline {
     /// `W(r)`, 1/m³.
     #[inline]
     pub fn value(&self, r: Real) -> Real {
-        let q = r / self.support_radius;
+        self.value_at_q(r / self.support_radius)
+    }
+
+    /// `W` at `q = r / R`, 1/m³.
+    #[inline]
+    fn value_at_q(&self, q: Real) -> Real {
         if q <= 0.5 {
             self.normalisation * (6.0 * q * q * (q - 1.0) + 1.0)
         } else if q <= 1.0 {
@@ -67,7 +72,12 @@ impl CubicSpline {
     /// `dW/dr`, 1/m⁴ (non-positive).
     #[inline]
     pub fn derivative(&self, r: Real) -> Real {
-        let q = r / self.support_radius;
+        self.derivative_at_q(r / self.support_radius)
+    }
+
+    /// `dW/dr` at `q = r / R`, 1/m⁴.
+    #[inline]
+    fn derivative_at_q(&self, q: Real) -> Real {
         let scale = self.normalisation / self.support_radius;
         if q <= 0.5 {
             scale * q * (18.0 * q - 12.0)
@@ -88,6 +98,20 @@ impl CubicSpline {
         }
         let r = r2.sqrt();
         d * (self.derivative(r) / r)
+    }
+
+    /// `(W(r), ∇_i W(x_i − x_j))` for `d = x_i − x_j` with `|d|² = r2` (1/m³, 1/m⁴): what
+    /// [`CubicSpline::value`] of `√r2` and [`CubicSpline::gradient`] give, bit for bit, from one
+    /// square root and one `q` (for loops that need both, such as the neighbour-list build).
+    #[inline]
+    pub fn value_and_gradient(&self, d: &Vec3, r2: Real) -> (Real, Vec3) {
+        let r = r2.sqrt();
+        let q = r / self.support_radius;
+        let value = self.value_at_q(q);
+        if r2 <= 0.0 {
+            return (value, Vec3::zeros());
+        }
+        (value, d * (self.derivative_at_q(q) / r))
     }
 }
 
@@ -154,6 +178,17 @@ mod tests {
             let dab = xa - xb;
             let dba = xb - xa;
             prop_assert_eq!(k.gradient(&dab, dab.norm_squared()), -k.gradient(&dba, dba.norm_squared()));
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn value_and_gradient_are_value_and_gradient(support in 1e-2..1.0f64, a in proptest::array::uniform3(-1.0..1.0f64)) {
+            let k = CubicSpline::new(support);
+            let d = Vec3::from(a) * support;
+            let r2 = d.norm_squared();
+            prop_assert_eq!(k.value_and_gradient(&d, r2), (k.value(r2.sqrt()), k.gradient(&d, r2)));
+            prop_assert_eq!(k.value_and_gradient(&Vec3::zeros(), 0.0), (k.value(0.0), Vec3::zeros()));
         }
     }
 

@@ -1,0 +1,106 @@
+//! `loam-bench-lists PARTICLE_RADIUS [T] [REPEATS]`: the DFSPH neighbour loops alone, on the
+//! time-to-solution dam break (`loam-bench-tts`'s scene) advanced to `T` s (default 0.15, the
+//! water spread over the floor). Times, each the median of `REPEATS` (default 15): the build of
+//! the neighbour lists with the density sums (`Neighbourhoods::rebuild`), one density-rate pass
+//! and one pressure-acceleration pass (the two halves of a solve iteration). Prints one JSON
+//! line (milliseconds, 2 threads unless `RAYON_NUM_THREADS` says otherwise).
+
+use loam_base::grid::NeighborGrid;
+use loam_base::{Real, Vec3};
+use rayon::prelude::*;
+use solver::Solver;
+use solver::geometry::WallSampling;
+use sph_core::dfsph::{Neighbourhoods, density_rate, pressure_acceleration};
+use std::time::Instant;
+use validation::setups::{WaterInTank, WaterSolver};
+
+fn median_ms(repeats: usize, mut run: impl FnMut()) -> f64 {
+    let mut times: Vec<f64> = (0..repeats)
+        .map(|_| {
+            let t = Instant::now();
+            run();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    times.sort_by(f64::total_cmp);
+    times[times.len() / 2]
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let Some(radius) = args.first().and_then(|r| r.parse::<f64>().ok()) else {
+        eprintln!("usage: loam-bench-lists PARTICLE_RADIUS [T] [REPEATS]");
+        std::process::exit(2);
+    };
+    let t_end: f64 = args.get(1).and_then(|t| t.parse().ok()).unwrap_or(0.15);
+    let repeats: usize = args.get(2).and_then(|t| t.parse().ok()).unwrap_or(15).max(1);
+    let spacing = 2.0 * radius;
+    let (config, mut state) = WaterInTank {
+        tank: Vec3::new(1.6, 0.4, 1.3),
+        water_lo: Vec3::zeros(),
+        water_hi: Vec3::new(0.4, 0.4, 0.6),
+        spacing,
+        speed_of_sound: 48.5,
+        viscosity: 0.02,
+        wall_friction: 0.0,
+        walls: WallSampling::open_tank(spacing),
+        solver: WaterSolver::Dfsph(sph_core::DfsphParams::default()),
+    }
+    .build();
+    let mut solver = Solver::new(&config, &mut state).unwrap_or_else(|e| {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    });
+    if let Err(e) = solver.advance_to(&mut state, t_end) {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+    let water = sph_core::WaterParams::new(radius, 48.5)
+        .validate()
+        .expect("the bench's water is valid");
+    let support = water.kernel.support_radius();
+    let mut grid = NeighborGrid::new(support);
+    grid.rebuild(&state.water.position);
+    let mut wall_grid = NeighborGrid::new(support);
+    wall_grid.rebuild(&state.boundary.position);
+    let boundary = Some((&state.boundary, &wall_grid));
+    let (position, mass) = (&state.water.position, &state.water.mass);
+    let mut lists = Neighbourhoods::default();
+    let build = median_ms(repeats, || {
+        lists.rebuild(&water.kernel, position, mass, &grid, boundary, water.rest_density)
+    });
+    let build_without_walls = median_ms(repeats, || {
+        lists.rebuild(&water.kernel, position, mass, &grid, None, water.rest_density)
+    });
+    let grid_ms = median_ms(repeats, || grid.rebuild(position));
+    lists.rebuild(&water.kernel, position, mass, &grid, boundary, water.rest_density);
+    let velocity = &state.water.velocity;
+    let n = lists.len();
+    let mut rates = vec![0.0; n];
+    let rate = median_ms(repeats, || {
+        rates.par_iter_mut().enumerate().for_each(|(i, r)| *r = density_rate(&lists, i, velocity))
+    });
+    let kappa_over_density: Vec<Real> = rates.iter().map(|r| r.max(0.0) * 1e-9).collect();
+    let mut dv = vec![Vec3::zeros(); n];
+    let apply = median_ms(repeats, || {
+        dv.par_iter_mut()
+            .enumerate()
+            .for_each(|(i, a)| *a = pressure_acceleration(&lists, i, &kappa_over_density))
+    });
+    let pairs: usize = (0..n).map(|i| lists.water_of(i).len()).sum();
+    println!(
+        "{}",
+        serde_json::json!({
+            "water_particles": n,
+            "water_pairs_per_particle": pairs as f64 / n.max(1) as f64,
+            "t": t_end,
+            "threads": rayon::current_num_threads(),
+            "build_ms": build,
+            "build_without_walls_ms": build_without_walls,
+            "water_grid_ms": grid_ms,
+            "wall_particles": state.boundary.len(),
+            "density_rate_pass_ms": rate,
+            "pressure_acceleration_pass_ms": apply,
+        })
+    );
+}
