@@ -78,7 +78,10 @@ fn main() {
     let n = lists.len();
     let mut rates = vec![0.0; n];
     let rate = median_ms(repeats, || {
-        rates.par_iter_mut().enumerate().for_each(|(i, r)| *r = density_rate(&lists, i, velocity))
+        rates
+            .par_iter_mut()
+            .enumerate()
+            .for_each(|(i, r)| *r = density_rate(&lists, i, velocity))
     });
     let kappa_over_density: Vec<Real> = rates.iter().map(|r| r.max(0.0) * 1e-9).collect();
     let mut dv = vec![Vec3::zeros(); n];

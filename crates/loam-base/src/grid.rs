@@ -217,7 +217,10 @@ impl NeighborGrid {
     fn append_to_batch(&self, x: &Vec3, radius2: Real, first: usize, stop: usize, batch: &mut NeighbourBatch) {
         const MASK: usize = NeighbourBatch::CAPACITY - 1;
         let mut count = batch.len;
-        for (p, &j) in self.sorted_position[first..stop].iter().zip(&self.sorted_index[first..stop]) {
+        for (p, &j) in self.sorted_position[first..stop]
+            .iter()
+            .zip(&self.sorted_index[first..stop])
+        {
             let d = x - p;
             let r2 = d.norm_squared();
             let m = count & MASK;
@@ -271,12 +274,20 @@ impl NeighborGrid {
         let [nx, ny, nz] = self.dims;
         let [cx, cy, cz] = cell_coords(x, &self.origin, 1.0 / self.binning_cell, &self.dims);
         let (x_lo, x_hi) = (cx.saturating_sub(1), (cx + 1).min(nx - 1));
-        let (y_range, z_range) = (cy.saturating_sub(1)..=(cy + 1).min(ny - 1), cz.saturating_sub(1)..=(cz + 1).min(nz - 1));
+        let (y_range, z_range) = (
+            cy.saturating_sub(1)..=(cy + 1).min(ny - 1),
+            cz.saturating_sub(1)..=(cz + 1).min(nz - 1),
+        );
         let empty = self.sorted_index.is_empty();
         z_range
             .filter(move |_| !empty)
             .flat_map(move |iz| y_range.clone().map(move |iy| nx * (iy + ny * iz)))
-            .map(move |row| (self.cell_start[row + x_lo] as usize, self.cell_start[row + x_hi + 1] as usize))
+            .map(move |row| {
+                (
+                    self.cell_start[row + x_lo] as usize,
+                    self.cell_start[row + x_hi + 1] as usize,
+                )
+            })
     }
 
     /// Indices of the particles within `radius` of `x`, sorted (for tests and one-off queries).

@@ -84,7 +84,12 @@ struct KernelBatch {
 impl Default for KernelBatch {
     fn default() -> Self {
         let zeros = [0.0; NeighbourBatch::CAPACITY];
-        KernelBatch { value: zeros, gradient_x: zeros, gradient_y: zeros, gradient_z: zeros }
+        KernelBatch {
+            value: zeros,
+            gradient_x: zeros,
+            gradient_y: zeros,
+            gradient_z: zeros,
+        }
     }
 }
 
@@ -228,7 +233,10 @@ impl Neighbourhoods {
                                 if batch.r2[m] > 0.0 {
                                     let mass_gradient = StoredGradient::new(&(kernels.gradient(m) * mass_j));
                                     factor_sums.add(&mass_gradient.get());
-                                    chunk.water.push(WaterNeighbour { index: j, mass_gradient });
+                                    chunk.water.push(WaterNeighbour {
+                                        index: j,
+                                        mass_gradient,
+                                    });
                                 }
                             }
                         });
@@ -819,7 +827,11 @@ mod tests {
         for i in 0..s.neighbours.len() {
             let n = &s.neighbours;
             let rho = s.density[i];
-            assert_eq!(n.factor(i, rho), factor(rho, n.water_of(i), &n.wall_gradient_sum(i)), "particle {i}");
+            assert_eq!(
+                n.factor(i, rho),
+                factor(rho, n.water_of(i), &n.wall_gradient_sum(i)),
+                "particle {i}"
+            );
         }
     }
 
