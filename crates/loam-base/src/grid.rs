@@ -29,6 +29,9 @@ pub struct NeighborGrid {
     cell_start: Vec<u32>,
     sorted_index: Vec<u32>,
     sorted_position: Vec<Vec3>,
+    /// The sorted positions by component (for the batched queries, whose distance test is
+    /// vectorised).
+    sorted_components: [Vec<Real>; 3],
     cell_of: Vec<u32>,
 }
 
@@ -53,6 +56,7 @@ impl NeighborGrid {
             cell_start: vec![0, 0],
             sorted_index: Vec::new(),
             sorted_position: Vec::new(),
+            sorted_components: Default::default(),
             cell_of: Vec::new(),
         }
     }
@@ -112,6 +116,7 @@ impl NeighborGrid {
             + self.sorted_index.capacity() * 4
             + self.cell_of.capacity() * 4
             + self.sorted_position.capacity() * std::mem::size_of::<Vec3>()
+            + self.sorted_components.iter().map(|c| c.capacity() * 8).sum::<usize>()
     }
 
     /// Bins `positions` (counting sort by cell).
@@ -153,6 +158,10 @@ impl NeighborGrid {
             .par_iter_mut()
             .zip(self.sorted_index.par_iter())
             .for_each(|(p, &i)| *p = positions[i as usize]);
+        for (axis, component) in self.sorted_components.iter_mut().enumerate() {
+            component.clear();
+            component.extend(self.sorted_position.iter().map(|p| p[axis]));
+        }
     }
 
     fn choose_domain(&mut self, positions: &[Vec3]) {
@@ -199,7 +208,8 @@ impl NeighborGrid {
             self.cell_size
         );
         let radius2 = radius * radius;
-        for (start, end) in self.row_ranges(x) {
+        let (rows, count) = self.row_ranges(x);
+        for &(start, end) in &rows[..count] {
             for k in start..end {
                 let d = x - self.sorted_position[k];
                 let r2 = d.norm_squared();
@@ -210,31 +220,13 @@ impl NeighborGrid {
         }
     }
 
-    /// Appends the candidates `first..stop` within `√radius2` of `x` to `batch`, in order,
-    /// without a branch per candidate (about one candidate in seven is a neighbour: a branch
-    /// on it is mispredicted often). `batch.len + (stop − first)` must not exceed the capacity.
-    #[inline]
-    fn append_to_batch(&self, x: &Vec3, radius2: Real, first: usize, stop: usize, batch: &mut NeighbourBatch) {
-        const MASK: usize = NeighbourBatch::CAPACITY - 1;
-        let mut count = batch.len;
-        for (p, &j) in self.sorted_position[first..stop]
-            .iter()
-            .zip(&self.sorted_index[first..stop])
-        {
-            let d = x - p;
-            let r2 = d.norm_squared();
-            let m = count & MASK;
-            (batch.index[m], batch.dx[m], batch.dy[m], batch.dz[m], batch.r2[m]) = (j, d.x, d.y, d.z, r2);
-            count += (r2 < radius2) as usize;
-        }
-        batch.len = count;
-    }
-
     /// Calls `visit` with the neighbours of `x` within `radius` in batches, in the order of
-    /// [`NeighborGrid::for_each_neighbor`] (offsets `x − x_j` and their squared lengths), for
-    /// loops that evaluate a kernel on many pairs at once. Faster than it where the visit is
-    /// cheap: the candidates are tested without branches. `batch` is scratch (kept by the
-    /// caller from query to query: it is large).
+    /// [`NeighborGrid::for_each_neighbor`] (the same offsets `x − x_j` and squared lengths, bit
+    /// for bit), for loops that evaluate a kernel on many pairs at once. Faster than it where
+    /// the visit is cheap: the distances of a run of candidates are computed in one vectorised
+    /// loop and the neighbours picked without a branch per candidate (about one candidate in
+    /// seven is a neighbour, so such a branch is mispredicted often). `batch` is scratch, kept
+    /// by the caller from query to query.
     #[inline]
     pub fn for_each_neighbour_batch<F: FnMut(&NeighbourBatch)>(
         &self,
@@ -250,15 +242,25 @@ impl NeighborGrid {
         );
         let radius2 = radius * radius;
         batch.len = 0;
-        for (start, end) in self.row_ranges(x) {
+        let (rows, count) = self.row_ranges(x);
+        for &(start, end) in &rows[..count] {
             let mut first = start;
             while first < end {
-                if batch.len + NeighbourBatch::CAPACITY / 4 > NeighbourBatch::CAPACITY {
-                    visit(batch);
-                    batch.len = 0;
+                let stop = (first + NeighbourBatch::CAPACITY).min(end);
+                let run = &mut batch.run;
+                run.measure(x, &self.sorted_components, first, stop);
+                let hits = run.pick(radius2, stop - first);
+                for h in 0..hits {
+                    if batch.len == NeighbourBatch::CAPACITY {
+                        visit(batch);
+                        batch.len = 0;
+                    }
+                    let (k, m) = (batch.run.hits[h] as usize, batch.len);
+                    let run = &batch.run;
+                    batch.index[m] = self.sorted_index[first + k];
+                    (batch.dx[m], batch.dy[m], batch.dz[m], batch.r2[m]) = (run.dx[k], run.dy[k], run.dz[k], run.r2[k]);
+                    batch.len += 1;
                 }
-                let stop = (first + NeighbourBatch::CAPACITY - batch.len).min(end);
-                self.append_to_batch(x, radius2, first, stop, batch);
                 first = stop;
             }
         }
@@ -268,26 +270,26 @@ impl NeighborGrid {
     }
 
     /// The ranges of sorted particles in the 3 × 3 rows of cells around `x`'s (clamped) cell,
-    /// each row three cells in x (fewer at the grid's border); none in an empty grid.
+    /// each row three cells in x (fewer at the grid's border), and how many rows there are
+    /// (none in an empty grid).
     #[inline]
-    fn row_ranges(&self, x: &Vec3) -> impl Iterator<Item = (usize, usize)> + '_ {
+    fn row_ranges(&self, x: &Vec3) -> ([(usize, usize); 9], usize) {
+        let mut rows = [(0, 0); 9];
+        if self.sorted_index.is_empty() {
+            return (rows, 0);
+        }
         let [nx, ny, nz] = self.dims;
         let [cx, cy, cz] = cell_coords(x, &self.origin, 1.0 / self.binning_cell, &self.dims);
         let (x_lo, x_hi) = (cx.saturating_sub(1), (cx + 1).min(nx - 1));
-        let (y_range, z_range) = (
-            cy.saturating_sub(1)..=(cy + 1).min(ny - 1),
-            cz.saturating_sub(1)..=(cz + 1).min(nz - 1),
-        );
-        let empty = self.sorted_index.is_empty();
-        z_range
-            .filter(move |_| !empty)
-            .flat_map(move |iz| y_range.clone().map(move |iy| nx * (iy + ny * iz)))
-            .map(move |row| {
-                (
-                    self.cell_start[row + x_lo] as usize,
-                    self.cell_start[row + x_hi + 1] as usize,
-                )
-            })
+        let mut count = 0;
+        for iz in cz.saturating_sub(1)..=(cz + 1).min(nz - 1) {
+            for iy in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
+                let row = nx * (iy + ny * iz);
+                rows[count] = (self.cell_start[row + x_lo] as usize, self.cell_start[row + x_hi + 1] as usize);
+                count += 1;
+            }
+        }
+        (rows, count)
     }
 
     /// Indices of the particles within `radius` of `x`, sorted (for tests and one-off queries).
@@ -317,7 +319,7 @@ impl NeighborGrid {
 }
 
 /// Up to [`NeighbourBatch::CAPACITY`] neighbours of a query point in structure-of-arrays form:
-/// the first `len` entries are valid.
+/// the first `len` entries are valid ([`NeighborGrid::for_each_neighbour_batch`]).
 #[derive(Debug, Clone, Copy)]
 pub struct NeighbourBatch {
     /// Their indices.
@@ -332,34 +334,83 @@ pub struct NeighbourBatch {
     pub r2: [Real; Self::CAPACITY],
     /// How many entries are valid.
     pub len: usize,
+    /// The run of candidates being tested.
+    run: CandidateRun,
 }
 
 impl NeighbourBatch {
-    /// Candidates per batch (a power of two).
+    /// Neighbours per batch, and candidates per run.
     pub const CAPACITY: usize = 64;
 }
 
 impl Default for NeighbourBatch {
     fn default() -> Self {
+        let zeros = [0.0; Self::CAPACITY];
         NeighbourBatch {
             index: [0; Self::CAPACITY],
-            dx: [0.0; Self::CAPACITY],
-            dy: [0.0; Self::CAPACITY],
-            dz: [0.0; Self::CAPACITY],
-            r2: [0.0; Self::CAPACITY],
+            dx: zeros,
+            dy: zeros,
+            dz: zeros,
+            r2: zeros,
             len: 0,
+            run: CandidateRun {
+                dx: zeros,
+                dy: zeros,
+                dz: zeros,
+                r2: zeros,
+                hits: [0; Self::CAPACITY],
+            },
         }
+    }
+}
+
+/// Up to [`NeighbourBatch::CAPACITY`] consecutive candidates of a row: their offsets and
+/// squared distances, then which of them are within the radius.
+#[derive(Debug, Clone, Copy)]
+struct CandidateRun {
+    dx: [Real; NeighbourBatch::CAPACITY],
+    dy: [Real; NeighbourBatch::CAPACITY],
+    dz: [Real; NeighbourBatch::CAPACITY],
+    r2: [Real; NeighbourBatch::CAPACITY],
+    /// The positions in the run of the neighbours found, in order.
+    hits: [u8; NeighbourBatch::CAPACITY],
+}
+
+impl CandidateRun {
+    /// The offsets and squared distances from `x` of the sorted particles `first..stop`
+    /// (at most the capacity), in one loop the compiler vectorises; the same arithmetic as
+    /// `(x − x_j).norm_squared()`.
+    #[inline]
+    fn measure(&mut self, x: &Vec3, sorted: &[Vec<Real>; 3], first: usize, stop: usize) {
+        let (xs, ys, zs) = (&sorted[0][first..stop], &sorted[1][first..stop], &sorted[2][first..stop]);
+        let n = xs.len().min(NeighbourBatch::CAPACITY);
+        let (ys, zs) = (&ys[..n], &zs[..n]);
+        for k in 0..n {
+            let (dx, dy, dz) = (x.x - xs[k], x.y - ys[k], x.z - zs[k]);
+            (self.dx[k], self.dy[k], self.dz[k]) = (dx, dy, dz);
+            self.r2[k] = dx * dx + dy * dy + dz * dz;
+        }
+    }
+
+    /// Records which of the first `n` measured candidates are within `√radius2`, without a
+    /// branch per candidate; returns how many.
+    #[inline]
+    fn pick(&mut self, radius2: Real, n: usize) -> usize {
+        let mut count = 0;
+        for k in 0..n.min(NeighbourBatch::CAPACITY) {
+            self.hits[count & (NeighbourBatch::CAPACITY - 1)] = k as u8;
+            count += (self.r2[k] < radius2) as usize;
+        }
+        count
     }
 }
 
 /// Cell coordinates of `x`, clamped into the grid. Non-finite coordinates land in cell 0.
 #[inline]
 fn cell_coords(x: &Vec3, origin: &Vec3, inv_cell: Real, dims: &[usize; 3]) -> [usize; 3] {
-    [0, 1, 2].map(|a| {
-        let c = ((x[a] - origin[a]) * inv_cell).floor();
-        // `as` saturates and maps NaN to 0.
-        (c.max(0.0) as usize).min(dims[a] - 1)
-    })
+    // `as` saturates and maps NaN to 0.
+    let along = |a: usize| ((((x[a] - origin[a]) * inv_cell).floor().max(0.0)) as usize).min(dims[a] - 1);
+    [along(0), along(1), along(2)]
 }
 
 fn count_cells(lo: &Vec3, hi: &Vec3, cell: Real) -> f64 {
