@@ -584,20 +584,10 @@ fn coupled_scene_matches_the_cpu() {
     );
     assert!(a.soil.len() > 100 && a.water.len() > 100);
     assert!(sat_a > 0.0, "the water must reach the grains");
-    assert!(
-        w_short < 1e-4 * spacing && s_short < 1e-4 * spacing,
-        "after {t_short} s positions differ by {:.2e} (water) / {:.2e} (soil) spacing",
-        w_short / spacing,
-        s_short / spacing
-    );
+    assert_positions_within(1e-4, w_short, s_short, spacing, &format!("after {t_short} s"));
     assert!((a.time - b.time).abs() < 1e-12);
     assert!((sa.steps as i64 - sb.steps as i64).abs() <= sa.steps as i64 / 100 + 1);
-    assert!(
-        dx_w < 1e-2 * spacing && dx_s < 1e-2 * spacing,
-        "positions differ by {:.2e} (water) / {:.2e} (soil) spacing",
-        dx_w / spacing,
-        dx_s / spacing
-    );
+    assert_positions_within(1e-2, dx_w, dx_s, spacing, "at the end");
     assert!(
         dv_w < 5e-2 * top_w && dv_s < 5e-2 * top_s,
         "velocities differ by {:.2e} / {:.2e} of the top speeds",
@@ -849,18 +839,8 @@ fn soil_substeps_match_the_cpu() {
     assert!(sa.soil_substeps_max > 4 && sa.soil_substeps > 4 * sa.steps, "{sa:?}");
     assert_eq!((sb.steps, sb.soil_substeps), (sa.steps, sa.soil_substeps));
     assert!(sb.stage_seconds.contains_key("soil_substeps"));
-    assert!(
-        w_short < 1e-4 * spacing && s_short < 1e-4 * spacing,
-        "after {t_short} s positions differ by {:.2e} (water) / {:.2e} (soil) spacing",
-        w_short / spacing,
-        s_short / spacing
-    );
-    assert!(
-        dx_w < 1e-2 * spacing && dx_s < 1e-2 * spacing,
-        "positions differ by {:.2e} (water) / {:.2e} (soil) spacing",
-        dx_w / spacing,
-        dx_s / spacing
-    );
+    assert_positions_within(1e-4, w_short, s_short, spacing, &format!("after {t_short} s"));
+    assert_positions_within(1e-2, dx_w, dx_s, spacing, "at the end");
     assert!(
         dv_w < 2e-2 * top_w && dv_s < 0.3 * top_s,
         "velocities differ by {:.2e} / {:.2e} of the top speeds",
@@ -872,4 +852,14 @@ fn soil_substeps_match_the_cpu() {
         "the drag did not act: {soil_change:e} of {scale:e}"
     );
     assert!(drift < 1e-6 * scale, "momentum drift {drift:e} of {scale:e}");
+}
+
+/// The largest water and soil position differences (m) within `gate` particle spacings.
+fn assert_positions_within(gate: f64, water: f64, soil: f64, spacing: f64, when: &str) {
+    assert!(
+        water < gate * spacing && soil < gate * spacing,
+        "{when} positions differ by {:.2e} (water) / {:.2e} (soil) spacing",
+        water / spacing,
+        soil / spacing
+    );
 }

@@ -491,6 +491,32 @@ impl Gpu {
             .collect())
     }
 
+    /// Binds `buffers` to `pipeline` ([`Gpu::bind`]), dispatches it over `items` items in
+    /// workgroups of `size` and submits: one kernel on its own.
+    pub(crate) fn run_kernel(
+        &self,
+        kernel: Kernel,
+        pipeline: &Pipeline,
+        buffers: &[(&str, &wgpu::Buffer)],
+        items: u64,
+        size: u32,
+    ) -> Result<(), GpuError> {
+        let bind = self.bind(pipeline, buffers)?;
+        let mut encoder = self.device.create_command_encoder(&Default::default());
+        self.dispatch(&mut encoder, kernel, pipeline, &bind, items, size)?;
+        self.queue().submit([encoder.finish()]);
+        Ok(())
+    }
+
+    /// Copies the first `bytes` of each `(from, to)` pair of buffers, in one submission.
+    pub(crate) fn copy_buffers(&self, pairs: &[(&wgpu::Buffer, &wgpu::Buffer)], bytes: u64) {
+        let mut encoder = self.device.create_command_encoder(&Default::default());
+        for (from, to) in pairs {
+            encoder.copy_buffer_to_buffer(from, 0, to, 0, bytes);
+        }
+        self.queue().submit([encoder.finish()]);
+    }
+
     /// Records a dispatch of `pipeline` over `items` items into `encoder`.
     pub(crate) fn dispatch(
         &self,

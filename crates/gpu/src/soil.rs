@@ -497,10 +497,7 @@ impl GpuSoil {
             });
         }
         let k = r.kept.as_ref().expect("made above");
-        let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        encoder.copy_buffer_to_buffer(&r.force, 0, &k.own_force, 0, bytes);
-        encoder.copy_buffer_to_buffer(&r.torque, 0, &k.own_torque, 0, bytes);
-        gpu.queue().submit([encoder.finish()]);
+        gpu.copy_buffers(&[(&r.force, &k.own_force), (&r.torque, &k.own_torque)], bytes);
         Ok(())
     }
 
@@ -508,18 +505,16 @@ impl GpuSoil {
     /// of the step's start (after [`GpuSoil::keep_own_forces`] and the water's terms).
     pub fn keep_step_start(&self, gpu: &Gpu) -> Result<(), GpuError> {
         let (r, k) = self.kept()?;
-        let bytes = 16 * r.grains as u64;
-        let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        for (from, to) in [
-            (&r.force, &k.total_force),
-            (&r.torque, &k.total_torque),
-            (&r.position, &k.position),
-            (&r.velocity, &k.velocity),
-            (&r.spin, &k.spin),
-        ] {
-            encoder.copy_buffer_to_buffer(from, 0, to, 0, bytes);
-        }
-        gpu.queue().submit([encoder.finish()]);
+        gpu.copy_buffers(
+            &[
+                (&r.force, &k.total_force),
+                (&r.torque, &k.total_torque),
+                (&r.position, &k.position),
+                (&r.velocity, &k.velocity),
+                (&r.spin, &k.spin),
+            ],
+            16 * r.grains as u64,
+        );
         Ok(())
     }
 
@@ -534,7 +529,8 @@ impl GpuSoil {
                 count: [r.grains as u32, 0, 0, 0],
             },
         );
-        let bind = gpu.bind(
+        gpu.run_kernel(
+            Kernel::new(group::SOIL_SUBSTEPS, "soil sub-steps: held forces"),
             &self.add_held_forces,
             &[
                 ("params", &uniform),
@@ -545,34 +541,23 @@ impl GpuSoil {
                 ("total_force", &k.total_force),
                 ("total_torque", &k.total_torque),
             ],
-        )?;
-        let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        gpu.dispatch(
-            &mut encoder,
-            Kernel::new(group::SOIL_SUBSTEPS, "soil sub-steps: held forces"),
-            &self.add_held_forces,
-            &bind,
             r.grains as u64,
             WORKGROUP_SIZE,
-        )?;
-        gpu.queue().submit([encoder.finish()]);
-        Ok(())
+        )
     }
 
     /// Soil sub-steps: puts the grains back in their state of the step's start (a sub-step
     /// failed; the step moves nothing).
     pub fn restore_step_start(&self, gpu: &Gpu) -> Result<(), GpuError> {
         let (r, k) = self.kept()?;
-        let bytes = 16 * r.grains as u64;
-        let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        for (from, to) in [
-            (&k.position, &r.position),
-            (&k.velocity, &r.velocity),
-            (&k.spin, &r.spin),
-        ] {
-            encoder.copy_buffer_to_buffer(from, 0, to, 0, bytes);
-        }
-        gpu.queue().submit([encoder.finish()]);
+        gpu.copy_buffers(
+            &[
+                (&k.position, &r.position),
+                (&k.velocity, &r.velocity),
+                (&k.spin, &r.spin),
+            ],
+            16 * r.grains as u64,
+        );
         Ok(())
     }
 
@@ -596,7 +581,8 @@ impl GpuSoil {
                 count: [r.grains as u32, 0, 0, 0],
             },
         );
-        let bind = gpu.bind(
+        gpu.run_kernel(
+            Kernel::new(group::INTEGRATE, "soil integrate"),
             &self.integrate,
             &[
                 ("params", &uniform),
@@ -606,18 +592,9 @@ impl GpuSoil {
                 ("force", &r.force),
                 ("torque", &r.torque),
             ],
-        )?;
-        let mut encoder = gpu.device().create_command_encoder(&Default::default());
-        gpu.dispatch(
-            &mut encoder,
-            Kernel::new(group::INTEGRATE, "soil integrate"),
-            &self.integrate,
-            &bind,
             r.grains as u64,
             WORKGROUP_SIZE,
-        )?;
-        gpu.queue().submit([encoder.finish()]);
-        Ok(())
+        )
     }
 
     /// The largest speed (m/s), acceleration `|F/m + g|` (m/s²) and spin-up rate `|τ/I|`

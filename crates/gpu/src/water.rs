@@ -18,6 +18,13 @@ use bytemuck::{Pod, Zeroable};
 use loam_base::{NeighborGrid, Real, SolveOutcome, State, Vec3};
 use sph_core::Water;
 
+fn no_state() -> GpuError {
+    GpuError::Wgpu {
+        what: "water step",
+        reason: "no state uploaded".into(),
+    }
+}
+
 crate::sources::shaders! {
     sph_forces => with_grid { "Forces" => ForcesUniform },
     step_reduce => with_grid { "Reduce" => ReduceUniform },
@@ -325,10 +332,7 @@ impl GpuWater {
     }
 
     fn resident(&self) -> Result<&Resident, GpuError> {
-        self.resident.as_ref().ok_or(GpuError::Wgpu {
-            what: "water step",
-            reason: "no state uploaded".into(),
-        })
+        self.resident.as_ref().ok_or_else(no_state)
     }
 
     /// Neighbour search, density and pressure, forces and the maxima of the current state.
@@ -349,10 +353,7 @@ impl GpuWater {
     /// Tait pressure.
     pub fn prepare_density(&mut self, gpu: &Gpu) -> Result<(), GpuError> {
         let cfg = self.config;
-        let r = self.resident.as_mut().ok_or(GpuError::Wgpu {
-            what: "water step",
-            reason: "no state uploaded".into(),
-        })?;
+        let r = self.resident.as_mut().ok_or_else(no_state)?;
         let n = r.particles;
         let every = u64::from(cfg.reorder_interval);
         if every > 0
@@ -416,10 +417,7 @@ impl GpuWater {
     /// of stage 3 into the force accumulators (overwritten), after [`GpuWater::prepare_density`].
     pub fn prepare_forces(&mut self, gpu: &Gpu) -> Result<(), GpuError> {
         let cfg = self.config;
-        let r = self.resident.as_mut().ok_or(GpuError::Wgpu {
-            what: "water step",
-            reason: "no state uploaded".into(),
-        })?;
+        let r = self.resident.as_mut().ok_or_else(no_state)?;
         let n = r.particles;
         let (Some(grid), Some(fields)) = (r.grid.as_ref(), r.fields.as_ref()) else {
             return Err(GpuError::Wgpu {
@@ -597,10 +595,7 @@ impl GpuWater {
         let (Some(d), Some(dc)) = (self.dfsph.as_mut(), self.config.dfsph) else {
             return Ok(None);
         };
-        let r = self.resident.as_ref().ok_or(GpuError::Wgpu {
-            what: "water step",
-            reason: "no state uploaded".into(),
-        })?;
+        let r = self.resident.as_ref().ok_or_else(no_state)?;
         let (Some(grid), Some(fields)) = (r.grid.as_ref(), r.fields.as_ref()) else {
             return Err(GpuError::Wgpu {
                 what: "water step",

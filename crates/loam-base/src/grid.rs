@@ -285,7 +285,10 @@ impl NeighborGrid {
         for iz in cz.saturating_sub(1)..=(cz + 1).min(nz - 1) {
             for iy in cy.saturating_sub(1)..=(cy + 1).min(ny - 1) {
                 let row = nx * (iy + ny * iz);
-                rows[count] = (self.cell_start[row + x_lo] as usize, self.cell_start[row + x_hi + 1] as usize);
+                rows[count] = (
+                    self.cell_start[row + x_lo] as usize,
+                    self.cell_start[row + x_hi + 1] as usize,
+                );
                 count += 1;
             }
         }
@@ -382,7 +385,11 @@ impl CandidateRun {
     /// `(x − x_j).norm_squared()`.
     #[inline]
     fn measure(&mut self, x: &Vec3, sorted: &[Vec<Real>; 3], first: usize, stop: usize) {
-        let (xs, ys, zs) = (&sorted[0][first..stop], &sorted[1][first..stop], &sorted[2][first..stop]);
+        let (xs, ys, zs) = (
+            &sorted[0][first..stop],
+            &sorted[1][first..stop],
+            &sorted[2][first..stop],
+        );
         let n = xs.len().min(NeighbourBatch::CAPACITY);
         let (ys, zs) = (&ys[..n], &zs[..n]);
         for k in 0..n {

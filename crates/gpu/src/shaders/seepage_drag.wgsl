@@ -134,8 +134,13 @@ fn water_drag(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
     if (i >= params.water_count) {
         return;
     }
+    water_force[i] = water_force[i] + vec4<f32>(reaction_on_water(water_position[i]), 0.0);
+}
+
+// The reaction on water particle `p` (position, mass in w) of the drag `on_soil` of its grains:
+// −Σ_k f_k · (its share of grain k's drag), N (twin of the CPU drag's reaction sum).
+fn reaction_on_water(p: vec4<f32>) -> vec3<f32> {
     let support = params.support_radius;
-    let p = water_position[i];
     var acc = vec3<f32>(0.0);
     // @neighbors soil m p.xyz
         let d = p.xyz - soil_sorted[m].xyz;
@@ -145,7 +150,7 @@ fn water_drag(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgroups) nwg
             acc = acc - on_soil[k].xyz * share(p.w, r2, k);
         }
     // @end
-    water_force[i] = water_force[i] + vec4<f32>(acc, 0.0);
+    return acc;
 }
 
 // λ_k = β_k / m_k + max_{i∈N(k)} Λ_i of grain k at `xk` with mass `mass` (twin of Drag::grain_rate).
@@ -198,18 +203,8 @@ fn water_drag_substep(@builtin(workgroup_id) wg: vec3<u32>, @builtin(num_workgro
     if (i >= params.water_count) {
         return;
     }
-    let support = params.support_radius;
     let p = water_position[i];
-    var acc = vec3<f32>(0.0);
-    // @neighbors soil m p.xyz
-        let d = p.xyz - soil_sorted[m].xyz;
-        let r2 = dot(d, d);
-        let k = soil_sorted_index[m];
-        if (r2 < support * support && beta[k] > 0.0) {
-            acc = acc - on_soil[k].xyz * share(p.w, r2, k);
-        }
-    // @end
-    water_velocity_change[i] = water_velocity_change[i] + vec4<f32>(acc * (params.dt / p.w), 0.0);
+    water_velocity_change[i] = water_velocity_change[i] + vec4<f32>(reaction_on_water(p) * (params.dt / p.w), 0.0);
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)
