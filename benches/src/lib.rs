@@ -102,3 +102,42 @@ pub fn coupled_tank(particles: usize, warm_steps: usize) -> (Solver, State) {
     }
     (solver, state)
 }
+
+/// Column width `a` (m) and height (m) of the time-to-solution dam break.
+pub const TTS_COLUMN: (f64, f64) = (0.4, 0.6);
+
+/// The time-to-solution dam break of issue 13 (a 0.4 × 0.4 × 0.6 m column against the wall of
+/// an open 1.6 × 0.4 × 1.3 m tank, Akinci walls) at `particle_radius` (m) with `water_solver`,
+/// advanced to `t_end` (s). With `inset` the block is SPlisHSPlasH's: from 2 r off the back wall,
+/// the floor and one side wall. A failure is printed and ends the process (benchmark binaries).
+pub fn tts_dam_break(
+    particle_radius: f64,
+    inset: bool,
+    water_solver: validation::setups::WaterSolver,
+    t_end: f64,
+) -> (Solver, State) {
+    let (width, height) = TTS_COLUMN;
+    let spacing = 2.0 * particle_radius;
+    let gap = if inset { spacing } else { 0.0 };
+    let (config, mut state) = validation::setups::WaterInTank {
+        tank: loam_base::Vec3::new(1.6, width, 1.3),
+        water_lo: loam_base::Vec3::repeat(gap),
+        water_hi: loam_base::Vec3::new(width, width - gap, height),
+        spacing,
+        speed_of_sound: 48.5, // 20 √(g H): the bundled scene's (WCSPH only)
+        viscosity: 0.02,
+        wall_friction: 0.0,
+        walls: solver::geometry::WallSampling::open_tank(spacing),
+        solver: water_solver,
+    }
+    .build();
+    let exit = |e: &dyn std::fmt::Display| -> ! {
+        eprintln!("error: {e:#}");
+        std::process::exit(1)
+    };
+    let mut solver = Solver::new(&config, &mut state).unwrap_or_else(|e| exit(&e));
+    if let Err(e) = solver.advance_to(&mut state, t_end) {
+        exit(&e);
+    }
+    (solver, state)
+}

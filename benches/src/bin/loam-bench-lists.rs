@@ -8,11 +8,9 @@
 use loam_base::grid::NeighborGrid;
 use loam_base::{Real, Vec3};
 use rayon::prelude::*;
-use solver::Solver;
-use solver::geometry::WallSampling;
 use sph_core::dfsph::{Neighbourhoods, density_rate, pressure_acceleration};
 use std::time::Instant;
-use validation::setups::{WaterInTank, WaterSolver};
+use validation::setups::WaterSolver;
 
 fn median_ms(repeats: usize, mut run: impl FnMut()) -> f64 {
     let mut times: Vec<f64> = (0..repeats)
@@ -34,27 +32,8 @@ fn main() {
     };
     let t_end: f64 = args.get(1).and_then(|t| t.parse().ok()).unwrap_or(0.15);
     let repeats: usize = args.get(2).and_then(|t| t.parse().ok()).unwrap_or(15).max(1);
-    let spacing = 2.0 * radius;
-    let (config, mut state) = WaterInTank {
-        tank: Vec3::new(1.6, 0.4, 1.3),
-        water_lo: Vec3::zeros(),
-        water_hi: Vec3::new(0.4, 0.4, 0.6),
-        spacing,
-        speed_of_sound: 48.5,
-        viscosity: 0.02,
-        wall_friction: 0.0,
-        walls: WallSampling::open_tank(spacing),
-        solver: WaterSolver::Dfsph(sph_core::DfsphParams::default()),
-    }
-    .build();
-    let mut solver = Solver::new(&config, &mut state).unwrap_or_else(|e| {
-        eprintln!("error: {e:#}");
-        std::process::exit(1);
-    });
-    if let Err(e) = solver.advance_to(&mut state, t_end) {
-        eprintln!("error: {e:#}");
-        std::process::exit(1);
-    }
+    let dfsph = WaterSolver::Dfsph(sph_core::DfsphParams::default());
+    let (_solver, state) = benches::tts_dam_break(radius, false, dfsph, t_end);
     let water = sph_core::WaterParams::new(radius, 48.5)
         .validate()
         .expect("the bench's water is valid");

@@ -10,14 +10,10 @@
 //! one side wall (`[2r, 0.4] × [2r, 0.4 − 2r] × [2r, 0.6]`), for equal columns.
 //! `benches/time_to_solution.py` runs it beside SPlisHSPlasH.
 
-use loam_base::Vec3;
-use solver::Solver;
-use solver::geometry::WallSampling;
-use validation::setups::{WaterInTank, WaterSolver};
+use validation::setups::WaterSolver;
 
-/// Column width `a` (m) and height (m).
-const WIDTH: f64 = 0.4;
-const HEIGHT: f64 = 0.6;
+/// Column width `a` (m).
+const WIDTH: f64 = benches::TTS_COLUMN.0;
 
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
@@ -37,31 +33,7 @@ fn main() {
         }
     };
     let spacing = 2.0 * radius;
-    let gap = if inset { spacing } else { 0.0 };
-    let (config, mut state) = WaterInTank {
-        tank: Vec3::new(1.6, WIDTH, 1.3),
-        water_lo: Vec3::repeat(gap),
-        water_hi: Vec3::new(WIDTH, WIDTH - gap, HEIGHT),
-        spacing,
-        speed_of_sound: 48.5, // 20 √(g H): the bundled scene's (WCSPH only)
-        viscosity: 0.02,
-        wall_friction: 0.0,
-        walls: WallSampling::open_tank(spacing),
-        solver: water_solver,
-    }
-    .build();
-    let mut config = config;
-    if let Some(n) = std::env::var("LOAM_TTS_REORDER").ok().and_then(|v| v.parse().ok()) {
-        config.settings.reorder_interval = n;
-    }
-    let mut solver = Solver::new(&config, &mut state).unwrap_or_else(|e| {
-        eprintln!("error: {e:#}");
-        std::process::exit(1);
-    });
-    if let Err(e) = solver.advance_to(&mut state, t_end) {
-        eprintln!("error: {e:#}");
-        std::process::exit(1);
-    }
+    let (solver, state) = benches::tts_dam_break(radius, inset, water_solver, t_end);
     let front = state.water.position.iter().map(|x| x.x).fold(f64::MIN, f64::max) + 0.5 * spacing;
     let time_scale = (2.0 * 9.81 / WIDTH).sqrt();
     let mm = validation::reference::columns(validation::reference::MARTIN_MOYCE_A225);
