@@ -298,3 +298,58 @@ fn a_tolerance_of_1e_5_ends_stable_or_with_a_named_error() {
     assert_eq!(density.unconverged, 0, "{density:?}");
     assert!(density.max_error <= 1e-5);
 }
+
+/// A step whose constant-density solve stops at its iteration limit is taken again with half
+/// the step, and the attempt handed back leaves nothing behind: the step taken is, to the bit,
+/// the first step of the same run with that step as its largest. The steps after it are held
+/// by `sph.density_solve`; every accepted solve converged, and the water stays at rest.
+#[test]
+fn an_unconverged_step_is_taken_again_with_half_the_step() {
+    // The first step from rest at `max_dt` needs more than 4 iterations for 0.005 %.
+    let few = DfsphParams {
+        max_iterations: 4,
+        density_tolerance: 5e-5,
+        ..DfsphParams::default()
+    };
+    let (config, mut state) = tank(0.4, 0.02, few.clone());
+    let mut solver = Solver::new(&config, &mut state).unwrap();
+    let first = solver.step(&mut state).unwrap();
+    let projection = solver.stats().projection.clone().unwrap();
+    assert_eq!(first.active_bound, "sph.density_solve");
+    assert!(first.dt < config.settings.max_dt, "{first:?}");
+    assert!(projection.retried_steps >= 1, "{projection:?}");
+    assert_eq!((projection.density.solves, projection.density.unconverged), (1, 0));
+
+    let mut held = config.clone();
+    held.settings.max_dt = first.dt;
+    let (_, mut same) = tank(0.4, 0.02, few.clone());
+    let mut direct = Solver::new(&held, &mut same).unwrap();
+    assert_eq!(direct.step(&mut same).unwrap().dt, first.dt);
+    assert_eq!(same.water.position, state.water.position);
+    assert_eq!(same.water.velocity, state.water.velocity);
+    assert_eq!(direct.stats().projection.as_ref().unwrap().retried_steps, 0);
+
+    solver.advance_to(&mut state, 0.1).unwrap();
+    let stats = solver.stats();
+    assert!(all_finite(&state));
+    let projection = stats.projection.as_ref().unwrap();
+    assert_eq!(projection.density.unconverged, 0, "{projection:?}");
+    assert!(stats.active_bound_counts["sph.density_solve"] > 0, "{stats:?}");
+    // The settling column's noise (≈ 0.3 m/s at this spacing with the default tolerance).
+    let settling = 0.25 * (GRAVITY * 0.4).sqrt();
+    assert!(max_speed(&state) < settling, "{} m/s", max_speed(&state));
+
+    // Told to go on instead, the same run accepts solves far above the tolerance.
+    let warn = DfsphParams {
+        on_iteration_limit: OnIterationLimit::Warn,
+        ..few
+    };
+    let (config, mut state) = tank(0.4, 0.02, warn);
+    let mut solver = Solver::new(&config, &mut state).unwrap();
+    solver.advance_to(&mut state, 0.1).unwrap();
+    let density = &solver.stats().projection.as_ref().unwrap().density;
+    assert!(
+        density.unconverged > 0 && density.max_error > 10.0 * 5e-5,
+        "{density:?}"
+    );
+}

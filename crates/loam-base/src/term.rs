@@ -319,6 +319,13 @@ pub trait Projection {
     /// fit the current water.
     fn restore_memory(&mut self, memory: &[Real]) -> bool;
 
+    /// Whether a step whose [`Projection::project`] ends unconverged is to be taken again
+    /// with a shorter step (the core then restores [`Projection::memory`] first): `Some` of
+    /// the solve's iteration limit when it is. Default: `None`.
+    fn retries_unconverged(&self) -> Option<u32> {
+        None
+    }
+
     /// The water pressure (Pa) of the last constant-density solve for the densities `density`
     /// (kg/m³), into `out`: what the terms that read a pressure (buoyancy) see; 0 before the
     /// first solve.

@@ -1,9 +1,11 @@
 //! The CPU backend: the step's stages on the host, with rayon.
 
 use crate::error::SolverError;
-use crate::solver::{StepBackend, StepCore, finite, non_finite};
+use crate::solver::{Finish, StepBackend, StepCore, finite, non_finite};
 use loam_base::term::{CouplingFields, FluidFields, Needs};
-use loam_base::{Forces, Group, NeighborGrid, ParticleSet, Real, State, StepContext, Term, TermError, Vec3};
+use loam_base::{
+    Forces, Group, NeighborGrid, ParticleSet, Real, SolveOutcome, State, StepContext, Term, TermError, Vec3,
+};
 use rayon::prelude::*;
 use sph_core::Water;
 use std::time::Instant;
@@ -16,6 +18,8 @@ pub(crate) struct CpuBackend {
     soil_support_grid: NeighborGrid,
     boundary_grid: Option<NeighborGrid>,
     forces: Forces,
+    /// Stage 3's forces, kept while a step may be taken again ([`Finish::Rewound`]).
+    forces_of_stage_3: Forces,
 }
 
 impl CpuBackend {
@@ -43,6 +47,7 @@ impl CpuBackend {
             soil_support_grid: NeighborGrid::new(cell(support)),
             boundary_grid,
             forces: Forces::default(),
+            forces_of_stage_3: Forces::default(),
         }
     }
 
@@ -288,10 +293,38 @@ impl StepBackend for CpuBackend {
         checked
     }
 
-    fn finish(&mut self, core: &mut StepCore, state: &mut State, dt: Real) -> Result<(), SolverError> {
+    /// Without soil sub-steps the history is advanced after the projection, so that an
+    /// attempt handed back ([`Finish::Rewound`]) has written nothing.
+    fn can_rewind(&self, core: &StepCore) -> bool {
+        core.soil_substeps <= 1
+    }
+
+    fn finish(&mut self, core: &mut StepCore, state: &mut State, dt: Real) -> Result<Finish, SolverError> {
         if core.soil_substeps > 1 {
             return self.finish_with_soil_substeps(core, state, dt);
         }
+        let memory = core.may_rewind.then(|| {
+            self.forces_of_stage_3.clone_from(&self.forces);
+            core.projection_mut().map(|p| p.memory())
+        });
+
+        // Stage 4b — stiff couplings with the chosen step: the seepage drag relaxed exactly
+        // (paper eq. 12–13, ERRATA 16), so it imposes no step bound.
+        self.implicit_forces(core, state, dt)?;
+
+        // Stage 4c — pressure projection with the chosen step ([Bender 2017] Algorithm 3):
+        // v* = v + Δt (F/m + g), the constant-density solve on v*, its change as a force.
+        let outcome = self.project(core, state, dt)?;
+        if let (Some(memory), Some(o)) = (memory, outcome)
+            && !o.converged
+        {
+            std::mem::swap(&mut self.forces, &mut self.forces_of_stage_3);
+            if let (Some(p), Some(m)) = (core.projection_mut(), memory) {
+                p.restore_memory(&m);
+            }
+            return Ok(Finish::Rewound);
+        }
+
         // Stage 4a — terms with history (tangential springs) advance it with the chosen step.
         let t = Instant::now();
         {
@@ -301,14 +334,6 @@ impl StepBackend for CpuBackend {
             }
         }
         core.stats.add_stage("contact_history", t.elapsed());
-
-        // Stage 4b — stiff couplings with the chosen step: the seepage drag relaxed exactly
-        // (paper eq. 12–13, ERRATA 16), so it imposes no step bound.
-        self.implicit_forces(core, state, dt)?;
-
-        // Stage 4c — pressure projection with the chosen step ([Bender 2017] Algorithm 3):
-        // v* = v + Δt (F/m + g), the constant-density solve on v*, its change as a force.
-        self.project(core, state, dt)?;
 
         // Stage 5 — symplectic Euler: v ← v + Δt (F/m + g), x ← x + Δt v. Checked before
         // anything is written, so a failed step leaves the previous state intact.
@@ -322,7 +347,7 @@ impl StepBackend for CpuBackend {
         integrate(&mut state.soil, &f.soil, g, dt);
         integrate_rotation(&mut state.soil, &f.soil_torque, dt);
         core.stats.add_stage("integrate", t.elapsed());
-        Ok(())
+        Ok(Finish::Taken(outcome))
     }
 }
 
@@ -371,9 +396,15 @@ impl CpuBackend {
     }
 
     /// Stage 4c: the projection's pressure force with the chosen step, checked; the pressure
-    /// field becomes this solve's.
-    fn project(&mut self, core: &mut StepCore, state: &State, dt: Real) -> Result<(), SolverError> {
-        let Some(k) = core.projection else { return Ok(()) };
+    /// field becomes this solve's. Returns the solve's outcome, counted in the statistics
+    /// unless it ended unconverged in an attempt that may be handed back.
+    pub(super) fn project(
+        &mut self,
+        core: &mut StepCore,
+        state: &State,
+        dt: Real,
+    ) -> Result<Option<SolveOutcome>, SolverError> {
+        let Some(k) = core.projection else { return Ok(None) };
         let t = Instant::now();
         let id = core.terms[k].id();
         let mut forces = std::mem::take(&mut self.forces);
@@ -394,9 +425,11 @@ impl CpuBackend {
                 id,
             )),
             (Ok(outcome), None) => {
-                let stats = core.stats.projection.get_or_insert_with(Default::default);
-                record_solve(&mut stats.density, &outcome, id, state.step, "constant-density");
-                Ok(())
+                if outcome.converged || !core.may_rewind {
+                    let stats = core.stats.projection.get_or_insert_with(Default::default);
+                    record_solve(&mut stats.density, &outcome, id, state.step, "constant-density");
+                }
+                Ok(Some(outcome))
             }
         };
         self.forces = forces;

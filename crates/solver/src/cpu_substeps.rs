@@ -25,7 +25,7 @@ impl CpuBackend {
         core: &mut StepCore,
         state: &mut State,
         dt: Real,
-    ) -> Result<(), SolverError> {
+    ) -> Result<Finish, SolverError> {
         let sub_dt = dt / Real::from(core.soil_substeps);
         // Stage 4a — the water's terms' history over the water step (the soil's: per sub-step).
         let t = Instant::now();
@@ -65,7 +65,7 @@ impl CpuBackend {
                 "seepage.drag",
             ));
         }
-        self.project(core, state, dt)?;
+        let outcome = self.project(core, state, dt)?;
 
         // Stage 5 — symplectic Euler of the water over Δt_w; the grains' state of the last sub-step.
         let t = Instant::now();
@@ -74,7 +74,7 @@ impl CpuBackend {
         integrate(&mut state.water, &self.forces.water, g, dt);
         state.soil = soil;
         core.stats.add_stage("integrate", t.elapsed());
-        Ok(())
+        Ok(Finish::Taken(outcome))
     }
 
     /// Stage 4b with sub-steps: the soil-only terms' forces at the step's start (the first

@@ -18,7 +18,7 @@
 
 use crate::config::{GpuSupport, TermConfig};
 use crate::error::SolverError;
-use crate::solver::{StepBackend, StepCore, finite};
+use crate::solver::{Finish, StepBackend, StepCore, finite};
 use loam_base::term::TimeStepBound;
 use loam_base::{Forces, Group, Real, State, StepContext, Vec3};
 use std::time::Instant;
@@ -319,7 +319,9 @@ impl StepBackend for GpuBackend {
         Ok(())
     }
 
-    fn finish(&mut self, core: &mut StepCore, state: &mut State, dt: Real) -> Result<(), SolverError> {
+    /// Never hands a step back ([`Finish::Rewound`]): a constant-density solve at its limit
+    /// only holds the steps after it (the bound `sph.density_solve`).
+    fn finish(&mut self, core: &mut StepCore, state: &mut State, dt: Real) -> Result<Finish, SolverError> {
         // Stages 4a–5 on the device: the contact history with the chosen step, the relaxed
         // drag (eq. 12–13, ERRATA 16), the constant-density solve with `sph.dfsph` ([Bender
         // 2017] Algorithm 3), symplectic Euler for both groups.
@@ -341,7 +343,8 @@ impl StepBackend for GpuBackend {
             false => self.step.integrate(&self.gpu, dt)?,
         }
         core.stats.add_stage("integrate", t.elapsed());
-        self.end_profile(core)
+        self.end_profile(core)?;
+        Ok(Finish::Taken(projected))
     }
 
     fn end(&mut self, core: &mut StepCore, state: &mut State) -> Result<(), SolverError> {

@@ -14,14 +14,16 @@
 //!    the divergence-free solve ([Bender 2017] Algorithm 2); 3. explicit forces of every term, and
 //!    the bounds; 4. the step; 4a. spring history; 4b. implicit forces (the relaxed drag,
 //!    ERRATA 16); 4c. with a projection, the constant-density solve ([Bender 2017] Algorithm 3)
-//!    as the pressure force; 5. symplectic Euler.
+//!    as the pressure force; 5. symplectic Euler. A step whose constant-density solve ends at
+//!    its iteration limit may be taken again from stage 4b with half the step
+//!    ([`finish_with_retries`]); the CPU backend therefore advances the history (4a) after 4c.
 
 use crate::config::{BoundViolation, BuiltTerm, SolverConfig, SolverSettings, TermConfig};
 use crate::cpu_backend::CpuBackend;
 use crate::error::SolverError;
 use crate::stats::RunStats;
 use loam_base::term::{CouplingFields, FluidFields};
-use loam_base::{Forces, Group, Real, State, Term, TimeStepBound, Vec3, term::Needs};
+use loam_base::{Forces, Group, Real, SolveOutcome, State, Term, TimeStepBound, Vec3, term::Needs};
 use sph_core::Water;
 use std::time::Instant;
 
@@ -87,9 +89,44 @@ pub(crate) struct StepCore {
     /// The projection's horizon in the current step, s: the step, or at least half the step
     /// the bounds allowed when it was shortened to land on an interval's end.
     pub(crate) horizon: Real,
+    /// The projection's iteration limit when it asks for unconverged steps to be taken again
+    /// ([`loam_base::Projection::retries_unconverged`]).
+    pub(crate) retry_unconverged: Option<u32>,
+    /// Whether the backend may hand the current attempt back unwritten ([`Finish::Rewound`])
+    /// when its constant-density solve ends unconverged (set by the core before `finish`).
+    pub(crate) may_rewind: bool,
+    /// The bound `sph.density_solve` on the next step, s: the step whose solve converged after
+    /// a retry, growing back by [`SOLVE_LIMIT_GROWTH`] a step; `None` when it does not bind.
+    pub(crate) solve_limit: Option<Real>,
+}
+
+/// The name of the bound that holds the steps after a constant-density solve ended at its
+/// iteration limit.
+pub const SOLVE_BOUND: &str = "sph.density_solve";
+/// How often a step whose constant-density solve ends at its limit is halved at most.
+pub const MAX_SOLVE_RETRIES: u32 = 4;
+/// How much the bound `sph.density_solve` grows after a step that converged in at most half
+/// the iteration limit.
+pub const SOLVE_LIMIT_GROWTH: Real = 1.2;
+
+/// How a backend's stages 4a–5 ended.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) enum Finish {
+    /// The step was taken; the constant-density solve's outcome, with a projection.
+    Taken(Option<SolveOutcome>),
+    /// The constant-density solve ended unconverged and nothing was written (only with
+    /// `core.may_rewind`): the forces are those of stage 3 again, the projection's memory
+    /// that of the step's start.
+    Rewound,
 }
 
 impl StepCore {
+    /// The scene's pressure projection, if it has one.
+    pub(crate) fn projection_mut(&mut self) -> Option<&mut dyn loam_base::Projection> {
+        let k = self.projection?;
+        self.terms[k].projection()
+    }
+
     /// The step the projection's divergence-free solve looks over at the start of a step: the
     /// last step's horizon, or before the first the largest (the fixed) step, s.
     pub(crate) fn previous_dt(&self) -> Real {
@@ -113,7 +150,12 @@ pub(crate) trait StepBackend {
     /// Stages 4a–5 with the chosen step `dt` (s): spring history, implicit forces, integration.
     /// Checks everything before it writes, so a failed step leaves the state as it was. Does
     /// not advance the clock (the core does).
-    fn finish(&mut self, core: &mut StepCore, state: &mut State, dt: Real) -> Result<(), SolverError>;
+    fn finish(&mut self, core: &mut StepCore, state: &mut State, dt: Real) -> Result<Finish, SolverError>;
+
+    /// Whether this step may be handed back as [`Finish::Rewound`] (default: never).
+    fn can_rewind(&self, _core: &StepCore) -> bool {
+        false
+    }
 
     /// After the last step of an `advance` call, also after a failed one (the GPU downloads
     /// the last good state here).
@@ -170,6 +212,12 @@ fn one_step<B: StepBackend + ?Sized>(
     core.bounds.clear();
     core.soil_bounds.clear();
     backend.forces(core, state)?;
+    if let Some(limit) = core.solve_limit {
+        core.bounds.push(TimeStepBound {
+            name: SOLVE_BOUND,
+            max_dt: limit,
+        });
+    }
     // Stage 4 — time step: the minimum of every active bound (paper eq. 18–19, CFL, viscous,
     // ERRATA 21), the configured maximum, and the end of the requested interval; with soil
     // sub-steps, the water's bounds and `max_soil_substeps` soil steps, and the grains' k.
@@ -199,7 +247,10 @@ fn one_step<B: StepBackend + ?Sized>(
         _ => dt,
     };
     core.stats.add_stage("time_step", t.elapsed());
-    backend.finish(core, state, dt)?;
+    let (dt, active) = finish_with_retries(core, backend, state, dt, active)?;
+    if active == SOLVE_BOUND {
+        stability_limit = stability_limit.min(dt);
+    }
     state.time += dt;
     state.step += 1;
     core.stats.record_dt(dt, active);
@@ -215,6 +266,76 @@ fn one_step<B: StepBackend + ?Sized>(
         stability_limit,
         soil_substeps: core.soil_substeps,
     })
+}
+
+/// Stages 4a–5 with the step `dt` (s); a step whose constant-density solve ends at its
+/// iteration limit is taken again with half the step while the projection asks for it, the
+/// backend can and `min_dt` allows, at most [`MAX_SOLVE_RETRIES`] times. Returns the step taken
+/// and its active bound, and sets the bound [`SOLVE_BOUND`] for the next step.
+fn finish_with_retries<B: StepBackend + ?Sized>(
+    core: &mut StepCore,
+    backend: &mut B,
+    state: &mut State,
+    mut dt: Real,
+    mut active: &'static str,
+) -> Result<(Real, &'static str), SolverError> {
+    let (first_dt, mut retries) = (dt, 0);
+    let outcome = loop {
+        core.may_rewind = core.retry_unconverged.is_some()
+            && core.settings.fixed_dt.is_none()
+            && retries < MAX_SOLVE_RETRIES
+            && 0.5 * dt >= core.settings.min_dt
+            && backend.can_rewind(core);
+        match backend.finish(core, state, dt)? {
+            Finish::Taken(outcome) => break outcome,
+            Finish::Rewound => {
+                if retries == 0 {
+                    tracing::warn!(
+                        step = state.step,
+                        dt,
+                        "the constant-density solve stopped at its iteration limit: the step is taken again with half \
+                         the step (counted in run.json)"
+                    );
+                }
+                let stats = core.stats.projection.get_or_insert_with(Default::default);
+                stats.retried_steps += 1;
+                (dt, active, retries) = (0.5 * dt, SOLVE_BOUND, retries + 1);
+                core.horizon = dt;
+            }
+        }
+    };
+    core.may_rewind = false;
+    if let Some(max_iterations) = core.retry_unconverged {
+        let step = (dt, first_dt, retries);
+        core.solve_limit = next_solve_limit(core.solve_limit, outcome, step, max_iterations, core.settings.max_dt);
+    }
+    Ok((dt, active))
+}
+
+/// The bound [`SOLVE_BOUND`] after a step of `dt` (s, chosen as `first_dt` and halved
+/// `retries` times) whose constant-density solve ended with `outcome`, with the bound
+/// `limit` (s) on it: the step that converged after a retry; half the step after one that
+/// ended unconverged (not below `first_dt / 2^MAX_SOLVE_RETRIES`); [`SOLVE_LIMIT_GROWTH`]×
+/// the bound after a step that converged in at most half the iteration limit; none at or
+/// above `max_dt` (s).
+fn next_solve_limit(
+    limit: Option<Real>,
+    outcome: Option<SolveOutcome>,
+    (dt, first_dt, retries): (Real, Real, u32),
+    max_iterations: u32,
+    max_dt: Real,
+) -> Option<Real> {
+    let outcome = outcome?;
+    let limit = if !outcome.converged {
+        (0.5 * dt).max(first_dt / Real::from(1u32 << MAX_SOLVE_RETRIES))
+    } else if retries > 0 {
+        dt
+    } else if 2 * outcome.iterations <= max_iterations {
+        limit? * SOLVE_LIMIT_GROWTH
+    } else {
+        limit?
+    };
+    (limit < max_dt).then_some(limit)
 }
 
 /// Builds a [`Solver`]: the configured terms plus any custom ones, added before the grids are
@@ -278,6 +399,7 @@ impl<'c> SolverBuilder<'c> {
             && terms.iter().any(|t| t.soil_only())
             && terms.iter().any(|t| !t.soil_only());
         let cpu = CpuBackend::new(water.as_ref(), &terms, needs, state);
+        let retry_unconverged = projection.and_then(|k| terms[k].projection().and_then(|p| p.retries_unconverged()));
         Ok(Solver {
             core: StepCore {
                 settings: config.settings.clone(),
@@ -298,6 +420,9 @@ impl<'c> SolverBuilder<'c> {
                 projection,
                 last_dt: None,
                 horizon: 0.0,
+                retry_unconverged,
+                may_rewind: false,
+                solve_limit: None,
             },
             cpu,
             #[cfg(feature = "gpu")]
@@ -735,4 +860,37 @@ fn validate_state(state: &State) -> Result<(), SolverError> {
         )));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn outcome(converged: bool, iterations: u32) -> Option<SolveOutcome> {
+        Some(SolveOutcome {
+            converged,
+            iterations,
+            ..SolveOutcome::default()
+        })
+    }
+
+    /// The bound after a retry is the step that converged; it grows back by 1.2× only after
+    /// easy solves, is lifted at `max_dt`, halves after a solve still unconverged (not below
+    /// 1/16 of the step chosen), and there is none without a projection.
+    #[test]
+    fn the_solve_bound_holds_then_grows_back() {
+        let (max_dt, limit) = (5e-3, 1e-3);
+        let next = |l, o, step| next_solve_limit(l, o, step, 100, max_dt);
+        assert_eq!(next(None, outcome(true, 30), (2.5e-3, 5e-3, 1)), Some(2.5e-3));
+        assert_eq!(next(Some(limit), outcome(true, 50), (limit, limit, 0)), Some(1.2e-3));
+        assert_eq!(next(Some(limit), outcome(true, 51), (limit, limit, 0)), Some(limit));
+        assert_eq!(next(Some(4.5e-3), outcome(true, 10), (4.5e-3, 4.5e-3, 0)), None);
+        assert_eq!(next(None, outcome(true, 10), (max_dt, max_dt, 0)), None);
+        assert_eq!(next(None, outcome(false, 100), (2e-3, 2e-3, 0)), Some(1e-3));
+        assert_eq!(
+            next(None, outcome(false, 100), (2e-3 / 16.0, 2e-3, 4)),
+            Some(2e-3 / 16.0)
+        );
+        assert_eq!(next(Some(limit), None, (limit, limit, 0)), None);
+    }
 }

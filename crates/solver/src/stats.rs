@@ -55,6 +55,10 @@ pub struct ProjectionStats {
     pub density: SolveStats,
     /// The divergence-free solve (stage 2b; not run in the first step).
     pub divergence: SolveStats,
+    /// Attempts of a step handed back because their constant-density solve ended at its
+    /// iteration limit, each taken again with half the step (not counted in `density`).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub retried_steps: u64,
 }
 
 /// One solve over a run.

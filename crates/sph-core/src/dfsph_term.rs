@@ -35,9 +35,17 @@ use rayon::prelude::*;
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum OnIterationLimit {
-    /// Go on with the velocities reached, count the step in the run statistics and warn
-    /// (default; splashing water has a few such steps).
+    /// A constant-density solve that stops at the limit: the step is taken again with half
+    /// the step, up to 4 times, and the steps after it are held to the step that converged,
+    /// growing back by 1.2× a step (the bound `sph.density_solve`; CPU backend without soil
+    /// sub-steps; elsewhere only the steps after it are held). A solve still at the limit,
+    /// and a divergence-free solve at the limit, go on as with `Warn` (default: a first step
+    /// of a deep column from rest needs many iterations at the largest step and is blasted
+    /// apart if it goes on unconverged).
     #[default]
+    Retry,
+    /// Go on with the velocities reached, count the step in the run statistics and warn
+    /// (splashing water has a few such steps).
     Warn,
     /// Stop the run with an error naming the solve and the error reached.
     Stop,
@@ -122,7 +130,7 @@ impl Default for DfsphParams {
             max_iterations: default_max_iterations(),
             warm_start: true,
             divergence_solve: true,
-            on_iteration_limit: OnIterationLimit::Warn,
+            on_iteration_limit: OnIterationLimit::Retry,
         }
     }
 }
@@ -234,7 +242,7 @@ impl Dfsph {
     /// The outcome as the run goes on: `Ok` unless the solve stopped above its tolerance and
     /// the term was told to stop then.
     fn checked(&self, solve: &'static str, outcome: SolveOutcome, tolerance: Real) -> Result<SolveOutcome, TermError> {
-        if outcome.converged || self.on_iteration_limit == OnIterationLimit::Warn {
+        if outcome.converged || self.on_iteration_limit != OnIterationLimit::Stop {
             return Ok(outcome);
         }
         Err(TermError::NotConverged {
@@ -363,6 +371,10 @@ impl Projection for Dfsph {
 
     fn memory(&self) -> Vec<Real> {
         self.solver.memory()
+    }
+
+    fn retries_unconverged(&self) -> Option<u32> {
+        (self.on_iteration_limit == OnIterationLimit::Retry).then_some(self.settings.max_iterations)
     }
 
     fn restore_memory(&mut self, memory: &[Real]) -> bool {
