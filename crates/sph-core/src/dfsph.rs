@@ -385,6 +385,17 @@ pub struct PressureSolver {
     divergence_stiffness: Vec<Real>,
     /// The step of the last constant-density solve, s (0 before the first).
     density_dt: Real,
+    /// The iterations' per-particle buffers, kept from solve to solve.
+    scratch: Scratch,
+}
+
+/// The per-particle buffers of a solve's iterations ([`iterate`]): the stiffness summed so far,
+/// the stiffness of the current iteration and the same over the density.
+#[derive(Debug, Clone, Default)]
+struct Scratch {
+    total: Vec<Real>,
+    kappa: Vec<Real>,
+    kappa_over_density: Vec<Real>,
 }
 
 impl PressureSolver {
@@ -488,6 +499,7 @@ impl PressureSolver {
                 memory: (&mut self.density_stiffness, dt * dt),
                 warm_start: settings.warm_start,
             },
+            &mut self.scratch,
         )
     }
 
@@ -525,6 +537,7 @@ impl PressureSolver {
                 memory: (&mut self.divergence_stiffness, dt),
                 warm_start: settings.warm_start,
             },
+            &mut self.scratch,
         )
     }
 }
@@ -553,6 +566,7 @@ fn iterate(
     velocity: &mut [Vec3],
     dt: Real,
     solve: Solve<'_>,
+    scratch: &mut Scratch,
 ) -> SolveReport {
     let n = neighbours.len();
     let Solve {
@@ -565,19 +579,28 @@ fn iterate(
         memory: (memory, time_power),
         warm_start,
     } = solve;
-    let mut total = vec![0.0; n];
+    let Scratch {
+        total,
+        kappa,
+        kappa_over_density,
+    } = scratch;
+    for buffer in [&mut *total, &mut *kappa, &mut *kappa_over_density] {
+        buffer.clear();
+        buffer.resize(n, 0.0);
+    }
     if warm_start {
         // Only where the particle is compressed now: a surface that has relaxed keeps no push.
-        let start: Vec<Real> = (0..n)
-            .into_par_iter()
-            .map(|i| match source(i, velocity) > 0.0 {
-                true => WARM_START_SHARE * memory[i] / time_power,
-                false => 0.0,
-            })
-            .collect();
-        let start_over_density: Vec<Real> = start.iter().zip(density).map(|(k, rho)| k / rho).collect();
-        apply(neighbours, velocity, dt, &start_over_density);
-        total.copy_from_slice(&start);
+        total
+            .par_iter_mut()
+            .zip(kappa_over_density.par_iter_mut())
+            .enumerate()
+            .for_each(|(i, (start, start_over_density))| {
+                if source(i, velocity) > 0.0 {
+                    *start = WARM_START_SHARE * memory[i] / time_power;
+                    *start_over_density = *start / density[i];
+                }
+            });
+        apply(neighbours, velocity, dt, kappa_over_density);
     }
     let mut report = SolveReport {
         iterations: 0,
@@ -589,8 +612,6 @@ fn iterate(
         report.converged = true;
         return report;
     }
-    let mut kappa = vec![0.0; n];
-    let mut kappa_over_density = vec![0.0; n];
     loop {
         // The sources and the stiffness they ask for, in one pass; the error from their sum.
         let sum: Real = kappa
@@ -613,13 +634,13 @@ fn iterate(
         if report.iterations >= max_iterations {
             break;
         }
-        apply(neighbours, velocity, dt, &kappa_over_density);
-        for (t, k) in total.iter_mut().zip(&kappa) {
+        apply(neighbours, velocity, dt, kappa_over_density);
+        for (t, k) in total.iter_mut().zip(kappa.iter()) {
             *t += k;
         }
         report.iterations += 1;
     }
-    for (m, t) in memory.iter_mut().zip(&total) {
+    for (m, t) in memory.iter_mut().zip(total.iter()) {
         *m = t * time_power;
     }
     report
