@@ -339,6 +339,17 @@ fn an_unconverged_step_is_taken_again_with_half_the_step() {
     let settling = 0.25 * (GRAVITY * 0.4).sqrt();
     assert!(max_speed(&state) < settling, "{} m/s", max_speed(&state));
 
+    // Resumed from its step memory (a checkpoint's), the run goes on bit for bit: the bound
+    // is part of it.
+    let mut resumed = Solver::new(&config, &mut state.clone()).unwrap();
+    resumed.restore_step_memory(&solver.step_memory()).unwrap();
+    let mut copy = state.clone();
+    for _ in 0..3 {
+        let (a, b) = (solver.step(&mut state).unwrap(), resumed.step(&mut copy).unwrap());
+        assert_eq!((a.dt, a.active_bound), (b.dt, b.active_bound));
+    }
+    assert_eq!(copy.water.position, state.water.position);
+
     // Told to go on instead, the same run accepts solves far above the tolerance.
     let warn = DfsphParams {
         on_iteration_limit: OnIterationLimit::Warn,

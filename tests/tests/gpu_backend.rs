@@ -208,10 +208,11 @@ fn dfsph_warm_start_survives_uploads_and_checkpoints() {
         "the GPU's step memory has another layout"
     );
     let n = gpu.state.water.len();
-    assert_eq!(memory_gpu[2] as usize, n);
+    // [tag, horizon, bound, the projection's Δt, n, the n density stiffnesses, …].
+    assert_eq!(memory_gpu[4] as usize, n);
     // Each in its state's order (the CPU reorders its water too): compared by particle id.
     let by_id = |memory: &[Real], ids: &[u32]| {
-        let mut v: Vec<(u32, Real)> = ids.iter().copied().zip(memory[3..3 + n].iter().copied()).collect();
+        let mut v: Vec<(u32, Real)> = ids.iter().copied().zip(memory[5..5 + n].iter().copied()).collect();
         v.sort_by_key(|p| p.0);
         v
     };

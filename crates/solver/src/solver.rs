@@ -100,6 +100,10 @@ pub(crate) struct StepCore {
     pub(crate) solve_limit: Option<Real>,
 }
 
+/// The first number of [`Solver::step_memory`] in the layout with the bound `sph.density_solve`
+/// (the layout before it began with the horizon, a step > 0 or −1).
+pub const STEP_MEMORY_TAG: Real = -2.0;
+
 /// The name of the bound that holds the steps after a constant-density solve ended at its
 /// iteration limit.
 pub const SOLVE_BOUND: &str = "sph.density_solve";
@@ -517,24 +521,29 @@ impl Solver {
     }
 
     /// What the step carries from one step to the next besides the state and the saturation
-    /// memory (the last step's horizon and the pressure projection's warm start), as numbers
-    /// for a checkpoint; empty without a projection.
+    /// memory — the last step's horizon, the bound `sph.density_solve` and the pressure
+    /// projection's warm start — as numbers for a checkpoint: `[STEP_MEMORY_TAG, horizon or
+    /// −1, bound or −1, the projection's memory…]`; empty without a projection.
     pub fn step_memory(&mut self) -> Vec<Real> {
         let Some(k) = self.core.projection else {
             return Vec::new();
         };
-        let mut out = vec![self.core.last_dt.unwrap_or(-1.0)];
+        let (last, limit) = (self.core.last_dt, self.core.solve_limit);
+        let mut out = vec![STEP_MEMORY_TAG, last.unwrap_or(-1.0), limit.unwrap_or(-1.0)];
         if let Some(p) = self.core.terms[k].projection() {
             out.extend(p.memory());
         }
         out
     }
 
-    /// Restores [`Solver::step_memory`] (from a checkpoint). An empty memory leaves the step as
-    /// new; one that does not fit the scene is an error.
+    /// Restores [`Solver::step_memory`] (from a checkpoint; also the layout before the bound,
+    /// `[horizon or −1, the projection's memory…]`). An empty memory leaves the step as new;
+    /// one that does not fit the scene is an error.
     pub fn restore_step_memory(&mut self, memory: &[Real]) -> Result<(), SolverError> {
-        let Some((last, rest)) = memory.split_first() else {
-            return Ok(());
+        let (last, limit, rest) = match memory {
+            [] => return Ok(()),
+            [tag, last, limit, rest @ ..] if *tag == STEP_MEMORY_TAG => (*last, *limit, rest),
+            [last, rest @ ..] => (*last, -1.0, rest),
         };
         let fits = match self.core.projection {
             Some(k) => self.core.terms[k].projection().is_some_and(|p| p.restore_memory(rest)),
@@ -545,7 +554,8 @@ impl Solver {
                 "the checkpoint's solver memory does not fit this scene's pressure projection".into(),
             ));
         }
-        self.core.last_dt = (*last > 0.0).then_some(*last);
+        self.core.last_dt = (last > 0.0).then_some(last);
+        self.core.solve_limit = (limit > 0.0).then_some(limit);
         Ok(())
     }
 
