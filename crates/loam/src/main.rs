@@ -131,6 +131,25 @@ fn report(p: &Progress, bar: &ProgressBar, quiet: bool) {
     }
 }
 
+/// The pressure projection's solves over the run, in one line: iterations per solve and the
+/// most, the solves that stopped at their limit, the steps taken again with half the step.
+fn projection_line(p: &solver::stats::ProjectionStats) -> String {
+    let solve = |name: &str, s: &solver::stats::SolveStats| {
+        format!(
+            "{name} {:.1} iterations a solve (at most {}), {} at the iteration limit",
+            s.mean_iterations(),
+            s.max_iterations,
+            s.unconverged
+        )
+    };
+    format!(
+        "pressure solves: {}; {}; {} steps taken again with half the step",
+        solve("constant-density", &p.density),
+        solve("divergence-free", &p.divergence),
+        p.retried_steps
+    )
+}
+
 fn print_summary(s: &RunSummary, out: &std::path::Path) {
     // Moving particles (water and soil) per step; boundary particles are static.
     let particle_steps = s.stats.steps as f64 * (s.water_particles + s.soil_grains) as f64;
@@ -164,6 +183,9 @@ fn print_summary(s: &RunSummary, out: &std::path::Path) {
             s.stats.soil_substeps_max,
             bounds.join(", ")
         );
+    }
+    if let Some(p) = &s.stats.projection {
+        println!("loam: {}", projection_line(p));
     }
     let total = s.stats.physics_seconds().max(1e-12);
     let shares: Vec<String> = s
