@@ -37,7 +37,8 @@ use rayon::prelude::*;
 pub enum OnIterationLimit {
     /// A constant-density solve that stops at the limit: the step is taken again with half
     /// the step, up to 4 times, and the steps after it are held to the step that converged,
-    /// growing back by 1.2× a step (the bound `sph.density_solve`; CPU backend without soil
+    /// growing back by 1.2× after each step whose solve took at most half the iteration limit
+    /// (the bound `sph.density_solve`; CPU backend without soil
     /// sub-steps; elsewhere only the steps after it are held). A solve still at the limit,
     /// and a divergence-free solve at the limit, go on as with `Warn` (default: a first step
     /// of a deep column from rest needs many iterations at the largest step and is blasted
