@@ -16,7 +16,9 @@ SPlisHSPlasH's settings are set where version 2.19 reads them and **read back af
 maxErrorV 0.1 %, CFL factor 0.5 (its CFL is 0.4 x factor x diameter / vmax, i.e. loam's
 cfl_number 0.2), max step 5 ms, standard viscosity 1e-3 m^2/s (loam's default). Its fluid block
 starts 2 r from the walls (SPlisHSPlasH blows up water placed on its walls), so its column is
-slightly smaller than loam's; loam also runs that inset block (`--inset`) for equal columns.
+slightly smaller than loam's; loam also runs that inset block (`--inset`) for equal columns:
+SPlisHSPlasH's own particles (its walls on the tank's faces, its water from 4 r = 2 spacings off
+them: the positions it creates, read back from its start-up), particle for particle.
 
 With --example4 [COMMIT]: Example 4 instead (the bundled `dam-seepage-erosion` at preview size,
 to its end time 1.2 s) with this checkout's loam and with loam at COMMIT (default ec1736f, the
@@ -225,8 +227,9 @@ def main():
             runs.append(run_loam("wcsph", radius, args.t_end, args.threads))
         for r in runs:
             print(row(r))
-        s, d = runs[0], runs[1]
-        print(f"|   r = {radius} m: loam DFSPH / SPlisHSPlasH DFSPH wall time = {d['wall_s'] / s['wall_s']:.2f}; "
+        s, d, inset = runs[0], runs[1], runs[2]
+        print(f"|   r = {radius} m: loam DFSPH / SPlisHSPlasH DFSPH wall time = {d['wall_s'] / s['wall_s']:.2f} "
+              f"(SPlisHSPlasH's particles: {inset['wall_s'] / s['wall_s']:.2f}); "
               f"SPlisHSPlasH settings read back: {json.dumps(s.get('settings_read_back'))} | | | | | | |")
         sys.stdout.flush()
 

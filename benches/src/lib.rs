@@ -106,10 +106,22 @@ pub fn coupled_tank(particles: usize, warm_steps: usize) -> (Solver, State) {
 /// Column width `a` (m) and height (m) of the time-to-solution dam break.
 pub const TTS_COLUMN: (f64, f64) = (0.4, 0.6);
 
+/// Where SPlisHSPlasH 2.19 puts the first water layer of the time-to-solution dam break, in
+/// spacings from its wall particles: its boundary particles lie on the tank's faces and its
+/// fluid block, asked to start 2 r off the walls, starts at 4 r = 2 spacings (its particle
+/// positions read back after start-up: at r = 4.87 mm the water spans 0.0195…0.3896 ×
+/// 0.0195…0.3799 × 0.0195…0.5941 m, 39 × 38 × 60 = 88 920 particles; loam's inset block is
+/// that lattice, particle for particle). loam's own walls sit 0.6 spacings behind the faces
+/// ([`solver::geometry::WALL_OFFSET`]); the inset run puts them on the faces as SPlisHSPlasH
+/// does, so that the slots between the block and the walls are SPlisHSPlasH's, 2 spacings wide.
+pub const TTS_INSET_FIRST_LAYER: f64 = 2.0;
+
 /// The time-to-solution dam break of issue 13 (a 0.4 × 0.4 × 0.6 m column against the wall of
 /// an open 1.6 × 0.4 × 1.3 m tank, Akinci walls) at `particle_radius` (m) with `water_solver`,
-/// advanced to `t_end` (s). With `inset` the block is SPlisHSPlasH's: from 2 r off the back wall,
-/// the floor and one side wall. A failure is printed and ends the process (benchmark binaries).
+/// advanced to `t_end` (s). With `inset` the particles are SPlisHSPlasH's own (read back from its
+/// start-up, see [`TTS_INSET_FIRST_LAYER`]): the wall particles on the tank's faces and the water
+/// from two spacings off the back wall, the floor and both side walls. A failure is printed and
+/// ends the process (benchmark binaries).
 pub fn tts_dam_break(
     particle_radius: f64,
     inset: bool,
@@ -118,7 +130,16 @@ pub fn tts_dam_break(
 ) -> (Solver, State) {
     let (width, height) = TTS_COLUMN;
     let spacing = 2.0 * particle_radius;
-    let gap = if inset { spacing } else { 0.0 };
+    // The lattice's first layer sits half a spacing above `water_lo`.
+    let gap = if inset {
+        (TTS_INSET_FIRST_LAYER - 0.5) * spacing
+    } else {
+        0.0
+    };
+    let mut walls = solver::geometry::WallSampling::open_tank(spacing);
+    if inset {
+        walls.offset = 0.0;
+    }
     let (config, mut state) = validation::setups::WaterInTank {
         tank: loam_base::Vec3::new(1.6, width, 1.3),
         water_lo: loam_base::Vec3::repeat(gap),
@@ -127,7 +148,7 @@ pub fn tts_dam_break(
         speed_of_sound: 48.5, // 20 √(g H): the bundled scene's (WCSPH only)
         viscosity: 0.02,
         wall_friction: 0.0,
-        walls: solver::geometry::WallSampling::open_tank(spacing),
+        walls,
         solver: water_solver,
     }
     .build();

@@ -6,8 +6,9 @@
 //! (n² = 2, a = 2.25 in, the nearest measured column; this one has n² = 1.5) at
 //! `T = t √(2g/a)`, the mean positive density deviation `⟨max(ρ/ρ0 − 1, 0)⟩` at the end, and
 //! where the time went (the stages' and the terms' seconds).
-//! With `--inset` the water block is SPlisHSPlasH's: from 2 r off the back wall, the floor and
-//! one side wall (`[2r, 0.4] × [2r, 0.4 − 2r] × [2r, 0.6]`), for equal columns.
+//! With `--inset` the particles are SPlisHSPlasH's own, for equal columns: the wall particles on
+//! the tank's faces and the water lattice from 2 spacings (4 r) off the back wall, the floor and
+//! both side walls, where SPlisHSPlasH puts its block (`benches::TTS_INSET_FIRST_LAYER`).
 //! `benches/time_to_solution.py` runs it beside SPlisHSPlasH.
 
 use validation::setups::WaterSolver;
