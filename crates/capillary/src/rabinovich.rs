@@ -23,8 +23,13 @@ pub fn derjaguin_radius(r1: f64, r2: f64) -> f64 {
 
 /// `R φ²` (m) for gap `H` (m), radius `R` (m), volume `V` (m³); `H < 0` is treated as 0.
 pub fn filling_depth(gap: f64, radius: f64, volume: f64) -> f64 {
-    let surface_gap = gap.max(0.0);
-    let a = 2.0 * volume / (PI * radius);
+    depth_of(gap.max(0.0), 2.0 * volume / (PI * radius))
+}
+
+/// `R φ² = a / (H + √(H² + a))` (m) for a surface gap `H ≥ 0` (m) and `a = 2V/(πR)` (m²):
+/// eq. 5 without cancellation.
+#[inline]
+fn depth_of(surface_gap: f64, a: f64) -> f64 {
     a / (surface_gap + (surface_gap * surface_gap + a).sqrt())
 }
 
@@ -51,18 +56,56 @@ pub fn meniscus_force(gap: f64, radius: f64, volume: f64, surface_tension: f64, 
     -2.0 * PI * surface_tension * radius * phi.sin() * (phi + contact_angle).sin()
 }
 
-/// Total bridge force `f_sf + f_men` (N, negative = attractive), eq. 1.
-///
-/// Evaluates `R φ²` once for both terms (the same expressions as [`surface_force`] and
-/// [`meniscus_force`], which the tests compare it with).
+/// Total bridge force `f_sf + f_men` (N, negative = attractive), eq. 1: [`BridgeShape::force`]
+/// of the bridge `(R, V, θ)`.
 pub fn bridge_force(gap: f64, radius: f64, volume: f64, surface_tension: f64, contact_angle: f64) -> f64 {
-    let surface_gap = gap.max(0.0);
-    let depth = filling_depth(surface_gap, radius, volume);
-    let phi = (depth / radius).sqrt();
-    -2.0 * PI
-        * surface_tension
-        * radius
-        * (contact_angle.cos() / (1.0 + surface_gap / depth) + phi.sin() * (phi + contact_angle).sin())
+    BridgeShape::new(radius, volume, contact_angle).force(gap, surface_tension)
+}
+
+/// What eq. 1 needs of one bridge — Derjaguin radius `R` (m), volume `V` (m³), contact angle
+/// `θ` (rad) — computed once per bridge, so that a pair's force ([`BridgeShape::force`]) costs
+/// two square roots, one sine–cosine and two divisions.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BridgeShape {
+    /// `R`, m.
+    radius: f64,
+    /// `1/R`, 1/m.
+    inverse_radius: f64,
+    /// `a = 2V/(πR)`, m² (eq. 5).
+    depth_scale: f64,
+    cos_contact_angle: f64,
+    sin_contact_angle: f64,
+}
+
+impl BridgeShape {
+    /// The bridge of Derjaguin radius `radius` (m), volume `volume` (m³) and contact angle
+    /// `contact_angle` (rad).
+    pub fn new(radius: f64, volume: f64, contact_angle: f64) -> Self {
+        let (sin_contact_angle, cos_contact_angle) = contact_angle.sin_cos();
+        BridgeShape {
+            radius,
+            inverse_radius: 1.0 / radius,
+            depth_scale: 2.0 * volume / (PI * radius),
+            cos_contact_angle,
+            sin_contact_angle,
+        }
+    }
+
+    /// `F = f_sf + f_men` (N, negative = attractive) at gap `H` (m; `H < 0` as 0) with surface
+    /// tension `γ` (N/m), eq. 1: `R φ²` once for both terms (eq. 5), `f_sf = −2πγR cosθ
+    /// Rφ²/(Rφ² + H)` (eq. 2, [`surface_force`]), `f_men = −2πγR sin φ sin(φ + θ)` with
+    /// `sin(φ + θ) = sin φ cos θ + cos φ sin θ` (eq. 3, [`meniscus_force`]); the tests compare it
+    /// with the two terms.
+    #[inline]
+    pub fn force(&self, gap: f64, surface_tension: f64) -> f64 {
+        let surface_gap = gap.max(0.0);
+        let depth = depth_of(surface_gap, self.depth_scale);
+        let phi = (depth * self.inverse_radius).sqrt();
+        let (sin_phi, cos_phi) = phi.sin_cos();
+        let surface = self.cos_contact_angle * depth / (depth + surface_gap);
+        let meniscus = sin_phi * (sin_phi * self.cos_contact_angle + cos_phi * self.sin_contact_angle);
+        -2.0 * PI * surface_tension * self.radius * (surface + meniscus)
+    }
 }
 
 #[cfg(test)]

@@ -136,6 +136,8 @@ pub struct Bridge {
     pub volume: Real,
     /// `d_rup`, m.
     pub rupture_gap: Real,
+    /// Its constants for eq. 1.
+    pub shape: rabinovich::BridgeShape,
 }
 
 impl CapillaryBridge {
@@ -150,6 +152,7 @@ impl CapillaryBridge {
             radius,
             volume,
             rupture_gap: rupture::rupture_distance(radius, volume, self.contact_angle),
+            shape: rabinovich::BridgeShape::new(radius, volume, self.contact_angle),
         }
     }
 
@@ -209,20 +212,18 @@ impl CapillaryBridge {
     /// pair are exactly equal and opposite.
     pub fn pair_force(&self, dist: Real, r1: Real, r2: Real, saturation: Real) -> Real {
         let (r1, r2) = if r1 <= r2 { (r1, r2) } else { (r2, r1) };
-        self.force_on_bridge(dist, r1, r2, &self.bridge(r1, r2), saturation)
+        self.force_on_bridge(dist, r1, r2, &self.bridge(r1, r2), self.coefficient(saturation))
     }
 
-    /// [`Self::pair_force`] with the pair's bridge already computed (`r1 ≤ r2`).
-    fn force_on_bridge(&self, dist: Real, r1: Real, r2: Real, b: &Bridge, saturation: Real) -> Real {
+    /// [`Self::pair_force`] with the pair's bridge already computed (`r1 ≤ r2`) and its
+    /// `Γ(S)` (N/m).
+    #[inline]
+    fn force_on_bridge(&self, dist: Real, r1: Real, r2: Real, b: &Bridge, gamma: Real) -> Real {
         let gap = dist - r1 - r2;
-        if gap >= b.rupture_gap {
+        if gap >= b.rupture_gap || gamma == 0.0 {
             return 0.0;
         }
-        let gamma = self.coefficient(saturation);
-        if gamma == 0.0 {
-            return 0.0;
-        }
-        rabinovich::bridge_force(gap, b.radius, b.volume, gamma, self.contact_angle)
+        b.shape.force(gap, gamma)
     }
 
     /// The bridge of a pair, reusing `cached` (the bridge of two grains of radius `cached_r`)
@@ -279,6 +280,16 @@ impl Term for CapillaryBridge {
             None
         };
         let s_of = |i: usize| saturation.map_or(0.0, |s| s[i]);
+        // `Γ` of a pair: the curve at the pair's saturation, or the one value of a term that
+        // reads none (evaluated once here, not per pair).
+        let dry_gamma = self.coefficient(0.0);
+        let gamma_at = |s: Real| {
+            if saturation.is_some() {
+                self.coefficient(s)
+            } else {
+                dry_gamma
+            }
+        };
         // pair_force is 0 beyond each pair's own rupture gap; this is the largest reach.
         let reach = self.range(r_max);
         let cached = self.bridge(r_max, r_max);
@@ -294,15 +305,15 @@ impl Term for CapillaryBridge {
                 let rj = soil.radius[j];
                 let (a, b) = if ri <= rj { (ri, rj) } else { (rj, ri) };
                 let bridge = self.bridge_of(a, b, r_max, &cached);
-                let s_pair = 0.5 * (s_of(i) + s_of(j));
-                acc += d * (self.force_on_bridge(dist, a, b, &bridge, s_pair) / dist);
+                let gamma = gamma_at(0.5 * (s_of(i) + s_of(j)));
+                acc += d * (self.force_on_bridge(dist, a, b, &bridge, gamma) / dist);
             });
             if let Some(walls) = walls {
                 let bridge = self.bridge_of(ri, ri, r_max, &cached);
                 walls.for_each_neighbor(&xi, self.range(ri), |_, d, r2| {
                     let dist = r2.sqrt();
                     if dist > 0.0 {
-                        acc += d * (self.force_on_bridge(dist, ri, ri, &bridge, s_of(i)) / dist);
+                        acc += d * (self.force_on_bridge(dist, ri, ri, &bridge, gamma_at(s_of(i))) / dist);
                     }
                 });
             }
