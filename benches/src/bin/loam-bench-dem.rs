@@ -1,6 +1,7 @@
-//! `loam-bench-dem GRAINS [STEPS] [--no-capillary]`: times STEPS solver steps of the settling
-//! soil block (`benches::soil_box`) and prints one JSON line: grain-steps/s, time per stage and
-//! per term. Used by `benches/compare_warp.py` to put loam next to NVIDIA Warp's DEM example.
+//! `loam-bench-dem GRAINS [STEPS] [--no-capillary] [--warm=STEPS]`: times STEPS solver steps of
+//! the settling soil block (`benches::soil_box`, after `--warm` steps, default 50; 1500 at 20k
+//! grains leave a settled pack in contact) and prints one JSON line: grain-steps/s, time per
+//! stage and per term. Used by `benches/compare_warp.py` to put loam next to NVIDIA Warp's DEM example.
 
 use std::time::Instant;
 
@@ -24,7 +25,19 @@ fn main() {
             std::process::exit(2);
         }
     };
-    let (mut solver, mut state) = benches::soil_box(grains, capillary, 50);
+    let warm = match args
+        .iter()
+        .find_map(|a| a.strip_prefix("--warm="))
+        .map(str::parse::<usize>)
+    {
+        None => 50,
+        Some(Ok(n)) => n,
+        Some(Err(e)) => {
+            eprintln!("error: --warm=STEPS must be a number ({e})");
+            std::process::exit(2);
+        }
+    };
+    let (mut solver, mut state) = benches::soil_box(grains, capillary, warm);
     let base = solver.stats().clone();
     let t = Instant::now();
     for _ in 0..steps {

@@ -35,7 +35,6 @@ use loam_base::{
     Vec3, term::Needs,
 };
 use rayon::prelude::*;
-use std::collections::HashMap;
 
 /// Marks a boundary particle in a contact key.
 const WALL: u32 = 1 << 31;
@@ -46,8 +45,64 @@ pub struct DemContact {
     soil: Soil,
     rayleigh_fraction: Real,
     /// Contact history keyed `(lower id, other id)` (grain pairs) or `(grain id, WALL | b)`,
-    /// oriented as seen from the first key entry.
-    springs: HashMap<(u32, u32), History>,
+    /// oriented as seen from the first key entry, in rows by grain.
+    springs: Springs,
+    /// The rows of the next history while the current one is read (kept between steps).
+    spare_rows: Vec<SpringRows>,
+}
+
+/// Grains per chunk of [`Springs`] rows: each chunk is filled by one task.
+const CHUNK: usize = 256;
+
+/// The contact history in rows, one per grain (by index at the last update): a grain's row
+/// holds the springs whose key it heads (`(its id, partner)`), each with the partner's key
+/// entry, in the order the contacts were visited. A grain has a handful of contacts, so a row
+/// is searched linearly; rows are written in parallel, a chunk of grains per task, with no
+/// hash map and no serial merge.
+#[derive(Debug, Clone, Default)]
+struct Springs {
+    /// The grain id of each row.
+    owner: Vec<u32>,
+    /// Whether `owner` ascends (grains appended with growing ids, never reordered), so that a
+    /// grain whose index has moved is found by bisection.
+    owner_ascends: bool,
+    chunks: Vec<SpringRows>,
+    /// Springs in all rows.
+    len: usize,
+}
+
+/// The rows of [`CHUNK`] consecutive grains, compressed.
+#[derive(Debug, Clone, Default)]
+struct SpringRows {
+    start: Vec<u32>,
+    entries: Vec<(u32, History)>,
+}
+
+impl Springs {
+    /// The row of the grain with id `id`, at index `index` unless the grains have moved since
+    /// the rows were written; empty for a grain without one.
+    fn row(&self, index: usize, id: u32) -> &[(u32, History)] {
+        let row = if self.owner.get(index) == Some(&id) {
+            index
+        } else if self.owner_ascends {
+            match self.owner.binary_search(&id) {
+                Ok(k) => k,
+                Err(_) => return &[],
+            }
+        } else {
+            match self.owner.iter().position(|&o| o == id) {
+                Some(k) => k,
+                None => return &[],
+            }
+        };
+        let (c, k) = (&self.chunks[row / CHUNK], row % CHUNK);
+        &c.entries[c.start[k] as usize..c.start[k + 1] as usize]
+    }
+
+    /// The history of the key `(id, partner)`, the grain with `id` at index `index`.
+    fn get(&self, index: usize, id: u32, partner: u32) -> Option<History> {
+        self.row(index, id).iter().find(|e| e.0 == partner).map(|e| e.1)
+    }
 }
 
 /// What a contact remembers between steps, as seen from the first grain of its key.
@@ -99,7 +154,8 @@ impl ContactParams {
                 1.0,
                 "in (0, 1]",
             )?,
-            springs: HashMap::new(),
+            springs: Springs::default(),
+            spare_rows: Vec::new(),
         })
     }
 }
@@ -115,7 +171,7 @@ impl DemContact {
 
     /// Number of contacts with a tangential spring.
     pub fn springs(&self) -> usize {
-        self.springs.len()
+        self.springs.len
     }
 
     /// The contact between grain `i` and a partner (`mass_j = ∞` for a wall), with the history
@@ -251,7 +307,9 @@ impl DemContact {
                 return;
             }
             let (key, sign) = pair_key(id, soil.id[j]);
-            let hist = self.spring(key, sign);
+            // The key's head is this grain or the other.
+            let head = if sign > 0.0 { i } else { j };
+            let hist = self.springs.get(head, key.0, key.1).map(|x| x * sign);
             let rj = soil.radius[j];
             let v = contact_velocity(
                 rot,
@@ -268,17 +326,13 @@ impl DemContact {
         if let Some(walls) = walls {
             walls.for_each_neighbor(&xi, 2.0 * ri, |b, d, r2| {
                 let key = (id, WALL | b);
-                let hist = self.springs.get(&key).copied();
+                let hist = self.springs.get(i, id, key.1);
                 let v = contact_velocity(rot, vi, &d, r2, omega_i * ri);
                 if let Some(c) = self.contact(&d, r2, &v, &omega_i, ri, ri, mi, Real::INFINITY, hist.as_ref()) {
                     visit(key, hist, &c);
                 }
             });
         }
-    }
-
-    fn spring(&self, key: (u32, u32), sign: Real) -> Option<History> {
-        self.springs.get(&key).map(|x| *x * sign)
     }
 }
 
@@ -349,23 +403,35 @@ impl Term for DemContact {
     fn advance_history(&mut self, ctx: &StepContext<'_>, dt: Real) {
         let soil = &ctx.state.soil;
         let (Ok(grid), true) = (ctx.soil_grid(), !soil.is_empty()) else {
-            self.springs.clear();
+            self.springs = Springs::default();
             return;
         };
         let walls = ctx.boundary_grid().ok().filter(|_| !ctx.state.boundary.is_empty());
         let r_max = soil.radius.iter().copied().fold(0.0, Real::max);
+        let n = soil.len();
+        // The next rows are written beside the current ones, which the contacts still read.
+        let mut next = std::mem::take(&mut self.spare_rows);
+        next.resize_with(n.div_ceil(CHUNK), SpringRows::default);
+        next.truncate(n.div_ceil(CHUNK));
         let this = &*self;
-        let next: Vec<((u32, u32), History)> = (0..soil.len())
-            .into_par_iter()
-            .flat_map_iter(|i| {
-                let mut out = Vec::new();
-                this.for_each_contact(soil, grid, walls, r_max, i, true, |key, hist, c| {
-                    out.push((key, this.advance_spring(c, hist.as_ref(), dt)));
+        next.par_iter_mut().enumerate().for_each(|(c, rows)| {
+            rows.start.clear();
+            rows.entries.clear();
+            rows.start.push(0);
+            for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+                this.for_each_contact(soil, grid, walls, r_max, i, true, |key, hist, contact| {
+                    rows.entries
+                        .push((key.1, this.advance_spring(contact, hist.as_ref(), dt)));
                 });
-                out
-            })
-            .collect();
-        self.springs = next.into_iter().collect();
+                rows.start.push(rows.entries.len() as u32);
+            }
+        });
+        let len = next.iter().map(|rows| rows.entries.len()).sum();
+        self.springs.owner.clear();
+        self.springs.owner.extend_from_slice(&soil.id);
+        self.springs.owner_ascends = soil.id.windows(2).all(|w| w[0] < w[1]);
+        self.springs.len = len;
+        self.spare_rows = std::mem::replace(&mut self.springs.chunks, next);
     }
 
     fn bounds_are_static(&self) -> bool {
