@@ -49,6 +49,90 @@ pub struct DemContact {
     springs: Springs,
     /// The rows of the next history while the current one is read (kept between steps).
     spare_rows: Vec<SpringRows>,
+    /// The contacts of the last force pass, for the history update of the same state.
+    pending: Pending,
+}
+
+/// What the spring update ([`DemContact::advance_spring`]) needs of one contact: the contact's
+/// normal, rates, stiffnesses and limits, and the history it was evaluated with.
+#[derive(Debug, Clone, Copy)]
+struct SpringInput {
+    normal: Vec3,
+    tangential_velocity: Vec3,
+    rolling_velocity: Vec3,
+    tangential_stiffness: Real,
+    normal_force: Real,
+    rolling_stiffness: Real,
+    rolling_limit: Real,
+    history: History,
+}
+
+impl SpringInput {
+    fn of(c: &Contact, history: Option<History>) -> Self {
+        SpringInput {
+            normal: c.normal,
+            tangential_velocity: c.tangential_velocity,
+            rolling_velocity: c.rolling_velocity,
+            tangential_stiffness: c.tangential_stiffness,
+            normal_force: c.normal_force,
+            rolling_stiffness: c.rolling_stiffness,
+            rolling_limit: c.rolling_limit,
+            history: history.unwrap_or_default(),
+        }
+    }
+}
+
+/// The force pass's contacts headed by each grain (the rows of [`Springs`], before the step
+/// `Δt` is known), with the soil state they were evaluated on: the history update uses them
+/// when it is given the same state (compared value for value), so that the contacts are
+/// evaluated once a step, and evaluates them itself otherwise.
+#[derive(Debug, Default)]
+struct PendingSprings {
+    position: Vec<Vec3>,
+    velocity: Vec<Vec3>,
+    angular_velocity: Vec<Vec3>,
+    id: Vec<u32>,
+    rows: Vec<PendingRows>,
+}
+
+impl PendingSprings {
+    /// Whether these contacts were evaluated on `soil`.
+    fn were_evaluated_on(&self, soil: &ParticleSet) -> bool {
+        self.rows.len() == soil.len().div_ceil(CHUNK)
+            && self.id == soil.id
+            && self.position == soil.position
+            && self.velocity == soil.velocity
+            && self.angular_velocity == soil.angular_velocity
+    }
+}
+
+/// The pending contacts of [`CHUNK`] consecutive grains, compressed.
+#[derive(Debug, Default)]
+struct PendingRows {
+    start: Vec<u32>,
+    entries: Vec<(u32, SpringInput)>,
+}
+
+/// [`PendingSprings`] behind a lock, written by the force pass (`&self`); a clone starts
+/// without any.
+#[derive(Debug, Default)]
+struct Pending(std::sync::Mutex<PendingSprings>);
+
+impl Clone for Pending {
+    fn clone(&self) -> Self {
+        Pending::default()
+    }
+}
+
+impl Pending {
+    /// The pending contacts, leaving none (their buffers come back with [`Pending::put`]).
+    fn take(&self) -> PendingSprings {
+        std::mem::take(&mut *self.0.lock().unwrap_or_else(|e| e.into_inner()))
+    }
+
+    fn put(&self, pending: PendingSprings) {
+        *self.0.lock().unwrap_or_else(|e| e.into_inner()) = pending;
+    }
 }
 
 /// Grains per chunk of [`Springs`] rows: each chunk is filled by one task.
@@ -156,6 +240,7 @@ impl ContactParams {
             )?,
             springs: Springs::default(),
             spare_rows: Vec::new(),
+            pending: Pending::default(),
         })
     }
 }
@@ -256,8 +341,8 @@ impl DemContact {
 
     /// The history after a step `dt`: each spring projected on the tangent plane, advanced by
     /// its relative velocity × dt and shortened to its slip limit.
-    fn advance_spring(&self, c: &Contact, hist: Option<&History>, dt: Real) -> History {
-        let history = hist.copied().unwrap_or_default();
+    fn advance_spring(&self, c: &SpringInput, dt: Real) -> History {
+        let history = c.history;
         let advance = |x: Vec3, rate: Vec3, k: Real, limit: Real| {
             let next = x - c.normal * x.dot(&c.normal) + rate * dt;
             let f = k * next.norm();
@@ -380,23 +465,47 @@ impl Term for DemContact {
             Some(ctx.boundary_grid()?)
         };
         let r_max = soil.radius.iter().copied().fold(0.0, Real::max);
+        // The forces, a chunk of grains per task; each chunk also keeps the contacts its
+        // grains head, for the history update (the spring rows of the same state).
+        // The buffers of the last pass are refilled (a step's contacts are megabytes).
+        let mut pending = self.pending.take();
+        pending
+            .rows
+            .resize_with(soil.len().div_ceil(CHUNK), PendingRows::default);
+        pending.rows.truncate(soil.len().div_ceil(CHUNK));
         forces
             .soil
-            .par_iter_mut()
-            .zip(forces.soil_torque.par_iter_mut())
+            .par_chunks_mut(CHUNK)
+            .zip(forces.soil_torque.par_chunks_mut(CHUNK))
+            .zip(pending.rows.par_iter_mut())
             .enumerate()
-            .for_each(|(i, (f, tau))| {
-                let ri = soil.radius[i];
-                let (mut acc, mut torque) = (Vec3::zeros(), Vec3::zeros());
-                self.for_each_contact(soil, grid, walls, r_max, i, false, |_, _, c| {
-                    acc += c.force;
-                    torque += c.rolling_torque - c.normal.cross(&c.tangential_force) * ri;
-                });
-                *f += acc;
-                if self.soil.rotation {
-                    *tau += torque;
+            .for_each(|(c, ((fs, taus), rows))| {
+                rows.start.clear();
+                rows.entries.clear();
+                rows.start.push(0);
+                for (k, (f, tau)) in fs.iter_mut().zip(taus.iter_mut()).enumerate() {
+                    let i = c * CHUNK + k;
+                    let (ri, id) = (soil.radius[i], soil.id[i]);
+                    let (mut acc, mut torque) = (Vec3::zeros(), Vec3::zeros());
+                    self.for_each_contact(soil, grid, walls, r_max, i, false, |key, hist, contact| {
+                        acc += contact.force;
+                        torque += contact.rolling_torque - contact.normal.cross(&contact.tangential_force) * ri;
+                        if key.0 == id {
+                            rows.entries.push((key.1, SpringInput::of(contact, hist)));
+                        }
+                    });
+                    rows.start.push(rows.entries.len() as u32);
+                    *f += acc;
+                    if self.soil.rotation {
+                        *tau += torque;
+                    }
                 }
             });
+        pending.position.clone_from(&soil.position);
+        pending.velocity.clone_from(&soil.velocity);
+        pending.angular_velocity.clone_from(&soil.angular_velocity);
+        pending.id.clone_from(&soil.id);
+        self.pending.put(pending);
         Ok(())
     }
 
@@ -413,19 +522,38 @@ impl Term for DemContact {
         let mut next = std::mem::take(&mut self.spare_rows);
         next.resize_with(n.div_ceil(CHUNK), SpringRows::default);
         next.truncate(n.div_ceil(CHUNK));
+        let mut pending = self.pending.take();
         let this = &*self;
-        next.par_iter_mut().enumerate().for_each(|(c, rows)| {
-            rows.start.clear();
-            rows.entries.clear();
-            rows.start.push(0);
-            for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
-                this.for_each_contact(soil, grid, walls, r_max, i, true, |key, hist, contact| {
-                    rows.entries
-                        .push((key.1, this.advance_spring(contact, hist.as_ref(), dt)));
-                });
-                rows.start.push(rows.entries.len() as u32);
-            }
-        });
+        if pending.were_evaluated_on(soil) {
+            // The force pass's contacts of this state: each spring advanced, none evaluated
+            // again (the same contacts, in the same order, as the branch below visits).
+            next.par_iter_mut().zip(&pending.rows).for_each(|(rows, evaluated)| {
+                rows.start.clone_from(&evaluated.start);
+                rows.entries.clear();
+                rows.entries.extend(
+                    evaluated
+                        .entries
+                        .iter()
+                        .map(|(partner, c)| (*partner, this.advance_spring(c, dt))),
+                );
+            });
+        } else {
+            next.par_iter_mut().enumerate().for_each(|(c, rows)| {
+                rows.start.clear();
+                rows.entries.clear();
+                rows.start.push(0);
+                for i in c * CHUNK..((c + 1) * CHUNK).min(n) {
+                    this.for_each_contact(soil, grid, walls, r_max, i, true, |key, hist, contact| {
+                        let spring = this.advance_spring(&SpringInput::of(contact, hist), dt);
+                        rows.entries.push((key.1, spring));
+                    });
+                    rows.start.push(rows.entries.len() as u32);
+                }
+            });
+        }
+        // The pending contacts are used: their buffers go back, marked as of no state.
+        pending.id.clear();
+        self.pending.put(pending);
         let len = next.iter().map(|rows| rows.entries.len()).sum();
         self.springs.owner.clear();
         self.springs.owner.extend_from_slice(&soil.id);
@@ -461,6 +589,95 @@ impl Term for DemContact {
                 name: "dem.contact_time",
                 max_dt: t_c / 20.0,
             });
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::params::SoilMaterial;
+
+    /// A squeezed lattice of grains (spacing 1.9 r) moving and spinning at varied velocities.
+    fn pack() -> State {
+        let r = 0.001;
+        let mut positions = Vec::new();
+        for k in 0..6 {
+            for j in 0..6 {
+                for i in 0..6 {
+                    positions.push(Vec3::new(i as Real, j as Real, k as Real) * (1.9 * r));
+                }
+            }
+        }
+        let mut soil = ParticleSet::at_rest(positions, 1e-5, r);
+        for (n, (v, w)) in soil
+            .velocity
+            .iter_mut()
+            .zip(soil.angular_velocity.iter_mut())
+            .enumerate()
+        {
+            let s = n as Real;
+            *v = Vec3::new((s * 0.37).sin(), (s * 0.91).cos(), (s * 0.13).sin()) * 0.05;
+            *w = Vec3::new((s * 0.29).cos(), (s * 0.61).sin(), (s * 0.43).cos()) * 20.0;
+        }
+        State {
+            soil,
+            ..State::default()
+        }
+    }
+
+    /// The history update from the force pass's contacts equals, to the bit, the update that
+    /// evaluates the contacts itself; and a state changed after the force pass is not taken
+    /// for it.
+    #[test]
+    fn springs_from_the_force_pass_are_those_evaluated_again() {
+        let material = SoilMaterial {
+            rolling_friction: 0.2,
+            ..Default::default()
+        };
+        let soil = material.validate().unwrap();
+        let state = pack();
+        let mut grid = NeighborGrid::new(2.0 * 0.001);
+        grid.rebuild(&state.soil.position);
+        let ctx = StepContext::new(&state, Vec3::zeros()).with_soil_grid(&grid);
+        let forces_of = |term: &DemContact| {
+            let mut f = Forces::default();
+            f.reset(&state);
+            term.accumulate(&ctx, &mut f).unwrap();
+            f
+        };
+        let (mut reused, mut evaluated) = (
+            ContactParams::default().validate(&soil).unwrap(),
+            ContactParams::default().validate(&soil).unwrap(),
+        );
+        for _ in 0..5 {
+            let (a, b) = (forces_of(&reused), forces_of(&evaluated));
+            assert_eq!(a.soil, b.soil);
+            assert_eq!(a.soil_torque, b.soil_torque);
+            reused.advance_history(&ctx, 1e-5);
+            // The other term's pending contacts are dropped: it evaluates them again.
+            evaluated.pending.take();
+            evaluated.advance_history(&ctx, 1e-5);
+            assert!(reused.springs() > state.soil.len(), "the pack is in contact");
+            assert_eq!(reused.springs(), evaluated.springs());
+            for (x, y) in reused.springs.chunks.iter().zip(&evaluated.springs.chunks) {
+                assert_eq!(x.start, y.start);
+                assert_eq!(x.entries, y.entries);
+            }
+        }
+        // A force pass on another state: its contacts are not used for this one.
+        let mut moved = state.clone();
+        moved.soil.velocity[7].x += 1e-3;
+        let moved_ctx = StepContext::new(&moved, Vec3::zeros()).with_soil_grid(&grid);
+        let mut f = Forces::default();
+        f.reset(&moved);
+        reused.accumulate(&moved_ctx, &mut f).unwrap();
+        assert!(!reused.pending.0.lock().unwrap().were_evaluated_on(&state.soil));
+        reused.advance_history(&ctx, 1e-5);
+        evaluated.pending.take();
+        evaluated.advance_history(&ctx, 1e-5);
+        for (x, y) in reused.springs.chunks.iter().zip(&evaluated.springs.chunks) {
+            assert_eq!(x.entries, y.entries);
         }
     }
 }
