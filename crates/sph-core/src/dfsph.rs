@@ -18,7 +18,7 @@
 //! the wall term mirrors the particle's own pressure as [Akinci 2012] eq. 10 does). Only
 //! compression is corrected (`max(…, 0)`): a free surface is not pulled together.
 //!
-//! Warm start ([Bender 2017]; the share of one half as in SPlisHSPlasH): each solve begins by applying, where the particle is
+//! Warm start ([Bender 2017]; a share of one half, [`WARM_START_SHARE`]): each solve begins by applying, where the particle is
 //! compressed now, half of the stiffness it summed over its iterations in the previous step,
 //! rescaled to the new `Δt`. Units: SI.
 
@@ -32,7 +32,11 @@ use rayon::prelude::*;
 /// a divergence there is not a compression.
 pub const MIN_NEIGHBOURS_FOR_DIVERGENCE: usize = 20;
 
-/// The warm start's share of the previous step's stiffness (SPlisHSPlasH's choice).
+/// The warm start's share of the previous step's stiffness, in both solves. SPlisHSPlasH 2.19
+/// starts its divergence-free solve from this share and its constant-density solve from the
+/// whole previous stiffness, but its memory leaves the warm start out where loam's includes it
+/// (`iterate`); with loam's memory a share of 1 made the dam break's step collapse
+/// (benches/README, issue 13).
 pub const WARM_START_SHARE: Real = 0.5;
 
 /// Particles per chunk of [`Neighbourhoods`]: each chunk is filled by one task, into buffers
