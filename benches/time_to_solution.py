@@ -110,8 +110,11 @@ def splishsplash_child(radius, t_end, workdir):
         if tm.getTime() >= t_end - 1e-9 and "front_m" not in result:
             fm = sim.getFluidModel(0)
             n = fm.numActiveParticles()
-            xs = [fm.getPosition(i)[0] for i in range(n)]
+            ps = [[float(c) for c in fm.getPosition(i)] for i in range(n)]
+            xs = [p[0] for p in ps]
             rho = [fm.getDensity(i) for i in range(n)]
+            speeds = [float(sum(float(c) ** 2 for c in fm.getVelocity(i)) ** 0.5) for i in range(n)]
+            result.update(front_sanity(ps, speeds, radius))
             result.update(front_m=float(max(xs)) + radius, water_particles=int(n),
                           mean_density_deviation=float(sum(max(float(r) / 1000.0 - 1.0, 0.0) for r in rho) / n),
                           wall_s=stamps[-1] - stamps[0], steps=len(stamps) - 1, t_end=float(tm.getTime()))
@@ -120,6 +123,16 @@ def splishsplash_child(radius, t_end, workdir):
             os._exit(0)  # its teardown can crash; the result is out
     base.setTimeStepCB(on_step)
     base.run()
+
+def front_sanity(ps, speeds, radius):
+    """loam-bench-tts's `FrontSanity` (benches/src/lib.rs), the same definitions: the bulk front
+    (99.9th percentile of x plus a radius), particles more than two spacings ahead of it,
+    particles more than a radius outside the tank's box, the top speed."""
+    xs = sorted(p[0] for p in ps)
+    bulk = xs[int((len(xs) - 1) * 0.999)] + radius if xs else 0.0
+    outside = sum(1 for p in ps if any(c < -radius or c > l + radius for c, l in zip(p, TANK)))
+    return {"front_bulk_m": bulk, "ahead_of_bulk_front": sum(1 for x in xs if x > bulk + 4 * radius),
+            "outside_tank": outside, "top_speed_m_s": max(speeds, default=0.0)}
 
 def run_splishsplash(radius, t_end, threads):
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), LD_PRELOAD=GLDISPATCH)
@@ -148,6 +161,7 @@ def row(r):
     err = r.get("front_error")
     return (f"| {r['code']} | {r['water_particles']} | {r['steps']} | {0.3 / max(r['steps'], 1):.1e} | "
             f"{r['wall_s']:.1f} | {r['front_m']:.3f} ({'–' if err is None else f'{100 * err:+.1f} %'}) | "
+            f"{r['front_bulk_m']:.3f} | {r['ahead_of_bulk_front']} | {r['outside_tank']} | {r['top_speed_m_s']:.2f} | "
             f"{100 * r['mean_density_deviation']:.3f} % |")
 
 def build_at(commit):
@@ -218,8 +232,9 @@ def main():
     cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?")
     print(f"machine: {cpu}, {os.cpu_count()} cores; {args.threads} threads each; to t = {args.t_end} s; "
           f"Martin & Moyce front there: {martin_moyce_front(args.t_end):.3f} m")
-    print("| code | water particles | steps | mean dt s | wall s | front m (vs M&M) | mean density deviation |")
-    print("|---|---|---|---|---|---|---|")
+    print("| code | water particles | steps | mean dt s | wall s | front m (vs M&M) | bulk front m (99.9 %) "
+          "| ahead of it | outside the tank | top speed m/s | mean density deviation |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for radius in args.radii:
         runs = [run_splishsplash(radius, args.t_end, args.threads), run_loam("dfsph", radius, args.t_end, args.threads),
                 run_loam("dfsph", radius, args.t_end, args.threads, inset=True)]

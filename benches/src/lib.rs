@@ -67,6 +67,35 @@ pub fn soil_box(grains: usize, capillary: bool, warm_steps: usize) -> (Solver, S
     (solver, state)
 }
 
+/// What shows a granular benchmark is what it claims to be, at its end: grain–grain contacts
+/// per grain (pairs that overlap, `|x_i − x_j| < r_i + r_j`, counted once per pair and twice
+/// per grain: a settled random pack has about 6), the translational kinetic energy per grain
+/// (J) and the top speed (m/s).
+pub fn packing_sanity(soil: &loam_base::ParticleSet) -> serde_json::Value {
+    let n = soil.len();
+    let largest = soil.radius.iter().copied().fold(0.0, f64::max);
+    let mut grid = loam_base::NeighborGrid::new((2.0 * largest).max(f64::MIN_POSITIVE));
+    grid.rebuild(&soil.position);
+    let overlaps: usize = (0..n)
+        .map(|i| {
+            let mut count = 0;
+            grid.for_each_neighbor(&soil.position[i], 2.0 * largest, |j, _, r2| {
+                let touch = soil.radius[i] + soil.radius[j as usize];
+                count += usize::from(j as usize > i && r2 < touch * touch);
+            });
+            count
+        })
+        .sum();
+    let kinetic: f64 = (0..n)
+        .map(|i| 0.5 * soil.mass[i] * soil.velocity[i].norm_squared())
+        .sum();
+    serde_json::json!({
+        "contacts_per_grain": 2.0 * overlaps as f64 / n.max(1) as f64,
+        "kinetic_energy_per_grain_j": kinetic / n.max(1) as f64,
+        "top_speed_m_s": soil.velocity.iter().map(|v| v.norm()).fold(0.0, f64::max),
+    })
+}
+
 /// Milliseconds per step of each timer over `steps` timed steps (`before`: the timers when
 /// timing started, so warm-up steps are left out).
 pub fn ms_per_step(
@@ -116,6 +145,49 @@ pub const TTS_COLUMN: (f64, f64) = (0.4, 0.6);
 /// does, so that the slots between the block and the walls are SPlisHSPlasH's, 2 spacings wide.
 pub const TTS_INSET_FIRST_LAYER: f64 = 2.0;
 
+/// The time-to-solution tank's inner box, m: `[0, x] × [0, y] × [0, z]`.
+pub const TTS_TANK: (f64, f64, f64) = (1.6, 0.4, 1.3);
+
+/// What says whether a dam break's front is the water's or a few particles': the bulk front
+/// (the 99.9th percentile of x plus a radius, m), the particles more than two spacings ahead
+/// of it, the particles outside the tank (a coordinate more than a radius outside
+/// [`TTS_TANK`]) and the top speed (m/s). `benches/time_to_solution.py` computes the same for
+/// SPlisHSPlasH.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrontSanity {
+    /// The 99.9th percentile of x plus a radius, m.
+    pub bulk_front: f64,
+    /// Particles more than two spacings beyond `bulk_front`.
+    pub ahead_of_bulk_front: usize,
+    /// Particles outside the tank.
+    pub outside_tank: usize,
+    /// The largest speed, m/s.
+    pub top_speed: f64,
+}
+
+impl FrontSanity {
+    /// The figures of water at `position` (m) with `velocity` (m/s) and `particle_radius` (m).
+    pub fn of(position: &[loam_base::Vec3], velocity: &[loam_base::Vec3], particle_radius: f64) -> Self {
+        let mut xs: Vec<f64> = position.iter().map(|p| p.x).collect();
+        xs.sort_by(f64::total_cmp);
+        let bulk_front = match xs.len() {
+            0 => 0.0,
+            n => xs[((n - 1) as f64 * 0.999).floor() as usize] + particle_radius,
+        };
+        let ahead_of_bulk_front = xs.iter().filter(|&&x| x > bulk_front + 4.0 * particle_radius).count();
+        let (lx, ly, lz) = TTS_TANK;
+        let r = particle_radius;
+        let outside =
+            |p: &loam_base::Vec3| p.x < -r || p.y < -r || p.z < -r || p.x > lx + r || p.y > ly + r || p.z > lz + r;
+        FrontSanity {
+            bulk_front,
+            ahead_of_bulk_front,
+            outside_tank: position.iter().filter(|p| outside(p)).count(),
+            top_speed: velocity.iter().map(|v| v.norm()).fold(0.0, f64::max),
+        }
+    }
+}
+
 /// The time-to-solution dam break of issue 13 (a 0.4 × 0.4 × 0.6 m column against the wall of
 /// an open 1.6 × 0.4 × 1.3 m tank, Akinci walls) at `particle_radius` (m) with `water_solver`,
 /// advanced to `t_end` (s). With `inset` the particles are SPlisHSPlasH's own (read back from its
@@ -141,7 +213,7 @@ pub fn tts_dam_break(
         walls.offset = 0.0;
     }
     let (config, mut state) = validation::setups::WaterInTank {
-        tank: loam_base::Vec3::new(1.6, width, 1.3),
+        tank: loam_base::Vec3::new(TTS_TANK.0, TTS_TANK.1, TTS_TANK.2),
         water_lo: loam_base::Vec3::repeat(gap),
         water_hi: loam_base::Vec3::new(width, width - gap, height),
         spacing,

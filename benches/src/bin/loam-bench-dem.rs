@@ -1,7 +1,8 @@
 //! `loam-bench-dem GRAINS [STEPS] [--no-capillary] [--warm=STEPS]`: times STEPS solver steps of
 //! the settling soil block (`benches::soil_box`, after `--warm` steps, default 50; 1500 at 20k
 //! grains leave a settled pack in contact) and prints one JSON line: grain-steps/s, time per
-//! stage and per term. Used by `benches/compare_warp.py` to put loam next to NVIDIA Warp's DEM example.
+//! stage and per term, and at the end the contacts per grain, kinetic energy per grain and top
+//! speed (`benches::packing_sanity`: whether the pack is the dense settled one it claims). Used by `benches/compare_warp.py` to put loam next to NVIDIA Warp's DEM example.
 
 use std::time::Instant;
 
@@ -62,6 +63,7 @@ fn main() {
             "grain_steps_per_s": state.soil.len() as f64 * steps as f64 / wall,
             "stage_ms_per_step": benches::ms_per_step(&s.stage_seconds, &base.stage_seconds, steps),
             "term_ms_per_step": benches::ms_per_step(&s.term_seconds, &base.term_seconds, steps),
+            "at_end": benches::packing_sanity(&state.soil),
         })
     );
 }

@@ -2,8 +2,9 @@
 //! time-to-solution dam break (`loam-bench-tts`'s scene) advanced to `T` s (default 0.15, the
 //! water spread over the floor). Times, each the median of `REPEATS` (default 15): the build of
 //! the neighbour lists with the density sums (`Neighbourhoods::rebuild`), one density-rate pass
-//! and one pressure-acceleration pass (the two halves of a solve iteration). Prints one JSON
-//! line (milliseconds, 2 threads unless `RAYON_NUM_THREADS` says otherwise).
+//! and one pressure-acceleration pass (the two halves of a solve iteration), with the fastest
+//! run of each (`*_fastest_ms`). Prints one JSON line (milliseconds, 2 threads unless
+//! `RAYON_NUM_THREADS` says otherwise).
 
 use loam_base::grid::NeighborGrid;
 use loam_base::{Real, Vec3};
@@ -12,7 +13,9 @@ use sph_core::dfsph::{Neighbourhoods, density_rate, pressure_acceleration};
 use std::time::Instant;
 use validation::setups::WaterSolver;
 
-fn median_ms(repeats: usize, mut run: impl FnMut()) -> f64 {
+/// The median and the fastest of `repeats` runs, ms (on a shared virtual machine the fastest
+/// is the steadier figure to compare two builds by).
+fn median_ms(repeats: usize, mut run: impl FnMut()) -> (f64, f64) {
     let mut times: Vec<f64> = (0..repeats)
         .map(|_| {
             let t = Instant::now();
@@ -21,7 +24,7 @@ fn median_ms(repeats: usize, mut run: impl FnMut()) -> f64 {
         })
         .collect();
     times.sort_by(f64::total_cmp);
-    times[times.len() / 2]
+    (times[times.len() / 2], times[0])
 }
 
 fn main() {
@@ -77,12 +80,15 @@ fn main() {
             "water_pairs_per_particle": pairs as f64 / n.max(1) as f64,
             "t": t_end,
             "threads": rayon::current_num_threads(),
-            "build_ms": build,
-            "build_without_walls_ms": build_without_walls,
-            "water_grid_ms": grid_ms,
+            "build_ms": build.0,
+            "build_fastest_ms": build.1,
+            "build_without_walls_ms": build_without_walls.0,
+            "water_grid_ms": grid_ms.0,
             "wall_particles": state.boundary.len(),
-            "density_rate_pass_ms": rate,
-            "pressure_acceleration_pass_ms": apply,
+            "density_rate_pass_ms": rate.0,
+            "density_rate_pass_fastest_ms": rate.1,
+            "pressure_acceleration_pass_ms": apply.0,
+            "pressure_acceleration_pass_fastest_ms": apply.1,
         })
     );
 }

@@ -5,7 +5,12 @@
 //! front (largest x of the water plus half a spacing), its error against Martin & Moyce
 //! (n² = 2, a = 2.25 in, the nearest measured column; this one has n² = 1.5) at
 //! `T = t √(2g/a)`, the mean positive density deviation `⟨max(ρ/ρ0 − 1, 0)⟩` at the end, and
-//! where the time went (the stages' and the terms' seconds).
+//! where the time went (the stages' and the terms' seconds). Beside the front, what shows
+//! whether a few particles make it: the bulk front (the 99.9th percentile of x plus half a
+//! spacing: the front with the furthest 0.1 % of the water left out), how many particles are
+//! more than two spacings ahead of the bulk front, how many have left the tank (a coordinate
+//! more than a radius outside the tank's box) and the top speed at the end — the same
+//! definitions as `benches/time_to_solution.py` applies to SPlisHSPlasH.
 //! With `--inset` the particles are SPlisHSPlasH's own, for equal columns: the wall particles on
 //! the tank's faces and the water lattice from 2 spacings (4 r) off the back wall, the floor and
 //! both side walls, where SPlisHSPlasH puts its block (`benches::TTS_INSET_FIRST_LAYER`).
@@ -36,6 +41,7 @@ fn main() {
     let spacing = 2.0 * radius;
     let (solver, state) = benches::tts_dam_break(radius, inset, water_solver, t_end);
     let front = state.water.position.iter().map(|x| x.x).fold(f64::MIN, f64::max) + 0.5 * spacing;
+    let sanity = benches::FrontSanity::of(&state.water.position, &state.water.velocity, radius);
     let time_scale = (2.0 * 9.81 / WIDTH).sqrt();
     let mm = validation::reference::columns(validation::reference::MARTIN_MOYCE_A225);
     let reference = validation::interpolate(&mm[0], &mm[1], t_end * time_scale).map(|z| z * WIDTH);
@@ -58,6 +64,10 @@ fn main() {
             "front_m": front,
             "reference_front_m": reference,
             "front_error": reference.map(|r| (front - r) / r),
+            "front_bulk_m": sanity.bulk_front,
+            "ahead_of_bulk_front": sanity.ahead_of_bulk_front,
+            "outside_tank": sanity.outside_tank,
+            "top_speed_m_s": sanity.top_speed,
             "mean_density_deviation": deviation,
             "projection": stats.projection,
             "stage_seconds": stats.stage_seconds,

@@ -243,22 +243,23 @@ impl NeighborGrid {
         let radius2 = radius * radius;
         batch.len = 0;
         let (rows, count) = self.row_ranges(x);
+        let [xs, ys, zs] = &self.sorted_components;
         for &(start, end) in &rows[..count] {
             let mut first = start;
             while first < end {
                 let stop = (first + NeighbourBatch::CAPACITY).min(end);
-                let run = &mut batch.run;
-                run.measure(x, &self.sorted_components, first, stop);
-                let hits = run.pick(radius2, stop - first);
-                for h in 0..hits {
+                let mut hits = batch.run.hits(x, &self.sorted_components, first, stop, radius2);
+                while hits != 0 {
                     if batch.len == NeighbourBatch::CAPACITY {
                         visit(batch);
                         batch.len = 0;
                     }
-                    let (k, m) = (batch.run.hits[h] as usize, batch.len);
-                    let run = &batch.run;
-                    batch.index[m] = self.sorted_index[first + k];
-                    (batch.dx[m], batch.dy[m], batch.dz[m], batch.r2[m]) = (run.dx[k], run.dy[k], run.dz[k], run.r2[k]);
+                    let (k, m) = (hits.trailing_zeros() as usize, batch.len);
+                    hits &= hits - 1;
+                    let c = first + k;
+                    batch.index[m] = self.sorted_index[c];
+                    (batch.dx[m], batch.dy[m], batch.dz[m]) = (x.x - xs[c], x.y - ys[c], x.z - zs[c]);
+                    batch.r2[m] = batch.run.r2[k];
                     batch.len += 1;
                 }
                 first = stop;
@@ -356,35 +357,27 @@ impl Default for NeighbourBatch {
             dz: zeros,
             r2: zeros,
             len: 0,
-            run: CandidateRun {
-                dx: zeros,
-                dy: zeros,
-                dz: zeros,
-                r2: zeros,
-                hits: [0; Self::CAPACITY],
-            },
+            run: CandidateRun { r2: zeros },
         }
     }
 }
 
-/// Up to [`NeighbourBatch::CAPACITY`] consecutive candidates of a row: their offsets and
-/// squared distances, then which of them are within the radius.
+/// Up to [`NeighbourBatch::CAPACITY`] consecutive candidates of a row: their squared
+/// distances from the query point.
 #[derive(Debug, Clone, Copy)]
 struct CandidateRun {
-    dx: [Real; NeighbourBatch::CAPACITY],
-    dy: [Real; NeighbourBatch::CAPACITY],
-    dz: [Real; NeighbourBatch::CAPACITY],
     r2: [Real; NeighbourBatch::CAPACITY],
-    /// The positions in the run of the neighbours found, in order.
-    hits: [u8; NeighbourBatch::CAPACITY],
 }
 
 impl CandidateRun {
-    /// The offsets and squared distances from `x` of the sorted particles `first..stop`
-    /// (at most the capacity), in one loop the compiler vectorises; the same arithmetic as
-    /// `(x − x_j).norm_squared()`.
+    /// The squared distances from `x` of the sorted particles `first..stop` (at most the
+    /// capacity), in one loop the compiler vectorises (the same arithmetic as
+    /// `(x − x_j).norm_squared()`), and which of them are within `√radius2`: bit `k` of the
+    /// mask for particle `first + k`, set without a branch per candidate. About one candidate in
+    /// seven is a neighbour, so the caller visits the set bits (`trailing_zeros`) rather than
+    /// testing each candidate again, and computes the offsets of those alone.
     #[inline]
-    fn measure(&mut self, x: &Vec3, sorted: &[Vec<Real>; 3], first: usize, stop: usize) {
+    fn hits(&mut self, x: &Vec3, sorted: &[Vec<Real>; 3], first: usize, stop: usize, radius2: Real) -> u64 {
         let (xs, ys, zs) = (
             &sorted[0][first..stop],
             &sorted[1][first..stop],
@@ -394,21 +387,13 @@ impl CandidateRun {
         let (ys, zs) = (&ys[..n], &zs[..n]);
         for k in 0..n {
             let (dx, dy, dz) = (x.x - xs[k], x.y - ys[k], x.z - zs[k]);
-            (self.dx[k], self.dy[k], self.dz[k]) = (dx, dy, dz);
             self.r2[k] = dx * dx + dy * dy + dz * dz;
         }
-    }
-
-    /// Records which of the first `n` measured candidates are within `√radius2`, without a
-    /// branch per candidate; returns how many.
-    #[inline]
-    fn pick(&mut self, radius2: Real, n: usize) -> usize {
-        let mut count = 0;
-        for k in 0..n.min(NeighbourBatch::CAPACITY) {
-            self.hits[count & (NeighbourBatch::CAPACITY - 1)] = k as u8;
-            count += (self.r2[k] < radius2) as usize;
+        let mut mask = 0u64;
+        for (k, r2) in self.r2[..n].iter().enumerate() {
+            mask |= ((*r2 < radius2) as u64) << k;
         }
-        count
+        mask
     }
 }
 
