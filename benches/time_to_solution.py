@@ -26,9 +26,15 @@ WCSPH-only loam, built once in the git worktree target/tts-COMMIT), one after th
 wall time, and beside them each commit's own validation case `example_4_dam_breaking` (quick),
 whose eroded fraction, water past the dam and seepage-front times show both runs are sane.
 
+With --funnel [COMMIT]: the three Example 1 scenes (`soil-pouring-sand`, `-low-cohesion`,
+`-clay`: grains through a funnel, no water) to `--until` (default 0.1 s) with both builds in the
+same way (issue 14: the funnel scenes ≥ 3x faster than at ec1736f), and beside them each
+commit's validation case `soil_pouring_example_1` (quick: the fractions through the funnel).
+
 Usage: python3 benches/time_to_solution.py [--threads 2] [--t-end 0.3] [--skip-wcsph-above N]
        [RADIUS ...]
        python3 benches/time_to_solution.py --example4 [COMMIT] [--threads 2]
+       python3 benches/time_to_solution.py --funnel [COMMIT] [--threads 2] [--until 0.1]
 Needs: pip install pysplishsplash==2.19.0; on Debian 12 the wheel needs
 LD_PRELOAD=/usr/lib/x86_64-linux-gnu/libGLdispatch.so.0 (package libglvnd0), which this script
 sets for its SPlisHSPlasH child process.
@@ -175,20 +181,30 @@ def build_at(commit):
     subprocess.run(["cargo", "build", "--release", "-q", "-p", "loam", "-p", "validation"], cwd=tree, check=True)
     return tree, os.path.join(tree, "target", "release")
 
-def run_example4(label, tree, bin_dir, threads):
+def run_scene(label, tree, bin_dir, threads, scene, until=None):
+    """`loam run` of a bundled scene (to `until` s, or its end) with the build in `bin_dir`: run.json."""
     env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
     with tempfile.TemporaryDirectory() as tmp:
-        out = subprocess.run([os.path.join(bin_dir, "loam"), "run", os.path.join(tree, "scenes", "dam-seepage-erosion.toml"),
-                              "--quiet", "--threads", str(threads), "--out", os.path.join(tmp, "run")],
-                             env=env, capture_output=True, text=True)
+        args = [os.path.join(bin_dir, "loam"), "run", os.path.join(tree, "scenes", f"{scene}.toml"),
+                "--quiet", "--threads", str(threads), "--out", os.path.join(tmp, "run")]
+        out = subprocess.run(args + (["--until", str(until)] if until else []), env=env, capture_output=True, text=True)
         if out.returncode != 0:
-            raise SystemExit(f"{label}: loam run failed: {out.stderr[-2000:]}")
-        run = json.load(open(os.path.join(tmp, "run", "run.json")))
-        val = subprocess.run([os.path.join(bin_dir, "loam-validate"), "--out", os.path.join(tmp, "val"),
-                              "example_4_dam_breaking"], cwd=tree, env=env, capture_output=True, text=True)
+            raise SystemExit(f"{label}: loam run {scene} failed: {out.stderr[-2000:]}")
+        return json.load(open(os.path.join(tmp, "run", "run.json")))
+
+def validation_case(label, tree, bin_dir, threads, case):
+    """That build's own quick validation case `case`: its report entry."""
+    env = dict(os.environ, RAYON_NUM_THREADS=str(threads))
+    with tempfile.TemporaryDirectory() as tmp:
+        val = subprocess.run([os.path.join(bin_dir, "loam-validate"), "--out", os.path.join(tmp, "val"), case],
+                             cwd=tree, env=env, capture_output=True, text=True)
         if val.returncode != 0:
             raise SystemExit(f"{label}: validation failed: {val.stdout[-2000:]} {val.stderr[-2000:]}")
-        case = json.load(open(os.path.join(tmp, "val", "report.json")))["cases"][0]
+        return json.load(open(os.path.join(tmp, "val", "report.json")))["cases"][0]
+
+def run_example4(label, tree, bin_dir, threads):
+    run = run_scene(label, tree, bin_dir, threads, "dam-seepage-erosion")
+    case = validation_case(label, tree, bin_dir, threads, "example_4_dam_breaking")
     stats = run["stats"]
     physics = sum(stats["stage_seconds"].values())
     sanity = "; ".join(f"{l['label']}: eroded {l['details']['eroded_fraction_at_end']:.2f}, past the dam "
@@ -211,7 +227,38 @@ def example4(commit, threads):
     old = run_example4(commit, *then, threads)
     print(f"this checkout reaches 1.2 s {old / new:.1f}x sooner than {commit}")
 
+FUNNEL_SCENES = ("soil-pouring-sand", "soil-pouring-low-cohesion", "soil-pouring-clay")
+
+def funnel(commit, threads, until):
+    here, then = build_at(None), build_at(commit)
+    cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?")
+    print(f"machine: {cpu}, {os.cpu_count()} cores; {threads} threads each; Example 1 funnel scenes to {until} s")
+    print("| scene | loam | grains | boundary particles | steps | wall s | physics s | this checkout's speed-up |")
+    print("|---|---|---|---|---|---|---|---|")
+    for scene in FUNNEL_SCENES:
+        runs = [(label, run_scene(label, *build, threads, scene, until)) for label, build in
+                (("this checkout", here), (commit, then))]
+        new, old = runs[0][1]["wall_time_s"], runs[1][1]["wall_time_s"]
+        for label, run in runs:
+            stats = run["stats"]
+            speed_up = f"{old / new:.2f}x" if label == "this checkout" else ""
+            print(f"| {scene} | {label} | {run['soil_grains']} | {run['boundary_particles']} | {stats['steps']} | "
+                  f"{run['wall_time_s']:.1f} | {sum(stats['stage_seconds'].values()):.1f} | {speed_up} |")
+        sys.stdout.flush()
+    for label, build in (("this checkout", here), (commit, then)):
+        case = validation_case(label, *build, threads, "soil_pouring_example_1")
+        through = ", ".join(f"{l['label']} {l['details']['fraction_through_at_end']:.2f}" for l in case["levels"])
+        print(f"|   {label}: soil_pouring_example_1 (quick) {'pass' if case['passed'] else 'FAIL'}, "
+              f"fraction through the funnel at the end: {through} | | | | | | | |")
+
 def main():
+    if len(sys.argv) > 1 and sys.argv[1] == "--funnel":
+        rest = sys.argv[2:]
+        commit = rest[0] if rest and not rest[0].startswith("--") else "ec1736f"
+        threads = int(rest[rest.index("--threads") + 1]) if "--threads" in rest else 2
+        until = float(rest[rest.index("--until") + 1]) if "--until" in rest else 0.1
+        funnel(commit, threads, until)
+        return
     if len(sys.argv) > 1 and sys.argv[1] == "--example4":
         rest = sys.argv[2:]
         commit = rest[0] if rest and not rest[0].startswith("--") else "ec1736f"
