@@ -234,3 +234,49 @@ pub fn tts_dam_break(
     }
     (solver, state)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use loam_base::Vec3;
+
+    /// Hand-placed water: 1 999 particles at x ≤ 0.5 m, one 0.1 m ahead and one below the
+    /// floor; the figures counted by hand.
+    #[test]
+    fn front_sanity_counts_what_was_placed() {
+        let r = 0.005;
+        let mut position: Vec<Vec3> = (0..1999)
+            .map(|k| Vec3::new(0.5 * k as f64 / 1998.0, 0.2, 0.1))
+            .collect();
+        position.push(Vec3::new(0.6, 0.2, 0.1));
+        position.push(Vec3::new(0.3, 0.2, -0.1));
+        let mut velocity = vec![Vec3::zeros(); position.len()];
+        velocity[5] = Vec3::new(0.0, 3.0, 4.0);
+        let s = FrontSanity::of(&position, &velocity, r);
+        // The 99.9th percentile of 2 001 values is the one at sorted index ⌊2000 × 0.999⌋ = 1998:
+        // with the one at 0.3 m among them, the lattice's 1 998th, 0.5 × 1997/1998 m.
+        assert!((s.bulk_front - (0.5 * 1997.0 / 1998.0 + r)).abs() < 1e-12, "{s:?}");
+        assert_eq!(s.ahead_of_bulk_front, 1);
+        assert_eq!(s.outside_tank, 1);
+        assert_eq!(s.top_speed, 5.0);
+    }
+
+    /// Three grains in a row, the middle one touching both, a fourth apart: 2 pairs, so
+    /// 4 / 4 = 1 contact a grain; the kinetic energy of the one moving grain.
+    #[test]
+    fn packing_sanity_counts_overlapping_pairs() {
+        let r = 0.01;
+        let positions = vec![
+            Vec3::new(0.0, 0.0, 0.0),
+            Vec3::new(1.9 * r, 0.0, 0.0),
+            Vec3::new(3.8 * r, 0.0, 0.0),
+            Vec3::new(10.0 * r, 0.0, 0.0),
+        ];
+        let mut soil = loam_base::ParticleSet::at_rest(positions, 2.0, r);
+        soil.velocity[3] = Vec3::new(0.0, 0.0, 2.0);
+        let s = packing_sanity(&soil);
+        assert_eq!(s["contacts_per_grain"], 1.0);
+        assert_eq!(s["kinetic_energy_per_grain_j"], 0.5 * 2.0 * 4.0 / 4.0);
+        assert_eq!(s["top_speed_m_s"], 2.0);
+    }
+}

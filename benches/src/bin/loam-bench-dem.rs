@@ -2,7 +2,9 @@
 //! the settling soil block (`benches::soil_box`, after `--warm` steps, default 50; 1500 at 20k
 //! grains leave a settled pack in contact) and prints one JSON line: grain-steps/s, time per
 //! stage and per term, and at the end the contacts per grain, kinetic energy per grain and top
-//! speed (`benches::packing_sanity`: whether the pack is the dense settled one it claims). Used by `benches/compare_warp.py` to put loam next to NVIDIA Warp's DEM example.
+//! speed (`benches::packing_sanity`: whether the pack is the dense settled one it claims).
+//! Used by `benches/compare_warp.py` and `benches/compare_lammps.py` to put loam next to NVIDIA
+//! Warp's DEM example and LAMMPS's `in.chute`.
 
 use std::time::Instant;
 

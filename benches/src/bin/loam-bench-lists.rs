@@ -15,7 +15,7 @@ use validation::setups::WaterSolver;
 
 /// The median and the fastest of `repeats` runs, ms (on a shared virtual machine the fastest
 /// is the steadier figure to compare two builds by).
-fn median_ms(repeats: usize, mut run: impl FnMut()) -> (f64, f64) {
+fn timed_ms(repeats: usize, mut run: impl FnMut()) -> (f64, f64) {
     let mut times: Vec<f64> = (0..repeats)
         .map(|_| {
             let t = Instant::now();
@@ -48,18 +48,18 @@ fn main() {
     let boundary = Some((&state.boundary, &wall_grid));
     let (position, mass) = (&state.water.position, &state.water.mass);
     let mut lists = Neighbourhoods::default();
-    let build = median_ms(repeats, || {
+    let build = timed_ms(repeats, || {
         lists.rebuild(&water.kernel, position, mass, &grid, boundary, water.rest_density)
     });
-    let build_without_walls = median_ms(repeats, || {
+    let build_without_walls = timed_ms(repeats, || {
         lists.rebuild(&water.kernel, position, mass, &grid, None, water.rest_density)
     });
-    let grid_ms = median_ms(repeats, || grid.rebuild(position));
+    let grid_ms = timed_ms(repeats, || grid.rebuild(position));
     lists.rebuild(&water.kernel, position, mass, &grid, boundary, water.rest_density);
     let velocity = &state.water.velocity;
     let n = lists.len();
     let mut rates = vec![0.0; n];
-    let rate = median_ms(repeats, || {
+    let rate = timed_ms(repeats, || {
         rates
             .par_iter_mut()
             .enumerate()
@@ -67,7 +67,7 @@ fn main() {
     });
     let kappa_over_density: Vec<Real> = rates.iter().map(|r| r.max(0.0) * 1e-9).collect();
     let mut dv = vec![Vec3::zeros(); n];
-    let apply = median_ms(repeats, || {
+    let apply = timed_ms(repeats, || {
         dv.par_iter_mut()
             .enumerate()
             .for_each(|(i, a)| *a = pressure_acceleration(&lists, i, &kappa_over_density))

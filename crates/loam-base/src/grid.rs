@@ -343,9 +343,11 @@ pub struct NeighbourBatch {
 }
 
 impl NeighbourBatch {
-    /// Neighbours per batch, and candidates per run.
+    /// Neighbours per batch, and candidates per run (at most 64: a run's hits are a `u64` mask).
     pub const CAPACITY: usize = 64;
 }
+
+const _: () = assert!(NeighbourBatch::CAPACITY <= 64, "a run's hits are bits of a u64");
 
 impl Default for NeighbourBatch {
     fn default() -> Self {
