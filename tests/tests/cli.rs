@@ -26,6 +26,7 @@ fn options(out: &Path, until: f64) -> RunOptions {
         preview: true,
         surface: true,
         backend: Default::default(),
+        overwrite: false,
     }
 }
 
@@ -130,13 +131,54 @@ fn outputs_are_complete_indexed_and_never_overwritten() {
     let ply = std::fs::read(d.join("frame_00002.ply")).unwrap();
     let end = ply.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
     assert_eq!(ply.len() - end, n * (8 * 4 + 4 + 1));
-    // A second run into the same directory is refused and leaves the frames alone.
-    let before = std::fs::read(d.join("frame_00001.csv")).unwrap();
+    // A second run into the same directory is refused, says how to go on, and leaves every
+    // file alone.
+    let before: Vec<Vec<u8>> = ["frame_00001.csv", "run.json", "preview_00002.png"]
+        .iter()
+        .map(|f| std::fs::read(d.join(f)).unwrap())
+        .collect();
     let e = loam::run_scene(&options(&d, 0.1), None, no_stop(), |_| {})
         .unwrap_err()
         .to_string();
-    assert!(e.contains("never overwrites a finished frame"), "{e}");
-    assert_eq!(std::fs::read(d.join("frame_00001.csv")).unwrap(), before);
+    assert!(
+        e.contains("never overwrites output") && e.contains("--overwrite") && e.contains("--until"),
+        "{e}"
+    );
+    let after: Vec<Vec<u8>> = ["frame_00001.csv", "run.json", "preview_00002.png"]
+        .iter()
+        .map(|f| std::fs::read(d.join(f)).unwrap())
+        .collect();
+    assert!(before == after, "the refused run changed a file");
+    // Any earlier output counts, not only frames: a folder with previews and run.json alone.
+    let partial = tmp("outputs-partial");
+    std::fs::create_dir_all(&partial).unwrap();
+    for f in ["preview_00000.png", "run.json"] {
+        std::fs::copy(d.join(f), partial.join(f)).unwrap();
+    }
+    let e = loam::run_scene(&options(&partial, 0.05), None, no_stop(), |_| {})
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("1 preview(s), run.json") && e.contains("no checkpoint"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&partial).ok();
+    // With --overwrite the earlier run's output goes: a shorter run leaves none of its later
+    // frames, previews, surfaces or checkpoints behind; the user's own files stay.
+    std::fs::write(d.join("notes.txt"), b"mine").unwrap();
+    let mut shorter = options(&d, 0.05);
+    shorter.overwrite = true;
+    loam::run_scene(&shorter, None, no_stop(), |_| {}).unwrap();
+    for gone in [
+        "frame_00002.csv",
+        "preview_00002.png",
+        "surface_00002.obj",
+        "checkpoint_00002.bin",
+    ] {
+        assert!(!d.join(gone).exists(), "{gone} of the earlier run is left");
+    }
+    assert!(d.join("frame_00001.csv").exists() && d.join("checkpoint_00001.bin").exists());
+    assert_eq!(std::fs::read(d.join("notes.txt")).unwrap(), b"mine");
     std::fs::remove_dir_all(&d).ok();
 }
 
@@ -156,6 +198,120 @@ fn atomic_write_replaces_whole_files_and_leaves_no_partial_on_failure() {
         .map(|e| e.file_name())
         .collect();
     assert_eq!(left.len(), 1, "{left:?}");
+    std::fs::remove_dir_all(&d).ok();
+}
+
+/// The options of a short run of a bundled scene at a coarse radius, CSV frames only, a
+/// checkpoint at every frame.
+fn coarse(scene: &str, out: &Path, radius: f64, until: f64) -> RunOptions {
+    RunOptions {
+        scene: SceneSource::resolve(Some(scene)).unwrap(),
+        out: out.to_path_buf(),
+        until: Some(until),
+        fps: Some(20.0),
+        formats: vec![Format::Csv],
+        particle_radius: Some(radius),
+        scale: None,
+        checkpoint_every: Some(0.05),
+        preview: false,
+        surface: false,
+        backend: Default::default(),
+        overwrite: false,
+    }
+}
+
+/// A run interrupted in the middle of a frame (the flag set from another thread while frame 2
+/// is being computed, as the signal thread of `loam` does) writes a checkpoint of the step it
+/// reached, the frames so far and run.json; resumed from that checkpoint it gives the
+/// uninterrupted run's frames and final state to the bit — soil (contact springs included)
+/// and water with soil.
+#[test]
+fn an_interrupt_mid_frame_resumes_bit_for_bit() {
+    for (scene, radius) in [("soil-pouring-sand", 0.002), ("dam-seepage-erosion", 0.006)] {
+        let (a, b) = (tmp(&format!("{scene}-full")), tmp(&format!("{scene}-cut")));
+        let until = 0.25;
+        let full = loam::run_scene(&coarse(scene, &a, radius, until), None, no_stop(), |_| {}).unwrap();
+        let stop = Arc::new(AtomicBool::new(false));
+        let flag = stop.clone();
+        let cut = loam::run_scene(&coarse(scene, &b, radius, until), None, stop, move |p| {
+            if p.frame == 1 {
+                let flag = flag.clone();
+                std::thread::spawn(move || {
+                    std::thread::sleep(std::time::Duration::from_millis(30));
+                    flag.store(true, std::sync::atomic::Ordering::SeqCst);
+                });
+            }
+        })
+        .unwrap();
+        assert!(cut.interrupted, "{scene}: the run was interrupted");
+        assert!(
+            cut.last_frame < 5,
+            "{scene}: it stopped early (frame {})",
+            cut.last_frame
+        );
+        let checkpoint = cut.interrupt_checkpoint.clone().expect("an interrupt checkpoint");
+        assert!(b.join(&checkpoint).is_file());
+        let run: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(b.join("run.json")).unwrap()).unwrap();
+        assert_eq!(run["interrupted"], serde_json::json!(true));
+        assert!(!b.join(format!("frame_{:05}.csv", cut.last_frame + 1)).exists());
+        let resumed = loam::resume(&b, None, no_stop(), |_| {}).unwrap();
+        assert_eq!(resumed.resumed_from, Some(cut.sim_time_s));
+        assert_eq!(resumed.last_frame, full.last_frame);
+        for k in 0..=full.last_frame {
+            let name = format!("frame_{k:05}.csv");
+            let (x, y) = (
+                std::fs::read(a.join(&name)).unwrap(),
+                std::fs::read(b.join(&name)).unwrap(),
+            );
+            assert!(
+                x == y,
+                "{scene}: {name} differs between the uninterrupted and the resumed run"
+            );
+        }
+        let last = format!("checkpoint_{:05}.bin", full.last_frame);
+        let (ca, cb) = (
+            std::fs::read(a.join(&last)).unwrap(),
+            std::fs::read(b.join(&last)).unwrap(),
+        );
+        assert!(ca == cb, "{scene}: the final states differ");
+        if scene == "soil-pouring-sand" {
+            let c = loam::checkpoint::Checkpoint::read(&b.join(&last)).unwrap();
+            assert!(!c.term_history.is_empty(), "the contact springs are in the checkpoint");
+        }
+        std::fs::remove_dir_all(&a).ok();
+        std::fs::remove_dir_all(&b).ok();
+    }
+}
+
+/// `resume` takes only a checkpoint the run wrote and listed, intact, and only towards a later
+/// time; each refusal names the file or the time.
+#[test]
+fn resume_refuses_what_it_cannot_continue() {
+    let d = tmp("resume-refusals");
+    loam::run_scene(&coarse("soil-pouring-sand", &d, 0.004, 0.1), None, no_stop(), |_| {}).unwrap();
+    let e = format!("{:#}", loam::resume(&d, None, no_stop(), |_| {}).unwrap_err());
+    assert!(e.contains("at or past the end time") && e.contains("--until"), "{e}");
+    let e = format!("{:#}", loam::resume(&d, Some(0.05), no_stop(), |_| {}).unwrap_err());
+    assert!(e.contains("given by --until"), "{e}");
+    // A stale checkpoint the run did not write is not taken.
+    std::fs::copy(d.join("checkpoint_00001.bin"), d.join("checkpoint_00099.bin")).unwrap();
+    // A changed byte in the run's own latest checkpoint is caught, the file named.
+    let latest = d.join("checkpoint_00002.bin");
+    let mut bytes = std::fs::read(&latest).unwrap();
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 1;
+    std::fs::write(&latest, &bytes).unwrap();
+    let e = format!("{:#}", loam::resume(&d, Some(0.2), no_stop(), |_| {}).unwrap_err());
+    assert!(e.contains("checkpoint_00002.bin") && e.contains("checksum"), "{e}");
+    // Cut short.
+    std::fs::write(&latest, &bytes[..bytes.len() / 3]).unwrap();
+    let e = format!("{:#}", loam::resume(&d, Some(0.2), no_stop(), |_| {}).unwrap_err());
+    assert!(e.contains("checkpoint_00002.bin"), "{e}");
+    // Without the index there is nothing to resume.
+    std::fs::remove_file(d.join("checkpoints.json")).unwrap();
+    let e = format!("{:#}", loam::resume(&d, Some(0.2), no_stop(), |_| {}).unwrap_err());
+    assert!(e.contains("holds no checkpoint of its run"), "{e}");
     std::fs::remove_dir_all(&d).ok();
 }
 

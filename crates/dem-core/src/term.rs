@@ -183,6 +183,55 @@ impl Springs {
         &c.entries[c.start[k] as usize..c.start[k + 1] as usize]
     }
 
+    /// The rows as numbers (for a checkpoint): per row, by grain index, its owner id, its
+    /// count of springs and for each the partner key entry, `ξ` (m) and `θ_r` (rad); the ids
+    /// are integers below 2³², exact in f64.
+    fn to_numbers(&self) -> Vec<Real> {
+        let mut out = Vec::with_capacity(2 * self.owner.len() + 7 * self.len);
+        for (row, owner) in self.owner.iter().enumerate() {
+            let (c, k) = (&self.chunks[row / CHUNK], row % CHUNK);
+            let entries = &c.entries[c.start[k] as usize..c.start[k + 1] as usize];
+            out.extend([Real::from(*owner), entries.len() as Real]);
+            for (partner, h) in entries {
+                out.push(Real::from(*partner));
+                out.extend(h.slide.iter().chain(h.roll.iter()));
+            }
+        }
+        out
+    }
+
+    /// The rows of [`Springs::to_numbers`]; `None` when the numbers are not such rows.
+    fn from_numbers(numbers: &[Real]) -> Option<Springs> {
+        let id = |x: Real| (x.fract() == 0.0 && (0.0..=Real::from(u32::MAX)).contains(&x)).then_some(x as u32);
+        let mut springs = Springs::default();
+        let mut at = 0;
+        while at < numbers.len() {
+            let (owner, count) = (id(*numbers.get(at)?)?, id(*numbers.get(at + 1)?)? as usize);
+            at += 2;
+            let row = springs.owner.len();
+            if row % CHUNK == 0 {
+                springs.chunks.push(SpringRows {
+                    start: vec![0],
+                    entries: Vec::new(),
+                });
+            }
+            let rows = springs.chunks.last_mut()?;
+            for entry in numbers.get(at..at + 7 * count)?.chunks_exact(7) {
+                let history = History {
+                    slide: Vec3::new(entry[1], entry[2], entry[3]),
+                    roll: Vec3::new(entry[4], entry[5], entry[6]),
+                };
+                rows.entries.push((id(entry[0])?, history));
+            }
+            at += 7 * count;
+            rows.start.push(rows.entries.len() as u32);
+            springs.owner.push(owner);
+            springs.len += count;
+        }
+        springs.owner_ascends = springs.owner.windows(2).all(|w| w[0] < w[1]);
+        Some(springs)
+    }
+
     /// The history of the key `(id, partner)`, the grain with `id` at index `index`.
     fn get(&self, index: usize, id: u32, partner: u32) -> Option<History> {
         self.row(index, id).iter().find(|e| e.0 == partner).map(|e| e.1)
@@ -562,6 +611,22 @@ impl Term for DemContact {
         self.spare_rows = std::mem::replace(&mut self.springs.chunks, next);
     }
 
+    /// The tangential and rolling springs of every contact ([`Springs::to_numbers`]).
+    fn history(&self) -> Vec<Real> {
+        self.springs.to_numbers()
+    }
+
+    fn restore_history(&mut self, history: &[Real]) -> bool {
+        match Springs::from_numbers(history) {
+            Some(springs) => {
+                self.springs = springs;
+                self.pending = Pending::default();
+                true
+            }
+            None => false,
+        }
+    }
+
     fn bounds_are_static(&self) -> bool {
         true
     }
@@ -679,5 +744,45 @@ mod tests {
         for (x, y) in reused.springs.chunks.iter().zip(&evaluated.springs.chunks) {
             assert_eq!(x.entries, y.entries);
         }
+    }
+
+    /// The springs written as numbers and read back are the same springs, and the term
+    /// restored from them computes the same forces, to the bit; malformed numbers are refused.
+    #[test]
+    fn the_history_restores_bit_for_bit() {
+        let material = SoilMaterial {
+            rolling_friction: 0.2,
+            ..Default::default()
+        };
+        let soil = material.validate().unwrap();
+        let state = pack();
+        let mut grid = NeighborGrid::new(2.0 * 0.001);
+        grid.rebuild(&state.soil.position);
+        let ctx = StepContext::new(&state, Vec3::zeros()).with_soil_grid(&grid);
+        let mut term = ContactParams::default().validate(&soil).unwrap();
+        for _ in 0..3 {
+            let mut f = Forces::default();
+            f.reset(&state);
+            term.accumulate(&ctx, &mut f).unwrap();
+            term.advance_history(&ctx, 1e-5);
+        }
+        let history = term.history();
+        assert!(term.springs() > state.soil.len(), "the pack is in contact");
+        let mut restored = ContactParams::default().validate(&soil).unwrap();
+        assert!(restored.restore_history(&history));
+        assert_eq!(restored.springs(), term.springs());
+        assert_eq!(restored.history(), history);
+        let forces = |t: &DemContact| {
+            let mut f = Forces::default();
+            f.reset(&state);
+            t.accumulate(&ctx, &mut f).unwrap();
+            (f.soil, f.soil_torque)
+        };
+        assert_eq!(forces(&restored), forces(&term));
+        assert!(!restored.restore_history(&history[..history.len() - 1]), "truncated");
+        let mut bad = history.clone();
+        bad[0] = 0.5;
+        assert!(!restored.restore_history(&bad), "a fractional id");
+        assert_eq!(restored.history(), history, "a refused history changes nothing");
     }
 }

@@ -384,6 +384,19 @@ pub trait Term: AsAny + Send + Sync {
     /// per-particle history override this.
     fn on_reorder(&mut self, _group: Group, _permutation: &[u32]) {}
 
+    /// What the term carries from step to step besides the state (a contact history), as
+    /// numbers for a checkpoint, so that a resumed run continues bit for bit after
+    /// [`Term::restore_history`]. Default: nothing.
+    fn history(&self) -> Vec<Real> {
+        Vec::new()
+    }
+
+    /// Restores what [`Term::history`] gave; false, and nothing changed, when it is malformed.
+    /// Default: only an empty history fits.
+    fn restore_history(&mut self, history: &[Real]) -> bool {
+        history.is_empty()
+    }
+
     /// Largest centre distance (m) at which this term couples two soil grains, or a soil grain
     /// and a boundary particle; the solver sizes the soil and boundary grids from it.
     fn soil_range(&self, _state: &State) -> Real {

@@ -1,11 +1,14 @@
 //! Checkpoints: the full dynamic state in a small binary file (little endian, f64 bits as
-//! they are), so that a resumed run continues bit for bit.
+//! they are), so that a resumed run continues bit for bit, ending in a CRC-32 of everything
+//! before it (a file changed on disk or cut short is refused, naming it).
 
 use anyhow::{Context, Result, bail};
 use loam_base::{ParticleSet, Vec3};
 use std::path::Path;
 
-const MAGIC: &[u8; 8] = b"LOAMCKP5";
+const MAGIC: &[u8; 8] = b"LOAMCKP6";
+/// Version 5 (before the terms' history and the checksum): read with no contact history.
+const MAGIC_V5: &[u8; 8] = b"LOAMCKP5";
 /// Version 4 (before the solver's step memory): read with none (a projection starts cold).
 const MAGIC_V4: &[u8; 8] = b"LOAMCKP4";
 /// Version 3 (before the remembered saturation): read with no saturation memory.
@@ -35,6 +38,9 @@ pub struct Checkpoint {
     /// The solver's step memory (`Solver::step_memory`: the pressure projection's warm start;
     /// empty without one).
     pub solver_memory: Vec<f64>,
+    /// What the terms carry from step to step (`Solver::term_history`: the soil's tangential
+    /// and rolling springs; empty without).
+    pub term_history: Vec<f64>,
 }
 
 fn put_set(out: &mut Vec<u8>, s: &ParticleSet) {
@@ -62,7 +68,7 @@ struct Reader<'a> {
 impl Reader<'_> {
     fn take(&mut self, n: usize) -> Result<&[u8]> {
         if self.at + n > self.bytes.len() {
-            bail!("checkpoint is truncated");
+            bail!("the file is truncated");
         }
         let s = &self.bytes[self.at..self.at + n];
         self.at += n;
@@ -78,7 +84,7 @@ impl Reader<'_> {
     fn list(&mut self, what: &str, total: usize) -> Result<Vec<f64>> {
         let n = self.u64()? as usize;
         if n > total / 8 {
-            bail!("checkpoint is corrupt ({what} count {n})");
+            bail!("the file is corrupt ({what} count {n})");
         }
         (0..n).map(|_| self.f64()).collect()
     }
@@ -89,7 +95,7 @@ impl Reader<'_> {
     fn set(&mut self) -> Result<ParticleSet> {
         let n = self.u64()? as usize;
         if n > self.bytes.len() / 8 {
-            bail!("checkpoint is corrupt (particle count {n})");
+            bail!("the file is corrupt (particle count {n})");
         }
         let rotation = self.rotation;
         let mut vec = |k: usize| -> Result<Vec<Vec3>> {
@@ -128,45 +134,75 @@ impl Checkpoint {
         }
         put_set(&mut out, &self.water);
         put_set(&mut out, &self.soil);
-        for list in [&self.saturation, &self.solver_memory] {
+        for list in [&self.saturation, &self.solver_memory, &self.term_history] {
             out.extend_from_slice(&(list.len() as u64).to_le_bytes());
             for s in list {
                 out.extend_from_slice(&s.to_bits().to_le_bytes());
             }
         }
+        let checksum = crc32fast::hash(&out);
+        out.extend_from_slice(&checksum.to_le_bytes());
         out
     }
 
-    /// Reads a checkpoint file.
+    /// Reads a checkpoint file; every error names it.
     pub fn read(path: &Path) -> Result<Self> {
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
-        if bytes.len() < 8 || ![MAGIC, MAGIC_V4, MAGIC_V3, MAGIC_V2].contains(&&bytes[..8].try_into()?) {
-            bail!("{} is not a loam checkpoint", path.display());
-        }
+        Self::parse(&bytes).with_context(|| format!("checkpoint {}", path.display()))
+    }
+
+    fn parse(bytes: &[u8]) -> Result<Self> {
+        let known = [MAGIC, MAGIC_V5, MAGIC_V4, MAGIC_V3, MAGIC_V2];
+        let Some(version) = bytes
+            .get(..8)
+            .and_then(|v| known.into_iter().find(|m| m.as_slice() == v))
+        else {
+            bail!("not a loam checkpoint (or one of an unknown version)");
+        };
+        let bytes = if version == MAGIC {
+            let Some(body_len) = bytes.len().checked_sub(4).filter(|&n| n >= 8) else {
+                bail!("the file is truncated");
+            };
+            let (body, stored) = bytes.split_at(body_len);
+            let stored = u32::from_le_bytes(stored.try_into()?);
+            if crc32fast::hash(body) != stored {
+                bail!(
+                    "its checksum does not match: the file is corrupt or truncated (loam resumes only from intact checkpoints)"
+                );
+            }
+            body
+        } else {
+            bytes
+        };
         let mut r = Reader {
-            bytes: &bytes,
+            bytes,
             at: 8,
-            rotation: &bytes[..8] != MAGIC_V2,
+            rotation: version != MAGIC_V2,
         };
         let time = r.f64()?;
         let step = r.u64()?;
         let frame = r.u64()?;
         let next_id = r.u32()?;
         let n = r.u32()? as usize;
+        if n > bytes.len() / 8 {
+            bail!("the file is corrupt (emitter count {n})");
+        }
         let next_emission = (0..n).map(|_| r.f64()).collect::<Result<_>>()?;
         let water = r.set()?;
         let soil = r.set()?;
-        let version = &bytes[..8];
-        let saturation = if version == MAGIC || version == MAGIC_V4 {
-            r.list("saturation", bytes.len())?
-        } else {
-            Vec::new()
+        let list = |r: &mut Reader, what: &str, since: &[&[u8; 8]]| -> Result<Vec<f64>> {
+            if since.contains(&version) {
+                r.list(what, bytes.len())
+            } else {
+                Ok(Vec::new())
+            }
         };
-        let solver_memory = if version == MAGIC {
-            r.list("solver memory", bytes.len())?
-        } else {
-            Vec::new()
-        };
+        let saturation = list(&mut r, "saturation", &[MAGIC, MAGIC_V5, MAGIC_V4])?;
+        let solver_memory = list(&mut r, "solver memory", &[MAGIC, MAGIC_V5])?;
+        let term_history = list(&mut r, "contact history", &[MAGIC])?;
+        if r.at != bytes.len() {
+            bail!("the file is corrupt ({} bytes after its end)", bytes.len() - r.at);
+        }
         Ok(Checkpoint {
             time,
             step,
@@ -177,8 +213,40 @@ impl Checkpoint {
             soil,
             saturation,
             solver_memory,
+            term_history,
         })
     }
+}
+
+/// One checkpoint a run wrote, as listed in its folder's `checkpoints.json`.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct IndexEntry {
+    /// The file's name in the output folder.
+    pub file: String,
+    /// Its simulated time, s.
+    pub time: f64,
+    /// The last frame written before it.
+    pub frame: u64,
+    /// Its step.
+    pub step: u64,
+}
+
+/// The checkpoint index of an output folder.
+pub const INDEX: &str = "checkpoints.json";
+
+/// The checkpoints the run in `dir` wrote, oldest first (none without an index).
+pub fn read_index(dir: &Path) -> Result<Vec<IndexEntry>> {
+    let path = dir.join(INDEX);
+    match std::fs::read_to_string(&path) {
+        Ok(text) => serde_json::from_str(&text).with_context(|| format!("reading {}", path.display())),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Vec::new()),
+        Err(e) => Err(e).with_context(|| format!("reading {}", path.display())),
+    }
+}
+
+/// Writes the checkpoint index of `dir` (atomically).
+pub fn write_index(dir: &Path, index: &[IndexEntry]) -> Result<()> {
+    crate::output::write_atomic(&dir.join(INDEX), serde_json::to_string_pretty(index)?.as_bytes())
 }
 
 #[cfg(test)]
@@ -206,6 +274,7 @@ mod tests {
             soil: ParticleSet::default(),
             saturation: vec![0.25, 1.0],
             solver_memory: vec![1e-3, 2.0, 0.5, 0.25, 0.0, 1.0],
+            term_history: vec![3.0, 7.0, 1.0, 2.5e-7],
         };
         let dir = std::env::temp_dir().join(format!("loam-ckpt-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -214,7 +283,23 @@ mod tests {
         let back = Checkpoint::read(&p).unwrap();
         assert_eq!(back.to_bytes(), c.to_bytes());
         std::fs::write(&p, &c.to_bytes()[..20]).unwrap();
-        assert!(Checkpoint::read(&p).is_err());
+        let e = format!("{:#}", Checkpoint::read(&p).unwrap_err());
+        assert!(e.contains(&p.display().to_string()) && e.contains("checksum"), "{e}");
+        // Any changed byte is caught by the checksum, the file named.
+        let bytes = c.to_bytes();
+        for at in [8, bytes.len() / 2, bytes.len() - 5, bytes.len() - 1] {
+            let mut bad = bytes.clone();
+            bad[at] ^= 0x40;
+            std::fs::write(&p, &bad).unwrap();
+            let e = format!("{:#}", Checkpoint::read(&p).unwrap_err());
+            assert!(e.contains("c.bin") && e.contains("checksum"), "byte {at}: {e}");
+        }
+        std::fs::write(&p, b"LOAMCKP6").unwrap();
+        let e = format!("{:#}", Checkpoint::read(&p).unwrap_err());
+        assert!(e.contains("c.bin") && e.contains("truncated"), "{e}");
+        std::fs::write(&p, b"not a checkpoint at all").unwrap();
+        let e = format!("{:#}", Checkpoint::read(&p).unwrap_err());
+        assert!(e.contains("c.bin") && e.contains("not a loam checkpoint"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -61,6 +61,9 @@ pub const BUNDLED: &[(&str, &str)] = &[
     ),
 ];
 
+/// The most frames a run writes (a frame rate far above the step rate only repeats states).
+pub const MAX_FRAMES: usize = 100_000;
+
 /// The default scene of `loam run`.
 pub const DEFAULT_SCENE: &str = "dam-break";
 
@@ -155,6 +158,10 @@ pub struct RunOptions {
     /// Where the physics runs.
     #[serde(default)]
     pub backend: Backend,
+    /// Replace the output of an earlier run in `out` (its frames, previews, surfaces,
+    /// checkpoints and run files) instead of refusing the folder.
+    #[serde(default)]
+    pub overwrite: bool,
 }
 
 impl RunOptions {
@@ -214,8 +221,11 @@ pub struct RunSummary {
     pub threads: usize,
     /// `cpu`, or `gpu: ADAPTER` (the adapter's name, backend and type).
     pub backend: String,
-    /// Stopped by Ctrl-C after a frame.
+    /// Stopped by an interrupt (SIGINT, SIGTERM) between two steps; the state it reached is in
+    /// the checkpoint `interrupt_checkpoint`.
     pub interrupted: bool,
+    /// The checkpoint written when the run was interrupted (`loam resume` continues from it).
+    pub interrupt_checkpoint: Option<String>,
     /// Resumed from a checkpoint at this time, s.
     pub resumed_from: Option<Real>,
     /// Mean step, s.
@@ -267,6 +277,12 @@ fn checkpoint_name(frame: usize) -> String {
     format!("checkpoint_{frame:05}.bin")
 }
 
+/// The checkpoint of a run interrupted after frame `frame` (its state lies between that frame
+/// and the next).
+fn interrupt_checkpoint_name(frame: usize) -> String {
+    format!("checkpoint_{frame:05}_interrupted.bin")
+}
+
 /// Runs a scene (or continues it from `resume`), writing frames, previews, checkpoints and
 /// `run.json` into `opts.out`. `stop` is polled after each frame (Ctrl-C).
 pub fn run_scene(
@@ -278,7 +294,6 @@ pub fn run_scene(
     let wall = Instant::now();
     let (_, built) = opts.scene.build(opts.overrides())?;
     let out = &opts.out;
-    prepare_out_dir(opts, resume.is_some())?;
     let end_time = opts.until.unwrap_or(built.end_time);
     let fps = opts.fps.unwrap_or(built.fps);
     if !(end_time.is_finite() && end_time > 0.0) {
@@ -287,19 +302,33 @@ pub fn run_scene(
     if !(fps.is_finite() && fps > 0.0) {
         bail!("fps must be positive, got {fps}");
     }
-    let frames = (end_time * fps - 1e-9).ceil().max(1.0) as usize;
+    let frames = (end_time * fps - 1e-9).ceil().max(1.0);
+    if frames > MAX_FRAMES as Real {
+        bail!(
+            "{frames:.0} frames ({fps} per simulated second to t = {end_time} s) are more than {MAX_FRAMES}: lower --fps"
+        );
+    }
+    let frames = frames as usize;
     let (dlo, dhi) = built.domain;
     let radius = built.particle_radius;
     let name = built.name.clone();
     let bodies = built.bodies.clone();
     let mut runner = SceneRunner::new(built)?;
     let backend = select_backend(opts.backend, &mut runner.solver)?;
+    runner.solver.set_interrupt(stop.clone());
+    // The folder is touched only once the scene has built and the solver accepted it.
+    prepare_out_dir(opts, resume.is_some())?;
     let camera = preview::Camera::front(dlo, dhi, 800);
     let boundary_positions: Vec<Vec3> = runner.state.boundary.position.clone();
     let mut index: Vec<FrameEntry> = std::fs::read_to_string(out.join("frames.json"))
         .ok()
         .and_then(|s| serde_json::from_str(&s).ok())
         .unwrap_or_default();
+    let mut checkpoints = if resume.is_some() {
+        checkpoint::read_index(out)?
+    } else {
+        Vec::new()
+    };
 
     let (first_frame, resumed_from) = match resume {
         Some(c) => {
@@ -314,8 +343,10 @@ pub fn run_scene(
             // The remembered wetness first: restoring recomputes the coupling fields from it.
             runner.solver.set_saturation_memory(c.saturation);
             runner.solver.restore_step_memory(&c.solver_memory)?;
+            runner.solver.restore_term_history(&c.term_history)?;
             runner.restore(state, c.next_emission, c.next_id);
             index.retain(|e| e.frame <= c.frame as usize);
+            checkpoints.retain(|e| e.frame <= c.frame);
             (c.frame as usize + 1, Some(t))
         }
         None => {
@@ -351,6 +382,7 @@ pub fn run_scene(
         threads: rayon::current_num_threads(),
         backend,
         interrupted: false,
+        interrupt_checkpoint: None,
         resumed_from,
         dt_mean_s: 0.0,
         stats: Default::default(),
@@ -362,6 +394,10 @@ pub fn run_scene(
     for k in first_frame..=frames {
         let t = (k as Real / fps).min(end_time);
         if let Err(e) = runner.advance_to(t) {
+            if matches!(e, solver::SolverError::Interrupted { .. }) {
+                summary.interrupted = true;
+                break;
+            }
             summary.error = Some(e.to_string());
             finish(out, &mut summary, &runner, wall)?;
             return Err(
@@ -382,7 +418,7 @@ pub fn run_scene(
         if let Some(tc) = next_checkpoint
             && runner.state.time >= tc - 1e-9
         {
-            output::write_atomic(&out.join(checkpoint_name(k)), &capture(&mut runner, k).to_bytes())?;
+            write_checkpoint(out, &checkpoint_name(k), &mut runner, k, &mut checkpoints)?;
             let every = opts.checkpoint_every.unwrap_or(Real::INFINITY);
             next_checkpoint = Some(tc + every * ((runner.state.time - tc) / every).floor().max(0.0) + every);
         }
@@ -399,26 +435,81 @@ pub fn run_scene(
             break;
         }
     }
+    if summary.interrupted {
+        // The state after the last whole step, whatever frame it is in: `loam resume`
+        // continues from it, bit for bit.
+        let name = interrupt_checkpoint_name(summary.last_frame);
+        write_checkpoint(out, &name, &mut runner, summary.last_frame, &mut checkpoints)?;
+        summary.interrupt_checkpoint = Some(name);
+    }
     finish(out, &mut summary, &runner, wall)?;
     Ok(summary)
 }
 
-/// Creates the output folder; for a new run, refuses one that holds frames and writes
-/// `run-config.json` (what `loam resume` needs).
+/// Writes the runner's checkpoint after frame `frame` as `name` and lists it in the run's
+/// checkpoint index (the only checkpoints `loam resume` takes).
+fn write_checkpoint(
+    out: &Path,
+    name: &str,
+    runner: &mut SceneRunner,
+    frame: usize,
+    index: &mut Vec<checkpoint::IndexEntry>,
+) -> Result<()> {
+    let c = capture(runner, frame);
+    output::write_atomic(&out.join(name), &c.to_bytes())?;
+    index.retain(|e| e.file != name);
+    index.push(checkpoint::IndexEntry {
+        file: name.to_owned(),
+        time: c.time,
+        frame: c.frame,
+        step: c.step,
+    });
+    checkpoint::write_index(out, index)
+}
+
+/// Creates the output folder; for a new run, refuses one that holds an earlier run's output
+/// (unless `overwrite`, which removes it first) and writes `run-config.json` (what `loam resume`
+/// needs).
 fn prepare_out_dir(opts: &RunOptions, resuming: bool) -> Result<()> {
     let out = &opts.out;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     if resuming {
         return Ok(());
     }
-    let existing = output::existing_frames(out);
-    if !existing.is_empty() {
+    let existing = output::earlier_output(out)?;
+    if !existing.is_empty() && !opts.overwrite {
+        let resumable = checkpoint::read_index(out)
+            .ok()
+            .and_then(|index| index.last().cloned())
+            .filter(|_| out.join("run-config.json").is_file());
+        // Whether that run reached its end (then only a later `--until` continues it).
+        let finished = std::fs::read_to_string(out.join("run.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|r| Some(r["sim_time_s"].as_f64()? >= r["end_time_s"].as_f64()? - 1e-9))
+            .unwrap_or(false);
+        let resume = match resumable {
+            Some(c) if finished => format!(
+                "; or continue that run past its end with `loam resume {} --until T` (its checkpoint at t = {:.4} s)",
+                out.display(),
+                c.time
+            ),
+            Some(c) => format!(
+                "; or continue that run with `loam resume {}` (its checkpoint at t = {:.4} s)",
+                out.display(),
+                c.time
+            ),
+            None => " (it left no checkpoint to resume from)".to_owned(),
+        };
         bail!(
-            "{} already holds {} frame file(s); loam never overwrites a finished frame: choose another --out, remove them, or `loam resume {}`",
+            "{} already holds the output of an earlier run ({}); loam never overwrites output: choose another \
+             --out, or pass --overwrite to replace it{resume}",
             out.display(),
-            existing.len(),
-            out.display()
+            output::describe_files(&existing),
         );
+    }
+    for f in &existing {
+        std::fs::remove_file(f).with_context(|| format!("removing {} (--overwrite)", f.display()))?;
     }
     output::write_atomic(
         &out.join("run-config.json"),
@@ -438,6 +529,7 @@ fn capture(runner: &mut SceneRunner, frame: usize) -> Checkpoint {
         soil: runner.state.soil.clone(),
         saturation: runner.solver.saturation_memory().to_vec(),
         solver_memory: runner.solver.step_memory(),
+        term_history: runner.solver.term_history(),
     }
 }
 
@@ -505,21 +597,40 @@ pub fn resume(
     if until.is_some() {
         opts.until = until;
     }
-    let latest = std::fs::read_dir(dir)?
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with("checkpoint_") && n.ends_with(".bin"))
-        .max()
-        .with_context(|| format!("{} holds no checkpoint (run with --checkpoint-every)", dir.display()))?;
-    let c = Checkpoint::read(&dir.join(&latest))?;
-    // Frames after the checkpoint (from an interrupted run) are superseded by the resumed run.
+    let index = checkpoint::read_index(dir)?;
+    let latest = index.last().with_context(|| {
+        format!(
+            "{} holds no checkpoint of its run: run with --checkpoint-every T, or interrupt a run (Ctrl-C) to leave one",
+            dir.display()
+        )
+    })?;
+    let c = Checkpoint::read(&dir.join(&latest.file))?;
+    if c.step != latest.step || c.frame != latest.frame {
+        bail!(
+            "checkpoint {} is not the one its run wrote (step {}, frame {} in checkpoints.json; the file has step {}, frame {})",
+            dir.join(&latest.file).display(),
+            latest.step,
+            latest.frame,
+            c.step,
+            c.frame
+        );
+    }
+    let (_, built) = opts.scene.build(opts.overrides())?;
+    let end_time = opts.until.unwrap_or(built.end_time);
+    if end_time <= c.time {
+        bail!(
+            "the checkpoint {} is at t = {:.6} s, already at or past the end time {end_time} s{}: pass `--until` a later time",
+            latest.file,
+            c.time,
+            if until.is_some() { " given by --until" } else { "" }
+        );
+    }
+    // Frames, previews and surfaces after the checkpoint are superseded by the resumed run.
     let frame = c.frame as usize;
     for f in output::existing_frames(dir) {
         let later = f
-            .file_stem()
-            .and_then(|s| s.to_str())
-            .and_then(|s| s.strip_prefix("frame_"))
-            .and_then(|s| s.parse::<usize>().ok())
+            .file_name()
+            .and_then(|s| output::frame_number(&s.to_string_lossy()))
             .is_some_and(|k| k > frame);
         if later {
             std::fs::remove_file(&f).with_context(|| format!("removing {}", f.display()))?;

@@ -9,7 +9,7 @@ use scene::Overrides;
 use std::io::IsTerminal as _;
 use std::path::PathBuf;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -31,12 +31,18 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Cmd {
     /// Run a scene file or a bundled scene (default: the dam break) and write frames.
+    #[command(allow_negative_numbers = true)]
     Run {
         /// Scene file, or the name of a bundled scene (`loam scenes`).
         scene: Option<String>,
-        /// Output directory (default: out/SCENE-NAME). It must not hold frames already.
+        /// Output directory (default: out/SCENE-NAME). It must not hold an earlier run's output
+        /// unless --overwrite is given.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Replace the output of an earlier run in the output directory (its frames, previews,
+        /// surfaces, checkpoints and run files) instead of refusing it.
+        #[arg(long)]
+        overwrite: bool,
         /// Simulated end time, s (default: the scene's).
         #[arg(long)]
         until: Option<f64>,
@@ -67,6 +73,7 @@ enum Cmd {
         backend: String,
     },
     /// Check a scene: particle counts, terms, first time step and its bound, memory estimate.
+    #[command(allow_negative_numbers = true)]
     Check {
         /// Scene file or bundled scene name.
         scene: String,
@@ -79,7 +86,9 @@ enum Cmd {
     },
     /// List the bundled scenes.
     Scenes,
-    /// Continue a run from its latest checkpoint.
+    /// Continue a run from the latest checkpoint it wrote (at --checkpoint-every, or when it
+    /// was interrupted).
+    #[command(allow_negative_numbers = true)]
     Resume {
         /// The run's output directory.
         dir: PathBuf,
@@ -89,7 +98,80 @@ enum Cmd {
     },
 }
 
+/// How an interrupted run ends: the exit status of the signal that stopped it (128 + its
+/// number: 130 for SIGINT, 143 for SIGTERM), 0 while none came.
+#[derive(Clone, Default)]
+struct Interrupts {
+    stop: Arc<AtomicBool>,
+    status: Arc<AtomicI32>,
+}
+
+impl Interrupts {
+    /// SIGINT and SIGTERM go to one thread of their own (blocked in every other thread: call
+    /// this before any thread starts): the first asks the run to stop after the current step,
+    /// a second exits at once. Every file is written whole or not at all (written beside and
+    /// renamed), so exiting at once leaves no broken file, at most a `.partial` one.
+    #[cfg(unix)]
+    fn install() -> Result<Self> {
+        use nix::sys::signal::{SigSet, Signal};
+        let me = Interrupts::default();
+        let mut set = SigSet::empty();
+        set.add(Signal::SIGINT);
+        set.add(Signal::SIGTERM);
+        set.thread_block()
+            .context("blocking SIGINT and SIGTERM for the signal thread")?;
+        let (stop, status) = (me.stop.clone(), me.status.clone());
+        std::thread::Builder::new()
+            .name("loam-signals".into())
+            .spawn(move || {
+                loop {
+                    let Ok(signal) = set.wait() else { continue };
+                    let code = 128 + signal as i32;
+                    if stop.swap(true, Ordering::SeqCst) {
+                        eprintln!("\nloam: second {signal}: exiting now; the files written so far are complete");
+                        std::process::exit(code);
+                    }
+                    status.store(code, Ordering::SeqCst);
+                    eprintln!(
+                        "\nloam: {signal}: stopping after the current step to write a checkpoint, the frames so far \
+                         and run.json (send it again to exit at once)"
+                    );
+                }
+            })
+            .context("starting the signal thread")?;
+        Ok(me)
+    }
+
+    /// Ctrl-C asks the run to stop after the current step (no second-signal exit here).
+    #[cfg(not(unix))]
+    fn install() -> Result<Self> {
+        let me = Interrupts::default();
+        let (stop, status) = (me.stop.clone(), me.status.clone());
+        ctrlc::set_handler(move || {
+            status.store(130, Ordering::SeqCst);
+            stop.store(true, Ordering::SeqCst);
+        })
+        .context("installing the Ctrl-C handler")?;
+        Ok(me)
+    }
+
+    /// The exit status of a run that ended interrupted.
+    fn exit_status(&self) -> i32 {
+        match self.status.load(Ordering::SeqCst) {
+            0 => 130,
+            code => code,
+        }
+    }
+}
+
 fn main() {
+    let interrupts = match Interrupts::install() {
+        Ok(i) => i,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::exit(1);
+        }
+    };
     let cli = Cli::parse();
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
         .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
@@ -98,9 +180,45 @@ fn main() {
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
         .init();
-    if let Err(e) = run(cli) {
-        eprintln!("error: {e:#}");
-        std::process::exit(1);
+    match run(cli, &interrupts) {
+        Ok(Ended::Done) => {}
+        Ok(Ended::Interrupted) => std::process::exit(interrupts.exit_status()),
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::exit(1);
+        }
+    }
+}
+
+/// How a command ended without an error.
+enum Ended {
+    Done,
+    /// A run stopped by a signal, its state checkpointed.
+    Interrupted,
+}
+
+/// A flag's value that must be a positive finite number.
+fn positive(flag: &str, value: Option<f64>, unit: &str) -> Result<()> {
+    match value {
+        Some(v) if !(v.is_finite() && v > 0.0) => {
+            anyhow::bail!("{flag} must be a positive number{unit}, got {v}")
+        }
+        _ => Ok(()),
+    }
+}
+
+/// `--threads`: at least 1, at most 4× the cores (more only adds switching, and a typo such as
+/// 100000 would start that many threads).
+fn check_threads(threads: Option<usize>) -> Result<()> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    match threads {
+        Some(0) => anyhow::bail!("--threads must be at least 1 (leave it out to use all {cores} cores)"),
+        Some(n) if n > 4 * cores => anyhow::bail!(
+            "--threads {n} is more than 4× the {cores} cores of this machine: the run would only switch between \
+             threads; use at most {}",
+            4 * cores
+        ),
+        _ => Ok(()),
     }
 }
 
@@ -150,7 +268,7 @@ fn projection_line(p: &solver::stats::ProjectionStats) -> String {
     )
 }
 
-fn print_summary(s: &RunSummary, out: &std::path::Path) {
+fn print_summary(s: &RunSummary, out: &std::path::Path) -> Ended {
     // Moving particles (water and soil) per step; boundary particles are static.
     let particle_steps = s.stats.steps as f64 * (s.water_particles + s.soil_grains) as f64;
     println!(
@@ -227,26 +345,44 @@ fn print_summary(s: &RunSummary, out: &std::path::Path) {
     for p in &s.pruned_terms {
         println!("loam: left out: {} ({})", p.term, p.reason);
     }
+    if s.stats.steps > 0 && s.frames_written as u64 > s.stats.steps {
+        eprintln!(
+            "warning: {} frames for {} steps: frames closer than the time step repeat states; lower --fps",
+            s.frames_written, s.stats.steps
+        );
+    }
+    if !s.interrupted {
+        return Ended::Done;
+    }
+    match &s.interrupt_checkpoint {
+        Some(c) => println!(
+            "loam: interrupted at t = {:.6} s (step {}); its state is in {}: continue with `loam resume {}`",
+            s.sim_time_s,
+            s.stats.steps,
+            out.join(c).display(),
+            out.display()
+        ),
+        None => println!("loam: interrupted at t = {:.6} s", s.sim_time_s),
+    }
+    Ended::Interrupted
 }
 
-fn run(cli: Cli) -> Result<()> {
+fn run(cli: Cli, interrupts: &Interrupts) -> Result<Ended> {
+    check_threads(cli.threads)?;
     if let Some(n) = cli.threads {
         rayon::ThreadPoolBuilder::new()
             .num_threads(n)
             .build_global()
             .context("setting the thread count")?;
     }
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        // Ctrl-C: finish the current frame, write run.json, exit cleanly.
-        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
-    }
+    let stop = interrupts.stop.clone();
     let quiet = cli.quiet;
+    let mut ended = Ended::Done;
     match cli.command {
         Cmd::Run {
             scene,
             out,
+            overwrite,
             until,
             fps,
             format,
@@ -257,6 +393,18 @@ fn run(cli: Cli) -> Result<()> {
             surface,
             backend,
         } => {
+            positive("--until", until, " of seconds")?;
+            positive("--fps", fps, " of frames per simulated second")?;
+            positive("--particle-radius", particle_radius, " of metres")?;
+            positive("--scale", scale, "")?;
+            if let Some(every) = checkpoint_every
+                && !(every.is_finite() && every > 0.0)
+            {
+                anyhow::bail!(
+                    "--checkpoint-every must be a positive simulated time in seconds, got {every} \
+                     (leave it out for no periodic checkpoints; an interrupted run still writes one)"
+                );
+            }
             let source = SceneSource::resolve(scene.as_deref())?;
             let name = source
                 .path
@@ -279,23 +427,27 @@ fn run(cli: Cli) -> Result<()> {
                 } else {
                     loam::Backend::Cpu
                 },
+                overwrite,
             };
             let bar = progress_bar(quiet);
             let summary = loam::run_scene(&opts, None, stop, |p| report(p, &bar, quiet));
             bar.finish_and_clear();
-            print_summary(&summary?, &out);
+            ended = print_summary(&summary?, &out);
         }
         Cmd::Resume { dir, until } => {
+            positive("--until", until, " of seconds")?;
             let bar = progress_bar(quiet);
             let summary = loam::resume(&dir, until, stop, |p| report(p, &bar, quiet));
             bar.finish_and_clear();
-            print_summary(&summary?, &dir);
+            ended = print_summary(&summary?, &dir);
         }
         Cmd::Check {
             scene,
             particle_radius,
             scale,
         } => {
+            positive("--particle-radius", particle_radius, " of metres")?;
+            positive("--scale", scale, "")?;
             let source = SceneSource::resolve(Some(&scene))?;
             let r = loam::check_scene(&source, Overrides { particle_radius, scale })?;
             println!(
@@ -355,5 +507,5 @@ fn run(cli: Cli) -> Result<()> {
             }
         }
     }
-    Ok(())
+    Ok(ended)
 }

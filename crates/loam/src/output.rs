@@ -258,13 +258,81 @@ pub fn write_index(dir: &Path, frames: &[FrameEntry]) -> Result<()> {
     Ok(())
 }
 
-/// Frames already in `dir` (the output directory must not hold any for a new run).
+/// The per-frame outputs loam writes, by the start of their names.
+const FRAME_PREFIXES: [&str; 3] = ["frame_", "preview_", "surface_"];
+
+/// The run-wide files loam writes into an output folder.
+const RUN_FILES: [&str; 6] = [
+    "run.json",
+    "run-config.json",
+    "frames.json",
+    "frames.pvd",
+    "checkpoints.json",
+    "boundary.vtu",
+];
+
+/// The frame index of a per-frame output's name (`frame_00012.vtu` → 12).
+pub fn frame_number(name: &str) -> Option<usize> {
+    let rest = FRAME_PREFIXES.iter().find_map(|p| name.strip_prefix(p))?;
+    rest.get(..5)?.parse().ok()
+}
+
+/// Whether `name` is a file loam writes into an output folder (frames, previews, surfaces,
+/// checkpoints, the run files, and their `.partial` leftovers).
+fn is_loam_output(name: &str) -> bool {
+    let name = name.strip_suffix(".partial").unwrap_or(name);
+    frame_number(name).is_some()
+        || (name.starts_with("checkpoint_") && name.contains(".bin"))
+        || RUN_FILES.contains(&name)
+        || name.starts_with("boundary.")
+}
+
+/// The output of an earlier run in `dir` (what a new run refuses to overwrite), sorted.
+pub fn earlier_output(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut found: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .flatten()
+        .filter(|e| e.file_type().is_ok_and(|t| t.is_file()))
+        .map(|e| e.path())
+        .filter(|p| p.file_name().is_some_and(|n| is_loam_output(&n.to_string_lossy())))
+        .collect();
+    found.sort();
+    Ok(found)
+}
+
+/// A short description of output files: how many of each kind (`3 frames, 3 previews, run.json`).
+pub fn describe_files(files: &[PathBuf]) -> String {
+    let names: Vec<String> = files
+        .iter()
+        .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .collect();
+    let count = |prefix: &str| names.iter().filter(|n| n.starts_with(prefix)).count();
+    let mut parts = Vec::new();
+    for (prefix, what) in [
+        ("frame_", "frame file(s)"),
+        ("preview_", "preview(s)"),
+        ("surface_", "surface(s)"),
+        ("checkpoint_", "checkpoint(s)"),
+    ] {
+        let n = count(prefix);
+        if n > 0 {
+            parts.push(format!("{n} {what}"));
+        }
+    }
+    parts.extend(names.iter().filter(|n| RUN_FILES.contains(&n.as_str())).cloned());
+    parts.join(", ")
+}
+
+/// Frames, previews and surfaces already in `dir`.
 pub fn existing_frames(dir: &Path) -> Vec<PathBuf> {
     std::fs::read_dir(dir)
         .map(|rd| {
             rd.flatten()
                 .map(|e| e.path())
-                .filter(|p| p.file_name().is_some_and(|n| n.to_string_lossy().starts_with("frame_")))
+                .filter(|p| {
+                    p.file_name()
+                        .is_some_and(|n| frame_number(&n.to_string_lossy()).is_some())
+                })
                 .collect()
         })
         .unwrap_or_default()

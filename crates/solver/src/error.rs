@@ -83,6 +83,15 @@ pub enum SolverError {
     #[cfg(feature = "gpu")]
     #[error("GPU backend: {0}")]
     Gpu(gpu::GpuError),
+    /// The interrupt flag ([`crate::Solver::set_interrupt`]) was set: the interval ended
+    /// between two steps, the state is the one after the last whole step.
+    #[error("interrupted at step {step} (t = {time:.6} s)")]
+    Interrupted {
+        /// Steps taken.
+        step: u64,
+        /// Simulated time reached, s.
+        time: Real,
+    },
     /// The initial state is unusable.
     #[error("invalid initial state: {0}")]
     State(String),

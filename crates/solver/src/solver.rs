@@ -25,6 +25,8 @@ use crate::stats::RunStats;
 use loam_base::term::{CouplingFields, FluidFields};
 use loam_base::{Forces, Group, Real, SolveOutcome, State, Term, TimeStepBound, Vec3, term::Needs};
 use sph_core::Water;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// The step a scene is expected to take while it flows ([`Solver::expected_step`]).
@@ -98,6 +100,9 @@ pub(crate) struct StepCore {
     /// The bound `sph.density_solve` on the next step, s: the step whose solve converged after
     /// a retry, growing back by [`SOLVE_LIMIT_GROWTH`] a step; `None` when it does not bind.
     pub(crate) solve_limit: Option<Real>,
+    /// Polled before every step of an interval: once set, the interval ends early with
+    /// [`SolverError::Interrupted`] between two steps (a signal handler sets it).
+    pub(crate) interrupt: Option<Arc<AtomicBool>>,
 }
 
 /// The first number of [`Solver::step_memory`] in the layout with the bound `sph.density_solve`
@@ -194,6 +199,12 @@ fn advance_with<B: StepBackend + ?Sized>(
             Some(end) => Some(end - state.time),
             None => None,
         };
+        if remaining.is_some() && core.interrupt.as_ref().is_some_and(|f| f.load(Ordering::SeqCst)) {
+            break Err(SolverError::Interrupted {
+                step: state.step,
+                time: state.time,
+            });
+        }
         match one_step(core, backend, state, remaining) {
             Ok(r) => report = r,
             Err(e) => break Err(e),
@@ -427,6 +438,7 @@ impl<'c> SolverBuilder<'c> {
                 retry_unconverged,
                 may_rewind: false,
                 solve_limit: None,
+                interrupt: None,
             },
             cpu,
             #[cfg(feature = "gpu")]
@@ -508,6 +520,13 @@ impl Solver {
         }
     }
 
+    /// A flag polled before every step of [`Solver::advance_to`]: once it is set, the call
+    /// returns [`SolverError::Interrupted`] with the state after the last whole step (consistent,
+    /// so that it can be written and resumed).
+    pub fn set_interrupt(&mut self, flag: Arc<AtomicBool>) {
+        self.core.interrupt = Some(flag);
+    }
+
     /// Terms of the configuration that were left out because they would do nothing in this
     /// scene, with the reason (e.g. adhesion with every β = 0, buoyancy without water).
     pub fn pruned_terms(&self) -> &[(&'static str, String)] {
@@ -556,6 +575,61 @@ impl Solver {
         }
         self.core.last_dt = (last > 0.0).then_some(last);
         self.core.solve_limit = (limit > 0.0).then_some(limit);
+        Ok(())
+    }
+
+    /// What the terms carry from step to step (the soil's contact springs), as numbers for a
+    /// checkpoint: per term in order, the length of its [`Term::history`] and the history.
+    /// On the GPU backend the springs live on the device and are not in it (empty: a resumed
+    /// GPU run starts its springs afresh).
+    pub fn term_history(&self) -> Vec<Real> {
+        #[cfg(feature = "gpu")]
+        if self.gpu.is_some() {
+            return Vec::new();
+        }
+        let histories: Vec<Vec<Real>> = self.core.terms.iter().map(|t| t.history()).collect();
+        if histories.iter().all(Vec::is_empty) {
+            return Vec::new();
+        }
+        let mut out = Vec::new();
+        for h in histories {
+            out.push(h.len() as Real);
+            out.extend(h);
+        }
+        out
+    }
+
+    /// Restores [`Solver::term_history`] (from a checkpoint of the same scene); an empty one
+    /// leaves every term as new. One that does not fit the scene's terms is an error, and then
+    /// no term is changed.
+    pub fn restore_term_history(&mut self, history: &[Real]) -> Result<(), SolverError> {
+        if history.is_empty() {
+            return Ok(());
+        }
+        let misfit = || SolverError::State("the checkpoint's contact history does not fit this scene's terms".into());
+        let mut parts = Vec::with_capacity(self.core.terms.len());
+        let mut at = 0;
+        for _ in &self.core.terms {
+            let len = *history.get(at).ok_or_else(misfit)?;
+            if !(len.fract() == 0.0 && len >= 0.0) {
+                return Err(misfit());
+            }
+            let part = history.get(at + 1..at + 1 + len as usize).ok_or_else(misfit)?;
+            parts.push(part);
+            at += 1 + len as usize;
+        }
+        if at != history.len() {
+            return Err(misfit());
+        }
+        let before: Vec<Vec<Real>> = self.core.terms.iter().map(|t| t.history()).collect();
+        for (k, part) in parts.iter().enumerate() {
+            if !self.core.terms[k].restore_history(part) {
+                for (term, old) in self.core.terms.iter_mut().zip(&before).take(k) {
+                    term.restore_history(old);
+                }
+                return Err(misfit());
+            }
+        }
         Ok(())
     }
 
