@@ -10,3 +10,4 @@ mod soil;
 mod soil_substeps;
 mod solver_core;
 mod stability;
+mod watchdog;

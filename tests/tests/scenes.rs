@@ -265,3 +265,42 @@ proptest! {
         }
     }
 }
+
+/// Every bundled scene, coarse (an eighth of its particles; the valley, whose walls are thin,
+/// a third), runs to its end time (at most 1 s: past every first impact) without a
+/// watchdog stop and without a watchdog warning, except splash drops that leave an open
+/// container, which the scenes that have them remove (`escaped = "remove"`): at most 1 % of
+/// the moving particles at this coarse size (at the bundled size, 1 of the dam break's 6 000).
+#[test]
+fn bundled_scenes_pass_their_own_watchdog() {
+    let mut failed = Vec::new();
+    for (name, _) in loam::BUNDLED {
+        let source = SceneSource::resolve(Some(name)).unwrap();
+        let (_, built) = source
+            .build(Overrides {
+                particle_radius: None,
+                scale: Some(if *name == "valley-three-dams" { 0.34 } else { 0.125 }),
+            })
+            .unwrap();
+        let end = built.end_time.min(1.0);
+        let mut runner = scene::run::SceneRunner::new(built).unwrap();
+        if let Err(e) = runner.advance_to(end) {
+            failed.push(format!("{name}: {e}"));
+            continue;
+        }
+        let stats = runner.solver.stats();
+        let other: Vec<_> = stats.warnings.iter().filter(|w| w.check != "escaped").collect();
+        if !other.is_empty() {
+            failed.push(format!("{name}: {other:?}"));
+        }
+        let moving = (runner.state.water.len() + runner.state.soil.len()) as u64 + stats.escaped_removed;
+        eprintln!("{name}: {} of {moving} escaped", stats.escaped_removed);
+        if stats.escaped_removed * 100 > moving {
+            failed.push(format!(
+                "{name}: {} of {moving} particles escaped",
+                stats.escaped_removed
+            ));
+        }
+    }
+    assert!(failed.is_empty(), "{failed:#?}");
+}

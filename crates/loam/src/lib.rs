@@ -682,6 +682,8 @@ pub struct CheckReport {
     pub available_bytes: Option<f64>,
     /// End time, s.
     pub end_time: Real,
+    /// What the run is likely to trip over (the watchdog's checks, before the run).
+    pub warnings: Vec<String>,
 }
 
 /// Builds a scene and takes one trial step on a copy of its state.
@@ -721,6 +723,7 @@ pub fn check_scene(source: &SceneSource, overrides: Overrides) -> Result<CheckRe
         memory_bytes,
         available_bytes,
         end_time: built.end_time,
+        warnings: Vec::new(),
     };
     let mut runner = SceneRunner::new(built)?;
     let step = runner.solver.step(&mut runner.state)?;
@@ -733,7 +736,23 @@ pub fn check_scene(source: &SceneSource, overrides: Overrides) -> Result<CheckRe
         runner.solver.step(&mut runner.state)?;
     }
     let seconds_per_step = trial.elapsed().as_secs_f64() / trial_steps as f64;
+    let mut warnings = Vec::new();
+    if let Some(w) = runner.solver.water()
+        && runner.solver.term_ids().contains(&"sph.wcsph")
+        && w.speed_of_sound < 10.0 * expected_speed
+    {
+        warnings.push(format!(
+            "speed_of_sound = {} m/s is below 10 √(2 g H) = {:.1} m/s for this scene's water height: the flow will \
+             reach Mach {:.2} and the watchdog will warn above Mach {} and stop above {}; raise it or use `sph.dfsph`",
+            w.speed_of_sound,
+            10.0 * expected_speed,
+            expected_speed / w.speed_of_sound,
+            solver::watchdog::MACH_WARN,
+            solver::watchdog::MACH_STOP
+        ));
+    }
     Ok(CheckReport {
+        warnings,
         terms: runner.solver.term_ids(),
         pruned_terms: pruned_terms(&runner.solver),
         initial_dt: step.dt,

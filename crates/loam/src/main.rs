@@ -490,6 +490,9 @@ fn run(cli: Cli, interrupts: &Interrupts) -> Result<Ended> {
                 1e3 * r.seconds_per_step,
                 r.wall_seconds_per_simulated_second * r.end_time
             );
+            for w in &r.warnings {
+                println!("  warning: {w}");
+            }
             println!(
                 "  memory estimate: {:.1} MiB{}",
                 r.memory_bytes / 2f64.powi(20),

@@ -32,7 +32,9 @@ impl SceneRunner {
     /// Builds the solver for a built scene.
     pub fn new(scene: BuiltScene) -> Result<Self, SolverError> {
         let mut state = scene.state;
-        let solver = Solver::new(&scene.config, &mut state)?;
+        let mut solver = Solver::new(&scene.config, &mut state)?;
+        let (lo, hi) = scene.domain;
+        solver.set_domain(lo, hi);
         let mass = solver.water().map_or(0.0, |w| w.particle_mass());
         let next_id = state.water.id.iter().copied().max().map_or(0, |m| m + 1);
         Ok(SceneRunner {

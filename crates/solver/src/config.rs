@@ -255,6 +255,9 @@ pub struct SolverSettings {
     /// (the water's step is shortened to `max_soil_substeps` soil steps beyond that). Either
     /// backend, adaptive steps (not with `fixed_dt`), scenes with water and grains.
     pub max_soil_substeps: u32,
+    /// What happens to particles that leave the scene's domain: `"stop"` the run naming them
+    /// (default), or `"remove"` them and count them in `run.json`.
+    pub escaped: crate::watchdog::Escaped,
 }
 
 impl Default for SolverSettings {
@@ -267,6 +270,7 @@ impl Default for SolverSettings {
             bound_violation: BoundViolation::Error,
             reorder_interval: 25,
             max_soil_substeps: 32,
+            escaped: Default::default(),
         }
     }
 }

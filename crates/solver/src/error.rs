@@ -83,6 +83,18 @@ pub enum SolverError {
     #[cfg(feature = "gpu")]
     #[error("GPU backend: {0}")]
     Gpu(gpu::GpuError),
+    /// The physical watchdog stopped the run ([`crate::watchdog`]).
+    #[error("step {step} (t = {time:.6} s): watchdog `{check}`: {message}")]
+    Watchdog {
+        /// The check (`escaped`, `mach`, `compression`).
+        check: &'static str,
+        /// Steps taken.
+        step: u64,
+        /// Simulated time, s.
+        time: Real,
+        /// What was seen (the particle, the value) and what to change.
+        message: String,
+    },
     /// The interrupt flag ([`crate::Solver::set_interrupt`]) was set: the interval ended
     /// between two steps, the state is the one after the last whole step.
     #[error("interrupted at step {step} (t = {time:.6} s)")]

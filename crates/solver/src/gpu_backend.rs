@@ -249,6 +249,10 @@ impl GpuBackend {
 }
 
 impl StepBackend for GpuBackend {
+    fn state_is_on_host(&self) -> bool {
+        false
+    }
+
     fn begin(&mut self, core: &mut StepCore, state: &State) -> Result<(), SolverError> {
         let t = Instant::now();
         if !state.water.is_empty() && self.step.water.is_none() {

@@ -17,6 +17,7 @@ pub mod geometry;
 mod gpu_backend;
 mod solver;
 pub mod stats;
+pub mod watchdog;
 
 pub use config::{BoundViolation, GpuSupport, SolverConfig, SolverSettings, TermConfig, TermEntry};
 pub use cpu_backend::integrate;

@@ -103,6 +103,8 @@ pub(crate) struct StepCore {
     /// Polled before every step of an interval: once set, the interval ends early with
     /// [`SolverError::Interrupted`] between two steps (a signal handler sets it).
     pub(crate) interrupt: Option<Arc<AtomicBool>>,
+    /// The physical checks after each step.
+    pub(crate) watchdog: crate::watchdog::Watchdog,
 }
 
 /// The first number of [`Solver::step_memory`] in the layout with the bound `sph.density_solve`
@@ -166,6 +168,12 @@ pub(crate) trait StepBackend {
         false
     }
 
+    /// Whether `state` is current after each step (the CPU's); the GPU's is downloaded at
+    /// `end` only, so the watchdog checks it then.
+    fn state_is_on_host(&self) -> bool {
+        true
+    }
+
     /// After the last step of an `advance` call, also after a failed one (the GPU downloads
     /// the last good state here).
     fn end(&mut self, _core: &mut StepCore, _state: &mut State) -> Result<(), SolverError> {
@@ -209,12 +217,44 @@ fn advance_with<B: StepBackend + ?Sized>(
             Ok(r) => report = r,
             Err(e) => break Err(e),
         }
+        if backend.state_is_on_host()
+            && let Err(e) = watch(core, state)
+        {
+            break Err(e);
+        }
         if t_end.is_none() {
             break Ok(report);
         }
     };
     backend.end(core, state)?;
+    if result.is_ok() && !backend.state_is_on_host() {
+        // The GPU's state is back on the host only now: the watchdog sees the interval's end.
+        watch(core, state)?;
+    }
     result
+}
+
+/// The watchdog's checks after a step ([`crate::watchdog`]); the terms and the saturation
+/// memory follow the particles it removed.
+fn watch(core: &mut StepCore, state: &mut State) -> Result<(), SolverError> {
+    let t = Instant::now();
+    let [water, soil] = core.watchdog.check(state, &core.fields, &mut core.stats)?;
+    if let Some(kept) = water {
+        for term in &mut core.terms {
+            term.on_reorder(Group::Water, &kept);
+        }
+    }
+    if let Some(kept) = soil {
+        for term in &mut core.terms {
+            term.on_reorder(Group::Soil, &kept);
+        }
+        let memory = &mut core.saturation_memory;
+        if memory.len() >= kept.len() && kept.iter().all(|&k| (k as usize) < memory.len()) {
+            *memory = kept.iter().map(|&k| memory[k as usize]).collect();
+        }
+    }
+    core.stats.add_stage("watchdog", t.elapsed());
+    Ok(())
 }
 
 /// One step: the backend's stages 0–3, the step from the bounds (stage 4), its stages 4a–5.
@@ -415,6 +455,13 @@ impl<'c> SolverBuilder<'c> {
             && terms.iter().any(|t| !t.soil_only());
         let cpu = CpuBackend::new(water.as_ref(), &terms, needs, state);
         let retry_unconverged = projection.and_then(|k| terms[k].projection().and_then(|p| p.retries_unconverged()));
+        let weakly_compressible = terms.iter().any(|t| t.id() == "sph.wcsph");
+        let watchdog = crate::watchdog::Watchdog {
+            domain: None,
+            speed_of_sound: water.as_ref().filter(|_| weakly_compressible).map(|w| w.speed_of_sound),
+            rest_density: water.as_ref().map_or(0.0, |w| w.rest_density),
+            escaped: config.settings.escaped,
+        };
         Ok(Solver {
             core: StepCore {
                 settings: config.settings.clone(),
@@ -439,6 +486,7 @@ impl<'c> SolverBuilder<'c> {
                 may_rewind: false,
                 solve_limit: None,
                 interrupt: None,
+                watchdog,
             },
             cpu,
             #[cfg(feature = "gpu")]
@@ -518,6 +566,12 @@ impl Solver {
             config,
             extra: Vec::new(),
         }
+    }
+
+    /// The scene's domain `(min, max)` (m): a particle more than two radii outside it has
+    /// escaped, and the watchdog stops the run or removes it (`[solver] escaped`).
+    pub fn set_domain(&mut self, min: Vec3, max: Vec3) {
+        self.core.watchdog.domain = Some((min, max));
     }
 
     /// A flag polled before every step of [`Solver::advance_to`]: once it is set, the call
@@ -826,7 +880,18 @@ fn choose_step(
                             max_dt: stability_limit,
                         });
                     }
-                    BoundViolation::Record => stats.bound_violations += 1,
+                    BoundViolation::Record => {
+                        stats.bound_violations += 1;
+                        stats.warn(
+                            "fixed_dt",
+                            state.step,
+                            state.time,
+                            format!(
+                                "the fixed step {fixed:.3e} s exceeds the `{limiting}` bound {stability_limit:.3e} s \
+                                 (`bound_violation = \"record\"` takes it anyway; the run may be unstable): lower `fixed_dt`"
+                            ),
+                        );
+                    }
                 }
             }
             (fixed, "fixed_dt")

@@ -1,5 +1,7 @@
 //! Run statistics: what a run reports in `run.json` and benchmark output.
 
+use crate::watchdog::Warning;
+use loam_base::Real;
 use std::collections::BTreeMap;
 use std::time::Duration;
 
@@ -46,6 +48,12 @@ pub struct RunStats {
     /// The pressure projection's solves (`sph.dfsph`), when the scene has one.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub projection: Option<ProjectionStats>,
+    /// The watchdog's warnings ([`crate::watchdog`]), the first of each check.
+    #[serde(default)]
+    pub warnings: Vec<Warning>,
+    /// Particles removed because they left the domain (`[solver] escaped = "remove"`).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub escaped_removed: u64,
 }
 
 /// What the two solves of a pressure projection did over a run.
@@ -114,6 +122,21 @@ fn is_zero_u32(n: &u32) -> bool {
 pub const GPU_PROFILE_EVERY: u64 = 50;
 
 impl RunStats {
+    /// Records a warning of `check` unless one was recorded already (once per check a run),
+    /// and says it on the log (stderr in `loam`).
+    pub fn warn(&mut self, check: &str, step: u64, time: Real, message: String) {
+        if self.warnings.iter().any(|w| w.check == check) {
+            return;
+        }
+        tracing::warn!("step {step} (t = {time:.6} s): watchdog `{check}`: {message}");
+        self.warnings.push(Warning {
+            check: check.to_owned(),
+            step,
+            time,
+            message,
+        });
+    }
+
     /// Mean step, s.
     pub fn dt_mean(&self) -> f64 {
         if self.steps == 0 {
