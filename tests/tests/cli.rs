@@ -25,6 +25,7 @@ fn options(out: &Path, until: f64) -> RunOptions {
         checkpoint_every: Some(0.05),
         preview: true,
         surface: true,
+        surface_format: Default::default(),
         backend: Default::default(),
         overwrite: false,
     }
@@ -120,17 +121,36 @@ fn outputs_are_complete_indexed_and_never_overwritten() {
     let head = String::from_utf8_lossy(&vtu[..vtu.len().min(2000)]).into_owned();
     let n = s.water_particles;
     assert!(head.contains(&format!("NumberOfPoints=\"{n}\"")));
-    // 9 arrays, each with an 8-byte length: 3×4 + 4 + 4 + 1 + 4 + 3×4 + 8 + 8 + 1 bytes per particle.
+    // 12 arrays, each with an 8-byte length: velocity, density, pressure, radius, saturation,
+    // porosity, material, id, points, connectivity, offsets, types.
     let start = vtu.windows(2).position(|w| w == b"\n_").unwrap() + 2;
     let tail = b"\n</AppendedData>\n</VTKFile>\n".len();
     assert_eq!(
         vtu.len() - start - tail,
-        9 * 8 + n * (12 + 4 + 4 + 1 + 4 + 12 + 8 + 8 + 1)
+        12 * 8 + n * (12 + 5 * 4 + 1 + 4 + 12 + 8 + 8 + 1)
     );
-    // PLY: header + 8 floats, an int and a byte per particle.
+    for name in ["radius", "saturation", "porosity"] {
+        assert!(
+            head.contains(&format!("Name=\"{name}\"")),
+            "{name} missing from the VTU"
+        );
+    }
+    // PLY: header + 11 floats, an id and a byte per particle.
     let ply = std::fs::read(d.join("frame_00002.ply")).unwrap();
     let end = ply.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
-    assert_eq!(ply.len() - end, n * (8 * 4 + 4 + 1));
+    assert_eq!(ply.len() - end, n * (11 * 4 + 4 + 1));
+    // The walls once per run, listed beside every frame in the ParaView collection.
+    let walls = std::fs::read(d.join("boundary.vtu")).unwrap();
+    let walls_head = String::from_utf8_lossy(&walls[..2000]).into_owned();
+    assert!(walls_head.contains(&format!("NumberOfPoints=\"{}\"", s.boundary_particles)));
+    let pvd = std::fs::read_to_string(d.join("frames.pvd")).unwrap();
+    assert_eq!(pvd.matches("file=\"boundary.vtu\"").count(), 3, "{pvd}");
+    // Frame 0 counts among the frames written; the output's time is a stage.
+    assert_eq!(s.frames_written, 3);
+    assert!(run["stats"]["stage_seconds"]["output"].as_f64().unwrap() > 0.0);
+    // The surfaces are gzip-compressed binary PLY.
+    let gz = std::fs::read(d.join("surface_00002.ply.gz")).unwrap();
+    assert_eq!(&gz[..2], &[0x1f, 0x8b]);
     // A second run into the same directory is refused, says how to go on, and leaves every
     // file alone.
     let before: Vec<Vec<u8>> = ["frame_00001.csv", "run.json", "preview_00002.png"]
@@ -172,7 +192,7 @@ fn outputs_are_complete_indexed_and_never_overwritten() {
     for gone in [
         "frame_00002.csv",
         "preview_00002.png",
-        "surface_00002.obj",
+        "surface_00002.ply.gz",
         "checkpoint_00002.bin",
     ] {
         assert!(!d.join(gone).exists(), "{gone} of the earlier run is left");
@@ -215,6 +235,7 @@ fn coarse(scene: &str, out: &Path, radius: f64, until: f64) -> RunOptions {
         checkpoint_every: Some(0.05),
         preview: false,
         surface: false,
+        surface_format: Default::default(),
         backend: Default::default(),
         overwrite: false,
     }

@@ -105,12 +105,12 @@ fn broken_scenes_name_the_key_and_what_to_change() {
             "bad-negative-radius.toml",
             &[
                 "bodies[0] (\"w\").shape.sphere",
-                "`radius` must be a positive length, got -0.1",
+                "`radius` must be a positive length in m, got -0.1",
             ],
         ),
         (
             "bad-zero-radius.toml",
-            &["simulation.particle_radius", "must be a positive length, got 0"],
+            &["simulation.particle_radius", "must be a positive length in m, got 0"],
         ),
         (
             "bad-outside-domain.toml",
@@ -149,6 +149,21 @@ fn broken_scenes_name_the_key_and_what_to_change() {
                 "two solvers, `sph.wcsph` (terms[0]) and `sph.dfsph`",
                 "a scene uses one",
                 "line 13",
+            ],
+        ),
+        (
+            "bad-emitter-outside-domain.toml",
+            &[
+                "emitters[0] (\"pipe\")",
+                "outside the domain",
+                "enlarge [simulation.domain]",
+            ],
+        ),
+        (
+            "bad-zero-fps.toml",
+            &[
+                "simulation.fps",
+                "positive number of frames per simulated second, got 0",
             ],
         ),
         (

@@ -37,6 +37,7 @@ fn run(dir: &Path, source: SceneSource, until: f64) -> (Result<loam::RunSummary,
         checkpoint_every: None,
         preview: false,
         surface: false,
+        surface_format: Default::default(),
         backend: Default::default(),
         overwrite: false,
     };

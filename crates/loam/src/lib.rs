@@ -152,9 +152,12 @@ pub struct RunOptions {
     pub checkpoint_every: Option<Real>,
     /// Write a preview PNG per frame.
     pub preview: bool,
-    /// Write the water surface mesh (OBJ) per frame.
+    /// Write the water surface mesh per frame.
     #[serde(default)]
     pub surface: bool,
+    /// The surface meshes' format.
+    #[serde(default)]
+    pub surface_format: surface::SurfaceFormat,
     /// Where the physics runs.
     #[serde(default)]
     pub backend: Backend,
@@ -234,6 +237,8 @@ pub struct RunSummary {
     pub stats: solver::RunStats,
     /// The error that stopped the run, if any.
     pub error: Option<String>,
+    /// The watchdog's warnings (the first of each check; also in `stats.warnings`).
+    pub warnings: Vec<solver::watchdog::Warning>,
 }
 
 /// A scene term that was not run.
@@ -330,6 +335,20 @@ pub fn run_scene(
         Vec::new()
     };
 
+    tracing::info!(
+        scene = %name,
+        water = runner.state.water.len(),
+        soil = runner.state.soil.len(),
+        boundary = runner.state.boundary.len(),
+        terms = ?runner.solver.term_ids(),
+        backend = %backend,
+        threads = rayon::current_num_threads(),
+        frames,
+        end_time,
+        "run starts"
+    );
+    // Wall time spent writing output (frames, surfaces, previews, checkpoints, indices), s.
+    let mut output_seconds = 0.0;
     let (first_frame, resumed_from) = match resume {
         Some(c) => {
             let t = c.time;
@@ -352,6 +371,10 @@ pub fn run_scene(
         None => {
             runner.solver.refresh_fluid_fields(&runner.state);
             index.clear();
+            let t = Instant::now();
+            if opts.formats.contains(&Format::Vtk) {
+                output::write_boundary(out, &runner.state.boundary, radius)?;
+            }
             let entry = write_all(
                 out,
                 0,
@@ -362,6 +385,7 @@ pub fn run_scene(
             )?;
             index.push(entry);
             output::write_index(out, &index)?;
+            output_seconds += t.elapsed().as_secs_f64();
             (1, None)
         }
     };
@@ -377,7 +401,7 @@ pub fn run_scene(
         water_particles: 0,
         soil_grains: runner.state.soil.len(),
         boundary_particles: runner.state.boundary.len(),
-        frames_written: 0,
+        frames_written: usize::from(resumed_from.is_none()),
         last_frame: first_frame.saturating_sub(1),
         threads: rayon::current_num_threads(),
         backend,
@@ -387,6 +411,7 @@ pub fn run_scene(
         dt_mean_s: 0.0,
         stats: Default::default(),
         error: None,
+        warnings: Vec::new(),
     };
     let mut next_checkpoint = opts
         .checkpoint_every
@@ -399,11 +424,12 @@ pub fn run_scene(
                 break;
             }
             summary.error = Some(e.to_string());
-            finish(out, &mut summary, &runner, wall)?;
+            finish(out, &mut summary, &runner, wall, output_seconds)?;
             return Err(
                 anyhow::Error::new(e).context(format!("simulating frame {k} (the frames before it are complete)"))
             );
         }
+        let t = Instant::now();
         index.push(write_all(
             out,
             k,
@@ -422,6 +448,14 @@ pub fn run_scene(
             let every = opts.checkpoint_every.unwrap_or(Real::INFINITY);
             next_checkpoint = Some(tc + every * ((runner.state.time - tc) / every).floor().max(0.0) + every);
         }
+        output_seconds += t.elapsed().as_secs_f64();
+        tracing::debug!(
+            frame = k,
+            time = runner.state.time,
+            steps = runner.solver.stats().steps,
+            write_s = t.elapsed().as_secs_f64(),
+            "frame written"
+        );
         on_frame(&Progress {
             frame: k,
             frames,
@@ -442,7 +476,7 @@ pub fn run_scene(
         write_checkpoint(out, &name, &mut runner, summary.last_frame, &mut checkpoints)?;
         summary.interrupt_checkpoint = Some(name);
     }
-    finish(out, &mut summary, &runner, wall)?;
+    finish(out, &mut summary, &runner, wall, output_seconds)?;
     Ok(summary)
 }
 
@@ -457,6 +491,7 @@ fn write_checkpoint(
 ) -> Result<()> {
     let c = capture(runner, frame);
     output::write_atomic(&out.join(name), &c.to_bytes())?;
+    tracing::info!(file = name, time = c.time, step = c.step, "checkpoint written");
     index.retain(|e| e.file != name);
     index.push(checkpoint::IndexEntry {
         file: name.to_owned(),
@@ -533,12 +568,16 @@ fn capture(runner: &mut SceneRunner, frame: usize) -> Checkpoint {
     }
 }
 
-fn finish(out: &Path, s: &mut RunSummary, runner: &SceneRunner, wall: Instant) -> Result<()> {
+/// Completes the summary (its statistics, with the output's wall time as the stage `output`) and
+/// writes `run.json`.
+fn finish(out: &Path, s: &mut RunSummary, runner: &SceneRunner, wall: Instant, output_seconds: f64) -> Result<()> {
     s.sim_time_s = runner.state.time;
     s.wall_time_s = wall.elapsed().as_secs_f64();
     s.water_particles = runner.state.water.len();
     s.soil_grains = runner.state.soil.len();
     s.stats = runner.solver.stats().clone();
+    s.stats.stage_seconds.insert("output".into(), output_seconds);
+    s.warnings = s.stats.warnings.clone();
     s.dt_mean_s = s.stats.dt_mean();
     output::write_atomic(&out.join("run.json"), serde_json::to_string_pretty(s)?.as_bytes())
 }
@@ -551,12 +590,17 @@ fn write_all(
     preview: Option<(&preview::Camera, &Vec<Vec3>, Real)>,
     radius: Real,
 ) -> Result<FrameEntry> {
-    let data = FrameData::new(&runner.state, runner.solver.fluid_fields());
+    let data = FrameData::new(
+        &runner.state,
+        runner.solver.fluid_fields(),
+        runner.solver.coupling_fields(),
+    );
     let mut files = output::write_frame(out, k, &data, &opts.formats)?;
     if opts.surface {
         let mesh = surface::reconstruct(&runner.state.water.position, radius)?;
-        let name = format!("surface_{k:05}.obj");
-        output::write_atomic(&out.join(&name), &mesh.to_obj())?;
+        let format = opts.surface_format;
+        let name = format!("surface_{k:05}.{}", format.extension());
+        output::write_atomic(&out.join(&name), &mesh.encode(format)?)?;
         files.push(name);
     }
     if let Some((cam, boundary, radius)) = preview {

@@ -64,9 +64,13 @@ enum Cmd {
         /// Write a preview PNG per frame.
         #[arg(long)]
         preview: bool,
-        /// Write the water surface mesh per frame (OBJ, splashsurf).
+        /// Write the water surface mesh per frame (splashsurf).
         #[arg(long)]
         surface: bool,
+        /// The surface meshes' format: `ply.gz` (binary PLY, gzip; `gunzip` gives the PLY), `ply`
+        /// (binary PLY, for direct import), `obj` (text).
+        #[arg(long, value_enum, default_value = "ply.gz")]
+        surface_format: loam::surface::SurfaceFormat,
         /// Where the physics runs: `cpu`, or `gpu` (the whole step on the GPU; a loam built
         /// with `--features gpu`).
         #[arg(long, default_value = "cpu", value_parser = ["cpu", "gpu"])]
@@ -391,6 +395,7 @@ fn run(cli: Cli, interrupts: &Interrupts) -> Result<Ended> {
             checkpoint_every,
             preview,
             surface,
+            surface_format,
             backend,
         } => {
             positive("--until", until, " of seconds")?;
@@ -422,6 +427,7 @@ fn run(cli: Cli, interrupts: &Interrupts) -> Result<Ended> {
                 checkpoint_every,
                 preview,
                 surface,
+                surface_format,
                 backend: if backend == "gpu" {
                     loam::Backend::Gpu
                 } else {

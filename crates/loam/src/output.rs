@@ -3,7 +3,8 @@
 //! written to a temporary name and renamed, so a frame is complete or absent.
 
 use anyhow::{Context, Result};
-use loam_base::{State, term::FluidFields};
+use loam_base::term::{CouplingFields, FluidFields};
+use loam_base::{BoundarySet, State};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
@@ -36,49 +37,110 @@ pub const MATERIAL_SOIL: u8 = 1;
 /// Material id of boundary particles.
 pub const MATERIAL_BOUNDARY: u8 = 2;
 
+/// Added to a grain's id in the frames, so that ids are unique across water and soil (water
+/// ids are below it; a grain's own id is `id − SOIL_ID_OFFSET`).
+pub const SOIL_ID_OFFSET: u32 = 1 << 31;
+
 /// The per-particle columns of a frame (water first, then soil).
 pub struct FrameData {
     /// Positions, m.
     pub position: Vec<[f32; 3]>,
     /// Velocities, m/s.
     pub velocity: Vec<[f32; 3]>,
-    /// Densities, kg/m³.
+    /// Densities, kg/m³ (water; a grain's is its material's, `mass / (4/3 π r³)`).
     pub density: Vec<f32>,
-    /// Pressures, Pa.
+    /// Pressures, Pa (water; 0 for grains).
     pub pressure: Vec<f32>,
+    /// Radii, m.
+    pub radius: Vec<f32>,
+    /// Saturation `S` of a grain in `[0, 1]` (ERRATA 8, with wetness memory); 1 for water.
+    pub saturation: Vec<f32>,
+    /// Porosity: around a grain `n_k` (eq. 11), at a water particle `n_i` (eq. 10; 1 in open
+    /// water); 1 without water–soil coupling.
+    pub porosity: Vec<f32>,
     /// Material ids.
     pub material: Vec<u8>,
-    /// Particle ids (unique within a material).
+    /// Particle ids, unique across materials (grains: their id plus [`SOIL_ID_OFFSET`]).
     pub id: Vec<u32>,
 }
 
 impl FrameData {
-    /// The water particles of `state`, then its soil grains (density and pressure 0).
-    pub fn new(state: &State, fields: &FluidFields) -> Self {
+    /// The water particles of `state`, then its soil grains, with the step's water fields and
+    /// water–soil coupling fields (either may be empty).
+    pub fn new(state: &State, fields: &FluidFields, coupling: &CouplingFields) -> Self {
         let f32v = |v: &loam_base::Vec3| [v.x as f32, v.y as f32, v.z as f32];
         let (w, s) = (&state.water, &state.soil);
-        let n = w.len();
+        let field = |values: &[f64], i: usize, default: f64| values.get(i).copied().unwrap_or(default) as f32;
+        let grain_density = |k: usize| s.mass[k] / (4.0 / 3.0 * std::f64::consts::PI * s.radius[k].powi(3));
         let mut d = FrameData {
             position: w.position.iter().chain(&s.position).map(f32v).collect(),
             velocity: w.velocity.iter().chain(&s.velocity).map(f32v).collect(),
-            density: (0..n)
-                .map(|i| fields.density.get(i).copied().unwrap_or(0.0) as f32)
-                .collect(),
-            pressure: (0..n)
-                .map(|i| fields.pressure.get(i).copied().unwrap_or(0.0) as f32)
-                .collect(),
-            material: vec![MATERIAL_WATER; n],
-            id: w.id.iter().chain(&s.id).copied().collect(),
+            density: (0..w.len()).map(|i| field(&fields.density, i, 0.0)).collect(),
+            pressure: (0..w.len()).map(|i| field(&fields.pressure, i, 0.0)).collect(),
+            radius: w.radius.iter().chain(&s.radius).map(|r| *r as f32).collect(),
+            saturation: vec![1.0; w.len()],
+            porosity: (0..w.len()).map(|i| field(&coupling.water_porosity, i, 1.0)).collect(),
+            material: vec![MATERIAL_WATER; w.len()],
+            id: w.id.clone(),
         };
-        d.density.resize(n + s.len(), 0.0);
-        d.pressure.resize(n + s.len(), 0.0);
-        d.material.resize(n + s.len(), MATERIAL_SOIL);
+        for k in 0..s.len() {
+            d.density.push(grain_density(k) as f32);
+            d.pressure.push(0.0);
+            d.saturation.push(field(&coupling.soil_saturation, k, 0.0));
+            d.porosity.push(field(&coupling.soil_porosity, k, 1.0));
+            d.material.push(MATERIAL_SOIL);
+            d.id.push(s.id[k].wrapping_add(SOIL_ID_OFFSET));
+        }
         d
+    }
+
+    /// The static boundary particles of radius `radius` (m; velocity 0, material
+    /// [`MATERIAL_BOUNDARY`], ids their indices), written once per run (`boundary.vtu`).
+    pub fn boundary(boundary: &BoundarySet, radius: f64) -> Self {
+        let n = boundary.len();
+        FrameData {
+            position: boundary
+                .position
+                .iter()
+                .map(|x| [x.x as f32, x.y as f32, x.z as f32])
+                .collect(),
+            velocity: vec![[0.0; 3]; n],
+            density: vec![0.0; n],
+            pressure: vec![0.0; n],
+            radius: vec![radius as f32; n],
+            saturation: vec![0.0; n],
+            porosity: vec![0.0; n],
+            material: vec![MATERIAL_BOUNDARY; n],
+            id: (0..n as u32).collect(),
+        }
     }
 
     fn len(&self) -> usize {
         self.position.len()
     }
+
+    /// The scalar float columns, by name, in the order every format writes them.
+    fn scalars(&self) -> [(&'static str, &[f32]); 5] {
+        [
+            ("density", &self.density),
+            ("pressure", &self.pressure),
+            ("radius", &self.radius),
+            ("saturation", &self.saturation),
+            ("porosity", &self.porosity),
+        ]
+    }
+}
+
+/// The walls' file, written once per run and listed in `frames.pvd` beside every frame.
+pub const BOUNDARY_FILE: &str = "boundary.vtu";
+
+/// Writes the static boundary, particles of radius `radius` (m), as [`BOUNDARY_FILE`] (nothing
+/// when there is none).
+pub fn write_boundary(dir: &Path, boundary: &BoundarySet, radius: f64) -> Result<()> {
+    if boundary.is_empty() {
+        return Ok(());
+    }
+    write_atomic(&dir.join(BOUNDARY_FILE), &vtu(&FrameData::boundary(boundary, radius)))
 }
 
 /// Writes `bytes` to `path` through a temporary file and a rename.
@@ -115,18 +177,27 @@ pub fn write_frame(dir: &Path, k: usize, data: &FrameData, formats: &[Format]) -
 pub fn vtu(d: &FrameData) -> Vec<u8> {
     let n = d.len();
     let mut blocks: Vec<(String, Vec<u8>)> = Vec::new();
-    let bytes_f32 = |v: &mut Vec<u8>, x: f32| v.extend_from_slice(&x.to_le_bytes());
-    let mut vel = Vec::with_capacity(n * 12);
-    d.velocity.iter().flatten().for_each(|x| bytes_f32(&mut vel, *x));
-    let mut rho = Vec::with_capacity(n * 4);
-    d.density.iter().for_each(|x| bytes_f32(&mut rho, *x));
-    let mut p = Vec::with_capacity(n * 4);
-    d.pressure.iter().for_each(|x| bytes_f32(&mut p, *x));
-    let mut ids = Vec::with_capacity(n * 4);
-    d.id.iter()
-        .for_each(|x| ids.extend_from_slice(&(*x as i32).to_le_bytes()));
-    let mut pos = Vec::with_capacity(n * 12);
-    d.position.iter().flatten().for_each(|x| bytes_f32(&mut pos, *x));
+    let floats = |values: &mut dyn Iterator<Item = &f32>| -> Vec<u8> { values.flat_map(|x| x.to_le_bytes()).collect() };
+    blocks.push((
+        "<DataArray type=\"Float32\" Name=\"velocity\" NumberOfComponents=\"3\"".into(),
+        floats(&mut d.velocity.iter().flatten()),
+    ));
+    for (name, values) in d.scalars() {
+        blocks.push((
+            format!("<DataArray type=\"Float32\" Name=\"{name}\""),
+            floats(&mut values.iter()),
+        ));
+    }
+    blocks.push(("<DataArray type=\"UInt8\" Name=\"material\"".into(), d.material.clone()));
+    blocks.push((
+        "<DataArray type=\"UInt32\" Name=\"id\"".into(),
+        d.id.iter().flat_map(|x| x.to_le_bytes()).collect(),
+    ));
+    let point_data = blocks.len();
+    blocks.push((
+        "<DataArray type=\"Float32\" Name=\"Points\" NumberOfComponents=\"3\"".into(),
+        floats(&mut d.position.iter().flatten()),
+    ));
     let mut conn = Vec::with_capacity(n * 8);
     let mut offs = Vec::with_capacity(n * 8);
     for i in 0..n as i64 {
@@ -134,18 +205,6 @@ pub fn vtu(d: &FrameData) -> Vec<u8> {
         offs.extend_from_slice(&(i + 1).to_le_bytes());
     }
     let types = vec![1u8; n]; // VTK_VERTEX
-    blocks.push((
-        "<DataArray type=\"Float32\" Name=\"velocity\" NumberOfComponents=\"3\"".into(),
-        vel,
-    ));
-    blocks.push(("<DataArray type=\"Float32\" Name=\"density\"".into(), rho));
-    blocks.push(("<DataArray type=\"Float32\" Name=\"pressure\"".into(), p));
-    blocks.push(("<DataArray type=\"UInt8\" Name=\"material\"".into(), d.material.clone()));
-    blocks.push(("<DataArray type=\"Int32\" Name=\"id\"".into(), ids));
-    blocks.push((
-        "<DataArray type=\"Float32\" Name=\"Points\" NumberOfComponents=\"3\"".into(),
-        pos,
-    ));
     blocks.push(("<DataArray type=\"Int64\" Name=\"connectivity\"".into(), conn));
     blocks.push(("<DataArray type=\"Int64\" Name=\"offsets\"".into(), offs));
     blocks.push(("<DataArray type=\"UInt8\" Name=\"types\"".into(), types));
@@ -164,14 +223,14 @@ pub fn vtu(d: &FrameData) -> Vec<u8> {
         "<UnstructuredGrid>\n<Piece NumberOfPoints=\"{n}\" NumberOfCells=\"{n}\">\n"
     ));
     xml.push_str("<PointData Scalars=\"pressure\" Vectors=\"velocity\">\n");
-    for t in &tags[..5] {
+    for t in &tags[..point_data] {
         xml.push_str(t);
         xml.push('\n');
     }
     xml.push_str("</PointData>\n<Points>\n");
-    xml.push_str(&tags[5]);
+    xml.push_str(&tags[point_data]);
     xml.push_str("\n</Points>\n<Cells>\n");
-    for t in &tags[6..] {
+    for t in &tags[point_data + 1..] {
         xml.push_str(t);
         xml.push('\n');
     }
@@ -185,25 +244,29 @@ pub fn vtu(d: &FrameData) -> Vec<u8> {
     out
 }
 
-/// Binary little-endian PLY: x y z vx vy vz density pressure (float), id (int), material (uchar).
+/// Binary little-endian PLY: x y z vx vy vz density pressure radius saturation porosity
+/// (float), id (uint), material (uchar).
 pub fn ply(d: &FrameData) -> Vec<u8> {
     let n = d.len();
-    let header = format!(
+    let mut header = format!(
         "ply\nformat binary_little_endian 1.0\ncomment loam frame\nelement vertex {n}\n\
-         property float x\nproperty float y\nproperty float z\nproperty float vx\nproperty float vy\nproperty float vz\n\
-         property float density\nproperty float pressure\nproperty int id\nproperty uchar material\nend_header\n"
+         property float x\nproperty float y\nproperty float z\nproperty float vx\nproperty float vy\nproperty float vz\n"
     );
+    for (name, _) in d.scalars() {
+        header.push_str(&format!("property float {name}\n"));
+    }
+    header.push_str("property uint id\nproperty uchar material\nend_header\n");
     let mut out = header.into_bytes();
-    out.reserve(n * 41);
+    let scalars = d.scalars();
+    out.reserve(n * (4 * (6 + scalars.len()) + 5));
     for i in 0..n {
-        for x in d.position[i]
-            .iter()
-            .chain(&d.velocity[i])
-            .chain([&d.density[i], &d.pressure[i]])
-        {
+        for x in d.position[i].iter().chain(&d.velocity[i]) {
             out.extend_from_slice(&x.to_le_bytes());
         }
-        out.extend_from_slice(&(d.id[i] as i32).to_le_bytes());
+        for (_, values) in &scalars {
+            out.extend_from_slice(&values[i].to_le_bytes());
+        }
+        out.extend_from_slice(&d.id[i].to_le_bytes());
         out.push(d.material[i]);
     }
     out
@@ -212,15 +275,15 @@ pub fn ply(d: &FrameData) -> Vec<u8> {
 /// CSV with a header line.
 pub fn csv(d: &FrameData) -> Vec<u8> {
     use std::fmt::Write as _;
-    let mut s = String::with_capacity(d.len() * 96);
-    s.push_str("id,x,y,z,vx,vy,vz,density,pressure,material\n");
+    let mut s = String::with_capacity(d.len() * 120);
+    s.push_str("id,x,y,z,vx,vy,vz,density,pressure,radius,saturation,porosity,material\n");
     for i in 0..d.len() {
         let (x, v) = (d.position[i], d.velocity[i]);
-        let _ = writeln!(
-            s,
-            "{},{},{},{},{},{},{},{},{},{}",
-            d.id[i], x[0], x[1], x[2], v[0], v[1], v[2], d.density[i], d.pressure[i], d.material[i]
-        );
+        let _ = write!(s, "{},{},{},{},{},{},{}", d.id[i], x[0], x[1], x[2], v[0], v[1], v[2]);
+        for (_, values) in d.scalars() {
+            let _ = write!(s, ",{}", values[i]);
+        }
+        let _ = writeln!(s, ",{}", d.material[i]);
     }
     s.into_bytes()
 }
@@ -249,8 +312,14 @@ pub fn write_index(dir: &Path, frames: &[FrameEntry]) -> Result<()> {
     if !vtus.is_empty() {
         let mut s =
             String::from("<?xml version=\"1.0\"?>\n<VTKFile type=\"Collection\" version=\"1.0\">\n<Collection>\n");
+        let walls = dir.join(BOUNDARY_FILE).is_file();
         for (t, name) in vtus {
             s.push_str(&format!("<DataSet timestep=\"{t}\" part=\"0\" file=\"{name}\"/>\n"));
+            if walls {
+                s.push_str(&format!(
+                    "<DataSet timestep=\"{t}\" part=\"1\" file=\"{BOUNDARY_FILE}\"/>\n"
+                ));
+            }
         }
         s.push_str("</Collection>\n</VTKFile>\n");
         write_atomic(&dir.join("frames.pvd"), s.as_bytes())?;

@@ -1,10 +1,37 @@
 //! Water surface meshes per frame with `splashsurf_lib` (SPH-kernel level set and marching
 //! cubes): kernel support 4r as in the simulation, marching-cubes cells of r/2, iso level 0.6
-//! of the rest density. Written as Wavefront OBJ.
+//! of the rest density. Written as binary little-endian PLY, gzip-compressed by default
+//! ([`SurfaceFormat`]), or Wavefront OBJ text.
 
 use anyhow::{Result, anyhow};
 use loam_base::Vec3;
 use std::fmt::Write as _;
+
+/// How surface meshes are written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SurfaceFormat {
+    /// Binary PLY, gzip-compressed (`.ply.gz`, ~5× smaller than OBJ; `gunzip` gives the PLY).
+    #[default]
+    #[value(name = "ply.gz")]
+    #[serde(rename = "ply.gz")]
+    PlyGz,
+    /// Binary little-endian PLY (`.ply`, ~2× smaller than OBJ; Houdini, Blender, ParaView, MeshLab).
+    Ply,
+    /// Wavefront OBJ text (`.obj`).
+    Obj,
+}
+
+impl SurfaceFormat {
+    /// The file extension.
+    pub fn extension(self) -> &'static str {
+        match self {
+            SurfaceFormat::PlyGz => "ply.gz",
+            SurfaceFormat::Ply => "ply",
+            SurfaceFormat::Obj => "obj",
+        }
+    }
+}
 
 /// A triangle mesh.
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -36,6 +63,43 @@ pub fn reconstruct(positions: &[Vec3], particle_radius: f64) -> Result<SurfaceMe
 }
 
 impl SurfaceMesh {
+    /// The mesh's file in `format`.
+    pub fn encode(&self, format: SurfaceFormat) -> Result<Vec<u8>> {
+        Ok(match format {
+            SurfaceFormat::Obj => self.to_obj(),
+            SurfaceFormat::Ply => self.to_ply(),
+            SurfaceFormat::PlyGz => {
+                use std::io::Write as _;
+                let mut gz = flate2::write::GzEncoder::new(Vec::new(), flate2::Compression::fast());
+                gz.write_all(&self.to_ply())?;
+                gz.finish()?
+            }
+        })
+    }
+
+    /// Binary little-endian PLY: float vertices, faces as `uchar` counts and `uint` indices.
+    pub fn to_ply(&self) -> Vec<u8> {
+        let header = format!(
+            "ply\nformat binary_little_endian 1.0\ncomment loam water surface (splashsurf_lib)\n\
+             element vertex {}\nproperty float x\nproperty float y\nproperty float z\n\
+             element face {}\nproperty list uchar uint vertex_indices\nend_header\n",
+            self.vertices.len(),
+            self.triangles.len()
+        );
+        let mut out = header.into_bytes();
+        out.reserve(12 * self.vertices.len() + 13 * self.triangles.len());
+        for c in self.vertices.iter().flatten() {
+            out.extend_from_slice(&c.to_le_bytes());
+        }
+        for t in &self.triangles {
+            out.push(3);
+            for &i in t {
+                out.extend_from_slice(&(i as u32).to_le_bytes());
+            }
+        }
+        out
+    }
+
     /// Wavefront OBJ text.
     pub fn to_obj(&self) -> Vec<u8> {
         let mut s = String::with_capacity(self.vertices.len() * 40 + self.triangles.len() * 24);
@@ -105,5 +169,29 @@ mod tests {
         let v = mesh.volume();
         assert!((v / expected - 1.0).abs() < 0.1, "volume {v} vs {expected}");
         assert!(mesh.to_obj().starts_with(b"# loam"));
+        // The PLY holds the same mesh: its header's counts, and every vertex and face to the byte.
+        let ply = mesh.to_ply();
+        let end = ply.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+        let head = String::from_utf8_lossy(&ply[..end]).into_owned();
+        assert!(
+            head.contains(&format!("element vertex {}", mesh.vertices.len())),
+            "{head}"
+        );
+        assert_eq!(ply.len() - end, 12 * mesh.vertices.len() + 13 * mesh.triangles.len());
+        let t = mesh.triangles[7];
+        let at = end + 12 * mesh.vertices.len() + 13 * 7;
+        let index = |k: usize| u32::from_le_bytes(ply[at + 1 + 4 * k..at + 5 + 4 * k].try_into().unwrap()) as usize;
+        assert_eq!((ply[at], index(0), index(1), index(2)), (3, t[0], t[1], t[2]));
+        // The compressed file unpacks to the PLY, and is smaller than the OBJ.
+        let gz = mesh.encode(SurfaceFormat::PlyGz).unwrap();
+        let mut unpacked = Vec::new();
+        std::io::Read::read_to_end(&mut flate2::read::GzDecoder::new(&gz[..]), &mut unpacked).unwrap();
+        assert!(unpacked == ply);
+        assert!(
+            gz.len() * 3 < mesh.to_obj().len(),
+            "{} against {}",
+            gz.len(),
+            mesh.to_obj().len()
+        );
     }
 }

@@ -139,10 +139,16 @@ fn v3(a: [Real; 3]) -> Vec3 {
 }
 
 fn positive(ctx: &Ctx<'_>, key: &str, name: &str, v: Real) -> Result<Real, SceneError> {
+    positive_quantity(ctx, key, name, "length in m", v)
+}
+
+/// `v` if it is finite and positive, else an error saying what `name` is (`what`: "length in m",
+/// "time in s", …).
+fn positive_quantity(ctx: &Ctx<'_>, key: &str, name: &str, what: &str, v: Real) -> Result<Real, SceneError> {
     if v.is_finite() && v > 0.0 {
         Ok(v)
     } else {
-        Err(ctx.err(key, format!("`{name}` must be a positive length, got {v}")))
+        Err(ctx.err(key, format!("`{name}` must be a positive {what}, got {v}")))
     }
 }
 
@@ -402,8 +408,20 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
     }
     let radius = positive(&ctx, "simulation.particle_radius", "particle_radius", radius)?;
     let spacing = 2.0 * radius;
-    positive(&ctx, "simulation.end_time", "end_time", sim.end_time)?;
-    positive(&ctx, "simulation.fps", "fps", sim.fps)?;
+    positive_quantity(
+        &ctx,
+        "simulation.end_time",
+        "end_time",
+        "simulated time in s",
+        sim.end_time,
+    )?;
+    positive_quantity(
+        &ctx,
+        "simulation.fps",
+        "fps",
+        "number of frames per simulated second",
+        sim.fps,
+    )?;
     let (dlo, dhi) = (v3(sim.domain.min), v3(sim.domain.max));
     if (0..3).any(|a| !ordered(dlo[a], dhi[a])) {
         return Err(ctx.err(
@@ -483,7 +501,7 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
         .emitters
         .iter()
         .enumerate()
-        .map(|(i, e)| plan_emitter(&ctx, i, e, sim.end_time, spacing, &sampled.boundary))
+        .map(|(i, e)| plan_emitter(&ctx, i, e, sim.end_time, spacing, &sampled.boundary, (dlo, dhi)))
         .collect::<Result<Vec<_>, _>>()?;
 
     let mass = water_material.map_or(0.0, |w| w.particle_mass());
@@ -604,11 +622,12 @@ fn plan_emitter(
     end_time: Real,
     spacing: Real,
     boundary: &[Vec3],
+    domain: (Vec3, Vec3),
 ) -> Result<EmitterPlan, SceneError> {
     let key = format!("emitters[{i}] (\"{}\")", e.name);
     let direction = unit(ctx, &key, "direction", e.direction)?;
     let r = positive(ctx, &key, "radius", e.radius)?;
-    let speed = positive(ctx, &key, "speed", e.speed)?;
+    let speed = positive_quantity(ctx, &key, "speed", "speed in m/s", e.speed)?;
     let end = e.end.unwrap_or(end_time);
     if !(e.start >= 0.0 && end > e.start) {
         return Err(ctx.err(
@@ -637,6 +656,21 @@ fn plan_emitter(
         ));
     }
     let center = v3(e.center);
+    let (lo, hi) = domain;
+    if let Some(o) = disc
+        .iter()
+        .find(|o| (0..3).any(|a| (center + *o)[a] < lo[a] || (center + *o)[a] > hi[a]))
+    {
+        return Err(ctx.err(
+            key,
+            format!(
+                "the nozzle reaches outside the domain (a nozzle point at {:?}, the domain is {:?} – {:?}); move `center` or enlarge [simulation.domain]",
+                (center + o).as_slice(),
+                lo.as_slice(),
+                hi.as_slice()
+            ),
+        ));
+    }
     // Water settles 1.1 spacings from a wall layer (see `WallSampling::offset`); closer
     // than that, the emitted water would be blasted off the wall.
     let clearance = (WALL_OFFSET + 0.5) * spacing;

@@ -315,6 +315,7 @@ fn one_step<B: StepBackend + ?Sized>(
         stability_limit = stability_limit.min(b.max_dt);
     }
     core.last_dt = Some(core.horizon);
+    tracing::trace!(step = state.step, time = state.time, dt, bound = active, "step");
     Ok(StepReport {
         dt,
         active_bound: active,
