@@ -61,6 +61,31 @@ pub const BUNDLED: &[(&str, &str)] = &[
     ),
 ];
 
+/// A wall-clock duration for people: `42 s`, `3.5 min`, `2.1 h`, `6.8 days`, `3.2 years`.
+pub fn human_duration(seconds: f64) -> String {
+    const UNITS: [(f64, &str); 5] = [
+        (365.25 * 86_400.0, "years"),
+        (86_400.0, "days"),
+        (3_600.0, "h"),
+        (60.0, "min"),
+        (1.0, "s"),
+    ];
+    if !seconds.is_finite() {
+        return format!("{seconds} s");
+    }
+    for (size, unit) in UNITS {
+        if seconds >= 2.0 * size || size == 1.0 {
+            let v = seconds / size;
+            return if v < 10.0 {
+                format!("{v:.1} {unit}")
+            } else {
+                format!("{v:.0} {unit}")
+            };
+        }
+    }
+    unreachable!("the last unit takes every finite duration")
+}
+
 /// The most frames a run writes (a frame rate far above the step rate only repeats states).
 pub const MAX_FRAMES: usize = 100_000;
 
@@ -826,4 +851,19 @@ fn expected_step(runner: &SceneRunner) -> (Real, solver::ExpectedStep) {
         (2.0 * g * height.max(0.0)).sqrt()
     };
     (speed, runner.solver.expected_step(&runner.state, speed))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::human_duration;
+
+    #[test]
+    fn durations_read_as_people_say_them() {
+        assert_eq!(human_duration(42.0), "42 s");
+        assert_eq!(human_duration(0.25), "0.2 s");
+        assert_eq!(human_duration(210.0), "3.5 min");
+        assert_eq!(human_duration(7_560.0), "2.1 h");
+        assert_eq!(human_duration(6.8 * 86_400.0), "6.8 days");
+        assert_eq!(human_duration(100.0 * 365.25 * 86_400.0), "100 years");
+    }
 }

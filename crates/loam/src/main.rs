@@ -491,10 +491,11 @@ fn run(cli: Cli, interrupts: &Interrupts) -> Result<Ended> {
                 );
             }
             println!(
-                "  estimated wall time: {:.1} s per simulated second ({:.1} ms per step on this machine), about {:.0} s to the end time",
-                r.wall_seconds_per_simulated_second,
+                "  estimated wall time: {} per simulated second ({:.2} ms per step on this machine), {} to the end time ({} s)",
+                loam::human_duration(r.wall_seconds_per_simulated_second),
                 1e3 * r.seconds_per_step,
-                r.wall_seconds_per_simulated_second * r.end_time
+                loam::human_duration(r.wall_seconds_per_simulated_second * r.end_time),
+                r.end_time
             );
             for w in &r.warnings {
                 println!("  warning: {w}");

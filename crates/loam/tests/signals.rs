@@ -16,11 +16,11 @@ fn tmp(name: &str) -> PathBuf {
     d
 }
 
-/// The sand funnel with grains a million times stiffer (E = 1e11 Pa): a step of ~1e-7 s, so a
+/// The sand funnel with grains ten million times stiffer (E = 1e12 Pa, as in issue 15): a step of ~5e-8 s, so a
 /// frame of 1/30 s is ~10⁵ steps, far more than the test waits.
 fn stiff_scene(dir: &Path) -> PathBuf {
     let text = include_str!("../../../scenes/soil-pouring-sand.toml")
-        .replace("youngs_modulus = 1e5", "youngs_modulus = 1e11")
+        .replace("youngs_modulus = 1e5", "youngs_modulus = 1e12")
         .replace("particle_radius = 0.001 ", "particle_radius = 0.004 ");
     let path = dir.join("stiff.toml");
     std::fs::write(&path, text).unwrap();
