@@ -283,9 +283,10 @@ proptest! {
 
 /// Every bundled scene, coarse (an eighth of its particles; the valley, whose walls are thin,
 /// a third), runs to its end time (at most 1 s: past every first impact) without a
-/// watchdog stop and without a watchdog warning, except splash drops that leave an open
+/// watchdog stop and without a watchdog warning (but the WCSPH comparison scene's documented
+/// Mach warning), except splash drops that leave an open
 /// container, which the scenes that have them remove (`escaped = "remove"`): at most 1 % of
-/// the moving particles at this coarse size (at the bundled size, 1 of the dam break's 6 000).
+/// the moving particles at this coarse size (at the bundled size, 41 of the dam break's 6 144).
 #[test]
 fn bundled_scenes_pass_their_own_watchdog() {
     let mut failed = Vec::new();
@@ -304,7 +305,10 @@ fn bundled_scenes_pass_their_own_watchdog() {
             continue;
         }
         let stats = runner.solver.stats();
-        let other: Vec<_> = stats.warnings.iter().filter(|w| w.check != "escaped").collect();
+        // `dam-break-wcsph` documents its Mach warning (its header): the corner jets outrun any
+        // affordable speed of sound; it is the WCSPH comparison of the default scene.
+        let expected = |check: &str| check == "escaped" || (*name == "dam-break-wcsph" && check == "mach");
+        let other: Vec<_> = stats.warnings.iter().filter(|w| !expected(&w.check)).collect();
         if !other.is_empty() {
             failed.push(format!("{name}: {other:?}"));
         }

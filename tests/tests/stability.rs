@@ -42,8 +42,17 @@ fn coincident_particles_stay_finite() {
     let mut config = water_config(r, 20.0);
     config.settings.gravity = [0.0; 3];
     let mut solver = Solver::new(&config, &mut state).unwrap();
+    // The coincident particles are blown apart faster than this water's speed of sound allows:
+    // the run either goes on finite or the watchdog stops it naming the check (never NaN).
     for _ in 0..200 {
-        solver.step(&mut state).unwrap();
+        match solver.step(&mut state) {
+            Ok(_) => {}
+            Err(solver::SolverError::Watchdog { check, .. }) => {
+                assert_eq!(check, "mach");
+                break;
+            }
+            Err(e) => panic!("{e}"),
+        }
     }
     for x in state.water.position.iter().chain(&state.water.velocity) {
         assert!(x.iter().all(|c| c.is_finite()));

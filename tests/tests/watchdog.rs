@@ -18,7 +18,15 @@ fn tmp(name: &str) -> PathBuf {
 
 /// The WCSPH dam break at 5 cm particles (~100 water particles) with `edit` applied to its text.
 fn scene(dir: &Path, edit: impl Fn(String) -> String) -> SceneSource {
-    let text = edit(include_str!("../../scenes/dam-break-wcsph.toml").to_owned());
+    // The bundled scene removes its splash drops; these runs keep the default (stop).
+    let base = include_str!("../../scenes/dam-break-wcsph.toml");
+    let base: String = base
+        .lines()
+        .filter(|l| !l.starts_with("escaped = "))
+        .collect::<Vec<_>>()
+        .join("\n");
+    assert!(!base.contains("escaped"), "the base scene keeps the default");
+    let text = edit(base + "\n");
     let path = dir.join("scene.toml");
     std::fs::write(&path, text).unwrap();
     SceneSource::resolve(Some(path.to_str().unwrap())).unwrap()
