@@ -233,8 +233,8 @@ def funnel(commit, threads, until):
     here, then = build_at(None), build_at(commit)
     cpu = next((l.split(":", 1)[1].strip() for l in open("/proc/cpuinfo") if l.startswith("model name")), "?")
     print(f"machine: {cpu}, {os.cpu_count()} cores; {threads} threads each; Example 1 funnel scenes to {until} s")
-    print("| scene | loam | grains | boundary particles | steps | wall s | physics s | this checkout's speed-up |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| scene | loam | grains | boundary particles | steps | wall s | physics s | grains removed (watchdog) | this checkout's speed-up |")
+    print("|---|---|---|---|---|---|---|---|---|")
     for scene in FUNNEL_SCENES:
         runs = [(label, run_scene(label, *build, threads, scene, until)) for label, build in
                 (("this checkout", here), (commit, then))]
@@ -242,14 +242,16 @@ def funnel(commit, threads, until):
         for label, run in runs:
             stats = run["stats"]
             speed_up = f"{old / new:.2f}x" if label == "this checkout" else ""
+            # Builds before the watchdog (issue 15) neither check nor remove escaped grains: "–".
+            removed = stats.get("escaped_removed", 0) if "warnings" in stats else "–"
             print(f"| {scene} | {label} | {run['soil_grains']} | {run['boundary_particles']} | {stats['steps']} | "
-                  f"{run['wall_time_s']:.1f} | {sum(stats['stage_seconds'].values()):.1f} | {speed_up} |")
+                  f"{run['wall_time_s']:.1f} | {sum(stats['stage_seconds'].values()):.1f} | {removed} | {speed_up} |")
         sys.stdout.flush()
     for label, build in (("this checkout", here), (commit, then)):
         case = validation_case(label, *build, threads, "soil_pouring_example_1")
         through = ", ".join(f"{l['label']} {l['details']['fraction_through_at_end']:.2f}" for l in case["levels"])
         print(f"|   {label}: soil_pouring_example_1 (quick) {'pass' if case['passed'] else 'FAIL'}, "
-              f"fraction through the funnel at the end: {through} | | | | | | | |")
+              f"fraction through the funnel at the end: {through} | | | | | | | | |")
 
 def main():
     if len(sys.argv) > 1 and sys.argv[1] == "--funnel":

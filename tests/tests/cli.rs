@@ -145,9 +145,13 @@ fn outputs_are_complete_indexed_and_never_overwritten() {
     assert!(walls_head.contains(&format!("NumberOfPoints=\"{}\"", s.boundary_particles)));
     let pvd = std::fs::read_to_string(d.join("frames.pvd")).unwrap();
     assert_eq!(pvd.matches("file=\"boundary.vtu\"").count(), 3, "{pvd}");
-    // Frame 0 counts among the frames written; the output's time is a stage.
+    // Frame 0 counts among the frames written; the output's time is its own, not physics.
     assert_eq!(s.frames_written, 3);
-    assert!(run["stats"]["stage_seconds"]["output"].as_f64().unwrap() > 0.0);
+    assert!(run["output_seconds"].as_f64().unwrap() > 0.0);
+    assert!(
+        run["stats"]["stage_seconds"].get("output").is_none(),
+        "the physics stages hold no output"
+    );
     // The surfaces are gzip-compressed binary PLY.
     let gz = std::fs::read(d.join("surface_00002.ply.gz")).unwrap();
     assert_eq!(&gz[..2], &[0x1f, 0x8b]);

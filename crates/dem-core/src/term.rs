@@ -691,19 +691,24 @@ mod tests {
         }
     }
 
+    /// A soil with rolling resistance, the [`pack`] and its grid.
+    fn rolling_pack() -> (Soil, State, NeighborGrid) {
+        let material = SoilMaterial {
+            rolling_friction: 0.2,
+            ..Default::default()
+        };
+        let state = pack();
+        let mut grid = NeighborGrid::new(2.0 * 0.001);
+        grid.rebuild(&state.soil.position);
+        (material.validate().unwrap(), state, grid)
+    }
+
     /// The history update from the force pass's contacts equals, to the bit, the update that
     /// evaluates the contacts itself; and a state changed after the force pass is not taken
     /// for it.
     #[test]
     fn springs_from_the_force_pass_are_those_evaluated_again() {
-        let material = SoilMaterial {
-            rolling_friction: 0.2,
-            ..Default::default()
-        };
-        let soil = material.validate().unwrap();
-        let state = pack();
-        let mut grid = NeighborGrid::new(2.0 * 0.001);
-        grid.rebuild(&state.soil.position);
+        let (soil, state, grid) = rolling_pack();
         let ctx = StepContext::new(&state, Vec3::zeros()).with_soil_grid(&grid);
         let forces_of = |term: &DemContact| {
             let mut f = Forces::default();
@@ -750,14 +755,7 @@ mod tests {
     /// restored from them computes the same forces, to the bit; malformed numbers are refused.
     #[test]
     fn the_history_restores_bit_for_bit() {
-        let material = SoilMaterial {
-            rolling_friction: 0.2,
-            ..Default::default()
-        };
-        let soil = material.validate().unwrap();
-        let state = pack();
-        let mut grid = NeighborGrid::new(2.0 * 0.001);
-        grid.rebuild(&state.soil.position);
+        let (soil, state, grid) = rolling_pack();
         let ctx = StepContext::new(&state, Vec3::zeros()).with_soil_grid(&grid);
         let mut term = ContactParams::default().validate(&soil).unwrap();
         for _ in 0..3 {

@@ -262,6 +262,9 @@ pub struct RunSummary {
     pub stats: solver::RunStats,
     /// The error that stopped the run, if any.
     pub error: Option<String>,
+    /// Wall time spent writing output (frames, surfaces, previews, checkpoints, indices), s: the
+    /// stage of the run besides the solver's (`stats.stage_seconds`, the physics).
+    pub output_seconds: f64,
     /// The watchdog's warnings (the first of each check; also in `stats.warnings`).
     pub warnings: Vec<solver::watchdog::Warning>,
 }
@@ -436,6 +439,7 @@ pub fn run_scene(
         dt_mean_s: 0.0,
         stats: Default::default(),
         error: None,
+        output_seconds: 0.0,
         warnings: Vec::new(),
     };
     let mut next_checkpoint = opts
@@ -593,15 +597,14 @@ fn capture(runner: &mut SceneRunner, frame: usize) -> Checkpoint {
     }
 }
 
-/// Completes the summary (its statistics, with the output's wall time as the stage `output`) and
-/// writes `run.json`.
+/// Completes the summary (its statistics and the output's wall time) and writes `run.json`.
 fn finish(out: &Path, s: &mut RunSummary, runner: &SceneRunner, wall: Instant, output_seconds: f64) -> Result<()> {
     s.sim_time_s = runner.state.time;
     s.wall_time_s = wall.elapsed().as_secs_f64();
     s.water_particles = runner.state.water.len();
     s.soil_grains = runner.state.soil.len();
     s.stats = runner.solver.stats().clone();
-    s.stats.stage_seconds.insert("output".into(), output_seconds);
+    s.output_seconds = output_seconds;
     s.warnings = s.stats.warnings.clone();
     s.dt_mean_s = s.stats.dt_mean();
     output::write_atomic(&out.join("run.json"), serde_json::to_string_pretty(s)?.as_bytes())

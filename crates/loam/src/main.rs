@@ -309,6 +309,11 @@ fn print_summary(s: &RunSummary, out: &std::path::Path) -> Ended {
     if let Some(p) = &s.stats.projection {
         println!("loam: {}", projection_line(p));
     }
+    println!(
+        "loam: physics {:.1} s, output {:.1} s (frames, surfaces, previews, checkpoints)",
+        s.stats.physics_seconds(),
+        s.output_seconds
+    );
     let total = s.stats.physics_seconds().max(1e-12);
     let shares: Vec<String> = s
         .terms

@@ -353,7 +353,6 @@ fn is_loam_output(name: &str) -> bool {
     frame_number(name).is_some()
         || (name.starts_with("checkpoint_") && name.contains(".bin"))
         || RUN_FILES.contains(&name)
-        || name.starts_with("boundary.")
 }
 
 /// The output of an earlier run in `dir` (what a new run refuses to overwrite), sorted.

@@ -78,11 +78,15 @@ struct Outside {
     first: Vec<(u32, Vec3)>,
 }
 
+/// Whether particle `i` of `set` is more than [`ESCAPE_MARGIN_RADII`] of its radii outside
+/// the box `lo`–`hi`.
+fn has_escaped(set: &ParticleSet, i: usize, lo: &Vec3, hi: &Vec3) -> bool {
+    let (x, m) = (set.position[i], ESCAPE_MARGIN_RADII * set.radius[i]);
+    (0..3).any(|a| x[a] < lo[a] - m || x[a] > hi[a] + m)
+}
+
 fn outside(set: &ParticleSet, lo: &Vec3, hi: &Vec3) -> Outside {
-    let is_out = |i: usize| {
-        let (x, m) = (set.position[i], ESCAPE_MARGIN_RADII * set.radius[i]);
-        (0..3).any(|a| x[a] < lo[a] - m || x[a] > hi[a] + m)
-    };
+    let is_out = |i: usize| has_escaped(set, i, lo, hi);
     let count = (0..set.len()).into_par_iter().filter(|&i| is_out(i)).count();
     let first = if count == 0 {
         Vec::new()
@@ -150,12 +154,8 @@ impl Watchdog {
                     ),
                 });
             }
-            let m = ESCAPE_MARGIN_RADII;
             let keep: Vec<u32> = (0..set.len() as u32)
-                .filter(|&i| {
-                    let (x, r) = (set.position[i as usize], m * set.radius[i as usize]);
-                    (0..3).all(|a| x[a] >= lo[a] - r && x[a] <= hi[a] + r)
-                })
+                .filter(|&i| !has_escaped(set, i as usize, &lo, &hi))
                 .collect();
             set.permute(&keep);
             removed[k] = Some(keep);
@@ -191,25 +191,26 @@ impl Watchdog {
             .map(|(i, v)| (i, v.norm_squared()))
             .reduce(|| (0, 0.0), |a, b| if b.1 > a.1 { b } else { a });
         let mach = speed2.sqrt() / speed_of_sound;
-        let (id, x) = (water.id[fastest], water.position[fastest]);
-        let about = format!(
-            "water particle {id} at ({:.3}, {:.3}, {:.3}) m moves at {:.2} m/s, Mach {mach:.2} with c = {speed_of_sound} m/s",
-            x.x,
-            x.y,
-            x.z,
-            speed2.sqrt()
-        );
-        let advice = "raise `speed_of_sound` to at least 10× the flow's top speed (10 √(2 g H) for water \
-                      falling a height H; `loam check` prints it) or use `sph.dfsph`";
-        if mach > MACH_STOP {
-            return Err(SolverError::Watchdog {
-                check: "mach",
-                step: state.step,
-                time: state.time,
-                message: format!("{about}, above {MACH_STOP}: the water is far from incompressible; {advice}"),
-            });
-        }
         if mach > MACH_WARN {
+            // The messages are composed only when a check fires (not every step).
+            let (id, x) = (water.id[fastest], water.position[fastest]);
+            let about = format!(
+                "water particle {id} at ({:.3}, {:.3}, {:.3}) m moves at {:.2} m/s, Mach {mach:.2} with c = {speed_of_sound} m/s",
+                x.x,
+                x.y,
+                x.z,
+                speed2.sqrt()
+            );
+            let advice = "raise `speed_of_sound` to at least 10× the flow's top speed (10 √(2 g H) for water \
+                          falling a height H; `loam check` prints it) or use `sph.dfsph`";
+            if mach > MACH_STOP {
+                return Err(SolverError::Watchdog {
+                    check: "mach",
+                    step: state.step,
+                    time: state.time,
+                    message: format!("{about}, above {MACH_STOP}: the water is far from incompressible; {advice}"),
+                });
+            }
             stats.warn(
                 "mach",
                 state.step,
@@ -223,6 +224,9 @@ impl Watchdog {
         let rho0 = self.rest_density;
         let excess: Real = fields.density.par_iter().map(|rho| (rho / rho0 - 1.0).max(0.0)).sum();
         let mean = excess / water.len() as Real;
+        if mean <= COMPRESSION_WARN {
+            return Ok(());
+        }
         let what = format!(
             "the water is compressed by {:.1} % on average (c = {speed_of_sound} m/s)",
             100.0 * mean
@@ -236,14 +240,12 @@ impl Watchdog {
                 message: format!("{what}, above {:.0} %: {advice}", 100.0 * COMPRESSION_STOP),
             });
         }
-        if mean > COMPRESSION_WARN {
-            stats.warn(
-                "compression",
-                state.step,
-                state.time,
-                format!("{what}, above {:.0} %: {advice}", 100.0 * COMPRESSION_WARN),
-            );
-        }
+        stats.warn(
+            "compression",
+            state.step,
+            state.time,
+            format!("{what}, above {:.0} %: {advice}", 100.0 * COMPRESSION_WARN),
+        );
         Ok(())
     }
 }
