@@ -264,6 +264,15 @@ fn a_tolerance_of_1e_5_ends_stable_or_with_a_named_error() {
     assert!(all_finite(&state));
     let density = &solver.stats().projection.as_ref().unwrap().density;
     assert!(density.unconverged > 0 && density.max_iterations == 4, "{density:?}");
+    // The first solve at the limit is the watchdog's warning, once, naming the tolerance.
+    let warned: Vec<_> = solver
+        .stats()
+        .warnings
+        .iter()
+        .filter(|w| w.check == "density_solve")
+        .collect();
+    assert_eq!(warned.len(), 1, "{:?}", solver.stats().warnings);
+    assert!(warned[0].message.contains("density_tolerance"), "{}", warned[0].message);
 
     let (config, mut state) = tank(0.16, 0.02, strict(OnIterationLimit::Stop));
     let mut solver = Solver::new(&config, &mut state).unwrap();
@@ -297,6 +306,7 @@ fn a_tolerance_of_1e_5_ends_stable_or_with_a_named_error() {
     let density = &solver.stats().projection.as_ref().unwrap().density;
     assert_eq!(density.unconverged, 0, "{density:?}");
     assert!(density.max_error <= 1e-5);
+    assert!(solver.stats().warnings.iter().all(|w| w.check != "density_solve"));
 }
 
 /// A step whose constant-density solve stops at its iteration limit is taken again with half

@@ -96,28 +96,57 @@ fn a_fixed_step_far_above_its_bound_warns_then_stops_when_the_water_flies_off() 
 
 #[test]
 fn water_without_its_solver_falls_out_and_is_stopped() {
-    for (name, edit) in [
-        // Only the walls' term: no pressure, the column is thrown through them.
+    for (name, edit, check, words) in [
+        // Only the walls' term: no pressure, the column is thrown through the tank's walls.
         (
             "walls-only",
             Box::new(|t: String| t.replacen("[[terms]]\nkind = \"sph.wcsph\"\nviscosity = 0.02\n", "", 1))
                 as Box<dyn Fn(String) -> String>,
+            "inside_wall",
+            &["inside wall `tank`", "the wall leaks"][..],
         ),
-        // No term at all: the water falls through the floor.
+        // No term at all: the water falls through the tank's floor.
         (
             "no-term",
             Box::new(|t: String| {
                 t.replacen("[[terms]]\nkind = \"sph.wcsph\"\nviscosity = 0.02\n", "", 1)
                     .replacen("[[terms]]\nkind = \"sph.akinci_boundary\"\nfriction = 0.0\n", "", 1)
             }),
+            "inside_wall",
+            &[
+                "inside wall `tank`",
+                "the wall leaks",
+                "past the wall's boundary particles",
+            ][..],
         ),
     ] {
         let dir = tmp(name);
         let source = scene(&dir, &edit);
         let (result, _) = run(&dir, source, 2.0);
-        stops(&result, "escaped", &["water particle(s) left the domain"]);
+        stops(&result, check, words);
         std::fs::remove_dir_all(&dir).ok();
     }
+}
+
+/// A solid block under the falling column, and no term to hold the water: the water enters
+/// the block, and the watchdog names the block.
+#[test]
+fn water_inside_a_solid_wall_is_stopped_naming_the_wall() {
+    let dir = tmp("into-block");
+    let source = scene(&dir, |t| {
+        t.replacen("[[terms]]\nkind = \"sph.wcsph\"\nviscosity = 0.02\n", "", 1)
+            .replacen("[[terms]]\nkind = \"sph.akinci_boundary\"\nfriction = 0.0\n", "", 1)
+            .replace("max = [0.4, 0.4, 0.6] }", "max = [0.4, 0.4, 1.0] }")
+            .replace(
+                "min = [0.0, 0.0, 0.0], max = [0.4, 0.4, 1.0]",
+                "min = [0.0, 0.0, 0.6], max = [0.4, 0.4, 1.0]",
+            )
+            + "\n[[bodies]]\nname = \"block\"\nmaterial = \"boundary\"\nwater_side = \"outside\"\n\
+               shape.box = { min = [0.0, 0.0, 0.0], max = [0.6, 0.4, 0.3] }\n"
+    });
+    let (result, _) = run(&dir, source, 1.0);
+    stops(&result, "inside_wall", &["inside wall `block`", "the wall leaks"]);
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]
@@ -133,12 +162,14 @@ fn an_emitter_faster_than_sound_stops_the_run() {
 }
 
 /// With `escaped = "remove"` the particles that leave are dropped and counted, and the run
-/// goes on to its end with the rest.
+/// goes on to its end with the rest (the column falls from the domain: no term, no tank).
 #[test]
 fn escaped_particles_are_removed_and_counted_when_asked() {
     let dir = tmp("remove");
     let source = scene(&dir, |t| {
-        t.replacen("[[terms]]\nkind = \"sph.wcsph\"\nviscosity = 0.02\n", "", 1)
+        let tank = t.find("[[bodies]]\nname = \"tank\"").expect("the scene's tank");
+        t[..tank]
+            .replacen("[[terms]]\nkind = \"sph.wcsph\"\nviscosity = 0.02\n", "", 1)
             .replacen("[[terms]]\nkind = \"sph.akinci_boundary\"\nfriction = 0.0\n", "", 1)
             .replace("max_dt = 0.002", "max_dt = 0.002\nescaped = \"remove\"")
     });

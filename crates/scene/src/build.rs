@@ -85,6 +85,8 @@ pub struct BuiltScene {
     pub fps: Real,
     /// Domain, m.
     pub domain: (Vec3, Vec3),
+    /// The boundary bodies as walls, for the watchdog's `inside_wall` check.
+    pub walls: Vec<std::sync::Arc<dyn solver::watchdog::Wall>>,
 }
 
 impl BuiltScene {
@@ -538,7 +540,26 @@ pub fn build(scene: &SceneFile, file: &Path, overrides: Overrides) -> Result<Bui
         end_time: sim.end_time,
         fps: sim.fps,
         domain: (dlo, dhi),
+        walls: walls(scene, &shapes, wall_spacing),
     })
+}
+
+/// The boundary bodies of `scene` (their `shapes`) as walls sampled at `wall_spacing` (m).
+fn walls(scene: &SceneFile, shapes: &[Shape], wall_spacing: Real) -> Vec<std::sync::Arc<dyn solver::watchdog::Wall>> {
+    scene
+        .bodies
+        .iter()
+        .zip(shapes)
+        .filter(|(b, _)| b.material == Material::Boundary)
+        .map(|(b, shape)| {
+            std::sync::Arc::new(crate::walls::ShapeWall::new(
+                &b.name,
+                shape.clone(),
+                b.water_side,
+                wall_spacing,
+            )) as std::sync::Arc<dyn solver::watchdog::Wall>
+        })
+        .collect()
 }
 
 /// The particles of every body, grouped by material.

@@ -17,6 +17,7 @@ pub mod mesh;
 mod names;
 pub mod run;
 pub mod shape;
+pub mod walls;
 
 pub use build::{BuiltScene, Overrides, build};
 pub use error::SceneError;

@@ -148,6 +148,11 @@ impl TriangleMesh {
         Ok(mesh)
     }
 
+    /// Number of triangles.
+    pub fn triangle_count(&self) -> usize {
+        self.triangles.len()
+    }
+
     /// Bounding box, m.
     pub fn bounds(&self) -> (Vec3, Vec3) {
         (self.lo, self.hi)

@@ -378,8 +378,7 @@ impl CpuBackend {
         }
         state.water.velocity = velocity;
         self.write_projection_pressure(core);
-        let stats = core.stats.projection.get_or_insert_with(Default::default);
-        record_solve(&mut stats.divergence, &outcome, id, state.step, "divergence-free");
+        record_solve(&mut core.stats, false, &outcome, id, state);
         core.stats.add_stage("divergence_solve", t.elapsed());
         Ok(())
     }
@@ -426,8 +425,7 @@ impl CpuBackend {
             )),
             (Ok(outcome), None) => {
                 if outcome.converged || !core.may_rewind {
-                    let stats = core.stats.projection.get_or_insert_with(Default::default);
-                    record_solve(&mut stats.density, &outcome, id, state.step, "constant-density");
+                    record_solve(&mut core.stats, true, &outcome, id, state);
                 }
                 Ok(Some(outcome))
             }
@@ -473,22 +471,43 @@ impl CpuBackend {
     }
 }
 
-/// Counts one solve of a projection in the run statistics; the first that stopped at its
-/// iteration limit is also logged (the rest are only counted, in `run.json`).
+/// Counts one solve of a projection (`density`: the constant-density solve, else the
+/// divergence-free one) in the run statistics; the first that stopped at its iteration limit
+/// above its tolerance is the watchdog's warning `density_solve` / `divergence_solve` (the rest
+/// are only counted, in `run.json`).
 pub(crate) fn record_solve(
-    stats: &mut crate::stats::SolveStats,
+    stats: &mut crate::stats::RunStats,
+    density: bool,
     outcome: &loam_base::SolveOutcome,
     id: &str,
-    step: u64,
-    solve: &str,
+    state: &State,
 ) {
-    if stats.record(outcome) {
-        tracing::warn!(
-            term = id,
-            step,
-            error = outcome.error,
-            iterations = outcome.iterations,
-            "the {solve} solve stopped at its iteration limit (counted in run.json)"
+    let projection = stats.projection.get_or_insert_with(Default::default);
+    let (solve_stats, solve, check, tolerance) = match density {
+        true => (
+            &mut projection.density,
+            "constant-density",
+            "density_solve",
+            "density_tolerance",
+        ),
+        false => (
+            &mut projection.divergence,
+            "divergence-free",
+            "divergence_solve",
+            "divergence_tolerance",
+        ),
+    };
+    if solve_stats.record(outcome) {
+        stats.warn(
+            check,
+            state.step,
+            state.time,
+            format!(
+                "the {solve} solve of `{id}` stopped at its iteration limit ({} iterations) with its error at \
+                 {:.2e}, above `{tolerance}`: lower `max_dt`, or raise the term's `max_iterations` (the solves \
+                 at the limit are counted in run.json `projection`)",
+                outcome.iterations, outcome.error
+            ),
         );
     }
 }

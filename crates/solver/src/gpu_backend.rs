@@ -175,13 +175,7 @@ impl GpuBackend {
     ) -> Result<(), SolverError> {
         let id = sph_core::Dfsph::ID;
         let outcome = checked.map_err(|cause| SolverError::Term { id, cause })?;
-        let stats = core.stats.projection.get_or_insert_with(Default::default);
-        match density {
-            true => crate::cpu_backend::record_solve(&mut stats.density, &outcome, id, state.step, "constant-density"),
-            false => {
-                crate::cpu_backend::record_solve(&mut stats.divergence, &outcome, id, state.step, "divergence-free")
-            }
-        }
+        crate::cpu_backend::record_solve(&mut core.stats, density, &outcome, id, state);
         Ok(())
     }
 

@@ -462,6 +462,7 @@ impl<'c> SolverBuilder<'c> {
             speed_of_sound: water.as_ref().filter(|_| weakly_compressible).map(|w| w.speed_of_sound),
             rest_density: water.as_ref().map_or(0.0, |w| w.rest_density),
             escaped: config.settings.escaped,
+            walls: Vec::new(),
         };
         Ok(Solver {
             core: StepCore {
@@ -573,6 +574,12 @@ impl Solver {
     /// escaped, and the watchdog stops the run or removes it (`[solver] escaped`).
     pub fn set_domain(&mut self, min: Vec3, max: Vec3) {
         self.core.watchdog.domain = Some((min, max));
+    }
+
+    /// The scene's walls: a particle whose centre goes past a wall's boundary particles, into
+    /// the wall, is reported by the watchdog (`inside_wall`).
+    pub fn set_walls(&mut self, walls: Vec<Arc<dyn crate::watchdog::Wall>>) {
+        self.core.watchdog.walls = walls;
     }
 
     /// A flag polled before every step of [`Solver::advance_to`]: once it is set, the call
@@ -716,6 +723,11 @@ impl Solver {
     /// Statistics so far.
     pub fn stats(&self) -> &RunStats {
         &self.core.stats
+    }
+
+    /// The run statistics, for what the caller adds to the run (e.g. its emitters' counts).
+    pub fn stats_mut(&mut self) -> &mut RunStats {
+        &mut self.core.stats
     }
 
     /// Density and pressure of the water at the start of the last step (empty if no term needs them).

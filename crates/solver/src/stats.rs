@@ -54,6 +54,10 @@ pub struct RunStats {
     /// Particles removed because they left the domain (`[solver] escaped = "remove"`).
     #[serde(default, skip_serializing_if = "is_zero")]
     pub escaped_removed: u64,
+    /// Emitter slots left out because a water particle was already there (the nozzle was
+    /// blocked by water coming back; [`crate::Solver::stats_mut`] for the scene's emitters).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub emission_blocked: u64,
 }
 
 /// What the two solves of a pressure projection did over a run.
@@ -122,10 +126,15 @@ fn is_zero_u32(n: &u32) -> bool {
 pub const GPU_PROFILE_EVERY: u64 = 50;
 
 impl RunStats {
+    /// Whether the check has warned in this run.
+    pub fn has_warned(&self, check: &str) -> bool {
+        self.warnings.iter().any(|w| w.check == check)
+    }
+
     /// Records a warning of `check` unless one was recorded already (once per check a run),
     /// and says it on the log (stderr in `loam`).
     pub fn warn(&mut self, check: &str, step: u64, time: Real, message: String) {
-        if self.warnings.iter().any(|w| w.check == check) {
+        if self.has_warned(check) {
             return;
         }
         tracing::warn!("step {step} (t = {time:.6} s): watchdog `{check}`: {message}");

@@ -13,10 +13,16 @@
 //!   above [`COMPRESSION_WARN`] warns, above [`COMPRESSION_STOP`] stops (the water is no longer
 //!   water: the speed of sound is far too low for the flow);
 //! * `fixed_dt` (a warning, with `bound_violation = "record"`): a fixed step above a stability
-//!   bound ([`crate::stats::RunStats::bound_violations`] counts them).
+//!   bound ([`crate::stats::RunStats::bound_violations`] counts them);
+//! * `inside_wall`: a water particle's or grain's centre more than [`WALL_DEPTH_RADII`] of its
+//!   radii past a wall's layer of boundary particles, into the wall (the scene gives the walls,
+//!   [`crate::Solver::set_walls`]). One such particle warns (an impact pushed it through the
+//!   sampling); more than [`WALL_STOP_FRACTION`] of a group at once stops the run (the walls
+//!   leak).
 //!
-//! Incompressible water (`sph.dfsph`) reports its solves' iteration limit itself (the
-//! projection statistics and `on_iteration_limit`). Units: SI.
+//! Incompressible water (`sph.dfsph`) is checked by its own solves: the first that stops at
+//! its iteration limit above its tolerance warns (`density_solve`, `divergence_solve`; the
+//! projection statistics count them, and `on_iteration_limit = "stop"` stops). Units: SI.
 
 use crate::error::SolverError;
 use crate::stats::RunStats;
@@ -34,6 +40,30 @@ pub const COMPRESSION_WARN: Real = 0.03;
 pub const COMPRESSION_STOP: Real = 0.1;
 /// How far outside the domain a particle may go before it has escaped, in its radii.
 pub const ESCAPE_MARGIN_RADII: Real = 2.0;
+/// How far past a wall's boundary particles a centre may go before it is inside the wall, in
+/// its radii (a quarter of the spacing: an Akinci wall keeps the water about one spacing away).
+pub const WALL_DEPTH_RADII: Real = 0.5;
+/// The fraction of a group's particles inside walls at once above which the run stops.
+pub const WALL_STOP_FRACTION: Real = 0.01;
+
+/// A wall the particles must not enter: one of the scene's boundary bodies, as the scene
+/// knows its shape ([`crate::Solver::set_walls`]).
+pub trait Wall: Send + Sync + std::fmt::Debug {
+    /// The wall's name (the scene's body).
+    fn name(&self) -> &str;
+    /// A box `(min, max)` (m) outside which [`Wall::depth`] is never positive.
+    fn bounds(&self) -> (Vec3, Vec3);
+    /// How far the point `x` is past the wall's layer of boundary particles, into the wall, m
+    /// (negative on the water's side; `None` where `x` is not in the wall at all, e.g. beyond a
+    /// container's wall or above its open top).
+    fn depth(&self, x: &Vec3) -> Option<Real>;
+    /// Over how many steps one full check of this wall is spread (1: every particle every step;
+    /// more for walls whose depth is costly, e.g. triangle meshes). A particle inside a solid
+    /// stays there for many steps, so a spread check still finds it.
+    fn stride(&self) -> usize {
+        1
+    }
+}
 
 /// What happens to particles that leave the scene's domain.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
@@ -70,6 +100,8 @@ pub(crate) struct Watchdog {
     /// The water's rest density, kg/m³.
     pub(crate) rest_density: Real,
     pub(crate) escaped: Escaped,
+    /// The scene's walls.
+    pub(crate) walls: Vec<std::sync::Arc<dyn Wall>>,
 }
 
 /// The particles of a group outside the domain: how many, and the first few (id, position).
@@ -100,6 +132,40 @@ fn outside(set: &ParticleSet, lo: &Vec3, hi: &Vec3) -> Outside {
     Outside { count, first }
 }
 
+/// The particles of a group found inside one wall: how many, and the deepest (id, position,
+/// depth in m).
+struct InsideWall {
+    count: usize,
+    deepest: (u32, Vec3, Real),
+}
+
+/// The particles of `set` inside `wall` at `step` (those of this step's share of the wall's
+/// [`Wall::stride`]), if any.
+fn inside_wall(set: &ParticleSet, wall: &dyn Wall, step: u64) -> Option<InsideWall> {
+    let (lo, hi) = wall.bounds();
+    let stride = wall.stride().max(1);
+    let share = (step % stride as u64) as usize;
+    let depth_of = |i: usize| -> Option<Real> {
+        let (x, margin) = (set.position[i], 2.0 * set.radius[i]);
+        if (0..3).any(|a| x[a] < lo[a] - margin || x[a] > hi[a] + margin) {
+            return None;
+        }
+        wall.depth(&x).filter(|&d| d > WALL_DEPTH_RADII * set.radius[i])
+    };
+    let (count, deepest) = (share..set.len())
+        .into_par_iter()
+        .step_by(stride)
+        .filter_map(|i| depth_of(i).map(|d| (1usize, (i, d))))
+        .reduce(
+            || (0, (usize::MAX, Real::MIN)),
+            |a, b| (a.0 + b.0, if b.1.1 > a.1.1 { b.1 } else { a.1 }),
+        );
+    (count > 0).then(|| InsideWall {
+        count,
+        deepest: (set.id[deepest.0], set.position[deepest.0], deepest.1),
+    })
+}
+
 impl Watchdog {
     /// The checks on the state after a step; `fields` are the step's water fields (density at
     /// its start). Removes escaped particles when told to, and then returns, by group (water,
@@ -112,6 +178,7 @@ impl Watchdog {
         stats: &mut RunStats,
     ) -> Result<[Option<Vec<u32>>; 2], SolverError> {
         let removed = self.check_escaped(state, stats)?;
+        self.check_walls(state, stats)?;
         if let Some(c) = self.speed_of_sound {
             self.check_weak_compressibility(state, fields, c, stats)?;
         }
@@ -171,6 +238,52 @@ impl Watchdog {
             );
         }
         Ok(removed)
+    }
+
+    /// `inside_wall`: the particles of each group whose centres are inside a wall.
+    fn check_walls(&self, state: &State, stats: &mut RunStats) -> Result<(), SolverError> {
+        for group in [Group::Water, Group::Soil] {
+            let set = match group {
+                Group::Water => &state.water,
+                _ => &state.soil,
+            };
+            for wall in &self.walls {
+                let Some(found) = inside_wall(set, wall.as_ref(), state.step) else {
+                    continue;
+                };
+                let checked = set.len().div_ceil(wall.stride().max(1));
+                let leaks = found.count > 1 && found.count as Real > WALL_STOP_FRACTION * checked as Real;
+                if !leaks && stats.has_warned("inside_wall") {
+                    continue;
+                }
+                let (id, x, depth) = found.deepest;
+                let about = format!(
+                    "{} {group} particle(s) inside wall `{}`, deepest {group} particle {id} at ({:.4}, {:.4}, {:.4}) m, \
+                     {:.2} mm past the wall's boundary particles",
+                    found.count,
+                    wall.name(),
+                    x.x,
+                    x.y,
+                    x.z,
+                    1e3 * depth
+                );
+                let advice = "the flow hits the wall faster than its sampling holds: lower the step (`max_dt`, \
+                              `cfl_number`), make the wall thicker than one particle, or use a finer `particle_radius`";
+                if leaks {
+                    return Err(SolverError::Watchdog {
+                        check: "inside_wall",
+                        step: state.step,
+                        time: state.time,
+                        message: format!(
+                            "{about}: more than {:.0} % of those checked, the wall leaks; {advice}",
+                            100.0 * WALL_STOP_FRACTION
+                        ),
+                    });
+                }
+                stats.warn("inside_wall", state.step, state.time, format!("{about}; {advice}"));
+            }
+        }
+        Ok(())
     }
 
     fn check_weak_compressibility(
