@@ -102,12 +102,13 @@ fn dam_break_matches_the_cpu() {
 /// The default dam break with incompressible water (`sph.dfsph`) on both backends to 0.1 s:
 /// the GPU runs both pressure solves with f32 sums and reads their convergence back every
 /// `gpu::DFSPH_CHECK_EVERY` iterations, so it may iterate a little further than the CPU; the
-/// steps come from the flow on both. Observed on lavapipe: 50 / 50 steps and 100 / 100
-/// density-solve iterations, positions 4.3e-3 of the spacing apart, velocities 2.3e-2 of the top
-/// speed (one particle at the splash front), mean densities within 1.4e-5, the top pressure
-/// within 1.5 %; the bounds are about five times those. A missing term, a wrong sign or a
-/// solve that does not act shows as differences of order one (the column falls freely
-/// without the solves).
+/// steps come from the flow on both. Observed on lavapipe (closed tank, 2026-12-24): 50 / 50
+/// steps and 100 / 100 density-solve iterations, positions 2.4e-3 of the spacing apart for 99 %
+/// of the particles and 2.2e-2 at most (two particles at the foot of the front, skimming the
+/// floor: 4.3e-3 with the open tank, whose wall lattice differs), velocities 2.1e-2 of the top
+/// speed, mean densities within 1e-5, the top pressure within 1.6 %; the bounds are about five
+/// times those. A missing term, a wrong sign or a solve that does not act shows as differences
+/// of order one for most particles (the column falls freely without the solves).
 #[test]
 fn dfsph_dam_break_matches_the_cpu() {
     let t_end = 0.1;
@@ -149,7 +150,17 @@ fn dfsph_dam_break_matches_the_cpu() {
         pb.density.solves, sb.steps,
         "one constant-density solve per step on the GPU"
     );
-    assert!(dx < 2e-2 * spacing, "positions differ by {:.2e} spacing", dx / spacing);
+    let dx99 = position_deviation_quantile(&cpu.state.water, &gpu.state.water, 0.99);
+    assert!(
+        dx99 < 1.2e-2 * spacing,
+        "positions of 1 % of the particles differ by more than {:.2e} spacing",
+        dx99 / spacing
+    );
+    assert!(
+        dx < 1.1e-1 * spacing,
+        "positions differ by {:.2e} spacing",
+        dx / spacing
+    );
     assert!(
         dv < 1e-1 * max_speed,
         "velocities differ by {:.2e} of the top speed",
@@ -429,6 +440,17 @@ fn dfsph_example_4_matches_the_cpu() {
         report.cpu
     );
     report.check("Example 4 at half size", 1e-4);
+}
+
+/// The `q`-quantile (0–1) of the position differences between the same particles (by id)
+/// of `a` and `b`, m.
+fn position_deviation_quantile(a: &loam_base::ParticleSet, b: &loam_base::ParticleSet, q: Real) -> Real {
+    let at: std::collections::HashMap<u32, usize> = b.id.iter().enumerate().map(|(i, id)| (*id, i)).collect();
+    let mut d: Vec<Real> = (0..a.len())
+        .map(|i| (a.position[i] - b.position[at[&a.id[i]]]).norm())
+        .collect();
+    d.sort_by(Real::total_cmp);
+    d[((q * (d.len() - 1) as Real).round() as usize).min(d.len() - 1)]
 }
 
 /// Largest distance between the positions of two runs, by particle id (the CPU reorders its
@@ -863,4 +885,57 @@ fn assert_positions_within(gate: f64, water: f64, soil: f64, spacing: f64, when:
         water / spacing,
         soil / spacing
     );
+}
+
+/// The soil's contact springs live on the device: a checkpoint reads them back, and a resumed
+/// GPU run puts them back before its first upload. The sand pouring (coarse) resumed at 0.1 s
+/// reaches the uninterrupted run's state at 0.2 s to the bit; resumed without its springs it
+/// does not (the springs matter).
+#[test]
+fn gpu_soil_resumes_bit_for_bit_with_its_springs() {
+    if let Err(e) = gpu::Gpu::open() {
+        gpu::skip_test("gpu_soil_resumes_bit_for_bit_with_its_springs", &e);
+        return;
+    }
+    let source = SceneSource::resolve(Some("soil-pouring-sand")).unwrap();
+    let overrides = Overrides {
+        particle_radius: Some(0.002),
+        scale: None,
+    };
+    let (_, built) = source.build(overrides).unwrap();
+    let on_gpu = || {
+        let mut r = SceneRunner::new(built.clone()).unwrap();
+        r.solver.use_gpu().unwrap();
+        r
+    };
+    let mut full = on_gpu();
+    full.advance_to(0.1).unwrap();
+    let (state, history) = (full.state.clone(), full.solver.term_history().unwrap());
+    assert_eq!(history.first(), Some(&solver::GPU_HISTORY_TAG), "the device's layout");
+    assert!(history.len() > 3, "springs were read back");
+    full.advance_to(0.2).unwrap();
+    let resumed = |springs: bool| {
+        let mut r = on_gpu();
+        if springs {
+            r.solver.restore_term_history(&history).unwrap();
+        }
+        let (emission, id) = (r.next_emission.clone(), r.next_id);
+        r.restore(state.clone(), emission, id);
+        r.advance_to(0.2).unwrap();
+        r.state
+    };
+    let same = |a: &loam_base::State| {
+        a.soil.position == full.state.soil.position
+            && a.soil.velocity == full.state.soil.velocity
+            && a.soil.angular_velocity == full.state.soil.angular_velocity
+    };
+    assert!(
+        same(&resumed(true)),
+        "resumed with its springs, the run is the same to the bit"
+    );
+    assert!(!same(&resumed(false)), "without them it differs");
+    // A history that is not one is refused, and a CPU history on the GPU is left out.
+    let mut r = on_gpu();
+    assert!(r.solver.restore_term_history(&history[..history.len() - 1]).is_err());
+    assert!(r.solver.restore_term_history(&[1.0, 0.5]).is_ok());
 }

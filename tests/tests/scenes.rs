@@ -282,11 +282,10 @@ proptest! {
 }
 
 /// Every bundled scene, coarse (an eighth of its particles; the valley, whose walls are thin,
-/// a third), runs to its end time (at most 1 s: past every first impact) without a
-/// watchdog stop and without a watchdog warning (but the WCSPH comparison scene's documented
-/// Mach warning), except splash drops that leave an open
-/// container, which the scenes that have them remove (`escaped = "remove"`): at most 1 % of
-/// the moving particles at this coarse size (at the bundled size, 41 of the dam break's 6 144).
+/// a third), runs to its end time (at most 1 s: past every first impact) without a watchdog
+/// stop, without a watchdog warning (but the WCSPH comparison scene's documented Mach warning)
+/// and without a particle leaving its container (the scenes with open cups would remove and
+/// count it: none may).
 #[test]
 fn bundled_scenes_pass_their_own_watchdog() {
     let mut failed = Vec::new();
@@ -305,16 +304,16 @@ fn bundled_scenes_pass_their_own_watchdog() {
             continue;
         }
         let stats = runner.solver.stats();
-        // `dam-break-wcsph` documents its Mach warning (its header): the corner jets outrun any
-        // affordable speed of sound; it is the WCSPH comparison of the default scene.
-        let expected = |check: &str| check == "escaped" || (*name == "dam-break-wcsph" && check == "mach");
+        // `dam-break-wcsph` documents its Mach warning (its header): the far wall's impact grows
+        // with the speed of sound; it is the WCSPH comparison of the default scene.
+        let expected = |check: &str| *name == "dam-break-wcsph" && check == "mach";
         let other: Vec<_> = stats.warnings.iter().filter(|w| !expected(&w.check)).collect();
         if !other.is_empty() {
             failed.push(format!("{name}: {other:?}"));
         }
         let moving = (runner.state.water.len() + runner.state.soil.len()) as u64 + stats.escaped_removed;
         eprintln!("{name}: {} of {moving} escaped", stats.escaped_removed);
-        if stats.escaped_removed * 100 > moving {
+        if stats.escaped_removed > 0 {
             failed.push(format!(
                 "{name}: {} of {moving} particles escaped",
                 stats.escaped_removed

@@ -56,7 +56,7 @@ pub use coupling::{CouplingStepConfig, GpuCoupling};
 pub use density::{FluidFieldsKernel, FluidPrePass, GpuFluidFields};
 pub use dfsph::{DeviceWater, DfsphKernels, GpuPressureSolver, PressureSolve};
 pub use grid::{GpuGrid, GridKernels, pack_positions};
-pub use soil::{CONTACT_SLOTS, GpuSoil, SoilStepConfig};
+pub use soil::{CONTACT_SLOTS, DeviceHistory, GpuSoil, SoilStepConfig};
 pub use step::{CoupledMaxima, GpuStep, StepPlan, StepTerms, group, term_of};
 pub use water::{DEFAULT_REORDER_INTERVAL, GpuWater, StepMaxima, WaterStepConfig};
 

@@ -32,6 +32,18 @@ pub const CONTACT_SLOTS: u32 = 20;
 
 const EMPTY: u32 = u32::MAX;
 
+/// The contact history on the device as a checkpoint keeps it: the ids of the grains it
+/// belongs to (in their order at the upload), and each used slot — its index
+/// (`grain × CONTACT_SLOTS + slot`), its key (the partner) and its springs (tangential and
+/// rolling, m, as the shader's f32).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct DeviceHistory {
+    /// The grains' ids.
+    pub ids: Vec<u32>,
+    /// The used slots: index, key, `[tangential xyz, rolling xyz]`.
+    pub slots: Vec<(u32, u32, [f32; 6])>,
+}
+
 /// The soil terms on the device (each `None` when the scene does not use it).
 #[derive(Debug, Clone)]
 pub struct SoilStepConfig {
@@ -459,6 +471,59 @@ impl GpuSoil {
         let h = self.history.as_mut().expect("a contact term has a history");
         std::mem::swap(&mut h.key, &mut h.next_key);
         std::mem::swap(&mut h.spring, &mut h.next_spring);
+        Ok(())
+    }
+
+    /// The contact history on the device (for a checkpoint); `None` without a contact term or
+    /// before the first upload.
+    pub fn read_history(&self, gpu: &Gpu) -> Result<Option<DeviceHistory>, GpuError> {
+        let Some(h) = self.history.as_ref() else {
+            return Ok(None);
+        };
+        let n = h.ids.len() * CONTACT_SLOTS as usize;
+        let keys: Vec<u32> = gpu.read_back("contact history keys", &h.key, n)?;
+        let springs: Vec<[f32; 8]> = gpu.read_back("contact history springs", &h.spring, n)?;
+        let slots = keys
+            .iter()
+            .zip(&springs)
+            .enumerate()
+            .filter(|(_, (key, _))| **key != EMPTY)
+            .map(|(i, (key, s))| (i as u32, *key, [s[0], s[1], s[2], s[4], s[5], s[6]]))
+            .collect();
+        Ok(Some(DeviceHistory {
+            ids: h.ids.clone(),
+            slots,
+        }))
+    }
+
+    /// Puts a history read by [`GpuSoil::read_history`] back on the device (a resumed run):
+    /// the next upload of the same grains keeps it. A slot outside the grains is an error.
+    pub fn restore_history(&mut self, gpu: &Gpu, history: &DeviceHistory) -> Result<(), GpuError> {
+        if self.config.contact.is_none() {
+            return Ok(());
+        }
+        let n = history.ids.len() * CONTACT_SLOTS as usize;
+        let mut keys = vec![EMPTY; n];
+        let mut springs = vec![[0.0f32; 8]; n];
+        for &(i, key, s) in &history.slots {
+            let Some(slot) = keys.get_mut(i as usize) else {
+                return Err(GpuError::Wgpu {
+                    what: "contact history",
+                    reason: format!("slot {i} is beyond the {n} slots of {} grains", history.ids.len()),
+                });
+            };
+            *slot = key;
+            springs[i as usize] = [s[0], s[1], s[2], 0.0, s[3], s[4], s[5], 0.0];
+        }
+        let empty = vec![EMPTY; n];
+        self.history = Some(History {
+            ids: history.ids.clone(),
+            key: gpu.upload("contact history keys", &keys)?,
+            spring: gpu.upload("contact history springs", &springs)?,
+            next_key: gpu.upload("contact history keys", &empty)?,
+            next_spring: gpu.storage("contact history springs", 32 * n as u64)?,
+            overflow: gpu.upload("contact history overflow", &[0u32; 4])?,
+        });
         Ok(())
     }
 

@@ -518,7 +518,7 @@ fn write_checkpoint(
     frame: usize,
     index: &mut Vec<checkpoint::IndexEntry>,
 ) -> Result<()> {
-    let c = capture(runner, frame);
+    let c = capture(runner, frame)?;
     output::write_atomic(&out.join(name), &c.to_bytes())?;
     tracing::info!(file = name, time = c.time, step = c.step, "checkpoint written");
     index.retain(|e| e.file != name);
@@ -581,9 +581,10 @@ fn prepare_out_dir(opts: &RunOptions, resuming: bool) -> Result<()> {
     )
 }
 
-/// The checkpoint of the runner's state after frame `frame`.
-fn capture(runner: &mut SceneRunner, frame: usize) -> Checkpoint {
-    Checkpoint {
+/// The checkpoint of the runner's state after frame `frame` (the GPU backend's contact
+/// history is read back from the device).
+fn capture(runner: &mut SceneRunner, frame: usize) -> Result<Checkpoint> {
+    Ok(Checkpoint {
         time: runner.state.time,
         step: runner.state.step,
         frame: frame as u64,
@@ -593,8 +594,8 @@ fn capture(runner: &mut SceneRunner, frame: usize) -> Checkpoint {
         soil: runner.state.soil.clone(),
         saturation: runner.solver.saturation_memory().to_vec(),
         solver_memory: runner.solver.step_memory(),
-        term_history: runner.solver.term_history(),
-    }
+        term_history: runner.solver.term_history()?,
+    })
 }
 
 /// Completes the summary (its statistics and the output's wall time) and writes `run.json`.

@@ -358,6 +358,72 @@ impl StepBackend for GpuBackend {
     }
 }
 
+impl GpuBackend {
+    /// The soil's contact history on the device, as numbers for a checkpoint:
+    /// `[GPU_HISTORY_TAG, grains, their ids…, slots, (index, key, 6 springs)…]` (every value
+    /// an exact u32 or f32); empty without one.
+    pub(crate) fn term_history(&self) -> Result<Vec<Real>, SolverError> {
+        let Some(h) = self
+            .step
+            .soil
+            .as_ref()
+            .map(|s| s.read_history(&self.gpu))
+            .transpose()?
+            .flatten()
+        else {
+            return Ok(Vec::new());
+        };
+        let mut out = Vec::with_capacity(3 + h.ids.len() + 8 * h.slots.len());
+        out.push(crate::solver::GPU_HISTORY_TAG);
+        out.push(h.ids.len() as Real);
+        out.extend(h.ids.iter().map(|&id| Real::from(id)));
+        out.push(h.slots.len() as Real);
+        for (index, key, springs) in &h.slots {
+            out.extend([Real::from(*index), Real::from(*key)]);
+            out.extend(springs.iter().map(|&x| Real::from(x)));
+        }
+        Ok(out)
+    }
+
+    /// Restores [`GpuBackend::term_history`]; false when `history` is not one (then nothing
+    /// changes).
+    pub(crate) fn restore_term_history(&mut self, history: &[Real]) -> Result<bool, SolverError> {
+        let Some(parsed) = parse_device_history(history) else {
+            return Ok(false);
+        };
+        if let Some(soil) = self.step.soil.as_mut() {
+            soil.restore_history(&self.gpu, &parsed)?;
+        }
+        Ok(true)
+    }
+}
+
+/// The device history in the numbers of [`GpuBackend::term_history`], if they are one.
+fn parse_device_history(history: &[Real]) -> Option<gpu::DeviceHistory> {
+    let as_u32 = |x: Real| (x.fract() == 0.0 && (0.0..=Real::from(u32::MAX)).contains(&x)).then_some(x as u32);
+    let (&tag, rest) = history.split_first()?;
+    if tag != crate::solver::GPU_HISTORY_TAG {
+        return None;
+    }
+    let (&grains, rest) = rest.split_first()?;
+    let grains = as_u32(grains)? as usize;
+    let ids = rest
+        .get(..grains)?
+        .iter()
+        .map(|&x| as_u32(x))
+        .collect::<Option<Vec<u32>>>()?;
+    let (&slots, rest) = rest.get(grains..)?.split_first()?;
+    let slots = as_u32(slots)? as usize;
+    if rest.len() != 8 * slots {
+        return None;
+    }
+    let slots = rest
+        .chunks_exact(8)
+        .map(|c| Some((as_u32(c[0])?, as_u32(c[1])?, std::array::from_fn(|k| c[2 + k] as f32))))
+        .collect::<Option<Vec<_>>>()?;
+    Some(gpu::DeviceHistory { ids, slots })
+}
+
 /// The error for a non-finite value found on the device (`None`: the host cannot find it).
 fn non_finite_on_device(
     state: &State,

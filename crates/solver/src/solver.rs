@@ -111,6 +111,10 @@ pub(crate) struct StepCore {
 /// (the layout before it began with the horizon, a step > 0 or −1).
 pub const STEP_MEMORY_TAG: Real = -2.0;
 
+/// The first number of a contact history written by the GPU backend ([`Solver::term_history`]
+/// there; a CPU history starts with a term's length, ≥ 0).
+pub const GPU_HISTORY_TAG: Real = -3.0;
+
 /// The name of the bound that holds the steps after a constant-density solve ended at its
 /// iteration limit.
 pub const SOLVE_BOUND: &str = "sph.density_solve";
@@ -641,33 +645,58 @@ impl Solver {
     }
 
     /// What the terms carry from step to step (the soil's contact springs), as numbers for a
-    /// checkpoint: per term in order, the length of its [`Term::history`] and the history.
-    /// On the GPU backend the springs live on the device and are not in it (empty: a resumed
-    /// GPU run starts its springs afresh).
-    pub fn term_history(&self) -> Vec<Real> {
+    /// checkpoint: per term in order, the length of its [`Term::history`] and the history. On
+    /// the GPU backend the springs live on the device: they are read back, in the device's
+    /// layout (`gpu_backend::GPU_HISTORY_TAG` first).
+    pub fn term_history(&self) -> Result<Vec<Real>, SolverError> {
         #[cfg(feature = "gpu")]
-        if self.gpu.is_some() {
-            return Vec::new();
+        if let Some(gpu) = self.gpu.as_ref() {
+            return gpu.term_history();
         }
         let histories: Vec<Vec<Real>> = self.core.terms.iter().map(|t| t.history()).collect();
         if histories.iter().all(Vec::is_empty) {
-            return Vec::new();
+            return Ok(Vec::new());
         }
         let mut out = Vec::new();
         for h in histories {
             out.push(h.len() as Real);
             out.extend(h);
         }
-        out
+        Ok(out)
     }
 
     /// Restores [`Solver::term_history`] (from a checkpoint of the same scene); an empty one
-    /// leaves every term as new. One that does not fit the scene's terms is an error, and then
-    /// no term is changed.
+    /// leaves every term as new. One written by the other backend is left out (the springs
+    /// start afresh, said on the log); one that does not fit the scene's terms is an error, and
+    /// then no term is changed.
     pub fn restore_term_history(&mut self, history: &[Real]) -> Result<(), SolverError> {
         if history.is_empty() {
             return Ok(());
         }
+        let from_gpu = history[0] == GPU_HISTORY_TAG;
+        #[cfg(feature = "gpu")]
+        if let Some(gpu) = self.gpu.as_mut() {
+            if !from_gpu {
+                tracing::warn!(
+                    "the checkpoint's contact springs were written by the CPU backend: on the GPU they start afresh"
+                );
+                return Ok(());
+            }
+            return match gpu.restore_term_history(history)? {
+                true => Ok(()),
+                false => Err(SolverError::State("the checkpoint's contact history is corrupt".into())),
+            };
+        }
+        if from_gpu {
+            tracing::warn!(
+                "the checkpoint's contact springs were written by the GPU backend: on the CPU they start afresh"
+            );
+            return Ok(());
+        }
+        self.restore_cpu_term_history(history)
+    }
+
+    fn restore_cpu_term_history(&mut self, history: &[Real]) -> Result<(), SolverError> {
         let misfit = || SolverError::State("the checkpoint's contact history does not fit this scene's terms".into());
         let mut parts = Vec::with_capacity(self.core.terms.len());
         let mut at = 0;
