@@ -6,12 +6,12 @@ use loam::SceneSource;
 use loam_base::Real;
 use scene::{Overrides, SceneRunner};
 
-/// A bundled scene at `particle_radius` (m) run to `t_end` (s) on the CPU and on the GPU:
-/// both runners, the adapter and the spacing (m); `None`, the test skipped with a message,
-/// without an adapter.
+/// A scene at `particle_radius` (m) run to `t_end` (s) on the CPU and on the GPU: both
+/// runners, the adapter and the spacing (m); `None`, the test skipped with a message, without
+/// an adapter.
 fn on_both_backends(
     test: &str,
-    scene: &str,
+    source: SceneSource,
     particle_radius: Real,
     t_end: Real,
 ) -> Option<(SceneRunner, SceneRunner, String, Real)> {
@@ -19,7 +19,6 @@ fn on_both_backends(
         gpu::skip_test(test, &e);
         return None;
     }
-    let source = SceneSource::resolve(Some(scene)).unwrap();
     let overrides = Overrides {
         particle_radius: Some(particle_radius),
         scale: None,
@@ -36,17 +35,24 @@ fn on_both_backends(
 }
 
 /// Both backends take the same steps and stay close: the GPU computes in f32, so each step
-/// carries ~1e-7 relative rounding, which the stiff equation of state (γ = 7, c = 20 m/s)
-/// turns into pressure noise and the flow amplifies over the 246 steps. Observed on lavapipe:
-/// positions 7.5e-5 of the spacing apart, velocities 1.1e-3 of the top speed (a particle at a
-/// wall), densities 6.7e-5; the bounds are about ten times those. A missing neighbour or a
-/// wrong term shows as differences of order one.
+/// carries ~1e-7 relative rounding, which the stiff equation of state (γ = 7) turns into
+/// pressure noise that the flow amplifies, the more the stiffer. So the scene runs here at
+/// c = 20 m/s (Mach 0.05 for the 1 m/s of its first 0.05 s) in place of the 90 m/s its far-wall
+/// impact needs. Observed on lavapipe (2026-12-24): 103 / 103 steps, positions 1.2e-5 of the
+/// spacing apart, velocities 4.2e-5 of the top speed, densities 5.9e-6; the bounds are about
+/// ten times those (at c = 90 m/s, 453 steps: 6.2e-4, 2.4e-2 and 6.8e-4). A
+/// missing neighbour or a wrong term shows as differences of order one.
 #[test]
 fn dam_break_matches_the_cpu() {
     let t_end = 0.05;
-    let Some((cpu, gpu, adapter, spacing)) =
-        on_both_backends("dam_break_matches_the_cpu", "dam-break-wcsph", 0.025, t_end)
-    else {
+    let mut source = SceneSource::resolve(Some("dam-break-wcsph")).unwrap();
+    let stiff = "speed_of_sound = 90.0";
+    assert!(
+        source.text.contains(stiff),
+        "the bundled dam-break-wcsph's speed of sound changed"
+    );
+    source.text = source.text.replace(stiff, "speed_of_sound = 20.0");
+    let Some((cpu, gpu, adapter, spacing)) = on_both_backends("dam_break_matches_the_cpu", source, 0.025, t_end) else {
         return;
     };
     let (a, b) = (&cpu.state, &gpu.state);
@@ -87,16 +93,16 @@ fn dam_break_matches_the_cpu() {
     let steps = (sa.steps as i64 - sb.steps as i64).abs();
     assert!(steps <= sa.steps as i64 / 100 + 1, "{} vs {} steps", sa.steps, sb.steps);
     assert!(
-        max_dev < 1e-3 * spacing,
+        max_dev < 1.5e-4 * spacing,
         "positions differ by {:.2e} spacing",
         max_dev / spacing
     );
     assert!(
-        max_dv < 1e-2 * max_speed,
+        max_dv < 5e-4 * max_speed,
         "velocities differ by {:.2e} of the top speed",
         max_dv / max_speed
     );
-    assert!(rho_dev < 1e-3, "densities differ by {rho_dev:.1e}");
+    assert!(rho_dev < 6e-5, "densities differ by {rho_dev:.1e}");
 }
 
 /// The default dam break with incompressible water (`sph.dfsph`) on both backends to 0.1 s:
@@ -112,9 +118,12 @@ fn dam_break_matches_the_cpu() {
 #[test]
 fn dfsph_dam_break_matches_the_cpu() {
     let t_end = 0.1;
-    let Some((cpu, gpu, adapter, spacing)) =
-        on_both_backends("dfsph_dam_break_matches_the_cpu", "dam-break", 0.025, t_end)
-    else {
+    let Some((cpu, gpu, adapter, spacing)) = on_both_backends(
+        "dfsph_dam_break_matches_the_cpu",
+        SceneSource::resolve(Some("dam-break")).unwrap(),
+        0.025,
+        t_end,
+    ) else {
         return;
     };
     let (dx, dv) = deviation(&cpu.state.water, &gpu.state.water);

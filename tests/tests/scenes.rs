@@ -2,6 +2,7 @@
 //! samples sensibly, and random mutations of a scene never panic the parser or the builder.
 
 use loam::SceneSource;
+use loam_base::Real;
 use proptest::prelude::*;
 use scene::Overrides;
 use std::path::PathBuf;
@@ -283,33 +284,43 @@ proptest! {
 
 /// Every bundled scene, coarse (an eighth of its particles; the valley, whose walls are thin,
 /// a third), runs to its end time (at most 1 s: past every first impact) without a watchdog
-/// stop, without a watchdog warning (but the WCSPH comparison scene's documented Mach warning)
-/// and without a particle leaving its container (the scenes with open cups would remove and
+/// stop, without a watchdog warning and without a particle leaving its container (the scenes with open cups would remove and
 /// count it: none may).
 #[test]
 fn bundled_scenes_pass_their_own_watchdog() {
+    bundled_scenes_against_their_watchdog(|name| if name == "valley-three-dams" { 0.34 } else { 0.125 }, 1.0);
+}
+
+/// The same at the bundled size, each scene to its end time (~30 min on 2 cores; README, "Against
+/// their own watchdog"): `cargo test --release -p integration-tests --test root -- --ignored
+/// at_their_size`.
+#[test]
+#[ignore = "the bundled scenes at their size: ~30 min"]
+fn bundled_scenes_pass_their_own_watchdog_at_their_size() {
+    bundled_scenes_against_their_watchdog(|_| 1.0, Real::INFINITY);
+}
+
+/// Runs every bundled scene at `scale(name)` of its particles to its end time or `until` (s),
+/// whichever is first; fails naming each scene that stopped, warned or lost a particle.
+fn bundled_scenes_against_their_watchdog(scale: impl Fn(&str) -> Real, until: Real) {
     let mut failed = Vec::new();
     for (name, _) in loam::BUNDLED {
         let source = SceneSource::resolve(Some(name)).unwrap();
         let (_, built) = source
             .build(Overrides {
                 particle_radius: None,
-                scale: Some(if *name == "valley-three-dams" { 0.34 } else { 0.125 }),
+                scale: Some(scale(name)).filter(|&s| s != 1.0),
             })
             .unwrap();
-        let end = built.end_time.min(1.0);
+        let end = built.end_time.min(until);
         let mut runner = scene::run::SceneRunner::new(built).unwrap();
         if let Err(e) = runner.advance_to(end) {
             failed.push(format!("{name}: {e}"));
             continue;
         }
         let stats = runner.solver.stats();
-        // `dam-break-wcsph` documents its Mach warning (its header): the far wall's impact grows
-        // with the speed of sound; it is the WCSPH comparison of the default scene.
-        let expected = |check: &str| *name == "dam-break-wcsph" && check == "mach";
-        let other: Vec<_> = stats.warnings.iter().filter(|w| !expected(&w.check)).collect();
-        if !other.is_empty() {
-            failed.push(format!("{name}: {other:?}"));
+        if !stats.warnings.is_empty() {
+            failed.push(format!("{name}: {:?}", stats.warnings));
         }
         let moving = (runner.state.water.len() + runner.state.soil.len()) as u64 + stats.escaped_removed;
         eprintln!("{name}: {} of {moving} escaped", stats.escaped_removed);

@@ -68,7 +68,7 @@ fn stops(result: &Result<loam::RunSummary, String>, check: &str, words: &[&str])
 #[test]
 fn a_speed_of_sound_far_too_low_stops_the_run() {
     let dir = tmp("slow-sound");
-    let source = scene(&dir, |t| t.replace("speed_of_sound = 48.5", "speed_of_sound = 0.5"));
+    let source = scene(&dir, |t| t.replace("speed_of_sound = 90.0", "speed_of_sound = 0.5"));
     let (result, out) = run(&dir, source, 1.0);
     stops(&result, "mach", &["Mach", "raise `speed_of_sound`", "sph.dfsph"]);
     // The frame before the stop is kept, and run.json says why it stopped.
@@ -82,7 +82,7 @@ fn a_speed_of_sound_far_too_low_stops_the_run() {
 fn a_fixed_step_far_above_its_bound_warns_then_stops_when_the_water_flies_off() {
     let dir = tmp("fixed-step");
     let source = scene(&dir, |t| {
-        t.replace("speed_of_sound = 48.5", "speed_of_sound = 1e6")
+        t.replace("speed_of_sound = 90.0", "speed_of_sound = 1e6")
             .replace("max_dt = 0.002", "fixed_dt = 0.01\nbound_violation = \"record\"")
     });
     let (result, _) = run(&dir, source, 1.0);
