@@ -2,7 +2,9 @@
 
 mod cli;
 mod coupling;
+mod decomposition;
 mod dfsph;
+mod fixtures;
 #[cfg(feature = "gpu")]
 mod gpu_backend;
 mod scenes;

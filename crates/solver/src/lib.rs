@@ -7,10 +7,13 @@
 //!   bounds, the interval loop, the saturation memory) and the backend interface;
 //! * `cpu_backend`: the step's stages on the CPU; `gpu_backend` (feature `gpu`): on the GPU;
 //! * [`geometry`]: particle sampling of boxes and tank walls;
+//! * [`decomposition`]: which rank owns which particles and sees which as ghosts, for a run
+//!   over several processes (issue 16: the geometry so far, no communication);
 //! * [`stats`]: what a run reports (time per stage and per term, dt statistics, active bounds).
 
 pub mod config;
 mod cpu_backend;
+pub mod decomposition;
 pub mod error;
 pub mod geometry;
 #[cfg(feature = "gpu")]

@@ -764,6 +764,25 @@ impl Solver {
         &self.core.fields
     }
 
+    /// The largest centre distance (m) at which the active terms couple two particles: the SPH
+    /// support (water–water, water–wall and the water–soil coupling) where there is water, and
+    /// each term's soil range (contacts, capillary bridges up to their rupture). A rank of a run
+    /// over several processes needs the other ranks' particles within it as ghosts
+    /// ([`crate::decomposition`]).
+    pub fn interaction_range(&self, state: &State) -> Real {
+        let water = self
+            .core
+            .water
+            .as_ref()
+            .filter(|_| !state.water.is_empty())
+            .map_or(0.0, |w| w.kernel.support_radius());
+        self.core
+            .terms
+            .iter()
+            .map(|t| t.soil_range(state))
+            .fold(water, Real::max)
+    }
+
     /// The water material, if any.
     pub fn water(&self) -> Option<&Water> {
         self.core.water.as_ref()

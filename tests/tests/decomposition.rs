@@ -1,0 +1,172 @@
+//! A run split over ranks in one process (`solver::decomposition`, issue 16): each rank steps
+//! its part — its own particles and, as ghosts, the others' within [`GHOST_RANGES`] times
+//! the interaction range — and the forces on its own particles must be the whole state's, for
+//! every term of [`MIXTURE`] (WCSPH with Akinci walls, DEM contacts, capillary bridges,
+//! seepage drag, buoyancy, adhesion), lengthened so that the ghosts are a part of the other
+//! ranks' particles, with contacts, bridges and water–grain pairs across the cuts. Contact
+//! history is not yet carried into a part (issue 16), so the check is the first step, from a
+//! state with no history.
+
+use crate::fixtures::MIXTURE;
+use loam::SceneSource;
+use loam_base::{Real, State, Vec3};
+use scene::Overrides;
+use solver::Solver;
+use solver::decomposition::Decomposition;
+use std::collections::HashMap;
+
+/// The ghost range in interaction ranges: the step computes the ghosts' fields from their own
+/// neighbours, and the longest chain is the buoyancy's reaction on a water particle, which
+/// reads a grain's pressure gradient, interpolated from the gradients of the water around the
+/// grain, each from its neighbours' pressures, each from a density — four ranges. Measured
+/// here: with two the forces on the water differ from one process's by 2.3e-3 of the largest
+/// (1.1e-5 on the grains), with three by 3.1e-12, with four by round-off (5e-15).
+const GHOST_RANGES: Real = 4.0;
+
+/// Moves every particle by up to a tenth of its radius and gives it a velocity (up to 5 cm/s)
+/// and a spin, from a fixed sequence: contacts overlap and the drag has a slip to act on.
+fn shake(state: &mut State) {
+    let mut seed: u64 = 0x9e37_79b9_7f4a_7c15;
+    let mut next = move || {
+        seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((seed >> 11) as Real / (1u64 << 53) as Real) * 2.0 - 1.0
+    };
+    for group in [&mut state.water, &mut state.soil] {
+        for i in 0..group.len() {
+            let r = group.radius[i];
+            group.position[i] += Vec3::new(next(), next(), next()) * 0.1 * r;
+            group.velocity[i] = Vec3::new(next(), next(), next()) * 0.05;
+        }
+    }
+    for w in &mut state.soil.angular_velocity {
+        *w = Vec3::new(next(), next(), next()) * 5.0;
+    }
+}
+
+/// The largest difference between `local` and `whole` over `pairs` (local, global) against
+/// the largest magnitude in `whole`.
+fn relative_difference(local: &[Vec3], whole: &[Vec3], pairs: &[(usize, usize)]) -> Real {
+    let scale = whole.iter().map(|f| f.norm()).fold(0.0, Real::max);
+    let worst = pairs
+        .iter()
+        .map(|&(k, i)| (local[k] - whole[i]).norm())
+        .fold(0.0, Real::max);
+    worst / scale
+}
+
+/// Pairs of particles within `range` of each other that two different ranks own.
+fn crossing(a: &[Vec3], b: &[Vec3], range: impl Fn(usize, usize) -> Real, d: &Decomposition) -> usize {
+    let mut count = 0;
+    for (i, x) in a.iter().enumerate() {
+        for (j, y) in b.iter().enumerate() {
+            if (x - y).norm() < range(i, j) && d.owner(x) != d.owner(y) {
+                count += 1;
+            }
+        }
+    }
+    count
+}
+
+#[test]
+fn each_rank_computes_one_process_forces_on_its_own_particles() {
+    let mut text = MIXTURE.to_owned();
+    for (from, to) in [
+        ("max = [0.07, 0.04, 0.07]", "max = [0.25, 0.04, 0.07]"), // the domain
+        ("max = [0.03, 0.03, 0.035]", "max = [0.14, 0.03, 0.035]"), // the water
+        ("max = [0.06, 0.03, 0.014]", "max = [0.24, 0.03, 0.014]"), // the bed
+        ("max = [0.06, 0.03, 0.06]", "max = [0.24, 0.03, 0.06]"), // the tank
+    ] {
+        assert!(text.contains(from), "MIXTURE changed: no `{from}`");
+        text = text.replace(from, to);
+    }
+    let source = SceneSource {
+        path: std::path::PathBuf::from("decomposition-mixture.toml"),
+        text,
+    };
+    let (_, built) = source.build(Overrides::default()).unwrap();
+    let mut config = built.config.clone();
+    config.settings.fixed_dt = Some(2e-5);
+    let mut start = built.state.clone();
+    shake(&mut start);
+
+    let mut whole = start.clone();
+    let mut solver = Solver::new(&config, &mut whole).unwrap();
+    let range = solver.interaction_range(&whole);
+    solver.step(&mut whole).unwrap();
+    let forces = solver.forces().clone();
+    // The solver reorders the water: find each particle's force by its id.
+    let water_at: HashMap<u32, usize> = whole.water.id.iter().enumerate().map(|(i, &id)| (id, i)).collect();
+
+    let points: Vec<Vec3> = start
+        .water
+        .position
+        .iter()
+        .chain(&start.soil.position)
+        .copied()
+        .collect();
+    let weights = vec![1.0; points.len()];
+    for ranks in [2, 4] {
+        let d = Decomposition::bisect(&points, &weights, ranks).unwrap();
+        let (w, s) = (&start.water, &start.soil);
+        let grain_pairs = crossing(&s.position, &s.position, |i, j| s.radius[i] + s.radius[j], &d);
+        let bridge_pairs = crossing(&s.position, &s.position, |_, _| range, &d);
+        let coupled_pairs = crossing(&w.position, &s.position, |_, _| range, &d);
+        assert!(
+            grain_pairs > 0 && bridge_pairs > grain_pairs && coupled_pairs > 0,
+            "{ranks} ranks: {grain_pairs} contacts, {bridge_pairs} grain pairs in range, {coupled_pairs} water–grain pairs across the cuts"
+        );
+        let mut owned = (0, 0);
+        for rank in 0..ranks {
+            let part = d.part(rank, &start, &config.soil_bodies, GHOST_RANGES * range);
+            let mut local_config = config.clone();
+            local_config.soil_bodies = part.soil_bodies.clone();
+            let mut state = part.state.clone();
+            let mut local = Solver::new(&local_config, &mut state).unwrap();
+            local.step(&mut state).unwrap();
+            let f = local.forces();
+            let owned_ids: HashMap<u32, bool> = part
+                .state
+                .water
+                .id
+                .iter()
+                .copied()
+                .zip(part.water_owned.iter().copied())
+                .collect();
+            let water_pairs: Vec<(usize, usize)> = (0..state.water.len())
+                .filter(|&k| owned_ids[&state.water.id[k]])
+                .map(|k| (k, water_at[&state.water.id[k]]))
+                .collect();
+            let soil_pairs: Vec<(usize, usize)> = (0..state.soil.len())
+                .filter(|&k| part.soil_owned[k])
+                .map(|k| (k, part.soil_index[k] as usize))
+                .collect();
+            owned.0 += water_pairs.len();
+            owned.1 += soil_pairs.len();
+            let ghosts = part.water_owned.iter().chain(&part.soil_owned).filter(|o| !**o).count();
+            let others = points.len() - water_pairs.len() - soil_pairs.len();
+            assert!(
+                4 * ghosts < 3 * others,
+                "rank {rank} of {ranks}: {ghosts} ghosts of {others} particles: the test would not test the halo"
+            );
+            let dw = relative_difference(&f.water, &forces.water, &water_pairs);
+            let ds = relative_difference(&f.soil, &forces.soil, &soil_pairs);
+            let dt = relative_difference(&f.soil_torque, &forces.soil_torque, &soil_pairs);
+            eprintln!(
+                "{ranks} ranks, rank {rank}: {} water and {} grains owned, {} and {} ghosts; forces on water {dw:.1e}, on grains {ds:.1e}, torques {dt:.1e} of the largest from one process",
+                water_pairs.len(),
+                soil_pairs.len(),
+                part.water_owned.iter().filter(|o| !**o).count(),
+                part.soil_owned.iter().filter(|o| !**o).count(),
+            );
+            assert!(
+                dw < 1e-12 && ds < 1e-12 && dt < 1e-12,
+                "rank {rank} of {ranks}: {dw:.1e}, {ds:.1e}, {dt:.1e}"
+            );
+        }
+        assert_eq!(
+            owned,
+            (start.water.len(), start.soil.len()),
+            "every particle owned once"
+        );
+    }
+}
