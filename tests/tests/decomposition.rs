@@ -3,13 +3,15 @@
 //! the interaction range — and the forces on its own particles must be the whole state's, for
 //! every term of [`MIXTURE`] (WCSPH with Akinci walls, DEM contacts, capillary bridges,
 //! seepage drag, buoyancy, adhesion), lengthened so that the ghosts are a part of the other
-//! ranks' particles, with contacts, bridges and water–grain pairs across the cuts. Contact
-//! history is not yet carried into a part (issue 16), so the check is the first step, from a
-//! state with no history.
+//! ranks' particles, with contacts, bridges and water–grain pairs across the cuts: at the
+//! first step, and after 150 steps, when the contacts carry springs (tangential and rolling)
+//! and the grains a wetness memory. The springs are keyed by grain ids, so a part takes the
+//! whole run's; the memory is per grain and goes with the grain (checked: a part without the
+//! springs gets its grains' forces 0.29 of the largest off, without the memory 0.18).
 
 use crate::fixtures::MIXTURE;
 use loam::SceneSource;
-use loam_base::{Real, State, Vec3};
+use loam_base::{Forces, Real, State, Vec3};
 use scene::Overrides;
 use solver::Solver;
 use solver::decomposition::Decomposition;
@@ -67,6 +69,120 @@ fn crossing(a: &[Vec3], b: &[Vec3], range: impl Fn(usize, usize) -> Real, d: &De
     count
 }
 
+/// What the whole run does at one step: the state before it, the contact springs and wetness
+/// memory it started from, the forces it computed and the state after it.
+struct WholeStep {
+    before: State,
+    history: Vec<Real>,
+    memory: Vec<Real>,
+    forces: Forces,
+    after: State,
+}
+
+impl WholeStep {
+    fn take(solver: &mut Solver, state: &mut State) -> Self {
+        let (before, history, memory) = (
+            state.clone(),
+            solver.term_history().unwrap(),
+            solver.saturation_memory().to_vec(),
+        );
+        solver.step(state).unwrap();
+        WholeStep {
+            before,
+            history,
+            memory,
+            forces: solver.forces().clone(),
+            after: state.clone(),
+        }
+    }
+}
+
+/// Each rank of `ranks` steps its part of `whole.before` once, with the whole run's springs
+/// and each grain's memory; the forces on its own particles must be the whole run's.
+fn each_rank_matches(whole: &WholeStep, config: &solver::SolverConfig, range: Real, ranks: usize, when: &str) {
+    let start = &whole.before;
+    // The solver reorders the water: find each particle's force by its id.
+    let water_at: HashMap<u32, usize> = whole
+        .after
+        .water
+        .id
+        .iter()
+        .enumerate()
+        .map(|(i, &id)| (id, i))
+        .collect();
+    let points: Vec<Vec3> = start
+        .water
+        .position
+        .iter()
+        .chain(&start.soil.position)
+        .copied()
+        .collect();
+    let d = Decomposition::bisect(&points, &vec![1.0; points.len()], ranks).unwrap();
+    let (w, s) = (&start.water, &start.soil);
+    let grain_pairs = crossing(&s.position, &s.position, |i, j| s.radius[i] + s.radius[j], &d);
+    let bridge_pairs = crossing(&s.position, &s.position, |_, _| range, &d);
+    let coupled_pairs = crossing(&w.position, &s.position, |_, _| range, &d);
+    eprintln!(
+        "{when}, {ranks} ranks: {grain_pairs} contacts, {bridge_pairs} grain pairs in range, {coupled_pairs} water–grain pairs across the cuts"
+    );
+    assert!(grain_pairs > 0 && bridge_pairs > grain_pairs && coupled_pairs > 0);
+    let mut owned = (0, 0);
+    for rank in 0..ranks {
+        let part = d.part(rank, start, &config.soil_bodies, GHOST_RANGES * range);
+        let mut local_config = config.clone();
+        local_config.soil_bodies = part.soil_bodies.clone();
+        let mut state = part.state.clone();
+        let mut local = Solver::new(&local_config, &mut state).unwrap();
+        local.restore_term_history(&whole.history).unwrap();
+        if !whole.memory.is_empty() {
+            local.set_saturation_memory(part.soil_index.iter().map(|&i| whole.memory[i as usize]).collect());
+        }
+        local.step(&mut state).unwrap();
+        let f = local.forces();
+        let owned_ids: HashMap<u32, bool> = part
+            .state
+            .water
+            .id
+            .iter()
+            .copied()
+            .zip(part.water_owned.iter().copied())
+            .collect();
+        let water_pairs: Vec<(usize, usize)> = (0..state.water.len())
+            .filter(|&k| owned_ids[&state.water.id[k]])
+            .map(|k| (k, water_at[&state.water.id[k]]))
+            .collect();
+        let soil_pairs: Vec<(usize, usize)> = (0..state.soil.len())
+            .filter(|&k| part.soil_owned[k])
+            .map(|k| (k, part.soil_index[k] as usize))
+            .collect();
+        owned.0 += water_pairs.len();
+        owned.1 += soil_pairs.len();
+        let ghosts = part.water_owned.iter().chain(&part.soil_owned).filter(|o| !**o).count();
+        let others = points.len() - water_pairs.len() - soil_pairs.len();
+        assert!(
+            4 * ghosts < 3 * others,
+            "rank {rank} of {ranks}: {ghosts} ghosts of {others} particles: the test would not test the halo"
+        );
+        let dw = relative_difference(&f.water, &whole.forces.water, &water_pairs);
+        let ds = relative_difference(&f.soil, &whole.forces.soil, &soil_pairs);
+        let dt = relative_difference(&f.soil_torque, &whole.forces.soil_torque, &soil_pairs);
+        eprintln!(
+            "  rank {rank}: {} water and {} grains owned, {ghosts} ghosts; forces on water {dw:.1e}, on grains {ds:.1e}, torques {dt:.1e} of the largest from one process",
+            water_pairs.len(),
+            soil_pairs.len(),
+        );
+        assert!(
+            dw < 1e-12 && ds < 1e-12 && dt < 1e-12,
+            "{when}, rank {rank} of {ranks}: {dw:.1e}, {ds:.1e}, {dt:.1e}"
+        );
+    }
+    assert_eq!(
+        owned,
+        (start.water.len(), start.soil.len()),
+        "every particle owned once"
+    );
+}
+
 #[test]
 fn each_rank_computes_one_process_forces_on_its_own_particles() {
     let mut text = MIXTURE.to_owned();
@@ -86,87 +202,26 @@ fn each_rank_computes_one_process_forces_on_its_own_particles() {
     let (_, built) = source.build(Overrides::default()).unwrap();
     let mut config = built.config.clone();
     config.settings.fixed_dt = Some(2e-5);
-    let mut start = built.state.clone();
-    shake(&mut start);
+    let mut state = built.state.clone();
+    shake(&mut state);
+    let mut solver = Solver::new(&config, &mut state).unwrap();
+    let range = solver.interaction_range(&state);
 
-    let mut whole = start.clone();
-    let mut solver = Solver::new(&config, &mut whole).unwrap();
-    let range = solver.interaction_range(&whole);
-    solver.step(&mut whole).unwrap();
-    let forces = solver.forces().clone();
-    // The solver reorders the water: find each particle's force by its id.
-    let water_at: HashMap<u32, usize> = whole.water.id.iter().enumerate().map(|(i, &id)| (id, i)).collect();
-
-    let points: Vec<Vec3> = start
-        .water
-        .position
-        .iter()
-        .chain(&start.soil.position)
-        .copied()
-        .collect();
-    let weights = vec![1.0; points.len()];
+    let first = WholeStep::take(&mut solver, &mut state);
+    assert!(first.history.is_empty());
     for ranks in [2, 4] {
-        let d = Decomposition::bisect(&points, &weights, ranks).unwrap();
-        let (w, s) = (&start.water, &start.soil);
-        let grain_pairs = crossing(&s.position, &s.position, |i, j| s.radius[i] + s.radius[j], &d);
-        let bridge_pairs = crossing(&s.position, &s.position, |_, _| range, &d);
-        let coupled_pairs = crossing(&w.position, &s.position, |_, _| range, &d);
-        assert!(
-            grain_pairs > 0 && bridge_pairs > grain_pairs && coupled_pairs > 0,
-            "{ranks} ranks: {grain_pairs} contacts, {bridge_pairs} grain pairs in range, {coupled_pairs} water–grain pairs across the cuts"
-        );
-        let mut owned = (0, 0);
-        for rank in 0..ranks {
-            let part = d.part(rank, &start, &config.soil_bodies, GHOST_RANGES * range);
-            let mut local_config = config.clone();
-            local_config.soil_bodies = part.soil_bodies.clone();
-            let mut state = part.state.clone();
-            let mut local = Solver::new(&local_config, &mut state).unwrap();
-            local.step(&mut state).unwrap();
-            let f = local.forces();
-            let owned_ids: HashMap<u32, bool> = part
-                .state
-                .water
-                .id
-                .iter()
-                .copied()
-                .zip(part.water_owned.iter().copied())
-                .collect();
-            let water_pairs: Vec<(usize, usize)> = (0..state.water.len())
-                .filter(|&k| owned_ids[&state.water.id[k]])
-                .map(|k| (k, water_at[&state.water.id[k]]))
-                .collect();
-            let soil_pairs: Vec<(usize, usize)> = (0..state.soil.len())
-                .filter(|&k| part.soil_owned[k])
-                .map(|k| (k, part.soil_index[k] as usize))
-                .collect();
-            owned.0 += water_pairs.len();
-            owned.1 += soil_pairs.len();
-            let ghosts = part.water_owned.iter().chain(&part.soil_owned).filter(|o| !**o).count();
-            let others = points.len() - water_pairs.len() - soil_pairs.len();
-            assert!(
-                4 * ghosts < 3 * others,
-                "rank {rank} of {ranks}: {ghosts} ghosts of {others} particles: the test would not test the halo"
-            );
-            let dw = relative_difference(&f.water, &forces.water, &water_pairs);
-            let ds = relative_difference(&f.soil, &forces.soil, &soil_pairs);
-            let dt = relative_difference(&f.soil_torque, &forces.soil_torque, &soil_pairs);
-            eprintln!(
-                "{ranks} ranks, rank {rank}: {} water and {} grains owned, {} and {} ghosts; forces on water {dw:.1e}, on grains {ds:.1e}, torques {dt:.1e} of the largest from one process",
-                water_pairs.len(),
-                soil_pairs.len(),
-                part.water_owned.iter().filter(|o| !**o).count(),
-                part.soil_owned.iter().filter(|o| !**o).count(),
-            );
-            assert!(
-                dw < 1e-12 && ds < 1e-12 && dt < 1e-12,
-                "rank {rank} of {ranks}: {dw:.1e}, {ds:.1e}, {dt:.1e}"
-            );
-        }
-        assert_eq!(
-            owned,
-            (start.water.len(), start.soil.len()),
-            "every particle owned once"
-        );
+        each_rank_matches(&first, &config, range, ranks, "first step");
+    }
+    for _ in 0..150 {
+        solver.step(&mut state).unwrap();
+    }
+    let later = WholeStep::take(&mut solver, &mut state);
+    let springs = later.history.len();
+    assert!(
+        springs > 1000 && later.memory.iter().any(|&m| m > 0.0),
+        "{springs} numbers of history"
+    );
+    for ranks in [2, 4] {
+        each_rank_matches(&later, &config, range, ranks, "step 152, with springs");
     }
 }
