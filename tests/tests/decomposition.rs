@@ -101,6 +101,10 @@ impl WholeStep {
 /// and each grain's memory; the forces on its own particles must be the whole run's.
 fn each_rank_matches(whole: &WholeStep, config: &solver::SolverConfig, range: Real, ranks: usize, when: &str) {
     let start = &whole.before;
+    assert!(
+        start.soil.id.iter().enumerate().all(|(i, &id)| id as usize == i),
+        "grain ids are their indices"
+    );
     // The solver reorders the water: find each particle's force by its id.
     let water_at: HashMap<u32, usize> = whole
         .after
@@ -128,14 +132,17 @@ fn each_rank_matches(whole: &WholeStep, config: &solver::SolverConfig, range: Re
     assert!(grain_pairs > 0 && bridge_pairs > grain_pairs && coupled_pairs > 0);
     let mut owned = (0, 0);
     for rank in 0..ranks {
-        let part = d.part(rank, start, &config.soil_bodies, GHOST_RANGES * range);
+        // What the rank starts from, and the ghosts the others send it.
+        let (own, own_memory) = d.owned(rank, start, &whole.memory);
+        let ghosts = d.ghost_records(rank, start, &whole.memory, GHOST_RANGES * range);
+        let part = Decomposition::part(&own, &own_memory, &ghosts, &config.soil_bodies).unwrap();
         let mut local_config = config.clone();
         local_config.soil_bodies = part.soil_bodies.clone();
         let mut state = part.state.clone();
         let mut local = Solver::new(&local_config, &mut state).unwrap();
         local.restore_term_history(&whole.history).unwrap();
-        if !whole.memory.is_empty() {
-            local.set_saturation_memory(part.soil_index.iter().map(|&i| whole.memory[i as usize]).collect());
+        if !part.soil_memory.is_empty() {
+            local.set_saturation_memory(part.soil_memory.clone());
         }
         local.step(&mut state).unwrap();
         let f = local.forces();
@@ -153,7 +160,7 @@ fn each_rank_matches(whole: &WholeStep, config: &solver::SolverConfig, range: Re
             .collect();
         let soil_pairs: Vec<(usize, usize)> = (0..state.soil.len())
             .filter(|&k| part.soil_owned[k])
-            .map(|k| (k, part.soil_index[k] as usize))
+            .map(|k| (k, state.soil.id[k] as usize))
             .collect();
         owned.0 += water_pairs.len();
         owned.1 += soil_pairs.len();

@@ -14,16 +14,17 @@
 //! * [`Decomposition::halo`]: the particles of other ranks within an interaction range of a
 //!   rank's region: every pair a rank's particles take part in, with that range, has its
 //!   partner in the rank's own particles or in this halo.
-//! * [`Decomposition::part`]: what one rank holds — its own particles and its ghosts, in
-//!   global order, with the soil bodies renumbered — built here from the whole state, so
-//!   that a rank's forces can be checked against one process's (the test `decomposition` in
-//!   `tests/`); over MPI the same part is assembled from the ranks' messages.
+//! * [`Decomposition::owned`], [`Decomposition::ghost_records`], [`Decomposition::part`]: what
+//!   one rank holds — its own particles and, as [`ParticleRecord`]s from the others, its
+//!   ghosts, in id order, with the soil bodies renumbered. The same path serves ranks in one
+//!   process (the test `decomposition` in `tests/`, against one process's forces) and over
+//!   MPI (`loam`'s feature `mpi`, the records sent as numbers).
 //! * [`CostWeights`], [`imbalance`]: the cost of a water particle and of a grain per step, and
 //!   the imbalance `max / mean` of the ranks' costs that a rebalance is judged by.
 //!
 //! Units: positions and ranges in m; costs in seconds per particle-step (or any common unit).
 
-use loam_base::{ParticleSet, Real, SoilBody, State, Vec3};
+use loam_base::{Group, ParticleSet, Real, SoilBody, State, Vec3};
 
 /// Why a decomposition cannot be made.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -39,6 +40,9 @@ pub enum DecompositionError {
         /// The number of weights.
         weights: usize,
     },
+    /// Numbers that are not particle records ([`ParticleRecord::read`]).
+    #[error("{0} numbers are not particle records ({RECORD_NUMBERS} numbers each, group 0 or 1, an integer id)")]
+    Records(usize),
     /// A point or a weight is not finite, or a weight is negative.
     #[error("point {index} has a non-finite position or a negative or non-finite weight ({weight})")]
     BadPoint {
@@ -221,35 +225,99 @@ impl Decomposition {
             .collect()
     }
 
-    /// Rank `rank`'s part of `state`: its water and grains and, as ghosts, the other ranks'
-    /// within `ghost_range` (m) of its region, each group in ascending global index; every
-    /// boundary particle (they are static); `bodies` renumbered to the part's grains (a body
-    /// is a range of global indices, so it stays one range). A step of the part gives its own
-    /// particles the forces of one process with a ghost range of four interaction ranges
-    /// ([`crate::Solver::interaction_range`]): it computes the ghosts' fields from their own
-    /// neighbours, and the longest chain is the buoyancy's reaction on water, which reads a
-    /// grain's pressure gradient, from the water's gradients around it, from their
+    /// The particles of `state` that `rank` owns, and their grains' wetness memory
+    /// (`memory`, per grain of `state`, may be empty); every boundary particle (they are
+    /// static). A run over several processes starts each rank from this.
+    pub fn owned(&self, rank: usize, state: &State, memory: &[Real]) -> (State, Vec<Real>) {
+        let mine = |group: &ParticleSet| -> Vec<u32> {
+            (0..group.len() as u32)
+                .filter(|&i| self.owner(&group.position[i as usize]) == rank)
+                .collect()
+        };
+        let (water, soil) = (mine(&state.water), mine(&state.soil));
+        let memory = if memory.is_empty() {
+            Vec::new()
+        } else {
+            soil.iter().map(|&i| memory[i as usize]).collect()
+        };
+        let owned = State {
+            time: state.time,
+            step: state.step,
+            water: select(&state.water, &water),
+            soil: select(&state.soil, &soil),
+            boundary: state.boundary.clone(),
+        };
+        (owned, memory)
+    }
+
+    /// The [`ParticleRecord`]s of the particles of `state` that rank `to` does not own and
+    /// that lie within `range` (m) of its region, as numbers ([`RECORD_NUMBERS`] each): what
+    /// a rank sends `to` as ghosts from its own particles (`memory` per grain, may be empty).
+    pub fn ghost_records(&self, to: usize, state: &State, memory: &[Real], range: Real) -> Vec<Real> {
+        let (region, range2) = (&self.regions[to], range * range);
+        let near = |x: &Vec3| region.distance_squared(x) <= range2 && self.owner(x) != to;
+        let mut out = Vec::new();
+        for (group, set) in [(Group::Water, &state.water), (Group::Soil, &state.soil)] {
+            for i in (0..set.len()).filter(|&i| near(&set.position[i])) {
+                let memory = if group == Group::Soil {
+                    memory.get(i).copied()
+                } else {
+                    None
+                };
+                ParticleRecord::of(group, set, i, memory.unwrap_or(0.0)).write(&mut out);
+            }
+        }
+        out
+    }
+
+    /// A rank's part: its own particles (`owned`, with its grains' `memory`, may be empty)
+    /// and the `ghosts` it received as records, each group in ascending id; `bodies` (ranges
+    /// of grain ids: a scene's grains have ids `0..n` in index order) renumbered to the part's
+    /// grains. A step of the part gives its own particles the forces of one process when the
+    /// ghosts come from four interaction ranges around its region
+    /// ([`crate::Solver::interaction_range`]): the step computes the ghosts' fields from their
+    /// own neighbours, and the longest chain is the buoyancy's reaction on water, which reads
+    /// a grain's pressure gradient, from the water's gradients around it, from their
     /// neighbours' pressures, from their densities (tested in `tests/`, `decomposition`);
     /// exchanging the fields the step computes instead needs one range per exchange.
-    pub fn part(&self, rank: usize, state: &State, bodies: &[SoilBody], ghost_range: Real) -> Part {
-        let pick = |group: &ParticleSet| -> (Vec<u32>, Vec<bool>) {
-            let region = &self.regions[rank];
-            let range2 = ghost_range * ghost_range;
-            (0..group.len() as u32)
-                .filter_map(|i| {
-                    let x = &group.position[i as usize];
-                    let owned = self.owner(x) == rank;
-                    (owned || region.distance_squared(x) <= range2).then_some((i, owned))
-                })
-                .unzip()
+    pub fn part(
+        owned: &State,
+        memory: &[Real],
+        ghosts: &[Real],
+        bodies: &[SoilBody],
+    ) -> Result<Part, DecompositionError> {
+        if ghosts.len() % RECORD_NUMBERS != 0 {
+            return Err(DecompositionError::Records(ghosts.len()));
+        }
+        let records: Vec<ParticleRecord> = ghosts
+            .chunks_exact(RECORD_NUMBERS)
+            .map(ParticleRecord::read)
+            .collect::<Result<_, _>>()?;
+        let (water, water_owned) = merge(&owned.water, records.iter().filter(|r| r.group == Group::Water));
+        let (soil, soil_owned) = merge(&owned.soil, records.iter().filter(|r| r.group == Group::Soil));
+        let soil_memory = if memory.is_empty() {
+            Vec::new()
+        } else {
+            let by_id: std::collections::HashMap<u32, Real> = owned
+                .soil
+                .id
+                .iter()
+                .copied()
+                .zip(memory.iter().copied())
+                .chain(
+                    records
+                        .iter()
+                        .filter(|r| r.group == Group::Soil)
+                        .map(|r| (r.id, r.memory)),
+                )
+                .collect();
+            soil.id.iter().map(|id| by_id[id]).collect()
         };
-        let (water_index, water_owned) = pick(&state.water);
-        let (soil_index, soil_owned) = pick(&state.soil);
         let soil_bodies = bodies
             .iter()
             .map(|b| {
-                let before = soil_index.partition_point(|&i| (i as usize) < b.first);
-                let to = soil_index.partition_point(|&i| (i as usize) < b.first + b.count);
+                let before = soil.id.partition_point(|&id| (id as usize) < b.first);
+                let to = soil.id.partition_point(|&id| (id as usize) < b.first + b.count);
                 SoilBody {
                     name: b.name.clone(),
                     first: before,
@@ -257,20 +325,20 @@ impl Decomposition {
                 }
             })
             .collect();
-        Part {
-            state: State {
-                time: state.time,
-                step: state.step,
-                water: select(&state.water, &water_index),
-                soil: select(&state.soil, &soil_index),
-                boundary: state.boundary.clone(),
-            },
-            water_index,
+        let state = State {
+            time: owned.time,
+            step: owned.step,
+            water,
+            soil,
+            boundary: owned.boundary.clone(),
+        };
+        Ok(Part {
+            state,
             water_owned,
-            soil_index,
             soil_owned,
             soil_bodies,
-        }
+            soil_memory,
+        })
     }
 
     /// Adds the subtree for `ranks` over the points `members` in `region`; returns its node.
@@ -308,19 +376,108 @@ impl Decomposition {
 /// What one rank holds ([`Decomposition::part`]).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Part {
-    /// The rank's particles and ghosts (each group in ascending global index) and every
-    /// boundary particle.
+    /// The rank's particles and ghosts (each group in ascending id) and every boundary
+    /// particle.
     pub state: State,
-    /// The global index of each of the part's water particles.
-    pub water_index: Vec<u32>,
     /// Whether the rank owns each of the part's water particles (else a ghost).
     pub water_owned: Vec<bool>,
-    /// The global index of each of the part's grains.
-    pub soil_index: Vec<u32>,
     /// Whether the rank owns each of the part's grains.
     pub soil_owned: Vec<bool>,
     /// The soil bodies, renumbered to the part's grains.
     pub soil_bodies: Vec<SoilBody>,
+    /// The wetness memory of each of the part's grains (empty without one).
+    pub soil_memory: Vec<Real>,
+}
+
+/// Numbers in a [`ParticleRecord`]: group, id, position (3), velocity (3), angular velocity
+/// (3), mass, radius, wetness memory.
+pub const RECORD_NUMBERS: usize = 14;
+
+/// One particle as ranks send it: what a step reads of it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParticleRecord {
+    /// Water or soil.
+    pub group: Group,
+    /// Its id (unique in its group).
+    pub id: u32,
+    /// Position, m.
+    pub position: Vec3,
+    /// Velocity, m/s.
+    pub velocity: Vec3,
+    /// Angular velocity, rad/s.
+    pub angular_velocity: Vec3,
+    /// Mass, kg.
+    pub mass: Real,
+    /// Radius, m.
+    pub radius: Real,
+    /// A grain's wetness memory (0 for water).
+    pub memory: Real,
+}
+
+impl ParticleRecord {
+    fn of(group: Group, set: &ParticleSet, i: usize, memory: Real) -> Self {
+        ParticleRecord {
+            group,
+            id: set.id[i],
+            position: set.position[i],
+            velocity: set.velocity[i],
+            angular_velocity: set.angular_velocity[i],
+            mass: set.mass[i],
+            radius: set.radius[i],
+            memory,
+        }
+    }
+
+    /// Appends the record's [`RECORD_NUMBERS`] numbers.
+    pub fn write(&self, out: &mut Vec<Real>) {
+        let group = if self.group == Group::Water { 0.0 } else { 1.0 };
+        out.extend([group, Real::from(self.id)]);
+        out.extend(self.position.iter().chain(&self.velocity).chain(&self.angular_velocity));
+        out.extend([self.mass, self.radius, self.memory]);
+    }
+
+    /// The record of [`RECORD_NUMBERS`] numbers; an error for numbers no record writes.
+    pub fn read(n: &[Real]) -> Result<Self, DecompositionError> {
+        let bad = || DecompositionError::Records(n.len());
+        let group = match n.first() {
+            Some(0.0) => Group::Water,
+            Some(1.0) => Group::Soil,
+            _ => return Err(bad()),
+        };
+        if n.len() != RECORD_NUMBERS || !(n[1].fract() == 0.0 && (0.0..=Real::from(u32::MAX)).contains(&n[1])) {
+            return Err(bad());
+        }
+        let v = |k: usize| Vec3::new(n[k], n[k + 1], n[k + 2]);
+        Ok(ParticleRecord {
+            group,
+            id: n[1] as u32,
+            position: v(2),
+            velocity: v(5),
+            angular_velocity: v(8),
+            mass: n[11],
+            radius: n[12],
+            memory: n[13],
+        })
+    }
+}
+
+/// `own` and the `ghosts` in one set, in ascending id, and whether each is one of `own`.
+fn merge<'a>(own: &ParticleSet, ghosts: impl Iterator<Item = &'a ParticleRecord>) -> (ParticleSet, Vec<bool>) {
+    let mut all: Vec<(ParticleRecord, bool)> = (0..own.len())
+        .map(|i| (ParticleRecord::of(Group::Water, own, i, 0.0), true))
+        .chain(ghosts.map(|r| (*r, false)))
+        .collect();
+    all.sort_by_key(|(r, _)| r.id);
+    let mut set = ParticleSet::default();
+    for (r, _) in &all {
+        set.position.push(r.position);
+        set.velocity.push(r.velocity);
+        set.angular_velocity.push(r.angular_velocity);
+        set.mass.push(r.mass);
+        set.radius.push(r.radius);
+        set.id.push(r.id);
+    }
+    (set, all.into_iter().map(|(_, owned)| owned).collect())
 }
 
 /// The particles `indices` of `group`, in that order.
@@ -489,6 +646,72 @@ mod tests {
         assert_eq!(loads.iter().sum::<Real>(), 2.0);
         assert_eq!(loads.iter().filter(|&&l| l > 0.0).count(), 2);
         assert_eq!(d.ranks(), 5);
+    }
+
+    /// A record reads back as written; numbers no record writes are an error.
+    #[test]
+    fn records_read_back_and_bad_numbers_are_refused() {
+        let record = ParticleRecord {
+            group: Group::Soil,
+            id: 4_000_000_000,
+            position: Vec3::new(0.1, -0.2, 0.3),
+            velocity: Vec3::new(1.0, 2.0, 3.0),
+            angular_velocity: Vec3::new(-4.0, 5.0, 6.5),
+            mass: 2.5e-5,
+            radius: 1e-3,
+            memory: 0.75,
+        };
+        let mut numbers = Vec::new();
+        record.write(&mut numbers);
+        assert_eq!(numbers.len(), RECORD_NUMBERS);
+        assert_eq!(ParticleRecord::read(&numbers), Ok(record));
+        for (k, bad) in [(0, 2.0), (1, 1.5), (1, -1.0)] {
+            let mut wrong = numbers.clone();
+            wrong[k] = bad;
+            assert_eq!(
+                ParticleRecord::read(&wrong),
+                Err(DecompositionError::Records(RECORD_NUMBERS))
+            );
+        }
+        let owned = State::default();
+        assert_eq!(
+            Decomposition::part(&owned, &[], &numbers[..RECORD_NUMBERS - 1], &[]),
+            Err(DecompositionError::Records(RECORD_NUMBERS - 1))
+        );
+    }
+
+    /// A part from a rank's own particles and records of others: one set per group in id
+    /// order, the owned ones marked, the bodies renumbered and the memory carried.
+    #[test]
+    fn a_part_merges_own_particles_and_ghosts_in_id_order() {
+        let grains: Vec<Vec3> = (0..6).map(|i| Vec3::new(i as Real, 0.0, 0.0)).collect();
+        let whole = State {
+            soil: ParticleSet::at_rest(grains.clone(), 1.0, 0.1),
+            ..State::default()
+        };
+        let memory = [0.0, 0.1, 0.2, 0.3, 0.4, 0.5];
+        let d = Decomposition::bisect(&grains, &[1.0; 6], 2).unwrap();
+        let bodies = [
+            SoilBody {
+                name: "a".into(),
+                first: 0,
+                count: 2,
+            },
+            SoilBody {
+                name: "b".into(),
+                first: 2,
+                count: 4,
+            },
+        ];
+        let (own, own_memory) = d.owned(1, &whole, &memory);
+        assert_eq!(own.soil.id, [3, 4, 5]);
+        let ghosts = d.ghost_records(1, &whole, &memory, 1.1);
+        let part = Decomposition::part(&own, &own_memory, &ghosts, &bodies).unwrap();
+        assert_eq!(part.state.soil.id, [2, 3, 4, 5]);
+        assert_eq!(part.soil_owned, [false, true, true, true]);
+        assert_eq!(part.soil_memory, [0.2, 0.3, 0.4, 0.5]);
+        assert_eq!((part.soil_bodies[0].first, part.soil_bodies[0].count), (0, 0));
+        assert_eq!((part.soil_bodies[1].first, part.soil_bodies[1].count), (0, 4));
     }
 
     #[test]
