@@ -286,7 +286,7 @@ impl Decomposition {
         ghosts: &[Real],
         bodies: &[SoilBody],
     ) -> Result<Part, DecompositionError> {
-        if ghosts.len() % RECORD_NUMBERS != 0 {
+        if !ghosts.len().is_multiple_of(RECORD_NUMBERS) {
             return Err(DecompositionError::Records(ghosts.len()));
         }
         let records: Vec<ParticleRecord> = ghosts
