@@ -1,29 +1,20 @@
 //! A run split over ranks in one process (`solver::decomposition`, issue 16): each rank steps
 //! its part — its own particles and, as ghosts, the others' within [`GHOST_RANGES`] times
 //! the interaction range — and the forces on its own particles must be the whole state's, for
-//! every term of [`MIXTURE`] (WCSPH with Akinci walls, DEM contacts, capillary bridges,
-//! seepage drag, buoyancy, adhesion), lengthened so that the ghosts are a part of the other
-//! ranks' particles, with contacts, bridges and water–grain pairs across the cuts: at the
+//! every term of `tests/scenes/decomposition-mixture.toml` (WCSPH with Akinci walls, DEM
+//! contacts, capillary bridges, seepage drag, buoyancy, adhesion), long enough that the
+//! ghosts are a part of the other ranks' particles, with contacts, bridges and water–grain pairs across the cuts: at the
 //! first step, and after 150 steps, when the contacts carry springs (tangential and rolling)
 //! and the grains a wetness memory. The springs are keyed by grain ids, so a part takes the
 //! whole run's; the memory is per grain and goes with the grain (checked: a part without the
 //! springs gets its grains' forces 0.29 of the largest off, without the memory 0.18).
 
-use crate::fixtures::MIXTURE;
 use loam::SceneSource;
 use loam_base::{Forces, Real, State, Vec3};
 use scene::Overrides;
 use solver::Solver;
-use solver::decomposition::Decomposition;
+use solver::decomposition::{Decomposition, GHOST_RANGES};
 use std::collections::HashMap;
-
-/// The ghost range in interaction ranges: the step computes the ghosts' fields from their own
-/// neighbours, and the longest chain is the buoyancy's reaction on a water particle, which
-/// reads a grain's pressure gradient, interpolated from the gradients of the water around the
-/// grain, each from its neighbours' pressures, each from a density — four ranges. Measured
-/// here: with two the forces on the water differ from one process's by 2.3e-3 of the largest
-/// (1.1e-5 on the grains), with three by 3.1e-12, with four by round-off (5e-15).
-const GHOST_RANGES: Real = 4.0;
 
 /// Moves every particle by up to a tenth of its radius and gives it a velocity (up to 5 cm/s)
 /// and a spin, from a fixed sequence: contacts overlap and the drag has a slip to act on.
@@ -136,26 +127,10 @@ fn each_rank_matches(whole: &WholeStep, config: &solver::SolverConfig, range: Re
         let (own, own_memory) = d.owned(rank, start, &whole.memory);
         let ghosts = d.ghost_records(rank, start, &whole.memory, GHOST_RANGES * range);
         let part = Decomposition::part(&own, &own_memory, &ghosts, &config.soil_bodies).unwrap();
-        let mut local_config = config.clone();
-        local_config.soil_bodies = part.soil_bodies.clone();
-        let mut state = part.state.clone();
-        let mut local = Solver::new(&local_config, &mut state).unwrap();
-        local.restore_term_history(&whole.history).unwrap();
-        if !part.soil_memory.is_empty() {
-            local.set_saturation_memory(part.soil_memory.clone());
-        }
-        local.step(&mut state).unwrap();
-        let f = local.forces();
-        let owned_ids: HashMap<u32, bool> = part
-            .state
-            .water
-            .id
-            .iter()
-            .copied()
-            .zip(part.water_owned.iter().copied())
-            .collect();
+        let stepped = part.step(config, &whole.history).unwrap();
+        let (f, state) = (stepped.solver.forces(), &stepped.state);
         let water_pairs: Vec<(usize, usize)> = (0..state.water.len())
-            .filter(|&k| owned_ids[&state.water.id[k]])
+            .filter(|&k| stepped.water_owned[k])
             .map(|k| (k, water_at[&state.water.id[k]]))
             .collect();
         let soil_pairs: Vec<(usize, usize)> = (0..state.soil.len())
@@ -192,23 +167,14 @@ fn each_rank_matches(whole: &WholeStep, config: &solver::SolverConfig, range: Re
 
 #[test]
 fn each_rank_computes_one_process_forces_on_its_own_particles() {
-    let mut text = MIXTURE.to_owned();
-    for (from, to) in [
-        ("max = [0.07, 0.04, 0.07]", "max = [0.25, 0.04, 0.07]"), // the domain
-        ("max = [0.03, 0.03, 0.035]", "max = [0.14, 0.03, 0.035]"), // the water
-        ("max = [0.06, 0.03, 0.014]", "max = [0.24, 0.03, 0.014]"), // the bed
-        ("max = [0.06, 0.03, 0.06]", "max = [0.24, 0.03, 0.06]"), // the tank
-    ] {
-        assert!(text.contains(from), "MIXTURE changed: no `{from}`");
-        text = text.replace(from, to);
-    }
-    let source = SceneSource {
-        path: std::path::PathBuf::from("decomposition-mixture.toml"),
-        text,
-    };
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/decomposition-mixture.toml");
+    let source = SceneSource::resolve(Some(path)).unwrap();
     let (_, built) = source.build(Overrides::default()).unwrap();
-    let mut config = built.config.clone();
-    config.settings.fixed_dt = Some(2e-5);
+    let config = built.config.clone();
+    assert!(
+        config.settings.fixed_dt.is_some(),
+        "the ranks' steps are the scene's fixed step"
+    );
     let mut state = built.state.clone();
     shake(&mut state);
     let mut solver = Solver::new(&config, &mut state).unwrap();

@@ -4,7 +4,6 @@ mod cli;
 mod coupling;
 mod decomposition;
 mod dfsph;
-mod fixtures;
 #[cfg(feature = "gpu")]
 mod gpu_backend;
 mod scenes;

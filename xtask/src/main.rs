@@ -137,9 +137,9 @@ fn validate_command(root: &Path, full: bool) -> Command {
     c
 }
 
-/// The features of every `verify` step: the GPU backend's whole-scene tests and the CLI's
-/// `--backend gpu`.
-const VERIFY_FEATURES: &str = "integration-tests/gpu,loam/gpu";
+/// The features of every `verify` step: the GPU backend's whole-scene tests, the CLI's
+/// `--backend gpu` and the MPI check (`loam-mpi-check`).
+const VERIFY_FEATURES: &str = "integration-tests/gpu,loam/gpu,loam/mpi";
 
 /// A binary that `verify`'s build step made (`target/release/NAME`, or under
 /// `CARGO_TARGET_DIR`).
@@ -189,6 +189,10 @@ fn run_tidy(root: &Path) -> bool {
 /// Mesa's software Vulkan driver (lavapipe), which the GPU tests run on where there is no GPU.
 const VULKAN_PACKAGES: [&str; 2] = ["mesa-vulkan-drivers", "libvulkan1"];
 
+/// Open MPI and the libclang its Rust bindings are generated with: the MPI check
+/// (`loam-mpi-check` under `mpirun`, feature `loam/mpi`).
+const MPI_PACKAGES: [&str; 3] = ["openmpi-bin", "libopenmpi-dev", "libclang-dev"];
+
 /// True when a Vulkan driver is installed (an ICD manifest in the loader's search path).
 fn has_vulkan_driver() -> bool {
     [
@@ -203,42 +207,75 @@ fn has_vulkan_driver() -> bool {
     .any(|e| e.file_name().to_string_lossy().ends_with(".json"))
 }
 
-/// Makes sure the GPU tests can run: installs Mesa's Vulkan driver when it is missing and
-/// this is a root shell with apt, or says at once which packages to install. Also sets the
-/// environment the GPU tests expect (`WGPU_BACKEND=vulkan`, `LOAM_REQUIRE_GPU=1`) unless the
-/// caller set it.
-fn prepare_gpu_tests() -> Result<Vec<(&'static str, &'static str)>, String> {
-    if !has_vulkan_driver() {
-        let install = format!("apt-get install -y {}", VULKAN_PACKAGES.join(" "));
-        let root = Command::new("id")
-            .arg("-u")
-            .output()
-            .is_ok_and(|o| o.stdout.starts_with(b"0\n"));
-        let apt = Path::new("/usr/bin/apt-get").exists();
-        if !(root && apt) {
-            return Err(format!(
-                "the GPU tests need a Vulkan driver (Mesa's lavapipe on a machine without a GPU): run `sudo {install}`"
-            ));
-        }
-        eprintln!(
-            "xtask: no Vulkan driver: installing {} (apt-get)",
-            VULKAN_PACKAGES.join(" ")
-        );
-        let ok = Command::new("apt-get")
-            .arg("update")
-            .arg("-qq")
-            .status()
-            .is_ok_and(|s| s.success())
-            && Command::new("apt-get")
-                .args(["install", "-y", "-qq"])
-                .args(VULKAN_PACKAGES)
-                .env("DEBIAN_FRONTEND", "noninteractive")
-                .status()
-                .is_ok_and(|s| s.success());
-        if !ok || !has_vulkan_driver() {
-            return Err(format!("installing the Vulkan driver failed: run `{install}`"));
-        }
+/// True when `mpirun`, Open MPI's headers and a `libclang.so` are installed.
+fn has_mpi() -> bool {
+    let mpirun = Command::new("mpirun")
+        .arg("--version")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    let headers = Command::new("mpicc")
+        .arg("--showme:incdirs")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    let libclang = [
+        "/usr/lib/llvm-14/lib",
+        "/usr/lib/x86_64-linux-gnu",
+        "/usr/lib64",
+        "/usr/lib",
+    ]
+    .iter()
+    .filter_map(|d| std::fs::read_dir(d).ok())
+    .flatten()
+    .filter_map(Result::ok)
+    .any(|e| e.file_name().to_string_lossy().starts_with("libclang.so"));
+    mpirun && headers && libclang
+}
+
+/// Installs `packages` with apt-get when `present` says they are missing and this is a root
+/// shell with apt; otherwise an error that says which packages to install (`what` they are
+/// for).
+fn ensure_packages(packages: &[&str], present: fn() -> bool, what: &str) -> Result<(), String> {
+    if present() {
+        return Ok(());
     }
+    let install = format!("apt-get install -y {}", packages.join(" "));
+    let root = Command::new("id")
+        .arg("-u")
+        .output()
+        .is_ok_and(|o| o.stdout.starts_with(b"0\n"));
+    let apt = Path::new("/usr/bin/apt-get").exists();
+    if !(root && apt) {
+        return Err(format!("{what}: run `sudo {install}`"));
+    }
+    eprintln!("xtask: {what}: installing {} (apt-get)", packages.join(" "));
+    let ok = Command::new("apt-get")
+        .arg("update")
+        .arg("-qq")
+        .status()
+        .is_ok_and(|s| s.success())
+        && Command::new("apt-get")
+            .args(["install", "-y", "-qq"])
+            .args(packages)
+            .env("DEBIAN_FRONTEND", "noninteractive")
+            .status()
+            .is_ok_and(|s| s.success());
+    if !ok || !present() {
+        return Err(format!("{what}: installing failed: run `{install}`"));
+    }
+    Ok(())
+}
+
+/// Makes sure the GPU tests and the MPI check can run: installs Mesa's Vulkan driver and Open
+/// MPI when they are missing and this is a root shell with apt, or says at once which packages
+/// to install. Also returns the environment the GPU tests expect (`WGPU_BACKEND=vulkan`,
+/// `LOAM_REQUIRE_GPU=1`) unless the caller set it.
+fn prepare_tests() -> Result<Vec<(&'static str, &'static str)>, String> {
+    ensure_packages(
+        &VULKAN_PACKAGES,
+        has_vulkan_driver,
+        "the GPU tests need a Vulkan driver (Mesa's lavapipe on a machine without a GPU)",
+    )?;
+    ensure_packages(&MPI_PACKAGES, has_mpi, "the MPI check needs Open MPI and libclang")?;
     Ok([("WGPU_BACKEND", "vulkan"), ("LOAM_REQUIRE_GPU", "1")]
         .into_iter()
         .filter(|(key, _)| std::env::var_os(key).is_none())
@@ -247,7 +284,7 @@ fn prepare_gpu_tests() -> Result<Vec<(&'static str, &'static str)>, String> {
 
 fn verify(root: &Path) -> bool {
     let start = Instant::now();
-    let gpu_env = match prepare_gpu_tests() {
+    let gpu_env = match prepare_tests() {
         Ok(env) => env,
         Err(e) => {
             eprintln!("xtask: {e}");
@@ -320,6 +357,24 @@ fn verify(root: &Path) -> bool {
     dfsph_bench.current_dir(root);
     dfsph_bench.args(["--dfsph", "--sizes", "5000", "--reps", "1"]);
     steps.push(("gpu bench (DFSPH solves, small)", dfsph_bench));
+    // A coupled scene split over 2 and 4 ranks, each rank's ghosts sent over MPI, against one
+    // process's forces (issue 16; one thread a rank: the ranks share the cores).
+    for ranks in ["2", "4"] {
+        let mut mpi = Command::new("mpirun");
+        mpi.current_dir(root);
+        mpi.env("RAYON_NUM_THREADS", "1");
+        mpi.args(["--allow-run-as-root", "--oversubscribe", "-np", ranks]);
+        mpi.arg(release_binary(root, "loam-mpi-check"));
+        mpi.arg(root.join("tests").join("scenes").join("decomposition-mixture.toml"));
+        steps.push((
+            if ranks == "2" {
+                "mpi check (2 ranks)"
+            } else {
+                "mpi check (4 ranks)"
+            },
+            mpi,
+        ));
+    }
     let mut validate = Command::new(release_binary(root, "loam-validate"));
     validate.current_dir(root);
     validate.arg("--out").arg(root.join("target").join("validation"));

@@ -2,6 +2,8 @@
 //! thin command-line layer over [`run_scene`], [`check_scene`] and [`resume`].
 
 pub mod checkpoint;
+#[cfg(feature = "mpi")]
+pub mod distributed;
 pub mod output;
 pub mod preview;
 pub mod surface;

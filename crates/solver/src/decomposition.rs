@@ -53,6 +53,16 @@ pub enum DecompositionError {
     },
 }
 
+/// The ghost range a rank's part needs for one process's forces, in interaction ranges
+/// ([`crate::Solver::interaction_range`]), when the step computes the ghosts' fields from
+/// their own neighbours: the longest chain is the buoyancy's reaction on a water particle,
+/// which reads a grain's pressure gradient, interpolated from the gradients of the water
+/// around the grain, each from its neighbours' pressures, each from a density — four ranges.
+/// Measured (the test `decomposition` in `tests/`): with two the forces on the water differ
+/// from one process's by 2.3e-3 of the largest (1.1e-5 on the grains), with three by
+/// 3.1e-12, with four by round-off (5e-15).
+pub const GHOST_RANGES: Real = 4.0;
+
 /// The cost of one step of a water particle and of a soil grain (s, or any common unit): what
 /// [`Decomposition::bisect`] balances. A grain's cost includes its soil sub-steps.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -274,12 +284,8 @@ impl Decomposition {
     /// and the `ghosts` it received as records, each group in ascending id; `bodies` (ranges
     /// of grain ids: a scene's grains have ids `0..n` in index order) renumbered to the part's
     /// grains. A step of the part gives its own particles the forces of one process when the
-    /// ghosts come from four interaction ranges around its region
-    /// ([`crate::Solver::interaction_range`]): the step computes the ghosts' fields from their
-    /// own neighbours, and the longest chain is the buoyancy's reaction on water, which reads
-    /// a grain's pressure gradient, from the water's gradients around it, from their
-    /// neighbours' pressures, from their densities (tested in `tests/`, `decomposition`);
-    /// exchanging the fields the step computes instead needs one range per exchange.
+    /// ghosts come from [`GHOST_RANGES`] interaction ranges around its region; exchanging the
+    /// fields the step computes instead would need one range per exchange.
     pub fn part(
         owned: &State,
         memory: &[Real],
@@ -387,6 +393,48 @@ pub struct Part {
     pub soil_bodies: Vec<SoilBody>,
     /// The wetness memory of each of the part's grains (empty without one).
     pub soil_memory: Vec<Real>,
+}
+
+/// One step of a [`Part`] ([`Part::step`]).
+pub struct SteppedPart {
+    /// The part's solver: its forces are the step's.
+    pub solver: crate::Solver,
+    /// The part's state after the step.
+    pub state: State,
+    /// Whether the rank owns each of the water particles of `state` (the solver may have
+    /// reordered the water).
+    pub water_owned: Vec<bool>,
+}
+
+impl Part {
+    /// Steps the part once with the run's `config` (its soil bodies renumbered to the part's),
+    /// the run's contact springs `history` ([`crate::Solver::term_history`]; keyed by grain
+    /// ids, so the whole run's fit a part) and the part's wetness memory.
+    pub fn step(&self, config: &crate::SolverConfig, history: &[Real]) -> Result<SteppedPart, crate::SolverError> {
+        let mut config = config.clone();
+        config.soil_bodies = self.soil_bodies.clone();
+        let mut state = self.state.clone();
+        let mut solver = crate::Solver::new(&config, &mut state)?;
+        solver.restore_term_history(history)?;
+        if !self.soil_memory.is_empty() {
+            solver.set_saturation_memory(self.soil_memory.clone());
+        }
+        let owned: std::collections::HashMap<u32, bool> = self
+            .state
+            .water
+            .id
+            .iter()
+            .copied()
+            .zip(self.water_owned.iter().copied())
+            .collect();
+        solver.step(&mut state)?;
+        let water_owned = state.water.id.iter().map(|id| owned[id]).collect();
+        Ok(SteppedPart {
+            solver,
+            state,
+            water_owned,
+        })
+    }
 }
 
 /// Numbers in a [`ParticleRecord`]: group, id, position (3), velocity (3), angular velocity

@@ -1,0 +1,62 @@
+//! What ranks exchange over MPI (feature `mpi`, issue 16 in progress): the ghosts a rank's
+//! part needs, as the particle records of `solver::decomposition`, and the owned particles'
+//! results gathered on rank 0. Sent as f64 numbers: a record is
+//! [`solver::decomposition::RECORD_NUMBERS`] of them.
+
+use mpi::Count;
+use mpi::datatype::{Partition, PartitionMut};
+use mpi::topology::SimpleCommunicator;
+use mpi::traits::*;
+
+/// The offsets of consecutive blocks of `counts` numbers.
+fn offsets(counts: &[Count]) -> Vec<Count> {
+    counts
+        .iter()
+        .scan(0, |at, &n| {
+            let start = *at;
+            *at += n;
+            Some(start)
+        })
+        .collect()
+}
+
+/// Sends `outgoing[q]` to each rank `q` (nothing to itself) and returns what every rank sent
+/// this one, in rank order: one count exchange (`MPI_Alltoall`), then the numbers
+/// (`MPI_Alltoallv`).
+pub fn exchange(world: &SimpleCommunicator, outgoing: &[Vec<f64>]) -> Vec<f64> {
+    let size = world.size() as usize;
+    assert_eq!(outgoing.len(), size, "one message per rank");
+    let send_counts: Vec<Count> = outgoing.iter().map(|m| m.len() as Count).collect();
+    let mut receive_counts = vec![0 as Count; size];
+    world.all_to_all_into(&send_counts[..], &mut receive_counts[..]);
+    let send: Vec<f64> = outgoing.concat();
+    let mut received = vec![0.0; receive_counts.iter().map(|&n| n as usize).sum()];
+    let (send_at, receive_at) = (offsets(&send_counts), offsets(&receive_counts));
+    {
+        let out = Partition::new(&send[..], &send_counts[..], &send_at[..]);
+        let mut into = PartitionMut::new(&mut received[..], &receive_counts[..], &receive_at[..]);
+        world.all_to_all_varcount_into(&out, &mut into);
+    }
+    received
+}
+
+/// Every rank's `numbers`, concatenated in rank order on rank 0 (`None` on the others).
+pub fn gather_on_root(world: &SimpleCommunicator, numbers: &[f64]) -> Option<Vec<f64>> {
+    let root = world.process_at_rank(0);
+    let count = numbers.len() as Count;
+    if world.rank() == 0 {
+        let mut counts = vec![0 as Count; world.size() as usize];
+        root.gather_into_root(&count, &mut counts[..]);
+        let mut all = vec![0.0; counts.iter().map(|&n| n as usize).sum()];
+        let at = offsets(&counts);
+        {
+            let mut into = PartitionMut::new(&mut all[..], &counts[..], &at[..]);
+            root.gather_varcount_into_root(numbers, &mut into);
+        }
+        Some(all)
+    } else {
+        root.gather_into(&count);
+        root.gather_varcount_into(numbers);
+        None
+    }
+}
