@@ -1,6 +1,7 @@
-//! Domain decomposition for a run over several processes (issue 16, first part: the
-//! geometry, without communication): which process (*rank*) owns a particle, how evenly the
-//! work is spread, and which other ranks' particles a rank must see as ghosts.
+//! Domain decomposition for a run over several processes (issue 16, in progress): which
+//! process (*rank*) owns a particle, how evenly the work is spread, which other ranks'
+//! particles a rank must see as ghosts, and what a rank's part of the scene is. Sending the
+//! records between processes is `loam`'s (feature `mpi`); this module does not communicate.
 //!
 //! * [`Decomposition::bisect`]: recursive coordinate bisection weighted by particle cost. Each
 //!   cut splits a set of ranks `n` into `⌊n/2⌋` and `⌈n/2⌉` across the longest extent of the
