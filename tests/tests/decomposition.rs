@@ -5,9 +5,10 @@
 //! contacts, capillary bridges, seepage drag, buoyancy, adhesion), long enough that the
 //! ghosts are a part of the other ranks' particles, with contacts, bridges and water–grain pairs across the cuts: at the
 //! first step, and after 150 steps, when the contacts carry springs (tangential and rolling)
-//! and the grains a wetness memory. The springs are keyed by grain ids, so a part takes the
-//! whole run's; the memory is per grain and goes with the grain (checked: a part without the
-//! springs gets its grains' forces 0.29 of the largest off, without the memory 0.18).
+//! and the grains a wetness memory. Each part gets the springs its own grains head and, as
+//! their owners would send them, its ghosts' (`Solver::term_history_of`, joined); the memory
+//! goes with the grain (checked: a part without the springs gets its grains' forces 0.29 of
+//! the largest off, without its ghosts' springs 0.04, without the memory 0.18).
 
 use loam::SceneSource;
 use loam_base::{Forces, Real, State, Vec3};
@@ -121,13 +122,27 @@ fn each_rank_matches(whole: &WholeStep, config: &solver::SolverConfig, range: Re
         "{when}, {ranks} ranks: {grain_pairs} contacts, {bridge_pairs} grain pairs in range, {coupled_pairs} water–grain pairs across the cuts"
     );
     assert!(grain_pairs > 0 && bridge_pairs > grain_pairs && coupled_pairs > 0);
+    // The whole run's springs, to split by grain as each grain's owner would send them.
+    let mut springs = Solver::new(config, &mut start.clone()).unwrap();
+    springs.restore_term_history(&whole.history).unwrap();
+    let terms = springs.term_ids().len();
     let mut owned = (0, 0);
     for rank in 0..ranks {
         // What the rank starts from, and the ghosts the others send it.
         let (own, own_memory) = d.owned(rank, start, &whole.memory);
         let ghosts = d.ghost_records(rank, start, &whole.memory, GHOST_RANGES * range);
         let part = Decomposition::part(&own, &own_memory, &ghosts, &config.soil_bodies).unwrap();
-        let stepped = part.step(config, &whole.history).unwrap();
+        // Its own grains' springs, and its ghosts' from their owners.
+        let ghost_ids: std::collections::HashSet<u32> = (0..part.state.soil.len())
+            .filter(|&k| !part.soil_owned[k])
+            .map(|k| part.state.soil.id[k])
+            .collect();
+        let own_rows = springs
+            .term_history_of(&|id| d.owner(&start.soil.position[id as usize]) == rank)
+            .unwrap();
+        let ghost_rows = springs.term_history_of(&|id| ghost_ids.contains(&id)).unwrap();
+        let history = solver::join_term_histories(&[&own_rows, &ghost_rows], terms).unwrap();
+        let stepped = part.step(config, &history).unwrap();
         let (f, state) = (stepped.solver.forces(), &stepped.state);
         let water_pairs: Vec<(usize, usize)> = (0..state.water.len())
             .filter(|&k| stepped.water_owned[k])

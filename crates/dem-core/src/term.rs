@@ -187,17 +187,27 @@ impl Springs {
     /// count of springs and for each the partner key entry, `ξ` (m) and `θ_r` (rad); the ids
     /// are integers below 2³², exact in f64.
     fn to_numbers(&self) -> Vec<Real> {
+        self.to_numbers_of(&|_| true)
+    }
+
+    /// [`Springs::to_numbers`] of the rows whose owner id `keep` accepts.
+    fn to_numbers_of(&self, keep: &dyn Fn(u32) -> bool) -> Vec<Real> {
         let mut out = Vec::with_capacity(2 * self.owner.len() + 7 * self.len);
-        for (row, owner) in self.owner.iter().enumerate() {
-            let (c, k) = (&self.chunks[row / CHUNK], row % CHUNK);
-            let entries = &c.entries[c.start[k] as usize..c.start[k + 1] as usize];
-            out.extend([Real::from(*owner), entries.len() as Real]);
-            for (partner, h) in entries {
-                out.push(Real::from(*partner));
-                out.extend(h.slide.iter().chain(h.roll.iter()));
-            }
+        for row in (0..self.owner.len()).filter(|&row| keep(self.owner[row])) {
+            self.write_row(row, &mut out);
         }
         out
+    }
+
+    /// Appends row `row` as [`Springs::to_numbers`] writes it.
+    fn write_row(&self, row: usize, out: &mut Vec<Real>) {
+        let (c, k) = (&self.chunks[row / CHUNK], row % CHUNK);
+        let entries = &c.entries[c.start[k] as usize..c.start[k + 1] as usize];
+        out.extend([Real::from(self.owner[row]), entries.len() as Real]);
+        for (partner, h) in entries {
+            out.push(Real::from(*partner));
+            out.extend(h.slide.iter().chain(h.roll.iter()));
+        }
     }
 
     /// The rows of [`Springs::to_numbers`]; `None` when the numbers are not such rows.
@@ -230,6 +240,26 @@ impl Springs {
         }
         springs.owner_ascends = springs.owner.windows(2).all(|w| w[0] < w[1]);
         Some(springs)
+    }
+
+    /// The rows of [`Springs::to_numbers`] put one after another from several sets of grains
+    /// ([`Term::history_of`]), in ascending owner id (so that a grain's row is found by
+    /// bisection); `None` when the numbers are not such rows or a grain has two rows.
+    fn from_parts(numbers: &[Real]) -> Option<Springs> {
+        let springs = Springs::from_numbers(numbers)?;
+        if springs.owner_ascends {
+            return Some(springs);
+        }
+        let mut order: Vec<usize> = (0..springs.owner.len()).collect();
+        order.sort_by_key(|&row| springs.owner[row]);
+        if order.windows(2).any(|w| springs.owner[w[0]] == springs.owner[w[1]]) {
+            return None;
+        }
+        let mut sorted = Vec::with_capacity(numbers.len());
+        for row in order {
+            springs.write_row(row, &mut sorted);
+        }
+        Springs::from_numbers(&sorted)
     }
 
     /// The history of the key `(id, partner)`, the grain with `id` at index `index`.
@@ -617,7 +647,7 @@ impl Term for DemContact {
     }
 
     fn restore_history(&mut self, history: &[Real]) -> bool {
-        match Springs::from_numbers(history) {
+        match Springs::from_parts(history) {
             Some(springs) => {
                 self.springs = springs;
                 self.pending = Pending::default();
@@ -625,6 +655,10 @@ impl Term for DemContact {
             }
             None => false,
         }
+    }
+
+    fn history_of(&self, keep: &dyn Fn(u32) -> bool) -> Option<Vec<Real>> {
+        Some(self.springs.to_numbers_of(keep))
     }
 
     fn bounds_are_static(&self) -> bool {
@@ -782,5 +816,36 @@ mod tests {
         bad[0] = 0.5;
         assert!(!restored.restore_history(&bad), "a fractional id");
         assert_eq!(restored.history(), history, "a refused history changes nothing");
+    }
+
+    /// The history split by grains (odd and even ids, put back in the other order) restores
+    /// the same springs and forces, to the bit; a grain given twice is refused.
+    #[test]
+    fn the_history_split_by_grains_restores_as_one() {
+        let (soil, state, grid) = rolling_pack();
+        let ctx = StepContext::new(&state, Vec3::zeros()).with_soil_grid(&grid);
+        let mut term = ContactParams::default().validate(&soil).unwrap();
+        for _ in 0..3 {
+            let mut f = Forces::default();
+            f.reset(&state);
+            term.accumulate(&ctx, &mut f).unwrap();
+            term.advance_history(&ctx, 1e-5);
+        }
+        let (odd, even) = (
+            term.history_of(&|id| id % 2 == 1).unwrap(),
+            term.history_of(&|id| id % 2 == 0).unwrap(),
+        );
+        assert!(!odd.is_empty() && !even.is_empty());
+        let mut restored = ContactParams::default().validate(&soil).unwrap();
+        assert!(restored.restore_history(&[odd.clone(), even.clone()].concat()));
+        assert_eq!(restored.history(), term.history());
+        let forces = |t: &DemContact| {
+            let mut f = Forces::default();
+            f.reset(&state);
+            t.accumulate(&ctx, &mut f).unwrap();
+            (f.soil, f.soil_torque)
+        };
+        assert_eq!(forces(&restored), forces(&term));
+        assert!(!restored.restore_history(&[odd.clone(), odd].concat()), "a grain twice");
     }
 }

@@ -397,6 +397,15 @@ pub trait Term: AsAny + Send + Sync {
         history.is_empty()
     }
 
+    /// The part of [`Term::history`] about the grains whose ids `keep` accepts, in the same
+    /// format, such that the parts of disjoint sets of grains, put one after another, restore
+    /// as one: a run over several processes sends each grain's history with it. `None` when the
+    /// term has a history it cannot split this way. Default: a term without history has an
+    /// empty part; one with history says `None`.
+    fn history_of(&self, _keep: &dyn Fn(u32) -> bool) -> Option<Vec<Real>> {
+        self.history().is_empty().then(Vec::new)
+    }
+
     /// Largest centre distance (m) at which this term couples two soil grains, or a soil grain
     /// and a boundary particle; the solver sizes the soil and boundary grids from it.
     fn soil_range(&self, _state: &State) -> Real {

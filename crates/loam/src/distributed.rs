@@ -20,10 +20,10 @@ fn offsets(counts: &[Count]) -> Vec<Count> {
         .collect()
 }
 
-/// Sends `outgoing[q]` to each rank `q` (nothing to itself) and returns what every rank sent
-/// this one, in rank order: one count exchange (`MPI_Alltoall`), then the numbers
+/// Sends `outgoing[q]` to each rank `q` (nothing to itself) and returns what each rank sent
+/// this one, by rank: one count exchange (`MPI_Alltoall`), then the numbers
 /// (`MPI_Alltoallv`).
-pub fn exchange(world: &SimpleCommunicator, outgoing: &[Vec<f64>]) -> Vec<f64> {
+pub fn exchange(world: &SimpleCommunicator, outgoing: &[Vec<f64>]) -> Vec<Vec<f64>> {
     let size = world.size() as usize;
     assert_eq!(outgoing.len(), size, "one message per rank");
     let send_counts: Vec<Count> = outgoing.iter().map(|m| m.len() as Count).collect();
@@ -37,7 +37,11 @@ pub fn exchange(world: &SimpleCommunicator, outgoing: &[Vec<f64>]) -> Vec<f64> {
         let mut into = PartitionMut::new(&mut received[..], &receive_counts[..], &receive_at[..]);
         world.all_to_all_varcount_into(&out, &mut into);
     }
-    received
+    receive_at
+        .iter()
+        .zip(&receive_counts)
+        .map(|(&at, &n)| received[at as usize..(at + n) as usize].to_vec())
+        .collect()
 }
 
 /// Every rank's `numbers`, concatenated in rank order on rank 0 (`None` on the others).

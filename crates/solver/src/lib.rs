@@ -25,5 +25,5 @@ pub mod watchdog;
 pub use config::{BoundViolation, GpuSupport, SolverConfig, SolverSettings, TermConfig, TermEntry};
 pub use cpu_backend::integrate;
 pub use error::SolverError;
-pub use solver::{ExpectedStep, GPU_HISTORY_TAG, Solver, SolverBuilder, StepReport};
+pub use solver::{ExpectedStep, GPU_HISTORY_TAG, Solver, SolverBuilder, StepReport, join_term_histories};
 pub use stats::RunStats;

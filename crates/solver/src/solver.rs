@@ -654,15 +654,27 @@ impl Solver {
             return gpu.term_history();
         }
         let histories: Vec<Vec<Real>> = self.core.terms.iter().map(|t| t.history()).collect();
-        if histories.iter().all(Vec::is_empty) {
-            return Ok(Vec::new());
+        Ok(pack_histories(&histories))
+    }
+
+    /// The part of [`Solver::term_history`] about the grains whose ids `keep` accepts
+    /// ([`Term::history_of`]), in the same layout: the histories of disjoint sets of grains,
+    /// joined by [`join_term_histories`], restore as one. An error on the GPU backend (its
+    /// springs stay on the device) and for a term whose history cannot be split.
+    pub fn term_history_of(&self, keep: &dyn Fn(u32) -> bool) -> Result<Vec<Real>, SolverError> {
+        #[cfg(feature = "gpu")]
+        if self.gpu.is_some() {
+            return Err(SolverError::State(
+                "the GPU backend's contact springs cannot be split by grain".into(),
+            ));
         }
-        let mut out = Vec::new();
-        for h in histories {
-            out.push(h.len() as Real);
-            out.extend(h);
+        let mut histories = Vec::with_capacity(self.core.terms.len());
+        for term in &self.core.terms {
+            histories.push(term.history_of(keep).ok_or_else(|| {
+                SolverError::State(format!("term `{}`: its history cannot be split by grain", term.id()))
+            })?);
         }
-        Ok(out)
+        Ok(pack_histories(&histories))
     }
 
     /// Restores [`Solver::term_history`] (from a checkpoint of the same scene); an empty one
@@ -1072,8 +1084,63 @@ fn validate_state(state: &State) -> Result<(), SolverError> {
     Ok(())
 }
 
+/// Per term, the length of its history and the history; empty when every term's is.
+fn pack_histories(histories: &[Vec<Real>]) -> Vec<Real> {
+    if histories.iter().all(Vec::is_empty) {
+        return Vec::new();
+    }
+    let mut out = Vec::new();
+    for h in histories {
+        out.push(h.len() as Real);
+        out.extend(h);
+    }
+    out
+}
+
+/// Joins [`Solver::term_history_of`] of disjoint sets of grains of a solver with `terms`
+/// terms into one history for [`Solver::restore_term_history`]: each term's parts put one
+/// after another. An error when a part does not have `terms` terms.
+pub fn join_term_histories(parts: &[&[Real]], terms: usize) -> Result<Vec<Real>, SolverError> {
+    let misfit = || SolverError::State(format!("a term history that is not {terms} terms' histories"));
+    let mut joined = vec![Vec::new(); terms];
+    for part in parts.iter().filter(|p| !p.is_empty()) {
+        let mut at = 0;
+        for term in joined.iter_mut() {
+            let len = *part.get(at).ok_or_else(misfit)?;
+            if !(len.fract() == 0.0 && len >= 0.0) {
+                return Err(misfit());
+            }
+            term.extend_from_slice(part.get(at + 1..at + 1 + len as usize).ok_or_else(misfit)?);
+            at += 1 + len as usize;
+        }
+        if at != part.len() {
+            return Err(misfit());
+        }
+    }
+    Ok(pack_histories(&joined))
+}
+
 #[cfg(test)]
 mod tests {
+    /// Parts of two terms' histories joined term by term; an empty part is no history;
+    /// numbers that are not two terms' histories are refused.
+    #[test]
+    fn term_histories_join_term_by_term() {
+        let a = [2.0, 1.0, 2.0, 1.0, 3.0];
+        let b = [0.0, 2.0, 4.0, 5.0];
+        assert_eq!(
+            join_term_histories(&[&a, &[], &b], 2).unwrap(),
+            [2.0, 1.0, 2.0, 3.0, 3.0, 4.0, 5.0]
+        );
+        assert!(join_term_histories(&[&[], &[]], 2).unwrap().is_empty());
+        assert!(join_term_histories(&[&a[..4]], 2).is_err(), "truncated");
+        assert!(join_term_histories(&[&[0.5, 0.0]], 2).is_err(), "a fractional length");
+        assert!(
+            join_term_histories(&[&[0.0, 0.0, 1.0]], 2).is_err(),
+            "numbers left over"
+        );
+    }
+
     use super::*;
 
     fn outcome(converged: bool, iterations: u32) -> Option<SolveOutcome> {

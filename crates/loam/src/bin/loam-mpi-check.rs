@@ -9,8 +9,9 @@
 //! region (`MPI_Alltoallv` of particle records), builds its part from its own particles and
 //! what it received, and steps it once. The forces on its own particles go to rank 0, which
 //! compares them, by particle id, with its one-process step: the largest difference over the
-//! largest force must be below 1e-12 for the water, the grains and their torques. The contact
-//! springs are not yet sent with the grains (each rank has the whole run's, keyed by grain id).
+//! largest force must be below 1e-12 for the water, the grains and their torques. Each ghost
+//! grain's contact springs (`Solver::term_history_of`) go with it in a second exchange; a rank
+//! takes from its own run only its own grains' springs.
 //! The scene must have a fixed step (`[solver] fixed_dt`): the bounds are not yet reduced
 //! over ranks. Exit status 0 when every rank matches, 1 otherwise.
 
@@ -22,7 +23,7 @@ use mpi::traits::*;
 use scene::Overrides;
 use solver::Solver;
 use solver::decomposition::{Decomposition, GHOST_RANGES, RECORD_NUMBERS};
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::time::Instant;
 
 /// Numbers per force record: group, id, force (3), torque (3).
@@ -95,7 +96,7 @@ fn main() -> Result<()> {
         solver.step(&mut whole)?;
     }
     let range = solver.interaction_range(&whole);
-    let (history, memory) = (solver.term_history()?, solver.saturation_memory().to_vec());
+    let memory = solver.saturation_memory().to_vec();
     let points: Vec<Vec3> = whole
         .water
         .position
@@ -116,11 +117,29 @@ fn main() -> Result<()> {
             }
         })
         .collect();
+    // With each ghost grain, the springs it heads, from this rank's own (the rank uses only
+    // its own grains' springs of the run it made).
+    let owned_grain = |id: u32| decomposition.owner(&whole.soil.position[id as usize]) == rank;
+    let own_springs = solver.term_history_of(&owned_grain)?;
+    let mut outgoing_springs = Vec::with_capacity(size);
+    for records in &outgoing {
+        let ids: HashSet<u32> = records
+            .chunks_exact(RECORD_NUMBERS)
+            .filter(|r| r[0] == 1.0)
+            .map(|r| r[1] as u32)
+            .collect();
+        outgoing_springs.push(solver.term_history_of(&|id| owned_grain(id) && ids.contains(&id))?);
+    }
     world.barrier();
     let t = Instant::now();
-    let ghosts = exchange(&world, &outgoing);
+    let ghosts = exchange(&world, &outgoing).concat();
+    let ghost_springs = exchange(&world, &outgoing_springs);
     let exchange_seconds = t.elapsed().as_secs_f64();
     let part = Decomposition::part(&own, &own_memory, &ghosts, &config.soil_bodies)?;
+    let parts: Vec<&[f64]> = std::iter::once(own_springs.as_slice())
+        .chain(ghost_springs.iter().map(Vec::as_slice))
+        .collect();
+    let history = solver::join_term_histories(&parts, solver.term_ids().len())?;
     let stepped = part.step(&config, &history)?;
     let records = force_records(
         &stepped.state,
@@ -136,6 +155,7 @@ fn main() -> Result<()> {
         ghost_count as f64,
         sent as f64,
         exchange_seconds,
+        ghost_springs.iter().map(Vec::len).sum::<usize>() as f64,
     ];
     let summaries = gather_on_root(&world, &summary);
     let gathered = gather_on_root(&world, &records);
@@ -152,13 +172,14 @@ fn main() -> Result<()> {
             whole.soil.len(),
             range
         );
-        for (r, s) in summaries.chunks_exact(5).enumerate() {
+        for (r, s) in summaries.chunks_exact(6).enumerate() {
             println!(
-                "  rank {r}: {} water, {} grains owned; {} ghosts received ({} bytes), {} sent; exchange {:.2e} s",
+                "  rank {r}: {} water, {} grains owned; {} ghosts received ({} bytes, {} more with their springs), {} sent; exchanges {:.2e} s",
                 s[0],
                 s[1],
                 s[2],
                 s[2] as usize * RECORD_NUMBERS * 8,
+                s[5] as usize * 8,
                 s[3],
                 s[4]
             );
