@@ -785,32 +785,44 @@ mod tests {
         }
     }
 
+    /// The contact term of `soil` after `steps` force passes and history updates on `ctx`.
+    fn stepped_term(soil: &Soil, ctx: &StepContext<'_>, steps: usize) -> DemContact {
+        let mut term = ContactParams::default().validate(soil).unwrap();
+        for _ in 0..steps {
+            term.accumulate(ctx, &mut soil_force_buffer(ctx.state)).unwrap();
+            term.advance_history(ctx, 1e-5);
+        }
+        term
+    }
+
+    /// Zero forces for the groups of `state`.
+    fn soil_force_buffer(state: &State) -> Forces {
+        let mut f = Forces::default();
+        f.reset(state);
+        f
+    }
+
+    /// The forces and torques `term` gives the grains of `ctx`.
+    fn soil_forces(term: &DemContact, ctx: &StepContext<'_>) -> (Vec<Vec3>, Vec<Vec3>) {
+        let mut f = soil_force_buffer(ctx.state);
+        term.accumulate(ctx, &mut f).unwrap();
+        (f.soil, f.soil_torque)
+    }
+
     /// The springs written as numbers and read back are the same springs, and the term
     /// restored from them computes the same forces, to the bit; malformed numbers are refused.
     #[test]
     fn the_history_restores_bit_for_bit() {
         let (soil, state, grid) = rolling_pack();
         let ctx = StepContext::new(&state, Vec3::zeros()).with_soil_grid(&grid);
-        let mut term = ContactParams::default().validate(&soil).unwrap();
-        for _ in 0..3 {
-            let mut f = Forces::default();
-            f.reset(&state);
-            term.accumulate(&ctx, &mut f).unwrap();
-            term.advance_history(&ctx, 1e-5);
-        }
+        let term = stepped_term(&soil, &ctx, 3);
         let history = term.history();
         assert!(term.springs() > state.soil.len(), "the pack is in contact");
         let mut restored = ContactParams::default().validate(&soil).unwrap();
         assert!(restored.restore_history(&history));
         assert_eq!(restored.springs(), term.springs());
         assert_eq!(restored.history(), history);
-        let forces = |t: &DemContact| {
-            let mut f = Forces::default();
-            f.reset(&state);
-            t.accumulate(&ctx, &mut f).unwrap();
-            (f.soil, f.soil_torque)
-        };
-        assert_eq!(forces(&restored), forces(&term));
+        assert_eq!(soil_forces(&restored, &ctx), soil_forces(&term, &ctx));
         assert!(!restored.restore_history(&history[..history.len() - 1]), "truncated");
         let mut bad = history.clone();
         bad[0] = 0.5;
@@ -824,13 +836,7 @@ mod tests {
     fn the_history_split_by_grains_restores_as_one() {
         let (soil, state, grid) = rolling_pack();
         let ctx = StepContext::new(&state, Vec3::zeros()).with_soil_grid(&grid);
-        let mut term = ContactParams::default().validate(&soil).unwrap();
-        for _ in 0..3 {
-            let mut f = Forces::default();
-            f.reset(&state);
-            term.accumulate(&ctx, &mut f).unwrap();
-            term.advance_history(&ctx, 1e-5);
-        }
+        let term = stepped_term(&soil, &ctx, 3);
         let (odd, even) = (
             term.history_of(&|id| id % 2 == 1).unwrap(),
             term.history_of(&|id| id % 2 == 0).unwrap(),
@@ -839,13 +845,7 @@ mod tests {
         let mut restored = ContactParams::default().validate(&soil).unwrap();
         assert!(restored.restore_history(&[odd.clone(), even.clone()].concat()));
         assert_eq!(restored.history(), term.history());
-        let forces = |t: &DemContact| {
-            let mut f = Forces::default();
-            f.reset(&state);
-            t.accumulate(&ctx, &mut f).unwrap();
-            (f.soil, f.soil_torque)
-        };
-        assert_eq!(forces(&restored), forces(&term));
+        assert_eq!(soil_forces(&restored, &ctx), soil_forces(&term, &ctx));
         assert!(!restored.restore_history(&[odd.clone(), odd].concat()), "a grain twice");
     }
 }
