@@ -106,14 +106,7 @@ fn each_rank_matches(whole: &WholeStep, config: &solver::SolverConfig, range: Re
         .enumerate()
         .map(|(i, &id)| (id, i))
         .collect();
-    let points: Vec<Vec3> = start
-        .water
-        .position
-        .iter()
-        .chain(&start.soil.position)
-        .copied()
-        .collect();
-    let d = Decomposition::bisect(&points, &vec![1.0; points.len()], ranks).unwrap();
+    let d = Decomposition::by_count(start, ranks).unwrap();
     let (w, s) = (&start.water, &start.soil);
     let grain_pairs = crossing(&s.position, &s.position, |i, j| s.radius[i] + s.radius[j], &d);
     let bridge_pairs = crossing(&s.position, &s.position, |_, _| range, &d);
@@ -155,7 +148,7 @@ fn each_rank_matches(whole: &WholeStep, config: &solver::SolverConfig, range: Re
         owned.0 += water_pairs.len();
         owned.1 += soil_pairs.len();
         let ghosts = part.water_owned.iter().chain(&part.soil_owned).filter(|o| !**o).count();
-        let others = points.len() - water_pairs.len() - soil_pairs.len();
+        let others = start.water.len() + start.soil.len() - water_pairs.len() - soil_pairs.len();
         assert!(
             4 * ghosts < 3 * others,
             "rank {rank} of {ranks}: {ghosts} ghosts of {others} particles: the test would not test the halo"

@@ -193,6 +193,12 @@ impl Decomposition {
         Ok(out)
     }
 
+    /// [`Decomposition::bisect`] of the water and grains of `state`, each of cost 1.
+    pub fn by_count(state: &State, ranks: usize) -> Result<Self, DecompositionError> {
+        let points = moving_positions(state);
+        Decomposition::bisect(&points, &vec![1.0; points.len()], ranks)
+    }
+
     /// The number of ranks.
     pub fn ranks(&self) -> usize {
         self.regions.len()
@@ -378,6 +384,18 @@ impl Decomposition {
         self.nodes[node] = Node::Cut { axis, at, below, above };
         node
     }
+}
+
+/// The positions of the water then the grains of `state`, m: the points a decomposition of it
+/// cuts.
+pub fn moving_positions(state: &State) -> Vec<Vec3> {
+    state
+        .water
+        .position
+        .iter()
+        .chain(&state.soil.position)
+        .copied()
+        .collect()
 }
 
 /// What one rank holds ([`Decomposition::part`]).

@@ -97,14 +97,7 @@ fn main() -> Result<()> {
     }
     let range = solver.interaction_range(&whole);
     let memory = solver.saturation_memory().to_vec();
-    let points: Vec<Vec3> = whole
-        .water
-        .position
-        .iter()
-        .chain(&whole.soil.position)
-        .copied()
-        .collect();
-    let decomposition = Decomposition::bisect(&points, &vec![1.0; points.len()], size)?;
+    let decomposition = Decomposition::by_count(&whole, size)?;
 
     // This rank's particles, its ghosts from the others over MPI, and one step of its part.
     let (own, own_memory) = decomposition.owned(rank, &whole, &memory);
