@@ -349,6 +349,21 @@ fn verify(root: &Path) -> bool {
     ]);
     gpu_run.arg(&smoke);
     steps.push(("gpu run (dam-break, 0.05 s)", gpu_run));
+    // The README's main command picks the command line among the package's binaries (with
+    // verify's features, so nothing is compiled again).
+    let mut readme_run = cargo(root);
+    readme_run.args([
+        "run",
+        "--release",
+        "--quiet",
+        "-p",
+        "loam",
+        "--features",
+        "loam/gpu,loam/mpi",
+        "--",
+        "--version",
+    ]);
+    steps.push(("cargo run -p loam (the README's command)", readme_run));
     let mut bench = Command::new(release_binary(root, "loam-bench-gpu"));
     bench.current_dir(root);
     bench.args(["--sizes", "5000,20000", "--reps", "2"]);
