@@ -193,18 +193,25 @@ const VULKAN_PACKAGES: [&str; 2] = ["mesa-vulkan-drivers", "libvulkan1"];
 /// (`loam-mpi-check` under `mpirun`, feature `loam/mpi`).
 const MPI_PACKAGES: [&str; 3] = ["openmpi-bin", "libopenmpi-dev", "libclang-dev"];
 
+/// Whether one of the folders `dirs` holds a file whose name `matches`.
+fn any_file_in<P: AsRef<Path>>(dirs: impl IntoIterator<Item = P>, matches: impl Fn(&str) -> bool) -> bool {
+    dirs.into_iter()
+        .filter_map(|d| std::fs::read_dir(d).ok())
+        .flatten()
+        .filter_map(Result::ok)
+        .any(|e| matches(&e.file_name().to_string_lossy()))
+}
+
 /// True when a Vulkan driver is installed (an ICD manifest in the loader's search path).
 fn has_vulkan_driver() -> bool {
-    [
-        "/usr/share/vulkan/icd.d",
-        "/etc/vulkan/icd.d",
-        "/usr/local/share/vulkan/icd.d",
-    ]
-    .iter()
-    .filter_map(|d| std::fs::read_dir(d).ok())
-    .flatten()
-    .filter_map(Result::ok)
-    .any(|e| e.file_name().to_string_lossy().ends_with(".json"))
+    any_file_in(
+        [
+            "/usr/share/vulkan/icd.d",
+            "/etc/vulkan/icd.d",
+            "/usr/local/share/vulkan/icd.d",
+        ],
+        |name| name.ends_with(".json"),
+    )
 }
 
 /// True when `mpirun`, Open MPI's headers and a `libclang.so` are installed.
@@ -217,17 +224,15 @@ fn has_mpi() -> bool {
         .arg("--showme:incdirs")
         .output()
         .is_ok_and(|o| o.status.success());
-    let libclang = [
-        "/usr/lib/llvm-14/lib",
-        "/usr/lib/x86_64-linux-gnu",
-        "/usr/lib64",
-        "/usr/lib",
-    ]
-    .iter()
-    .filter_map(|d| std::fs::read_dir(d).ok())
-    .flatten()
-    .filter_map(Result::ok)
-    .any(|e| e.file_name().to_string_lossy().starts_with("libclang.so"));
+    // Debian's libclang-dev puts libclang.so under /usr/lib/llvm-N/lib.
+    let llvm: Vec<std::path::PathBuf> = std::fs::read_dir("/usr/lib")
+        .into_iter()
+        .flatten()
+        .filter_map(Result::ok)
+        .filter(|e| e.file_name().to_string_lossy().starts_with("llvm-"))
+        .map(|e| e.path().join("lib"))
+        .collect();
+    let libclang = any_file_in(llvm, |name| name.starts_with("libclang.so"));
     mpirun && headers && libclang
 }
 

@@ -82,16 +82,22 @@ impl ParticleSet {
 
     /// Applies a permutation: afterwards `new[i] = old[permutation[i]]`.
     pub fn permute(&mut self, permutation: &[u32]) {
-        fn apply<T: Copy>(v: &mut Vec<T>, p: &[u32]) {
-            let permuted: Vec<T> = p.iter().map(|&i| v[i as usize]).collect();
-            *v = permuted;
+        *self = self.select(permutation);
+    }
+
+    /// The particles `indices` of the group, in that order (a permutation, or a subset).
+    pub fn select(&self, indices: &[u32]) -> ParticleSet {
+        fn pick<T: Copy>(v: &[T], indices: &[u32]) -> Vec<T> {
+            indices.iter().map(|&i| v[i as usize]).collect()
         }
-        apply(&mut self.position, permutation);
-        apply(&mut self.velocity, permutation);
-        apply(&mut self.angular_velocity, permutation);
-        apply(&mut self.mass, permutation);
-        apply(&mut self.radius, permutation);
-        apply(&mut self.id, permutation);
+        ParticleSet {
+            position: pick(&self.position, indices),
+            velocity: pick(&self.velocity, indices),
+            angular_velocity: pick(&self.angular_velocity, indices),
+            mass: pick(&self.mass, indices),
+            radius: pick(&self.radius, indices),
+            id: pick(&self.id, indices),
+        }
     }
 
     /// Checks that all arrays have the same length.

@@ -44,6 +44,14 @@ pub enum DecompositionError {
     /// Numbers that are not particle records ([`ParticleRecord::read`]).
     #[error("{0} numbers are not particle records ({RECORD_NUMBERS} numbers each, group 0 or 1, an integer id)")]
     Records(usize),
+    /// A particle sent twice, or sent as a ghost to its owner.
+    #[error("{group:?} particle {id} comes twice in a part (its own and a ghost, or two ghosts)")]
+    DuplicateId {
+        /// Its group.
+        group: Group,
+        /// Its id.
+        id: u32,
+    },
     /// A point or a weight is not finite, or a weight is negative.
     #[error("point {index} has a non-finite position or a negative or non-finite weight ({weight})")]
     BadPoint {
@@ -232,14 +240,15 @@ impl Decomposition {
     /// The indices of the points owned by other ranks than `rank` within `range` (m) of its
     /// region, ascending: the ghosts `rank` needs for interactions up to `range`.
     pub fn halo(&self, rank: usize, points: &[Vec3], range: Real) -> Vec<u32> {
-        let region = &self.regions[rank];
-        let range2 = range * range;
         (0..points.len() as u32)
-            .filter(|&i| {
-                let x = &points[i as usize];
-                region.distance_squared(x) <= range2 && self.owner(x) != rank
-            })
+            .filter(|&i| self.is_ghost_of(rank, &points[i as usize], range * range))
             .collect()
+    }
+
+    /// Whether a particle at `x` is a ghost of `rank` for interactions up to `√range2` (m):
+    /// another rank owns it and it lies within that distance of `rank`'s region.
+    fn is_ghost_of(&self, rank: usize, x: &Vec3, range2: Real) -> bool {
+        self.regions[rank].distance_squared(x) <= range2 && self.owner(x) != rank
     }
 
     /// The particles of `state` that `rank` owns, and their grains' wetness memory
@@ -260,8 +269,8 @@ impl Decomposition {
         let owned = State {
             time: state.time,
             step: state.step,
-            water: select(&state.water, &water),
-            soil: select(&state.soil, &soil),
+            water: state.water.select(&water),
+            soil: state.soil.select(&soil),
             boundary: state.boundary.clone(),
         };
         (owned, memory)
@@ -271,11 +280,9 @@ impl Decomposition {
     /// that lie within `range` (m) of its region, as numbers ([`RECORD_NUMBERS`] each): what
     /// a rank sends `to` as ghosts from its own particles (`memory` per grain, may be empty).
     pub fn ghost_records(&self, to: usize, state: &State, memory: &[Real], range: Real) -> Vec<Real> {
-        let (region, range2) = (&self.regions[to], range * range);
-        let near = |x: &Vec3| region.distance_squared(x) <= range2 && self.owner(x) != to;
         let mut out = Vec::new();
         for (group, set) in [(Group::Water, &state.water), (Group::Soil, &state.soil)] {
-            for i in (0..set.len()).filter(|&i| near(&set.position[i])) {
+            for i in (0..set.len()).filter(|&i| self.is_ghost_of(to, &set.position[i], range * range)) {
                 let memory = if group == Group::Soil {
                     memory.get(i).copied()
                 } else {
@@ -306,8 +313,8 @@ impl Decomposition {
             .chunks_exact(RECORD_NUMBERS)
             .map(ParticleRecord::read)
             .collect::<Result<_, _>>()?;
-        let (water, water_owned) = merge(&owned.water, records.iter().filter(|r| r.group == Group::Water));
-        let (soil, soil_owned) = merge(&owned.soil, records.iter().filter(|r| r.group == Group::Soil));
+        let (water, water_owned) = merge(Group::Water, &owned.water, &records)?;
+        let (soil, soil_owned) = merge(Group::Soil, &owned.soil, &records)?;
         let soil_memory = if memory.is_empty() {
             Vec::new()
         } else {
@@ -427,8 +434,9 @@ pub struct SteppedPart {
 
 impl Part {
     /// Steps the part once with the run's `config` (its soil bodies renumbered to the part's),
-    /// the run's contact springs `history` ([`crate::Solver::term_history`]; keyed by grain
-    /// ids, so the whole run's fit a part) and the part's wetness memory.
+    /// the contact springs `history` of its grains (its own grains' and its ghosts',
+    /// [`crate::Solver::term_history_of`] joined by [`crate::join_term_histories`]; the springs
+    /// are keyed by grain ids) and the part's wetness memory.
     pub fn step(&self, config: &crate::SolverConfig, history: &[Real]) -> Result<SteppedPart, crate::SolverError> {
         let mut config = config.clone();
         config.soil_bodies = self.soil_bodies.clone();
@@ -528,13 +536,21 @@ impl ParticleRecord {
     }
 }
 
-/// `own` and the `ghosts` in one set, in ascending id, and whether each is one of `own`.
-fn merge<'a>(own: &ParticleSet, ghosts: impl Iterator<Item = &'a ParticleRecord>) -> (ParticleSet, Vec<bool>) {
+/// `own` (of `group`) and the `ghosts` of that group in one set, in ascending id, and whether
+/// each is one of `own`; an error when an id comes twice.
+fn merge(
+    group: Group,
+    own: &ParticleSet,
+    ghosts: &[ParticleRecord],
+) -> Result<(ParticleSet, Vec<bool>), DecompositionError> {
     let mut all: Vec<(ParticleRecord, bool)> = (0..own.len())
-        .map(|i| (ParticleRecord::of(Group::Water, own, i, 0.0), true))
-        .chain(ghosts.map(|r| (*r, false)))
+        .map(|i| (ParticleRecord::of(group, own, i, 0.0), true))
+        .chain(ghosts.iter().filter(|r| r.group == group).map(|r| (*r, false)))
         .collect();
     all.sort_by_key(|(r, _)| r.id);
+    if let Some(w) = all.windows(2).find(|w| w[0].0.id == w[1].0.id) {
+        return Err(DecompositionError::DuplicateId { group, id: w[0].0.id });
+    }
     let mut set = ParticleSet::default();
     for (r, _) in &all {
         set.position.push(r.position);
@@ -544,22 +560,7 @@ fn merge<'a>(own: &ParticleSet, ghosts: impl Iterator<Item = &'a ParticleRecord>
         set.radius.push(r.radius);
         set.id.push(r.id);
     }
-    (set, all.into_iter().map(|(_, owned)| owned).collect())
-}
-
-/// The particles `indices` of `group`, in that order.
-fn select(group: &ParticleSet, indices: &[u32]) -> ParticleSet {
-    fn pick<T: Copy>(v: &[T], indices: &[u32]) -> Vec<T> {
-        indices.iter().map(|&i| v[i as usize]).collect()
-    }
-    ParticleSet {
-        position: pick(&group.position, indices),
-        velocity: pick(&group.velocity, indices),
-        angular_velocity: pick(&group.angular_velocity, indices),
-        mass: pick(&group.mass, indices),
-        radius: pick(&group.radius, indices),
-        id: pick(&group.id, indices),
-    }
+    Ok((set, all.into_iter().map(|(_, owned)| owned).collect()))
 }
 
 /// The axis of the largest extent of `members` (of `region` where it is finite, when there
@@ -779,6 +780,16 @@ mod tests {
         assert_eq!(part.soil_memory, [0.2, 0.3, 0.4, 0.5]);
         assert_eq!((part.soil_bodies[0].first, part.soil_bodies[0].count), (0, 0));
         assert_eq!((part.soil_bodies[1].first, part.soil_bodies[1].count), (0, 4));
+        // A ghost sent to its own owner comes twice.
+        let mut twice = ghosts.clone();
+        ParticleRecord::of(Group::Soil, &whole.soil, 4, 0.4).write(&mut twice);
+        assert_eq!(
+            Decomposition::part(&own, &own_memory, &twice, &bodies),
+            Err(DecompositionError::DuplicateId {
+                group: Group::Soil,
+                id: 4
+            })
+        );
     }
 
     #[test]

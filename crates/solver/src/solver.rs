@@ -710,20 +710,7 @@ impl Solver {
 
     fn restore_cpu_term_history(&mut self, history: &[Real]) -> Result<(), SolverError> {
         let misfit = || SolverError::State("the checkpoint's contact history does not fit this scene's terms".into());
-        let mut parts = Vec::with_capacity(self.core.terms.len());
-        let mut at = 0;
-        for _ in &self.core.terms {
-            let len = *history.get(at).ok_or_else(misfit)?;
-            if !(len.fract() == 0.0 && len >= 0.0) {
-                return Err(misfit());
-            }
-            let part = history.get(at + 1..at + 1 + len as usize).ok_or_else(misfit)?;
-            parts.push(part);
-            at += 1 + len as usize;
-        }
-        if at != history.len() {
-            return Err(misfit());
-        }
+        let parts = unpack_histories(history, self.core.terms.len()).ok_or_else(misfit)?;
         let before: Vec<Vec<Real>> = self.core.terms.iter().map(|t| t.history()).collect();
         for (k, part) in parts.iter().enumerate() {
             if !self.core.terms[k].restore_history(part) {
@@ -1101,27 +1088,37 @@ fn pack_histories(histories: &[Vec<Real>]) -> Vec<Real> {
 /// terms into one history for [`Solver::restore_term_history`]: each term's parts put one
 /// after another. An error when a part does not have `terms` terms.
 pub fn join_term_histories(parts: &[&[Real]], terms: usize) -> Result<Vec<Real>, SolverError> {
-    let misfit = || SolverError::State(format!("a term history that is not {terms} terms' histories"));
     let mut joined = vec![Vec::new(); terms];
     for part in parts.iter().filter(|p| !p.is_empty()) {
-        let mut at = 0;
-        for term in joined.iter_mut() {
-            let len = *part.get(at).ok_or_else(misfit)?;
-            if !(len.fract() == 0.0 && len >= 0.0) {
-                return Err(misfit());
-            }
-            term.extend_from_slice(part.get(at + 1..at + 1 + len as usize).ok_or_else(misfit)?);
-            at += 1 + len as usize;
-        }
-        if at != part.len() {
-            return Err(misfit());
+        let histories = unpack_histories(part, terms)
+            .ok_or_else(|| SolverError::State(format!("a term history that is not {terms} terms' histories")))?;
+        for (term, h) in joined.iter_mut().zip(histories) {
+            term.extend_from_slice(h);
         }
     }
     Ok(pack_histories(&joined))
 }
 
+/// The `terms` histories of [`pack_histories`]'s layout (a non-empty `packed`); `None` when
+/// the numbers are not that.
+fn unpack_histories(packed: &[Real], terms: usize) -> Option<Vec<&[Real]>> {
+    let mut out = Vec::with_capacity(terms);
+    let mut at = 0;
+    for _ in 0..terms {
+        let len = *packed.get(at)?;
+        if !(len.fract() == 0.0 && len >= 0.0) {
+            return None;
+        }
+        out.push(packed.get(at + 1..at + 1 + len as usize)?);
+        at += 1 + len as usize;
+    }
+    (at == packed.len()).then_some(out)
+}
+
 #[cfg(test)]
 mod tests {
+    use super::*;
+
     /// Parts of two terms' histories joined term by term; an empty part is no history;
     /// numbers that are not two terms' histories are refused.
     #[test]
@@ -1140,8 +1137,6 @@ mod tests {
             "numbers left over"
         );
     }
-
-    use super::*;
 
     fn outcome(converged: bool, iterations: u32) -> Option<SolveOutcome> {
         Some(SolveOutcome {

@@ -18,11 +18,11 @@
 use anyhow::{Context, Result, bail};
 use loam::SceneSource;
 use loam::distributed::{exchange, gather_on_root};
-use loam_base::{Forces, Real, State, Vec3};
+use loam_base::{Forces, Group, Real, State, Vec3};
 use mpi::traits::*;
 use scene::Overrides;
 use solver::Solver;
-use solver::decomposition::{Decomposition, GHOST_RANGES, RECORD_NUMBERS};
+use solver::decomposition::{Decomposition, GHOST_RANGES, ParticleRecord, RECORD_NUMBERS};
 use std::collections::{HashMap, HashSet};
 use std::time::Instant;
 
@@ -118,8 +118,8 @@ fn main() -> Result<()> {
     for records in &outgoing {
         let ids: HashSet<u32> = records
             .chunks_exact(RECORD_NUMBERS)
-            .filter(|r| r[0] == 1.0)
-            .map(|r| r[1] as u32)
+            .map(ParticleRecord::read)
+            .filter_map(|r| r.ok().filter(|r| r.group == Group::Soil).map(|r| r.id))
             .collect();
         outgoing_springs.push(solver.term_history_of(&|id| owned_grain(id) && ids.contains(&id))?);
     }
