@@ -4,6 +4,7 @@ mod cli;
 mod coupling;
 mod decomposition;
 mod dfsph;
+mod distributed;
 #[cfg(feature = "gpu")]
 mod gpu_backend;
 mod scenes;

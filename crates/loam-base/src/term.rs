@@ -141,6 +141,7 @@ pub struct StepContext<'a> {
     soil_grid: Option<&'a NeighborGrid>,
     fluid: Option<&'a FluidFields>,
     coupling: Option<(&'a CouplingFields, &'a NeighborGrid)>,
+    owned_water: Option<&'a [bool]>,
 }
 
 impl<'a> StepContext<'a> {
@@ -154,7 +155,21 @@ impl<'a> StepContext<'a> {
             soil_grid: None,
             fluid: None,
             coupling: None,
+            owned_water: None,
         }
+    }
+
+    /// Marks which water particles this process owns, on a rank of a run over several
+    /// processes: the others are ghosts, copies of another rank's particles whose forces are
+    /// incomplete at the halo's edge, so a step bound must not read them.
+    pub fn with_owned_water(mut self, owned: &'a [bool]) -> Self {
+        self.owned_water = Some(owned);
+        self
+    }
+
+    /// Whether water particle `i` is this process's own (always, in a run in one process).
+    pub fn owns_water(&self, i: usize) -> bool {
+        self.owned_water.is_none_or(|o| o.get(i).copied().unwrap_or(true))
     }
 
     /// Adds the coupling fields and the soil grid whose cell is the SPH support radius.

@@ -267,7 +267,15 @@ impl StepBackend for CpuBackend {
         let t_forces = Instant::now();
         let mut forces = std::mem::take(&mut self.forces);
         forces.reset(state);
-        let ctx = self.context(parts!(core), state);
+        // On a rank of a run over several processes, the bounds read only its own water.
+        let owned_water: Option<Vec<bool>> = core
+            .ranks
+            .as_ref()
+            .map(|link| state.water.position.iter().map(|x| link.owns(x)).collect());
+        let mut ctx = self.context(parts!(core), state);
+        if let Some(owned) = &owned_water {
+            ctx = ctx.with_owned_water(owned);
+        }
         for term in &core.terms {
             let t = Instant::now();
             let done = term.accumulate(&ctx, &mut forces);

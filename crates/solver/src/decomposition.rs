@@ -490,7 +490,7 @@ pub struct ParticleRecord {
 }
 
 impl ParticleRecord {
-    fn of(group: Group, set: &ParticleSet, i: usize, memory: Real) -> Self {
+    pub(crate) fn of(group: Group, set: &ParticleSet, i: usize, memory: Real) -> Self {
         ParticleRecord {
             group,
             id: set.id[i],

@@ -104,6 +104,11 @@ pub enum SolverError {
         /// Simulated time reached, s.
         time: Real,
     },
+    /// A run over several processes cannot go on: another rank stopped (its message is
+    /// given), a message between ranks is not what a rank sends, or the scene uses what a run
+    /// over ranks does not support yet.
+    #[error("run over several ranks: {0}")]
+    Ranks(String),
     /// The initial state is unusable.
     #[error("invalid initial state: {0}")]
     State(String),

@@ -8,12 +8,15 @@
 //! * `cpu_backend`: the step's stages on the CPU; `gpu_backend` (feature `gpu`): on the GPU;
 //! * [`geometry`]: particle sampling of boxes and tank walls;
 //! * [`decomposition`]: which rank owns which particles and sees which as ghosts, for a run
-//!   over several processes (issue 16: the geometry so far, no communication);
+//!   over several processes (issue 16: the geometry, no communication);
+//! * [`distributed`]: one rank's run over several processes, over any [`distributed::Collective`]
+//!   (MPI in `loam`, threads in tests);
 //! * [`stats`]: what a run reports (time per stage and per term, dt statistics, active bounds).
 
 pub mod config;
 mod cpu_backend;
 pub mod decomposition;
+pub mod distributed;
 pub mod error;
 pub mod geometry;
 #[cfg(feature = "gpu")]

@@ -20,6 +20,7 @@
 
 use crate::config::{BoundViolation, BuiltTerm, SolverConfig, SolverSettings, TermConfig};
 use crate::cpu_backend::CpuBackend;
+use crate::distributed::OTHER_RANK_BOUND;
 use crate::error::SolverError;
 use crate::stats::RunStats;
 use loam_base::term::{CouplingFields, FluidFields};
@@ -105,6 +106,8 @@ pub(crate) struct StepCore {
     pub(crate) interrupt: Option<Arc<AtomicBool>>,
     /// The physical checks after each step.
     pub(crate) watchdog: crate::watchdog::Watchdog,
+    /// This solver's rank in a run over several processes ([`Solver::join_ranks`]).
+    pub(crate) ranks: Option<crate::distributed::RankLink>,
 }
 
 /// The first number of [`Solver::step_memory`] in the layout with the bound `sph.density_solve`
@@ -282,9 +285,18 @@ fn one_step<B: StepBackend + ?Sized>(
     // sub-steps, the water's bounds and `max_soil_substeps` soil steps, and the grains' k.
     let t = Instant::now();
     let balance = core.projection.is_some();
-    let soil = soil_limit(&core.soil_bounds);
+    let mut soil = soil_limit(&core.soil_bounds);
+    if let Some(link) = &core.ranks {
+        soil = agree_over_ranks(link, soil)?;
+    }
     if let Some(b) = soil {
         core.bounds.push(soil_cap(&core.settings, b));
+    }
+    if let Some(link) = &core.ranks {
+        let local = soil_limit(&core.bounds);
+        if let Some(other) = agree_over_ranks(link, local)?.filter(|b| b.name == OTHER_RANK_BOUND) {
+            core.bounds.push(other);
+        }
     }
     let (dt, active, mut stability_limit) =
         choose_step(&core.settings, &core.bounds, &mut core.stats, state, remaining, balance)?;
@@ -493,6 +505,7 @@ impl<'c> SolverBuilder<'c> {
                 solve_limit: None,
                 interrupt: None,
                 watchdog,
+                ranks: None,
             },
             cpu,
             #[cfg(feature = "gpu")]
@@ -578,6 +591,24 @@ impl Solver {
     /// escaped, and the watchdog stops the run or removes it (`[solver] escaped`).
     pub fn set_domain(&mut self, min: Vec3, max: Vec3) {
         self.core.watchdog.domain = Some((min, max));
+    }
+
+    /// Makes this solver one rank's of a run over several processes: the step bounds are taken
+    /// over the water this rank owns in `decomposition` (the others are ghosts), and the step is
+    /// the smallest over the ranks (`collective`, at stage 4). Refused on the GPU backend.
+    pub fn join_ranks(
+        &mut self,
+        collective: Arc<dyn crate::distributed::Collective>,
+        decomposition: Arc<crate::decomposition::Decomposition>,
+    ) -> Result<(), SolverError> {
+        if self.on_gpu() {
+            return Err(SolverError::Ranks("the GPU backend does not run over ranks yet".into()));
+        }
+        self.core.ranks = Some(crate::distributed::RankLink {
+            collective,
+            decomposition,
+        });
+        Ok(())
     }
 
     /// The scene's walls: a particle whose centre goes past a wall's boundary particles, into
@@ -894,6 +925,9 @@ impl Solver {
     /// description.
     #[cfg(feature = "gpu")]
     pub fn use_gpu(&mut self) -> Result<String, SolverError> {
+        if self.core.ranks.is_some() {
+            return Err(SolverError::Ranks("the GPU backend does not run over ranks yet".into()));
+        }
         let (backend, description) = crate::gpu_backend::GpuBackend::new(&self.core)?;
         self.gpu = Some(Box::new(backend));
         Ok(description)
@@ -975,6 +1009,24 @@ fn choose_step(
         });
     }
     Ok((dt, active, stability_limit))
+}
+
+/// The smallest of the ranks' `local` bounds (over their own particles): this rank's where it
+/// is the smallest, else the value named [`OTHER_RANK_BOUND`]; `None` when no rank has one.
+/// Every rank calls it at the same point of the step.
+fn agree_over_ranks(
+    link: &crate::distributed::RankLink,
+    local: Option<TimeStepBound>,
+) -> Result<Option<TimeStepBound>, SolverError> {
+    let (global, mine) = link.smallest(local.map_or(Real::INFINITY, |b| b.max_dt))?;
+    Ok(match local {
+        Some(b) if mine => Some(b),
+        _ if global.is_finite() => Some(TimeStepBound {
+            name: OTHER_RANK_BOUND,
+            max_dt: global,
+        }),
+        _ => None,
+    })
 }
 
 /// The smallest of the soil's own bounds, if the grains may take sub-steps this step.

@@ -48,14 +48,18 @@ pub fn viscous_bound(smoothing_length: Real, kinematic_viscosity: Real) -> Real 
 }
 
 /// The largest water speed `|v|` (m/s) and acceleration `|F/m + g|` (m/s²) of a step, with
-/// the step's total `forces`: what the speed and force bounds of both water solvers take.
+/// the step's total `forces`: what the speed and force bounds of both water solvers take. Over
+/// this process's own water only, on a rank of a run over several processes
+/// ([`StepContext::owns_water`]).
 pub fn water_maxima(ctx: &StepContext<'_>, forces: &Forces) -> (Real, Real) {
     let water = &ctx.state.water;
     let (max_speed2, max_accel2) = water
         .velocity
         .par_iter()
         .zip(forces.water.par_iter().zip(water.mass.par_iter()))
-        .map(|(v, (f, m))| (v.norm_squared(), (f / *m + ctx.gravity).norm_squared()))
+        .enumerate()
+        .filter(|(i, _)| ctx.owns_water(*i))
+        .map(|(_, (v, (f, m)))| (v.norm_squared(), (f / *m + ctx.gravity).norm_squared()))
         .reduce(|| (0.0, 0.0), |a, b| (a.0.max(b.0), a.1.max(b.1)));
     (max_speed2.sqrt(), max_accel2.sqrt())
 }

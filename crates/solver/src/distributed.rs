@@ -1,0 +1,440 @@
+//! A run over several processes (*ranks*, issue 16, in progress): each rank steps its own
+//! particles with the ghosts it received, and hands its particles on after the step.
+//!
+//! * [`Collective`]: what the ranks do together — an all-to-all exchange of numbers and the
+//!   minimum over ranks. `loam` implements it over MPI (feature `mpi`); [`ThreadRanks`] over
+//!   threads of one process (tests, and a check that needs no MPI). The solver itself never
+//!   names a transport.
+//! * [`RankRun`]: one rank's run. Each step it builds its part ([`Decomposition::part`]: its
+//!   own particles and [`GHOST_RANGES`] interaction ranges of ghosts), steps it with a
+//!   [`Solver`] joined to the other ranks ([`Solver::join_ranks`]: the step bounds over own
+//!   particles only, the step the minimum over ranks), and then, in one exchange, sends each
+//!   of its particles to its owner after the step (migration, every step) and, as a ghost, to
+//!   every other rank within the halo — with the contact springs it heads and its grain's
+//!   wetness memory.
+//!
+//! Not yet over ranks (refused with [`SolverError::Ranks`]): a pressure projection
+//! (`sph.dfsph`: its solves need a reduction per convergence check and exchanges between
+//! iterations), the GPU backend. A fresh solver is built for each step (its neighbour grids and
+//! the Akinci volumes of every boundary particle are rebuilt): correct, not yet fast.
+
+use crate::decomposition::{Decomposition, GHOST_RANGES, ParticleRecord, RECORD_NUMBERS};
+use crate::{Solver, SolverConfig, SolverError, StepReport, join_term_histories};
+use loam_base::{Group, ParticleSet, Real, State, Vec3};
+use std::collections::HashMap;
+use std::sync::{Arc, Condvar, Mutex};
+
+/// The name of the step bound when another rank's particles set the step.
+pub const OTHER_RANK_BOUND: &str = "another_rank";
+
+/// What the ranks of a run do together. Every rank calls the same operations in the same
+/// order; an error means the run over ranks cannot go on.
+pub trait Collective: Send + Sync {
+    /// This rank, `0..size`.
+    fn rank(&self) -> usize;
+    /// The number of ranks.
+    fn size(&self) -> usize;
+    /// Sends `outgoing[q]` to each rank `q` (itself included) and returns what each rank sent
+    /// this one, by rank.
+    fn exchange(&self, outgoing: Vec<Vec<Real>>) -> Result<Vec<Vec<Real>>, SolverError>;
+    /// The smallest `value` over the ranks (the same on every rank).
+    fn min(&self, value: Real) -> Result<Real, SolverError> {
+        let all = self.exchange(vec![vec![value]; self.size()])?;
+        Ok(all.iter().flatten().copied().fold(Real::INFINITY, Real::min))
+    }
+    /// Tells the other ranks that this one stopped, and why: their next operation fails with
+    /// that message (over MPI the job is aborted).
+    fn abort(&self, why: &str);
+}
+
+/// Ranks as threads of one process ([`ThreadRanks::new`]): the same [`RankRun`] as over MPI,
+/// without MPI.
+pub struct ThreadRanks {
+    rank: usize,
+    hub: Arc<Hub>,
+}
+
+struct Hub {
+    size: usize,
+    inner: Mutex<HubState>,
+    turn: Condvar,
+}
+
+#[derive(Default)]
+struct HubState {
+    /// Completed exchanges.
+    round: u64,
+    /// Ranks that posted in the current exchange.
+    arrived: usize,
+    /// What each rank posted, by destination.
+    posted: Vec<Vec<Vec<Real>>>,
+    /// What each rank receives from the last completed exchange, by source.
+    delivered: Vec<Option<Vec<Vec<Real>>>>,
+    /// The message of a rank that stopped.
+    aborted: Option<String>,
+}
+
+impl ThreadRanks {
+    /// `size` ranks (at least 1), one for each thread of a run.
+    pub fn new(size: usize) -> Vec<ThreadRanks> {
+        let size = size.max(1);
+        let hub = Arc::new(Hub {
+            size,
+            inner: Mutex::new(HubState {
+                posted: vec![Vec::new(); size],
+                delivered: vec![None; size],
+                ..HubState::default()
+            }),
+            turn: Condvar::new(),
+        });
+        (0..size).map(|rank| ThreadRanks { rank, hub: hub.clone() }).collect()
+    }
+}
+
+impl Collective for ThreadRanks {
+    fn rank(&self) -> usize {
+        self.rank
+    }
+
+    fn size(&self) -> usize {
+        self.hub.size
+    }
+
+    fn exchange(&self, outgoing: Vec<Vec<Real>>) -> Result<Vec<Vec<Real>>, SolverError> {
+        let size = self.hub.size;
+        if outgoing.len() != size {
+            return Err(SolverError::Ranks(format!(
+                "{} messages for {size} ranks",
+                outgoing.len()
+            )));
+        }
+        let stopped = |why: &String| SolverError::Ranks(format!("another rank stopped: {why}"));
+        let mut s = self.hub.inner.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(why) = &s.aborted {
+            return Err(stopped(why));
+        }
+        s.posted[self.rank] = outgoing;
+        s.arrived += 1;
+        let round = s.round;
+        if s.arrived == size {
+            // The last to post delivers: what `from` posted for `to` goes to `to`.
+            let mut posted = std::mem::take(&mut s.posted);
+            for to in 0..size {
+                let mail = posted.iter_mut().map(|m| std::mem::take(&mut m[to])).collect();
+                s.delivered[to] = Some(mail);
+            }
+            s.posted = vec![Vec::new(); size];
+            s.arrived = 0;
+            s.round += 1;
+            self.hub.turn.notify_all();
+        } else {
+            while s.round == round && s.aborted.is_none() {
+                s = self.hub.turn.wait(s).unwrap_or_else(|p| p.into_inner());
+            }
+            if s.round == round
+                && let Some(why) = &s.aborted
+            {
+                return Err(stopped(why));
+            }
+        }
+        s.delivered[self.rank]
+            .take()
+            .ok_or_else(|| SolverError::Ranks("an exchange delivered nothing".into()))
+    }
+
+    fn abort(&self, why: &str) {
+        let mut s = self.hub.inner.lock().unwrap_or_else(|p| p.into_inner());
+        s.aborted.get_or_insert_with(|| format!("rank {}: {why}", self.rank));
+        self.hub.turn.notify_all();
+    }
+}
+
+/// A solver's place in a run over ranks ([`Solver::join_ranks`]).
+#[derive(Clone)]
+pub(crate) struct RankLink {
+    pub(crate) collective: Arc<dyn Collective>,
+    pub(crate) decomposition: Arc<Decomposition>,
+}
+
+impl RankLink {
+    /// Whether this rank owns a particle at `x`.
+    pub(crate) fn owns(&self, x: &Vec3) -> bool {
+        self.decomposition.owner(x) == self.collective.rank()
+    }
+
+    /// The smallest of `local` (s; ∞ for none) over the ranks, and whether it is this rank's.
+    pub(crate) fn smallest(&self, local: Real) -> Result<(Real, bool), SolverError> {
+        let global = self.collective.min(local)?;
+        Ok((global, local <= global))
+    }
+}
+
+/// Numbers before a handoff message's parts: whether the grains carry a wetness memory.
+const HANDOFF_HEADER: usize = 1;
+
+/// What a [`RankRun`] does to each step's solver before it steps ([`RankRun::set_prepare`]).
+pub type PrepareSolver = Box<dyn Fn(&mut Solver) + Send + Sync>;
+
+/// One rank's run ([`RankRun::start`], [`RankRun::step`]).
+pub struct RankRun {
+    collective: Arc<dyn Collective>,
+    decomposition: Arc<Decomposition>,
+    config: SolverConfig,
+    /// How far from its region a rank sees ghosts, m: [`GHOST_RANGES`] interaction ranges.
+    ghost_range: Real,
+    /// The number of terms (the layout of a term history).
+    terms: usize,
+    /// This rank's own particles, each group in ascending id, and every boundary particle.
+    owned: State,
+    /// The wetness memory of each own grain, once the solver keeps one.
+    memory: Option<Vec<Real>>,
+    /// The ghost records for the next step.
+    ghosts: Vec<Real>,
+    /// Pieces of term history for the next step (the springs the own grains and the ghost
+    /// grains head), to join.
+    springs: Vec<Vec<Real>>,
+    /// Applied to each step's solver (the watchdog's domain and walls, an interrupt).
+    prepare: Option<PrepareSolver>,
+}
+
+impl RankRun {
+    /// This rank's run of `whole` (the scene's start, the same on every rank) under
+    /// `config`, split by `decomposition`. An error for a scene the run over ranks does not
+    /// support yet.
+    pub fn start(
+        collective: Arc<dyn Collective>,
+        config: &SolverConfig,
+        whole: &State,
+        decomposition: Decomposition,
+    ) -> Result<Self, SolverError> {
+        if decomposition.ranks() != collective.size() {
+            return Err(SolverError::Ranks(format!(
+                "a decomposition into {} regions for {} ranks",
+                decomposition.ranks(),
+                collective.size()
+            )));
+        }
+        if let Some(t) = config.terms.iter().find(|t| t.is_projection()) {
+            return Err(SolverError::Ranks(format!(
+                "`{}` does not run over ranks yet (its solves need a reduction per convergence check); use `sph.wcsph`",
+                t.id()
+            )));
+        }
+        let mut probe = whole.clone();
+        let solver = Solver::new(config, &mut probe)?;
+        let ghost_range = GHOST_RANGES * solver.interaction_range(whole);
+        let rank = collective.rank();
+        let (owned, _) = decomposition.owned(rank, whole, &[]);
+        let ghosts = decomposition.ghost_records(rank, whole, &[], ghost_range);
+        Ok(RankRun {
+            collective,
+            decomposition: Arc::new(decomposition),
+            config: config.clone(),
+            ghost_range,
+            terms: solver.term_ids().len(),
+            owned,
+            memory: None,
+            ghosts,
+            springs: Vec::new(),
+            prepare: None,
+        })
+    }
+
+    /// Sets what each step's solver gets before it steps (the watchdog's domain and walls).
+    pub fn set_prepare(&mut self, prepare: PrepareSolver) {
+        self.prepare = Some(prepare);
+    }
+
+    /// This rank's own particles (each group in ascending id).
+    pub fn owned(&self) -> &State {
+        &self.owned
+    }
+
+    /// How many ghost particles the next step's part holds.
+    pub fn ghost_count(&self) -> usize {
+        self.ghosts.len() / RECORD_NUMBERS
+    }
+
+    /// The decomposition.
+    pub fn decomposition(&self) -> &Decomposition {
+        &self.decomposition
+    }
+
+    /// One step of the run: this rank's part stepped, then its particles handed on. On an
+    /// error the other ranks are told ([`Collective::abort`]).
+    pub fn step(&mut self) -> Result<StepReport, SolverError> {
+        let result = self.try_step();
+        if let Err(e) = &result
+            && !matches!(e, SolverError::Ranks(m) if m.starts_with("another rank stopped"))
+        {
+            self.collective.abort(&e.to_string());
+        }
+        result
+    }
+
+    fn try_step(&mut self) -> Result<StepReport, SolverError> {
+        let memory = self.memory.as_deref().unwrap_or(&[]);
+        let part = Decomposition::part(&self.owned, memory, &self.ghosts, &self.config.soil_bodies)
+            .map_err(|e| SolverError::Ranks(e.to_string()))?;
+        let pieces: Vec<&[Real]> = self.springs.iter().map(Vec::as_slice).collect();
+        let history = join_term_histories(&pieces, self.terms)?;
+        let mut config = self.config.clone();
+        config.soil_bodies = part.soil_bodies.clone();
+        let mut state = part.state;
+        let mut solver = Solver::new(&config, &mut state)?;
+        solver.restore_term_history(&history)?;
+        if self.memory.is_some() {
+            solver.set_saturation_memory(part.soil_memory);
+        }
+        solver.join_ranks(self.collective.clone(), self.decomposition.clone())?;
+        if let Some(prepare) = &self.prepare {
+            prepare(&mut solver);
+        }
+        let report = solver.step(&mut state)?;
+        self.hand_on(&solver, &state)?;
+        Ok(report)
+    }
+
+    /// After a step: each of this rank's particles (of `state`, the part after the step) to
+    /// its owner, and as a ghost to each other rank within the halo, with the springs it heads
+    /// and its memory; then what the others sent becomes this rank's particles, ghosts and
+    /// springs for the next step.
+    fn hand_on(&mut self, solver: &Solver, state: &State) -> Result<(), SolverError> {
+        let size = self.collective.size();
+        let memory = solver.saturation_memory();
+        let has_memory = !memory.is_empty();
+        let mine = |set: &ParticleSet, owned: &ParticleSet| -> Vec<usize> {
+            let ids: std::collections::HashSet<u32> = owned.id.iter().copied().collect();
+            (0..set.len()).filter(|&i| ids.contains(&set.id[i])).collect()
+        };
+        let own_water = mine(&state.water, &self.owned.water);
+        let own_soil = mine(&state.soil, &self.owned.soil);
+        let range2 = self.ghost_range * self.ghost_range;
+        let d = &self.decomposition;
+        let goes_to = |x: &Vec3, q: usize, owner: usize| q != owner && d.region(q).distance_squared(x) <= range2;
+        let mut own_records = vec![Vec::new(); size];
+        let mut ghost_records = vec![Vec::new(); size];
+        let mut grain_owner: HashMap<u32, usize> = HashMap::new();
+        for (group, set, indices) in [
+            (Group::Water, &state.water, &own_water),
+            (Group::Soil, &state.soil, &own_soil),
+        ] {
+            for &i in indices {
+                let x = &set.position[i];
+                let owner = d.owner(x);
+                let m = if group == Group::Soil {
+                    grain_owner.insert(set.id[i], owner);
+                    memory.get(i).copied().unwrap_or(0.0)
+                } else {
+                    0.0
+                };
+                let record = ParticleRecord::of(group, set, i, m);
+                record.write(&mut own_records[owner]);
+                for (q, out) in ghost_records.iter_mut().enumerate() {
+                    if goes_to(x, q, owner) {
+                        record.write(out);
+                    }
+                }
+            }
+        }
+        let positions: HashMap<u32, Vec3> = own_soil
+            .iter()
+            .map(|&i| (state.soil.id[i], state.soil.position[i]))
+            .collect();
+        let mut outgoing = Vec::with_capacity(size);
+        for q in 0..size {
+            let owned_by_q = |id: u32| grain_owner.get(&id) == Some(&q);
+            let ghost_of_q = |id: u32| {
+                grain_owner
+                    .get(&id)
+                    .is_some_and(|&owner| goes_to(&positions[&id], q, owner))
+            };
+            let own_springs = solver.term_history_of(&owned_by_q)?;
+            let ghost_springs = solver.term_history_of(&ghost_of_q)?;
+            let mut message = vec![Real::from(u8::from(has_memory))];
+            for piece in [&own_records[q], &ghost_records[q], &own_springs, &ghost_springs] {
+                message.push(piece.len() as Real);
+                message.extend_from_slice(piece);
+            }
+            outgoing.push(message);
+        }
+        let received = self.collective.exchange(outgoing)?;
+        self.take_handoff(&received, state.time, state.step)
+    }
+
+    /// This rank's particles, ghosts and springs from the messages of [`RankRun::hand_on`].
+    fn take_handoff(&mut self, received: &[Vec<Real>], time: Real, step: u64) -> Result<(), SolverError> {
+        let corrupt = || SolverError::Ranks("a handoff message is not what a rank sends".into());
+        let mut own = Vec::new();
+        let (mut ghosts, mut own_springs, mut ghost_springs) = (Vec::new(), Vec::new(), Vec::new());
+        let mut has_memory = false;
+        for message in received {
+            let (header, mut rest) = message.split_at_checked(HANDOFF_HEADER).ok_or_else(corrupt)?;
+            has_memory |= header[0] == 1.0;
+            let mut parts = Vec::with_capacity(4);
+            for _ in 0..4 {
+                let (&n, tail) = rest.split_first().ok_or_else(corrupt)?;
+                let n = n as usize;
+                let (piece, tail) = tail.split_at_checked(n).ok_or_else(corrupt)?;
+                parts.push(piece);
+                rest = tail;
+            }
+            own.extend_from_slice(parts[0]);
+            ghosts.extend_from_slice(parts[1]);
+            if !parts[2].is_empty() {
+                own_springs.push(parts[2].to_vec());
+            }
+            if !parts[3].is_empty() {
+                ghost_springs.push(parts[3].to_vec());
+            }
+        }
+        let part =
+            Decomposition::part(&State::default(), &[], &own, &[]).map_err(|e| SolverError::Ranks(e.to_string()))?;
+        let remembered: HashMap<u32, Real> = own
+            .chunks_exact(RECORD_NUMBERS)
+            .filter_map(|r| ParticleRecord::read(r).ok())
+            .filter(|r| r.group == Group::Soil)
+            .map(|r| (r.id, r.memory))
+            .collect();
+        let memory: Vec<Real> = part.state.soil.id.iter().map(|id| remembered[id]).collect();
+        let boundary = std::mem::take(&mut self.owned.boundary);
+        self.owned = State {
+            time,
+            step,
+            water: part.state.water,
+            soil: part.state.soil,
+            boundary,
+        };
+        self.memory = has_memory.then_some(memory);
+        self.ghosts = ghosts;
+        self.springs = own_springs.into_iter().chain(ghost_springs).collect();
+        Ok(())
+    }
+
+    /// Every rank's own particles on rank 0, each group in ascending id, with this rank's
+    /// boundary (`None` on the other ranks): what rank 0 writes as the run's frame.
+    pub fn gather(&self) -> Result<Option<State>, SolverError> {
+        let size = self.collective.size();
+        let mut mine = Vec::new();
+        for (group, set) in [(Group::Water, &self.owned.water), (Group::Soil, &self.owned.soil)] {
+            for i in 0..set.len() {
+                ParticleRecord::of(group, set, i, 0.0).write(&mut mine);
+            }
+        }
+        let mut outgoing = vec![Vec::new(); size];
+        outgoing[0] = mine;
+        let received = self.collective.exchange(outgoing)?;
+        if self.collective.rank() != 0 {
+            return Ok(None);
+        }
+        let part = Decomposition::part(&State::default(), &[], &received.concat(), &[])
+            .map_err(|e| SolverError::Ranks(e.to_string()))?;
+        Ok(Some(State {
+            time: self.owned.time,
+            step: self.owned.step,
+            water: part.state.water,
+            soil: part.state.soil,
+            boundary: self.owned.boundary.clone(),
+        }))
+    }
+}

@@ -1,0 +1,126 @@
+//! A run over several ranks, as threads of one process (`solver::distributed`, issue 16): each
+//! rank steps its own particles with the ghosts it received, hands every particle on to its
+//! owner after the step (with its springs and wetness memory), and takes the step that is the
+//! smallest over the ranks of the bounds over their own particles. Against one process's run
+//! of the same scene: the same particles, the same number of steps and simulated time, and
+//! positions and velocities that differ only by the order of summation.
+
+use loam::SceneSource;
+use loam_base::{Real, State, Vec3};
+use scene::Overrides;
+use solver::decomposition::Decomposition;
+use solver::distributed::{Collective, RankRun, ThreadRanks};
+use solver::{Solver, SolverConfig};
+use std::collections::HashMap;
+use std::sync::Arc;
+
+/// The scene's start and its configuration, with the adaptive step (`fixed_dt` removed) when
+/// `adaptive`.
+fn scene(name: &str, adaptive: bool) -> (State, SolverConfig) {
+    let path = format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
+    let (_, built) = SceneSource::resolve(Some(&path))
+        .unwrap()
+        .build(Overrides::default())
+        .unwrap();
+    let mut config = built.config.clone();
+    if adaptive {
+        config.settings.fixed_dt = None;
+    }
+    (built.state.clone(), config)
+}
+
+/// `steps` steps over `ranks` thread-ranks; rank 0's gathered state and each step's dt.
+fn over_ranks(start: &State, config: &SolverConfig, ranks: usize, steps: usize) -> (State, Vec<Real>) {
+    let decomposition = Decomposition::by_count(start, ranks).unwrap();
+    let runs: Vec<_> = ThreadRanks::new(ranks)
+        .into_iter()
+        .map(|c| {
+            let collective: Arc<dyn Collective> = Arc::new(c);
+            RankRun::start(collective, config, start, decomposition.clone()).unwrap()
+        })
+        .collect();
+    let results: Vec<(Option<State>, Vec<Real>)> = std::thread::scope(|s| {
+        let handles: Vec<_> = runs
+            .into_iter()
+            .map(|mut run| {
+                s.spawn(move || {
+                    let dts: Vec<Real> = (0..steps).map(|_| run.step().unwrap().dt).collect();
+                    (run.gather().unwrap(), dts)
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for (_, dts) in &results[1..] {
+        assert_eq!(dts, &results[0].1, "every rank takes the same steps");
+    }
+    let (gathered, dts) = results.into_iter().next().unwrap();
+    (gathered.expect("rank 0 gathers"), dts)
+}
+
+/// The largest distance between the same particle (by id) in `a` and `b`, over `spacing`,
+/// and the largest velocity difference over the largest speed in `a`.
+fn differences(a: &State, b: &State, spacing: Real) -> (Real, Real) {
+    let (mut dx, mut dv, mut top): (Real, Real, Real) = (0.0, 0.0, Real::MIN_POSITIVE);
+    for (sa, sb) in [(&a.water, &b.water), (&a.soil, &b.soil)] {
+        assert_eq!(sa.len(), sb.len(), "the same particles");
+        let at: HashMap<u32, usize> = sb.id.iter().enumerate().map(|(i, &id)| (id, i)).collect();
+        for i in 0..sa.len() {
+            let j = at[&sa.id[i]];
+            dx = dx.max((sa.position[i] - sb.position[j]).norm());
+            dv = dv.max((sa.velocity[i] - sb.velocity[j]).norm());
+            top = top.max(sa.velocity[i].norm());
+        }
+    }
+    (dx / spacing, dv / top)
+}
+
+/// Total momentum of the water and the grains, kg m/s.
+fn momentum(state: &State) -> Vec3 {
+    [&state.water, &state.soil]
+        .iter()
+        .flat_map(|s| s.velocity.iter().zip(&s.mass).map(|(v, m)| v * *m))
+        .sum()
+}
+
+/// Runs `name` in one process and over 2 and 4 ranks for `steps` steps; positions must agree
+/// to `tolerance` of a particle spacing.
+fn matches_one_process(name: &str, adaptive: bool, steps: usize, tolerance: Real) {
+    let (start, config) = scene(name, adaptive);
+    let spacing = 2.0
+        * start
+            .water
+            .radius
+            .iter()
+            .chain(&start.soil.radius)
+            .fold(0.0, |a: Real, &r| a.max(r));
+    let mut whole = start.clone();
+    let mut solver = Solver::new(&config, &mut whole).unwrap();
+    let one: Vec<Real> = (0..steps).map(|_| solver.step(&mut whole).unwrap().dt).collect();
+    for ranks in [1, 2, 4] {
+        let (gathered, dts) = over_ranks(&start, &config, ranks, steps);
+        let worst_dt = one
+            .iter()
+            .zip(&dts)
+            .map(|(a, b)| ((a - b) / a).abs())
+            .fold(0.0, Real::max);
+        assert!(worst_dt < 1e-9, "{name}, {ranks} ranks: steps differ by {worst_dt:e}");
+        assert!((gathered.time - whole.time).abs() < 1e-12 * whole.time.max(1.0));
+        let (dx, dv) = differences(&gathered, &whole, spacing);
+        let dp = (momentum(&gathered) - momentum(&whole)).norm();
+        eprintln!(
+            "{name} over {ranks} ranks, {steps} steps to t = {:.4} s: positions {dx:.1e} of a spacing, velocities {dv:.1e} of the top speed, momentum {dp:.1e} kg m/s",
+            whole.time
+        );
+        assert!(
+            dx < tolerance,
+            "{name}, {ranks} ranks: positions {dx:e} of a spacing off"
+        );
+        assert!(dv < 1e3 * tolerance, "{name}, {ranks} ranks: velocities {dv:e} off");
+    }
+}
+
+#[test]
+fn a_mixture_over_ranks_follows_one_process() {
+    matches_one_process("decomposition-mixture", true, 200, 1e-6);
+}
