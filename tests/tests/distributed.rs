@@ -9,18 +9,20 @@ use loam::SceneSource;
 use loam_base::{Real, State, Vec3};
 use scene::Overrides;
 use solver::decomposition::Decomposition;
-use solver::distributed::{Collective, RankRun, ThreadRanks};
+use solver::distributed::{Collective, Gathered, RankRun, ThreadRanks};
 use solver::{Solver, SolverConfig};
 use std::collections::HashMap;
 use std::sync::Arc;
 
 /// The scene's start and its configuration, with the adaptive step (`fixed_dt` removed) when
 /// `adaptive`.
-fn scene(name: &str, adaptive: bool) -> (State, SolverConfig) {
-    let path = format!("{}/scenes/{name}.toml", env!("CARGO_MANIFEST_DIR"));
-    let (_, built) = SceneSource::resolve(Some(&path))
+fn scene(name: &str, adaptive: bool, scale: Option<Real>) -> (State, SolverConfig) {
+    let (_, built) = SceneSource::resolve(Some(name))
         .unwrap()
-        .build(Overrides::default())
+        .build(Overrides {
+            scale,
+            ..Overrides::default()
+        })
         .unwrap();
     let mut config = built.config.clone();
     if adaptive {
@@ -30,7 +32,7 @@ fn scene(name: &str, adaptive: bool) -> (State, SolverConfig) {
 }
 
 /// `steps` steps over `ranks` thread-ranks; rank 0's gathered state and each step's dt.
-fn over_ranks(start: &State, config: &SolverConfig, ranks: usize, steps: usize) -> (State, Vec<Real>) {
+fn over_ranks(start: &State, config: &SolverConfig, ranks: usize, steps: usize) -> (Gathered, Vec<Real>) {
     let decomposition = Decomposition::by_count(start, ranks).unwrap();
     let runs: Vec<_> = ThreadRanks::new(ranks)
         .into_iter()
@@ -39,7 +41,7 @@ fn over_ranks(start: &State, config: &SolverConfig, ranks: usize, steps: usize) 
             RankRun::start(collective, config, start, decomposition.clone()).unwrap()
         })
         .collect();
-    let results: Vec<(Option<State>, Vec<Real>)> = std::thread::scope(|s| {
+    let results: Vec<(Option<Gathered>, Vec<Real>)> = std::thread::scope(|s| {
         let handles: Vec<_> = runs
             .into_iter()
             .map(|mut run| {
@@ -75,6 +77,22 @@ fn differences(a: &State, b: &State, spacing: Real) -> (Real, Real) {
     (dx / spacing, dv / top)
 }
 
+/// The largest difference of a gathered field (`ours`, by `our_ids`) from one process's
+/// (`theirs`, by `their_ids`), over the largest value; both empty, or one empty, is an error.
+fn field_difference(ours: &[Real], our_ids: &[u32], theirs: &[Real], their_ids: &[u32]) -> Real {
+    assert_eq!(
+        ours.len(),
+        theirs.len(),
+        "the frame has the field where one process has it"
+    );
+    let at: HashMap<u32, usize> = their_ids.iter().enumerate().map(|(i, &id)| (id, i)).collect();
+    let scale = theirs.iter().fold(Real::MIN_POSITIVE, |a, v| a.max(v.abs()));
+    ours.iter()
+        .zip(our_ids)
+        .map(|(v, id)| (v - theirs[at[id]]).abs() / scale)
+        .fold(0.0, Real::max)
+}
+
 /// Total momentum of the water and the grains, kg m/s.
 fn momentum(state: &State) -> Vec3 {
     [&state.water, &state.soil]
@@ -83,10 +101,11 @@ fn momentum(state: &State) -> Vec3 {
         .sum()
 }
 
-/// Runs `name` in one process and over 2 and 4 ranks for `steps` steps; positions must agree
-/// to `tolerance` of a particle spacing.
-fn matches_one_process(name: &str, adaptive: bool, steps: usize, tolerance: Real) {
-    let (start, config) = scene(name, adaptive);
+/// Runs the scene `name` (a bundled scene's name or a file) at `scale` in one process to
+/// `end` (s) and over 1, 2 and 4 ranks for as many steps; positions must agree to
+/// `tolerance` of a particle spacing.
+fn matches_one_process(name: &str, adaptive: bool, scale: Option<Real>, end: Real, tolerance: Real) {
+    let (start, config) = scene(name, adaptive, scale);
     let spacing = 2.0
         * start
             .water
@@ -96,9 +115,30 @@ fn matches_one_process(name: &str, adaptive: bool, steps: usize, tolerance: Real
             .fold(0.0, |a: Real, &r| a.max(r));
     let mut whole = start.clone();
     let mut solver = Solver::new(&config, &mut whole).unwrap();
-    let one: Vec<Real> = (0..steps).map(|_| solver.step(&mut whole).unwrap().dt).collect();
+    let mut one = Vec::new();
+    while whole.time < end {
+        one.push(solver.step(&mut whole).unwrap().dt);
+    }
+    let steps = one.len();
     for ranks in [1, 2, 4] {
-        let (gathered, dts) = over_ranks(&start, &config, ranks, steps);
+        let (frame, dts) = over_ranks(&start, &config, ranks, steps);
+        let gathered = &frame.state;
+        let density = field_difference(
+            &frame.fluid.density,
+            &gathered.water.id,
+            &solver.fluid_fields().density,
+            &whole.water.id,
+        );
+        let saturation = field_difference(
+            &frame.coupling.soil_saturation,
+            &gathered.soil.id,
+            &solver.coupling_fields().soil_saturation,
+            &whole.soil.id,
+        );
+        assert!(
+            density < 1e-12 && saturation < 1e-12,
+            "{name}, {ranks} ranks: the frame's fields are off: density {density:e}, saturation {saturation:e}"
+        );
         let worst_dt = one
             .iter()
             .zip(&dts)
@@ -106,8 +146,8 @@ fn matches_one_process(name: &str, adaptive: bool, steps: usize, tolerance: Real
             .fold(0.0, Real::max);
         assert!(worst_dt < 1e-9, "{name}, {ranks} ranks: steps differ by {worst_dt:e}");
         assert!((gathered.time - whole.time).abs() < 1e-12 * whole.time.max(1.0));
-        let (dx, dv) = differences(&gathered, &whole, spacing);
-        let dp = (momentum(&gathered) - momentum(&whole)).norm();
+        let (dx, dv) = differences(gathered, &whole, spacing);
+        let dp = (momentum(gathered) - momentum(&whole)).norm();
         eprintln!(
             "{name} over {ranks} ranks, {steps} steps to t = {:.4} s: positions {dx:.1e} of a spacing, velocities {dv:.1e} of the top speed, momentum {dp:.1e} kg m/s",
             whole.time
@@ -122,5 +162,16 @@ fn matches_one_process(name: &str, adaptive: bool, steps: usize, tolerance: Real
 
 #[test]
 fn a_mixture_over_ranks_follows_one_process() {
-    matches_one_process("decomposition-mixture", true, 200, 1e-6);
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/decomposition-mixture.toml");
+    matches_one_process(path, true, None, 0.01, 1e-6);
+}
+
+#[test]
+fn the_clay_funnel_over_ranks_follows_one_process() {
+    matches_one_process("soil-pouring-clay", false, Some(0.125), 0.02, 1e-6);
+}
+
+#[test]
+fn the_wcsph_dam_break_over_ranks_follows_one_process() {
+    matches_one_process("dam-break-wcsph", false, Some(0.125), 0.02, 1e-6);
 }

@@ -1,12 +1,70 @@
 //! What ranks exchange over MPI (feature `mpi`, issue 16 in progress): the ghosts a rank's
 //! part needs, as the particle records of `solver::decomposition`, and the owned particles'
 //! results gathered on rank 0. Sent as f64 numbers: a record is
-//! [`solver::decomposition::RECORD_NUMBERS`] of them.
+//! [`solver::decomposition::RECORD_NUMBERS`] of them. [`MpiRanks`] is the
+//! [`solver::distributed::Collective`] a [`solver::distributed::RankRun`] runs over.
 
 use mpi::Count;
+use mpi::collective::SystemOperation;
 use mpi::datatype::{Partition, PartitionMut};
 use mpi::topology::SimpleCommunicator;
 use mpi::traits::*;
+use solver::SolverError;
+use solver::distributed::Collective;
+
+/// The ranks of `MPI_COMM_WORLD` as a [`Collective`] (MPI must be initialized, and stay so
+/// while it is used). It holds no handle: each operation takes the world communicator anew.
+#[derive(Debug, Clone, Copy)]
+pub struct MpiRanks {
+    rank: usize,
+    size: usize,
+}
+
+impl MpiRanks {
+    /// This process's place in `MPI_COMM_WORLD`.
+    pub fn world() -> Self {
+        let world = SimpleCommunicator::world();
+        MpiRanks {
+            rank: world.rank() as usize,
+            size: world.size() as usize,
+        }
+    }
+}
+
+impl Collective for MpiRanks {
+    fn rank(&self) -> usize {
+        self.rank
+    }
+
+    fn size(&self) -> usize {
+        self.size
+    }
+
+    fn exchange(&self, outgoing: Vec<Vec<f64>>) -> Result<Vec<Vec<f64>>, SolverError> {
+        if outgoing.len() != self.size {
+            return Err(SolverError::Ranks(format!(
+                "{} messages for {} ranks",
+                outgoing.len(),
+                self.size
+            )));
+        }
+        Ok(exchange(&SimpleCommunicator::world(), &outgoing))
+    }
+
+    /// `MPI_Allreduce` with `MPI_MIN`.
+    fn min(&self, value: f64) -> Result<f64, SolverError> {
+        let mut global = f64::INFINITY;
+        SimpleCommunicator::world().all_reduce_into(&value, &mut global, SystemOperation::min());
+        Ok(global)
+    }
+
+    /// Prints `why` and ends every rank (`MPI_Abort`): a rank waiting in a collective cannot
+    /// be told otherwise.
+    fn abort(&self, why: &str) {
+        eprintln!("error: rank {}: {why}", self.rank);
+        SimpleCommunicator::world().abort(1)
+    }
+}
 
 /// The offsets of consecutive blocks of `counts` numbers.
 fn offsets(counts: &[Count]) -> Vec<Count> {

@@ -20,6 +20,7 @@
 
 use crate::decomposition::{Decomposition, GHOST_RANGES, ParticleRecord, RECORD_NUMBERS};
 use crate::{Solver, SolverConfig, SolverError, StepReport, join_term_histories};
+use loam_base::term::{CouplingFields, FluidFields};
 use loam_base::{Group, ParticleSet, Real, State, Vec3};
 use std::collections::HashMap;
 use std::sync::{Arc, Condvar, Mutex};
@@ -195,6 +196,26 @@ pub struct RankRun {
     springs: Vec<Vec<Real>>,
     /// Applied to each step's solver (the watchdog's domain and walls, an interrupt).
     prepare: Option<PrepareSolver>,
+    /// This rank's particles after the last step as [`FRAME_NUMBERS`] numbers each: their
+    /// records and the fields a frame shows ([`RankRun::gather`]).
+    frame: Vec<Real>,
+}
+
+/// Numbers per particle of a gathered frame: its [`ParticleRecord`], then for water its
+/// density (kg/m³), pressure (Pa) and porosity, for a grain its saturation, porosity and 0.
+pub const FRAME_NUMBERS: usize = RECORD_NUMBERS + 3;
+
+/// Every rank's particles on rank 0 ([`RankRun::gather`]), each group in ascending id, with the
+/// fields of the step that led to them.
+#[derive(Debug, Clone, Default)]
+pub struct Gathered {
+    /// The particles, and this rank's boundary.
+    pub state: State,
+    /// Water density and pressure, per water particle of `state`.
+    pub fluid: FluidFields,
+    /// Water porosity, grain porosity and saturation, per particle of `state` (the other
+    /// coupling fields are empty).
+    pub coupling: CouplingFields,
 }
 
 impl RankRun {
@@ -237,6 +258,7 @@ impl RankRun {
             ghosts,
             springs: Vec::new(),
             prepare: None,
+            frame: Vec::new(),
         })
     }
 
@@ -263,7 +285,21 @@ impl RankRun {
     /// One step of the run: this rank's part stepped, then its particles handed on. On an
     /// error the other ranks are told ([`Collective::abort`]).
     pub fn step(&mut self) -> Result<StepReport, SolverError> {
-        let result = self.try_step();
+        self.step_or_abort(None)
+    }
+
+    /// Steps until the run reaches `t_end` (s), the last step shortened to land on it as
+    /// [`Solver::advance_to`] does; the reports of the steps taken.
+    pub fn advance_to(&mut self, t_end: Real) -> Result<Vec<StepReport>, SolverError> {
+        let mut reports = Vec::new();
+        while crate::solver::before(self.owned.time, t_end) {
+            reports.push(self.step_or_abort(Some(t_end))?);
+        }
+        Ok(reports)
+    }
+
+    fn step_or_abort(&mut self, t_end: Option<Real>) -> Result<StepReport, SolverError> {
+        let result = self.try_step(t_end);
         if let Err(e) = &result
             && !matches!(e, SolverError::Ranks(m) if m.starts_with("another rank stopped"))
         {
@@ -272,7 +308,7 @@ impl RankRun {
         result
     }
 
-    fn try_step(&mut self) -> Result<StepReport, SolverError> {
+    fn try_step(&mut self, t_end: Option<Real>) -> Result<StepReport, SolverError> {
         let memory = self.memory.as_deref().unwrap_or(&[]);
         let part = Decomposition::part(&self.owned, memory, &self.ghosts, &self.config.soil_bodies)
             .map_err(|e| SolverError::Ranks(e.to_string()))?;
@@ -290,7 +326,10 @@ impl RankRun {
         if let Some(prepare) = &self.prepare {
             prepare(&mut solver);
         }
-        let report = solver.step(&mut state)?;
+        let report = match t_end {
+            Some(t) => solver.step_toward(&mut state, t)?,
+            None => solver.step(&mut state)?,
+        };
         self.hand_on(&solver, &state)?;
         Ok(report)
     }
@@ -315,6 +354,7 @@ impl RankRun {
         let mut own_records = vec![Vec::new(); size];
         let mut ghost_records = vec![Vec::new(); size];
         let mut grain_owner: HashMap<u32, usize> = HashMap::new();
+        let mut frame = Vec::with_capacity((own_water.len() + own_soil.len()) * FRAME_NUMBERS);
         for (group, set, indices) in [
             (Group::Water, &state.water, &own_water),
             (Group::Soil, &state.soil, &own_soil),
@@ -330,6 +370,8 @@ impl RankRun {
                 };
                 let record = ParticleRecord::of(group, set, i, m);
                 record.write(&mut own_records[owner]);
+                record.write(&mut frame);
+                frame.extend(frame_fields(solver, group, i));
                 for (q, out) in ghost_records.iter_mut().enumerate() {
                     if goes_to(x, q, owner) {
                         record.write(out);
@@ -359,6 +401,7 @@ impl RankRun {
             outgoing.push(message);
         }
         let received = self.collective.exchange(outgoing)?;
+        self.frame = frame;
         self.take_handoff(&received, state.time, state.step)
     }
 
@@ -411,30 +454,77 @@ impl RankRun {
         Ok(())
     }
 
-    /// Every rank's own particles on rank 0, each group in ascending id, with this rank's
-    /// boundary (`None` on the other ranks): what rank 0 writes as the run's frame.
-    pub fn gather(&self) -> Result<Option<State>, SolverError> {
+    /// Every rank's own particles on rank 0, each group in ascending id, with the fields of
+    /// the last step and this rank's boundary (`None` on the other ranks): what rank 0 writes
+    /// as the run's frame. Before the first step the fields are empty.
+    pub fn gather(&self) -> Result<Option<Gathered>, SolverError> {
         let size = self.collective.size();
-        let mut mine = Vec::new();
-        for (group, set) in [(Group::Water, &self.owned.water), (Group::Soil, &self.owned.soil)] {
-            for i in 0..set.len() {
-                ParticleRecord::of(group, set, i, 0.0).write(&mut mine);
+        let mut mine = self.frame.clone();
+        if mine.is_empty() {
+            for (group, set) in [(Group::Water, &self.owned.water), (Group::Soil, &self.owned.soil)] {
+                for i in 0..set.len() {
+                    ParticleRecord::of(group, set, i, 0.0).write(&mut mine);
+                    mine.extend([Real::NAN; 3]);
+                }
             }
         }
         let mut outgoing = vec![Vec::new(); size];
         outgoing[0] = mine;
-        let received = self.collective.exchange(outgoing)?;
+        let received = self.collective.exchange(outgoing)?.concat();
         if self.collective.rank() != 0 {
             return Ok(None);
         }
-        let part = Decomposition::part(&State::default(), &[], &received.concat(), &[])
+        if !received.len().is_multiple_of(FRAME_NUMBERS) {
+            return Err(SolverError::Ranks("a gathered frame is not whole particles".into()));
+        }
+        let records: Vec<Real> = received
+            .chunks_exact(FRAME_NUMBERS)
+            .flat_map(|c| c[..RECORD_NUMBERS].iter().copied())
+            .collect();
+        let part = Decomposition::part(&State::default(), &[], &records, &[])
             .map_err(|e| SolverError::Ranks(e.to_string()))?;
-        Ok(Some(State {
+        let fields: HashMap<(bool, u32), &[Real]> = received
+            .chunks_exact(FRAME_NUMBERS)
+            .map(|c| ((c[0] == 0.0, c[1] as u32), &c[RECORD_NUMBERS..]))
+            .collect();
+        let state = State {
             time: self.owned.time,
             step: self.owned.step,
             water: part.state.water,
             soil: part.state.soil,
             boundary: self.owned.boundary.clone(),
-        }))
+        };
+        let water: Vec<&[Real]> = state.water.id.iter().map(|id| fields[&(true, *id)]).collect();
+        let soil: Vec<&[Real]> = state.soil.id.iter().map(|id| fields[&(false, *id)]).collect();
+        let known = |column: Vec<Real>| {
+            if column.iter().all(|v| v.is_nan()) {
+                Vec::new()
+            } else {
+                column
+            }
+        };
+        let fluid = FluidFields {
+            density: known(water.iter().map(|f| f[0]).collect()),
+            pressure: known(water.iter().map(|f| f[1]).collect()),
+        };
+        let coupling = CouplingFields {
+            water_porosity: known(water.iter().map(|f| f[2]).collect()),
+            soil_saturation: known(soil.iter().map(|f| f[0]).collect()),
+            soil_porosity: known(soil.iter().map(|f| f[1]).collect()),
+            ..CouplingFields::default()
+        };
+        Ok(Some(Gathered { state, fluid, coupling }))
+    }
+}
+
+/// The fields a frame shows of particle `i` of `group` after a step of `solver` (NaN where the
+/// scene has none; see [`FRAME_NUMBERS`]).
+fn frame_fields(solver: &Solver, group: Group, i: usize) -> [Real; 3] {
+    let at = |v: &[Real]| v.get(i).copied().unwrap_or(Real::NAN);
+    let (fluid, coupling) = (solver.fluid_fields(), solver.coupling_fields());
+    if group == Group::Water {
+        [at(&fluid.density), at(&fluid.pressure), at(&coupling.water_porosity)]
+    } else {
+        [at(&coupling.soil_saturation), at(&coupling.soil_porosity), 0.0]
     }
 }

@@ -189,17 +189,18 @@ pub(crate) trait StepBackend {
 }
 
 /// True while `time` (s) is short of `t_end` by more than round-off.
-fn before(time: Real, t_end: Real) -> bool {
+pub(crate) fn before(time: Real, t_end: Real) -> bool {
     t_end - time > 1e-12 * t_end.abs().max(1.0)
 }
 
 /// The interval loop of every backend: steps until `state.time` reaches `t_end` (the last step
-/// shortened to land on it), or once with `t_end = None`.
+/// shortened to land on it), or once with `t_end = None` or `once`.
 fn advance_with<B: StepBackend + ?Sized>(
     core: &mut StepCore,
     backend: &mut B,
     state: &mut State,
     t_end: Option<Real>,
+    once: bool,
 ) -> Result<StepReport, SolverError> {
     backend.begin(core, state)?;
     let mut report = StepReport {
@@ -229,7 +230,7 @@ fn advance_with<B: StepBackend + ?Sized>(
         {
             break Err(e);
         }
-        if t_end.is_none() {
+        if t_end.is_none() || once {
             break Ok(report);
         }
     };
@@ -836,20 +837,26 @@ impl Solver {
 
     /// Advances until `state.time` reaches `t_end` (the last step is shortened to land on it).
     pub fn advance_to(&mut self, state: &mut State, t_end: Real) -> Result<(), SolverError> {
-        self.advance(state, Some(t_end)).map(|_| ())
+        self.advance(state, Some(t_end), false).map(|_| ())
     }
 
     /// Takes one step.
     pub fn step(&mut self, state: &mut State) -> Result<StepReport, SolverError> {
-        self.advance(state, None)
+        self.advance(state, None, true)
     }
 
-    fn advance(&mut self, state: &mut State, t_end: Option<Real>) -> Result<StepReport, SolverError> {
+    /// One step of [`Solver::advance_to`]`(state, t_end)`: the step the bounds allow, shortened
+    /// to land on `t_end` (s) as that interval's last steps are; nothing when `state` is there.
+    pub fn step_toward(&mut self, state: &mut State, t_end: Real) -> Result<StepReport, SolverError> {
+        self.advance(state, Some(t_end), true)
+    }
+
+    fn advance(&mut self, state: &mut State, t_end: Option<Real>, once: bool) -> Result<StepReport, SolverError> {
         #[cfg(feature = "gpu")]
         if let Some(gpu) = self.gpu.as_mut() {
-            return advance_with(&mut self.core, gpu.as_mut(), state, t_end);
+            return advance_with(&mut self.core, gpu.as_mut(), state, t_end, once);
         }
-        advance_with(&mut self.core, &mut self.cpu, state, t_end)
+        advance_with(&mut self.core, &mut self.cpu, state, t_end, once)
     }
 
     /// The water's step bounds (its solver's and its walls') for water moving at `speed` (m/s)
