@@ -377,8 +377,9 @@ fn verify(root: &Path) -> bool {
     dfsph_bench.current_dir(root);
     dfsph_bench.args(["--dfsph", "--sizes", "5000", "--reps", "1"]);
     steps.push(("gpu bench (DFSPH solves, small)", dfsph_bench));
-    // A coupled scene split over 2 and 4 ranks, each rank's ghosts sent over MPI, against one
-    // process's forces (issue 16; one thread a rank: the ranks share the cores).
+    // A coupled scene run over 2 and 4 MPI ranks (own particles, ghosts and migrants sent
+    // over MPI, the step reduced over ranks) against one process's run (issue 16; one thread a
+    // rank: the ranks share the cores).
     for ranks in ["2", "4"] {
         let mut mpi = Command::new("mpirun");
         mpi.current_dir(root);
@@ -386,6 +387,7 @@ fn verify(root: &Path) -> bool {
         mpi.args(["--allow-run-as-root", "--oversubscribe", "-np", ranks]);
         mpi.arg(release_binary(root, "loam-mpi-check"));
         mpi.arg(root.join("tests").join("scenes").join("decomposition-mixture.toml"));
+        mpi.arg("--adaptive");
         steps.push((
             if ranks == "2" {
                 "mpi check (2 ranks)"

@@ -1,189 +1,169 @@
-//! `mpirun -n N loam-mpi-check SCENE [STEPS]` (feature `mpi`, issue 16 in progress): one step
-//! of a scene split over N ranks, with each rank's ghosts sent to it over MPI, against one
-//! process's forces.
+//! `mpirun -n N loam-mpi-check SCENE [--until SECONDS] [--scale FACTOR] [--adaptive]`
+//! (feature `mpi`, issue 16 in progress): a scene run over N MPI ranks against the same scene
+//! run in one process.
 //!
-//! Every rank runs the whole scene on its own to `STEPS` (default 150; the same arithmetic on
-//! each), so that the contacts carry springs and the grains a wetness memory. Then each rank
-//! keeps only its own particles (`solver::decomposition`, bisection by particle count), sends
-//! every other rank the particles within `GHOST_RANGES` interaction ranges of that rank's
-//! region (`MPI_Alltoallv` of particle records), builds its part from its own particles and
-//! what it received, and steps it once. The forces on its own particles go to rank 0, which
-//! compares them, by particle id, with its one-process step: the largest difference over the
-//! largest force must be below 1e-12 for the water, the grains and their torques. Each ghost
-//! grain's contact springs (`Solver::term_history_of`) go with it in a second exchange; a rank
-//! takes from its own run only its own grains' springs.
-//! The scene must have a fixed step (`[solver] fixed_dt`): the bounds are not yet reduced
-//! over ranks. Exit status 0 when every rank matches, 1 otherwise.
+//! Every rank builds the scene and runs its part of it (`solver::distributed::RankRun` over
+//! [`loam::distributed::MpiRanks`]): each step its own particles with the ghosts it received,
+//! the step the minimum over ranks of the bounds over own particles (`MPI_Allreduce`), then
+//! every particle to its owner and as a ghost to the ranks whose halo holds it, with its
+//! contact springs and wetness memory (`MPI_Alltoallv`). At `--until` (default: 0.01 s) the
+//! particles are gathered on rank 0, which runs the scene in one process to the same time and
+//! compares, by id: the same particles, the same steps, positions within 1e-6 of a particle
+//! spacing, the frame's densities within 1e-12. `--adaptive` drops the scene's `fixed_dt`.
+//! Exit status 0 when the run over ranks matches; prints `mpi_check_N_ranks pass`.
 
 use anyhow::{Context, Result, bail};
 use loam::SceneSource;
-use loam::distributed::{exchange, gather_on_root};
-use loam_base::{Forces, Group, Real, State, Vec3};
+use loam::distributed::{MpiRanks, gather_on_root};
+use loam_base::{Real, State, Vec3};
 use mpi::traits::*;
 use scene::Overrides;
 use solver::Solver;
-use solver::decomposition::{Decomposition, GHOST_RANGES, ParticleRecord, RECORD_NUMBERS};
-use std::collections::{HashMap, HashSet};
+use solver::decomposition::Decomposition;
+use solver::distributed::{Collective, RankRun};
+use std::collections::HashMap;
+use std::sync::Arc;
 use std::time::Instant;
 
-/// Numbers per force record: group, id, force (3), torque (3).
-const FORCE_NUMBERS: usize = 8;
-
-/// The forces of the particles marked in `owned_water` / `owned_soil`, as force records.
-fn force_records(state: &State, forces: &Forces, owned_water: &[bool], owned_soil: &[bool]) -> Vec<f64> {
-    let mut out = Vec::new();
-    for (i, _) in owned_water.iter().enumerate().filter(|(_, o)| **o) {
-        out.extend([0.0, Real::from(state.water.id[i])]);
-        out.extend(forces.water[i].iter().chain(Vec3::zeros().iter()));
-    }
-    for (i, _) in owned_soil.iter().enumerate().filter(|(_, o)| **o) {
-        out.extend([1.0, Real::from(state.soil.id[i])]);
-        out.extend(forces.soil[i].iter().chain(forces.soil_torque[i].iter()));
-    }
-    out
+/// The command line.
+struct Args {
+    scene: String,
+    until: Real,
+    scale: Option<Real>,
+    adaptive: bool,
 }
 
-/// The largest difference of the gathered force records from one process's, over its largest
-/// force (water, grains) and torque; and how many particles the records hold.
-fn compare(gathered: &[f64], whole: &State, forces: &Forces) -> ([Real; 3], usize) {
-    let water_at: HashMap<u32, usize> = whole.water.id.iter().enumerate().map(|(i, &id)| (id, i)).collect();
-    let soil_at: HashMap<u32, usize> = whole.soil.id.iter().enumerate().map(|(i, &id)| (id, i)).collect();
-    let largest = |v: &[Vec3]| v.iter().map(|f| f.norm()).fold(Real::MIN_POSITIVE, Real::max);
-    let scale = [
-        largest(&forces.water),
-        largest(&forces.soil),
-        largest(&forces.soil_torque),
-    ];
-    let mut worst: [Real; 3] = [0.0; 3];
-    for r in gathered.chunks_exact(FORCE_NUMBERS) {
-        let (f, t) = (Vec3::new(r[2], r[3], r[4]), Vec3::new(r[5], r[6], r[7]));
-        if r[0] == 0.0 {
-            let i = water_at[&(r[1] as u32)];
-            worst[0] = worst[0].max((f - forces.water[i]).norm() / scale[0]);
-        } else {
-            let i = soil_at[&(r[1] as u32)];
-            worst[1] = worst[1].max((f - forces.soil[i]).norm() / scale[1]);
-            worst[2] = worst[2].max((t - forces.soil_torque[i]).norm() / scale[2]);
+fn parse() -> Result<Args> {
+    let usage = "usage: mpirun -n N loam-mpi-check SCENE [--until SECONDS] [--scale FACTOR] [--adaptive]";
+    let mut args = std::env::args().skip(1);
+    let mut out = Args {
+        scene: String::new(),
+        until: 0.01,
+        scale: None,
+        adaptive: false,
+    };
+    while let Some(a) = args.next() {
+        let mut number = |what: &str| -> Result<Real> {
+            let v = args.next().with_context(|| format!("{what} needs a value; {usage}"))?;
+            v.parse().with_context(|| format!("{what} {v}: not a number"))
+        };
+        match a.as_str() {
+            "--until" => out.until = number("--until")?,
+            "--scale" => out.scale = Some(number("--scale")?),
+            "--adaptive" => out.adaptive = true,
+            s if !s.starts_with('-') && out.scene.is_empty() => out.scene = s.to_owned(),
+            s => bail!("unknown argument {s}; {usage}"),
         }
     }
-    (worst, gathered.len() / FORCE_NUMBERS)
+    if out.scene.is_empty() {
+        bail!("{usage}");
+    }
+    if !(out.until.is_finite() && out.until > 0.0) {
+        bail!("--until must be a positive time, got {}", out.until);
+    }
+    Ok(out)
+}
+
+/// The largest distance between the same particle (by id) in `a` and `b`, m, and the largest
+/// density difference over the largest density (`a_density` by `a`'s water, `b_density` by
+/// `b`'s).
+fn differences(a: &State, a_density: &[Real], b: &State, b_density: &[Real]) -> Result<(Real, Real)> {
+    let mut dx: Real = 0.0;
+    for (sa, sb) in [(&a.water, &b.water), (&a.soil, &b.soil)] {
+        if sa.len() != sb.len() {
+            bail!("{} particles over the ranks, {} in one process", sa.len(), sb.len());
+        }
+        let at: HashMap<u32, usize> = sb.id.iter().enumerate().map(|(i, &id)| (id, i)).collect();
+        for i in 0..sa.len() {
+            let j = *at.get(&sa.id[i]).context("a particle id one process does not have")?;
+            dx = dx.max((sa.position[i] - sb.position[j]).norm());
+        }
+    }
+    let at: HashMap<u32, usize> = b.water.id.iter().enumerate().map(|(i, &id)| (id, i)).collect();
+    let scale = b_density.iter().fold(Real::MIN_POSITIVE, |m, d| m.max(d.abs()));
+    let mut drho: Real = 0.0;
+    if a_density.len() != b_density.len() {
+        bail!("the gathered frame has {} densities, one process {}", a_density.len(), b_density.len());
+    }
+    for (i, d) in a_density.iter().enumerate() {
+        drho = drho.max((d - b_density[at[&a.water.id[i]]]).abs() / scale);
+    }
+    Ok((dx, drho))
+}
+
+/// Total momentum, kg m/s.
+fn momentum(state: &State) -> Vec3 {
+    [&state.water, &state.soil]
+        .iter()
+        .flat_map(|s| s.velocity.iter().zip(&s.mass).map(|(v, m)| v * *m))
+        .sum()
 }
 
 fn main() -> Result<()> {
     let universe = mpi::initialize().context("MPI did not start (run under mpirun)")?;
     let world = universe.world();
-    let (rank, size) = (world.rank() as usize, world.size() as usize);
-    let args: Vec<String> = std::env::args().skip(1).collect();
-    let Some(scene) = args.first() else {
-        bail!("usage: mpirun -n N loam-mpi-check SCENE [STEPS]");
-    };
-    let steps: u64 = args
-        .get(1)
-        .map_or(Ok(150), |s| s.parse())
-        .context("STEPS must be a whole number")?;
-    let (_, built) = SceneSource::resolve(Some(scene))?.build(Overrides::default())?;
-    let config = built.config.clone();
-    if config.settings.fixed_dt.is_none() {
-        bail!(
-            "{scene}: loam-mpi-check needs a fixed step (`[solver] fixed_dt`): the bounds are not yet reduced over ranks"
-        );
+    let ranks = MpiRanks::world();
+    let (rank, size) = (ranks.rank(), ranks.size());
+    let args = parse()?;
+    let (_, built) = SceneSource::resolve(Some(&args.scene))?.build(Overrides {
+        scale: args.scale,
+        ..Overrides::default()
+    })?;
+    let mut config = built.config.clone();
+    if args.adaptive {
+        config.settings.fixed_dt = None;
     }
-
-    // The whole run on every rank, to `steps`.
-    let mut whole = built.state.clone();
-    let mut solver = Solver::new(&config, &mut whole)?;
-    for _ in 0..steps {
-        solver.step(&mut whole)?;
+    if !built.emitters.is_empty() {
+        bail!("{}: emitters do not run over ranks yet", built.name);
     }
-    let range = solver.interaction_range(&whole);
-    let memory = solver.saturation_memory().to_vec();
-    let decomposition = Decomposition::by_count(&whole, size)?;
-
-    // This rank's particles, its ghosts from the others over MPI, and one step of its part.
-    let (own, own_memory) = decomposition.owned(rank, &whole, &memory);
-    let outgoing: Vec<Vec<f64>> = (0..size)
-        .map(|q| {
-            if q == rank {
-                Vec::new()
-            } else {
-                decomposition.ghost_records(q, &own, &own_memory, GHOST_RANGES * range)
-            }
-        })
-        .collect();
-    // With each ghost grain, the springs it heads, from this rank's own (the rank uses only
-    // its own grains' springs of the run it made).
-    let owned_grain = |id: u32| decomposition.owner(&whole.soil.position[id as usize]) == rank;
-    let own_springs = solver.term_history_of(&owned_grain)?;
-    let mut outgoing_springs = Vec::with_capacity(size);
-    for records in &outgoing {
-        let ids: HashSet<u32> = records
-            .chunks_exact(RECORD_NUMBERS)
-            .map(ParticleRecord::read)
-            .filter_map(|r| r.ok().filter(|r| r.group == Group::Soil).map(|r| r.id))
-            .collect();
-        outgoing_springs.push(solver.term_history_of(&|id| owned_grain(id) && ids.contains(&id))?);
-    }
+    let decomposition = Decomposition::by_count(&built.state, size)?;
+    let collective: Arc<dyn Collective> = Arc::new(ranks);
+    let mut run = RankRun::start(collective, &config, &built.state, decomposition)?;
+    let (lo, hi) = built.domain;
+    let walls = built.walls.clone();
+    run.set_prepare(Box::new(move |solver| {
+        solver.set_domain(lo, hi);
+        solver.set_walls(walls.clone());
+    }));
+    let (owned_water, owned_soil, first_ghosts) = (run.owned().water.len(), run.owned().soil.len(), run.ghost_count());
     world.barrier();
     let t = Instant::now();
-    let ghosts = exchange(&world, &outgoing).concat();
-    let ghost_springs = exchange(&world, &outgoing_springs);
-    let exchange_seconds = t.elapsed().as_secs_f64();
-    let part = Decomposition::part(&own, &own_memory, &ghosts, &config.soil_bodies)?;
-    let parts: Vec<&[f64]> = std::iter::once(own_springs.as_slice())
-        .chain(ghost_springs.iter().map(Vec::as_slice))
-        .collect();
-    let history = solver::join_term_histories(&parts, solver.term_ids().len())?;
-    let stepped = part.step(&config, &history)?;
-    let records = force_records(
-        &stepped.state,
-        stepped.solver.forces(),
-        &stepped.water_owned,
-        &part.soil_owned,
-    );
-    let ghost_count = ghosts.len() / RECORD_NUMBERS;
-    let sent: usize = outgoing.iter().map(Vec::len).sum::<usize>() / RECORD_NUMBERS;
-    let summary = [
-        own.water.len() as f64,
-        own.soil.len() as f64,
-        ghost_count as f64,
-        sent as f64,
-        exchange_seconds,
-        ghost_springs.iter().map(Vec::len).sum::<usize>() as f64,
-    ];
+    let steps = run.advance_to(args.until)?.len();
+    let seconds = t.elapsed().as_secs_f64();
+    let summary = [owned_water as f64, owned_soil as f64, first_ghosts as f64, seconds];
     let summaries = gather_on_root(&world, &summary);
-    let gathered = gather_on_root(&world, &records);
+    let gathered = run.gather()?;
 
-    // Rank 0: one process's step, and the comparison.
     let mut verdict = [0u8];
-    if let (Some(summaries), Some(gathered)) = (summaries, gathered) {
-        solver.step(&mut whole)?;
-        let (worst, count) = compare(&gathered, &whole, solver.forces());
+    if let (Some(summaries), Some(frame)) = (summaries, gathered) {
+        let mut whole = built.state.clone();
+        let mut solver = Solver::new(&config, &mut whole)?;
+        solver.set_domain(lo, hi);
+        solver.set_walls(built.walls.clone());
+        let t = Instant::now();
+        solver.advance_to(&mut whole, args.until)?;
+        let one_seconds = t.elapsed().as_secs_f64();
+        let one_steps = solver.stats().steps as usize;
+        let spacing = 2.0 * built.particle_radius;
+        let (dx, drho) = differences(&frame.state, &frame.fluid.density, &whole, &solver.fluid_fields().density)?;
+        let dp = (momentum(&frame.state) - momentum(&whole)).norm();
         println!(
-            "loam-mpi-check: {} on {size} ranks after {steps} steps: {} water, {} grains; interaction range {:.4} m, ghosts within {GHOST_RANGES} ranges",
+            "loam-mpi-check: {} over {size} ranks to t = {:.4} s: {} water, {} grains, {steps} steps (one process: {one_steps}, {one_seconds:.2} s)",
             built.name,
+            frame.state.time,
             whole.water.len(),
             whole.soil.len(),
-            range
         );
-        for (r, s) in summaries.chunks_exact(6).enumerate() {
+        for (r, s) in summaries.chunks_exact(4).enumerate() {
             println!(
-                "  rank {r}: {} water, {} grains owned; {} ghosts received ({} bytes, {} more with their springs), {} sent; exchanges {:.2e} s",
-                s[0],
-                s[1],
-                s[2],
-                s[2] as usize * RECORD_NUMBERS * 8,
-                s[5] as usize * 8,
-                s[3],
-                s[4]
+                "  rank {r}: {} water, {} grains owned at the start, {} ghosts; {:.2} s",
+                s[0], s[1], s[2], s[3]
             );
         }
-        let all = count == whole.water.len() + whole.soil.len();
-        let ok = all && worst.iter().all(|&w| w < 1e-12);
+        let ok = steps == one_steps && dx / spacing < 1e-6 && drho < 1e-12;
         println!(
-            "  forces on {count} owned particles against one process: water {:.1e}, grains {:.1e}, torques {:.1e} of the largest: {}",
-            worst[0],
-            worst[1],
-            worst[2],
+            "  against one process: positions {:.1e} of a spacing, densities {drho:.1e} of the largest, momentum {dp:.1e} kg m/s: {}",
+            dx / spacing,
             if ok { "pass" } else { "FAIL" }
         );
         // The line `cargo xtask verify` counts.
@@ -194,6 +174,6 @@ fn main() -> Result<()> {
     if verdict[0] == 1 {
         Ok(())
     } else {
-        bail!("rank {rank}: the ranks' forces do not match one process's")
+        bail!("rank {rank}: the run over ranks does not match one process's")
     }
 }
