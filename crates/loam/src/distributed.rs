@@ -4,6 +4,7 @@
 //! [`solver::decomposition::RECORD_NUMBERS`] of them. [`MpiRanks`] is the
 //! [`solver::distributed::Collective`] a [`solver::distributed::RankRun`] runs over.
 
+use loam_base::Real;
 use mpi::Count;
 use mpi::collective::SystemOperation;
 use mpi::datatype::{Partition, PartitionMut};
@@ -121,4 +122,195 @@ pub fn gather_on_root(world: &SimpleCommunicator, numbers: &[f64]) -> Option<Vec
         root.gather_varcount_into(numbers);
         None
     }
+}
+
+/// One rank's share of a run over ranks, in `run.json`.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RankSummary {
+    /// The rank.
+    pub rank: usize,
+    /// Water particles it owned at the end.
+    pub water_particles: usize,
+    /// Grains it owned at the end.
+    pub soil_grains: usize,
+    /// Ghosts its last part held.
+    pub ghosts: usize,
+    /// Wall time in its steps, communication included, s.
+    pub step_seconds: f64,
+    /// Wall time in communication (exchanges, reductions, waiting for the slowest rank), s.
+    pub communication_seconds: f64,
+    /// Bytes it sent to the other ranks.
+    pub bytes_sent: u64,
+}
+
+/// What a run over ranks did (`run.json`, written by rank 0).
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct RanksRunSummary {
+    /// Scene name.
+    pub scene: String,
+    /// The number of ranks.
+    pub ranks: usize,
+    /// Worker threads per rank.
+    pub threads_per_rank: usize,
+    /// Simulated time reached, s.
+    pub sim_time_s: Real,
+    /// Steps taken.
+    pub steps: usize,
+    /// Wall time, s (rank 0).
+    pub wall_time_s: f64,
+    /// Wall time rank 0 spent writing output, s.
+    pub output_seconds: f64,
+    /// Water particles at the end, over all ranks.
+    pub water_particles: usize,
+    /// Grains at the end, over all ranks.
+    pub soil_grains: usize,
+    /// Frames written.
+    pub frames_written: usize,
+    /// Each rank's share.
+    pub per_rank: Vec<RankSummary>,
+}
+
+/// `loam run` under `mpirun -n N` (N > 1): the scene split over the ranks by particle count,
+/// each rank stepping its part ([`solver::distributed::RankRun`] over [`MpiRanks`]). Rank 0
+/// writes the frames (gathered from every rank: one file a frame, in the formats asked for,
+/// with previews and surfaces) and `run.json` with each rank's counts, times and
+/// communication; the other ranks write nothing. Returns the summary on rank 0. Refused, with
+/// the reason, for what does not run over ranks yet: resuming, checkpoints, emitters, the GPU
+/// backend, `sph.dfsph`.
+pub fn run_over_ranks(
+    opts: &crate::RunOptions,
+    mut on_frame: impl FnMut(&crate::Progress),
+) -> anyhow::Result<Option<RanksRunSummary>> {
+    use anyhow::{Context, bail};
+    use solver::decomposition::Decomposition;
+    use solver::distributed::RankRun;
+    let wall = std::time::Instant::now();
+    let ranks = MpiRanks::world();
+    let (_, built) = opts.scene.build(opts.overrides())?;
+    let not_yet = |what: &str| format!("{what} does not run over several ranks yet (issue 16): run it without mpirun");
+    if !built.emitters.is_empty() {
+        bail!(not_yet("a scene with emitters"));
+    }
+    if opts.checkpoint_every.is_some() {
+        bail!(not_yet("--checkpoint-every"));
+    }
+    if opts.backend == crate::Backend::Gpu {
+        bail!(not_yet("--backend gpu"));
+    }
+    let end_time = opts.until.unwrap_or(built.end_time);
+    let fps = opts.fps.unwrap_or(built.fps);
+    if !(end_time.is_finite() && end_time > 0.0 && fps.is_finite() && fps > 0.0) {
+        bail!("the end time and fps must be positive, got {end_time} s and {fps}");
+    }
+    let frames = (end_time * fps - 1e-9).ceil().max(1.0) as usize;
+    if frames > crate::MAX_FRAMES {
+        bail!("{frames} frames are more than {}: lower --fps", crate::MAX_FRAMES);
+    }
+    let decomposition = Decomposition::by_count(&built.state, ranks.size())?;
+    let collective: std::sync::Arc<dyn Collective> = std::sync::Arc::new(ranks);
+    let mut run = RankRun::start(collective, &built.config, &built.state, decomposition)?;
+    let (lo, hi) = built.domain;
+    let walls = built.walls.clone();
+    run.set_prepare(Box::new(move |solver| {
+        solver.set_domain(lo, hi);
+        solver.set_walls(walls.clone());
+    }));
+    let root = ranks.rank() == 0;
+    let radius = built.particle_radius;
+    let camera = crate::preview::Camera::front(lo, hi, 800);
+    let boundary: Vec<loam_base::Vec3> = built.state.boundary.position.clone();
+    let mut index = Vec::new();
+    let mut output_seconds = 0.0;
+    let write = |k: usize, frame: crate::FrameSource<'_>, index: &mut Vec<crate::output::FrameEntry>| {
+        let preview = opts.preview.then_some((&camera, &boundary, radius));
+        index.push(crate::write_all(&opts.out, k, frame, opts, preview, radius)?);
+        crate::output::write_index(&opts.out, index)
+    };
+    if root {
+        crate::prepare_out_dir(opts, false)?;
+        let t = std::time::Instant::now();
+        let mut whole = built.state.clone();
+        let mut solver = solver::Solver::new(&built.config, &mut whole)?;
+        solver.refresh_fluid_fields(&whole);
+        if opts.formats.contains(&crate::output::Format::Vtk) {
+            crate::output::write_boundary(&opts.out, &whole.boundary, radius)?;
+        }
+        let frame = crate::FrameSource {
+            state: &whole,
+            fluid: solver.fluid_fields(),
+            coupling: solver.coupling_fields(),
+        };
+        write(0, frame, &mut index)?;
+        output_seconds += t.elapsed().as_secs_f64();
+    }
+    let (mut steps, mut step_seconds) = (0, 0.0);
+    let mut last = None;
+    for k in 1..=frames {
+        let t = std::time::Instant::now();
+        steps += run.advance_to((k as Real / fps).min(end_time))?.len();
+        step_seconds += t.elapsed().as_secs_f64();
+        if let Some(g) = run.gather()? {
+            let t = std::time::Instant::now();
+            let frame = crate::FrameSource {
+                state: &g.state,
+                fluid: &g.fluid,
+                coupling: &g.coupling,
+            };
+            write(k, frame, &mut index).with_context(|| format!("writing frame {k}"))?;
+            output_seconds += t.elapsed().as_secs_f64();
+            on_frame(&crate::Progress {
+                frame: k,
+                frames,
+                time: g.state.time,
+                end_time,
+                steps: steps as u64,
+                wall: wall.elapsed().as_secs_f64(),
+            });
+            last = Some(g);
+        }
+    }
+    let c = run.communication();
+    let mine = [
+        run.owned().water.len() as f64,
+        run.owned().soil.len() as f64,
+        run.ghost_count() as f64,
+        step_seconds,
+        c.seconds,
+        c.bytes_sent as f64,
+    ];
+    let all = gather_on_root(&SimpleCommunicator::world(), &mine);
+    let (Some(all), Some(last)) = (all, last) else {
+        return Ok(None);
+    };
+    let per_rank: Vec<RankSummary> = all
+        .chunks_exact(mine.len())
+        .enumerate()
+        .map(|(rank, r)| RankSummary {
+            rank,
+            water_particles: r[0] as usize,
+            soil_grains: r[1] as usize,
+            ghosts: r[2] as usize,
+            step_seconds: r[3],
+            communication_seconds: r[4],
+            bytes_sent: r[5] as u64,
+        })
+        .collect();
+    let summary = RanksRunSummary {
+        scene: built.name.clone(),
+        ranks: per_rank.len(),
+        threads_per_rank: rayon::current_num_threads(),
+        sim_time_s: last.state.time,
+        steps,
+        wall_time_s: wall.elapsed().as_secs_f64(),
+        output_seconds,
+        water_particles: last.state.water.len(),
+        soil_grains: last.state.soil.len(),
+        frames_written: index.len(),
+        per_rank,
+    };
+    crate::output::write_atomic(
+        &opts.out.join("run.json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
+    )?;
+    Ok(Some(summary))
 }

@@ -158,6 +158,16 @@ pub enum Backend {
     Gpu,
 }
 
+/// Whether this process was started by `mpirun` with more than one rank (Open MPI's
+/// `OMPI_COMM_WORLD_SIZE`, or a PMI launcher's `PMI_SIZE`): then `loam run` runs over the
+/// ranks. Read before MPI starts, so that a plain `loam run` never starts it.
+pub fn launched_over_ranks() -> bool {
+    ["OMPI_COMM_WORLD_SIZE", "PMI_SIZE"]
+        .iter()
+        .filter_map(|k| std::env::var(k).ok())
+        .any(|v| v.trim().parse::<usize>().is_ok_and(|n| n > 1))
+}
+
 /// Everything a run is configured with (saved as `run-config.json` for `loam resume`).
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct RunOptions {
@@ -408,7 +418,7 @@ pub fn run_scene(
             let entry = write_all(
                 out,
                 0,
-                &runner,
+                FrameSource::of(&runner),
                 opts,
                 opts.preview.then_some((&camera, &boundary_positions, radius)),
                 radius,
@@ -464,7 +474,7 @@ pub fn run_scene(
         index.push(write_all(
             out,
             k,
-            &runner,
+            FrameSource::of(&runner),
             opts,
             opts.preview.then_some((&camera, &boundary_positions, radius)),
             radius,
@@ -613,42 +623,50 @@ fn finish(out: &Path, s: &mut RunSummary, runner: &SceneRunner, wall: Instant, o
     output::write_atomic(&out.join("run.json"), serde_json::to_string_pretty(s)?.as_bytes())
 }
 
+/// What a frame shows: the state and the fields of the step that led to it.
+struct FrameSource<'a> {
+    state: &'a loam_base::State,
+    fluid: &'a loam_base::term::FluidFields,
+    coupling: &'a loam_base::term::CouplingFields,
+}
+
+impl<'a> FrameSource<'a> {
+    fn of(runner: &'a SceneRunner) -> Self {
+        FrameSource {
+            state: &runner.state,
+            fluid: runner.solver.fluid_fields(),
+            coupling: runner.solver.coupling_fields(),
+        }
+    }
+}
+
 fn write_all(
     out: &Path,
     k: usize,
-    runner: &SceneRunner,
+    frame: FrameSource<'_>,
     opts: &RunOptions,
     preview: Option<(&preview::Camera, &Vec<Vec3>, Real)>,
     radius: Real,
 ) -> Result<FrameEntry> {
-    let data = FrameData::new(
-        &runner.state,
-        runner.solver.fluid_fields(),
-        runner.solver.coupling_fields(),
-    );
+    let state = frame.state;
+    let data = FrameData::new(state, frame.fluid, frame.coupling);
     let mut files = output::write_frame(out, k, &data, &opts.formats)?;
     if opts.surface {
-        let mesh = surface::reconstruct(&runner.state.water.position, radius)?;
+        let mesh = surface::reconstruct(&state.water.position, radius)?;
         let format = opts.surface_format;
         let name = format!("surface_{k:05}.{}", format.extension());
         output::write_atomic(&out.join(&name), &mesh.encode(format)?)?;
         files.push(name);
     }
     if let Some((cam, boundary, radius)) = preview {
-        let rgb = preview::render(
-            cam,
-            &runner.state.water.position,
-            &runner.state.soil.position,
-            boundary,
-            radius,
-        );
+        let rgb = preview::render(cam, &state.water.position, &state.soil.position, boundary, radius);
         let name = format!("preview_{k:05}.png");
         output::write_atomic(&out.join(&name), &preview::png_bytes(cam.size, &rgb))?;
         files.push(name);
     }
     Ok(FrameEntry {
         frame: k,
-        time: runner.state.time,
+        time: state.time,
         files,
     })
 }

@@ -376,6 +376,54 @@ fn print_summary(s: &RunSummary, out: &std::path::Path) -> Ended {
     Ended::Interrupted
 }
 
+/// `loam run` under `mpirun -n N` (feature `mpi`): rank 0 shows the progress and the summary.
+#[cfg(feature = "mpi")]
+fn run_over_ranks(opts: &RunOptions, quiet: bool) -> Result<Ended> {
+    use solver::distributed::Collective;
+    let _universe = mpi::initialize().context("MPI did not start (is this mpirun?)")?;
+    let root = loam::distributed::MpiRanks::world().rank() == 0;
+    let bar = progress_bar(quiet || !root);
+    let summary = loam::distributed::run_over_ranks(opts, |p| report(p, &bar, quiet));
+    bar.finish_and_clear();
+    if let Some(s) = summary? {
+        println!(
+            "{}: {} steps to t = {:.4} s over {} ranks ({} threads each) in {}; {} frames in {}",
+            s.scene,
+            s.steps,
+            s.sim_time_s,
+            s.ranks,
+            s.threads_per_rank,
+            loam::human_duration(s.wall_time_s),
+            s.frames_written,
+            opts.out.display()
+        );
+        for r in &s.per_rank {
+            println!(
+                "  rank {}: {} water, {} grains, {} ghosts; steps {:.2} s, of which communication {:.2} s; {} sent",
+                r.rank,
+                r.water_particles,
+                r.soil_grains,
+                r.ghosts,
+                r.step_seconds,
+                r.communication_seconds,
+                human_bytes(r.bytes_sent)
+            );
+        }
+    }
+    Ok(Ended::Done)
+}
+
+/// `n` bytes as kB, MB or GB.
+#[cfg(feature = "mpi")]
+fn human_bytes(n: u64) -> String {
+    let n = n as f64;
+    match n {
+        n if n >= 1e9 => format!("{:.2} GB", n / 1e9),
+        n if n >= 1e6 => format!("{:.1} MB", n / 1e6),
+        n => format!("{:.1} kB", n / 1e3),
+    }
+}
+
 fn run(cli: Cli, interrupts: &Interrupts) -> Result<Ended> {
     check_threads(cli.threads)?;
     if let Some(n) = cli.threads {
@@ -440,6 +488,16 @@ fn run(cli: Cli, interrupts: &Interrupts) -> Result<Ended> {
                 },
                 overwrite,
             };
+            if loam::launched_over_ranks() {
+                #[cfg(feature = "mpi")]
+                return run_over_ranks(&opts, quiet);
+                #[cfg(not(feature = "mpi"))]
+                anyhow::bail!(
+                    "started by mpirun with several ranks, but this loam was built without MPI: every rank \
+                     would run the whole scene into the same folder. Rebuild with \
+                     `cargo build --release -p loam --features mpi` (needs Open MPI and libclang)"
+                );
+            }
             let bar = progress_bar(quiet);
             let summary = loam::run_scene(&opts, None, stop, |p| report(p, &bar, quiet));
             bar.finish_and_clear();

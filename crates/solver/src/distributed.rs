@@ -23,7 +23,9 @@ use crate::{Solver, SolverConfig, SolverError, StepReport, join_term_histories};
 use loam_base::term::{CouplingFields, FluidFields};
 use loam_base::{Group, ParticleSet, Real, State, Vec3};
 use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
+use std::time::Instant;
 
 /// The name of the step bound when another rank's particles set the step.
 pub const OTHER_RANK_BOUND: &str = "another_rank";
@@ -150,6 +152,67 @@ impl Collective for ThreadRanks {
     }
 }
 
+/// A [`Collective`] that counts what goes through it: the wall time in its operations (the
+/// communication, with the waiting for the slowest rank) and the numbers this rank sent to
+/// others.
+struct Clocked {
+    inner: Arc<dyn Collective>,
+    nanoseconds: AtomicU64,
+    numbers_sent: AtomicU64,
+}
+
+impl Clocked {
+    fn time<T>(&self, op: impl FnOnce() -> T) -> T {
+        let t = Instant::now();
+        let out = op();
+        self.nanoseconds
+            .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
+        out
+    }
+}
+
+impl Collective for Clocked {
+    fn rank(&self) -> usize {
+        self.inner.rank()
+    }
+
+    fn size(&self) -> usize {
+        self.inner.size()
+    }
+
+    fn exchange(&self, outgoing: Vec<Vec<Real>>) -> Result<Vec<Vec<Real>>, SolverError> {
+        let rank = self.inner.rank();
+        let sent: usize = outgoing
+            .iter()
+            .enumerate()
+            .filter(|(q, _)| *q != rank)
+            .map(|(_, m)| m.len())
+            .sum();
+        self.numbers_sent.fetch_add(sent as u64, Ordering::Relaxed);
+        self.time(|| self.inner.exchange(outgoing))
+    }
+
+    fn min(&self, value: Real) -> Result<Real, SolverError> {
+        self.numbers_sent
+            .fetch_add((self.inner.size() - 1) as u64, Ordering::Relaxed);
+        self.time(|| self.inner.min(value))
+    }
+
+    fn abort(&self, why: &str) {
+        self.inner.abort(why);
+    }
+}
+
+/// What a rank's run has spent on communication so far ([`RankRun::communication`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct Communication {
+    /// Wall time in the ranks' operations (exchanges, reductions, and the waiting in them for
+    /// the slowest rank), s.
+    pub seconds: f64,
+    /// Bytes this rank sent to the others (8 a number).
+    pub bytes_sent: u64,
+}
+
 /// A solver's place in a run over ranks ([`Solver::join_ranks`]).
 #[derive(Clone)]
 pub(crate) struct RankLink {
@@ -178,7 +241,7 @@ pub type PrepareSolver = Box<dyn Fn(&mut Solver) + Send + Sync>;
 
 /// One rank's run ([`RankRun::start`], [`RankRun::step`]).
 pub struct RankRun {
-    collective: Arc<dyn Collective>,
+    collective: Arc<Clocked>,
     decomposition: Arc<Decomposition>,
     config: SolverConfig,
     /// How far from its region a rank sees ghosts, m: [`GHOST_RANGES`] interaction ranges.
@@ -248,7 +311,11 @@ impl RankRun {
         let (owned, _) = decomposition.owned(rank, whole, &[]);
         let ghosts = decomposition.ghost_records(rank, whole, &[], ghost_range);
         Ok(RankRun {
-            collective,
+            collective: Arc::new(Clocked {
+                inner: collective,
+                nanoseconds: AtomicU64::new(0),
+                numbers_sent: AtomicU64::new(0),
+            }),
             decomposition: Arc::new(decomposition),
             config: config.clone(),
             ghost_range,
@@ -275,6 +342,14 @@ impl RankRun {
     /// How many ghost particles the next step's part holds.
     pub fn ghost_count(&self) -> usize {
         self.ghosts.len() / RECORD_NUMBERS
+    }
+
+    /// What this rank's run has spent on communication so far.
+    pub fn communication(&self) -> Communication {
+        Communication {
+            seconds: self.collective.nanoseconds.load(Ordering::Relaxed) as f64 * 1e-9,
+            bytes_sent: self.collective.numbers_sent.load(Ordering::Relaxed) * 8,
+        }
     }
 
     /// The decomposition.

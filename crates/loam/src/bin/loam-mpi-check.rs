@@ -83,7 +83,11 @@ fn differences(a: &State, a_density: &[Real], b: &State, b_density: &[Real]) -> 
     let scale = b_density.iter().fold(Real::MIN_POSITIVE, |m, d| m.max(d.abs()));
     let mut drho: Real = 0.0;
     if a_density.len() != b_density.len() {
-        bail!("the gathered frame has {} densities, one process {}", a_density.len(), b_density.len());
+        bail!(
+            "the gathered frame has {} densities, one process {}",
+            a_density.len(),
+            b_density.len()
+        );
     }
     for (i, d) in a_density.iter().enumerate() {
         drho = drho.max((d - b_density[at[&a.water.id[i]]]).abs() / scale);
@@ -145,7 +149,12 @@ fn main() -> Result<()> {
         let one_seconds = t.elapsed().as_secs_f64();
         let one_steps = solver.stats().steps as usize;
         let spacing = 2.0 * built.particle_radius;
-        let (dx, drho) = differences(&frame.state, &frame.fluid.density, &whole, &solver.fluid_fields().density)?;
+        let (dx, drho) = differences(
+            &frame.state,
+            &frame.fluid.density,
+            &whole,
+            &solver.fluid_fields().density,
+        )?;
         let dp = (momentum(&frame.state) - momentum(&whole)).norm();
         println!(
             "loam-mpi-check: {} over {size} ranks to t = {:.4} s: {} water, {} grains, {steps} steps (one process: {one_steps}, {one_seconds:.2} s)",
