@@ -175,3 +175,52 @@ fn the_clay_funnel_over_ranks_follows_one_process() {
 fn the_wcsph_dam_break_over_ranks_follows_one_process() {
     matches_one_process("dam-break-wcsph", false, Some(0.125), 0.02, 1e-6);
 }
+
+#[test]
+fn what_does_not_run_over_ranks_yet_is_refused_with_the_reason() {
+    let (start, config) = scene("dam-break", false, Some(0.125));
+    let collective: Arc<dyn Collective> = Arc::new(ThreadRanks::new(1).remove(0));
+    let d = Decomposition::by_count(&start, 1).unwrap();
+    let e = RankRun::start(collective.clone(), &config, &start, d.clone())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("sph.dfsph") && e.contains("sph.wcsph"), "{e}");
+    let (start, config) = scene("soil-pouring-clay", false, Some(0.125));
+    let e = RankRun::start(collective, &config, &start, Decomposition::by_count(&start, 2).unwrap())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("2 regions for 1 ranks"), "{e}");
+    // A history that is not the solver's terms' is refused, and nothing is stepped.
+    let mut state = start.clone();
+    let mut solver = Solver::new(&config, &mut state).unwrap();
+    let e = solver.replace_particles(&state, &config.soil_bodies, &[5.0, 1.0], Vec::new());
+    assert!(e.is_err());
+}
+
+#[test]
+fn a_rank_that_stops_stops_the_others_with_its_message() {
+    let ranks = ThreadRanks::new(3);
+    std::thread::scope(|s| {
+        let handles: Vec<_> = ranks
+            .iter()
+            .map(|r| {
+                s.spawn(move || {
+                    if r.rank() == 1 {
+                        r.abort("watchdog `escaped`: water particle 7");
+                        return Err("stopped".to_owned());
+                    }
+                    r.exchange(vec![vec![1.0]; 3]).map(|_| ()).map_err(|e| e.to_string())
+                })
+            })
+            .collect();
+        for (k, h) in handles.into_iter().enumerate() {
+            let e = h.join().unwrap().unwrap_err();
+            assert!(
+                k == 1 || e.contains("rank 1: watchdog `escaped`: water particle 7"),
+                "{e}"
+            );
+        }
+    });
+}

@@ -210,11 +210,8 @@ pub fn run_over_ranks(
     let collective: std::sync::Arc<dyn Collective> = std::sync::Arc::new(ranks);
     let mut run = RankRun::start(collective, &built.config, &built.state, decomposition)?;
     let (lo, hi) = built.domain;
-    let walls = built.walls.clone();
-    run.set_prepare(Box::new(move |solver| {
-        solver.set_domain(lo, hi);
-        solver.set_walls(walls.clone());
-    }));
+    run.solver_mut().set_domain(lo, hi);
+    run.solver_mut().set_walls(built.walls.clone());
     let root = ranks.rank() == 0;
     let radius = built.particle_radius;
     let camera = crate::preview::Camera::front(lo, hi, 800);

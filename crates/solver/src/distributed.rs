@@ -15,8 +15,8 @@
 //!
 //! Not yet over ranks (refused with [`SolverError::Ranks`]): a pressure projection
 //! (`sph.dfsph`: its solves need a reduction per convergence check and exchanges between
-//! iterations), the GPU backend. A fresh solver is built for each step (its neighbour grids and
-//! the Akinci volumes of every boundary particle are rebuilt): correct, not yet fast.
+//! iterations), the GPU backend. Every rank holds every boundary particle, and particles
+//! migrate every step.
 
 use crate::decomposition::{Decomposition, GHOST_RANGES, ParticleRecord, RECORD_NUMBERS};
 use crate::{Solver, SolverConfig, SolverError, StepReport, join_term_histories};
@@ -236,9 +236,6 @@ impl RankLink {
 /// Numbers before a handoff message's parts: whether the grains carry a wetness memory.
 const HANDOFF_HEADER: usize = 1;
 
-/// What a [`RankRun`] does to each step's solver before it steps ([`RankRun::set_prepare`]).
-pub type PrepareSolver = Box<dyn Fn(&mut Solver) + Send + Sync>;
-
 /// One rank's run ([`RankRun::start`], [`RankRun::step`]).
 pub struct RankRun {
     collective: Arc<Clocked>,
@@ -257,8 +254,10 @@ pub struct RankRun {
     /// Pieces of term history for the next step (the springs the own grains and the ghost
     /// grains head), to join.
     springs: Vec<Vec<Real>>,
-    /// Applied to each step's solver (the watchdog's domain and walls, an interrupt).
-    prepare: Option<PrepareSolver>,
+    /// The rank's solver, built for the whole scene (its grids' cells, the boundary's volumes,
+    /// the soil sub-steps as one process's) and given the rank's part before each step
+    /// ([`Solver::replace_particles`]).
+    solver: Solver,
     /// This rank's particles after the last step as [`FRAME_NUMBERS`] numbers each: their
     /// records and the fields a frame shows ([`RankRun::gather`]).
     frame: Vec<Real>,
@@ -305,18 +304,22 @@ impl RankRun {
             )));
         }
         let mut probe = whole.clone();
-        let solver = Solver::new(config, &mut probe)?;
+        let mut solver = Solver::new(config, &mut probe)?;
         let ghost_range = GHOST_RANGES * solver.interaction_range(whole);
         let rank = collective.rank();
-        let (owned, _) = decomposition.owned(rank, whole, &[]);
+        let (mut owned, _) = decomposition.owned(rank, whole, &[]);
+        owned.boundary = probe.boundary;
         let ghosts = decomposition.ghost_records(rank, whole, &[], ghost_range);
+        let collective = Arc::new(Clocked {
+            inner: collective,
+            nanoseconds: AtomicU64::new(0),
+            numbers_sent: AtomicU64::new(0),
+        });
+        let decomposition = Arc::new(decomposition);
+        solver.join_ranks(collective.clone(), decomposition.clone())?;
         Ok(RankRun {
-            collective: Arc::new(Clocked {
-                inner: collective,
-                nanoseconds: AtomicU64::new(0),
-                numbers_sent: AtomicU64::new(0),
-            }),
-            decomposition: Arc::new(decomposition),
+            collective,
+            decomposition,
             config: config.clone(),
             ghost_range,
             terms: solver.term_ids().len(),
@@ -324,14 +327,20 @@ impl RankRun {
             memory: None,
             ghosts,
             springs: Vec::new(),
-            prepare: None,
+            solver,
             frame: Vec::new(),
         })
     }
 
-    /// Sets what each step's solver gets before it steps (the watchdog's domain and walls).
-    pub fn set_prepare(&mut self, prepare: PrepareSolver) {
-        self.prepare = Some(prepare);
+    /// The rank's solver, to set the watchdog's domain and walls or read the statistics of
+    /// its steps.
+    pub fn solver_mut(&mut self) -> &mut Solver {
+        &mut self.solver
+    }
+
+    /// The statistics of this rank's steps (its own bounds, stages and terms).
+    pub fn stats(&self) -> &crate::RunStats {
+        self.solver.stats()
     }
 
     /// This rank's own particles (each group in ascending id).
@@ -385,27 +394,30 @@ impl RankRun {
 
     fn try_step(&mut self, t_end: Option<Real>) -> Result<StepReport, SolverError> {
         let memory = self.memory.as_deref().unwrap_or(&[]);
+        let boundary = std::mem::take(&mut self.owned.boundary);
         let part = Decomposition::part(&self.owned, memory, &self.ghosts, &self.config.soil_bodies)
-            .map_err(|e| SolverError::Ranks(e.to_string()))?;
+            .map_err(|e| SolverError::Ranks(e.to_string()));
+        self.owned.boundary = boundary;
+        let part = part?;
         let pieces: Vec<&[Real]> = self.springs.iter().map(Vec::as_slice).collect();
         let history = join_term_histories(&pieces, self.terms)?;
-        let mut config = self.config.clone();
-        config.soil_bodies = part.soil_bodies.clone();
         let mut state = part.state;
-        let mut solver = Solver::new(&config, &mut state)?;
-        solver.restore_term_history(&history)?;
-        if self.memory.is_some() {
-            solver.set_saturation_memory(part.soil_memory);
-        }
-        solver.join_ranks(self.collective.clone(), self.decomposition.clone())?;
-        if let Some(prepare) = &self.prepare {
-            prepare(&mut solver);
-        }
-        let report = match t_end {
-            Some(t) => solver.step_toward(&mut state, t)?,
-            None => solver.step(&mut state)?,
+        state.boundary = std::mem::take(&mut self.owned.boundary);
+        let memory = if self.memory.is_some() {
+            part.soil_memory
+        } else {
+            Vec::new()
         };
-        self.hand_on(&solver, &state)?;
+        let stepped = self
+            .solver
+            .replace_particles(&state, &part.soil_bodies, &history, memory)
+            .and_then(|()| match t_end {
+                Some(t) => self.solver.step_toward(&mut state, t),
+                None => self.solver.step(&mut state),
+            });
+        self.owned.boundary = std::mem::take(&mut state.boundary);
+        let report = stepped?;
+        self.hand_on(&state)?;
         Ok(report)
     }
 
@@ -413,7 +425,8 @@ impl RankRun {
     /// its owner, and as a ghost to each other rank within the halo, with the springs it heads
     /// and its memory; then what the others sent becomes this rank's particles, ghosts and
     /// springs for the next step.
-    fn hand_on(&mut self, solver: &Solver, state: &State) -> Result<(), SolverError> {
+    fn hand_on(&mut self, state: &State) -> Result<(), SolverError> {
+        let solver = &self.solver;
         let size = self.collective.size();
         let memory = solver.saturation_memory();
         let has_memory = !memory.is_empty();

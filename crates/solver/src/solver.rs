@@ -755,6 +755,47 @@ impl Solver {
         Ok(())
     }
 
+    /// Takes another set of moving particles between two steps — a rank's part in a run over
+    /// several processes, its own particles and its ghosts of this step — in place of the last
+    /// one, keeping what does not depend on them (the terms' parameters, the grids' cells, the
+    /// boundary's grid and volumes, the statistics): `soil_bodies` renumbered to `state`'s
+    /// grains, every term's history replaced by `history` (as [`Solver::term_history`]; empty
+    /// for none) and the wetness memory by `memory` (per grain of `state`; empty for none).
+    /// The boundary of `state` must be the one the solver was built with. On the CPU backend
+    /// and without a pressure projection (its warm start is per particle).
+    pub fn replace_particles(
+        &mut self,
+        state: &State,
+        soil_bodies: &[loam_base::SoilBody],
+        history: &[Real],
+        memory: Vec<Real>,
+    ) -> Result<(), SolverError> {
+        if self.on_gpu() || self.core.projection.is_some() {
+            return Err(SolverError::State(
+                "only a CPU solver without a pressure projection takes another set of particles".into(),
+            ));
+        }
+        validate_state(state)?;
+        let terms = self.core.terms.len();
+        let histories = match history {
+            [] => vec![&[][..]; terms],
+            h => unpack_histories(h, terms)
+                .ok_or_else(|| SolverError::State("a term history that does not fit the solver's terms".into()))?,
+        };
+        for (term, h) in self.core.terms.iter_mut().zip(histories) {
+            term.bind_soil_bodies(soil_bodies)
+                .map_err(|e| SolverError::Config(format!("term `{}`: {e}", term.id())))?;
+            if !term.restore_history(h) {
+                return Err(SolverError::State(format!(
+                    "term `{}`: a history that does not fit it",
+                    term.id()
+                )));
+            }
+        }
+        self.core.saturation_memory = memory;
+        Ok(())
+    }
+
     /// Restores the remembered saturation (from a checkpoint), before the next coupling update.
     pub fn set_saturation_memory(&mut self, memory: Vec<Real>) {
         self.core.saturation_memory = memory;

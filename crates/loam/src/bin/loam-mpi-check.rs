@@ -124,11 +124,8 @@ fn main() -> Result<()> {
     let collective: Arc<dyn Collective> = Arc::new(ranks);
     let mut run = RankRun::start(collective, &config, &built.state, decomposition)?;
     let (lo, hi) = built.domain;
-    let walls = built.walls.clone();
-    run.set_prepare(Box::new(move |solver| {
-        solver.set_domain(lo, hi);
-        solver.set_walls(walls.clone());
-    }));
+    run.solver_mut().set_domain(lo, hi);
+    run.solver_mut().set_walls(built.walls.clone());
     let (owned_water, owned_soil, first_ghosts) = (run.owned().water.len(), run.owned().soil.len(), run.ghost_count());
     world.barrier();
     let t = Instant::now();
