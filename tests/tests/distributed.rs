@@ -177,15 +177,13 @@ fn the_wcsph_dam_break_over_ranks_follows_one_process() {
 }
 
 #[test]
-fn what_does_not_run_over_ranks_yet_is_refused_with_the_reason() {
-    let (start, config) = scene("dam-break", false, Some(0.125));
+fn the_dfsph_dam_break_over_ranks_follows_one_process() {
+    matches_one_process("dam-break", false, Some(0.125), 0.04, 1e-6);
+}
+
+#[test]
+fn what_does_not_fit_a_run_over_ranks_is_refused_with_the_reason() {
     let collective: Arc<dyn Collective> = Arc::new(ThreadRanks::new(1).remove(0));
-    let d = Decomposition::by_count(&start, 1).unwrap();
-    let e = RankRun::start(collective.clone(), &config, &start, d.clone())
-        .err()
-        .unwrap()
-        .to_string();
-    assert!(e.contains("sph.dfsph") && e.contains("sph.wcsph"), "{e}");
     let (start, config) = scene("soil-pouring-clay", false, Some(0.125));
     let e = RankRun::start(collective, &config, &start, Decomposition::by_count(&start, 2).unwrap())
         .err()
@@ -195,7 +193,7 @@ fn what_does_not_run_over_ranks_yet_is_refused_with_the_reason() {
     // A history that is not the solver's terms' is refused, and nothing is stepped.
     let mut state = start.clone();
     let mut solver = Solver::new(&config, &mut state).unwrap();
-    let e = solver.replace_particles(&state, &config.soil_bodies, &[5.0, 1.0], Vec::new());
+    let e = solver.replace_particles(&state, &config.soil_bodies, &[5.0, 1.0], Vec::new(), &[]);
     assert!(e.is_err());
 }
 

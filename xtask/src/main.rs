@@ -397,6 +397,15 @@ fn verify(root: &Path) -> bool {
             mpi,
         ));
     }
+    // The DFSPH dam break over 2 ranks: the solves' sums over ranks and the ghosts' velocities
+    // exchanged between iterations.
+    let mut mpi = Command::new("mpirun");
+    mpi.current_dir(root);
+    mpi.env("RAYON_NUM_THREADS", "1");
+    mpi.args(["--allow-run-as-root", "--oversubscribe", "-np", "2"]);
+    mpi.arg(release_binary(root, "loam-mpi-check"));
+    mpi.args(["dam-break", "--scale", "0.125", "--until", "0.04"]);
+    steps.push(("mpi check (DFSPH dam break, 2 ranks)", mpi));
     let mut validate = Command::new(release_binary(root, "loam-validate"));
     validate.current_dir(root);
     validate.arg("--out").arg(root.join("target").join("validation"));

@@ -24,8 +24,8 @@ pub use error::ParamError;
 pub use grid::NeighborGrid;
 pub use particles::{BoundarySet, Forces, Group, ParticleSet, State};
 pub use term::{
-    CouplingFields, KernelSums, Needs, Projection, Relaxation, SoilBody, SolveOutcome, StepContext, Term, TermError,
-    TermId, TimeStepBound,
+    CouplingFields, KernelSums, Needs, Projection, Relaxation, SoilBody, SolveOutcome, SolveRanks, StepContext, Term,
+    TermError, TermId, TimeStepBound,
 };
 
 /// Volume of a sphere of radius `radius` (m): `4/3 π r³`, m³ (a soil grain's volume `V_k`).

@@ -306,6 +306,13 @@ pub type KernelSums<'a> = (&'a [Real], &'a [Real]);
 /// A term is a projection by returning `Some` from [`Term::projection`]; the rest of the step
 /// treats it as any term (its [`Term::accumulate`] adds its non-pressure forces, e.g. viscosity).
 pub trait Projection {
+    /// Links the solve to the other ranks of a run over several processes for this step
+    /// (`None`: a run in one process), before [`Projection::begin`]. Returns whether the
+    /// projection can run over ranks; the default cannot (and says so only for `Some`).
+    fn set_ranks(&mut self, ranks: Option<std::sync::Arc<dyn SolveRanks>>) -> bool {
+        ranks.is_none()
+    }
+
     /// Stage 2, for a projection that keeps neighbour lists: builds this step's lists on
     /// `ctx`'s water and wall grids and returns, per water particle, the density summation's
     /// kernel sums `Σ_j m_j W_ij` (kg/m³, itself included) and `Σ_b V_b W_ib` (dimensionless),
@@ -334,6 +341,20 @@ pub trait Projection {
     /// fit the current water.
     fn restore_memory(&mut self, memory: &[Real]) -> bool;
 
+    /// What [`Projection::memory`] holds per water particle, `width` numbers each in the
+    /// state's order, as `(width, numbers)`: what goes with a particle to another rank in a run
+    /// over several processes. Default: nothing.
+    fn particle_memory(&self) -> (usize, Vec<Real>) {
+        (0, Vec::new())
+    }
+
+    /// Replaces the per-particle memory by `memory` ([`Projection::particle_memory`]'s layout,
+    /// for the current water; empty: none, as before a first step), keeping the rest; false,
+    /// and nothing changed, when it does not fit.
+    fn set_particle_memory(&mut self, memory: &[Real]) -> bool {
+        memory.is_empty()
+    }
+
     /// Whether a step whose [`Projection::project`] ends unconverged is to be taken again
     /// with a shorter step (the core then restores [`Projection::memory`] first): `Some` of
     /// the solve's iteration limit when it is. Default: `None`.
@@ -359,6 +380,22 @@ pub trait Projection {
         horizon: Real,
         forces: &mut Forces,
     ) -> Result<SolveOutcome, TermError>;
+}
+
+/// A pressure solve's link to the other ranks of a run over several processes
+/// ([`Projection::set_ranks`]), for one step: which water particles are this rank's own (the
+/// others are ghosts, copies of other ranks' particles), the sums over ranks the convergence
+/// is judged by, and the ghosts' velocities between iterations, which their owners compute.
+/// The operations cannot fail: should a rank stop, the values are left as they are and the
+/// step's next operation over ranks reports it.
+pub trait SolveRanks: Send + Sync + std::fmt::Debug {
+    /// Whether this rank owns water particle `i` (in the state's order).
+    fn owns(&self, i: usize) -> bool;
+    /// Replaces each of `values` by its sum over the ranks (the same on every rank).
+    fn sum(&self, values: &mut [Real]);
+    /// Sets the ghosts' entries of `velocity` (m/s, per water particle in the state's order)
+    /// to their owners' (every rank calls it at the same point of the solve).
+    fn refresh(&self, velocity: &mut [Vec3]);
 }
 
 /// A stiff water–soil coupling (the seepage drag) relaxed over the soil's sub-steps.

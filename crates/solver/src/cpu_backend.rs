@@ -8,6 +8,7 @@ use loam_base::{
 };
 use rayon::prelude::*;
 use sph_core::Water;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// The CPU stages' own data: the neighbour grids and the force accumulators.
@@ -368,9 +369,15 @@ impl CpuBackend {
         let previous_dt = core.previous_dt();
         let mut velocity = state.water.velocity.clone();
         let id = core.terms[k].id();
+        let ranks = core.ranks.as_ref().map(|link| {
+            Arc::new(crate::distributed::RankSolve::plan(link, &state.water)) as Arc<dyn loam_base::SolveRanks>
+        });
         let outcome = {
             let ctx = self.context(parts!(core), state);
             let projection = core.terms[k].projection().expect("the projection's index");
+            if !projection.set_ranks(ranks) {
+                return Err(SolverError::Ranks(format!("`{id}` does not run over ranks")));
+            }
             projection.begin(&ctx, previous_dt, &mut velocity)
         };
         let outcome = outcome.map_err(|cause| SolverError::Term { id, cause })?;

@@ -21,7 +21,7 @@
 use crate::decomposition::{Decomposition, GHOST_RANGES, ParticleRecord, RECORD_NUMBERS};
 use crate::{Solver, SolverConfig, SolverError, StepReport, join_term_histories};
 use loam_base::term::{CouplingFields, FluidFields};
-use loam_base::{Group, ParticleSet, Real, State, Vec3};
+use loam_base::{Group, ParticleSet, Real, SolveRanks, State, Vec3};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
@@ -218,9 +218,16 @@ pub struct Communication {
 pub(crate) struct RankLink {
     pub(crate) collective: Arc<dyn Collective>,
     pub(crate) decomposition: Arc<Decomposition>,
+    /// How far from its region a rank holds ghosts, m.
+    pub(crate) ghost_range: Real,
 }
 
 impl RankLink {
+    /// Whether a particle at `x` that `owner` owns is a ghost of rank `q`.
+    pub(crate) fn is_ghost_on(&self, x: &Vec3, q: usize, owner: usize) -> bool {
+        q != owner && self.decomposition.region(q).distance_squared(x) <= self.ghost_range * self.ghost_range
+    }
+
     /// Whether this rank owns a particle at `x`.
     pub(crate) fn owns(&self, x: &Vec3) -> bool {
         self.decomposition.owner(x) == self.collective.rank()
@@ -233,8 +240,142 @@ impl RankLink {
     }
 }
 
-/// Numbers before a handoff message's parts: whether the grains carry a wetness memory.
-const HANDOFF_HEADER: usize = 1;
+/// A pressure solve's link to the other ranks for one step ([`SolveRanks`]): which water
+/// particles of the part are this rank's, and, per rank, which of its own it sends there as
+/// ghosts and which of its ghosts that rank owns, each in ascending id — the same lists on both
+/// sides, since both decide from the same positions ([`RankLink::is_ghost_on`], as the handoff
+/// after the last step did).
+pub(crate) struct RankSolve {
+    link: RankLink,
+    owned: Vec<bool>,
+    send: Vec<Vec<usize>>,
+    receive: Vec<Vec<usize>>,
+}
+
+impl std::fmt::Debug for RankSolve {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("RankSolve")
+            .field("rank", &self.link.collective.rank())
+            .field("owned", &self.owned.iter().filter(|o| **o).count())
+            .finish_non_exhaustive()
+    }
+}
+
+impl RankSolve {
+    /// The lists for `water` (a part's, at the start of a step).
+    pub(crate) fn plan(link: &RankLink, water: &ParticleSet) -> Self {
+        let (me, size) = (link.collective.rank(), link.collective.size());
+        let owners: Vec<usize> = water.position.iter().map(|x| link.decomposition.owner(x)).collect();
+        let mut by_id: Vec<usize> = (0..water.len()).collect();
+        by_id.sort_by_key(|&i| water.id[i]);
+        let (mut send, mut receive) = (vec![Vec::new(); size], vec![Vec::new(); size]);
+        for i in by_id {
+            if owners[i] == me {
+                for (q, out) in send.iter_mut().enumerate() {
+                    if link.is_ghost_on(&water.position[i], q, me) {
+                        out.push(i);
+                    }
+                }
+            } else {
+                receive[owners[i]].push(i);
+            }
+        }
+        RankSolve {
+            link: link.clone(),
+            owned: owners.iter().map(|&o| o == me).collect(),
+            send,
+            receive,
+        }
+    }
+}
+
+impl SolveRanks for RankSolve {
+    fn owns(&self, i: usize) -> bool {
+        self.owned.get(i).copied().unwrap_or(true)
+    }
+
+    fn sum(&self, values: &mut [Real]) {
+        let size = self.link.collective.size();
+        if let Ok(all) = self.link.collective.exchange(vec![values.to_vec(); size]) {
+            // In rank order: the same sums on every rank.
+            for (k, v) in values.iter_mut().enumerate() {
+                *v = all.iter().map(|m| m.get(k).copied().unwrap_or(0.0)).sum();
+            }
+        }
+    }
+
+    fn refresh(&self, velocity: &mut [Vec3]) {
+        let outgoing = self
+            .send
+            .iter()
+            .map(|list| {
+                list.iter()
+                    .flat_map(|&i| velocity[i].iter().copied().collect::<Vec<_>>())
+                    .collect()
+            })
+            .collect();
+        let Ok(received) = self.link.collective.exchange(outgoing) else {
+            return;
+        };
+        for (list, numbers) in self.receive.iter().zip(&received) {
+            if numbers.len() == 3 * list.len() {
+                for (&i, v) in list.iter().zip(numbers.chunks_exact(3)) {
+                    velocity[i] = Vec3::new(v[0], v[1], v[2]);
+                }
+            }
+        }
+    }
+}
+
+/// A pressure projection's memory of the water particles a rank received, by id
+/// ([`Solver::water_memory`]: `width` numbers a particle).
+#[derive(Debug, Default)]
+struct WaterMemory {
+    width: usize,
+    at: HashMap<u32, usize>,
+    numbers: Vec<Real>,
+}
+
+impl WaterMemory {
+    /// Adds the memory `numbers` of the water among `records` (in their order); `None` when
+    /// they do not match.
+    fn add(&mut self, records: &[Real], numbers: &[Real]) -> Option<()> {
+        let water = records.chunks_exact(RECORD_NUMBERS).filter(|r| r[0] == 0.0);
+        if self.width == 0 {
+            return numbers.is_empty().then_some(());
+        }
+        if numbers.len() != water.clone().count() * self.width {
+            return None;
+        }
+        for (r, m) in water.zip(numbers.chunks_exact(self.width)) {
+            self.at.insert(r[1] as u32, self.numbers.len());
+            self.numbers.extend_from_slice(m);
+        }
+        Some(())
+    }
+
+    /// The memory of `water`, in its order (empty when there is none).
+    fn of(&self, water: &ParticleSet) -> Vec<Real> {
+        if self.width == 0 {
+            return Vec::new();
+        }
+        let mut out = Vec::with_capacity(water.len() * self.width);
+        for id in &water.id {
+            match self.at.get(id) {
+                Some(&k) => out.extend_from_slice(&self.numbers[k..k + self.width]),
+                None => out.extend(std::iter::repeat_n(0.0, self.width)),
+            }
+        }
+        out
+    }
+}
+
+/// Numbers before a handoff message's parts: whether the grains carry a wetness memory, and
+/// the numbers per water particle of the pressure projection's memory.
+const HANDOFF_HEADER: usize = 2;
+
+/// Parts of a handoff message: own and ghost records, their springs, their water memory.
+const HANDOFF_PARTS: usize = 6;
 
 /// One rank's run ([`RankRun::start`], [`RankRun::step`]).
 pub struct RankRun {
@@ -251,6 +392,8 @@ pub struct RankRun {
     memory: Option<Vec<Real>>,
     /// The ghost records for the next step.
     ghosts: Vec<Real>,
+    /// The pressure projection's memory of the own and ghost water for the next step.
+    water_memory: WaterMemory,
     /// Pieces of term history for the next step (the springs the own grains and the ghost
     /// grains head), to join.
     springs: Vec<Vec<Real>>,
@@ -297,12 +440,6 @@ impl RankRun {
                 collective.size()
             )));
         }
-        if let Some(t) = config.terms.iter().find(|t| t.is_projection()) {
-            return Err(SolverError::Ranks(format!(
-                "`{}` does not run over ranks yet (its solves need a reduction per convergence check); use `sph.wcsph`",
-                t.id()
-            )));
-        }
         let mut probe = whole.clone();
         let mut solver = Solver::new(config, &mut probe)?;
         let ghost_range = GHOST_RANGES * solver.interaction_range(whole);
@@ -316,7 +453,7 @@ impl RankRun {
             numbers_sent: AtomicU64::new(0),
         });
         let decomposition = Arc::new(decomposition);
-        solver.join_ranks(collective.clone(), decomposition.clone())?;
+        solver.join_ranks(collective.clone(), decomposition.clone(), ghost_range)?;
         Ok(RankRun {
             collective,
             decomposition,
@@ -326,6 +463,7 @@ impl RankRun {
             owned,
             memory: None,
             ghosts,
+            water_memory: WaterMemory::default(),
             springs: Vec::new(),
             solver,
             frame: Vec::new(),
@@ -410,7 +548,13 @@ impl RankRun {
         };
         let stepped = self
             .solver
-            .replace_particles(&state, &part.soil_bodies, &history, memory)
+            .replace_particles(
+                &state,
+                &part.soil_bodies,
+                &history,
+                memory,
+                &self.water_memory.of(&state.water),
+            )
             .and_then(|()| match t_end {
                 Some(t) => self.solver.step_toward(&mut state, t),
                 None => self.solver.step(&mut state),
@@ -426,6 +570,8 @@ impl RankRun {
     /// and its memory; then what the others sent becomes this rank's particles, ghosts and
     /// springs for the next step.
     fn hand_on(&mut self, state: &State) -> Result<(), SolverError> {
+        let (width, water_memory) = self.solver.water_memory();
+        let water_memory_of = |i: usize| water_memory.get(i * width..(i + 1) * width).unwrap_or(&[]);
         let solver = &self.solver;
         let size = self.collective.size();
         let memory = solver.saturation_memory();
@@ -441,6 +587,7 @@ impl RankRun {
         let goes_to = |x: &Vec3, q: usize, owner: usize| q != owner && d.region(q).distance_squared(x) <= range2;
         let mut own_records = vec![Vec::new(); size];
         let mut ghost_records = vec![Vec::new(); size];
+        let (mut own_water_memory, mut ghost_water_memory) = (vec![Vec::new(); size], vec![Vec::new(); size]);
         let mut grain_owner: HashMap<u32, usize> = HashMap::new();
         let mut frame = Vec::with_capacity((own_water.len() + own_soil.len()) * FRAME_NUMBERS);
         for (group, set, indices) in [
@@ -457,12 +604,15 @@ impl RankRun {
                     0.0
                 };
                 let record = ParticleRecord::of(group, set, i, m);
+                let water_memory = if group == Group::Water { water_memory_of(i) } else { &[] };
                 record.write(&mut own_records[owner]);
+                own_water_memory[owner].extend_from_slice(water_memory);
                 record.write(&mut frame);
                 frame.extend(frame_fields(solver, group, i));
                 for (q, out) in ghost_records.iter_mut().enumerate() {
                     if goes_to(x, q, owner) {
                         record.write(out);
+                        ghost_water_memory[q].extend_from_slice(water_memory);
                     }
                 }
             }
@@ -481,8 +631,16 @@ impl RankRun {
             };
             let own_springs = solver.term_history_of(&owned_by_q)?;
             let ghost_springs = solver.term_history_of(&ghost_of_q)?;
-            let mut message = vec![Real::from(u8::from(has_memory))];
-            for piece in [&own_records[q], &ghost_records[q], &own_springs, &ghost_springs] {
+            let mut message = vec![Real::from(u8::from(has_memory)), width as Real];
+            let pieces = [
+                &own_records[q],
+                &ghost_records[q],
+                &own_springs,
+                &ghost_springs,
+                &own_water_memory[q],
+                &ghost_water_memory[q],
+            ];
+            for piece in pieces {
                 message.push(piece.len() as Real);
                 message.extend_from_slice(piece);
             }
@@ -499,17 +657,21 @@ impl RankRun {
         let mut own = Vec::new();
         let (mut ghosts, mut own_springs, mut ghost_springs) = (Vec::new(), Vec::new(), Vec::new());
         let mut has_memory = false;
+        let mut water_memory = WaterMemory::default();
         for message in received {
             let (header, mut rest) = message.split_at_checked(HANDOFF_HEADER).ok_or_else(corrupt)?;
             has_memory |= header[0] == 1.0;
-            let mut parts = Vec::with_capacity(4);
-            for _ in 0..4 {
+            water_memory.width = header[1] as usize;
+            let mut parts = Vec::with_capacity(HANDOFF_PARTS);
+            for _ in 0..HANDOFF_PARTS {
                 let (&n, tail) = rest.split_first().ok_or_else(corrupt)?;
                 let n = n as usize;
                 let (piece, tail) = tail.split_at_checked(n).ok_or_else(corrupt)?;
                 parts.push(piece);
                 rest = tail;
             }
+            water_memory.add(parts[0], parts[4]).ok_or_else(corrupt)?;
+            water_memory.add(parts[1], parts[5]).ok_or_else(corrupt)?;
             own.extend_from_slice(parts[0]);
             ghosts.extend_from_slice(parts[1]);
             if !parts[2].is_empty() {
@@ -537,6 +699,7 @@ impl RankRun {
             boundary,
         };
         self.memory = has_memory.then_some(memory);
+        self.water_memory = water_memory;
         self.ghosts = ghosts;
         self.springs = own_springs.into_iter().chain(ghost_springs).collect();
         Ok(())

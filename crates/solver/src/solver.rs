@@ -595,12 +595,16 @@ impl Solver {
     }
 
     /// Makes this solver one rank's of a run over several processes: the step bounds are taken
-    /// over the water this rank owns in `decomposition` (the others are ghosts), and the step is
-    /// the smallest over the ranks (`collective`, at stage 4). Refused on the GPU backend.
+    /// over the water this rank owns in `decomposition` (the others are ghosts, held within
+    /// `ghost_range` (m) of the rank's region), the step is the smallest over the ranks
+    /// (`collective`, at stage 4), and a pressure projection's solves judge their convergence
+    /// over every rank's own water and take the ghosts' velocities from their owners after each
+    /// iteration. Refused on the GPU backend.
     pub fn join_ranks(
         &mut self,
         collective: Arc<dyn crate::distributed::Collective>,
         decomposition: Arc<crate::decomposition::Decomposition>,
+        ghost_range: Real,
     ) -> Result<(), SolverError> {
         if self.on_gpu() {
             return Err(SolverError::Ranks("the GPU backend does not run over ranks yet".into()));
@@ -608,6 +612,7 @@ impl Solver {
         self.core.ranks = Some(crate::distributed::RankLink {
             collective,
             decomposition,
+            ghost_range,
         });
         Ok(())
     }
@@ -760,19 +765,28 @@ impl Solver {
     /// one, keeping what does not depend on them (the terms' parameters, the grids' cells, the
     /// boundary's grid and volumes, the statistics): `soil_bodies` renumbered to `state`'s
     /// grains, every term's history replaced by `history` (as [`Solver::term_history`]; empty
-    /// for none) and the wetness memory by `memory` (per grain of `state`; empty for none).
-    /// The boundary of `state` must be the one the solver was built with. On the CPU backend
-    /// and without a pressure projection (its warm start is per particle).
+    /// for none), the wetness memory by `memory` (per grain of `state`; empty for none) and a
+    /// pressure projection's warm start by `water_memory` ([`Solver::water_memory`]'s layout
+    /// for `state`'s water; empty for none). The boundary of `state` must be the one the solver
+    /// was built with. On the CPU backend.
     pub fn replace_particles(
         &mut self,
         state: &State,
         soil_bodies: &[loam_base::SoilBody],
         history: &[Real],
         memory: Vec<Real>,
+        water_memory: &[Real],
     ) -> Result<(), SolverError> {
-        if self.on_gpu() || self.core.projection.is_some() {
+        if self.on_gpu() {
             return Err(SolverError::State(
-                "only a CPU solver without a pressure projection takes another set of particles".into(),
+                "only a CPU solver takes another set of particles".into(),
+            ));
+        }
+        if let Some(projection) = self.core.projection_mut()
+            && !projection.set_particle_memory(water_memory)
+        {
+            return Err(SolverError::State(
+                "a pressure projection's memory that does not fit the water".into(),
             ));
         }
         validate_state(state)?;
@@ -794,6 +808,14 @@ impl Solver {
         }
         self.core.saturation_memory = memory;
         Ok(())
+    }
+
+    /// A pressure projection's memory per water particle (its warm start), `width` numbers
+    /// each in the state's order, as `(width, numbers)`; `(0, [])` without one.
+    pub fn water_memory(&mut self) -> (usize, Vec<Real>) {
+        self.core
+            .projection_mut()
+            .map_or((0, Vec::new()), |p| p.particle_memory())
     }
 
     /// Restores the remembered saturation (from a checkpoint), before the next coupling update.

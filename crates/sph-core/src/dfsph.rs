@@ -24,7 +24,7 @@
 
 use crate::kernel::CubicSpline;
 use loam_base::grid::NeighbourBatch;
-use loam_base::{BoundarySet, NeighborGrid, Real, Vec3};
+use loam_base::{BoundarySet, NeighborGrid, Real, SolveRanks, Vec3};
 use rayon::prelude::*;
 
 /// Particles with fewer water and wall neighbours than this are left out of the divergence
@@ -391,6 +391,9 @@ pub struct PressureSolver {
     density_dt: Real,
     /// The iterations' per-particle buffers, kept from solve to solve.
     scratch: Scratch,
+    /// The other ranks of this step, in a run over several processes
+    /// ([`PressureSolver::set_ranks`]).
+    ranks: Option<std::sync::Arc<dyn SolveRanks>>,
 }
 
 /// The per-particle buffers of a solve's iterations ([`iterate`]): the stiffness summed so far,
@@ -403,6 +406,13 @@ struct Scratch {
 }
 
 impl PressureSolver {
+    /// Links the solves to the other ranks of a run over several processes, for this step
+    /// (`None`: one process): the error is the average over every rank's own particles, and
+    /// the ghosts' velocities are their owners' after each update.
+    pub fn set_ranks(&mut self, ranks: Option<std::sync::Arc<dyn SolveRanks>>) {
+        self.ranks = ranks;
+    }
+
     /// Computes this step's factors from the densities (kg/m³). Forgets the warm start when
     /// the number of particles changed.
     pub fn prepare(&mut self, neighbours: &Neighbourhoods, density: &[Real]) {
@@ -440,6 +450,27 @@ impl PressureSolver {
         out.extend_from_slice(&self.density_stiffness);
         out.extend_from_slice(&self.divergence_stiffness);
         out
+    }
+
+    /// The stiffness sums of [`PressureSolver::memory`] per particle: `[density, divergence]`
+    /// for each, interleaved.
+    pub fn particle_memory(&self) -> Vec<Real> {
+        self.density_stiffness
+            .iter()
+            .zip(&self.divergence_stiffness)
+            .flat_map(|(a, b)| [*a, *b])
+            .collect()
+    }
+
+    /// Replaces the stiffness sums by `memory` ([`PressureSolver::particle_memory`]'s layout;
+    /// empty: none), keeping the last step's Δt; false, and nothing changed, for an odd length.
+    pub fn set_particle_memory(&mut self, memory: &[Real]) -> bool {
+        if !memory.len().is_multiple_of(2) {
+            return false;
+        }
+        self.density_stiffness = memory.iter().step_by(2).copied().collect();
+        self.divergence_stiffness = memory.iter().skip(1).step_by(2).copied().collect();
+        true
     }
 
     /// Restores [`PressureSolver::memory`]; false, and nothing changed, when it is malformed.
@@ -502,6 +533,7 @@ impl PressureSolver {
                 max_iterations: settings.max_iterations,
                 memory: (&mut self.density_stiffness, dt * dt),
                 warm_start: settings.warm_start,
+                ranks: self.ranks.as_deref(),
             },
             &mut self.scratch,
         )
@@ -540,6 +572,7 @@ impl PressureSolver {
                 max_iterations: settings.max_iterations,
                 memory: (&mut self.divergence_stiffness, dt),
                 warm_start: settings.warm_start,
+                ranks: self.ranks.as_deref(),
             },
             &mut self.scratch,
         )
@@ -561,6 +594,9 @@ struct Solve<'a> {
     memory: (&'a mut Vec<Real>, Real),
     /// Whether the solve starts from a share of the memory.
     warm_start: bool,
+    /// The other ranks, in a run over several processes: the error is the average over every
+    /// rank's own particles, and the ghosts' velocities are their owners' after each update.
+    ranks: Option<&'a dyn SolveRanks>,
 }
 
 /// The Jacobi iterations shared by both solves ([Bender 2017] Algorithms 2 and 3).
@@ -582,7 +618,16 @@ fn iterate(
         max_iterations,
         memory: (memory, time_power),
         warm_start,
+        ranks,
     } = solve;
+    let refresh = |v: &mut [Vec3]| {
+        if let Some(r) = ranks {
+            r.refresh(v);
+        }
+    };
+    // The ghosts' velocities as their owners have them (a ghost's own forces are incomplete
+    // at the halo's edge).
+    refresh(velocity);
     let Scratch {
         total,
         kappa,
@@ -605,13 +650,14 @@ fn iterate(
                 }
             });
         apply(neighbours, velocity, dt, kappa_over_density);
+        refresh(velocity);
     }
     let mut report = SolveReport {
         iterations: 0,
         error: Real::INFINITY,
         converged: false,
     };
-    if n == 0 {
+    if n == 0 && ranks.is_none() {
         report.error = 0.0;
         report.converged = true;
         return report;
@@ -629,7 +675,23 @@ fn iterate(
                 s
             })
             .sum();
-        report.error = sum / n as Real * error_scale;
+        report.error = match ranks {
+            None => sum / n as Real * error_scale,
+            Some(r) => {
+                // Over every rank's own particles.
+                let mut totals = [0.0, 0.0];
+                for i in (0..n).filter(|&i| r.owns(i)) {
+                    totals[0] += source(i, velocity);
+                    totals[1] += 1.0;
+                }
+                r.sum(&mut totals);
+                if totals[1] > 0.0 {
+                    totals[0] / totals[1] * error_scale
+                } else {
+                    0.0
+                }
+            }
+        };
         let done = report.error <= tolerance;
         if done && report.iterations >= min_iterations {
             report.converged = true;
@@ -639,6 +701,7 @@ fn iterate(
             break;
         }
         apply(neighbours, velocity, dt, kappa_over_density);
+        refresh(velocity);
         for (t, k) in total.iter_mut().zip(kappa.iter()) {
             *t += k;
         }

@@ -336,6 +336,11 @@ impl Dfsph {
 }
 
 impl Projection for Dfsph {
+    fn set_ranks(&mut self, ranks: Option<std::sync::Arc<dyn loam_base::SolveRanks>>) -> bool {
+        self.solver.set_ranks(ranks);
+        true
+    }
+
     fn neighbourhoods(&mut self, ctx: &StepContext<'_>) -> Result<Option<KernelSums<'_>>, TermError> {
         self.build_lists(ctx)?;
         self.lists_are_current = true;
@@ -372,6 +377,14 @@ impl Projection for Dfsph {
 
     fn memory(&self) -> Vec<Real> {
         self.solver.memory()
+    }
+
+    fn particle_memory(&self) -> (usize, Vec<Real>) {
+        (2, self.solver.particle_memory())
+    }
+
+    fn set_particle_memory(&mut self, memory: &[Real]) -> bool {
+        self.solver.set_particle_memory(memory)
     }
 
     fn retries_unconverged(&self) -> Option<u32> {

@@ -1,0 +1,109 @@
+//! `mpirun -n N loam-bench-ranks SCENE [--scale FACTOR] [--steps STEPS]` (feature `mpi`,
+//! issue 16): the cost of a run over N ranks — wall time per step, each rank's particles,
+//! ghosts, communication time and bytes sent per step — as one JSON line from rank 0.
+//!
+//! With `-n 1` it also times the same steps in one process without the rank machinery (the
+//! plain `Solver`), the baseline the overhead of a part is judged against. Strong scaling: the
+//! same `--scale` over 1 and 2 ranks; weak scaling: `--scale` in proportion to the ranks.
+
+use anyhow::{Context, Result, bail};
+use loam::SceneSource;
+use loam::distributed::{MpiRanks, gather_on_root};
+use mpi::traits::*;
+use scene::Overrides;
+use solver::Solver;
+use solver::decomposition::Decomposition;
+use solver::distributed::{Collective, RankRun};
+use std::sync::Arc;
+use std::time::Instant;
+
+fn main() -> Result<()> {
+    let universe = mpi::initialize().context("MPI did not start (run under mpirun)")?;
+    let world = universe.world();
+    let ranks = MpiRanks::world();
+    let usage = "usage: mpirun -n N loam-bench-ranks SCENE [--scale FACTOR] [--steps STEPS]";
+    let mut args = std::env::args().skip(1);
+    let (mut scene, mut scale, mut steps) = (None, None, 200usize);
+    while let Some(a) = args.next() {
+        match a.as_str() {
+            "--scale" => scale = Some(args.next().context(usage)?.parse::<f64>().context("--scale")?),
+            "--steps" => steps = args.next().context(usage)?.parse().context("--steps")?,
+            s if !s.starts_with('-') && scene.is_none() => scene = Some(s.to_owned()),
+            s => bail!("unknown argument {s}; {usage}"),
+        }
+    }
+    let scene = scene.context(usage)?;
+    let (_, built) = SceneSource::resolve(Some(&scene))?.build(Overrides {
+        scale,
+        ..Overrides::default()
+    })?;
+    let (water, soil) = (built.state.water.len(), built.state.soil.len());
+    let decomposition = Decomposition::by_count(&built.state, ranks.size())?;
+    let collective: Arc<dyn Collective> = Arc::new(ranks);
+    let mut run = RankRun::start(collective, &built.config, &built.state, decomposition)?;
+    let (lo, hi) = built.domain;
+    run.solver_mut().set_domain(lo, hi);
+    run.solver_mut().set_walls(built.walls.clone());
+    world.barrier();
+    let t = Instant::now();
+    for _ in 0..steps {
+        run.step()?;
+    }
+    let seconds = t.elapsed().as_secs_f64();
+    let c = run.communication();
+    let mine = [
+        run.owned().water.len() as f64,
+        run.owned().soil.len() as f64,
+        run.ghost_count() as f64,
+        seconds,
+        c.seconds,
+        c.bytes_sent as f64,
+    ];
+    let Some(all) = gather_on_root(&world, &mine) else {
+        return Ok(());
+    };
+    let one_process = if ranks.size() == 1 {
+        let mut state = built.state.clone();
+        let mut solver = Solver::new(&built.config, &mut state)?;
+        solver.set_domain(lo, hi);
+        solver.set_walls(built.walls.clone());
+        let t = Instant::now();
+        for _ in 0..steps {
+            solver.step(&mut state)?;
+        }
+        Some(t.elapsed().as_secs_f64() / steps as f64)
+    } else {
+        None
+    };
+    let per_rank: Vec<serde_json::Value> = all
+        .chunks_exact(mine.len())
+        .enumerate()
+        .map(|(rank, r)| {
+            serde_json::json!({
+                "rank": rank,
+                "water": r[0] as usize,
+                "soil": r[1] as usize,
+                "ghosts": r[2] as usize,
+                "seconds_per_step": r[3] / steps as f64,
+                "communication_share": r[4] / r[3],
+                "bytes_sent_per_step": r[5] / steps as f64,
+            })
+        })
+        .collect();
+    let slowest = all.chunks_exact(mine.len()).map(|r| r[3]).fold(0.0, f64::max);
+    let out = serde_json::json!({
+        "scene": built.name,
+        "scale": scale.unwrap_or(1.0),
+        "ranks": ranks.size(),
+        "threads_per_rank": rayon::current_num_threads(),
+        "water": water,
+        "soil": soil,
+        "steps": steps,
+        "seconds_per_step": slowest / steps as f64,
+        "particle_steps_per_second": (water + soil) as f64 * steps as f64 / slowest,
+        "one_process_seconds_per_step": one_process,
+        "per_rank": per_rank,
+    });
+    println!("{out}");
+    Ok(())
+}
