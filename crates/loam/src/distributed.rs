@@ -166,6 +166,8 @@ pub struct RanksRunSummary {
     pub soil_grains: usize,
     /// Frames written.
     pub frames_written: usize,
+    /// Emitter slots left out because water was there.
+    pub emission_blocked: u64,
     /// Each rank's share.
     pub per_rank: Vec<RankSummary>,
 }
@@ -175,22 +177,16 @@ pub struct RanksRunSummary {
 /// writes the frames (gathered from every rank: one file a frame, in the formats asked for,
 /// with previews and surfaces) and `run.json` with each rank's counts, times and
 /// communication; the other ranks write nothing. Returns the summary on rank 0. Refused, with
-/// the reason, for what does not run over ranks yet: resuming, checkpoints, emitters, the GPU
-/// backend, `sph.dfsph`.
+/// the reason, for what does not run over ranks yet: resuming, checkpoints, the GPU backend.
 pub fn run_over_ranks(
     opts: &crate::RunOptions,
     mut on_frame: impl FnMut(&crate::Progress),
 ) -> anyhow::Result<Option<RanksRunSummary>> {
     use anyhow::{Context, bail};
-    use solver::decomposition::Decomposition;
-    use solver::distributed::RankRun;
     let wall = std::time::Instant::now();
     let ranks = MpiRanks::world();
     let (_, built) = opts.scene.build(opts.overrides())?;
     let not_yet = |what: &str| format!("{what} does not run over several ranks yet (issue 16): run it without mpirun");
-    if !built.emitters.is_empty() {
-        bail!(not_yet("a scene with emitters"));
-    }
     if opts.checkpoint_every.is_some() {
         bail!(not_yet("--checkpoint-every"));
     }
@@ -206,12 +202,9 @@ pub fn run_over_ranks(
     if frames > crate::MAX_FRAMES {
         bail!("{frames} frames are more than {}: lower --fps", crate::MAX_FRAMES);
     }
-    let decomposition = Decomposition::by_count(&built.state, ranks.size())?;
     let collective: std::sync::Arc<dyn Collective> = std::sync::Arc::new(ranks);
-    let mut run = RankRun::start(collective, &built.config, &built.state, decomposition)?;
+    let mut runner = scene::run::RankedRunner::new(&built, collective)?;
     let (lo, hi) = built.domain;
-    run.solver_mut().set_domain(lo, hi);
-    run.solver_mut().set_walls(built.walls.clone());
     let root = ranks.rank() == 0;
     let radius = built.particle_radius;
     let camera = crate::preview::Camera::front(lo, hi, 800);
@@ -244,9 +237,9 @@ pub fn run_over_ranks(
     let mut last = None;
     for k in 1..=frames {
         let t = std::time::Instant::now();
-        steps += run.advance_to((k as Real / fps).min(end_time))?.len();
+        steps += runner.advance_to((k as Real / fps).min(end_time))?;
         step_seconds += t.elapsed().as_secs_f64();
-        if let Some(g) = run.gather()? {
+        if let Some(g) = runner.run.gather()? {
             let t = std::time::Instant::now();
             let frame = crate::FrameSource {
                 state: &g.state,
@@ -266,6 +259,7 @@ pub fn run_over_ranks(
             last = Some(g);
         }
     }
+    let run = &runner.run;
     let c = run.communication();
     let mine = [
         run.owned().water.len() as f64,
@@ -303,6 +297,7 @@ pub fn run_over_ranks(
         water_particles: last.state.water.len(),
         soil_grains: last.state.soil.len(),
         frames_written: index.len(),
+        emission_blocked: runner.emission_blocked,
         per_rank,
     };
     crate::output::write_atomic(

@@ -63,47 +63,25 @@ impl SceneRunner {
         self.solver.refresh_fluid_fields(&self.state);
     }
 
-    /// Adds every emitter layer that is due at the current time. Each layer sits where it
-    /// would be had it left the nozzle on time, so layers stay one spacing apart. A slot with a
-    /// water particle already closer than [`EMIT_CLEARANCE_SPACINGS`] (water that came back
+    /// Adds every emitter layer that is due at the current time ([`next_layer`]). A slot with
+    /// a water particle already closer than [`EMIT_CLEARANCE_SPACINGS`] (water that came back
     /// into the nozzle) is left out and counted (`emission_blocked`): a particle put on top of
     /// another would be blown apart by the pressure solve.
     fn emit(&mut self) {
         let t = self.state.time;
-        let clearance = EMIT_CLEARANCE_SPACINGS * self.spacing;
-        for (k, e) in self.emitters.iter().enumerate() {
-            while self.next_emission[k] <= t + 1e-12 && self.next_emission[k] <= e.end {
-                let travelled = e.speed * (t - self.next_emission[k]);
-                let centre = e.center + e.direction * travelled;
-                let reach = e.disc.iter().map(|o| o.norm()).fold(0.0, Real::max) + clearance;
-                let near: Vec<Vec3> = self
-                    .state
-                    .water
-                    .position
-                    .par_iter()
-                    .filter(|x| (*x - centre).norm_squared() < reach * reach)
-                    .copied()
-                    .collect();
-                let v = e.direction * e.speed;
-                let mut blocked = 0;
-                for off in &e.disc {
-                    let x = centre + off;
-                    if near.iter().any(|y| (y - x).norm_squared() < clearance * clearance) {
-                        blocked += 1;
-                        continue;
-                    }
-                    let w = &mut self.state.water;
-                    w.position.push(x);
-                    w.velocity.push(v);
-                    w.angular_velocity.push(Vec3::zeros());
-                    w.mass.push(self.mass);
-                    w.radius.push(0.5 * self.spacing);
-                    w.id.push(self.next_id);
-                    self.next_id += 1;
-                }
-                self.solver.stats_mut().emission_blocked += blocked;
-                self.next_emission[k] += self.spacing / e.speed;
-            }
+        while let Some(layer) = next_layer(&self.emitters, &mut self.next_emission, t, self.spacing) {
+            let near: Vec<Vec3> = self
+                .state
+                .water
+                .position
+                .par_iter()
+                .filter(|x| (*x - layer.centre).norm_squared() < layer.reach * layer.reach)
+                .copied()
+                .collect();
+            let blocked = layer.blocked_by(&near);
+            let water = &mut self.state.water;
+            let placed = layer.place(&blocked, self.mass, &mut self.next_id, water);
+            self.solver.stats_mut().emission_blocked += (blocked.len() - placed) as u64;
         }
     }
 
@@ -111,17 +89,181 @@ impl SceneRunner {
     pub fn advance_to(&mut self, t_end: Real) -> Result<(), SolverError> {
         loop {
             self.emit();
-            let next_emit = self
-                .emitters
-                .iter()
-                .zip(&self.next_emission)
-                .filter(|(e, t)| **t <= e.end)
-                .map(|(_, t)| *t)
-                .fold(Real::INFINITY, Real::min);
-            let stop = t_end.min(next_emit);
+            let stop = t_end.min(next_emission_time(&self.emitters, &self.next_emission));
             self.solver.advance_to(&mut self.state, stop)?;
             if stop >= t_end {
                 return Ok(());
+            }
+        }
+    }
+}
+
+/// The time of the next layer of any emitter, s (∞ when none is left).
+pub fn next_emission_time(emitters: &[EmitterPlan], next_emission: &[Real]) -> Real {
+    emitters
+        .iter()
+        .zip(next_emission)
+        .filter(|(e, t)| **t <= e.end)
+        .map(|(_, t)| *t)
+        .fold(Real::INFINITY, Real::min)
+}
+
+/// One layer of an emitter: its slots, where each sits had it left the nozzle on time (so that
+/// layers stay one spacing apart), and their velocity.
+#[derive(Debug, Clone)]
+pub struct Layer {
+    /// The layer's centre, m.
+    pub centre: Vec3,
+    /// How far from the centre water can block a slot, m.
+    pub reach: Real,
+    /// The slots' positions, m.
+    pub slots: Vec<Vec3>,
+    /// The emitted velocity, m/s.
+    pub velocity: Vec3,
+    /// The emitted particles' radius, m.
+    pub radius: Real,
+    clearance: Real,
+}
+
+/// The next layer due at time `t` (s), emitter by emitter in order, advancing that emitter's
+/// clock in `next_emission`; `None` when none is due. `spacing`: the water's, m.
+pub fn next_layer(emitters: &[EmitterPlan], next_emission: &mut [Real], t: Real, spacing: Real) -> Option<Layer> {
+    let clearance = EMIT_CLEARANCE_SPACINGS * spacing;
+    let (k, e) = emitters
+        .iter()
+        .enumerate()
+        .find(|(k, e)| next_emission[*k] <= t + 1e-12 && next_emission[*k] <= e.end)?;
+    let travelled = e.speed * (t - next_emission[k]);
+    let centre = e.center + e.direction * travelled;
+    next_emission[k] += spacing / e.speed;
+    Some(Layer {
+        centre,
+        reach: e.disc.iter().map(|o| o.norm()).fold(0.0, Real::max) + clearance,
+        slots: e.disc.iter().map(|off| centre + off).collect(),
+        velocity: e.direction * e.speed,
+        radius: 0.5 * spacing,
+        clearance,
+    })
+}
+
+impl Layer {
+    /// Which slots water at `near` (m) blocks: a particle closer than the clearance.
+    pub fn blocked_by(&self, near: &[Vec3]) -> Vec<bool> {
+        let c2 = self.clearance * self.clearance;
+        self.slots
+            .iter()
+            .map(|x| near.iter().any(|y| (y - x).norm_squared() < c2))
+            .collect()
+    }
+
+    /// Appends the slots not `blocked` to `water` as particles of mass `mass` (kg), with ids
+    /// from `next_id` on (which it advances); returns how many it placed.
+    pub fn place(&self, blocked: &[bool], mass: Real, next_id: &mut u32, water: &mut loam_base::ParticleSet) -> usize {
+        let mut placed = 0;
+        for (x, _) in self.slots.iter().zip(blocked).filter(|(_, b)| !**b) {
+            water.position.push(*x);
+            water.velocity.push(self.velocity);
+            water.angular_velocity.push(Vec3::zeros());
+            water.mass.push(mass);
+            water.radius.push(self.radius);
+            water.id.push(*next_id);
+            *next_id += 1;
+            placed += 1;
+        }
+        placed
+    }
+}
+
+/// A scene in progress over several ranks (issue 16): this rank's [`RankRun`] plus the
+/// emitters, which every rank runs alike. A layer's slot is decided by the rank that owns it
+/// (against its own water and its ghosts), the decisions are shared (one exchange a layer), and
+/// every rank numbers the placed particles as one process does and keeps those it owns or
+/// holds as ghosts.
+///
+/// [`RankRun`]: solver::distributed::RankRun
+pub struct RankedRunner {
+    /// This rank's run.
+    pub run: solver::distributed::RankRun,
+    emitters: Vec<EmitterPlan>,
+    /// Time of the next layer of each emitter, s.
+    pub next_emission: Vec<Real>,
+    /// Next free water particle id.
+    pub next_id: u32,
+    /// Slots left out because water was there (over every rank).
+    pub emission_blocked: u64,
+    spacing: Real,
+    mass: Real,
+}
+
+impl RankedRunner {
+    /// This rank's share of `scene` (the same on every rank) over `collective`, split by
+    /// particle count; the watchdog's domain and walls set.
+    pub fn new(
+        scene: &BuiltScene,
+        collective: std::sync::Arc<dyn solver::distributed::Collective>,
+    ) -> Result<Self, SolverError> {
+        let decomposition = solver::decomposition::Decomposition::by_count(&scene.state, collective.size())
+            .map_err(|e| SolverError::Ranks(e.to_string()))?;
+        let mut run = solver::distributed::RankRun::start(collective, &scene.config, &scene.state, decomposition)?;
+        let (lo, hi) = scene.domain;
+        run.solver_mut().set_domain(lo, hi);
+        run.solver_mut().set_walls(scene.walls.clone());
+        let mass = run.solver().water().map_or(0.0, |w| w.particle_mass());
+        Ok(RankedRunner {
+            run,
+            next_emission: scene.emitters.iter().map(|e| e.start).collect(),
+            emitters: scene.emitters.clone(),
+            next_id: scene.state.water.id.iter().copied().max().map_or(0, |m| m + 1),
+            emission_blocked: 0,
+            spacing: 2.0 * scene.particle_radius,
+            mass,
+        })
+    }
+
+    /// The run's time, s.
+    pub fn time(&self) -> Real {
+        self.run.owned().time
+    }
+
+    /// Every layer due now, as [`SceneRunner`]'s emission places them.
+    fn emit(&mut self) -> Result<(), SolverError> {
+        let t = self.time();
+        let me = self.run.collective().rank();
+        let size = self.run.collective().size();
+        while let Some(layer) = next_layer(&self.emitters, &mut self.next_emission, t, self.spacing) {
+            let near = self.run.water_near(&layer.centre, layer.reach);
+            let mine: Vec<bool> = layer
+                .slots
+                .iter()
+                .map(|x| self.run.decomposition().owner(x) == me)
+                .collect();
+            let decided: Vec<Real> = layer
+                .blocked_by(&near)
+                .iter()
+                .zip(&mine)
+                .map(|(b, m)| Real::from(u8::from(*b && *m)))
+                .collect();
+            let all = self.run.collective().exchange(vec![decided; size])?;
+            let blocked: Vec<bool> = (0..layer.slots.len())
+                .map(|k| all.iter().any(|d| d.get(k).is_some_and(|v| *v > 0.0)))
+                .collect();
+            let mut new = loam_base::ParticleSet::default();
+            let placed = layer.place(&blocked, self.mass, &mut self.next_id, &mut new);
+            self.emission_blocked += (blocked.len() - placed) as u64;
+            self.run.add_water(&new);
+        }
+        Ok(())
+    }
+
+    /// Advances to `t_end` (s), emitting on the way; the steps taken.
+    pub fn advance_to(&mut self, t_end: Real) -> Result<usize, SolverError> {
+        let mut steps = 0;
+        loop {
+            self.emit()?;
+            let stop = t_end.min(next_emission_time(&self.emitters, &self.next_emission));
+            steps += self.run.advance_to(stop)?.len();
+            if stop >= t_end {
+                return Ok(steps);
             }
         }
     }

@@ -481,6 +481,68 @@ impl RankRun {
         self.solver.stats()
     }
 
+    /// The rank's solver.
+    pub fn solver(&self) -> &Solver {
+        &self.solver
+    }
+
+    /// The ranks (this run's operations over them are counted in
+    /// [`RankRun::communication`]).
+    pub fn collective(&self) -> &dyn Collective {
+        self.collective.as_ref()
+    }
+
+    /// The water this rank holds (its own and its ghosts for the next step) within `reach`
+    /// (m) of `centre`, m: every water particle within `reach` of a point in its region when
+    /// `reach` is at most the ghost range.
+    pub fn water_near(&self, centre: &Vec3, reach: Real) -> Vec<Vec3> {
+        let r2 = reach * reach;
+        let ghosts = self
+            .ghosts
+            .chunks_exact(RECORD_NUMBERS)
+            .filter(|r| r[0] == 0.0)
+            .map(|r| Vec3::new(r[2], r[3], r[4]));
+        self.owned
+            .water
+            .position
+            .iter()
+            .copied()
+            .chain(ghosts)
+            .filter(|x| (x - centre).norm_squared() < r2)
+            .collect()
+    }
+
+    /// Adds water that every rank adds alike between two steps (an emitter's layer; ids above
+    /// every other water's): this rank keeps what it owns and, as ghosts, what lies in its
+    /// halo. The pressure projection's warm start is forgotten, as one process's is when its
+    /// water count changes.
+    pub fn add_water(&mut self, new: &ParticleSet) {
+        if new.is_empty() {
+            return;
+        }
+        let me = self.collective.rank();
+        let range2 = self.ghost_range * self.ghost_range;
+        let mut kept = Vec::new();
+        for i in 0..new.len() {
+            let x = &new.position[i];
+            let owner = self.decomposition.owner(x);
+            if owner == me {
+                kept.push(i as u32);
+            } else if self.decomposition.region(me).distance_squared(x) <= range2 {
+                ParticleRecord::of(Group::Water, new, i, 0.0).write(&mut self.ghosts);
+            }
+        }
+        let own = &mut self.owned.water;
+        let add = new.select(&kept);
+        own.position.extend(add.position);
+        own.velocity.extend(add.velocity);
+        own.angular_velocity.extend(add.angular_velocity);
+        own.mass.extend(add.mass);
+        own.radius.extend(add.radius);
+        own.id.extend(add.id);
+        self.water_memory = WaterMemory::default();
+    }
+
     /// This rank's own particles (each group in ascending id).
     pub fn owned(&self) -> &State {
         &self.owned

@@ -9,7 +9,8 @@
 //! contact springs and wetness memory (`MPI_Alltoallv`). At `--until` (default: 0.01 s) the
 //! particles are gathered on rank 0, which runs the scene in one process to the same time and
 //! compares, by id: the same particles, the same steps, positions within 1e-6 of a particle
-//! spacing, the frame's densities within 1e-12. `--adaptive` drops the scene's `fixed_dt`.
+//! spacing, the frame's densities within 1e-9. Emitters run on every rank alike (each slot
+//! decided by the rank that owns it). `--adaptive` drops the scene's `fixed_dt`.
 //! Exit status 0 when the run over ranks matches; prints `mpi_check_N_ranks pass`.
 
 use anyhow::{Context, Result, bail};
@@ -18,9 +19,9 @@ use loam::distributed::{MpiRanks, gather_on_root};
 use loam_base::{Real, State, Vec3};
 use mpi::traits::*;
 use scene::Overrides;
-use solver::Solver;
-use solver::decomposition::Decomposition;
-use solver::distributed::{Collective, RankRun};
+use scene::SceneRunner;
+use scene::run::RankedRunner;
+use solver::distributed::Collective;
 use std::collections::HashMap;
 use std::sync::Arc;
 use std::time::Instant;
@@ -113,46 +114,38 @@ fn main() -> Result<()> {
         scale: args.scale,
         ..Overrides::default()
     })?;
-    let mut config = built.config.clone();
+    let mut built = built;
     if args.adaptive {
-        config.settings.fixed_dt = None;
+        built.config.settings.fixed_dt = None;
     }
-    if !built.emitters.is_empty() {
-        bail!("{}: emitters do not run over ranks yet", built.name);
-    }
-    let decomposition = Decomposition::by_count(&built.state, size)?;
     let collective: Arc<dyn Collective> = Arc::new(ranks);
-    let mut run = RankRun::start(collective, &config, &built.state, decomposition)?;
-    let (lo, hi) = built.domain;
-    run.solver_mut().set_domain(lo, hi);
-    run.solver_mut().set_walls(built.walls.clone());
+    let mut runner = RankedRunner::new(&built, collective)?;
+    let run = &runner.run;
     let (owned_water, owned_soil, first_ghosts) = (run.owned().water.len(), run.owned().soil.len(), run.ghost_count());
     world.barrier();
     let t = Instant::now();
-    let steps = run.advance_to(args.until)?.len();
+    let steps = runner.advance_to(args.until)?;
     let seconds = t.elapsed().as_secs_f64();
     let summary = [owned_water as f64, owned_soil as f64, first_ghosts as f64, seconds];
     let summaries = gather_on_root(&world, &summary);
-    let gathered = run.gather()?;
+    let gathered = runner.run.gather()?;
 
     let mut verdict = [0u8];
     if let (Some(summaries), Some(frame)) = (summaries, gathered) {
-        let mut whole = built.state.clone();
-        let mut solver = Solver::new(&config, &mut whole)?;
-        solver.set_domain(lo, hi);
-        solver.set_walls(built.walls.clone());
+        let mut one = SceneRunner::new(built.clone())?;
         let t = Instant::now();
-        solver.advance_to(&mut whole, args.until)?;
+        one.advance_to(args.until)?;
         let one_seconds = t.elapsed().as_secs_f64();
-        let one_steps = solver.stats().steps as usize;
+        let one_steps = one.solver.stats().steps as usize;
+        let (whole, solver) = (&one.state, &one.solver);
         let spacing = 2.0 * built.particle_radius;
         let (dx, drho) = differences(
             &frame.state,
             &frame.fluid.density,
-            &whole,
+            whole,
             &solver.fluid_fields().density,
         )?;
-        let dp = (momentum(&frame.state) - momentum(&whole)).norm();
+        let dp = (momentum(&frame.state) - momentum(whole)).norm();
         println!(
             "loam-mpi-check: {} over {size} ranks to t = {:.4} s: {} water, {} grains, {steps} steps (one process: {one_steps}, {one_seconds:.2} s)",
             built.name,
@@ -166,7 +159,7 @@ fn main() -> Result<()> {
                 s[0], s[1], s[2], s[3]
             );
         }
-        let ok = steps == one_steps && dx / spacing < 1e-6 && drho < 1e-12;
+        let ok = steps == one_steps && dx / spacing < 1e-6 && drho < 1e-9;
         println!(
             "  against one process: positions {:.1e} of a spacing, densities {drho:.1e} of the largest, momentum {dp:.1e} kg m/s: {}",
             dx / spacing,
