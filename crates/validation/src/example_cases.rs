@@ -23,7 +23,7 @@ struct Run {
 fn run_scene(
     file: &str,
     text: &str,
-    scale: Real,
+    (scale, ranks): (Real, usize),
     t_end: Real,
     every: Real,
     mut sample: impl FnMut(&State, &[Vec3]) -> Vec<Real>,
@@ -42,6 +42,24 @@ fn run_scene(
         },
     )
     .with_context(|| format!("building {file}"))?;
+    if ranks > 1 {
+        let initial = built.state.soil.position.clone();
+        let (mut t, mut samples) = (vec![0.0], vec![sample(&built.state, &initial)]);
+        let run = crate::ranks::run_sampled(&built, ranks, t_end, every, |s| {
+            t.push(s.time);
+            samples.push(sample(s, &initial));
+        })
+        .with_context(|| format!("running {file} over {ranks} ranks"))?;
+        return Ok(Run {
+            steps: run.steps,
+            wall: run.wall,
+            particles: run.state.water.len() + run.state.soil.len() + run.state.boundary.len(),
+            grains: run.state.soil.len(),
+            state: run.state,
+            t,
+            samples,
+        });
+    }
     let mut runner = SceneRunner::new(built).with_context(|| format!("starting {file}"))?;
     let initial = runner.state.soil.position.clone();
     let (mut t, mut samples) = (vec![0.0], vec![sample(&runner.state, &initial)]);
@@ -118,7 +136,7 @@ pub fn dam_breaking(mode: Mode) -> Result<CaseResult> {
             text.contains("origin = [0.16, 0.0], size = [0.09, 0.08]") && text.contains("0.06, 0.06"),
             "the dam of {file} moved; update DAM_TOES / DAM_HEIGHT"
         );
-        let run = run_scene(file, text, scale, t_end, 0.02, |s, initial| {
+        let run = run_scene(file, text, (scale, mode.ranks), t_end, 0.02, |s, initial| {
             let crest: Vec<Real> = s
                 .soil
                 .position
@@ -275,7 +293,7 @@ pub fn chess_flood(mode: Mode) -> Result<CaseResult> {
 /// its kept fraction at the end over the last scene's, gated at the first level (the variant that
 /// must keep less).
 fn shape_kept(
-    _mode: Mode,
+    mode: Mode,
     case: &str,
     title: &str,
     reference: &str,
@@ -287,7 +305,7 @@ fn shape_kept(
     let mut curves = Vec::new();
     let mut kept_at_end = Vec::new();
     for (label, file, text) in scenes {
-        let run = run_scene(file, text, scale, t_end, 0.02, |s, initial| {
+        let run = run_scene(file, text, (scale, mode.ranks), t_end, 0.02, |s, initial| {
             vec![1.0 - displaced_fraction(s, initial)]
         })?;
         let kept = series(&run, 0);
@@ -356,36 +374,43 @@ pub fn valley(mode: Mode) -> Result<CaseResult> {
         ("right C_d = 0.05", 0.18, 0.26),
     ];
     let mut body_of: Vec<usize> = Vec::new();
-    let run = run_scene("valley-three-dams.toml", text, scale, t_end, 0.02, |s, initial| {
-        if body_of.is_empty() {
-            // Grain ids follow the scene's body order; the dams are equal, so thirds.
-            let n = s.soil.len();
-            body_of = (0..n).map(|i| i * 3 / n.max(1)).collect();
-        }
-        let r = s.soil.radius.first().copied().unwrap_or(0.0);
-        let mut out = Vec::new();
-        for (d, (_, y0, y1)) in lanes.iter().enumerate() {
-            let (mut moved, mut total) = (0usize, 0usize);
-            for (x, id) in s.soil.position.iter().zip(&s.soil.id) {
-                if body_of[*id as usize] == d {
-                    total += 1;
-                    if (x - initial[*id as usize]).norm() > 4.0 * r {
-                        moved += 1;
+    let run = run_scene(
+        "valley-three-dams.toml",
+        text,
+        (scale, mode.ranks),
+        t_end,
+        0.02,
+        |s, initial| {
+            if body_of.is_empty() {
+                // Grain ids follow the scene's body order; the dams are equal, so thirds.
+                let n = s.soil.len();
+                body_of = (0..n).map(|i| i * 3 / n.max(1)).collect();
+            }
+            let r = s.soil.radius.first().copied().unwrap_or(0.0);
+            let mut out = Vec::new();
+            for (d, (_, y0, y1)) in lanes.iter().enumerate() {
+                let (mut moved, mut total) = (0usize, 0usize);
+                for (x, id) in s.soil.position.iter().zip(&s.soil.id) {
+                    if body_of[*id as usize] == d {
+                        total += 1;
+                        if (x - initial[*id as usize]).norm() > 4.0 * r {
+                            moved += 1;
+                        }
                     }
                 }
+                let passed = s
+                    .water
+                    .position
+                    .iter()
+                    .filter(|x| x.x > DAM_TOES.1 && x.y > *y0 && x.y < *y1)
+                    .count() as Real
+                    / s.water.len().max(1) as Real;
+                out.push(moved as Real / total.max(1) as Real);
+                out.push(passed);
             }
-            let passed = s
-                .water
-                .position
-                .iter()
-                .filter(|x| x.x > DAM_TOES.1 && x.y > *y0 && x.y < *y1)
-                .count() as Real
-                / s.water.len().max(1) as Real;
-            out.push(moved as Real / total.max(1) as Real);
-            out.push(passed);
-        }
-        out
-    })?;
+            out
+        },
+    )?;
     let mut out = Vec::new();
     let mut curves = Vec::new();
     let mut passed_at_end = Vec::new();

@@ -9,6 +9,7 @@
 
 pub mod cases;
 pub mod example_cases;
+mod ranks;
 pub mod reference;
 pub mod report;
 pub mod seepage_cases;
@@ -37,6 +38,9 @@ pub(crate) fn details(pairs: &[(&str, f64)]) -> serde_json::Map<String, serde_js
 pub struct Mode {
     /// Add the finer (slow) levels.
     pub full: bool,
+    /// Run the paper's example scenes (the funnels, the bunny, the chess flood, the dams, the
+    /// valley) over this many ranks (threads of this process, `ranks`); 1: in one process.
+    pub ranks: usize,
 }
 
 /// One resolution level of a case.

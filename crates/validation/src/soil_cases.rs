@@ -285,25 +285,38 @@ pub fn soil_pouring(mode: Mode) -> Result<CaseResult> {
         let file = scene::parse(text, path)?;
         let built = scene::build::build(&file, path, scene::build::Overrides::default())
             .with_context(|| format!("building {label}"))?;
-        let mut state = built.state;
-        let mut solver = Solver::new(&built.config, &mut state)?;
-        let n = state.soil.len();
+        let n = built.state.soil.len();
         let (mut t, mut y) = (vec![0.0], vec![0.0]);
-        while state.time < t_end - 1e-9 {
-            let next = (state.time + 0.025).min(t_end);
-            solver.advance_to(&mut state, next)?;
+        let mut sample = |state: &loam_base::State| {
             let below = state.soil.position.iter().filter(|p| p.z < FUNNEL_OUTLET_Z).count();
             t.push(state.time);
             y.push(below as Real / n as Real);
-        }
+        };
+        let (steps, wall_seconds, boundary) = if mode.ranks > 1 {
+            let run = crate::ranks::run_sampled(&built, mode.ranks, t_end, 0.025, &mut sample)?;
+            (run.steps, run.wall, run.state.boundary.len())
+        } else {
+            let mut state = built.state;
+            let mut solver = Solver::new(&built.config, &mut state)?;
+            while state.time < t_end - 1e-9 {
+                let next = (state.time + 0.025).min(t_end);
+                solver.advance_to(&mut state, next)?;
+                sample(&state);
+            }
+            (
+                solver.stats().steps,
+                solver.stats().physics_seconds(),
+                state.boundary.len(),
+            )
+        };
         let last = *y.last().unwrap_or(&0.0);
         through_at_end.push(last);
         out.push(Level {
             label: label.into(),
             spacing: 0.0,
-            particles: n + state.boundary.len(),
-            steps: solver.stats().steps,
-            wall_seconds: solver.stats().physics_seconds(),
+            particles: n + boundary,
+            steps,
+            wall_seconds,
             error: 0.0,
             details: details(&[
                 ("grains", n as f64),

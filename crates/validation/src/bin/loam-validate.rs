@@ -1,5 +1,7 @@
-//! `loam-validate [--full] [--out DIR] [CASE …]`: runs the validation cases and writes the report
-//! (default `target/validation`). Exits non-zero if a case misses its threshold.
+//! `loam-validate [--full] [--ranks N] [--out DIR] [CASE …]`: runs the validation cases and writes
+//! the report (default `target/validation`). Exits non-zero if a case misses its threshold.
+//! `--ranks N` runs the paper's example scenes (funnels, bunny, chess flood, dams, valley) split
+//! over N ranks (threads of this process) against the same gates.
 
 use anyhow::{Result, bail};
 use std::path::PathBuf;
@@ -14,12 +16,20 @@ fn main() {
 
 fn run() -> Result<()> {
     let mut full = false;
+    let mut ranks = 1;
     let mut out = PathBuf::from("target/validation");
     let mut only = Vec::new();
     let mut args = std::env::args().skip(1);
     while let Some(a) = args.next() {
         match a.as_str() {
             "--full" => full = true,
+            "--ranks" => {
+                ranks = args
+                    .next()
+                    .and_then(|n| n.parse::<usize>().ok())
+                    .filter(|&n| n >= 1)
+                    .ok_or_else(|| anyhow::anyhow!("--ranks needs a whole number ≥ 1"))?
+            }
             "--out" => {
                 out = args
                     .next()
@@ -28,7 +38,7 @@ fn run() -> Result<()> {
             }
             "-h" | "--help" => {
                 println!(
-                    "loam-validate [--full] [--out DIR] [CASE ...]\ncases: {}",
+                    "loam-validate [--full] [--ranks N] [--out DIR] [CASE ...]\ncases: {}",
                     cases::CASES.join(", ")
                 );
                 return Ok(());
@@ -37,7 +47,7 @@ fn run() -> Result<()> {
             other => bail!("unknown argument `{other}`; cases: {}", cases::CASES.join(", ")),
         }
     }
-    let mode = Mode { full };
+    let mode = Mode { full, ranks };
     let mut results = Vec::new();
     for &case in cases::CASES {
         if !only.is_empty() && !only.iter().any(|c| c == case) {
