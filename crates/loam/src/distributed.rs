@@ -173,10 +173,10 @@ pub struct RanksRunSummary {
 }
 
 /// `loam run` under `mpirun -n N` (N > 1): the scene split over the ranks by particle count,
-/// each rank stepping its part ([`solver::distributed::RankRun`] over [`MpiRanks`]). Rank 0
-/// writes the frames (gathered from every rank: one file a frame, in the formats asked for,
-/// with previews and surfaces) and `run.json` with each rank's counts, times and
-/// communication; the other ranks write nothing. Returns the summary on rank 0. Refused, with
+/// each rank stepping its part ([`scene::run::RankedRunner`] over [`MpiRanks`]). VTK frames are
+/// parallel VTK: each rank writes its piece, rank 0 the `.pvtu` listing them (in `frames.pvd`).
+/// Rank 0 writes the other formats, the previews and the surfaces from the particles gathered
+/// from every rank, and `run.json` with each rank's counts, times and communication. Returns the summary on rank 0. Refused, with
 /// the reason, for what does not run over ranks yet: resuming, checkpoints, the GPU backend.
 pub fn run_over_ranks(
     opts: &crate::RunOptions,
@@ -211,52 +211,110 @@ pub fn run_over_ranks(
     let boundary: Vec<loam_base::Vec3> = built.state.boundary.position.clone();
     let mut index = Vec::new();
     let mut output_seconds = 0.0;
-    let write = |k: usize, frame: crate::FrameSource<'_>, index: &mut Vec<crate::output::FrameEntry>| {
-        let preview = opts.preview.then_some((&camera, &boundary, radius));
-        index.push(crate::write_all(&opts.out, k, frame, opts, preview, radius)?);
-        crate::output::write_index(&opts.out, index)
+    // VTK frames are written as pieces, one a rank, and a `.pvtu` listing them; the other
+    // formats, the previews and the surfaces from the particles gathered on rank 0.
+    let vtk = opts.formats.contains(&crate::output::Format::Vtk);
+    let gathered_opts = crate::RunOptions {
+        formats: opts
+            .formats
+            .iter()
+            .copied()
+            .filter(|f| *f != crate::output::Format::Vtk)
+            .collect(),
+        ..opts.clone()
     };
+    let gather = !gathered_opts.formats.is_empty() || opts.preview || opts.surface;
+    let (me, size) = (ranks.rank(), ranks.size());
+    let pvtu = |k: usize, pieces: usize| -> anyhow::Result<String> {
+        let names: Vec<String> = (0..pieces).map(|r| crate::output::piece_name(k, r)).collect();
+        let name = format!("frame_{k:05}.pvtu");
+        crate::output::write_atomic(&opts.out.join(&name), &crate::output::pvtu(&names))?;
+        Ok(name)
+    };
+    let write_gathered = |k: usize, frame: crate::FrameSource<'_>| -> anyhow::Result<Vec<String>> {
+        let preview = opts.preview.then_some((&camera, &boundary, radius));
+        Ok(crate::write_all(&opts.out, k, frame, &gathered_opts, preview, radius)?.files)
+    };
+    let prepared = if root {
+        crate::prepare_out_dir(opts, false)
+    } else {
+        Ok(())
+    };
+    if runner.run.collective().min(if prepared.is_ok() { 1.0 } else { 0.0 })? < 1.0 {
+        prepared?;
+        bail!("rank 0 could not prepare the output folder {}", opts.out.display());
+    }
     if root {
-        crate::prepare_out_dir(opts, false)?;
         let t = std::time::Instant::now();
         let mut whole = built.state.clone();
         let mut solver = solver::Solver::new(&built.config, &mut whole)?;
         solver.refresh_fluid_fields(&whole);
-        if opts.formats.contains(&crate::output::Format::Vtk) {
-            crate::output::write_boundary(&opts.out, &whole.boundary, radius)?;
-        }
-        let frame = crate::FrameSource {
+        let frame = || crate::FrameSource {
             state: &whole,
             fluid: solver.fluid_fields(),
             coupling: solver.coupling_fields(),
         };
-        write(0, frame, &mut index)?;
+        let mut files = write_gathered(0, frame())?;
+        if vtk {
+            crate::output::write_boundary(&opts.out, &whole.boundary, radius)?;
+            let data = crate::output::FrameData::new(&whole, solver.fluid_fields(), solver.coupling_fields());
+            crate::output::write_atomic(
+                &opts.out.join(crate::output::piece_name(0, 0)),
+                &crate::output::vtu(&data),
+            )?;
+            files.insert(0, pvtu(0, 1)?);
+        }
+        index.push(crate::output::FrameEntry {
+            frame: 0,
+            time: whole.time,
+            files,
+        });
+        crate::output::write_index(&opts.out, &index)?;
         output_seconds += t.elapsed().as_secs_f64();
     }
     let (mut steps, mut step_seconds) = (0, 0.0);
-    let mut last = None;
     for k in 1..=frames {
         let t = std::time::Instant::now();
         steps += runner.advance_to((k as Real / fps).min(end_time))?;
         step_seconds += t.elapsed().as_secs_f64();
-        if let Some(g) = runner.run.gather()? {
-            let t = std::time::Instant::now();
+        let t = std::time::Instant::now();
+        let mut files = Vec::new();
+        if vtk {
+            let piece = runner.run.local_frame()?;
+            let data = crate::output::FrameData::new(&piece.state, &piece.fluid, &piece.coupling);
+            crate::output::write_atomic(
+                &opts.out.join(crate::output::piece_name(k, me)),
+                &crate::output::vtu(&data),
+            )
+            .with_context(|| format!("rank {me}: writing its piece of frame {k}"))?;
+            if root {
+                files.push(pvtu(k, size)?);
+            }
+        }
+        if gather && let Some(g) = runner.run.gather()? {
             let frame = crate::FrameSource {
                 state: &g.state,
                 fluid: &g.fluid,
                 coupling: &g.coupling,
             };
-            write(k, frame, &mut index).with_context(|| format!("writing frame {k}"))?;
+            files.extend(write_gathered(k, frame).with_context(|| format!("writing frame {k}"))?);
+        }
+        if root {
+            index.push(crate::output::FrameEntry {
+                frame: k,
+                time: runner.time(),
+                files,
+            });
+            crate::output::write_index(&opts.out, &index)?;
             output_seconds += t.elapsed().as_secs_f64();
             on_frame(&crate::Progress {
                 frame: k,
                 frames,
-                time: g.state.time,
+                time: runner.time(),
                 end_time,
                 steps: steps as u64,
                 wall: wall.elapsed().as_secs_f64(),
             });
-            last = Some(g);
         }
     }
     let run = &runner.run;
@@ -269,8 +327,7 @@ pub fn run_over_ranks(
         c.seconds,
         c.bytes_sent as f64,
     ];
-    let all = gather_on_root(&SimpleCommunicator::world(), &mine);
-    let (Some(all), Some(last)) = (all, last) else {
+    let Some(all) = gather_on_root(&SimpleCommunicator::world(), &mine) else {
         return Ok(None);
     };
     let per_rank: Vec<RankSummary> = all
@@ -290,12 +347,12 @@ pub fn run_over_ranks(
         scene: built.name.clone(),
         ranks: per_rank.len(),
         threads_per_rank: rayon::current_num_threads(),
-        sim_time_s: last.state.time,
+        sim_time_s: runner.time(),
         steps,
         wall_time_s: wall.elapsed().as_secs_f64(),
         output_seconds,
-        water_particles: last.state.water.len(),
-        soil_grains: last.state.soil.len(),
+        water_particles: per_rank.iter().map(|r| r.water_particles).sum(),
+        soil_grains: per_rank.iter().map(|r| r.soil_grains).sum(),
         frames_written: index.len(),
         emission_blocked: runner.emission_blocked,
         per_rank,

@@ -244,6 +244,30 @@ pub fn vtu(d: &FrameData) -> Vec<u8> {
     out
 }
 
+/// The name of rank `rank`'s piece of frame `k` in a run over ranks (`frame_00012_piece_0003.vtu`).
+pub fn piece_name(k: usize, rank: usize) -> String {
+    format!("frame_{k:05}_piece_{rank:04}.vtu")
+}
+
+/// The parallel VTK file (`.pvtu`) of a frame written as `pieces` (the files [`vtu`] writes,
+/// one per rank, beside it): ParaView reads it as one dataset.
+pub fn pvtu(pieces: &[String]) -> Vec<u8> {
+    let empty = FrameData::new(&State::default(), &FluidFields::default(), &CouplingFields::default());
+    let mut xml = String::from(
+        "<?xml version=\"1.0\"?>\n<VTKFile type=\"PUnstructuredGrid\" version=\"1.0\" byte_order=\"LittleEndian\" header_type=\"UInt64\">\n<PUnstructuredGrid GhostLevel=\"0\">\n<PPointData Scalars=\"pressure\" Vectors=\"velocity\">\n<PDataArray type=\"Float32\" Name=\"velocity\" NumberOfComponents=\"3\"/>\n",
+    );
+    for (name, _) in empty.scalars() {
+        xml.push_str(&format!("<PDataArray type=\"Float32\" Name=\"{name}\"/>\n"));
+    }
+    xml.push_str("<PDataArray type=\"UInt8\" Name=\"material\"/>\n<PDataArray type=\"UInt32\" Name=\"id\"/>\n");
+    xml.push_str("</PPointData>\n<PPoints>\n<PDataArray type=\"Float32\" Name=\"Points\" NumberOfComponents=\"3\"/>\n</PPoints>\n");
+    for p in pieces {
+        xml.push_str(&format!("<Piece Source=\"{p}\"/>\n"));
+    }
+    xml.push_str("</PUnstructuredGrid>\n</VTKFile>\n");
+    xml.into_bytes()
+}
+
 /// Binary little-endian PLY: x y z vx vy vz density pressure radius saturation porosity
 /// (float), id (uint), material (uchar).
 pub fn ply(d: &FrameData) -> Vec<u8> {
@@ -307,7 +331,12 @@ pub fn write_index(dir: &Path, frames: &[FrameEntry]) -> Result<()> {
     )?;
     let vtus: Vec<(f64, &String)> = frames
         .iter()
-        .filter_map(|f| f.files.iter().find(|n| n.ends_with(".vtu")).map(|n| (f.time, n)))
+        .filter_map(|f| {
+            let frame = f.files.iter().find(|n| n.ends_with(".pvtu"));
+            frame
+                .or_else(|| f.files.iter().find(|n| n.ends_with(".vtu")))
+                .map(|n| (f.time, n))
+        })
         .collect();
     if !vtus.is_empty() {
         let mut s =
@@ -404,4 +433,48 @@ pub fn existing_frames(dir: &Path) -> Vec<PathBuf> {
                 .collect()
         })
         .unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The names and types of the data arrays in a VTK XML header, in order.
+    fn arrays(xml: &str, tag: &str) -> Vec<String> {
+        xml.split(tag)
+            .skip(1)
+            .map(|a| {
+                let attr = |key: &str| {
+                    a.split(key)
+                        .nth(1)
+                        .and_then(|r| r.split('"').nth(1))
+                        .unwrap_or("")
+                        .to_owned()
+                };
+                format!("{} {} {}", attr("type="), attr("Name="), attr("NumberOfComponents="))
+            })
+            .collect()
+    }
+
+    /// A `.pvtu` names every piece and declares exactly the arrays a piece holds, in order, so
+    /// that ParaView joins the pieces.
+    #[test]
+    fn a_parallel_frame_lists_its_pieces_and_their_arrays() {
+        let mut state = State::default();
+        state.water = loam_base::ParticleSet::at_rest(vec![loam_base::Vec3::zeros(); 3], 1.0, 0.01);
+        let piece = vtu(&FrameData::new(
+            &state,
+            &FluidFields::default(),
+            &CouplingFields::default(),
+        ));
+        let piece = String::from_utf8_lossy(&piece);
+        let header = &piece[..piece.find("<Cells>").unwrap()];
+        let names = [piece_name(7, 0), piece_name(7, 1)];
+        let parallel = String::from_utf8(pvtu(&names)).unwrap();
+        assert_eq!(arrays(&parallel, "<PDataArray "), arrays(header, "<DataArray "));
+        for n in &names {
+            assert!(parallel.contains(&format!("<Piece Source=\"{n}\"/>")), "{parallel}");
+        }
+        assert_eq!(frame_number(&names[1]), Some(7), "a piece counts as its frame's output");
+    }
 }

@@ -772,6 +772,23 @@ impl RankRun {
     /// as the run's frame. Before the first step the fields are empty.
     pub fn gather(&self) -> Result<Option<Gathered>, SolverError> {
         let size = self.collective.size();
+        let mut outgoing = vec![Vec::new(); size];
+        outgoing[0] = self.frame_numbers();
+        let received = self.collective.exchange(outgoing)?.concat();
+        if self.collective.rank() != 0 {
+            return Ok(None);
+        }
+        self.decode(&received).map(Some)
+    }
+
+    /// This rank's own particles after the last step, with their fields (this rank's piece of a
+    /// frame), as [`RankRun::gather`] gives all of them.
+    pub fn local_frame(&self) -> Result<Gathered, SolverError> {
+        self.decode(&self.frame_numbers())
+    }
+
+    /// This rank's particles as [`FRAME_NUMBERS`] numbers each (NaN fields before a step).
+    fn frame_numbers(&self) -> Vec<Real> {
         let mut mine = self.frame.clone();
         if mine.is_empty() {
             for (group, set) in [(Group::Water, &self.owned.water), (Group::Soil, &self.owned.soil)] {
@@ -781,12 +798,11 @@ impl RankRun {
                 }
             }
         }
-        let mut outgoing = vec![Vec::new(); size];
-        outgoing[0] = mine;
-        let received = self.collective.exchange(outgoing)?.concat();
-        if self.collective.rank() != 0 {
-            return Ok(None);
-        }
+        mine
+    }
+
+    /// A frame from [`FRAME_NUMBERS`] numbers a particle, each group in ascending id.
+    fn decode(&self, received: &[Real]) -> Result<Gathered, SolverError> {
         if !received.len().is_multiple_of(FRAME_NUMBERS) {
             return Err(SolverError::Ranks("a gathered frame is not whole particles".into()));
         }
@@ -826,7 +842,7 @@ impl RankRun {
             soil_porosity: known(soil.iter().map(|f| f[1]).collect()),
             ..CouplingFields::default()
         };
-        Ok(Some(Gathered { state, fluid, coupling }))
+        Ok(Gathered { state, fluid, coupling })
     }
 }
 
