@@ -460,8 +460,10 @@ mod tests {
     /// that ParaView joins the pieces.
     #[test]
     fn a_parallel_frame_lists_its_pieces_and_their_arrays() {
-        let mut state = State::default();
-        state.water = loam_base::ParticleSet::at_rest(vec![loam_base::Vec3::zeros(); 3], 1.0, 0.01);
+        let state = State {
+            water: loam_base::ParticleSet::at_rest(vec![loam_base::Vec3::zeros(); 3], 1.0, 0.01),
+            ..State::default()
+        };
         let piece = vtu(&FrameData::new(
             &state,
             &FluidFields::default(),
