@@ -289,3 +289,54 @@ fn with_emitters_matches_one_process(name: &str, scale: Option<Real>, end: Real,
 fn the_seepage_dam_with_its_emitter_over_ranks_follows_one_process() {
     with_emitters_matches_one_process("dam-seepage-erosion", None, 0.02, 1e-6);
 }
+
+/// Each rank of a run of `name` over `ranks` thread-ranks: `f(rank's runner)`, on its thread.
+fn on_ranks<T: Send>(
+    built: &scene::BuiltScene,
+    ranks: usize,
+    f: impl Fn(&mut scene::run::RankedRunner) -> T + Sync,
+) -> Vec<T> {
+    std::thread::scope(|s| {
+        let handles: Vec<_> = ThreadRanks::new(ranks)
+            .into_iter()
+            .map(|c| {
+                let f = &f;
+                s.spawn(move || f(&mut scene::run::RankedRunner::new(built, Arc::new(c)).unwrap()))
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    })
+}
+
+/// A run over ranks taken from each rank's checkpoint goes on bit for bit as the run it was
+/// taken from: DFSPH's warm start, the contact springs, the wetness memory and the emitter's
+/// clock travel with it. Another number of ranks is refused, saying so.
+#[test]
+fn a_run_over_ranks_resumes_from_its_checkpoints_bit_for_bit() {
+    let (_, built) = SceneSource::resolve(Some("dam-seepage-erosion"))
+        .unwrap()
+        .build(Overrides::default())
+        .unwrap();
+    let (t1, t2) = (0.01, 0.02);
+    let straight = on_ranks(&built, 2, |r| {
+        r.advance_to(t1).unwrap();
+        let snapshot = r.snapshot();
+        r.advance_to(t2).unwrap();
+        (snapshot, r.run.gather().unwrap())
+    });
+    let snapshots: Vec<Vec<Real>> = straight.iter().map(|(s, _)| s.clone()).collect();
+    let resumed = on_ranks(&built, 2, |r| {
+        let rank = r.run.collective().rank();
+        r.restore(&snapshots[rank]).unwrap();
+        r.advance_to(t2).unwrap();
+        r.run.gather().unwrap()
+    });
+    let (a, b) = (straight[0].1.as_ref().unwrap(), resumed[0].as_ref().unwrap());
+    assert!(a.state.water.len() > built.state.water.len(), "the emitter added water");
+    assert_eq!(a.state.water, b.state.water);
+    assert_eq!(a.state.soil, b.state.soil);
+    assert_eq!(a.fluid, b.fluid);
+    let refused = on_ranks(&built, 4, |r| r.restore(&snapshots[0]).err().map(|e| e.to_string()));
+    let e = refused[0].clone().unwrap();
+    assert!(e.contains("over 2 ranks") && e.contains("as many ranks"), "{e}");
+}

@@ -255,6 +255,32 @@ impl RankedRunner {
         Ok(())
     }
 
+    /// What this rank needs to go on from here ([`RankRun::snapshot`](solver::distributed::RankRun::snapshot)
+    /// and the emitters' clocks), as numbers for a checkpoint.
+    pub fn snapshot(&mut self) -> Vec<Real> {
+        let mut out = vec![self.next_emission.len() as Real];
+        out.extend(&self.next_emission);
+        out.extend([Real::from(self.next_id), self.emission_blocked as Real]);
+        out.extend(self.run.snapshot());
+        out
+    }
+
+    /// Goes on from a [`RankedRunner::snapshot`] of this rank of the same scene over as many
+    /// ranks; an error, and the emitters unchanged, otherwise.
+    pub fn restore(&mut self, snapshot: &[Real]) -> Result<(), SolverError> {
+        let bad = || SolverError::Ranks("the rank's checkpoint does not fit this scene's emitters".into());
+        let (&n, rest) = snapshot.split_first().ok_or_else(bad)?;
+        if n as usize != self.emitters.len() || rest.len() < self.emitters.len() + 2 {
+            return Err(bad());
+        }
+        let (clocks, rest) = rest.split_at(self.emitters.len());
+        self.run.restore(&rest[2..])?;
+        self.next_emission = clocks.to_vec();
+        self.next_id = rest[0] as u32;
+        self.emission_blocked = rest[1] as u64;
+        Ok(())
+    }
+
     /// Advances to `t_end` (s), emitting on the way; the steps taken.
     pub fn advance_to(&mut self, t_end: Real) -> Result<usize, SolverError> {
         let mut steps = 0;

@@ -374,6 +374,9 @@ impl WaterMemory {
 /// the numbers per water particle of the pressure projection's memory.
 const HANDOFF_HEADER: usize = 2;
 
+/// The first number of a [`RankRun::snapshot`]'s header.
+const SNAPSHOT_TAG: Real = -16.0;
+
 /// Parts of a handoff message: own and ghost records, their springs, their water memory.
 const HANDOFF_PARTS: usize = 6;
 
@@ -541,6 +544,118 @@ impl RankRun {
         own.radius.extend(add.radius);
         own.id.extend(add.id);
         self.water_memory = WaterMemory::default();
+    }
+
+    /// What this rank needs to go on from here, as numbers ([`RankRun::restore`]): its own
+    /// particles and ghosts (records), the springs, the wetness and warm-start memory, the
+    /// last frame and the solver's step memory. A run over the same number of ranks, started
+    /// from the same scene, continues from them as it would have, bit for bit.
+    pub fn snapshot(&mut self) -> Vec<Real> {
+        let mut own = Vec::new();
+        let memory = self.memory.as_deref();
+        for (group, set) in [(Group::Water, &self.owned.water), (Group::Soil, &self.owned.soil)] {
+            for i in 0..set.len() {
+                let m = if group == Group::Soil {
+                    memory.and_then(|m| m.get(i)).copied().unwrap_or(0.0)
+                } else {
+                    0.0
+                };
+                ParticleRecord::of(group, set, i, m).write(&mut own);
+            }
+        }
+        let mut water_memory = vec![self.water_memory.width as Real];
+        for (id, &k) in &self.water_memory.at {
+            water_memory.push(Real::from(*id));
+            water_memory.extend_from_slice(&self.water_memory.numbers[k..k + self.water_memory.width]);
+        }
+        let header = vec![
+            SNAPSHOT_TAG,
+            self.collective.rank() as Real,
+            self.collective.size() as Real,
+            self.owned.time,
+            self.owned.step as Real,
+            Real::from(u8::from(self.memory.is_some())),
+        ];
+        let mut pieces = vec![
+            header,
+            own,
+            self.ghosts.clone(),
+            water_memory,
+            self.frame.clone(),
+            self.solver.step_memory(),
+        ];
+        pieces.extend(self.springs.iter().cloned());
+        let mut out = vec![pieces.len() as Real];
+        for p in pieces {
+            out.push(p.len() as Real);
+            out.extend(p);
+        }
+        out
+    }
+
+    /// Goes on from a [`RankRun::snapshot`] of this rank of a run of the same scene over as
+    /// many ranks; an error, and nothing changed, for a snapshot of another rank, another
+    /// number of ranks, or numbers that are not a snapshot.
+    pub fn restore(&mut self, snapshot: &[Real]) -> Result<(), SolverError> {
+        let bad = |why: &str| SolverError::Ranks(format!("the rank's checkpoint {why}"));
+        let mut pieces = Vec::new();
+        let (&count, mut rest) = snapshot.split_first().ok_or_else(|| bad("is empty"))?;
+        for _ in 0..count as usize {
+            let (&n, tail) = rest.split_first().ok_or_else(|| bad("is cut short"))?;
+            let (piece, tail) = tail.split_at_checked(n as usize).ok_or_else(|| bad("is cut short"))?;
+            pieces.push(piece);
+            rest = tail;
+        }
+        let [header, own, ghosts, water_memory, frame, step_memory, springs @ ..] = pieces.as_slice() else {
+            return Err(bad("is not one"));
+        };
+        let &[tag, rank, size, time, step, has_memory] = *header else {
+            return Err(bad("is not one"));
+        };
+        if tag != SNAPSHOT_TAG {
+            return Err(bad("is not one"));
+        }
+        let (me, ranks) = (self.collective.rank(), self.collective.size());
+        if size as usize != ranks || rank as usize != me {
+            return Err(bad(&format!(
+                "is rank {rank} of a run over {size} ranks, not rank {me} of {ranks}: resume with as many ranks as the run had"
+            )));
+        }
+        let mut memory = WaterMemory {
+            width: water_memory.first().map_or(0, |w| *w as usize),
+            ..WaterMemory::default()
+        };
+        for entry in water_memory.get(1..).unwrap_or(&[]).chunks(memory.width + 1) {
+            if entry.len() != memory.width + 1 {
+                return Err(bad("has a broken warm start"));
+            }
+            memory.at.insert(entry[0] as u32, memory.numbers.len());
+            memory.numbers.extend_from_slice(&entry[1..]);
+        }
+        let part = Decomposition::part(&State::default(), &[], own, &[]).map_err(|e| bad(&e.to_string()))?;
+        let soil_memory: Vec<Real> = {
+            let by_id: HashMap<u32, Real> = own
+                .chunks_exact(RECORD_NUMBERS)
+                .filter(|r| r[0] == 1.0)
+                .map(|r| (r[1] as u32, r[13]))
+                .collect();
+            part.state.soil.id.iter().map(|id| by_id[id]).collect()
+        };
+        self.solver.restore_step_memory(step_memory)?;
+        let boundary = std::mem::take(&mut self.owned.boundary);
+        self.owned = State {
+            time,
+            step: step as u64,
+            water: part.state.water,
+            soil: part.state.soil,
+            boundary,
+        };
+        self.memory = (has_memory == 1.0).then_some(soil_memory);
+        self.ghosts = ghosts.to_vec();
+        self.water_memory = memory;
+        self.frame = frame.to_vec();
+        self.springs = springs.iter().map(|p| p.to_vec()).collect();
+        Ok(())
     }
 
     /// This rank's own particles (each group in ascending id).
