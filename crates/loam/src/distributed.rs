@@ -177,9 +177,12 @@ pub struct RanksRunSummary {
 /// parallel VTK: each rank writes its piece, rank 0 the `.pvtu` listing them (in `frames.pvd`).
 /// Rank 0 writes the other formats, the previews and the surfaces from the particles gathered
 /// from every rank, and `run.json` with each rank's counts, times and communication. Returns the summary on rank 0. Refused, with
-/// the reason, for what does not run over ranks yet: resuming, checkpoints, the GPU backend.
+/// the reason, for what does not run over ranks yet: the GPU backend. With `resume`, it goes on
+/// from the latest checkpoint in `opts.out` (one file a rank, listed in
+/// `rank-checkpoints.json`), over as many ranks as wrote it.
 pub fn run_over_ranks(
     opts: &crate::RunOptions,
+    resume: bool,
     mut on_frame: impl FnMut(&crate::Progress),
 ) -> anyhow::Result<Option<RanksRunSummary>> {
     use anyhow::{Context, bail};
@@ -187,9 +190,6 @@ pub fn run_over_ranks(
     let ranks = MpiRanks::world();
     let (_, built) = opts.scene.build(opts.overrides())?;
     let not_yet = |what: &str| format!("{what} does not run over several ranks yet (issue 16): run it without mpirun");
-    if opts.checkpoint_every.is_some() {
-        bail!(not_yet("--checkpoint-every"));
-    }
     if opts.backend == crate::Backend::Gpu {
         bail!(not_yet("--backend gpu"));
     }
@@ -236,7 +236,7 @@ pub fn run_over_ranks(
         Ok(crate::write_all(&opts.out, k, frame, &gathered_opts, preview, radius)?.files)
     };
     let prepared = if root {
-        crate::prepare_out_dir(opts, false)
+        crate::prepare_out_dir(opts, resume)
     } else {
         Ok(())
     };
@@ -244,7 +244,39 @@ pub fn run_over_ranks(
         prepared?;
         bail!("rank 0 could not prepare the output folder {}", opts.out.display());
     }
-    if root {
+    let mut checkpoints = if resume {
+        read_rank_checkpoints(&opts.out)?
+    } else {
+        Vec::new()
+    };
+    let first_frame = match checkpoints.last().filter(|_| resume) {
+        Some(c) => {
+            if c.ranks != ranks.size() {
+                bail!(
+                    "the checkpoint of frame {} was written by a run over {} ranks: resume it with `mpirun -n {}` (a run over ranks does not redistribute)",
+                    c.frame,
+                    c.ranks,
+                    c.ranks
+                );
+            }
+            let file = opts.out.join(rank_checkpoint_name(c.frame, ranks.rank()));
+            runner
+                .restore(&read_numbers(&file)?)
+                .with_context(|| format!("resuming from {}", file.display()))?;
+            if root {
+                index = serde_json::from_str(&std::fs::read_to_string(opts.out.join("frames.json"))?)?;
+                index.retain(|e: &crate::output::FrameEntry| e.frame <= c.frame);
+            }
+            c.frame + 1
+        }
+        None if resume => bail!(
+            "{} holds no checkpoint of a run over ranks: run with --checkpoint-every T",
+            opts.out.display()
+        ),
+        None => 1,
+    };
+    let mut next_checkpoint = opts.checkpoint_every.map(|dt| (runner.time() / dt).floor() * dt + dt);
+    if root && !resume {
         let t = std::time::Instant::now();
         let mut whole = built.state.clone();
         let mut solver = solver::Solver::new(&built.config, &mut whole)?;
@@ -273,7 +305,7 @@ pub fn run_over_ranks(
         output_seconds += t.elapsed().as_secs_f64();
     }
     let (mut steps, mut step_seconds) = (0, 0.0);
-    for k in 1..=frames {
+    for k in first_frame..=frames {
         let t = std::time::Instant::now();
         steps += runner.advance_to((k as Real / fps).min(end_time))?;
         step_seconds += t.elapsed().as_secs_f64();
@@ -298,6 +330,30 @@ pub fn run_over_ranks(
                 coupling: &g.coupling,
             };
             files.extend(write_gathered(k, frame).with_context(|| format!("writing frame {k}"))?);
+        }
+        if let Some(tc) = next_checkpoint
+            && runner.time() >= tc - 1e-9
+        {
+            // Every rank its own file; rank 0 lists the checkpoint once all are written.
+            let file = opts.out.join(rank_checkpoint_name(k, me));
+            let written = write_numbers(&file, &runner.snapshot());
+            if runner.run.collective().min(if written.is_ok() { 1.0 } else { 0.0 })? < 1.0 {
+                written.with_context(|| format!("rank {me}: writing {}", file.display()))?;
+                bail!("another rank could not write its checkpoint of frame {k}");
+            }
+            if root {
+                checkpoints.push(RankCheckpoint {
+                    frame: k,
+                    time: runner.time(),
+                    ranks: size,
+                });
+                crate::output::write_atomic(
+                    &opts.out.join(RANK_CHECKPOINTS),
+                    serde_json::to_string_pretty(&checkpoints)?.as_bytes(),
+                )?;
+            }
+            let every = opts.checkpoint_every.unwrap_or(Real::INFINITY);
+            next_checkpoint = Some(tc + every * ((runner.time() - tc) / every).floor().max(0.0) + every);
         }
         if root {
             index.push(crate::output::FrameEntry {
@@ -362,4 +418,95 @@ pub fn run_over_ranks(
         serde_json::to_string_pretty(&summary)?.as_bytes(),
     )?;
     Ok(Some(summary))
+}
+
+/// The index of a run over ranks' checkpoints (rank 0 writes it once every rank's file is).
+pub const RANK_CHECKPOINTS: &str = "rank-checkpoints.json";
+
+/// A checkpoint of a run over ranks, in [`RANK_CHECKPOINTS`].
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub struct RankCheckpoint {
+    /// The frame after which it was taken.
+    pub frame: usize,
+    /// Simulated time, s.
+    pub time: Real,
+    /// The number of ranks that wrote it (one file each).
+    pub ranks: usize,
+}
+
+/// Rank `rank`'s checkpoint file after frame `frame`.
+pub fn rank_checkpoint_name(frame: usize, rank: usize) -> String {
+    format!("checkpoint_{frame:05}_rank_{rank:04}.bin")
+}
+
+/// The first bytes of a rank's checkpoint file.
+const RANK_CHECKPOINT_MAGIC: &[u8; 8] = b"LOAMRNK1";
+
+/// Writes `numbers` to `path` atomically: the magic, their count, then each as little-endian f64.
+fn write_numbers(path: &std::path::Path, numbers: &[Real]) -> anyhow::Result<()> {
+    let mut bytes = Vec::with_capacity(16 + 8 * numbers.len());
+    bytes.extend_from_slice(RANK_CHECKPOINT_MAGIC);
+    bytes.extend_from_slice(&(numbers.len() as u64).to_le_bytes());
+    for x in numbers {
+        bytes.extend_from_slice(&x.to_le_bytes());
+    }
+    crate::output::write_atomic(path, &bytes)
+}
+
+/// Reads what [`write_numbers`] wrote; an error naming the file for anything else.
+fn read_numbers(path: &std::path::Path) -> anyhow::Result<Vec<Real>> {
+    use anyhow::Context;
+    let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+    let body = bytes
+        .strip_prefix(RANK_CHECKPOINT_MAGIC.as_slice())
+        .filter(|b| b.len() >= 8)
+        .with_context(|| format!("{} is not a loam rank checkpoint", path.display()))?;
+    let (count, numbers) = body.split_at(8);
+    let count = u64::from_le_bytes(count.try_into().expect("8 bytes")) as usize;
+    if numbers.len() != 8 * count {
+        anyhow::bail!(
+            "{} is cut short ({} of {} numbers)",
+            path.display(),
+            numbers.len() / 8,
+            count
+        );
+    }
+    Ok(numbers
+        .chunks_exact(8)
+        .map(|c| Real::from_le_bytes(c.try_into().expect("8 bytes")))
+        .collect())
+}
+
+/// The checkpoints of a run over ranks in `dir` (none: empty).
+fn read_rank_checkpoints(dir: &std::path::Path) -> anyhow::Result<Vec<RankCheckpoint>> {
+    use anyhow::Context;
+    let path = dir.join(RANK_CHECKPOINTS);
+    match std::fs::read_to_string(&path) {
+        Ok(text) => serde_json::from_str(&text).with_context(|| format!("reading {}", path.display())),
+        Err(_) => Ok(Vec::new()),
+    }
+}
+
+/// `loam resume DIR` under `mpirun -n N`: the run in `dir` from its latest checkpoint over the
+/// ranks (as many as wrote it), optionally to a later end time.
+pub fn resume_over_ranks(
+    dir: &std::path::Path,
+    until: Option<Real>,
+    on_frame: impl FnMut(&crate::Progress),
+) -> anyhow::Result<Option<RanksRunSummary>> {
+    use anyhow::Context;
+    let cfg = dir.join("run-config.json");
+    let text = std::fs::read_to_string(&cfg).with_context(|| {
+        format!(
+            "{} has no run-config.json: is it a loam output directory?",
+            dir.display()
+        )
+    })?;
+    let mut opts: crate::RunOptions =
+        serde_json::from_str(&text).with_context(|| format!("reading {}", cfg.display()))?;
+    opts.out = dir.to_path_buf();
+    if until.is_some() {
+        opts.until = until;
+    }
+    run_over_ranks(&opts, true, on_frame)
 }

@@ -360,12 +360,13 @@ pub fn write_index(dir: &Path, frames: &[FrameEntry]) -> Result<()> {
 const FRAME_PREFIXES: [&str; 3] = ["frame_", "preview_", "surface_"];
 
 /// The run-wide files loam writes into an output folder.
-const RUN_FILES: [&str; 6] = [
+const RUN_FILES: [&str; 7] = [
     "run.json",
     "run-config.json",
     "frames.json",
     "frames.pvd",
     "checkpoints.json",
+    "rank-checkpoints.json",
     "boundary.vtu",
 ];
 
