@@ -340,3 +340,34 @@ fn a_run_over_ranks_resumes_from_its_checkpoints_bit_for_bit() {
     let e = refused[0].clone().unwrap();
     assert!(e.contains("over 2 ranks") && e.contains("as many ranks"), "{e}");
 }
+
+/// Cut anew while it runs (every other step, at any imbalance), the run still follows one
+/// process's: each particle moves to its new owner with its memory at the next handoff.
+#[test]
+fn a_run_rebalanced_while_it_runs_follows_one_process() {
+    let (_, built) = SceneSource::resolve(Some(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/scenes/decomposition-mixture.toml"
+    )))
+    .unwrap()
+    .build(Overrides::default())
+    .unwrap();
+    let mut one = scene::SceneRunner::new(built.clone()).unwrap();
+    one.advance_to(0.005).unwrap();
+    let results = on_ranks(&built, 4, |r| {
+        r.run.set_rebalance(Some(solver::distributed::Rebalance {
+            every: 2,
+            threshold: 1.0,
+            weights: None,
+        }));
+        r.advance_to(0.005).unwrap();
+        (r.run.gather().unwrap(), r.run.rebalances())
+    });
+    let (frame, (rebalances, imbalance)) = (results[0].0.clone().unwrap(), results[0].1);
+    let (dx, _) = differences(&frame.state, &one.state, 2.0 * built.particle_radius);
+    eprintln!(
+        "mixture over 4 ranks, rebalanced {rebalances} times (last imbalance {imbalance:.3}): positions {dx:.1e} of a spacing"
+    );
+    assert!(rebalances >= 10, "{rebalances} rebalances");
+    assert!(dx < 1e-6, "positions {dx:e} of a spacing off");
+}

@@ -168,6 +168,11 @@ pub struct RanksRunSummary {
     pub frames_written: usize,
     /// Emitter slots left out because water was there.
     pub emission_blocked: u64,
+    /// How often the ranks were cut anew (their measured costs more than 10 % uneven at a
+    /// reorder step), and the imbalance when last looked at.
+    pub rebalances: u64,
+    /// The largest rank cost over the mean when the balance was last looked at.
+    pub last_imbalance: Real,
     /// Each rank's share.
     pub per_rank: Vec<RankSummary>,
 }
@@ -411,6 +416,8 @@ pub fn run_over_ranks(
         soil_grains: per_rank.iter().map(|r| r.soil_grains).sum(),
         frames_written: index.len(),
         emission_blocked: runner.emission_blocked,
+        rebalances: runner.run.rebalances().0,
+        last_imbalance: runner.run.rebalances().1,
         per_rank,
     };
     crate::output::write_atomic(

@@ -401,6 +401,10 @@ fn run_over_ranks(opts: &RunOptions, resume: Option<Option<f64>>, quiet: bool) -
             s.frames_written,
             opts.out.display()
         );
+        println!(
+            "  cut anew {} times (imbalance {:.3} when last looked at)",
+            s.rebalances, s.last_imbalance
+        );
         for r in &s.per_rank {
             println!(
                 "  rank {}: {} water, {} grains, {} ghosts; steps {:.2} s, of which communication {:.2} s; {} sent",

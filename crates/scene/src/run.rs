@@ -174,6 +174,9 @@ impl Layer {
     }
 }
 
+/// The imbalance (largest rank cost over the mean) past which a run over ranks is cut anew.
+pub const REBALANCE_THRESHOLD: Real = 1.1;
+
 /// A scene in progress over several ranks (issue 16): this rank's [`RankRun`] plus the
 /// emitters, which every rank runs alike. A layer's slot is decided by the rank that owns it
 /// (against its own water and its ghosts), the decisions are shared (one exchange a layer), and
@@ -209,6 +212,13 @@ impl RankedRunner {
         run.solver_mut().set_domain(lo, hi);
         run.solver_mut().set_walls(scene.walls.clone());
         let mass = run.solver().water().map_or(0.0, |w| w.particle_mass());
+        // Cut anew at the reorder steps when the ranks' measured costs are 10 % uneven.
+        let every = u64::from(scene.config.settings.reorder_interval);
+        run.set_rebalance((every > 0).then_some(solver::distributed::Rebalance {
+            every,
+            threshold: REBALANCE_THRESHOLD,
+            weights: None,
+        }));
         Ok(RankedRunner {
             run,
             next_emission: scene.emitters.iter().map(|e| e.start).collect(),

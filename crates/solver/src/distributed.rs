@@ -407,6 +407,27 @@ pub struct RankRun {
     /// This rank's particles after the last step as [`FRAME_NUMBERS`] numbers each: their
     /// records and the fields a frame shows ([`RankRun::gather`]).
     frame: Vec<Real>,
+    /// When to look at the ranks' balance.
+    rebalance: Option<Rebalance>,
+    rebalances: u64,
+    last_imbalance: Real,
+    /// Water particle-steps and grain-steps of this rank's parts so far (ghosts included: the
+    /// rank computes them).
+    particle_steps: [Real; 2],
+}
+
+/// When a run over ranks is cut anew ([`RankRun::set_rebalance`]): every `every` steps, when the
+/// largest rank cost over the mean (water particles and grains at `weights`) passes
+/// `threshold`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Rebalance {
+    /// Steps between two looks.
+    pub every: u64,
+    /// The imbalance past which the particles are bisected again.
+    pub threshold: Real,
+    /// The cost of a water particle and of a grain; `None`: measured over the run so far
+    /// (the terms' time over the particle-steps, summed over the ranks).
+    pub weights: Option<crate::decomposition::CostWeights>,
 }
 
 /// Numbers per particle of a gathered frame: its [`ParticleRecord`], then for water its
@@ -470,6 +491,10 @@ impl RankRun {
             springs: Vec::new(),
             solver,
             frame: Vec::new(),
+            rebalance: None,
+            rebalances: 0,
+            last_imbalance: 1.0,
+            particle_steps: [0.0; 2],
         })
     }
 
@@ -738,6 +763,8 @@ impl RankRun {
             });
         self.owned.boundary = std::mem::take(&mut state.boundary);
         let report = stepped?;
+        self.particle_steps[0] += state.water.len() as Real;
+        self.particle_steps[1] += state.soil.len() as Real;
         self.hand_on(&state)?;
         Ok(report)
     }
@@ -747,6 +774,12 @@ impl RankRun {
     /// and its memory; then what the others sent becomes this rank's particles, ghosts and
     /// springs for the next step.
     fn hand_on(&mut self, state: &State) -> Result<(), SolverError> {
+        if let Some(r) = self.rebalance
+            && r.every > 0
+            && state.step.is_multiple_of(r.every)
+        {
+            self.rebalance_if_uneven(state, r)?;
+        }
         let (width, water_memory) = self.solver.water_memory();
         let water_memory_of = |i: usize| water_memory.get(i * width..(i + 1) * width).unwrap_or(&[]);
         let solver = &self.solver;
@@ -826,6 +859,79 @@ impl RankRun {
         let received = self.collective.exchange(outgoing)?;
         self.frame = frame;
         self.take_handoff(&received, state.time, state.step)
+    }
+
+    /// With the particles of `state` this rank owned in the step just taken: the imbalance of
+    /// the ranks' costs and, past the threshold, a new bisection of every rank's particles
+    /// (gathered on every rank, in rank order, so that every rank cuts the same). The handoff
+    /// that follows sends each particle to its new owner.
+    fn rebalance_if_uneven(&mut self, state: &State, r: Rebalance) -> Result<(), SolverError> {
+        let size = self.collective.size();
+        let own = |set: &ParticleSet, owned: &ParticleSet| -> Vec<Vec3> {
+            (0..set.len())
+                .filter(|&i| owned.id.binary_search(&set.id[i]).is_ok())
+                .map(|i| set.position[i])
+                .collect()
+        };
+        let (water, soil) = (own(&state.water, &self.owned.water), own(&state.soil, &self.owned.soil));
+        let weights = match r.weights {
+            Some(w) => w,
+            None => self.measured_weights()?,
+        };
+        let load = water.len() as Real * weights.water + soil.len() as Real * weights.soil;
+        let loads: Vec<Real> = self.collective.exchange(vec![vec![load]; size])?.concat();
+        self.last_imbalance = crate::decomposition::imbalance(&loads);
+        if self.last_imbalance <= r.threshold {
+            return Ok(());
+        }
+        let mut mine = Vec::with_capacity(4 * (water.len() + soil.len()));
+        for (set, w) in [(&water, weights.water), (&soil, weights.soil)] {
+            for x in set {
+                mine.extend([x.x, x.y, x.z, w]);
+            }
+        }
+        let all = self.collective.exchange(vec![mine; size])?.concat();
+        let points: Vec<Vec3> = all.chunks_exact(4).map(|c| Vec3::new(c[0], c[1], c[2])).collect();
+        let weights: Vec<Real> = all.chunks_exact(4).map(|c| c[3]).collect();
+        let decomposition =
+            Arc::new(Decomposition::bisect(&points, &weights, size).map_err(|e| SolverError::Ranks(e.to_string()))?);
+        self.solver
+            .join_ranks(self.collective.clone(), decomposition.clone(), self.ghost_range)?;
+        self.decomposition = decomposition;
+        self.rebalances += 1;
+        Ok(())
+    }
+
+    /// The cost of a water particle and of a grain per step, measured over every rank's steps
+    /// so far (the terms' seconds over the particle-steps of the parts; the same on every rank).
+    fn measured_weights(&self) -> Result<crate::decomposition::CostWeights, SolverError> {
+        let (water_seconds, soil_seconds) = self.solver.term_seconds_by_group();
+        let mine = vec![
+            water_seconds,
+            self.particle_steps[0],
+            soil_seconds,
+            self.particle_steps[1],
+        ];
+        let all = self.collective.exchange(vec![mine; self.collective.size()])?;
+        let sum = |k: usize| all.iter().map(|m| m.get(k).copied().unwrap_or(0.0)).sum::<Real>();
+        Ok(crate::decomposition::CostWeights::measured(
+            sum(0),
+            sum(1),
+            sum(2),
+            sum(3),
+        ))
+    }
+
+    /// Rebalances every `rebalance.every` steps when the ranks' costs are more uneven than its
+    /// threshold (`None`: never; the default).
+    pub fn set_rebalance(&mut self, rebalance: Option<Rebalance>) {
+        self.rebalance = rebalance;
+    }
+
+    /// How often the run was rebalanced, and the imbalance (largest cost over the mean) when
+    /// it last looked.
+    pub fn rebalances(&self) -> (u64, Real) {
+        (self.rebalances, self.last_imbalance)
     }
 
     /// This rank's particles, ghosts and springs from the messages of [`RankRun::hand_on`].

@@ -877,6 +877,21 @@ impl Solver {
             .fold(water, Real::max)
     }
 
+    /// The seconds the terms took so far ([`RunStats::term_seconds`]), split into the terms that
+    /// act on grains alone ([`Term::soil_only`]) and the others: `(water, soil)`.
+    pub fn term_seconds_by_group(&self) -> (Real, Real) {
+        let (mut water, mut soil) = (0.0, 0.0);
+        for term in &self.core.terms {
+            let seconds = self.core.stats.term_seconds.get(term.id()).copied().unwrap_or(0.0);
+            if term.soil_only() {
+                soil += seconds;
+            } else {
+                water += seconds;
+            }
+        }
+        (water, soil)
+    }
+
     /// The water material, if any.
     pub fn water(&self) -> Option<&Water> {
         self.core.water.as_ref()
