@@ -18,314 +18,23 @@
 //! iterations), the GPU backend. Every rank holds every boundary particle, and particles
 //! migrate every step.
 
+mod solve;
+mod transport;
+
+pub(crate) use solve::{RankLink, RankSolve};
+use transport::Clocked;
+pub use transport::{Collective, Communication, ThreadRanks};
+
 use crate::decomposition::{Decomposition, GHOST_RANGES, ParticleRecord, RECORD_NUMBERS};
 use crate::{Solver, SolverConfig, SolverError, StepReport, join_term_histories};
 use loam_base::term::{CouplingFields, FluidFields};
-use loam_base::{Group, ParticleSet, Real, SolveRanks, State, Vec3};
+use loam_base::{Group, ParticleSet, Real, State, Vec3};
 use std::collections::HashMap;
+use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Condvar, Mutex};
-use std::time::Instant;
 
 /// The name of the step bound when another rank's particles set the step.
 pub const OTHER_RANK_BOUND: &str = "another_rank";
-
-/// What the ranks of a run do together. Every rank calls the same operations in the same
-/// order; an error means the run over ranks cannot go on.
-pub trait Collective: Send + Sync {
-    /// This rank, `0..size`.
-    fn rank(&self) -> usize;
-    /// The number of ranks.
-    fn size(&self) -> usize;
-    /// Sends `outgoing[q]` to each rank `q` (itself included) and returns what each rank sent
-    /// this one, by rank.
-    fn exchange(&self, outgoing: Vec<Vec<Real>>) -> Result<Vec<Vec<Real>>, SolverError>;
-    /// The smallest `value` over the ranks (the same on every rank).
-    fn min(&self, value: Real) -> Result<Real, SolverError> {
-        let all = self.exchange(vec![vec![value]; self.size()])?;
-        Ok(all.iter().flatten().copied().fold(Real::INFINITY, Real::min))
-    }
-    /// Tells the other ranks that this one stopped, and why: their next operation fails with
-    /// that message (over MPI the job is aborted).
-    fn abort(&self, why: &str);
-}
-
-/// Ranks as threads of one process ([`ThreadRanks::new`]): the same [`RankRun`] as over MPI,
-/// without MPI.
-pub struct ThreadRanks {
-    rank: usize,
-    hub: Arc<Hub>,
-}
-
-struct Hub {
-    size: usize,
-    inner: Mutex<HubState>,
-    turn: Condvar,
-}
-
-#[derive(Default)]
-struct HubState {
-    /// Completed exchanges.
-    round: u64,
-    /// Ranks that posted in the current exchange.
-    arrived: usize,
-    /// What each rank posted, by destination.
-    posted: Vec<Vec<Vec<Real>>>,
-    /// What each rank receives from the last completed exchange, by source.
-    delivered: Vec<Option<Vec<Vec<Real>>>>,
-    /// The message of a rank that stopped.
-    aborted: Option<String>,
-}
-
-impl ThreadRanks {
-    /// `size` ranks (at least 1), one for each thread of a run.
-    pub fn new(size: usize) -> Vec<ThreadRanks> {
-        let size = size.max(1);
-        let hub = Arc::new(Hub {
-            size,
-            inner: Mutex::new(HubState {
-                posted: vec![Vec::new(); size],
-                delivered: vec![None; size],
-                ..HubState::default()
-            }),
-            turn: Condvar::new(),
-        });
-        (0..size).map(|rank| ThreadRanks { rank, hub: hub.clone() }).collect()
-    }
-}
-
-impl Collective for ThreadRanks {
-    fn rank(&self) -> usize {
-        self.rank
-    }
-
-    fn size(&self) -> usize {
-        self.hub.size
-    }
-
-    fn exchange(&self, outgoing: Vec<Vec<Real>>) -> Result<Vec<Vec<Real>>, SolverError> {
-        let size = self.hub.size;
-        if outgoing.len() != size {
-            return Err(SolverError::Ranks(format!(
-                "{} messages for {size} ranks",
-                outgoing.len()
-            )));
-        }
-        let stopped = |why: &String| SolverError::Ranks(format!("another rank stopped: {why}"));
-        let mut s = self.hub.inner.lock().unwrap_or_else(|p| p.into_inner());
-        if let Some(why) = &s.aborted {
-            return Err(stopped(why));
-        }
-        s.posted[self.rank] = outgoing;
-        s.arrived += 1;
-        let round = s.round;
-        if s.arrived == size {
-            // The last to post delivers: what `from` posted for `to` goes to `to`.
-            let mut posted = std::mem::take(&mut s.posted);
-            for to in 0..size {
-                let mail = posted.iter_mut().map(|m| std::mem::take(&mut m[to])).collect();
-                s.delivered[to] = Some(mail);
-            }
-            s.posted = vec![Vec::new(); size];
-            s.arrived = 0;
-            s.round += 1;
-            self.hub.turn.notify_all();
-        } else {
-            while s.round == round && s.aborted.is_none() {
-                s = self.hub.turn.wait(s).unwrap_or_else(|p| p.into_inner());
-            }
-            if s.round == round
-                && let Some(why) = &s.aborted
-            {
-                return Err(stopped(why));
-            }
-        }
-        s.delivered[self.rank]
-            .take()
-            .ok_or_else(|| SolverError::Ranks("an exchange delivered nothing".into()))
-    }
-
-    fn abort(&self, why: &str) {
-        let mut s = self.hub.inner.lock().unwrap_or_else(|p| p.into_inner());
-        s.aborted.get_or_insert_with(|| format!("rank {}: {why}", self.rank));
-        self.hub.turn.notify_all();
-    }
-}
-
-/// A [`Collective`] that counts what goes through it: the wall time in its operations (the
-/// communication, with the waiting for the slowest rank) and the numbers this rank sent to
-/// others.
-struct Clocked {
-    inner: Arc<dyn Collective>,
-    nanoseconds: AtomicU64,
-    numbers_sent: AtomicU64,
-}
-
-impl Clocked {
-    fn time<T>(&self, op: impl FnOnce() -> T) -> T {
-        let t = Instant::now();
-        let out = op();
-        self.nanoseconds
-            .fetch_add(t.elapsed().as_nanos() as u64, Ordering::Relaxed);
-        out
-    }
-}
-
-impl Collective for Clocked {
-    fn rank(&self) -> usize {
-        self.inner.rank()
-    }
-
-    fn size(&self) -> usize {
-        self.inner.size()
-    }
-
-    fn exchange(&self, outgoing: Vec<Vec<Real>>) -> Result<Vec<Vec<Real>>, SolverError> {
-        let rank = self.inner.rank();
-        let sent: usize = outgoing
-            .iter()
-            .enumerate()
-            .filter(|(q, _)| *q != rank)
-            .map(|(_, m)| m.len())
-            .sum();
-        self.numbers_sent.fetch_add(sent as u64, Ordering::Relaxed);
-        self.time(|| self.inner.exchange(outgoing))
-    }
-
-    fn min(&self, value: Real) -> Result<Real, SolverError> {
-        self.numbers_sent
-            .fetch_add((self.inner.size() - 1) as u64, Ordering::Relaxed);
-        self.time(|| self.inner.min(value))
-    }
-
-    fn abort(&self, why: &str) {
-        self.inner.abort(why);
-    }
-}
-
-/// What a rank's run has spent on communication so far ([`RankRun::communication`]).
-#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
-pub struct Communication {
-    /// Wall time in the ranks' operations (exchanges, reductions, and the waiting in them for
-    /// the slowest rank), s.
-    pub seconds: f64,
-    /// Bytes this rank sent to the others (8 a number).
-    pub bytes_sent: u64,
-}
-
-/// A solver's place in a run over ranks ([`Solver::join_ranks`]).
-#[derive(Clone)]
-pub(crate) struct RankLink {
-    pub(crate) collective: Arc<dyn Collective>,
-    pub(crate) decomposition: Arc<Decomposition>,
-    /// How far from its region a rank holds ghosts, m.
-    pub(crate) ghost_range: Real,
-}
-
-impl RankLink {
-    /// Whether a particle at `x` that `owner` owns is a ghost of rank `q`.
-    pub(crate) fn is_ghost_on(&self, x: &Vec3, q: usize, owner: usize) -> bool {
-        q != owner && self.decomposition.region(q).distance_squared(x) <= self.ghost_range * self.ghost_range
-    }
-
-    /// Whether this rank owns a particle at `x`.
-    pub(crate) fn owns(&self, x: &Vec3) -> bool {
-        self.decomposition.owner(x) == self.collective.rank()
-    }
-
-    /// The smallest of `local` (s; ∞ for none) over the ranks, and whether it is this rank's.
-    pub(crate) fn smallest(&self, local: Real) -> Result<(Real, bool), SolverError> {
-        let global = self.collective.min(local)?;
-        Ok((global, local <= global))
-    }
-}
-
-/// A pressure solve's link to the other ranks for one step ([`SolveRanks`]): which water
-/// particles of the part are this rank's, and, per rank, which of its own it sends there as
-/// ghosts and which of its ghosts that rank owns, each in ascending id — the same lists on both
-/// sides, since both decide from the same positions ([`RankLink::is_ghost_on`], as the handoff
-/// after the last step did).
-pub(crate) struct RankSolve {
-    link: RankLink,
-    owned: Vec<bool>,
-    send: Vec<Vec<usize>>,
-    receive: Vec<Vec<usize>>,
-}
-
-impl std::fmt::Debug for RankSolve {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("RankSolve")
-            .field("rank", &self.link.collective.rank())
-            .field("owned", &self.owned.iter().filter(|o| **o).count())
-            .finish_non_exhaustive()
-    }
-}
-
-impl RankSolve {
-    /// The lists for `water` (a part's, at the start of a step).
-    pub(crate) fn plan(link: &RankLink, water: &ParticleSet) -> Self {
-        let (me, size) = (link.collective.rank(), link.collective.size());
-        let owners: Vec<usize> = water.position.iter().map(|x| link.decomposition.owner(x)).collect();
-        let mut by_id: Vec<usize> = (0..water.len()).collect();
-        by_id.sort_by_key(|&i| water.id[i]);
-        let (mut send, mut receive) = (vec![Vec::new(); size], vec![Vec::new(); size]);
-        for i in by_id {
-            if owners[i] == me {
-                for (q, out) in send.iter_mut().enumerate() {
-                    if link.is_ghost_on(&water.position[i], q, me) {
-                        out.push(i);
-                    }
-                }
-            } else {
-                receive[owners[i]].push(i);
-            }
-        }
-        RankSolve {
-            link: link.clone(),
-            owned: owners.iter().map(|&o| o == me).collect(),
-            send,
-            receive,
-        }
-    }
-}
-
-impl SolveRanks for RankSolve {
-    fn owns(&self, i: usize) -> bool {
-        self.owned.get(i).copied().unwrap_or(true)
-    }
-
-    fn sum(&self, values: &mut [Real]) {
-        let size = self.link.collective.size();
-        if let Ok(all) = self.link.collective.exchange(vec![values.to_vec(); size]) {
-            // In rank order: the same sums on every rank.
-            for (k, v) in values.iter_mut().enumerate() {
-                *v = all.iter().map(|m| m.get(k).copied().unwrap_or(0.0)).sum();
-            }
-        }
-    }
-
-    fn refresh(&self, velocity: &mut [Vec3]) {
-        let outgoing = self
-            .send
-            .iter()
-            .map(|list| {
-                list.iter()
-                    .flat_map(|&i| velocity[i].iter().copied().collect::<Vec<_>>())
-                    .collect()
-            })
-            .collect();
-        let Ok(received) = self.link.collective.exchange(outgoing) else {
-            return;
-        };
-        for (list, numbers) in self.receive.iter().zip(&received) {
-            if numbers.len() == 3 * list.len() {
-                for (&i, v) in list.iter().zip(numbers.chunks_exact(3)) {
-                    velocity[i] = Vec3::new(v[0], v[1], v[2]);
-                }
-            }
-        }
-    }
-}
 
 /// A pressure projection's memory of the water particles a rank received, by id
 /// ([`Solver::water_memory`]: `width` numbers a particle).
@@ -368,6 +77,29 @@ impl WaterMemory {
         }
         out
     }
+}
+
+/// Whether a particle at `x` that `owner` owns is a ghost of rank `q` of `decomposition`: it
+/// lies within `ghost_range` (m) of `q`'s region. The handoff and the solves' exchanges decide
+/// by it alike.
+fn is_ghost_on(decomposition: &Decomposition, ghost_range: Real, x: &Vec3, q: usize, owner: usize) -> bool {
+    q != owner && decomposition.region(q).distance_squared(x) <= ghost_range * ghost_range
+}
+
+/// What a rank sends after a step, by destination ([`RankRun::route`]).
+struct Routes {
+    /// Whether the grains carry a wetness memory.
+    has_memory: bool,
+    /// Numbers per water particle of the pressure projection's memory.
+    width: usize,
+    own_records: Vec<Vec<Real>>,
+    ghost_records: Vec<Vec<Real>>,
+    own_water_memory: Vec<Vec<Real>>,
+    ghost_water_memory: Vec<Vec<Real>>,
+    /// Each grain sent: its owner now and its position.
+    grains: HashMap<u32, (usize, Vec3)>,
+    /// This rank's piece of the frame ([`FRAME_NUMBERS`] a particle).
+    frame: Vec<Real>,
 }
 
 /// Numbers before a handoff message's parts: whether the grains carry a wetness memory, and
@@ -468,7 +200,11 @@ impl RankRun {
         let mut solver = Solver::new(config, &mut probe)?;
         let ghost_range = GHOST_RANGES * solver.interaction_range(whole);
         let rank = collective.rank();
-        let (mut owned, _) = decomposition.owned(rank, whole, &[]);
+        // Each group in ascending id (what the handoff looks its own particles up by).
+        let (owned, _) = decomposition.owned(rank, whole, &[]);
+        let mut owned = Decomposition::part(&owned, &[], &[], &[])
+            .map_err(|e| SolverError::Ranks(e.to_string()))?
+            .state;
         owned.boundary = probe.boundary;
         let ghosts = decomposition.ghost_records(rank, whole, &[], ghost_range);
         let collective = Arc::new(Clocked {
@@ -549,14 +285,13 @@ impl RankRun {
             return;
         }
         let me = self.collective.rank();
-        let range2 = self.ghost_range * self.ghost_range;
         let mut kept = Vec::new();
         for i in 0..new.len() {
             let x = &new.position[i];
             let owner = self.decomposition.owner(x);
             if owner == me {
                 kept.push(i as u32);
-            } else if self.decomposition.region(me).distance_squared(x) <= range2 {
+            } else if self.is_ghost_on(x, me, owner) {
                 ParticleRecord::of(Group::Water, new, i, 0.0).write(&mut self.ghosts);
             }
         }
@@ -780,26 +515,40 @@ impl RankRun {
         {
             self.rebalance_if_uneven(state, r)?;
         }
+        let routes = self.route(state);
+        let outgoing = self.messages(&routes)?;
+        let received = self.collective.exchange(outgoing)?;
+        self.frame = routes.frame;
+        self.take_handoff(&received, state.time, state.step)
+    }
+
+    /// Where each particle this rank owned in the step (of `state`, after it) goes: to its
+    /// owner now and, as a ghost, to each other rank whose halo holds it, with its grain's
+    /// wetness memory and its warm start; and this rank's piece of the frame.
+    fn route(&mut self, state: &State) -> Routes {
         let (width, water_memory) = self.solver.water_memory();
         let water_memory_of = |i: usize| water_memory.get(i * width..(i + 1) * width).unwrap_or(&[]);
         let solver = &self.solver;
         let size = self.collective.size();
         let memory = solver.saturation_memory();
-        let has_memory = !memory.is_empty();
         let mine = |set: &ParticleSet, owned: &ParticleSet| -> Vec<usize> {
-            let ids: std::collections::HashSet<u32> = owned.id.iter().copied().collect();
-            (0..set.len()).filter(|&i| ids.contains(&set.id[i])).collect()
+            (0..set.len())
+                .filter(|&i| owned.id.binary_search(&set.id[i]).is_ok())
+                .collect()
         };
         let own_water = mine(&state.water, &self.owned.water);
         let own_soil = mine(&state.soil, &self.owned.soil);
-        let range2 = self.ghost_range * self.ghost_range;
         let d = &self.decomposition;
-        let goes_to = |x: &Vec3, q: usize, owner: usize| q != owner && d.region(q).distance_squared(x) <= range2;
-        let mut own_records = vec![Vec::new(); size];
-        let mut ghost_records = vec![Vec::new(); size];
-        let (mut own_water_memory, mut ghost_water_memory) = (vec![Vec::new(); size], vec![Vec::new(); size]);
-        let mut grain_owner: HashMap<u32, usize> = HashMap::new();
-        let mut frame = Vec::with_capacity((own_water.len() + own_soil.len()) * FRAME_NUMBERS);
+        let mut r = Routes {
+            has_memory: !memory.is_empty(),
+            width,
+            own_records: vec![Vec::new(); size],
+            ghost_records: vec![Vec::new(); size],
+            own_water_memory: vec![Vec::new(); size],
+            ghost_water_memory: vec![Vec::new(); size],
+            grains: HashMap::new(),
+            frame: Vec::with_capacity((own_water.len() + own_soil.len()) * FRAME_NUMBERS),
+        };
         for (group, set, indices) in [
             (Group::Water, &state.water, &own_water),
             (Group::Soil, &state.soil, &own_soil),
@@ -808,47 +557,49 @@ impl RankRun {
                 let x = &set.position[i];
                 let owner = d.owner(x);
                 let m = if group == Group::Soil {
-                    grain_owner.insert(set.id[i], owner);
+                    r.grains.insert(set.id[i], (owner, *x));
                     memory.get(i).copied().unwrap_or(0.0)
                 } else {
                     0.0
                 };
                 let record = ParticleRecord::of(group, set, i, m);
                 let water_memory = if group == Group::Water { water_memory_of(i) } else { &[] };
-                record.write(&mut own_records[owner]);
-                own_water_memory[owner].extend_from_slice(water_memory);
-                record.write(&mut frame);
-                frame.extend(frame_fields(solver, group, i));
-                for (q, out) in ghost_records.iter_mut().enumerate() {
-                    if goes_to(x, q, owner) {
-                        record.write(out);
-                        ghost_water_memory[q].extend_from_slice(water_memory);
-                    }
+                record.write(&mut r.own_records[owner]);
+                r.own_water_memory[owner].extend_from_slice(water_memory);
+                record.write(&mut r.frame);
+                r.frame.extend(frame_fields(solver, group, i));
+                for q in (0..size).filter(|&q| self.is_ghost_on(x, q, owner)) {
+                    record.write(&mut r.ghost_records[q]);
+                    r.ghost_water_memory[q].extend_from_slice(water_memory);
                 }
             }
         }
-        let positions: HashMap<u32, Vec3> = own_soil
-            .iter()
-            .map(|&i| (state.soil.id[i], state.soil.position[i]))
-            .collect();
+        r
+    }
+
+    /// Whether a particle at `x` that `owner` owns is a ghost of rank `q`.
+    fn is_ghost_on(&self, x: &Vec3, q: usize, owner: usize) -> bool {
+        is_ghost_on(&self.decomposition, self.ghost_range, x, q, owner)
+    }
+
+    /// The handoff message to each rank: [`HANDOFF_HEADER`], then the [`HANDOFF_PARTS`] of
+    /// `routes` for it, with the contact springs the grains it gets head.
+    fn messages(&self, routes: &Routes) -> Result<Vec<Vec<Real>>, SolverError> {
+        let size = self.collective.size();
         let mut outgoing = Vec::with_capacity(size);
         for q in 0..size {
-            let owned_by_q = |id: u32| grain_owner.get(&id) == Some(&q);
-            let ghost_of_q = |id: u32| {
-                grain_owner
-                    .get(&id)
-                    .is_some_and(|&owner| goes_to(&positions[&id], q, owner))
-            };
-            let own_springs = solver.term_history_of(&owned_by_q)?;
-            let ghost_springs = solver.term_history_of(&ghost_of_q)?;
-            let mut message = vec![Real::from(u8::from(has_memory)), width as Real];
+            let owned_by_q = |id: u32| routes.grains.get(&id).is_some_and(|g| g.0 == q);
+            let ghost_of_q = |id: u32| routes.grains.get(&id).is_some_and(|g| self.is_ghost_on(&g.1, q, g.0));
+            let own_springs = self.solver.term_history_of(&owned_by_q)?;
+            let ghost_springs = self.solver.term_history_of(&ghost_of_q)?;
+            let mut message = vec![Real::from(u8::from(routes.has_memory)), routes.width as Real];
             let pieces = [
-                &own_records[q],
-                &ghost_records[q],
+                &routes.own_records[q],
+                &routes.ghost_records[q],
                 &own_springs,
                 &ghost_springs,
-                &own_water_memory[q],
-                &ghost_water_memory[q],
+                &routes.own_water_memory[q],
+                &routes.ghost_water_memory[q],
             ];
             for piece in pieces {
                 message.push(piece.len() as Real);
@@ -856,9 +607,7 @@ impl RankRun {
             }
             outgoing.push(message);
         }
-        let received = self.collective.exchange(outgoing)?;
-        self.frame = frame;
-        self.take_handoff(&received, state.time, state.step)
+        Ok(outgoing)
     }
 
     /// With the particles of `state` this rank owned in the step just taken: the imbalance of
