@@ -309,23 +309,37 @@ fn on_ranks<T: Send>(
 }
 
 /// A run over ranks taken from each rank's checkpoint goes on bit for bit as the run it was
-/// taken from: DFSPH's warm start, the contact springs, the wetness memory and the emitter's
-/// clock travel with it. Another number of ranks is refused, saying so.
+/// taken from: DFSPH's warm start, the contact springs, the wetness memory, the emitter's clock
+/// and the cuts of the last rebalance travel with it. Another number of ranks is refused,
+/// saying so.
 #[test]
 fn a_run_over_ranks_resumes_from_its_checkpoints_bit_for_bit() {
     let (_, built) = SceneSource::resolve(Some("dam-seepage-erosion"))
         .unwrap()
         .build(Overrides::default())
         .unwrap();
-    let (t1, t2) = (0.01, 0.02);
+    // Across reorder steps (every 25 steps, about 0.023 s here), where the ranks may be cut
+    // anew: the checkpoint carries the cuts.
+    let (t1, t2) = (0.03, 0.06);
+    // Cut anew every 5 steps at any imbalance: the checkpoint must carry the cuts.
+    let often = |r: &mut scene::run::RankedRunner| {
+        r.run.set_rebalance(Some(solver::distributed::Rebalance {
+            every: 5,
+            threshold: 1.0,
+            weights: Some(scene::run::REBALANCE_WEIGHTS),
+        }))
+    };
     let straight = on_ranks(&built, 2, |r| {
+        often(r);
         r.advance_to(t1).unwrap();
         let snapshot = r.snapshot();
         r.advance_to(t2).unwrap();
+        assert!(r.run.rebalances().0 > 5, "the ranks were cut anew");
         (snapshot, r.run.gather().unwrap())
     });
     let snapshots: Vec<Vec<Real>> = straight.iter().map(|(s, _)| s.clone()).collect();
     let resumed = on_ranks(&built, 2, |r| {
+        often(r);
         let rank = r.run.collective().rank();
         r.restore(&snapshots[rank]).unwrap();
         r.advance_to(t2).unwrap();

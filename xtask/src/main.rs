@@ -406,6 +406,13 @@ fn verify(root: &Path) -> bool {
     mpi.arg(release_binary(root, "loam-mpi-check"));
     mpi.args(["dam-break", "--scale", "0.125", "--until", "0.04"]);
     steps.push(("mpi check (DFSPH dam break, 2 ranks)", mpi));
+    // `loam run` and `loam resume` under mpirun, as a user runs them (parallel VTK frames, a
+    // checkpoint per rank, the resumed run's last frame byte for byte the straight run's).
+    let mut mpi_run = Command::new("sh");
+    mpi_run.current_dir(root);
+    mpi_run.arg(root.join("xtask").join("mpi-run-check.sh"));
+    mpi_run.arg(release_binary(root, "loam"));
+    steps.push(("mpi run and resume (2 ranks)", mpi_run));
     let mut validate = Command::new(release_binary(root, "loam-validate"));
     validate.current_dir(root);
     validate.arg("--out").arg(root.join("target").join("validation"));

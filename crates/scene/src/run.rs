@@ -177,6 +177,13 @@ impl Layer {
 /// The imbalance (largest rank cost over the mean) past which a run over ranks is cut anew.
 pub const REBALANCE_THRESHOLD: Real = 1.1;
 
+/// The cost of a water particle and of a grain per step a run over ranks balances: equal,
+/// as measured on this project's machine (benches/README, "strong and weak scaling": 0.94 M
+/// water particle-steps/s with WCSPH, 1.1 M grain-steps/s with the funnel's DEM and capillary
+/// bridges, one thread each).
+pub const REBALANCE_WEIGHTS: solver::decomposition::CostWeights =
+    solver::decomposition::CostWeights { water: 1.0, soil: 1.0 };
+
 /// A scene in progress over several ranks (issue 16): this rank's [`RankRun`] plus the
 /// emitters, which every rank runs alike. A layer's slot is decided by the rank that owns it
 /// (against its own water and its ghosts), the decisions are shared (one exchange a layer), and
@@ -212,12 +219,14 @@ impl RankedRunner {
         run.solver_mut().set_domain(lo, hi);
         run.solver_mut().set_walls(scene.walls.clone());
         let mass = run.solver().water().map_or(0.0, |w| w.particle_mass());
-        // Cut anew at the reorder steps when the ranks' measured costs are 10 % uneven.
+        // Cut anew at the reorder steps when the ranks' costs are 10 % uneven. The costs are
+        // counts at fixed weights, not times: a run over ranks is then the same from run to
+        // run and after a resume, bit for bit (measured times are not).
         let every = u64::from(scene.config.settings.reorder_interval);
         run.set_rebalance((every > 0).then_some(solver::distributed::Rebalance {
             every,
             threshold: REBALANCE_THRESHOLD,
-            weights: None,
+            weights: Some(REBALANCE_WEIGHTS),
         }));
         Ok(RankedRunner {
             run,

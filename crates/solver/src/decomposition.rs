@@ -207,6 +207,62 @@ impl Decomposition {
         Decomposition::bisect(&points, &vec![1.0; points.len()], ranks)
     }
 
+    /// The decomposition as numbers (for a checkpoint): the rank count, the node count, each
+    /// node (`[-1, rank]` a leaf, `[axis, at, below, above]` a cut), then each region's corners.
+    pub fn to_numbers(&self) -> Vec<Real> {
+        let mut out = vec![self.regions.len() as Real, self.nodes.len() as Real];
+        for node in &self.nodes {
+            match *node {
+                Node::Leaf { rank } => out.extend([-1.0, rank as Real]),
+                Node::Cut { axis, at, below, above } => {
+                    out.extend([axis as Real, at, below as Real, above as Real]);
+                }
+            }
+        }
+        for r in &self.regions {
+            out.extend(r.lo.iter().chain(r.hi.iter()));
+        }
+        out
+    }
+
+    /// The decomposition of [`Decomposition::to_numbers`]; `None` for numbers it does not write.
+    pub fn from_numbers(numbers: &[Real]) -> Option<Self> {
+        let index = |x: Real| (x.fract() == 0.0 && x >= 0.0).then_some(x as usize);
+        let (ranks, count) = (index(*numbers.first()?)?, index(*numbers.get(1)?)?);
+        let mut at = 2;
+        let mut nodes = Vec::with_capacity(count);
+        for _ in 0..count {
+            if *numbers.get(at)? == -1.0 {
+                nodes.push(Node::Leaf {
+                    rank: index(*numbers.get(at + 1)?).filter(|&r| r < ranks)?,
+                });
+                at += 2;
+            } else {
+                let n = numbers.get(at..at + 4)?;
+                let node = |x: Real| index(x).filter(|&k| k < count);
+                nodes.push(Node::Cut {
+                    axis: index(n[0]).filter(|&a| a < 3)?,
+                    at: n[1],
+                    below: node(n[2])?,
+                    above: node(n[3])?,
+                });
+                at += 4;
+            }
+        }
+        let corners = numbers.get(at..)?;
+        if corners.len() != 6 * ranks || ranks == 0 || count == 0 {
+            return None;
+        }
+        let regions = corners
+            .chunks_exact(6)
+            .map(|c| Region {
+                lo: Vec3::new(c[0], c[1], c[2]),
+                hi: Vec3::new(c[3], c[4], c[5]),
+            })
+            .collect();
+        Some(Decomposition { nodes, regions })
+    }
+
     /// The number of ranks.
     pub fn ranks(&self) -> usize {
         self.regions.len()
@@ -808,6 +864,19 @@ mod tests {
     }
 
     proptest! {
+        /// A decomposition written as numbers (a rank's checkpoint) reads back the same, and a
+        /// cut short or altered one is refused.
+        #[test]
+        fn a_decomposition_reads_back_from_its_numbers((points, weights) in cloud(), ranks in 1usize..9) {
+            let d = Decomposition::bisect(&points, &weights, ranks).unwrap();
+            let numbers = d.to_numbers();
+            prop_assert_eq!(Decomposition::from_numbers(&numbers), Some(d));
+            prop_assert_eq!(Decomposition::from_numbers(&numbers[..numbers.len() - 1]), None);
+            let mut more_ranks = numbers.clone();
+            more_ranks[0] += 1.0;
+            prop_assert_eq!(Decomposition::from_numbers(&more_ranks), None);
+        }
+
         /// Each point lies in its owner's region and in no other; the regions' costs are
         /// within the heaviest point per level of the tree of an even share.
         #[test]

@@ -343,6 +343,8 @@ impl RankRun {
             water_memory,
             self.frame.clone(),
             self.solver.step_memory(),
+            self.decomposition.to_numbers(),
+            vec![self.rebalances as Real, self.last_imbalance],
         ];
         pieces.extend(self.springs.iter().cloned());
         let mut out = vec![pieces.len() as Real];
@@ -366,9 +368,21 @@ impl RankRun {
             pieces.push(piece);
             rest = tail;
         }
-        let [header, own, ghosts, water_memory, frame, step_memory, springs @ ..] = pieces.as_slice() else {
+        let [
+            header,
+            own,
+            ghosts,
+            water_memory,
+            frame,
+            step_memory,
+            cuts,
+            balance,
+            springs @ ..,
+        ] = pieces.as_slice()
+        else {
             return Err(bad("is not one"));
         };
+
         let &[tag, rank, size, time, step, has_memory] = *header else {
             return Err(bad("is not one"));
         };
@@ -381,6 +395,12 @@ impl RankRun {
                 "is rank {rank} of a run over {size} ranks, not rank {me} of {ranks}: resume with as many ranks as the run had"
             )));
         }
+        let decomposition = Decomposition::from_numbers(cuts)
+            .filter(|d| d.ranks() == ranks)
+            .ok_or_else(|| bad("has a broken decomposition"))?;
+        let &[rebalances, last_imbalance] = *balance else {
+            return Err(bad("is not one"));
+        };
         let mut memory = WaterMemory {
             width: water_memory.first().map_or(0, |w| *w as usize),
             ..WaterMemory::default()
@@ -402,6 +422,11 @@ impl RankRun {
             part.state.soil.id.iter().map(|id| by_id[id]).collect()
         };
         self.solver.restore_step_memory(step_memory)?;
+        let decomposition = Arc::new(decomposition);
+        self.solver
+            .join_ranks(self.collective.clone(), decomposition.clone(), self.ghost_range)?;
+        self.decomposition = decomposition;
+        (self.rebalances, self.last_imbalance) = (rebalances as u64, last_imbalance);
         let boundary = std::mem::take(&mut self.owned.boundary);
         self.owned = State {
             time,
