@@ -141,6 +141,8 @@ pub struct RankSummary {
     pub communication_seconds: f64,
     /// Bytes it sent to the other ranks.
     pub bytes_sent: u64,
+    /// The largest `|ρ/ρ0 − 1|` of its own water after the last step (0 without water).
+    pub density_deviation: f64,
 }
 
 /// What a run over ranks did (`run.json`, written by rank 0).
@@ -378,32 +380,9 @@ pub fn run_over_ranks(
             });
         }
     }
-    let run = &runner.run;
-    let c = run.communication();
-    let mine = [
-        run.owned().water.len() as f64,
-        run.owned().soil.len() as f64,
-        run.ghost_count() as f64,
-        step_seconds,
-        c.seconds,
-        c.bytes_sent as f64,
-    ];
-    let Some(all) = gather_on_root(&SimpleCommunicator::world(), &mine) else {
+    let Some(per_rank) = gather_shares(&runner.run, step_seconds) else {
         return Ok(None);
     };
-    let per_rank: Vec<RankSummary> = all
-        .chunks_exact(mine.len())
-        .enumerate()
-        .map(|(rank, r)| RankSummary {
-            rank,
-            water_particles: r[0] as usize,
-            soil_grains: r[1] as usize,
-            ghosts: r[2] as usize,
-            step_seconds: r[3],
-            communication_seconds: r[4],
-            bytes_sent: r[5] as u64,
-        })
-        .collect();
     let summary = RanksRunSummary {
         scene: built.name.clone(),
         ranks: per_rank.len(),
@@ -494,26 +473,37 @@ fn read_rank_checkpoints(dir: &std::path::Path) -> anyhow::Result<Vec<RankCheckp
     }
 }
 
-/// `loam resume DIR` under `mpirun -n N`: the run in `dir` from its latest checkpoint over the
-/// ranks (as many as wrote it), optionally to a later end time.
-pub fn resume_over_ranks(
-    dir: &std::path::Path,
-    until: Option<Real>,
-    on_frame: impl FnMut(&crate::Progress),
-) -> anyhow::Result<Option<RanksRunSummary>> {
-    use anyhow::Context;
-    let cfg = dir.join("run-config.json");
-    let text = std::fs::read_to_string(&cfg).with_context(|| {
-        format!(
-            "{} has no run-config.json: is it a loam output directory?",
-            dir.display()
-        )
-    })?;
-    let mut opts: crate::RunOptions =
-        serde_json::from_str(&text).with_context(|| format!("reading {}", cfg.display()))?;
-    opts.out = dir.to_path_buf();
-    if until.is_some() {
-        opts.until = until;
-    }
-    run_over_ranks(&opts, true, on_frame)
+/// Every rank's [`RankSummary`] on rank 0 (`None` on the others), with `step_seconds` its wall
+/// time in steps and its own particles' largest density deviation.
+pub fn gather_shares(run: &solver::distributed::RankRun, step_seconds: f64) -> Option<Vec<RankSummary>> {
+    let c = run.communication();
+    let rest = run.solver().water().map_or(0.0, |w| w.rest_density);
+    let deviation = run.local_frame().ok().map_or(0.0, |f| {
+        f.fluid.density.iter().fold(0.0, |m: f64, d| m.max(d / rest - 1.0))
+    });
+    let mine = [
+        run.owned().water.len() as f64,
+        run.owned().soil.len() as f64,
+        run.ghost_count() as f64,
+        step_seconds,
+        c.seconds,
+        c.bytes_sent as f64,
+        if rest > 0.0 { deviation } else { 0.0 },
+    ];
+    let all = gather_on_root(&SimpleCommunicator::world(), &mine)?;
+    Some(
+        all.chunks_exact(mine.len())
+            .enumerate()
+            .map(|(rank, r)| RankSummary {
+                rank,
+                water_particles: r[0] as usize,
+                soil_grains: r[1] as usize,
+                ghosts: r[2] as usize,
+                step_seconds: r[3],
+                communication_seconds: r[4],
+                bytes_sent: r[5] as u64,
+                density_deviation: r[6],
+            })
+            .collect(),
+    )
 }

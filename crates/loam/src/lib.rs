@@ -671,13 +671,9 @@ fn write_all(
     })
 }
 
-/// Continues the run in `dir` from its latest checkpoint, optionally to a later end time.
-pub fn resume(
-    dir: &Path,
-    until: Option<Real>,
-    stop: Arc<AtomicBool>,
-    on_frame: impl FnMut(&Progress),
-) -> Result<RunSummary> {
+/// The options of the run in `dir` (its `run-config.json`), writing into `dir`, to `until`
+/// when given: what `loam resume` continues with.
+pub fn read_run_options(dir: &Path, until: Option<Real>) -> Result<RunOptions> {
     let cfg = dir.join("run-config.json");
     let text = std::fs::read_to_string(&cfg).with_context(|| {
         format!(
@@ -690,6 +686,17 @@ pub fn resume(
     if until.is_some() {
         opts.until = until;
     }
+    Ok(opts)
+}
+
+/// Continues the run in `dir` from its latest checkpoint, optionally to a later end time.
+pub fn resume(
+    dir: &Path,
+    until: Option<Real>,
+    stop: Arc<AtomicBool>,
+    on_frame: impl FnMut(&Progress),
+) -> Result<RunSummary> {
+    let opts = read_run_options(dir, until)?;
     let index = checkpoint::read_index(dir)?;
     let latest = index.last().with_context(|| {
         format!(

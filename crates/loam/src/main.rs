@@ -378,16 +378,13 @@ fn print_summary(s: &RunSummary, out: &std::path::Path) -> Ended {
 
 /// `loam run` under `mpirun -n N` (feature `mpi`): rank 0 shows the progress and the summary.
 #[cfg(feature = "mpi")]
-/// With `resume` (its `--until`), `loam resume` of the folder `opts.out`.
-fn run_over_ranks(opts: &RunOptions, resume: Option<Option<f64>>, quiet: bool) -> Result<Ended> {
+/// With `resume`, `loam resume` of the folder `opts.out` (`loam::read_run_options`).
+fn run_over_ranks(opts: &RunOptions, resume: bool, quiet: bool) -> Result<Ended> {
     use solver::distributed::Collective;
     let _universe = mpi::initialize().context("MPI did not start (is this mpirun?)")?;
     let root = loam::distributed::MpiRanks::world().rank() == 0;
     let bar = progress_bar(quiet || !root);
-    let summary = match resume {
-        Some(until) => loam::distributed::resume_over_ranks(&opts.out, until, |p| report(p, &bar, quiet)),
-        None => loam::distributed::run_over_ranks(opts, false, |p| report(p, &bar, quiet)),
-    };
+    let summary = loam::distributed::run_over_ranks(opts, resume, |p| report(p, &bar, quiet));
     bar.finish_and_clear();
     if let Some(s) = summary? {
         println!(
@@ -498,7 +495,7 @@ fn run(cli: Cli, interrupts: &Interrupts) -> Result<Ended> {
             };
             if loam::launched_over_ranks() {
                 #[cfg(feature = "mpi")]
-                return run_over_ranks(&opts, None, quiet);
+                return run_over_ranks(&opts, false, quiet);
                 #[cfg(not(feature = "mpi"))]
                 anyhow::bail!(
                     "started by mpirun with several ranks, but this loam was built without MPI: every rank \
@@ -515,19 +512,7 @@ fn run(cli: Cli, interrupts: &Interrupts) -> Result<Ended> {
             positive("--until", until, " of seconds")?;
             if loam::launched_over_ranks() {
                 #[cfg(feature = "mpi")]
-                {
-                    let text = std::fs::read_to_string(dir.join("run-config.json")).with_context(|| {
-                        format!(
-                            "{} has no run-config.json: is it a loam output directory?",
-                            dir.display()
-                        )
-                    })?;
-                    let opts = RunOptions {
-                        out: dir.clone(),
-                        ..serde_json::from_str(&text).context("reading run-config.json")?
-                    };
-                    return run_over_ranks(&opts, Some(until), quiet);
-                }
+                return run_over_ranks(&loam::read_run_options(&dir, until)?, true, quiet);
                 #[cfg(not(feature = "mpi"))]
                 anyhow::bail!(
                     "started by mpirun with several ranks, but this loam was built without MPI: rebuild with \

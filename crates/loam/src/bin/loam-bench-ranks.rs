@@ -3,12 +3,14 @@
 //! ghosts, communication time and bytes sent per step — as one JSON line from rank 0.
 //!
 //! With `-n 1` it also times the same steps in one process without the rank machinery (the
-//! plain `Solver`), the baseline the overhead of a part is judged against. Strong scaling: the
+//! plain `Solver`), the baseline the overhead of a part is judged against. Beside each timing,
+//! that the run is sane: the largest water compression `ρ/ρ0 − 1` after the last step
+//! and the particles lost (escaped and removed). Strong scaling: the
 //! same `--scale` over 1 and 2 ranks; weak scaling: `--scale` in proportion to the ranks.
 
 use anyhow::{Context, Result, bail};
 use loam::SceneSource;
-use loam::distributed::{MpiRanks, gather_on_root};
+use loam::distributed::MpiRanks;
 use mpi::traits::*;
 use scene::Overrides;
 use solver::Solver;
@@ -50,18 +52,15 @@ fn main() -> Result<()> {
         run.step()?;
     }
     let seconds = t.elapsed().as_secs_f64();
-    let c = run.communication();
-    let mine = [
-        run.owned().water.len() as f64,
-        run.owned().soil.len() as f64,
-        run.ghost_count() as f64,
-        seconds,
-        c.seconds,
-        c.bytes_sent as f64,
-    ];
-    let Some(all) = gather_on_root(&world, &mine) else {
+    let Some(shares) = loam::distributed::gather_shares(&run, seconds) else {
         return Ok(());
     };
+    let lost = (water + soil) as i64
+        - shares
+            .iter()
+            .map(|r| (r.water_particles + r.soil_grains) as i64)
+            .sum::<i64>();
+    // The baseline with its own sanity figures: the largest density deviation, particles lost.
     let one_process = if ranks.size() == 1 {
         let mut state = built.state.clone();
         let mut solver = Solver::new(&built.config, &mut state)?;
@@ -71,26 +70,35 @@ fn main() -> Result<()> {
         for _ in 0..steps {
             solver.step(&mut state)?;
         }
-        Some(t.elapsed().as_secs_f64() / steps as f64)
+        let seconds = t.elapsed().as_secs_f64() / steps as f64;
+        let rest = solver.water().map_or(1.0, |w| w.rest_density);
+        let deviation = solver
+            .fluid_fields()
+            .density
+            .iter()
+            .fold(0.0, |m: f64, d| m.max(d / rest - 1.0));
+        let lost = (water + soil) as i64 - (state.water.len() + state.soil.len()) as i64;
+        Some(serde_json::json!({"seconds_per_step": seconds, "density_deviation": deviation, "particles_lost": lost}))
     } else {
         None
     };
-    let per_rank: Vec<serde_json::Value> = all
-        .chunks_exact(mine.len())
-        .enumerate()
-        .map(|(rank, r)| {
+    let per_rank: Vec<serde_json::Value> = shares
+        .iter()
+        .map(|r| {
             serde_json::json!({
-                "rank": rank,
-                "water": r[0] as usize,
-                "soil": r[1] as usize,
-                "ghosts": r[2] as usize,
-                "seconds_per_step": r[3] / steps as f64,
-                "communication_share": r[4] / r[3],
-                "bytes_sent_per_step": r[5] / steps as f64,
+                "rank": r.rank,
+                "water": r.water_particles,
+                "soil": r.soil_grains,
+                "ghosts": r.ghosts,
+                "seconds_per_step": r.step_seconds / steps as f64,
+                "communication_share": r.communication_seconds / r.step_seconds,
+                "bytes_sent_per_step": r.bytes_sent as f64 / steps as f64,
+                "density_deviation": r.density_deviation,
             })
         })
         .collect();
-    let slowest = all.chunks_exact(mine.len()).map(|r| r[3]).fold(0.0, f64::max);
+    let slowest = shares.iter().map(|r| r.step_seconds).fold(0.0, f64::max);
+    let deviation = shares.iter().map(|r| r.density_deviation).fold(0.0, f64::max);
     let out = serde_json::json!({
         "scene": built.name,
         "scale": scale.unwrap_or(1.0),
@@ -101,7 +109,9 @@ fn main() -> Result<()> {
         "steps": steps,
         "seconds_per_step": slowest / steps as f64,
         "particle_steps_per_second": (water + soil) as f64 * steps as f64 / slowest,
-        "one_process_seconds_per_step": one_process,
+        "density_deviation": deviation,
+        "particles_lost": lost,
+        "one_process": one_process,
         "per_rank": per_rank,
     });
     println!("{out}");
